@@ -1,0 +1,3 @@
+//! Subcommands of the `dem-proc` binary.
+
+pub mod generate;

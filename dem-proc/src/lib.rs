@@ -1,0 +1,3 @@
+//! # dem-proc
+//!
+//! Bonded discrete element model (being written).

@@ -1,0 +1,5 @@
+//! Subcommands of the `pnm-proc` binary: argument parsing, file I/O and logging around the
+//! library stages.
+
+pub mod dry;
+pub mod network;

@@ -1,0 +1,1 @@
+//! drying stage (being written).

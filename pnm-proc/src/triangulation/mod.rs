@@ -1,0 +1,1 @@
+//! triangulation stage (being written).

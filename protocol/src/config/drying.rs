@@ -1,0 +1,16 @@
+//! `[drying]` section (placeholder until its issue fills it in).
+
+use super::ConfigError;
+use serde::{Deserialize, Serialize};
+
+/// `[drying]` settings.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DryingConfig {}
+
+impl DryingConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        Ok(())
+    }
+}

@@ -1,0 +1,11 @@
+//! # protocol
+//!
+//! Everything that crosses a process boundary in drysim: the packing file, the run
+//! configuration, the shared-memory message types, the iceoryx2 service names and their sizing,
+//! and the exit codes. A replacement DEM written in another language needs only
+//! `PROTOCOL.md` beside this crate; Rust peers can use [`endpoint`] directly.
+
+pub mod config;
+pub mod packing;
+pub mod cli;
+pub mod logging;

@@ -1,0 +1,1 @@
+//! Test peers and helpers for the integration tests.
