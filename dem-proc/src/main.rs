@@ -7,7 +7,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "dem-proc", version, about = "Bonded DEM of a particle aggregate")]
+#[command(
+    name = "dem-proc",
+    version,
+    about = "Bonded DEM of a particle aggregate"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -7,7 +7,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "pnm-proc", version, about = "Pore network model of a drying particle aggregate")]
+#[command(
+    name = "pnm-proc",
+    version,
+    about = "Pore network model of a drying particle aggregate"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -5,7 +5,7 @@
 //! and the exit codes. A replacement DEM written in another language needs only
 //! `PROTOCOL.md` beside this crate; Rust peers can use [`endpoint`] directly.
 
-pub mod config;
-pub mod packing;
 pub mod cli;
+pub mod config;
 pub mod logging;
+pub mod packing;

@@ -302,10 +302,17 @@ mod tests {
         let err = Packing::from_csv("id,x,y,z,radius\n0,0,0,0,1\n1,0,x,0,1\n");
         assert!(matches!(
             err,
-            Err(PackingError::NotANumber { row: 3, field: "y", .. })
+            Err(PackingError::NotANumber {
+                row: 3,
+                field: "y",
+                ..
+            })
         ));
         let err = Packing::from_csv("id,x,y,z,radius\n1,0,0,0,1\n");
-        assert!(matches!(err, Err(PackingError::IdOutOfOrder { row: 2, .. })));
+        assert!(matches!(
+            err,
+            Err(PackingError::IdOutOfOrder { row: 2, .. })
+        ));
         assert_eq!(
             Packing::from_csv("id,x,y,z,radius\n"),
             Err(PackingError::NoSpheres)

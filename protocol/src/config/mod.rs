@@ -192,7 +192,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("stepz"), "{err}");
-        let err = RunConfig::from_toml_str("[nonsense]\n").unwrap_err().to_string();
+        let err = RunConfig::from_toml_str("[nonsense]\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("nonsense"), "{err}");
     }
 }

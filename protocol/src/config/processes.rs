@@ -38,7 +38,11 @@ impl ProcessesConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         for (key, cmd) in [("processes.pnm", &self.pnm), ("processes.dem", &self.dem)] {
             if cmd.args.iter().any(|a| a.contains('\0')) {
-                return Err(ConfigError::invalid(key, "args", "arguments may not contain NUL"));
+                return Err(ConfigError::invalid(
+                    key,
+                    "args",
+                    "arguments may not contain NUL",
+                ));
             }
         }
         Ok(())
