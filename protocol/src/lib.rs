@@ -7,5 +7,15 @@
 
 pub mod cli;
 pub mod config;
+pub mod error;
 pub mod logging;
+pub mod messages;
 pub mod packing;
+pub mod resources;
+pub mod services;
+pub mod transport;
+
+pub use error::{exit_code, ProtocolError};
+pub mod handshake;
+pub mod peer;
+pub mod validate;

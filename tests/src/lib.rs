@@ -1,1 +1,230 @@
-//! Test peers and helpers for the integration tests.
+//! Test doubles for the peer processes and helpers for the integration tests.
+//!
+//! `test-pnm` and `test-dem` speak the real protocol through [`protocol::peer`] but carry no
+//! physics: they send deterministic payloads ([`payload_value`]) and check, value by value,
+//! that what they receive is exactly what the other side wrote for that step and particle.
+//! Flags make them fail on purpose (die, hang, send NaN or a short payload, lie in the
+//! handshake) so the orchestrator's supervision can be tested.
+
+use protocol::packing::{Packing, Sphere};
+use std::path::{Path, PathBuf};
+
+/// Which payload a value belongs to.
+#[derive(Clone, Copy, Debug)]
+pub enum Payload {
+    /// PNM -> DEM forces.
+    Forces = 1,
+    /// DEM -> PNM positions.
+    Positions = 2,
+}
+
+/// The value the sender writes (and the receiver expects) at `index` of the `payload` of
+/// coupling step `step`: a SplitMix64 hash mapped to [-1, 1), so any lost, repeated, reordered
+/// or misplaced value is caught.
+pub fn payload_value(payload: Payload, step: u64, index: usize) -> f64 {
+    let mut z = ((payload as u64) << 58) ^ (step << 32) ^ index as u64;
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    (z >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0
+}
+
+/// Index of the first value that differs from the expected payload, if any.
+pub fn first_mismatch(payload: Payload, step: u64, values: &[f64]) -> Option<usize> {
+    values
+        .iter()
+        .enumerate()
+        .position(|(i, v)| v.to_bits() != payload_value(payload, step, i).to_bits())
+}
+
+/// A simple cubic packing of `n` equal spheres (radius 0.5 mm, spacing 1 mm).
+pub fn lattice_packing(n: usize) -> Packing {
+    let side = (n as f64).cbrt().ceil() as usize;
+    let spheres = (0..n)
+        .map(|i| Sphere {
+            centre: [
+                (i % side) as f64 * 1e-3,
+                ((i / side) % side) as f64 * 1e-3,
+                (i / (side * side)) as f64 * 1e-3,
+            ],
+            radius: 0.5e-3,
+        })
+        .collect();
+    // n >= 1 and all radii positive: cannot fail.
+    Packing::new(spheres).expect("valid lattice")
+}
+
+/// Path of a workspace binary (built by `cargo test --workspace`).
+pub fn workspace_binary(name: &str) -> PathBuf {
+    // Test executables live in target/<profile>/deps; binaries in target/<profile>.
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target directory")
+        .to_path_buf();
+    let path = dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is not built; run the suite with `cargo test --workspace`",
+        path.display()
+    );
+    path
+}
+
+/// A scratch directory with a packing and a config pointing at the test peers.
+pub struct Fixture {
+    /// The directory (removed on drop).
+    pub dir: tempfile::TempDir,
+    /// Number of particles in its packing.
+    pub particles: usize,
+}
+
+/// What to put in the fixture's config.
+#[derive(Clone, Debug)]
+pub struct Setup {
+    /// `"one-way"` or `"two-way"`.
+    pub mode: &'static str,
+    /// Coupling steps.
+    pub max_steps: u64,
+    /// Per-step timeout in seconds.
+    pub step_timeout_s: f64,
+    /// Extra flags for test-pnm (before `serve`).
+    pub pnm_args: Vec<String>,
+    /// Extra flags for test-dem (before `serve`).
+    pub dem_args: Vec<String>,
+}
+
+impl Default for Setup {
+    fn default() -> Self {
+        Self {
+            mode: "two-way",
+            max_steps: 10,
+            step_timeout_s: 30.0,
+            pnm_args: Vec::new(),
+            dem_args: Vec::new(),
+        }
+    }
+}
+
+impl Fixture {
+    /// Writes a lattice packing of `particles` spheres.
+    pub fn new(particles: usize) -> Self {
+        let dir = tempfile::tempdir().expect("temporary directory");
+        lattice_packing(particles)
+            .write(&dir.path().join("packing.csv"))
+            .expect("write packing");
+        Self { dir, particles }
+    }
+
+    /// Writes `run.toml` for `setup` and returns its path.
+    pub fn config(&self, setup: &Setup) -> PathBuf {
+        let quote = |args: &[String]| {
+            args.iter()
+                .map(|a| format!("{a:?}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let text = format!(
+            "[run]\nname = \"test\"\npacking = \"packing.csv\"\n\n[coupling]\nmode = \"{}\"\nmax_steps = {}\nstep_timeout_s = {}\nstartup_timeout_s = 60.0\n\n[processes.pnm]\nprogram = {:?}\nargs = [{}]\n\n[processes.dem]\nprogram = {:?}\nargs = [{}]\n",
+            setup.mode,
+            setup.max_steps,
+            setup.step_timeout_s,
+            workspace_binary("test-pnm").display().to_string(),
+            quote(&setup.pnm_args),
+            workspace_binary("test-dem").display().to_string(),
+            quote(&setup.dem_args),
+        );
+        let path = self.dir.path().join("run.toml");
+        std::fs::write(&path, text).expect("write config");
+        path
+    }
+
+    /// The results directory used by [`Fixture::run`].
+    pub fn out(&self) -> PathBuf {
+        self.dir.path().join("out")
+    }
+}
+
+/// How an orchestrator run ended.
+#[derive(Debug)]
+pub struct Finished {
+    /// Exit code (None if killed by a signal).
+    pub code: Option<i32>,
+    /// Its standard error.
+    pub stderr: String,
+    /// When it exited.
+    pub ended_at: std::time::SystemTime,
+}
+
+/// A unique run id for a test (tests run in parallel).
+pub fn unique_run_id(tag: &str) -> String {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static COUNTER: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t{}-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed),
+        tag
+    )
+}
+
+/// Runs `orchestrator run CONFIG --out OUT --run-id ID` to completion.
+pub fn run_orchestrator(config: &Path, out: &Path, run_id: &str) -> Finished {
+    let output = std::process::Command::new(workspace_binary("orchestrator"))
+        .arg("run")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .arg("--run-id")
+        .arg(run_id)
+        .env("DRYSIM_LOG", "info")
+        .output()
+        .expect("start orchestrator");
+    Finished {
+        code: output.status.code(),
+        stderr: String::from_utf8_lossy(&output.stderr).into_owned(),
+        ended_at: std::time::SystemTime::now(),
+    }
+}
+
+/// Data rows of `steps.csv` (header checked), as their coupling step numbers.
+pub fn completed_steps(out: &Path) -> Vec<u64> {
+    let text = std::fs::read_to_string(out.join("steps.csv")).expect("steps.csv");
+    let mut lines = text.lines();
+    assert!(
+        lines
+            .next()
+            .is_some_and(|h| h.starts_with("coupling_step,")),
+        "steps.csv header"
+    );
+    lines
+        .map(|l| {
+            let fields: Vec<&str> = l.split(',').collect();
+            assert_eq!(fields.len(), 16, "complete steps.csv row: {l}");
+            fields[0].parse().expect("step number")
+        })
+        .collect()
+}
+
+/// The text of a peer's log in the results directory.
+pub fn peer_log(out: &Path, name: &str) -> String {
+    std::fs::read_to_string(out.join("logs").join(format!("{name}.log"))).unwrap_or_default()
+}
+
+/// Written by a test peer just before it SIGKILLs itself: the Unix time in nanoseconds.
+pub fn record_kill_time(work_dir: &Path) {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    let _ = std::fs::write(work_dir.join("killed_at"), now.to_string());
+}
+
+/// When a test peer killed itself, read back from its work directory.
+pub fn kill_time(work_dir: &Path) -> Option<std::time::SystemTime> {
+    let text = std::fs::read_to_string(work_dir.join("killed_at")).ok()?;
+    let nanos: u64 = text.trim().parse().ok()?;
+    Some(std::time::UNIX_EPOCH + std::time::Duration::from_nanos(nanos))
+}

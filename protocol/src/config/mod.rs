@@ -78,6 +78,9 @@ pub struct RunSection {
     pub name: String,
     /// Seed of every random choice in the run (packing generation, test payloads).
     pub seed: u64,
+    /// Packing file (`id,x,y,z,radius`) the coupled run starts from. Relative paths are taken
+    /// from the config file's directory. Empty: the run has no packing yet.
+    pub packing: String,
 }
 
 impl Default for RunSection {
@@ -85,6 +88,7 @@ impl Default for RunSection {
         Self {
             name: "run".to_string(),
             seed: 1,
+            packing: String::new(),
         }
     }
 }

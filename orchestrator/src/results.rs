@@ -1,0 +1,171 @@
+//! The results directory of a run, written as the run goes so that a failure keeps everything
+//! up to the failing step.
+//!
+//! - `config.toml`: the configuration as the run used it.
+//! - `run.json`: run id, seed, versions, status, exit code, timings (rewritten at the end).
+//! - `steps.csv`: one flushed line per completed coupling step.
+//! - `bonds.csv`: every broken bond as it is reported.
+//! - `logs/`: each peer's standard error.
+
+use protocol::messages::{BondBreak, BreakMode, DemReportHeader, PnmReport};
+use serde::Serialize;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Header of `steps.csv`.
+pub const STEPS_HEADER: &str = "coupling_step,drying_step,time_s,saturation,evaporation_rate_kg_s,loaded_particles,force_mean_n,force_sd_n,force_max_n,force_min_n,dem_iterations,dem_converged,unbalanced_force_ratio,max_bond_utilisation,bonds_broken,bonds_intact";
+
+/// Header of `bonds.csv`.
+pub const BONDS_HEADER: &str =
+    "coupling_step,saturation,time_s,bond_id,particle_a,particle_b,mode,x,y,z";
+
+/// The open results directory.
+pub struct Results {
+    dir: PathBuf,
+    steps: BufWriter<File>,
+    bonds: BufWriter<File>,
+}
+
+impl Results {
+    /// Creates the directory (and `logs/`) and the two CSV files with their headers.
+    pub fn create(dir: &Path) -> std::io::Result<Self> {
+        std::fs::create_dir_all(dir.join("logs"))?;
+        let mut steps = BufWriter::new(File::create(dir.join("steps.csv"))?);
+        writeln!(steps, "{STEPS_HEADER}")?;
+        steps.flush()?;
+        let mut bonds = BufWriter::new(File::create(dir.join("bonds.csv"))?);
+        writeln!(bonds, "{BONDS_HEADER}")?;
+        bonds.flush()?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            steps,
+            bonds,
+        })
+    }
+
+    /// The directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Appends one completed step and flushes it to disk.
+    pub fn record_step(
+        &mut self,
+        pnm: &PnmReport,
+        dem: &DemReportHeader,
+        broken: &[BondBreak],
+    ) -> std::io::Result<()> {
+        for b in broken {
+            let mode = match b.mode() {
+                Some(BreakMode::Tension) => "tension",
+                Some(BreakMode::Shear) => "shear",
+                None => "unknown",
+            };
+            writeln!(
+                self.bonds,
+                "{},{:?},{:?},{},{},{},{},{:?},{:?},{:?}",
+                pnm.coupling_step,
+                pnm.saturation,
+                pnm.time_s,
+                b.bond_id,
+                b.particles[0],
+                b.particles[1],
+                mode,
+                b.position[0],
+                b.position[1],
+                b.position[2]
+            )?;
+        }
+        self.bonds.flush()?;
+        writeln!(
+            self.steps,
+            "{},{},{:?},{:?},{:?},{},{:?},{:?},{:?},{:?},{},{},{:?},{:?},{},{}",
+            pnm.coupling_step,
+            pnm.drying_step,
+            pnm.time_s,
+            pnm.saturation,
+            pnm.evaporation_rate,
+            pnm.loaded_particles,
+            pnm.force_mean,
+            pnm.force_sd,
+            pnm.force_max,
+            pnm.force_min,
+            dem.iterations,
+            dem.converged,
+            dem.unbalanced_force_ratio,
+            dem.max_bond_utilisation,
+            broken.len(),
+            dem.intact_bonds
+        )?;
+        self.steps.flush()
+    }
+
+    /// Writes `run.json` (atomically: a temporary file renamed over the old one).
+    pub fn write_summary(&self, summary: &RunSummary) -> std::io::Result<()> {
+        write_json_atomic(&self.dir.join("run.json"), summary)
+    }
+}
+
+/// Writes `value` as pretty JSON to `path` via a temporary file and a rename.
+pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> std::io::Result<()> {
+    let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text + "\n")?;
+    std::fs::rename(tmp, path)
+}
+
+/// Versions recorded with every run.
+#[derive(Clone, Debug, Serialize)]
+pub struct Versions {
+    /// drysim (workspace) version.
+    pub drysim: &'static str,
+    /// [`protocol::messages::PROTOCOL_VERSION`].
+    pub protocol: u32,
+    /// iceoryx2 version the transport was built with.
+    pub iceoryx2: &'static str,
+}
+
+/// Wall-clock seconds per stage of the orchestrator's loop.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Timings {
+    /// Spawn, handshake and readiness of both peers.
+    pub startup_s: f64,
+    /// From Step sent to the PNM report (PNM computing and sending forces).
+    pub pnm_s: f64,
+    /// From the PNM report to the DEM report (DEM receiving, relaxing, answering).
+    pub dem_s: f64,
+    /// Writing the per-step results.
+    pub write_s: f64,
+    /// Stop, exit of the peers, resource cleanup.
+    pub shutdown_s: f64,
+    /// Whole run.
+    pub total_s: f64,
+}
+
+/// Contents of `run.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunSummary {
+    /// `running`, `completed`, `failed` or `interrupted`.
+    pub status: String,
+    /// The error, when failed.
+    pub error: Option<String>,
+    /// Process exit code of the orchestrator.
+    pub exit_code: u8,
+    /// Run identifier (names the iceoryx2 resources).
+    pub run_id: String,
+    /// Seed from the config.
+    pub seed: u64,
+    /// Coupling steps completed.
+    pub steps_completed: u64,
+    /// Versions.
+    pub versions: Versions,
+    /// Timings.
+    pub timings: Timings,
+    /// Peer command lines.
+    pub commands: Vec<Vec<String>>,
+    /// The configuration used (also in `config.toml`).
+    pub config: toml::Table,
+    /// Start time, seconds since the Unix epoch.
+    pub started_unix_s: u64,
+}

@@ -1,0 +1,462 @@
+//! The peer side of the exchange, for Rust peers: [`PnmPeer`] and [`DemPeer`].
+//!
+//! Both do the handshake of PROTOCOL.md in `connect`, then expose one call per message. Every
+//! received payload is validated (step order, header, length, finiteness) before it is handed
+//! out, so a peer never computes with a malformed message.
+//!
+//! ```no_run
+//! use protocol::peer::{DemEvent, DemPeer, PeerSetup};
+//! use protocol::messages::DemReportHeader;
+//! # fn main() -> Result<(), protocol::ProtocolError> {
+//! # let setup: PeerSetup = unimplemented!();
+//! let mut dem = DemPeer::connect(setup)?;
+//! while let DemEvent::Forces(forces) = dem.next_forces()? {
+//!     let step = forces.header().coupling_step;
+//!     // ... relax under forces.values() ...
+//!     drop(forces);
+//!     dem.send_report(DemReportHeader { coupling_step: step, ..Default::default() }, &[])?;
+//! }
+//! # Ok(()) }
+//! ```
+
+use crate::config::CouplingMode;
+use crate::error::ProtocolError;
+use crate::messages::*;
+use crate::services::{Channel, Process, RunId};
+use crate::transport::{
+    MessageReceiver, MessageSender, SliceReceiver, SliceSample, SliceSender, Transport,
+};
+use crate::validate;
+use std::time::Duration;
+
+/// What a peer needs to connect.
+#[derive(Clone, Debug)]
+pub struct PeerSetup {
+    /// The run to join.
+    pub run: RunId,
+    /// Particle count of the loaded packing.
+    pub particle_count: u64,
+    /// [`crate::packing::Packing::digest`] of the loaded packing.
+    pub packing_digest: u64,
+    /// Bonds of the DEM (0 for the PNM).
+    pub bond_count: u64,
+    /// Coupling mode read from the config.
+    pub coupling_mode: CouplingMode,
+    /// How long to wait for the orchestrator's Start.
+    pub startup_timeout: Duration,
+    /// How long to wait for any single message once running.
+    pub idle_timeout: Duration,
+    /// Protocol version to announce: [`PROTOCOL_VERSION`] except in tests of the mismatch.
+    pub protocol_version: u32,
+}
+
+/// The part common to both peers: node, hello, control and ready.
+struct Link {
+    transport: Transport,
+    control: MessageReceiver<Control>,
+    // Senders stay alive for the whole run: dropping a publisher discards its unread samples.
+    _hello: MessageSender<Hello>,
+    ready: Option<MessageSender<Ready>>,
+    setup: PeerSetup,
+    accepted: Control,
+    parent: u32,
+    stopped: bool,
+}
+
+impl Link {
+    fn connect(setup: PeerSetup, role: Role) -> Result<Self, ProtocolError> {
+        let me = match role {
+            Role::Pnm => Process::Pnm,
+            Role::Dem => Process::Dem,
+        };
+        let transport = Transport::new(&setup.run, me, true)?;
+        let parent = std::os::unix::process::parent_id();
+        let control = transport.message_receiver::<Control>(Channel::Control)?;
+        let hello = transport.message_sender::<Hello>(Channel::Hello, &[Process::Orchestrator])?;
+        hello.send(Hello {
+            protocol_version: setup.protocol_version,
+            role: role as u32,
+            process_id: std::process::id(),
+            coupling_mode: coupling_mode_to_wire(setup.coupling_mode),
+            particle_count: setup.particle_count,
+            packing_digest: setup.packing_digest,
+            bond_count: setup.bond_count,
+            units: UNITS_SI,
+            reserved: 0,
+        })?;
+        let mut link = Self {
+            transport,
+            control,
+            _hello: hello,
+            ready: None,
+            setup,
+            accepted: Control::default(),
+            parent,
+            stopped: false,
+        };
+        let start = link.next_control(link.setup.startup_timeout, "the orchestrator's Start")?;
+        match start.command() {
+            Some(Command::Start) => {}
+            Some(Command::Stop) => {
+                return Err(ProtocolError::Unexpected(
+                    "the orchestrator stopped the run during the handshake (see its log)".into(),
+                ))
+            }
+            _ => {
+                return Err(ProtocolError::Unexpected(format!(
+                    "expected Start, got command {}",
+                    start.command
+                )))
+            }
+        }
+        validate::field(
+            "control",
+            0,
+            "particle_count",
+            start.particle_count,
+            link.setup.particle_count,
+        )?;
+        link.accepted = start;
+        Ok(link)
+    }
+
+    fn alive(&self) -> Result<(), ProtocolError> {
+        if std::os::unix::process::parent_id() != self.parent {
+            Err(ProtocolError::OrchestratorGone)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn next_control(&self, timeout: Duration, what: &str) -> Result<Control, ProtocolError> {
+        self.transport.wait_for(
+            &|| what.to_string(),
+            timeout,
+            || self.control.try_receive(),
+            || self.alive(),
+        )
+    }
+
+    fn ready(&mut self, role: Role) -> Result<(), ProtocolError> {
+        let ready = self
+            .transport
+            .message_sender::<Ready>(Channel::Ready, &[Process::Orchestrator])?;
+        ready.send(Ready {
+            role: role as u32,
+            reserved: 0,
+        })?;
+        self.ready = Some(ready);
+        Ok(())
+    }
+
+    fn particles(&self) -> u64 {
+        self.accepted.particle_count
+    }
+
+    fn two_way(&self) -> bool {
+        self.accepted.coupling_mode == coupling_mode_to_wire(CouplingMode::TwoWay)
+    }
+}
+
+/// A command for the PNM.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PnmCommand {
+    /// Compute and send coupling step `n`.
+    Step(u64),
+    /// End the run.
+    Stop,
+}
+
+/// Validated vector payload (forces or positions), read in place from shared memory.
+pub struct Vectors<H: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> {
+    sample: SliceSample<f64, H>,
+}
+
+impl<H: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static> Vectors<H> {
+    /// The header.
+    pub fn header(&self) -> &H {
+        self.sample.user_header()
+    }
+
+    /// The 3N values `[x0, y0, z0, x1, ...]`.
+    pub fn values(&self) -> &[f64] {
+        self.sample.payload()
+    }
+}
+
+/// The PNM side of a run.
+pub struct PnmPeer {
+    link: Link,
+    forces: SliceSender<f64, ForceHeader>,
+    report: MessageSender<PnmReport>,
+    positions: Option<SliceReceiver<f64, PositionHeader>>,
+    next_step: u64,
+}
+
+impl PnmPeer {
+    /// Says hello, waits for Start, opens the data services and says ready.
+    pub fn connect(setup: PeerSetup) -> Result<Self, ProtocolError> {
+        let mut link = Link::connect(setup, Role::Pnm)?;
+        let values = link.particles() as usize * 3;
+        let t = &link.transport;
+        let forces =
+            t.slice_sender::<f64, ForceHeader>(Channel::Forces, values, &[Process::Dem])?;
+        let report = t.message_sender::<PnmReport>(Channel::PnmReport, &[Process::Orchestrator])?;
+        let positions = if link.two_way() {
+            Some(t.slice_receiver::<f64, PositionHeader>(Channel::Positions)?)
+        } else {
+            None
+        };
+        link.ready(Role::Pnm)?;
+        Ok(Self {
+            link,
+            forces,
+            report,
+            positions,
+            next_step: 0,
+        })
+    }
+
+    /// Particle count N accepted for the run.
+    pub fn particle_count(&self) -> u64 {
+        self.link.particles()
+    }
+
+    /// Whether positions come back (two-way coupling).
+    pub fn two_way(&self) -> bool {
+        self.positions.is_some()
+    }
+
+    /// Waits for the next command; Step numbers are checked to run 0, 1, 2, ...
+    pub fn next_command(&mut self) -> Result<PnmCommand, ProtocolError> {
+        let control = self.link.next_control(
+            self.link.setup.idle_timeout,
+            "the orchestrator's next command",
+        )?;
+        match control.command() {
+            Some(Command::Step) => {
+                validate::step("control", control.coupling_step, self.next_step)?;
+                Ok(PnmCommand::Step(control.coupling_step))
+            }
+            Some(Command::Stop) => {
+                self.link.stopped = true;
+                Ok(PnmCommand::Stop)
+            }
+            _ => Err(ProtocolError::Unexpected(format!(
+                "command {} while running",
+                control.command
+            ))),
+        }
+    }
+
+    /// Two-way only: the DEM positions answering the previous coupling step.
+    pub fn receive_positions(&mut self) -> Result<Vectors<PositionHeader>, ProtocolError> {
+        let Some(receiver) = &self.positions else {
+            return Err(ProtocolError::Unexpected(
+                "positions requested in one-way coupling".into(),
+            ));
+        };
+        let expected = self.next_step.checked_sub(1).ok_or_else(|| {
+            ProtocolError::Unexpected("positions requested before the first step".into())
+        })?;
+        let n = self.link.particles();
+        let sample = self.link.transport.wait_for(
+            &|| format!("dem-proc positions of coupling step {expected}"),
+            self.link.setup.idle_timeout,
+            || receiver.try_receive(),
+            || self.link.alive(),
+        )?;
+        let header = *sample.user_header();
+        validate::step("positions", header.coupling_step, expected)?;
+        validate::field(
+            "positions",
+            expected,
+            "particle_count",
+            header.particle_count,
+            n,
+        )?;
+        validate::vectors("positions", expected, n, sample.payload())?;
+        Ok(Vectors { sample })
+    }
+
+    /// Sends the forces of the current step: `fill` writes all 3N values in place.
+    pub fn send_forces(
+        &mut self,
+        drying_step: u64,
+        time_s: f64,
+        saturation: f64,
+        fill: impl FnOnce(&mut [f64]),
+    ) -> Result<(), ProtocolError> {
+        let len = self.link.particles() as usize * 3;
+        self.send_forces_with_len(len, drying_step, time_s, saturation, fill)
+    }
+
+    /// As [`Self::send_forces`] but with `len` values whatever the particle count: only for
+    /// testing that receivers reject a payload of the wrong shape.
+    pub fn send_forces_with_len(
+        &mut self,
+        len: usize,
+        drying_step: u64,
+        time_s: f64,
+        saturation: f64,
+        fill: impl FnOnce(&mut [f64]),
+    ) -> Result<(), ProtocolError> {
+        let n = self.link.particles();
+        let step = self.next_step;
+        self.forces.send_with(len, |header, values| {
+            *header = ForceHeader {
+                coupling_step: step,
+                drying_step,
+                time_s,
+                saturation,
+                particle_count: n,
+            };
+            fill(values);
+        })
+    }
+
+    /// Sends the step report to the orchestrator and moves on to the next step.
+    pub fn send_report(&mut self, report: PnmReport) -> Result<(), ProtocolError> {
+        self.report.send(PnmReport {
+            coupling_step: self.next_step,
+            ..report
+        })?;
+        self.next_step += 1;
+        Ok(())
+    }
+}
+
+/// What the DEM gets next.
+pub enum DemEvent {
+    /// Forces of the next coupling step, validated.
+    Forces(Vectors<ForceHeader>),
+    /// End of the run.
+    Stop,
+}
+
+/// The DEM side of a run.
+pub struct DemPeer {
+    link: Link,
+    forces: SliceReceiver<f64, ForceHeader>,
+    positions: Option<SliceSender<f64, PositionHeader>>,
+    report: SliceSender<BondBreak, DemReportHeader>,
+    next_step: u64,
+}
+
+impl DemPeer {
+    /// Says hello, waits for Start, opens the data services and says ready.
+    pub fn connect(setup: PeerSetup) -> Result<Self, ProtocolError> {
+        let mut link = Link::connect(setup, Role::Dem)?;
+        let values = link.particles() as usize * 3;
+        let bonds = link.accepted.bond_count as usize;
+        let t = &link.transport;
+        let forces = t.slice_receiver::<f64, ForceHeader>(Channel::Forces)?;
+        let positions = if link.two_way() {
+            Some(t.slice_sender::<f64, PositionHeader>(
+                Channel::Positions,
+                values,
+                &[Process::Pnm],
+            )?)
+        } else {
+            None
+        };
+        let report = t.slice_sender::<BondBreak, DemReportHeader>(
+            Channel::DemReport,
+            bonds,
+            &[Process::Orchestrator],
+        )?;
+        link.ready(Role::Dem)?;
+        Ok(Self {
+            link,
+            forces,
+            positions,
+            report,
+            next_step: 0,
+        })
+    }
+
+    /// Particle count N accepted for the run.
+    pub fn particle_count(&self) -> u64 {
+        self.link.particles()
+    }
+
+    /// Whether positions must be sent back (two-way coupling).
+    pub fn two_way(&self) -> bool {
+        self.positions.is_some()
+    }
+
+    /// Waits for the next forces (validated) or the Stop command.
+    pub fn next_forces(&mut self) -> Result<DemEvent, ProtocolError> {
+        let n = self.link.particles();
+        let expected = self.next_step;
+        let link = &self.link;
+        let forces = &self.forces;
+        let event = link.transport.wait_for(
+            &|| format!("pnm-proc forces of coupling step {expected}"),
+            link.setup.idle_timeout,
+            || {
+                if let Some(sample) = forces.try_receive()? {
+                    return Ok(Some(DemEvent::Forces(Vectors { sample })));
+                }
+                // Step commands are for the PNM; only Stop matters here.
+                while let Some(control) = link.control.try_receive()? {
+                    if control.command() == Some(Command::Stop) {
+                        return Ok(Some(DemEvent::Stop));
+                    }
+                }
+                Ok(None)
+            },
+            || link.alive(),
+        )?;
+        if let DemEvent::Forces(forces) = &event {
+            let header = *forces.header();
+            validate::step("forces", header.coupling_step, expected)?;
+            validate::field(
+                "forces",
+                expected,
+                "particle_count",
+                header.particle_count,
+                n,
+            )?;
+            validate::vectors("forces", expected, n, forces.values())?;
+        } else {
+            self.link.stopped = true;
+        }
+        Ok(event)
+    }
+
+    /// Two-way only: sends the positions after relaxation; `fill` writes all 3N values.
+    pub fn send_positions(&mut self, fill: impl FnOnce(&mut [f64])) -> Result<(), ProtocolError> {
+        let Some(sender) = &self.positions else {
+            return Err(ProtocolError::Unexpected(
+                "positions sent in one-way coupling".into(),
+            ));
+        };
+        let n = self.link.particles();
+        let step = self.next_step;
+        sender.send_with(n as usize * 3, |header, values| {
+            *header = PositionHeader {
+                coupling_step: step,
+                particle_count: n,
+            };
+            fill(values);
+        })
+    }
+
+    /// Sends the step report with the bonds broken in this step, and moves on.
+    pub fn send_report(
+        &mut self,
+        header: DemReportHeader,
+        broken: &[BondBreak],
+    ) -> Result<(), ProtocolError> {
+        self.report.send_copy(
+            DemReportHeader {
+                coupling_step: self.next_step,
+                ..header
+            },
+            broken,
+        )?;
+        self.next_step += 1;
+        Ok(())
+    }
+}
