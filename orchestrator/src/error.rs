@@ -96,6 +96,7 @@ impl RunError {
                 exit_code::INPUT,
                 exit_code::PROTOCOL,
                 exit_code::TIMEOUT,
+                exit_code::NOT_IMPLEMENTED,
             ]
             .iter()
             .any(|&c| i32::from(c) == *code) =>

@@ -3,7 +3,7 @@
 //! Everything that crosses a process boundary in drysim: the packing file, the run
 //! configuration, the shared-memory message types, the iceoryx2 service names and their sizing,
 //! and the exit codes. A replacement DEM written in another language needs only
-//! `PROTOCOL.md` beside this crate; Rust peers can use [`endpoint`] directly.
+//! `PROTOCOL.md` beside this crate; Rust peers can use [`peer`] directly.
 
 pub mod cli;
 pub mod config;

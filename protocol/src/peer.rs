@@ -60,7 +60,6 @@ struct Link {
     setup: PeerSetup,
     accepted: Control,
     parent: u32,
-    stopped: bool,
 }
 
 impl Link {
@@ -92,7 +91,6 @@ impl Link {
             setup,
             accepted: Control::default(),
             parent,
-            stopped: false,
         };
         let start = link.next_control(link.setup.startup_timeout, "the orchestrator's Start")?;
         match start.command() {
@@ -238,10 +236,7 @@ impl PnmPeer {
                 validate::step("control", control.coupling_step, self.next_step)?;
                 Ok(PnmCommand::Step(control.coupling_step))
             }
-            Some(Command::Stop) => {
-                self.link.stopped = true;
-                Ok(PnmCommand::Stop)
-            }
+            Some(Command::Stop) => Ok(PnmCommand::Stop),
             _ => Err(ProtocolError::Unexpected(format!(
                 "command {} while running",
                 control.command
@@ -419,8 +414,6 @@ impl DemPeer {
                 n,
             )?;
             validate::vectors("forces", expected, n, forces.values())?;
-        } else {
-            self.link.stopped = true;
         }
         Ok(event)
     }

@@ -2,11 +2,8 @@
 
 use clap::Parser;
 use integration_tests::{first_mismatch, payload_value, Payload};
-use protocol::config::RunConfig;
 use protocol::messages::{BondBreak, BreakMode, DemReportHeader};
-use protocol::packing::Packing;
-use protocol::peer::{DemEvent, DemPeer, PeerSetup};
-use protocol::services::RunId;
+use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -51,23 +48,14 @@ fn main() -> ExitCode {
 
 fn run(cli: &Cli) -> Result<(), ProtocolError> {
     let Serve::Serve(args) = &cli.serve;
-    let cfg =
-        RunConfig::read(&args.config).map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
-    let packing =
-        Packing::read(&args.packing).map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
-    let n = packing.len() as u64;
-    let mut dem = DemPeer::connect(PeerSetup {
-        run: RunId::new(&args.run_id)?,
-        particle_count: (n as i64 + cli.particle_offset) as u64,
-        packing_digest: packing.digest(),
-        bond_count: n,
-        coupling_mode: cfg.coupling.mode,
-        startup_timeout: Duration::from_secs_f64(cfg.coupling.startup_timeout_s),
-        idle_timeout: Duration::from_secs_f64(cfg.coupling.step_timeout_s * 4.0),
-        protocol_version: cli
-            .protocol_version
-            .unwrap_or(protocol::messages::PROTOCOL_VERSION),
-    })?;
+    let inputs = args
+        .load()
+        .map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
+    let n = inputs.packing.len() as u64;
+    let mut setup = args.peer_setup(&inputs, inputs.packing.len() as u64)?;
+    setup.particle_count = (n as i64 + cli.particle_offset) as u64;
+    setup.protocol_version = cli.protocol_version.unwrap_or(setup.protocol_version);
+    let mut dem = DemPeer::connect(setup)?;
     let (mut checked, mut steps) = (0u64, 0u64);
     while let DemEvent::Forces(forces) = dem.next_forces()? {
         let step = forces.header().coupling_step;
