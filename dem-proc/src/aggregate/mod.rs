@@ -1,0 +1,5 @@
+//! The bonded aggregate the coupled run relaxes under capillary forces (thesis 6.1).
+
+mod bonded_aggregate;
+
+pub use bonded_aggregate::{BondedAggregate, BrokenBond, DamageSummary, RelaxOutcome};

@@ -1,0 +1,366 @@
+//! The pair law: one interaction between spheres i and j, seen from j.
+//!
+//! Sign conventions: the unit normal `n` points from the centre of i to the centre of j; the
+//! overlap is R_i + R_j - |x_j - x_i| (positive when the spheres interpenetrate); the normal force
+//! is positive in compression and pushes j along +n; the shear force is the tangential force on j.
+//! The force on i is the opposite.
+
+use crate::vec3::{dot, norm, scale, sub, sub_assign};
+
+/// Normal stiffness k_n = 2 E R1 R2 / (R1 + R2) (N/m), thesis Eq. 6.4.
+#[inline]
+pub fn normal_stiffness(young_modulus: f64, r1: f64, r2: f64) -> f64 {
+    2.0 * young_modulus * r1 * r2 / (r1 + r2)
+}
+
+/// Stiffness of a sphere against a rigid plane: the limit R2 -> infinity of
+/// [`normal_stiffness`], 2 E R (N/m).
+#[inline]
+pub fn wall_stiffness(young_modulus: f64, r: f64) -> f64 {
+    2.0 * young_modulus * r
+}
+
+/// How a bond failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BreakMode {
+    /// Mode 1: the tensile normal force reached F_n,max.
+    Tension,
+    /// Mode 2: the shear force reached F_s,max = c A + F_n tan(phi).
+    Shear,
+}
+
+/// Strength of one bond, from the smaller radius (thesis Eq. 6.7-6.8, model.md sec. 7).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BondStrength {
+    /// F_n,max = sigma_t pi min(R1, R2)^2 (N).
+    pub tensile: f64,
+    /// Cohesive part of the shear strength, c pi min(R1, R2)^2 (N).
+    pub cohesion: f64,
+}
+
+impl BondStrength {
+    /// Strength of a bond between radii `r1` and `r2` for tensile strength `sigma_t` (Pa) and
+    /// cohesion `c` (Pa).
+    pub fn new(r1: f64, r2: f64, sigma_t: f64, c: f64) -> Self {
+        let area = std::f64::consts::PI * r1.min(r2).powi(2);
+        Self {
+            tensile: sigma_t * area,
+            cohesion: c * area,
+        }
+    }
+
+    /// Shear strength F_s,max = c A + F_n tan(phi) at normal force `normal_force` (N,
+    /// compression positive).
+    #[inline]
+    pub fn shear_limit(&self, normal_force: f64, friction_tan: f64) -> f64 {
+        self.cohesion + normal_force * friction_tan
+    }
+}
+
+/// An intact bond.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bond {
+    /// Bond id (index in the order bonds were made).
+    pub id: u32,
+    /// Its strength.
+    pub strength: BondStrength,
+}
+
+/// State an interaction carries from step to step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairState {
+    /// Shear force on j (N), kept in the current tangent plane.
+    pub shear: [f64; 3],
+    /// Overlap at which the normal force is zero (m): the overlap at bonding for pairs that were
+    /// bonded (so bonds start force-free and keep that reference after breaking, as JCFpm), zero
+    /// for contacts that were never bonded.
+    pub reference_overlap: f64,
+    /// The bond, while intact.
+    pub bond: Option<Bond>,
+}
+
+impl PairState {
+    /// A fresh contact without bond.
+    pub fn contact() -> Self {
+        Self {
+            shear: [0.0; 3],
+            reference_overlap: 0.0,
+            bond: None,
+        }
+    }
+
+    /// A force-free bond at the current overlap.
+    pub fn bonded(bond: Bond, overlap: f64) -> Self {
+        Self {
+            shear: [0.0; 3],
+            reference_overlap: overlap,
+            bond: Some(bond),
+        }
+    }
+}
+
+/// Kinematics of one step.
+#[derive(Clone, Copy, Debug)]
+pub struct PairInput {
+    /// Unit normal from i to j.
+    pub normal: [f64; 3],
+    /// Current overlap R_i + R_j - distance (m).
+    pub overlap: f64,
+    /// Relative tangential displacement of j with respect to i at the contact point during this
+    /// step (m), perpendicular to `normal`.
+    pub shear_increment: [f64; 3],
+}
+
+/// A bond failure reported by [`PairState::update`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Breakage {
+    /// Failure mode.
+    pub mode: BreakMode,
+    /// Normal force at failure (N, compression positive).
+    pub normal_force: f64,
+    /// Shear force magnitude at failure (N).
+    pub shear_force: f64,
+}
+
+/// Forces of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairResponse {
+    /// Normal force (N, compression positive).
+    pub normal_force: f64,
+    /// Shear force on j (N).
+    pub shear_force: [f64; 3],
+    /// False when the pair neither touches nor is bonded (all forces zero).
+    pub active: bool,
+    /// Set when the bond failed during this step.
+    pub broken: Option<Breakage>,
+}
+
+const INACTIVE: PairResponse = PairResponse {
+    normal_force: 0.0,
+    shear_force: [0.0; 3],
+    active: false,
+    broken: None,
+};
+
+impl PairState {
+    /// Advances the interaction by one step with normal stiffness `kn`, shear stiffness `ks`
+    /// and friction coefficient `friction_tan` = tan(phi).
+    ///
+    /// Bonded: F_n = k_n (overlap - reference), tension allowed; mode 1 when -F_n >= F_n,max,
+    /// mode 2 when |F_s| >= c A + F_n tan(phi). Unbonded: unilateral F_n = k_n max(0, overlap -
+    /// reference), |F_s| <= F_n tan(phi). Shear is incremental (Eq. 6.5).
+    #[inline]
+    pub fn update(
+        &mut self,
+        input: &PairInput,
+        kn: f64,
+        ks: f64,
+        friction_tan: f64,
+    ) -> PairResponse {
+        let stretch = input.overlap - self.reference_overlap;
+        if self.bond.is_none() && stretch <= 0.0 {
+            self.shear = [0.0; 3];
+            return INACTIVE;
+        }
+        // Keep the old shear force in the new tangent plane, with its magnitude.
+        let n = input.normal;
+        let old = norm(self.shear);
+        if old > 0.0 {
+            let projected = sub(self.shear, scale(n, dot(self.shear, n)));
+            let now = norm(projected);
+            self.shear = if now > 0.0 {
+                scale(projected, old / now)
+            } else {
+                [0.0; 3]
+            };
+        }
+        sub_assign(&mut self.shear, scale(input.shear_increment, ks));
+        let normal_force = kn * stretch;
+        let mut broken = None;
+        if let Some(bond) = self.bond {
+            let shear_now = norm(self.shear);
+            if -normal_force >= bond.strength.tensile {
+                self.bond = None;
+                broken = Some(Breakage {
+                    mode: BreakMode::Tension,
+                    normal_force,
+                    shear_force: shear_now,
+                });
+            } else if shear_now >= bond.strength.shear_limit(normal_force, friction_tan) {
+                self.bond = None;
+                broken = Some(Breakage {
+                    mode: BreakMode::Shear,
+                    normal_force,
+                    shear_force: shear_now,
+                });
+            } else {
+                return PairResponse {
+                    normal_force,
+                    shear_force: self.shear,
+                    active: true,
+                    broken: None,
+                };
+            }
+        }
+        // Frictional contact without cohesion (never bonded, or just broken).
+        if stretch <= 0.0 {
+            self.shear = [0.0; 3];
+            return PairResponse { broken, ..INACTIVE };
+        }
+        let limit = normal_force * friction_tan;
+        let magnitude = norm(self.shear);
+        if magnitude > limit {
+            self.shear = if magnitude > 0.0 {
+                scale(self.shear, limit / magnitude)
+            } else {
+                [0.0; 3]
+            };
+        }
+        PairResponse {
+            normal_force,
+            shear_force: self.shear,
+            active: true,
+            broken,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const E: f64 = 30e9;
+    const PSI: f64 = 0.2;
+    const SIGMA_T: f64 = 4e6;
+    const C: f64 = 40e6;
+
+    fn tan30() -> f64 {
+        30f64.to_radians().tan()
+    }
+
+    fn input(overlap: f64, shear_increment: [f64; 3]) -> PairInput {
+        PairInput {
+            normal: [0.0, 0.0, 1.0],
+            overlap,
+            shear_increment,
+        }
+    }
+
+    #[test]
+    fn stiffnesses_equal_the_formulas() {
+        let (r1, r2) = (0.3e-3, 0.5e-3);
+        let kn = normal_stiffness(E, r1, r2);
+        let expected = 2.0 * E * r1 * r2 / (r1 + r2);
+        assert_eq!(kn, expected);
+        let ks = PSI * kn;
+        // Measure them through the law: a small overlap and a small tangential slip.
+        let mut state = PairState::contact();
+        let delta = 1e-9;
+        let slip = 1e-10;
+        let out = state.update(&input(delta, [slip, 0.0, 0.0]), kn, ks, tan30());
+        assert!(((out.normal_force / delta) - expected).abs() / expected < 1e-12);
+        let measured_ks = -out.shear_force[0] / slip;
+        assert!((measured_ks - PSI * expected).abs() / (PSI * expected) < 1e-12);
+        // Equal spheres: k_n = E R; a sphere on a wall: 2 E R.
+        assert!((normal_stiffness(E, r1, r1) - E * r1).abs() < 1e-6);
+        assert_eq!(wall_stiffness(E, r1), 2.0 * E * r1);
+    }
+
+    #[test]
+    fn bond_breaks_in_tension_at_fn_max() {
+        let r = 0.18e-3;
+        let kn = normal_stiffness(E, r, r);
+        let strength = BondStrength::new(r, r, SIGMA_T, C);
+        let fn_max = SIGMA_T * std::f64::consts::PI * r * r;
+        assert!((strength.tensile - fn_max).abs() / fn_max < 1e-12);
+        let overlap0 = 2e-9;
+        let mut state = PairState::bonded(Bond { id: 0, strength }, overlap0);
+        // At the bonding distance the bond carries no force.
+        let out = state.update(&input(overlap0, [0.0; 3]), kn, PSI * kn, tan30());
+        assert_eq!(out.normal_force, 0.0);
+        let steps = 100_000;
+        let max_stretch = 2.0 * fn_max / kn;
+        let mut at_break = None;
+        for s in 1..=steps {
+            let stretch = max_stretch * s as f64 / steps as f64;
+            let out = state.update(&input(overlap0 - stretch, [0.0; 3]), kn, PSI * kn, tan30());
+            if let Some(b) = out.broken {
+                at_break = Some(b);
+                assert!(
+                    !out.active,
+                    "a pair pulled apart carries no force after breaking"
+                );
+                break;
+            }
+            assert!(out.normal_force < 0.0);
+        }
+        let b = at_break.expect("bond must break");
+        assert_eq!(b.mode, BreakMode::Tension);
+        assert!((-b.normal_force - fn_max).abs() / fn_max < 1e-3, "{b:?}");
+        assert!(state.bond.is_none());
+    }
+
+    #[test]
+    fn bond_breaks_in_shear_at_fs_max_then_slides_at_tan_phi() {
+        let (r1, r2) = (0.2e-3, 0.25e-3);
+        let kn = normal_stiffness(E, r1, r2);
+        let ks = PSI * kn;
+        let strength = BondStrength::new(r1, r2, SIGMA_T, C);
+        let area = std::f64::consts::PI * r1 * r1;
+        let mut state = PairState::bonded(Bond { id: 3, strength }, 0.0);
+        // Compressive preload F_n = 0.3 N raises the shear strength by F_n tan(phi).
+        let preload = 0.3;
+        let overlap = preload / kn;
+        let fs_max = C * area + preload * tan30();
+        let steps = 100_000;
+        let slip_total = 2.0 * fs_max / ks;
+        let dslip = slip_total / steps as f64;
+        let mut at_break = None;
+        let mut s = 0;
+        while s < steps {
+            s += 1;
+            let out = state.update(&input(overlap, [dslip, 0.0, 0.0]), kn, ks, tan30());
+            if let Some(b) = out.broken {
+                at_break = Some(b);
+                break;
+            }
+        }
+        let b = at_break.expect("bond must break in shear");
+        assert_eq!(b.mode, BreakMode::Shear);
+        assert!(
+            (b.shear_force - fs_max).abs() / fs_max < 1e-3,
+            "{b:?} vs {fs_max}"
+        );
+        assert!((b.normal_force - preload).abs() / preload < 1e-12);
+        // Keep sliding: the broken bond is a frictional contact with |F_s| / F_n = tan(phi).
+        for _ in 0..1000 {
+            let out = state.update(&input(overlap, [dslip, 0.0, 0.0]), kn, ks, tan30());
+            assert!(out.active && out.broken.is_none());
+            let ratio = norm(out.shear_force) / out.normal_force;
+            assert!((ratio - tan30()).abs() / tan30() < 1e-9, "{ratio}");
+        }
+        // Without compression there is no cohesion left: separating removes every force.
+        let out = state.update(&input(-1e-9, [dslip, 0.0, 0.0]), kn, ks, tan30());
+        assert!(!out.active);
+        assert_eq!(out.shear_force, [0.0; 3]);
+    }
+
+    #[test]
+    fn shear_force_follows_a_rotating_tangent_plane() {
+        let kn = 1e6;
+        let mut state = PairState::contact();
+        let _ = state.update(&input(1e-6, [1e-7, 0.0, 0.0]), kn, 0.2 * kn, 1.0);
+        let before = norm(state.shear);
+        // Rotate the normal by 10 degrees about y: the shear stays tangent with its magnitude.
+        let a = 10f64.to_radians();
+        let rotated = PairInput {
+            normal: [a.sin(), 0.0, a.cos()],
+            overlap: 1e-6,
+            shear_increment: [0.0; 3],
+        };
+        let out = state.update(&rotated, kn, 0.2 * kn, 1.0);
+        assert!(dot(out.shear_force, rotated.normal).abs() < 1e-12 * before);
+        assert!((norm(out.shear_force) - before).abs() < 1e-12 * before);
+    }
+}

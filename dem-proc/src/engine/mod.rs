@@ -1,0 +1,11 @@
+//! The explicit DEM engine: particles, walls, the neighbour list and the time loop.
+
+mod neighbours;
+mod particles;
+mod simulation;
+mod walls;
+
+pub use neighbours::NeighbourList;
+pub use particles::Particles;
+pub use simulation::{BreakEvent, Interaction, Material, Simulation, StepStats};
+pub use walls::{Wall, Walls};

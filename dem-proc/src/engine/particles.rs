@@ -1,0 +1,92 @@
+//! Particle state, stored as one array per quantity (ids are indices).
+
+use crate::contact::wall_stiffness;
+
+/// Spheres with translational and rotational state. Inertial masses may be density-scaled.
+#[derive(Clone, Debug, Default)]
+pub struct Particles {
+    /// Centres (m).
+    pub pos: Vec<[f64; 3]>,
+    /// Velocities (m/s).
+    pub vel: Vec<[f64; 3]>,
+    /// Angular velocities (rad/s).
+    pub ang_vel: Vec<[f64; 3]>,
+    /// Force accumulator of the current step (N).
+    pub force: Vec<[f64; 3]>,
+    /// Torque accumulator of the current step (N m).
+    pub torque: Vec<[f64; 3]>,
+    /// External force set by the caller, applied every step (N).
+    pub external: Vec<[f64; 3]>,
+    /// Radii (m).
+    pub radius: Vec<f64>,
+    /// 1 / inertial mass (1/kg).
+    pub inv_mass: Vec<f64>,
+    /// 1 / inertial moment of inertia (1/(kg m^2)).
+    pub inv_inertia: Vec<f64>,
+}
+
+impl Particles {
+    /// Particles at rest at `centres` with `radii`; call [`Particles::set_masses`] next.
+    pub fn new(centres: Vec<[f64; 3]>, radii: Vec<f64>) -> Self {
+        let n = centres.len();
+        Self {
+            pos: centres,
+            vel: vec![[0.0; 3]; n],
+            ang_vel: vec![[0.0; 3]; n],
+            force: vec![[0.0; 3]; n],
+            torque: vec![[0.0; 3]; n],
+            external: vec![[0.0; 3]; n],
+            radius: radii,
+            inv_mass: vec![0.0; n],
+            inv_inertia: vec![0.0; n],
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+
+    /// True when there is no particle.
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+
+    /// Sets masses m = rho 4/3 pi R^3 and inertia 2/5 m R^2 and returns the stable time step
+    /// `safety * min_i sqrt(m_i / (2 E R_i))`; 2 E R_i bounds the stiffness of any contact of i.
+    ///
+    /// With `density_scaling`, the time step is instead taken from the particle with the
+    /// largest sqrt(m_i / (2 E R_i)) and every other particle's inertial mass (and inertia) is
+    /// raised so that its own critical step equals it. Statics are unchanged (no gravity).
+    pub fn set_masses(
+        &mut self,
+        density: f64,
+        young: f64,
+        safety: f64,
+        density_scaling: bool,
+    ) -> f64 {
+        let mass: Vec<f64> = self
+            .radius
+            .iter()
+            .map(|r| density * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
+            .collect();
+        let critical = |i: usize| (mass[i] / wall_stiffness(young, self.radius[i])).sqrt();
+        let indices = 0..self.len();
+        let t_crit = if density_scaling {
+            indices.map(critical).fold(0.0, f64::max)
+        } else {
+            indices.map(critical).fold(f64::INFINITY, f64::min)
+        };
+        for (i, &m0) in mass.iter().enumerate() {
+            let r = self.radius[i];
+            let m = if density_scaling {
+                m0.max(t_crit * t_crit * wall_stiffness(young, r))
+            } else {
+                m0
+            };
+            self.inv_mass[i] = 1.0 / m;
+            self.inv_inertia[i] = 1.0 / (0.4 * m * r * r);
+        }
+        safety * t_crit
+    }
+}

@@ -1,0 +1,81 @@
+//! Rigid frictionless planar walls normal to the coordinate axes.
+
+/// One axis-aligned plane. Spheres on its inner side are pushed back with k = 2 E R.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Wall {
+    /// 0 = x, 1 = y, 2 = z.
+    pub axis: usize,
+    /// True for the plane bounding the box from above on its axis (inward normal -axis).
+    pub upper: bool,
+    /// Plane coordinate (m).
+    pub position: f64,
+    /// Sum of contact normal forces on the wall in the last step (N, >= 0).
+    pub force: f64,
+    /// Sum of contact stiffnesses on the wall in the last step (N/m).
+    pub stiffness: f64,
+}
+
+/// The walls of a box; any subset of the six faces.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Walls {
+    /// The walls.
+    pub list: Vec<Wall>,
+}
+
+impl Walls {
+    /// Walls on the faces of the box `lo`..`hi`; `top` adds the upper z face.
+    pub fn box_faces(lo: [f64; 3], hi: [f64; 3], top: bool) -> Self {
+        let mut list = Vec::with_capacity(6);
+        for axis in 0..3 {
+            for upper in [false, true] {
+                if axis == 2 && upper && !top {
+                    continue;
+                }
+                list.push(Wall {
+                    axis,
+                    upper,
+                    position: if upper { hi[axis] } else { lo[axis] },
+                    force: 0.0,
+                    stiffness: 0.0,
+                });
+            }
+        }
+        Self { list }
+    }
+
+    /// Current plane coordinate of the (axis, upper) wall, if present.
+    pub fn position(&self, axis: usize, upper: bool) -> Option<f64> {
+        self.list
+            .iter()
+            .find(|w| w.axis == axis && w.upper == upper)
+            .map(|w| w.position)
+    }
+
+    /// Box lower and upper corners from the walls present (NaN where a wall is missing).
+    pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        let mut lo = [f64::NAN; 3];
+        let mut hi = [f64::NAN; 3];
+        for w in &self.list {
+            if w.upper {
+                hi[w.axis] = w.position;
+            } else {
+                lo[w.axis] = w.position;
+            }
+        }
+        (lo, hi)
+    }
+
+    /// Normal stress on each wall (Pa): force / area of the box face (needs all six walls for
+    /// a finite area).
+    pub fn stresses(&self) -> Vec<f64> {
+        let (lo, hi) = self.bounds();
+        self.list
+            .iter()
+            .map(|w| {
+                let a = (w.axis + 1) % 3;
+                let b = (w.axis + 2) % 3;
+                w.force / ((hi[a] - lo[a]) * (hi[b] - lo[b]))
+            })
+            .collect()
+    }
+}

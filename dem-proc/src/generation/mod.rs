@@ -1,0 +1,12 @@
+//! Packing generation (thesis 4.1): loose cloud, growth with fixed walls, servo-controlled
+//! final compaction.
+
+mod compaction;
+mod placement;
+mod report;
+mod sizes;
+
+pub use compaction::{compact, CompactionOutcome};
+pub use placement::place_randomly;
+pub use report::{generate, Generated, GenerationError, PackingReport};
+pub use sizes::{initial_radii, InitialSizes};

@@ -1,0 +1,173 @@
+//! BondedAggregate against statics with known answers.
+
+use dem_proc::contact::{normal_stiffness, wall_stiffness};
+use dem_proc::{BondedAggregate, BreakMode};
+use protocol::config::DemConfig;
+use protocol::packing::{Packing, Sphere};
+use std::f64::consts::PI;
+
+/// Spheres stacked on the z axis, each touching the one below, the first on z = 0.
+fn column(radii: &[f64]) -> Packing {
+    let mut z = 0.0;
+    let spheres = radii
+        .iter()
+        .map(|&r| {
+            let s = Sphere {
+                centre: [0.0, 0.0, z + r * (1.0 - 1e-9)],
+                radius: r,
+            };
+            z += 2.0 * r * (1.0 - 1e-9);
+            s
+        })
+        .collect();
+    Packing::new(spheres).unwrap()
+}
+
+fn tight() -> DemConfig {
+    DemConfig {
+        unbalanced_force_tolerance: 1e-6,
+        ..DemConfig::default()
+    }
+}
+
+#[test]
+fn loaded_column_reaches_the_analytic_displacement() {
+    // Bottom wall, then three bonds in series, with different radii: the top sphere sinks by
+    // F (1/k_wall + 1/k_01 + 1/k_12) and the middle one by F (1/k_wall + 1/k_01).
+    let radii = [0.5e-3, 0.3e-3, 0.4e-3];
+    let packing = column(&radii);
+    let cfg = tight();
+    let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+    assert_eq!(agg.bond_count(), 2);
+    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let f = 0.01;
+    let mut forces = vec![0.0; 9];
+    forces[8] = -f;
+    agg.set_external_forces(&forces).unwrap();
+    let out = agg.relax();
+    assert!(out.converged, "{out:?}");
+    assert!(out.broken.is_empty());
+    let e = cfg.young_modulus;
+    let kw = wall_stiffness(e, radii[0]);
+    let k01 = normal_stiffness(e, radii[0], radii[1]);
+    let k12 = normal_stiffness(e, radii[1], radii[2]);
+    let expected = [f / kw, f / kw + f / k01, f / kw + f / k01 + f / k12];
+    for (k, want) in expected.iter().enumerate() {
+        let sink = before[k][2] - agg.positions()[k][2];
+        assert!(
+            (sink - want).abs() / want < 0.01,
+            "sphere {k}: sank {sink:e} m, analytic {want:e} m"
+        );
+        // No lateral drift under an axial load.
+        assert!(agg.positions()[k][0].abs() < 1e-3 * want);
+    }
+    // The bottom wall carries the whole load.
+    let bottom = agg
+        .walls()
+        .iter()
+        .find(|w| w.axis == 2 && !w.upper)
+        .unwrap();
+    assert!((bottom.force - f).abs() / f < 0.01, "{}", bottom.force);
+}
+
+#[test]
+fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
+    // Equal and opposite pulls on the two spheres (walls cannot pull): bond tension = load.
+    let r = 0.18e-3;
+    let packing = column(&[r, r]);
+    let cfg = DemConfig {
+        max_iterations: 20_000,
+        ..tight()
+    };
+    let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+    assert_eq!(agg.bond_count(), 1);
+    let fn_max = cfg.tensile_strength * PI * r * r;
+    assert!((agg.min_tensile_strength() - fn_max).abs() / fn_max < 1e-12);
+    let mut broken_at = None;
+    // Quasi-static ramp: a step load overshoots its static value, so approach F_n,max in
+    // steps of 0.05 up to 0.9, 0.01 up to 0.99, then 1e-4 up to 1.01.
+    let coarse = (1..=18).map(|k| 0.05 * k as f64);
+    let medium = (1..=9).map(|k| 0.9 + 0.01 * k as f64);
+    let fine = (1..=200).map(|k| 0.99 + 1e-4 * k as f64);
+    for fraction in coarse.chain(medium).chain(fine) {
+        let load = fraction * fn_max;
+        agg.set_external_forces(&[0.0, 0.0, -load, 0.0, 0.0, load])
+            .unwrap();
+        let out = agg.relax();
+        if let Some(b) = out.broken.first() {
+            assert_eq!(b.mode, BreakMode::Tension);
+            assert_eq!(b.particles, [0, 1]);
+            assert!((-b.normal_force - fn_max).abs() / fn_max < 1e-3, "{b:?}");
+            broken_at = Some(load);
+            break;
+        }
+        assert!(out.converged, "load {load}: {out:?}");
+        assert!(out.max_bond_utilisation <= 1.0 + 1e-9);
+    }
+    let load = broken_at.expect("the bond must break");
+    assert!(
+        (load - fn_max).abs() / fn_max < 1e-3,
+        "broke at {load} N, F_n,max {fn_max} N"
+    );
+    let damage = agg.damage();
+    assert_eq!(
+        (damage.initiated, damage.broken_tension, damage.broken_shear),
+        (1, 1, 0)
+    );
+    assert_eq!(agg.bond_count(), 0);
+}
+
+#[test]
+fn external_forces_are_set_not_accumulated() {
+    let packing = column(&[0.3e-3, 0.3e-3, 0.3e-3]);
+    let cfg = tight();
+    let forces = [0.0, 0.0, -1e-3, 0.0, 0.0, -2e-3, 0.0, 0.0, -3e-3];
+    let mut once = BondedAggregate::new(&packing, &cfg).unwrap();
+    once.set_external_forces(&forces).unwrap();
+    once.relax();
+    let mut twice = BondedAggregate::new(&packing, &cfg).unwrap();
+    twice.set_external_forces(&forces).unwrap();
+    twice.set_external_forces(&forces).unwrap();
+    twice.relax();
+    assert_eq!(once.positions(), twice.positions());
+    // Pi = max |F| / min F_n,max.
+    let fn_max = cfg.tensile_strength * PI * 0.3e-3f64.powi(2);
+    assert!((once.load_ratio() - 3e-3 / fn_max).abs() < 1e-12 * once.load_ratio().abs().max(1.0));
+}
+
+#[test]
+fn force_scale_multiplies_the_load() {
+    let packing = column(&[0.3e-3, 0.3e-3]);
+    let base = tight();
+    let scaled = DemConfig {
+        force_scale: 2.0,
+        ..tight()
+    };
+    let mut a = BondedAggregate::new(&packing, &base).unwrap();
+    let mut b = BondedAggregate::new(&packing, &scaled).unwrap();
+    let before = a.positions()[1][2];
+    a.set_external_forces(&[0.0, 0.0, 0.0, 0.0, 0.0, -2e-3])
+        .unwrap();
+    b.set_external_forces(&[0.0, 0.0, 0.0, 0.0, 0.0, -1e-3])
+        .unwrap();
+    a.relax();
+    b.relax();
+    let (da, db) = (before - a.positions()[1][2], before - b.positions()[1][2]);
+    assert!((da - db).abs() / da < 1e-3, "{da:e} vs {db:e}");
+}
+
+#[test]
+fn bad_force_vectors_are_refused() {
+    let packing = column(&[0.3e-3, 0.3e-3]);
+    let mut agg = BondedAggregate::new(&packing, &DemConfig::default()).unwrap();
+    assert!(agg.set_external_forces(&[0.0; 5]).is_err());
+    let err = agg
+        .set_external_forces(&[0.0, 0.0, 0.0, 0.0, f64::NAN, 0.0])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("particle 1"), "{err}");
+    let mut out = vec![0.0; 6];
+    agg.write_positions(&mut out).unwrap();
+    assert_eq!(out[5], agg.positions()[1][2]);
+    assert!(agg.write_positions(&mut [0.0; 4]).is_err());
+}
