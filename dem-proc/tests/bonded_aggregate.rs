@@ -171,3 +171,38 @@ fn bad_force_vectors_are_refused() {
     assert_eq!(out[5], agg.positions()[1][2]);
     assert!(agg.write_positions(&mut [0.0; 4]).is_err());
 }
+
+#[test]
+fn generated_packing_under_uniform_load_balances_on_the_bottom_wall() {
+    // Mono 37 from its config; every particle pushed down by F. At equilibrium the bottom wall
+    // carries N F (internal forces cancel, side walls act horizontally), to within the residual
+    // sum of resultants that xi bounds.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
+    let run = protocol::config::RunConfig::read(&path).unwrap();
+    let g = dem_proc::generate(&run.packing, &run.dem, run.run.seed).unwrap();
+    let cfg = DemConfig {
+        unbalanced_force_tolerance: 1e-4,
+        ..DemConfig::default()
+    };
+    let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
+    assert_eq!(agg.bonds_initiated(), g.report.bonds_at_detection_factor_1);
+    let n = agg.particle_count();
+    let f = 1e-4;
+    let forces: Vec<f64> = (0..n).flat_map(|_| [0.0, 0.0, -f]).collect();
+    agg.set_external_forces(&forces).unwrap();
+    let out = agg.relax();
+    assert!(out.converged, "{out:?}");
+    assert!(out.broken.is_empty());
+    assert!(out.max_bond_utilisation < 1.0);
+    let bottom = agg
+        .walls()
+        .iter()
+        .find(|w| w.axis == 2 && !w.upper)
+        .unwrap();
+    let total = n as f64 * f;
+    assert!(
+        (bottom.force - total).abs() / total < 1e-2,
+        "bottom wall {} N, load {total} N",
+        bottom.force
+    );
+}
