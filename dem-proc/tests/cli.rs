@@ -82,3 +82,14 @@ fn bad_inputs_fail_with_a_named_reason() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn same_seed_writes_byte_identical_files() {
+    let toml = "[run]\nname = \"t\"\nseed = 9\n[packing]\nparticles = 37\n";
+    let (a, dir_a) = run_with("same-a", toml);
+    let (b, dir_b) = run_with("same-b", toml);
+    assert!(a.status.success() && b.status.success());
+    let read = |d: &std::path::Path, f: &str| std::fs::read(d.join("out").join(f)).unwrap();
+    assert_eq!(read(&dir_a, "packing.csv"), read(&dir_b, "packing.csv"));
+    assert_eq!(read(&dir_a, "packing.json"), read(&dir_b, "packing.json"));
+}
