@@ -27,6 +27,8 @@
 //! assert!(out.converged && out.broken.is_empty());
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod aggregate;
 pub mod contact;
 pub mod engine;

@@ -16,6 +16,8 @@ use std::time::Instant;
 
 /// Iterations timed per relaxation measurement.
 const TIMED_ITERATIONS: u64 = 5_000;
+/// Relative change of every force for the second relaxation (-).
+const PERTURBATION: f64 = 0.01;
 /// Magnitude scale of the random test forces (N): the order of Ch. 5 capillary forces.
 const TEST_FORCE: f64 = 1e-4;
 
@@ -116,6 +118,21 @@ fn main() -> anyhow::Result<()> {
         out.broken.len(),
         out.max_bond_utilisation,
         agg.load_ratio()
+    );
+    // The coupled regime: the next step changes every force by ~1 % from the equilibrium reached.
+    let perturbed: Vec<f64> = forces
+        .iter()
+        .map(|f| f * (1.0 + PERTURBATION * (2.0 * rng.random::<f64>() - 1.0)))
+        .collect();
+    agg.set_external_forces(&perturbed)?;
+    let (out, wall, s) = timed(|| agg.relax());
+    println!(
+        "relax mono1600 again after a +-{} % force change: converged {}, {} iterations, CPU {s:.3} s \
+         (wall {wall:.3} s), xi {:.2e}",
+        PERTURBATION * 100.0,
+        out.converged,
+        out.iterations,
+        out.unbalanced_force_ratio,
     );
     Ok(())
 }
