@@ -119,6 +119,37 @@ fn main() -> anyhow::Result<()> {
         out.max_bond_utilisation,
         agg.load_ratio()
     );
+    // Same forces, but none on the rattlers (particles touching no other particle).
+    let spheres = g.packing.spheres();
+    let mut touches = vec![false; spheres.len()];
+    for i in 0..spheres.len() {
+        for j in i + 1..spheres.len() {
+            let d: f64 = (0..3)
+                .map(|k| (spheres[j].centre[k] - spheres[i].centre[k]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            if d <= spheres[i].radius + spheres[j].radius {
+                touches[i] = true;
+                touches[j] = true;
+            }
+        }
+    }
+    let caged: Vec<f64> = forces
+        .iter()
+        .enumerate()
+        .map(|(k, &f)| if touches[k / 3] { f } else { 0.0 })
+        .collect();
+    let mut no_rattlers = BondedAggregate::new(&g.packing, &dem)?;
+    no_rattlers.set_external_forces(&caged)?;
+    let (out, wall, s) = timed(|| no_rattlers.relax());
+    println!(
+        "relax mono1600 without forces on the {} rattlers: converged {}, {} iterations, CPU {s:.3} s \
+         (wall {wall:.3} s), xi {:.2e}",
+        touches.iter().filter(|t| !**t).count(),
+        out.converged,
+        out.iterations,
+        out.unbalanced_force_ratio,
+    );
     // The coupled regime: the next step changes every force by ~1 % from the equilibrium reached.
     let perturbed: Vec<f64> = forces
         .iter()
