@@ -34,10 +34,20 @@ fn tight() -> DemConfig {
 fn loaded_column_reaches_the_analytic_displacement() {
     // Bottom wall, then three bonds in series, with different radii: the top sphere sinks by
     // F (1/k_wall + 1/k_01 + 1/k_12) and the middle one by F (1/k_wall + 1/k_01).
+    // Density scaling changes masses only, so both settings must reach the same statics.
+    for density_scaling in [true, false] {
+        let cfg = DemConfig {
+            density_scaling,
+            ..tight()
+        };
+        check_column(&cfg);
+    }
+}
+
+fn check_column(cfg: &DemConfig) {
     let radii = [0.5e-3, 0.3e-3, 0.4e-3];
     let packing = column(&radii);
-    let cfg = tight();
-    let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+    let mut agg = BondedAggregate::new(&packing, cfg).unwrap();
     assert_eq!(agg.bond_count(), 2);
     let before: Vec<[f64; 3]> = agg.positions().to_vec();
     let f = 0.01;
