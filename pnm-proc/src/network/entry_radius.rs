@@ -1,0 +1,410 @@
+//! Entry capillary radius r_ce of a throat (thesis 3.2 and Appendix A1, model.md sec. 4), for a
+//! contact angle of zero. Pure functions of the facet geometry; no I/O.
+//!
+//! Interior facets (three real spheres): the MS-P (Mayer & Stowe-Princen) balance
+//! dF(r) = L_lg + L_sg - A_g / r = 0, solved by a bracketing solve (bisection with Illinois
+//! false-position steps) between the lower bound (largest
+//! half-gap between sphere surfaces) and the upper bound (circle inscribed between the three
+//! sphere circles). Facets with wall vertices: the inscribed circle between the real spheres'
+//! circles and the straight wall line(s).
+
+use std::f64::consts::PI;
+
+/// Which way the MS-P solve ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EntryRadiusSource {
+    /// dF changed sign in the bracket; r_ce is its root.
+    Root,
+    /// dF >= 0 already at the lower bound: r_ce = lower bound.
+    LowerBound,
+    /// dF < 0 still at the upper bound: r_ce = upper bound.
+    UpperBound,
+    /// The inscribed circle of a facet with wall vertices.
+    Inscribed,
+}
+
+/// A throat seen in its own plane: three sphere circles given by radii and the centre distances.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TriangleThroat {
+    /// Radii R_0, R_1, R_2.
+    pub radii: [f64; 3],
+    /// Centre distances: `edges[k]` is the side opposite vertex k (between k+1 and k+2).
+    pub edges: [f64; 3],
+}
+
+/// Interior angles of a triangle with sides `edges` (edge k opposite vertex k).
+fn triangle_angles(e: [f64; 3]) -> [f64; 3] {
+    let mut t = [0.0; 3];
+    for (k, tk) in t.iter_mut().enumerate() {
+        let (a, b, c) = (e[(k + 1) % 3], e[(k + 2) % 3], e[k]);
+        *tk = ((a * a + b * b - c * c) / (2.0 * a * b))
+            .clamp(-1.0, 1.0)
+            .acos();
+    }
+    t
+}
+
+/// Angle opposite side `c` in a triangle of sides a, b, c (clamped for rounding).
+fn angle_opposite(a: f64, b: f64, c: f64) -> f64 {
+    ((a * a + b * b - c * c) / (2.0 * a * b))
+        .clamp(-1.0, 1.0)
+        .acos()
+}
+
+impl TriangleThroat {
+    /// Builds from three centres (any dimension embedding: only distances matter).
+    pub fn from_centres(centres: [[f64; 3]; 3], radii: [f64; 3]) -> Self {
+        let d = |i: usize, j: usize| {
+            let (a, b) = (centres[i], centres[j]);
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        Self {
+            radii,
+            edges: [d(1, 2), d(2, 0), d(0, 1)],
+        }
+    }
+
+    /// Lower bound of r_ce: the largest half-gap between two sphere surfaces (0 if all touch
+    /// or overlap).
+    pub fn lower_bound(&self) -> f64 {
+        let mut lo: f64 = 0.0;
+        for k in 0..3 {
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            lo = lo.max(0.5 * (self.edges[k] - self.radii[i] - self.radii[j]));
+        }
+        lo
+    }
+
+    /// Upper bound of r_ce: radius of the circle tangent to all three circles from outside and
+    /// lying between them (the inner Apollonius circle). `None` for a degenerate (collinear)
+    /// triangle or when no such circle exists.
+    pub fn upper_bound(&self) -> Option<f64> {
+        // Place the centres in a plane: c0 = (0,0), c1 = (e2, 0), c2 from the angle at c0.
+        let [e0, e1, e2] = self.edges;
+        let t0 = angle_opposite(e1, e2, e0);
+        let c = [[0.0, 0.0], [e2, 0.0], [e1 * t0.cos(), e1 * t0.sin()]];
+        if c[2][1] <= 0.0 {
+            return None;
+        }
+        let r = self.radii;
+        // |x - c_i|^2 = (r_i + rho)^2. Subtracting the equation of 0 from those of 1 and 2 gives
+        // a linear system M x = b + rho g.
+        let m = [
+            [2.0 * (c[1][0] - c[0][0]), 2.0 * (c[1][1] - c[0][1])],
+            [2.0 * (c[2][0] - c[0][0]), 2.0 * (c[2][1] - c[0][1])],
+        ];
+        let sq = |p: [f64; 2]| p[0] * p[0] + p[1] * p[1];
+        let b = [
+            sq(c[1]) - sq(c[0]) - r[1] * r[1] + r[0] * r[0],
+            sq(c[2]) - sq(c[0]) - r[2] * r[2] + r[0] * r[0],
+        ];
+        let g = [-2.0 * (r[1] - r[0]), -2.0 * (r[2] - r[0])];
+        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+        let solve = |v: [f64; 2]| {
+            [
+                (v[0] * m[1][1] - m[0][1] * v[1]) / det,
+                (m[0][0] * v[1] - m[1][0] * v[0]) / det,
+            ]
+        };
+        let x0 = solve(b);
+        let x1 = solve(g);
+        // |x0 + rho x1 - c0|^2 = (r0 + rho)^2
+        let d0 = [x0[0] - c[0][0], x0[1] - c[0][1]];
+        let qa = sq(x1) - 1.0;
+        let qb = 2.0 * (d0[0] * x1[0] + d0[1] * x1[1]) - 2.0 * r[0];
+        let qc = sq(d0) - r[0] * r[0];
+        let roots = solve_quadratic(qa, qb, qc);
+        roots.into_iter().filter(|&x| x > 0.0).reduce(f64::min)
+    }
+
+    /// The MS-P function dF(r) (Appendix A1 with contact angle 0; requires r >= lower bound so
+    /// that every pair can be bridged by a meniscus of radius r).
+    pub fn d_f(&self, r: f64) -> f64 {
+        Msp::new(self).d_f(r)
+    }
+
+    /// Entry radius by MS-P: the smallest root of dF in [lower, upper], found by a bracketing
+    /// solve (bisection accelerated by Illinois false-position steps, always keeping the sign
+    /// change inside the bracket) down to `tol` times the upper bound; without a sign change the
+    /// bound dF points to (model.md sec. 4).
+    pub fn entry_radius(&self, tol: f64) -> (f64, EntryRadiusSource) {
+        let msp = Msp::new(self);
+        let mean_r = (self.radii[0] + self.radii[1] + self.radii[2]) / 3.0;
+        // dF diverges at r -> 0 for touching spheres: start just above zero, relative to size.
+        let lo0 = self.lower_bound().max(1e-9 * mean_r);
+        let Some(hi0) = self.upper_bound() else {
+            return (lo0, EntryRadiusSource::LowerBound);
+        };
+        if hi0 <= lo0 {
+            return (lo0, EntryRadiusSource::LowerBound);
+        }
+        let mut f_lo = msp.d_f(lo0);
+        if f_lo >= 0.0 {
+            return (lo0, EntryRadiusSource::LowerBound);
+        }
+        let mut f_hi = msp.d_f(hi0);
+        if f_hi < 0.0 {
+            return (hi0, EntryRadiusSource::UpperBound);
+        }
+        let (mut lo, mut hi) = (lo0, hi0);
+        let width = tol * hi0;
+        // Which end was kept in the last step (-1 lo, +1 hi) for the Illinois halving.
+        let mut kept = 0i8;
+        for iteration in 0..200 {
+            if hi - lo <= width {
+                break;
+            }
+            // False position, except every third step and when it lands too close to an end.
+            let mut mid = if iteration % 3 == 2 {
+                0.5 * (lo + hi)
+            } else {
+                lo - f_lo * (hi - lo) / (f_hi - f_lo)
+            };
+            let guard = 0.01 * (hi - lo);
+            if !(mid > lo + guard.min(0.5 * width) && mid < hi - guard.min(0.5 * width)) {
+                mid = 0.5 * (lo + hi);
+            }
+            if mid <= lo || mid >= hi {
+                break;
+            }
+            let f = msp.d_f(mid);
+            if f < 0.0 {
+                lo = mid;
+                f_lo = f;
+                if kept == 1 {
+                    f_hi *= 0.5;
+                }
+                kept = 1;
+            } else {
+                hi = mid;
+                f_hi = f;
+                if kept == -1 {
+                    f_lo *= 0.5;
+                }
+                kept = -1;
+            }
+        }
+        (0.5 * (lo + hi), EntryRadiusSource::Root)
+    }
+}
+
+/// The r-independent parts of dF, computed once per throat.
+struct Msp {
+    radii: [f64; 3],
+    edges: [f64; 3],
+    /// Triangle area minus the three solid sectors.
+    open_area: f64,
+    /// Sum of R_k theta_k.
+    arc_sum: f64,
+}
+
+impl Msp {
+    fn new(t: &TriangleThroat) -> Self {
+        let theta = triangle_angles(t.edges);
+        let triangle = 0.5 * t.edges[1] * t.edges[2] * theta[0].sin();
+        let open_area = triangle
+            - (0..3)
+                .map(|k| 0.5 * theta[k] * t.radii[k] * t.radii[k])
+                .sum::<f64>();
+        Self {
+            radii: t.radii,
+            edges: t.edges,
+            open_area,
+            arc_sum: (0..3).map(|k| t.radii[k] * theta[k]).sum(),
+        }
+    }
+
+    /// dF(r) = L_lg + L_sg - A_g / r.
+    fn d_f(&self, r: f64) -> f64 {
+        let radii = self.radii;
+        let mut gas_area = self.open_area;
+        let mut l_lg = 0.0;
+        let mut l_sg = self.arc_sum;
+        for (k, &e) in self.edges.iter().enumerate() {
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            let (a, b) = (radii[i] + r, radii[j] + r);
+            // Triangle (c_i, c_j, meniscus centre O) with sides a, b, e.
+            let beta_i = angle_opposite(a, e, b);
+            let beta_j = angle_opposite(b, e, a);
+            let alpha = PI - beta_i - beta_j;
+            let corner_triangle = 0.5 * a * e * beta_i.sin();
+            let corner = corner_triangle
+                - 0.5 * beta_i * radii[i] * radii[i]
+                - 0.5 * beta_j * radii[j] * radii[j]
+                - 0.5 * alpha * r * r;
+            gas_area -= corner;
+            l_lg += r * alpha;
+            l_sg -= radii[i] * beta_i + radii[j] * beta_j;
+        }
+        l_lg + l_sg - gas_area / r
+    }
+}
+
+/// Real roots of a x^2 + b x + c = 0 (numerically stable form; linear when a ~ 0).
+fn solve_quadratic(a: f64, b: f64, c: f64) -> Vec<f64> {
+    let scale = a.abs().max(b.abs()).max(c.abs());
+    if scale == 0.0 {
+        return Vec::new();
+    }
+    if a.abs() <= 1e-14 * scale {
+        return if b != 0.0 { vec![-c / b] } else { Vec::new() };
+    }
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return Vec::new();
+    }
+    let q = -0.5 * (b + b.signum() * disc.sqrt());
+    if q == 0.0 {
+        return vec![0.0];
+    }
+    vec![q / a, c / q]
+}
+
+/// Inscribed radius of a one-wall facet: circle tangent to the wall line and to both sphere
+/// circles. `heights` are the centres' distances from the wall, `width` the distance between the
+/// centres along the wall.
+pub fn inscribed_radius_one_wall(radii: [f64; 2], heights: [f64; 2], width: f64) -> f64 {
+    // Circle centre at (x, rho), sphere i at (x_i, h_i): (x - x_i)^2 = R_i^2 - h_i^2 + 2 rho (R_i + h_i).
+    let (r0, r1) = (radii[0], radii[1]);
+    let (h0, h1) = (heights[0], heights[1]);
+    let (k0, k1) = (2.0 * (r0 + h0), 2.0 * (r1 + h1));
+    // rho = ((x - 0)^2 - R0^2 + h0^2)/k0 = ((x - w)^2 - R1^2 + h1^2)/k1, x in [0, w].
+    let (c0, c1) = (h0 * h0 - r0 * r0, h1 * h1 - r1 * r1);
+    // k1 (x^2 + c0) = k0 ((x - w)^2 + c1)
+    let a = k1 - k0;
+    let b = 2.0 * k0 * width;
+    let c = k1 * c0 - k0 * (width * width + c1);
+    let rho_at = |x: f64| (x * x + c0) / k0;
+    let mut best: Option<f64> = None;
+    for x in solve_quadratic(a, b, c) {
+        if (-1e-12 * width..=width * (1.0 + 1e-12)).contains(&x) {
+            let rho = rho_at(x);
+            if rho > 0.0 {
+                best = Some(best.map_or(rho, |b: f64| b.min(rho)));
+            }
+        }
+    }
+    best.unwrap_or_else(|| 0.5 * (width - r0 - r1).max(0.0))
+}
+
+/// Inscribed radius of a two-wall facet: circle in the rectangle corner tangent to both walls and
+/// the sphere circle; `d` are the centre's distances from the two walls.
+pub fn inscribed_radius_two_walls(radius: f64, d: [f64; 2]) -> f64 {
+    // (d0 - rho)^2 + (d1 - rho)^2 = (R + rho)^2, smaller root.
+    let s = d[0] + d[1] + radius;
+    let c = d[0] * d[0] + d[1] * d[1] - radius * radius;
+    let disc = (s * s - c).max(0.0);
+    // Stable form of s - sqrt(s^2 - c).
+    c / (s + disc.sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn equal(r: f64, e: f64) -> TriangleThroat {
+        TriangleThroat {
+            radii: [r; 3],
+            edges: [e; 3],
+        }
+    }
+
+    #[test]
+    fn three_touching_equal_spheres() {
+        let (r, src) = equal(1.0, 2.0).entry_radius(1e-12);
+        assert_eq!(src, EntryRadiusSource::Root);
+        assert!((r - 0.08834).abs() < 5e-6, "{r}");
+    }
+
+    #[test]
+    fn equal_spheres_with_gaps() {
+        let (r, src) = equal(1.0, 2.2).entry_radius(1e-12);
+        assert_eq!(src, EntryRadiusSource::Root);
+        assert!((r - 0.15609).abs() < 5e-6, "{r}");
+    }
+
+    #[test]
+    fn touching_unequal_spheres() {
+        let t = TriangleThroat {
+            radii: [1.0, 1.0, 0.5],
+            edges: [1.5, 1.5, 2.0],
+        };
+        let (r, _) = t.entry_radius(1e-12);
+        assert!((r - 0.067509).abs() < 5e-7, "{r}");
+    }
+
+    #[test]
+    fn upper_bound_is_the_inscribed_circle() {
+        let up = equal(1.0, 2.0).upper_bound().unwrap();
+        assert!((up - (2.0 / 3f64.sqrt() - 1.0)).abs() < 1e-14);
+    }
+
+    #[test]
+    fn bisection_agrees_with_dense_scan() {
+        for t in [
+            equal(1.0, 2.0),
+            equal(1.0, 2.3),
+            TriangleThroat {
+                radii: [1.0, 0.7, 0.4],
+                edges: [1.3, 1.5, 1.9],
+            },
+        ] {
+            let (r, src) = t.entry_radius(1e-13);
+            assert_eq!(src, EntryRadiusSource::Root);
+            let lo = t.lower_bound().max(1e-9);
+            let hi = t.upper_bound().unwrap();
+            // First sign change of dF on a fine grid.
+            let n = 200_000;
+            let mut prev = t.d_f(lo);
+            let mut found = None;
+            for i in 1..=n {
+                let x = lo + (hi - lo) * i as f64 / n as f64;
+                let f = t.d_f(x);
+                if prev < 0.0 && f >= 0.0 {
+                    found = Some(x);
+                    break;
+                }
+                prev = f;
+            }
+            let x = found.unwrap();
+            assert!((x - r).abs() <= (hi - lo) / n as f64 * 1.01, "{x} {r}");
+        }
+    }
+
+    #[test]
+    fn wall_inscribed_radii() {
+        // Two spheres R touching the wall and each other: circle in the cusp, rho = R/4
+        // (Descartes: two equal circles of R on a line, touching: rho = R/4).
+        let r = inscribed_radius_one_wall([1.0, 1.0], [1.0, 1.0], 2.0);
+        assert!((r - 0.25).abs() < 1e-14, "{r}");
+        // Sphere R touching both walls of a corner: rho = R (3 - 2 sqrt 2).
+        let r = inscribed_radius_two_walls(1.0, [1.0, 1.0]);
+        assert!((r - (3.0 - 2.0 * 2f64.sqrt())).abs() < 1e-14, "{r}");
+    }
+
+    proptest! {
+        #[test]
+        fn entry_radius_between_bounds_and_scales(
+            radii in proptest::array::uniform3(0.3f64..1.0),
+            gaps in proptest::array::uniform3(0.0f64..0.6),
+            s in 1e-4f64..1e3,
+        ) {
+            let edges = [
+                radii[1] + radii[2] + gaps[0],
+                radii[2] + radii[0] + gaps[1],
+                radii[0] + radii[1] + gaps[2],
+            ];
+            // Keep proper triangles.
+            prop_assume!(edges[0] < edges[1] + edges[2] && edges[1] < edges[0] + edges[2] && edges[2] < edges[0] + edges[1]);
+            let t = TriangleThroat { radii, edges };
+            let (r, _) = t.entry_radius(1e-12);
+            let lo = t.lower_bound();
+            let hi = t.upper_bound().unwrap_or(lo);
+            prop_assert!(r >= lo * (1.0 - 1e-12) && r <= hi.max(lo.max(1e-9)) * (1.0 + 1e-12));
+            let ts = TriangleThroat { radii: radii.map(|x| x * s), edges: edges.map(|x| x * s) };
+            let (rs, _) = ts.entry_radius(1e-12);
+            prop_assert!((rs - s * r).abs() <= 1e-8 * s * r.max(1e-9), "{} {}", rs, s * r);
+        }
+    }
+}
