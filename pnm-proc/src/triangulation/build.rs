@@ -1,0 +1,355 @@
+//! Incremental construction (Bowyer-Watson for regular triangulations).
+//!
+//! The triangulation is closed by one infinite vertex: every convex-hull facet `abc` carries an
+//! infinite cell `abc + INF`. A point is located by a stochastic visibility walk from the last
+//! created cell; the cells it is in conflict with (a connected set) are removed and the boundary
+//! of that region is joined to the new point. Vertices that only appeared in removed cells lose
+//! their power cell and are reported hidden. If the cell containing the point is not in
+//! conflict, the point itself is hidden.
+
+use super::order::SplitMix;
+use super::predicates::{orient2d, orient3d, power_test_2d_perturbed, power_test_perturbed, Site};
+use super::WeightedPoint;
+
+/// The infinite vertex.
+pub(crate) const INF: u32 = u32::MAX;
+/// Marks a free cell slot (in `v[0]`).
+const DEAD: u32 = u32::MAX - 1;
+/// A neighbour not yet linked.
+const UNSET: u32 = u32::MAX;
+
+/// A cell of the working triangulation. Finite cells are positively oriented; an infinite cell
+/// is oriented so that replacing `INF` by a point strictly outside its hull facet gives a
+/// positive orientation.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct TCell {
+    pub v: [u32; 4],
+    pub n: [u32; 4],
+}
+
+/// The working triangulation and the scratch buffers of insertion.
+pub(crate) struct Builder<'a> {
+    pts: &'a [WeightedPoint],
+    pub cells: Vec<TCell>,
+    free: Vec<u32>,
+    tested: Vec<u32>,
+    conflict_flag: Vec<bool>,
+    vmark: Vec<u32>,
+    epoch: u32,
+    pub hidden: Vec<u32>,
+    last: u32,
+    rng: SplitMix,
+    stack: Vec<u32>,
+    conflict: Vec<u32>,
+    boundary: Vec<(u32, u8)>,
+    pending: Vec<([u32; 4], u32, u8, usize)>,
+    edges: Vec<(u64, u32, u8)>,
+    new_cells: Vec<u32>,
+}
+
+#[inline]
+fn edge_key(a: u32, b: u32) -> u64 {
+    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+    (u64::from(lo) << 32) | u64::from(hi)
+}
+
+impl<'a> Builder<'a> {
+    /// Starts from the tetrahedron `seed` (four non-coplanar input indices).
+    pub fn new(pts: &'a [WeightedPoint], seed: [u32; 4]) -> Self {
+        let mut b = Builder {
+            pts,
+            cells: Vec::with_capacity(pts.len() * 7 + 16),
+            free: Vec::new(),
+            tested: Vec::new(),
+            conflict_flag: Vec::new(),
+            vmark: vec![0; pts.len()],
+            epoch: 0,
+            hidden: Vec::new(),
+            last: 0,
+            rng: SplitMix(0x00C0_FFEE),
+            stack: Vec::new(),
+            conflict: Vec::new(),
+            boundary: Vec::new(),
+            pending: Vec::new(),
+            edges: Vec::new(),
+            new_cells: Vec::new(),
+        };
+        let mut v = seed;
+        if b.orient(v) < 0 {
+            v.swap(0, 1);
+        }
+        b.cells.push(TCell { v, n: [UNSET; 4] });
+        for j in 0..4 {
+            let mut w = v;
+            w[j] = INF;
+            w.swap((j + 1) % 4, (j + 2) % 4);
+            b.cells.push(TCell {
+                v: w,
+                n: [UNSET; 4],
+            });
+        }
+        // Link the five cells by matching facets (brute force).
+        for c in 0..5 {
+            for i in 0..4 {
+                let f = facet_sorted(&b.cells[c].v, i);
+                for d in 0..5 {
+                    if d == c {
+                        continue;
+                    }
+                    for k in 0..4 {
+                        if facet_sorted(&b.cells[d].v, k) == f {
+                            b.cells[c].n[i] = d as u32;
+                        }
+                    }
+                }
+            }
+        }
+        b.tested = vec![0; b.cells.len()];
+        b.conflict_flag = vec![false; b.cells.len()];
+        b
+    }
+
+    #[inline(always)]
+    fn pos(&self, v: u32) -> &'a [f64; 3] {
+        &self.pts[v as usize].position
+    }
+
+    #[inline(always)]
+    fn site(&self, v: u32) -> Site<'a> {
+        let p = &self.pts[v as usize];
+        Site {
+            p: &p.position,
+            w: p.weight,
+            rank: v,
+        }
+    }
+
+    fn orient(&self, v: [u32; 4]) -> i32 {
+        orient3d(
+            self.pos(v[0]),
+            self.pos(v[1]),
+            self.pos(v[2]),
+            self.pos(v[3]),
+        )
+    }
+
+    /// Whether point `q` is in conflict with cell `c` (would destroy it).
+    fn in_conflict(&self, c: u32, q: u32) -> bool {
+        let v = self.cells[c as usize].v;
+        if let Some(j) = v.iter().position(|&x| x == INF) {
+            let mut w = v;
+            w[j] = q;
+            let o = self.orient(w);
+            if o != 0 {
+                return o > 0;
+            }
+            let f: Vec<u32> = v.iter().copied().filter(|&x| x != INF).collect();
+            power_test_2d_perturbed([
+                self.site(f[0]),
+                self.site(f[1]),
+                self.site(f[2]),
+                self.site(q),
+            ]) > 0
+        } else {
+            power_test_perturbed([
+                self.site(v[0]),
+                self.site(v[1]),
+                self.site(v[2]),
+                self.site(v[3]),
+                self.site(q),
+            ]) > 0
+        }
+    }
+
+    /// A cell containing `q` (closed), or an infinite cell whose hull facet `q` is strictly
+    /// outside of.
+    fn locate(&mut self, q: u32) -> u32 {
+        let qp = self.pos(q);
+        let mut c = self.last;
+        if self.cells[c as usize].v.contains(&INF) {
+            let j = self.cells[c as usize]
+                .v
+                .iter()
+                .position(|&x| x == INF)
+                .unwrap_or(0);
+            c = self.cells[c as usize].n[j];
+        }
+        let mut prev = UNSET;
+        loop {
+            let cell = self.cells[c as usize];
+            if cell.v.contains(&INF) {
+                return c;
+            }
+            let start = (self.rng.next_u64() & 3) as usize;
+            let mut next = UNSET;
+            for t in 0..4 {
+                let j = (start + t) & 3;
+                let nb = cell.n[j];
+                if nb == prev {
+                    continue;
+                }
+                let mut p = [
+                    self.pos(cell.v[0]),
+                    self.pos(cell.v[1]),
+                    self.pos(cell.v[2]),
+                    self.pos(cell.v[3]),
+                ];
+                p[j] = qp;
+                if orient3d(p[0], p[1], p[2], p[3]) < 0 {
+                    next = nb;
+                    break;
+                }
+            }
+            if next == UNSET {
+                return c;
+            }
+            prev = c;
+            c = next;
+        }
+    }
+
+    fn alloc(&mut self, cell: TCell) -> u32 {
+        if let Some(id) = self.free.pop() {
+            self.cells[id as usize] = cell;
+            id
+        } else {
+            self.cells.push(cell);
+            self.tested.push(0);
+            self.conflict_flag.push(false);
+            (self.cells.len() - 1) as u32
+        }
+    }
+
+    /// Inserts input point `q`. Returns false if `q` is hidden.
+    pub fn insert(&mut self, q: u32) -> bool {
+        let c0 = self.locate(q);
+        if !self.in_conflict(c0, q) {
+            self.hidden.push(q);
+            return false;
+        }
+        self.epoch += 1;
+        let epoch = self.epoch;
+        self.stack.clear();
+        self.conflict.clear();
+        self.boundary.clear();
+        self.tested[c0 as usize] = epoch;
+        self.conflict_flag[c0 as usize] = true;
+        self.stack.push(c0);
+        self.conflict.push(c0);
+        while let Some(c) = self.stack.pop() {
+            for j in 0..4 {
+                let nb = self.cells[c as usize].n[j];
+                if self.tested[nb as usize] == epoch {
+                    if !self.conflict_flag[nb as usize] {
+                        self.boundary.push((c, j as u8));
+                    }
+                    continue;
+                }
+                self.tested[nb as usize] = epoch;
+                if self.in_conflict(nb, q) {
+                    self.conflict_flag[nb as usize] = true;
+                    self.stack.push(nb);
+                    self.conflict.push(nb);
+                } else {
+                    self.conflict_flag[nb as usize] = false;
+                    self.boundary.push((c, j as u8));
+                }
+            }
+        }
+
+        // Vertices on the boundary keep a power cell; the others of removed cells are hidden.
+        for &(c, j) in &self.boundary {
+            let v = self.cells[c as usize].v;
+            for (i, &x) in v.iter().enumerate() {
+                if i != j as usize && x != INF {
+                    self.vmark[x as usize] = epoch;
+                }
+            }
+        }
+        for &c in &self.conflict {
+            for &x in &self.cells[c as usize].v {
+                if x != INF && self.vmark[x as usize] != epoch {
+                    self.vmark[x as usize] = epoch;
+                    self.hidden.push(x);
+                }
+            }
+        }
+
+        // Record the new cells before freeing the removed slots.
+        self.pending.clear();
+        for &(c, j) in &self.boundary {
+            let cell = self.cells[c as usize];
+            let out = cell.n[j as usize];
+            let k = self.cells[out as usize]
+                .n
+                .iter()
+                .position(|&x| x == c)
+                .unwrap_or(0);
+            let mut v = cell.v;
+            v[j as usize] = q;
+            self.pending.push((v, out, j, k));
+        }
+        for i in 0..self.conflict.len() {
+            let c = self.conflict[i];
+            self.cells[c as usize].v[0] = DEAD;
+            self.free.push(c);
+        }
+        self.new_cells.clear();
+        self.edges.clear();
+        for i in 0..self.pending.len() {
+            let (v, out, j, k) = self.pending[i];
+            let mut n = [UNSET; 4];
+            n[j as usize] = out;
+            let id = self.alloc(TCell { v, n });
+            self.cells[out as usize].n[k] = id;
+            self.new_cells.push(id);
+            for f in 0..4u8 {
+                if f == j {
+                    continue;
+                }
+                // The facet opposite v[f] contains q and the two vertices other than v[f], q.
+                let mut e = [0u32; 2];
+                let mut m = 0;
+                for (t, &x) in v.iter().enumerate() {
+                    if t != f as usize && t != j as usize {
+                        e[m] = x;
+                        m += 1;
+                    }
+                }
+                self.edges.push((edge_key(e[0], e[1]), id, f));
+            }
+        }
+        self.edges.sort_unstable();
+        for pair in self.edges.chunks_exact(2) {
+            let (ka, ca, fa) = pair[0];
+            let (kb, cb, fb) = pair[1];
+            debug_assert_eq!(ka, kb, "unmatched facet in the conflict region boundary");
+            self.cells[ca as usize].n[fa as usize] = cb;
+            self.cells[cb as usize].n[fb as usize] = ca;
+        }
+        self.last = *self
+            .new_cells
+            .iter()
+            .find(|&&c| !self.cells[c as usize].v.contains(&INF))
+            .unwrap_or(&self.new_cells[0]);
+        true
+    }
+}
+
+fn facet_sorted(v: &[u32; 4], i: usize) -> [u32; 3] {
+    let mut f = [0u32; 3];
+    let mut m = 0;
+    for (t, &x) in v.iter().enumerate() {
+        if t != i {
+            f[m] = x;
+            m += 1;
+        }
+    }
+    f.sort_unstable();
+    f
+}
+
+/// Whether three points are collinear (exactly).
+pub(crate) fn collinear(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3]) -> bool {
+    orient2d(a, b, c, 0, 1) == 0 && orient2d(a, b, c, 1, 2) == 0 && orient2d(a, b, c, 2, 0) == 0
+}

@@ -1,0 +1,170 @@
+//! Insertion order: biased randomized insertion order (BRIO, Amenta, Choi & Rote 2003) with each
+//! round sorted along a 3D Hilbert curve, so consecutive points are close (short walks) while
+//! the rounds keep the randomness that bounds the expected work.
+
+/// Smallest round of the BRIO; smaller inputs are one Hilbert-sorted round.
+const FIRST_ROUND: usize = 1000;
+/// Bits per axis of the Hilbert key (3 x 21 = 63 bits).
+const HILBERT_BITS: u32 = 21;
+/// Fraction of points left out on each side when fitting the quantisation box, so a few far
+/// points (the wall spheres) do not squash all others into one Hilbert cell.
+const BOX_QUANTILE: f64 = 0.001;
+
+/// A deterministic pseudo-random generator (SplitMix64): the order depends only on the input.
+pub(crate) struct SplitMix(pub u64);
+
+impl SplitMix {
+    #[inline]
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+}
+
+/// Position of a quantised point along the Hilbert curve (Skilling 2004, axes to transpose).
+fn hilbert_key(mut x: [u32; 3]) -> u64 {
+    let m = 1u32 << (HILBERT_BITS - 1);
+    let mut q = m;
+    while q > 1 {
+        let p = q - 1;
+        for i in 0..3 {
+            if x[i] & q != 0 {
+                x[0] ^= p;
+            } else {
+                let t = (x[0] ^ x[i]) & p;
+                x[0] ^= t;
+                x[i] ^= t;
+            }
+        }
+        q >>= 1;
+    }
+    x[1] ^= x[0];
+    x[2] ^= x[1];
+    let mut t = 0;
+    let mut q = m;
+    while q > 1 {
+        if x[2] & q != 0 {
+            t ^= q - 1;
+        }
+        q >>= 1;
+    }
+    for v in &mut x {
+        *v ^= t;
+    }
+    let mut key = 0u64;
+    for b in (0..HILBERT_BITS).rev() {
+        for v in &x {
+            key = (key << 1) | u64::from((v >> b) & 1);
+        }
+    }
+    key
+}
+
+/// Lower and upper quantiles of one coordinate.
+fn robust_range(values: &mut [f64]) -> (f64, f64) {
+    let n = values.len();
+    let k = ((n as f64) * BOX_QUANTILE) as usize;
+    let lo = *values.select_nth_unstable_by(k, f64::total_cmp).1;
+    let hi = *values.select_nth_unstable_by(n - 1 - k, f64::total_cmp).1;
+    (lo, hi)
+}
+
+/// The insertion order of `positions` (a permutation of their indices).
+pub(crate) fn insertion_order(positions: &[[f64; 3]]) -> Vec<u32> {
+    let n = positions.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let mut lo = [0.0; 3];
+    let mut scale = [0.0; 3];
+    let mut buf: Vec<f64> = Vec::with_capacity(n);
+    for axis in 0..3 {
+        buf.clear();
+        buf.extend(positions.iter().map(|p| p[axis]));
+        let (l, h) = robust_range(&mut buf);
+        lo[axis] = l;
+        let extent = h - l;
+        scale[axis] = if extent > 0.0 {
+            f64::from((1u32 << HILBERT_BITS) - 1) / extent
+        } else {
+            0.0
+        };
+    }
+    let max_q = f64::from((1u32 << HILBERT_BITS) - 1);
+    let key = |p: &[f64; 3]| {
+        let mut q = [0u32; 3];
+        for axis in 0..3 {
+            let t = ((p[axis] - lo[axis]) * scale[axis]).clamp(0.0, max_q);
+            q[axis] = t as u32;
+        }
+        hilbert_key(q)
+    };
+
+    let mut order: Vec<u32> = (0..n as u32).collect();
+    let mut rng = SplitMix(0x005E_ED0F_D3A7);
+    for i in (1..n).rev() {
+        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+        order.swap(i, j);
+    }
+    // Rounds from the end: the last half, the quarter before it, ... down to FIRST_ROUND.
+    let mut bounds = vec![n];
+    let mut end = n;
+    while end > FIRST_ROUND {
+        end /= 2;
+        bounds.push(end);
+    }
+    bounds.push(0);
+    bounds.reverse();
+    let mut keyed: Vec<(u64, u32)> = Vec::new();
+    for w in bounds.windows(2) {
+        let (s, e) = (w[0], w[1]);
+        keyed.clear();
+        keyed.extend(
+            order[s..e]
+                .iter()
+                .map(|&i| (key(&positions[i as usize]), i)),
+        );
+        keyed.sort_unstable();
+        for (slot, &(_, i)) in order[s..e].iter_mut().zip(keyed.iter()) {
+            *slot = i;
+        }
+    }
+    order
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hilbert_keys_are_a_bijection_on_a_small_grid() {
+        // On the 2^21 grid restricted to its first 4 x 4 x 4 corner cube the keys are distinct.
+        let mut keys = Vec::new();
+        for x in 0..4 {
+            for y in 0..4 {
+                for z in 0..4 {
+                    keys.push(hilbert_key([x, y, z]));
+                }
+            }
+        }
+        keys.sort_unstable();
+        keys.dedup();
+        assert_eq!(keys.len(), 64);
+    }
+
+    #[test]
+    fn order_is_a_permutation() {
+        let pts: Vec<[f64; 3]> = (0..3000)
+            .map(|i| {
+                let f = f64::from(i);
+                [f.sin(), (f * 0.7).cos(), (f * 0.3).sin()]
+            })
+            .collect();
+        let mut o = insertion_order(&pts);
+        o.sort_unstable();
+        assert!(o.iter().enumerate().all(|(i, &v)| v as usize == i));
+    }
+}

@@ -1,0 +1,354 @@
+//! Exact geometric predicates: a floating-point evaluation with a forward error bound (the
+//! filter), and an exact expansion-arithmetic evaluation when the filter cannot decide.
+//!
+//! Error bounds: every quantity is a polynomial in the rounded input differences. If a monomial
+//! passes through `k` roundings (a difference, a product or a sum each count one, products add
+//! the counts of their factors), the computed value differs from the exact one by at most
+//! `gamma_k * P`, with `P` the same expression evaluated on absolute values (the permanent) and
+//! `gamma_k = k u / (1 - k u)`, `u = 2^-53`. Orient3d has `k = 8`, the power test `k = 17`; the
+//! constants below round up and absorb the rounding of `P` itself.
+
+use super::expansion::Expansion;
+
+/// Unit roundoff of `f64`.
+const U: f64 = f64::EPSILON * 0.5;
+/// Filter bound factor for [`orient3d`] (k = 8, rounded up).
+const ORIENT3D_BOUND: f64 = 9.0 * U;
+/// Filter bound factor for orient2d (k = 5: differences 1, products 3, difference 4, rounded up).
+const ORIENT2D_BOUND: f64 = 6.0 * U;
+/// Filter bound factor for the power test (k = 17, rounded up).
+const POWER_BOUND: f64 = 18.0 * U;
+/// Filter bound factor for the coplanar power test (k = 6 (lift) + 4 (2x2) + 1 + 2 = 13).
+const POWER2D_BOUND: f64 = 14.0 * U;
+/// Below this permanent the error model may fail (underflow): decide exactly.
+const TINY: f64 = 1e-280;
+
+#[inline(always)]
+fn sign_of(x: f64) -> i32 {
+    if x > 0.0 {
+        1
+    } else if x < 0.0 {
+        -1
+    } else {
+        0
+    }
+}
+
+/// Orientation of four points: the sign of `det[b - a; c - a; d - a]` (rows), i.e. positive when
+/// `d` lies on the side of the plane `abc` that `(b - a) x (c - a)` points to, zero when the four
+/// points are coplanar. Exact for all finite inputs.
+pub fn orient3d(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3], d: &[f64; 3]) -> i32 {
+    let (ux, uy, uz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+    let (vx, vy, vz) = (c[0] - a[0], c[1] - a[1], c[2] - a[2]);
+    let (wx, wy, wz) = (d[0] - a[0], d[1] - a[1], d[2] - a[2]);
+    let m1 = vy * wz - vz * wy;
+    let m2 = vz * wx - vx * wz;
+    let m3 = vx * wy - vy * wx;
+    let det = ux * m1 + uy * m2 + uz * m3;
+    let p1 = (vy * wz).abs() + (vz * wy).abs();
+    let p2 = (vz * wx).abs() + (vx * wz).abs();
+    let p3 = (vx * wy).abs() + (vy * wx).abs();
+    let perm = ux.abs() * p1 + uy.abs() * p2 + uz.abs() * p3;
+    let bound = ORIENT3D_BOUND * perm;
+    if (det > bound || -det > bound) && perm > TINY {
+        return sign_of(det);
+    }
+    orient3d_exact(a, b, c, d)
+}
+
+fn diff3(p: &[f64; 3], q: &[f64; 3]) -> [Expansion; 3] {
+    [
+        Expansion::diff(p[0], q[0]),
+        Expansion::diff(p[1], q[1]),
+        Expansion::diff(p[2], q[2]),
+    ]
+}
+
+/// `det[u; v; w]` of three exact 3-vectors.
+fn det3_exact(u: &[Expansion; 3], v: &[Expansion; 3], w: &[Expansion; 3]) -> Expansion {
+    let m1 = v[1].mul(&w[2]).sub(&v[2].mul(&w[1]));
+    let m2 = v[2].mul(&w[0]).sub(&v[0].mul(&w[2]));
+    let m3 = v[0].mul(&w[1]).sub(&v[1].mul(&w[0]));
+    u[0].mul(&m1).add(&u[1].mul(&m2)).add(&u[2].mul(&m3))
+}
+
+fn orient3d_exact(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3], d: &[f64; 3]) -> i32 {
+    let u = diff3(b, a);
+    let v = diff3(c, a);
+    let w = diff3(d, a);
+    det3_exact(&u, &v, &w).sign()
+}
+
+/// Orientation of three points projected on the coordinate plane `(i, j)`: the sign of
+/// `(b_i - a_i)(c_j - a_j) - (b_j - a_j)(c_i - a_i)`. Exact.
+pub(crate) fn orient2d(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3], i: usize, j: usize) -> i32 {
+    let (ux, uy) = (b[i] - a[i], b[j] - a[j]);
+    let (vx, vy) = (c[i] - a[i], c[j] - a[j]);
+    let det = ux * vy - uy * vx;
+    let perm = (ux * vy).abs() + (uy * vx).abs();
+    let bound = ORIENT2D_BOUND * perm;
+    if (det > bound || -det > bound) && perm > TINY {
+        return sign_of(det);
+    }
+    let ux = Expansion::diff(b[i], a[i]);
+    let uy = Expansion::diff(b[j], a[j]);
+    let vx = Expansion::diff(c[i], a[i]);
+    let vy = Expansion::diff(c[j], a[j]);
+    ux.mul(&vy).sub(&uy.mul(&vx)).sign()
+}
+
+/// The weighted in-sphere (power) test of `e` against the orthosphere of `a, b, c, d`.
+///
+/// Each argument is a centre and a weight. The result is the sign of the lifted determinant
+/// `-det[x_i - x_e, |x_i - x_e|^2 - w_i + w_e]` (rows `i = a, b, c, d`), computed exactly from the
+/// raw coordinates and weights. For a positively oriented `abcd` ([`orient3d`] > 0) it is
+/// positive when `e` is in conflict with the cell (the power distance of `e`'s centre to the
+/// orthosphere is below `w_e`: `e` would destroy the cell), zero when `e` is orthogonal to the
+/// orthosphere, negative otherwise. Its sign flips with the orientation of `abcd`.
+pub fn power_test(
+    a: (&[f64; 3], f64),
+    b: (&[f64; 3], f64),
+    c: (&[f64; 3], f64),
+    d: (&[f64; 3], f64),
+    e: (&[f64; 3], f64),
+) -> i32 {
+    let q = e.0;
+    let wq = e.1;
+    let (ax, ay, az) = (a.0[0] - q[0], a.0[1] - q[1], a.0[2] - q[2]);
+    let (bx, by, bz) = (b.0[0] - q[0], b.0[1] - q[1], b.0[2] - q[2]);
+    let (cx, cy, cz) = (c.0[0] - q[0], c.0[1] - q[1], c.0[2] - q[2]);
+    let (dx, dy, dz) = (d.0[0] - q[0], d.0[1] - q[1], d.0[2] - q[2]);
+    let (wa, wb, wc, wd) = (a.1 - wq, b.1 - wq, c.1 - wq, d.1 - wq);
+
+    // 2x2 minors of the (x, y) columns.
+    let ab = ax * by - bx * ay;
+    let bc = bx * cy - cx * by;
+    let cd = cx * dy - dx * cy;
+    let da = dx * ay - ax * dy;
+    let ac = ax * cy - cx * ay;
+    let bd = bx * dy - dx * by;
+    // det3 of three rows: abc = det[A; B; C].
+    let abc = az * bc - bz * ac + cz * ab;
+    let bcd = bz * cd - cz * bd + dz * bc;
+    let cda = cz * da + dz * ac + az * cd;
+    let dab = dz * ab + az * bd + bz * da;
+    let alift = ax * ax + ay * ay + az * az - wa;
+    let blift = bx * bx + by * by + bz * bz - wb;
+    let clift = cx * cx + cy * cy + cz * cz - wc;
+    let dlift = dx * dx + dy * dy + dz * dz - wd;
+    // power = hA det[B;C;D] - hB det[A;C;D] + hC det[A;B;D] - hD det[A;B;C],
+    // with det[A;C;D] = -cda... expressed with the cyclic minors: det[A;C;D] = cda,
+    // det[A;B;D] = dab, det[B;C;D] = bcd.
+    let det = (alift * bcd - blift * cda) + (clift * dab - dlift * abc);
+
+    let (aax, aay, aaz) = (ax.abs(), ay.abs(), az.abs());
+    let (abx, aby, abz) = (bx.abs(), by.abs(), bz.abs());
+    let (acx, acy, acz) = (cx.abs(), cy.abs(), cz.abs());
+    let (adx, ady, adz) = (dx.abs(), dy.abs(), dz.abs());
+    let pab = aax * aby + abx * aay;
+    let pbc = abx * acy + acx * aby;
+    let pcd = acx * ady + adx * acy;
+    let pda = adx * aay + aax * ady;
+    let pac = aax * acy + acx * aay;
+    let pbd = abx * ady + adx * aby;
+    let pabc = aaz * pbc + abz * pac + acz * pab;
+    let pbcd = abz * pcd + acz * pbd + adz * pbc;
+    let pcda = acz * pda + adz * pac + aaz * pcd;
+    let pdab = adz * pab + aaz * pbd + abz * pda;
+    let palift = aax * aax + aay * aay + aaz * aaz + wa.abs();
+    let pblift = abx * abx + aby * aby + abz * abz + wb.abs();
+    let pclift = acx * acx + acy * acy + acz * acz + wc.abs();
+    let pdlift = adx * adx + ady * ady + adz * adz + wd.abs();
+    let perm = (palift * pbcd + pblift * pcda) + (pclift * pdab + pdlift * pabc);
+    let bound = POWER_BOUND * perm;
+    if (det > bound || -det > bound) && perm > TINY && perm.is_finite() {
+        return sign_of(det);
+    }
+    power_test_exact(a, b, c, d, e)
+}
+
+fn lift_exact(x: &[Expansion; 3], w: f64, wq: f64) -> Expansion {
+    x[0].mul(&x[0])
+        .add(&x[1].mul(&x[1]))
+        .add(&x[2].mul(&x[2]))
+        .sub(&Expansion::diff(w, wq))
+}
+
+fn power_test_exact(
+    a: (&[f64; 3], f64),
+    b: (&[f64; 3], f64),
+    c: (&[f64; 3], f64),
+    d: (&[f64; 3], f64),
+    e: (&[f64; 3], f64),
+) -> i32 {
+    let q = e.0;
+    let wq = e.1;
+    let xa = diff3(a.0, q);
+    let xb = diff3(b.0, q);
+    let xc = diff3(c.0, q);
+    let xd = diff3(d.0, q);
+    let ha = lift_exact(&xa, a.1, wq);
+    let hb = lift_exact(&xb, b.1, wq);
+    let hc = lift_exact(&xc, c.1, wq);
+    let hd = lift_exact(&xd, d.1, wq);
+    let bcd = det3_exact(&xb, &xc, &xd);
+    let acd = det3_exact(&xa, &xc, &xd);
+    let abd = det3_exact(&xa, &xb, &xd);
+    let abc = det3_exact(&xa, &xb, &xc);
+    ha.mul(&bcd)
+        .sub(&hb.mul(&acd))
+        .add(&hc.mul(&abd))
+        .sub(&hd.mul(&abc))
+        .sign()
+}
+
+/// Coplanar power test: `a, b, c, e` lie in one plane and `abc` is not degenerate. Positive when
+/// `e` is in conflict with the power circle of `a, b, c` in that plane (power distance of `e`'s
+/// centre to the circle below `w_e`), zero when orthogonal, negative otherwise. Independent of
+/// the order of `a, b, c`. Computed in the coordinate plane `(i, j)` where the projected
+/// triangle is not degenerate, with the full 3D lifted heights: the projection changes the
+/// determinant only by the factor `n_k` (the normal's component), whose sign is applied.
+pub(crate) fn power_test_2d(
+    a: (&[f64; 3], f64),
+    b: (&[f64; 3], f64),
+    c: (&[f64; 3], f64),
+    e: (&[f64; 3], f64),
+) -> i32 {
+    let (i, j, nk) = projection_plane(a.0, b.0, c.0);
+    let q = e.0;
+    let wq = e.1;
+    let (ax, ay) = (a.0[i] - q[i], a.0[j] - q[j]);
+    let (bx, by) = (b.0[i] - q[i], b.0[j] - q[j]);
+    let (cx, cy) = (c.0[i] - q[i], c.0[j] - q[j]);
+    let sq = |p: &[f64; 3]| {
+        let (x, y, z) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+        (
+            x * x + y * y + z * z,
+            x.abs() * x.abs() + y.abs() * y.abs() + z.abs() * z.abs(),
+        )
+    };
+    let (sa, psa) = sq(a.0);
+    let (sb, psb) = sq(b.0);
+    let (sc, psc) = sq(c.0);
+    let (wa, wb, wc) = (a.1 - wq, b.1 - wq, c.1 - wq);
+    let (ha, hb, hc) = (sa - wa, sb - wb, sc - wc);
+    let bc = bx * cy - by * cx;
+    let ca = cx * ay - cy * ax;
+    let ab = ax * by - ay * bx;
+    let det = ha * bc + hb * ca + hc * ab;
+    let pbc = (bx * cy).abs() + (by * cx).abs();
+    let pca = (cx * ay).abs() + (cy * ax).abs();
+    let pab = (ax * by).abs() + (ay * bx).abs();
+    let perm = (psa + wa.abs()) * pbc + (psb + wb.abs()) * pca + (psc + wc.abs()) * pab;
+    let bound = POWER2D_BOUND * perm;
+    let s = if (det > bound || -det > bound) && perm > TINY && perm.is_finite() {
+        sign_of(det)
+    } else {
+        let xa = diff3(a.0, q);
+        let xb = diff3(b.0, q);
+        let xc = diff3(c.0, q);
+        let ha = lift_exact(&xa, a.1, wq);
+        let hb = lift_exact(&xb, b.1, wq);
+        let hc = lift_exact(&xc, c.1, wq);
+        let bc = xb[i].mul(&xc[j]).sub(&xb[j].mul(&xc[i]));
+        let ca = xc[i].mul(&xa[j]).sub(&xc[j].mul(&xa[i]));
+        let ab = xa[i].mul(&xb[j]).sub(&xa[j].mul(&xb[i]));
+        ha.mul(&bc).add(&hb.mul(&ca)).add(&hc.mul(&ab)).sign()
+    };
+    s * nk
+}
+
+/// A coordinate plane `(i, j)` (cyclic, dropping axis `k`) where the projection of the triangle
+/// `abc` is not degenerate, and the sign of the normal's `k` component `orient2d_ij(a, b, c)`.
+pub(crate) fn projection_plane(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3]) -> (usize, usize, i32) {
+    let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    let n = [
+        (u[1] * v[2] - u[2] * v[1]).abs(),
+        (u[2] * v[0] - u[0] * v[2]).abs(),
+        (u[0] * v[1] - u[1] * v[0]).abs(),
+    ];
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&x, &y| n[y].total_cmp(&n[x]));
+    for k in order {
+        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        let s = orient2d(a, b, c, i, j);
+        if s != 0 {
+            return (i, j, s);
+        }
+    }
+    // Degenerate (collinear) triangle: callers never pass one.
+    (1, 2, 0)
+}
+
+/// Weighted point as the predicates see it: centre, weight and the symbolic-perturbation rank
+/// (the input index: a higher index has an infinitesimally larger weight).
+#[derive(Clone, Copy)]
+pub(crate) struct Site<'a> {
+    pub p: &'a [f64; 3],
+    pub w: f64,
+    pub rank: u32,
+}
+
+impl<'a> Site<'a> {
+    #[inline(always)]
+    fn pw(&self) -> (&'a [f64; 3], f64) {
+        (self.p, self.w)
+    }
+}
+
+/// [`power_test`] with symbolic perturbation: the weight of the point of input index `i` is
+/// taken as `w_i + eps_i`, `eps_i` infinitely larger for a larger index. The determinant is
+/// linear in the weights, so on an exact tie the sign is that of the derivative with respect to
+/// the weight of the highest-ranked point whose derivative is nonzero; for the query the
+/// derivative is `orient3d(a, b, c, d)`, never zero for a cell, so the result is never zero.
+pub(crate) fn power_test_perturbed(s: [Site; 5]) -> i32 {
+    let [a, b, c, d, e] = s;
+    let r = power_test(a.pw(), b.pw(), c.pw(), d.pw(), e.pw());
+    if r != 0 {
+        return r;
+    }
+    let mut idx = [0usize, 1, 2, 3, 4];
+    idx.sort_unstable_by(|&x, &y| s[y].rank.cmp(&s[x].rank));
+    for k in idx {
+        // d(power)/d(w_k) = (-1)^k orient3d(of the other four, in order), k = 0..4 for a..e,
+        // with the sign convention of `power_test` (= -det of the 5x5 lifted matrix).
+        let o = match k {
+            0 => orient3d(b.p, c.p, d.p, e.p),
+            1 => -orient3d(a.p, c.p, d.p, e.p),
+            2 => orient3d(a.p, b.p, d.p, e.p),
+            3 => -orient3d(a.p, b.p, c.p, e.p),
+            _ => orient3d(a.p, b.p, c.p, d.p),
+        };
+        if o != 0 {
+            return o;
+        }
+    }
+    0
+}
+
+/// [`power_test_2d`] with the same symbolic perturbation as [`power_test_perturbed`]; never zero
+/// for a non-degenerate triangle `abc`.
+pub(crate) fn power_test_2d_perturbed(s: [Site; 4]) -> i32 {
+    let [a, b, c, e] = s;
+    let r = power_test_2d(a.pw(), b.pw(), c.pw(), e.pw());
+    if r != 0 {
+        return r;
+    }
+    let (i, j, nk) = projection_plane(a.p, b.p, c.p);
+    let mut idx = [0usize, 1, 2, 3];
+    idx.sort_unstable_by(|&x, &y| s[y].rank.cmp(&s[x].rank));
+    for k in idx {
+        // d(conflict)/d(w_a) = -orient2d(e, b, c) / n_k (cyclically for b, c); d/d(w_e) = 1.
+        let o = match k {
+            0 => -orient2d(e.p, b.p, c.p, i, j) * nk,
+            1 => -orient2d(e.p, c.p, a.p, i, j) * nk,
+            2 => -orient2d(e.p, a.p, b.p, i, j) * nk,
+            _ => 1,
+        };
+        if o != 0 {
+            return o;
+        }
+    }
+    0
+}
