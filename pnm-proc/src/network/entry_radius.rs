@@ -275,16 +275,21 @@ pub fn inscribed_radius_one_wall(radii: [f64; 2], heights: [f64; 2], width: f64)
     let b = 2.0 * k0 * width;
     let c = k1 * c0 - k0 * (width * width + c1);
     let rho_at = |x: f64| (x * x + c0) / k0;
-    let mut best: Option<f64> = None;
-    for x in solve_quadratic(a, b, c) {
-        if (-1e-12 * width..=width * (1.0 + 1e-12)).contains(&x) {
-            let rho = rho_at(x);
-            if rho > 0.0 {
-                best = Some(best.map_or(rho, |b: f64| b.min(rho)));
-            }
-        }
-    }
-    best.unwrap_or_else(|| 0.5 * (width - r0 - r1).max(0.0))
+    // Yade's Apollonius circle with the wall's huge circle: the smallest tangent circle, wherever
+    // its centre lies along the wall (with one sphere raised it sits beyond that sphere's foot).
+    let best = solve_quadratic(a, b, c)
+        .into_iter()
+        .map(rho_at)
+        .filter(|&rho| rho > 0.0 && rho.is_finite())
+        .reduce(f64::min);
+    best.unwrap_or_else(|| {
+        // No tangent circle (should not happen for spheres inside the box): the largest half-gap.
+        let gap = (width * width + (h1 - h0) * (h1 - h0)).sqrt() - r0 - r1;
+        (0.5 * gap)
+            .max(0.5 * (h0 - r0))
+            .max(0.5 * (h1 - r1))
+            .max(1e-9 * (r0 + r1))
+    })
 }
 
 /// Inscribed radius of a two-wall facet: circle in the rectangle corner tangent to both walls and
@@ -379,6 +384,15 @@ mod tests {
         let r = inscribed_radius_one_wall([1.0, 1.0], [1.0, 1.0], 2.0);
         assert!((r - 0.25).abs() < 1e-14, "{r}");
         // Sphere R touching both walls of a corner: rho = R (3 - 2 sqrt 2).
+        // One sphere on the wall, its touching neighbour raised at 45 degrees: the circle sits in
+        // the cusp beyond the raised sphere's foot; check tangency directly.
+        let s2 = 2f64.sqrt();
+        let rho = inscribed_radius_one_wall([1.0, 1.0], [1.0, 1.0 + s2], s2);
+        assert!(rho > 0.0);
+        let k0 = 2.0 * 2.0;
+        let x = (k0 * rho).sqrt(); // (x - 0)^2 = 0 + 2 rho (1 + 1)
+        let d_b = ((x - s2).powi(2) + (1.0 + s2 - rho).powi(2)).sqrt();
+        assert!((d_b - (1.0 + rho)).abs() < 1e-12, "{d_b} {rho}");
         let r = inscribed_radius_two_walls(1.0, [1.0, 1.0]);
         assert!((r - (3.0 - 2.0 * 2f64.sqrt())).abs() < 1e-14, "{r}");
     }
