@@ -323,22 +323,23 @@ fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
 
 /// Entry radius of a facet: MS-P for three real spheres, inscribed radius with walls.
 pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSource) {
-    let spheres: Vec<([f64; 3], f64)> = fv
-        .iter()
-        .filter_map(|x| match *x {
-            Vertex::Sphere { centre, radius } => Some((centre, radius)),
-            Vertex::Wall { .. } => None,
-        })
-        .collect();
-    let walls: Vec<(usize, f64, f64)> = fv
-        .iter()
-        .filter_map(|x| match *x {
-            Vertex::Wall { axis, plane, side } => Some((axis, plane, side)),
-            Vertex::Sphere { .. } => None,
-        })
-        .collect();
+    let mut spheres = [([0.0; 3], 0.0); 3];
+    let mut walls = [(0usize, 0.0, 0.0); 3];
+    let (mut ns, mut nw) = (0, 0);
+    for x in fv {
+        match *x {
+            Vertex::Sphere { centre, radius } => {
+                spheres[ns] = (centre, radius);
+                ns += 1;
+            }
+            Vertex::Wall { axis, plane, side } => {
+                walls[nw] = (axis, plane, side);
+                nw += 1;
+            }
+        }
+    }
     let dist = |p: [f64; 3], (axis, plane, side): (usize, f64, f64)| side * (plane - p[axis]);
-    match walls.len() {
+    match nw {
         0 => TriangleThroat::from_centres(
             [spheres[0].0, spheres[1].0, spheres[2].0],
             [spheres[0].1, spheres[1].1, spheres[2].1],

@@ -240,24 +240,26 @@ impl Msp {
     }
 }
 
-/// Real roots of a x^2 + b x + c = 0 (numerically stable form; linear when a ~ 0).
-fn solve_quadratic(a: f64, b: f64, c: f64) -> Vec<f64> {
+/// Real roots of a x^2 + b x + c = 0 (numerically stable form; linear when a ~ 0), as up to two
+/// values (NaN marks a missing root).
+fn solve_quadratic(a: f64, b: f64, c: f64) -> [f64; 2] {
+    const NONE: [f64; 2] = [f64::NAN, f64::NAN];
     let scale = a.abs().max(b.abs()).max(c.abs());
     if scale == 0.0 {
-        return Vec::new();
+        return NONE;
     }
     if a.abs() <= 1e-14 * scale {
-        return if b != 0.0 { vec![-c / b] } else { Vec::new() };
+        return if b != 0.0 { [-c / b, f64::NAN] } else { NONE };
     }
     let disc = b * b - 4.0 * a * c;
     if disc < 0.0 {
-        return Vec::new();
+        return NONE;
     }
     let q = -0.5 * (b + b.signum() * disc.sqrt());
     if q == 0.0 {
-        return vec![0.0];
+        return [0.0, f64::NAN];
     }
-    vec![q / a, c / q]
+    [q / a, c / q]
 }
 
 /// Inscribed radius of a one-wall facet: circle tangent to the wall line and to both sphere

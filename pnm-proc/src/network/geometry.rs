@@ -100,27 +100,30 @@ fn solve3(m: [Vec3; 3], b: Vec3) -> Option<Vec3> {
 /// and on every wall plane of its wall vertices (the limit of the huge wall spheres). `None` for
 /// a flat cell of four real spheres or a cell without a real sphere.
 pub fn power_centre(v: &[Vertex; 4]) -> Option<Vec3> {
-    let mut rows = Vec::with_capacity(3);
-    let mut rhs = Vec::with_capacity(3);
+    let mut rows = [[0.0; 3]; 4];
+    let mut rhs = [0.0; 4];
+    let mut n = 0;
     let mut reference: Option<(Vec3, f64)> = None;
     for vert in v {
         match *vert {
             Vertex::Wall { axis, plane, .. } => {
-                rows.push(unit_axis(axis, 1.0));
-                rhs.push(plane);
+                rows[n] = unit_axis(axis, 1.0);
+                rhs[n] = plane;
+                n += 1;
             }
             Vertex::Sphere { centre, radius } => match reference {
                 None => reference = Some((centre, radius)),
                 Some((c0, r0)) => {
                     // |x-c|^2 - r^2 = |x-c0|^2 - r0^2  <=>  2 (c - c0).x = |c|^2 - r^2 - |c0|^2 + r0^2
-                    rows.push(scale(sub(centre, c0), 2.0));
-                    rhs.push(dot(centre, centre) - radius * radius - dot(c0, c0) + r0 * r0);
+                    rows[n] = scale(sub(centre, c0), 2.0);
+                    rhs[n] = dot(centre, centre) - radius * radius - dot(c0, c0) + r0 * r0;
+                    n += 1;
                 }
             },
         }
     }
     reference?;
-    if rows.len() != 3 {
+    if n != 3 {
         return None;
     }
     solve3([rows[0], rows[1], rows[2]], [rhs[0], rhs[1], rhs[2]])
@@ -130,15 +133,24 @@ pub fn power_centre(v: &[Vertex; 4]) -> Option<Vec3> {
 /// the three centres and its projection on the wall (1 wall), the ruled two-wall volume (2 walls),
 /// box corner (3 walls). These cells tile the box exactly.
 pub fn cell_volume(v: &[Vertex; 4]) -> f64 {
-    let mut centres = Vec::with_capacity(4);
-    let mut walls = Vec::with_capacity(3);
+    let mut centres = [[0.0; 3]; 4];
+    let mut walls = [(0usize, 0.0, 0.0); 4];
+    let (mut nc, mut nw) = (0, 0);
     for vert in v {
         match *vert {
-            Vertex::Sphere { centre, .. } => centres.push(centre),
-            Vertex::Wall { axis, plane, side } => walls.push((axis, plane, side)),
+            Vertex::Sphere { centre, .. } => {
+                centres[nc] = centre;
+                nc += 1;
+            }
+            Vertex::Wall { axis, plane, side } => {
+                walls[nw] = (axis, plane, side);
+                nw += 1;
+            }
         }
     }
-    match walls.len() {
+    let centres = &centres[..nc];
+    let walls = &walls[..nw];
+    match nw {
         0 => {
             let (a, b, c, d) = (centres[0], centres[1], centres[2], centres[3]);
             dot(sub(b, a), cross(sub(c, a), sub(d, a))).abs() / 6.0
@@ -205,10 +217,7 @@ pub fn cell_solid_volume(v: &[Vertex; 4]) -> f64 {
     let mut solid = 0.0;
     for k in 0..4 {
         if let Vertex::Sphere { centre, radius } = v[k] {
-            let others: Vec<Vec3> = (0..4)
-                .filter(|&j| j != k)
-                .map(|j| direction(centre, &v[j]))
-                .collect();
+            let others = [1, 2, 3].map(|d| direction(centre, &v[(k + d) % 4]));
             let omega = solid_angle(others[0], others[1], others[2]);
             solid += radius.powi(3) / 3.0 * omega;
         }
@@ -333,12 +342,12 @@ pub fn facet_geometry(v: &[Vertex; 3]) -> Option<FacetGeometry> {
         }
         2 => {
             let k = v.iter().position(|x| !x.is_wall())?;
-            let mut dist = Vec::with_capacity(2);
-            let mut axes = Vec::with_capacity(2);
+            let (mut dist, mut axes, mut n) = ([0.0; 2], [0usize; 2], 0);
             for x in v {
                 if let Vertex::Wall { axis, plane, side } = *x {
-                    dist.push(wall_distance(centres[k], axis, plane, side));
-                    axes.push(axis);
+                    dist[n] = wall_distance(centres[k], axis, plane, side);
+                    axes[n] = axis;
+                    n += 1;
                 }
             }
             if axes[0] == axes[1] {
