@@ -300,3 +300,55 @@ fn network_mono100_and_mono1000_like_thesis_tables() {
         );
     }
 }
+
+/// Simple cubic lattice of touching spheres: every cell is cospherical with its neighbours
+/// (exact ties), power centres coincide and throat lengths hit the floor.
+#[test]
+fn network_cubic_lattice_tolerates_zero_lengths() {
+    let mut spheres = Vec::new();
+    for i in 0..4 {
+        for j in 0..4 {
+            for k in 0..4 {
+                spheres.push(Sphere {
+                    centre: [0.5 + i as f64, 0.5 + j as f64, 0.5 + k as f64],
+                    radius: 0.5,
+                });
+            }
+        }
+    }
+    let packing = Packing::new(spheres).unwrap();
+    let net = PoreNetwork::build(&packing, None, &no_bl()).unwrap();
+    let cells: f64 = net.pores.iter().map(|p| p.cell_volume).sum();
+    assert!((cells - 64.0).abs() < 1e-9 * 64.0, "{cells}");
+    let void: f64 = net.pores.iter().map(|p| p.void_volume).sum();
+    let expected = 64.0 * (1.0 - PI / 6.0);
+    assert!((void - expected).abs() < 1e-6 * expected, "{void}");
+    assert!(net.floored_lengths > 0);
+    assert!(net
+        .throats
+        .iter()
+        .all(|t| t.length >= net.min_throat_length));
+    // The square face of touching spheres: r_ce of every interior facet of a cube face is the
+    // same; all radii are finite and positive.
+    assert!(net
+        .throats
+        .iter()
+        .all(|t| t.entry_radius > 0.0 && t.entry_radius.is_finite()));
+}
+
+/// A small sphere inside a big one has no power cell: it is reported, and the cells still tile.
+#[test]
+fn network_reports_hidden_spheres() {
+    let mut spheres = mono100().spheres().to_vec();
+    let host = spheres[10];
+    spheres.push(Sphere {
+        centre: host.centre,
+        radius: 0.1 * host.radius,
+    });
+    let packing = Packing::new(spheres).unwrap();
+    let net = PoreNetwork::build(&packing, None, &no_bl()).unwrap();
+    assert_eq!(net.hidden_spheres, vec![100]);
+    let cells: f64 = net.pores.iter().map(|p| p.cell_volume).sum();
+    let bv = box_volume(&net);
+    assert!((cells - bv).abs() <= 1e-9 * bv);
+}
