@@ -123,8 +123,8 @@ impl TriangleThroat {
         Msp::new(self).d_f(r)
     }
 
-    /// Entry radius by MS-P: the smallest root of dF in [lower, upper], found by a bracketing
-    /// solve (bisection accelerated by Illinois false-position steps, always keeping the sign
+    /// Entry radius by MS-P: the root of dF in [lower, upper], found by a bracketing solve of
+    /// r dF(r) (bisection accelerated by Illinois false-position steps, always keeping the sign
     /// change inside the bracket) down to `tol` times the upper bound; without a sign change the
     /// bound dF points to (model.md sec. 4).
     pub fn entry_radius(&self, tol: f64) -> (f64, EntryRadiusSource) {
@@ -138,11 +138,13 @@ impl TriangleThroat {
         if hi0 <= lo0 {
             return (lo0, EntryRadiusSource::LowerBound);
         }
-        let mut f_lo = msp.d_f(lo0);
+        // Solve g(r) = r dF(r) (same sign for r > 0): dF ~ -A_g / r blows up near touching
+        // spheres, while g stays smooth, so the false-position steps work there too.
+        let mut f_lo = lo0 * msp.d_f(lo0);
         if f_lo >= 0.0 {
             return (lo0, EntryRadiusSource::LowerBound);
         }
-        let mut f_hi = msp.d_f(hi0);
+        let mut f_hi = hi0 * msp.d_f(hi0);
         if f_hi < 0.0 {
             return (hi0, EntryRadiusSource::UpperBound);
         }
@@ -167,7 +169,7 @@ impl TriangleThroat {
             if mid <= lo || mid >= hi {
                 break;
             }
-            let f = msp.d_f(mid);
+            let f = mid * msp.d_f(mid);
             if f < 0.0 {
                 lo = mid;
                 f_lo = f;
