@@ -123,9 +123,9 @@ impl TriangleThroat {
         Msp::new(self).d_f(r)
     }
 
-    /// Entry radius by MS-P: the root of dF in [lower, upper], found by a bracketing solve of
-    /// r dF(r) (bisection accelerated by Illinois false-position steps, always keeping the sign
-    /// change inside the bracket) down to `tol` times the upper bound; without a sign change the
+    /// Entry radius by MS-P: the root of dF in [lower, upper], found by Brent's bracketing solve
+    /// of r dF(r) (bisection safeguarding secant and inverse quadratic steps, the sign change
+    /// always inside the bracket) down to `tol` times the upper bound; without a sign change the
     /// bound dF points to (model.md sec. 4).
     pub fn entry_radius(&self, tol: f64) -> (f64, EntryRadiusSource) {
         let msp = Msp::new(self);
@@ -140,54 +140,82 @@ impl TriangleThroat {
         }
         // Solve g(r) = r dF(r) (same sign for r > 0): dF ~ -A_g / r blows up near touching
         // spheres, while g stays smooth, so the false-position steps work there too.
-        let mut f_lo = lo0 * msp.d_f(lo0);
+        let f_lo = lo0 * msp.d_f(lo0);
         if f_lo >= 0.0 {
             return (lo0, EntryRadiusSource::LowerBound);
         }
-        let mut f_hi = hi0 * msp.d_f(hi0);
+        let f_hi = hi0 * msp.d_f(hi0);
         if f_hi < 0.0 {
             return (hi0, EntryRadiusSource::UpperBound);
         }
-        let (mut lo, mut hi) = (lo0, hi0);
-        let width = tol * hi0;
-        // Which end was kept in the last step (-1 lo, +1 hi) for the Illinois halving.
-        let mut kept = 0i8;
-        for iteration in 0..200 {
-            if hi - lo <= width {
-                break;
-            }
-            // False position, except every third step and when it lands too close to an end.
-            let mut mid = if iteration % 3 == 2 {
-                0.5 * (lo + hi)
-            } else {
-                lo - f_lo * (hi - lo) / (f_hi - f_lo)
-            };
-            let guard = 0.01 * (hi - lo);
-            if !(mid > lo + guard.min(0.5 * width) && mid < hi - guard.min(0.5 * width)) {
-                mid = 0.5 * (lo + hi);
-            }
-            if mid <= lo || mid >= hi {
-                break;
-            }
-            let f = mid * msp.d_f(mid);
-            if f < 0.0 {
-                lo = mid;
-                f_lo = f;
-                if kept == 1 {
-                    f_hi *= 0.5;
-                }
-                kept = 1;
-            } else {
-                hi = mid;
-                f_hi = f;
-                if kept == -1 {
-                    f_lo *= 0.5;
-                }
-                kept = -1;
-            }
-        }
-        (0.5 * (lo + hi), EntryRadiusSource::Root)
+        let root = brent(|r| r * msp.d_f(r), lo0, hi0, f_lo, f_hi, tol * hi0);
+        (root, EntryRadiusSource::Root)
     }
+}
+
+/// Brent's method: a root of `f` in [a, b] with f(a) < 0 <= f(b), to absolute tolerance `tol`.
+/// Every step stays inside the current bracket, which shrinks to `tol` (at most ~100 steps).
+fn brent(f: impl Fn(f64) -> f64, a: f64, b: f64, fa: f64, fb: f64, tol: f64) -> f64 {
+    let (mut a, mut b, mut fa, mut fb) = (a, b, fa, fb);
+    let (mut c, mut fc) = (b, fb);
+    let mut d = b - a;
+    let mut e = d;
+    for _ in 0..200 {
+        if (fb > 0.0 && fc > 0.0) || (fb < 0.0 && fc < 0.0) {
+            c = a;
+            fc = fa;
+            d = b - a;
+            e = d;
+        }
+        if fc.abs() < fb.abs() {
+            a = b;
+            b = c;
+            c = a;
+            fa = fb;
+            fb = fc;
+            fc = fa;
+        }
+        let tol1 = 2.0 * f64::EPSILON * b.abs() + 0.5 * tol;
+        let xm = 0.5 * (c - b);
+        if xm.abs() <= tol1 || fb == 0.0 {
+            return b;
+        }
+        if e.abs() >= tol1 && fa.abs() > fb.abs() {
+            // Secant (two points) or inverse quadratic interpolation (three points).
+            let s = fb / fa;
+            let (mut p, mut q);
+            if a == c {
+                p = 2.0 * xm * s;
+                q = 1.0 - s;
+            } else {
+                let qq = fa / fc;
+                let r = fb / fc;
+                p = s * (2.0 * xm * qq * (qq - r) - (b - a) * (r - 1.0));
+                q = (qq - 1.0) * (r - 1.0) * (s - 1.0);
+            }
+            if p > 0.0 {
+                q = -q;
+            }
+            p = p.abs();
+            let min1 = 3.0 * xm * q - (tol1 * q).abs();
+            let min2 = (e * q).abs();
+            if 2.0 * p < min1.min(min2) {
+                e = d;
+                d = p / q;
+            } else {
+                d = xm;
+                e = d;
+            }
+        } else {
+            d = xm;
+            e = d;
+        }
+        a = b;
+        fa = fb;
+        b += if d.abs() > tol1 { d } else { tol1.copysign(xm) };
+        fb = f(b);
+    }
+    b
 }
 
 /// The r-independent parts of dF, computed once per throat.
