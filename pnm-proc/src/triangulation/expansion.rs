@@ -189,6 +189,104 @@ impl Expansion {
     }
 }
 
+/// Allocation-free `h = e + f` (fast expansion sum with zero elimination); `h` must hold
+/// `e.len() + f.len()` components. Returns the length of `h` (at least 1).
+pub fn sum_into(e: &[f64], f: &[f64], h: &mut [f64]) -> usize {
+    let (mut ei, mut fi, mut hi) = (0usize, 0usize, 0usize);
+    let (el, fl) = (e.len(), f.len());
+    let mut q;
+    if fi >= fl || (ei < el && ((f[fi] > e[ei]) == (f[fi] > -e[ei]))) {
+        q = e[ei];
+        ei += 1;
+    } else {
+        q = f[fi];
+        fi += 1;
+    }
+    while ei < el || fi < fl {
+        let next = if fi >= fl || (ei < el && ((f[fi] > e[ei]) == (f[fi] > -e[ei]))) {
+            ei += 1;
+            e[ei - 1]
+        } else {
+            fi += 1;
+            f[fi - 1]
+        };
+        let (qn, hh) = two_sum(q, next);
+        q = qn;
+        if hh != 0.0 {
+            h[hi] = hh;
+            hi += 1;
+        }
+    }
+    if q != 0.0 || hi == 0 {
+        h[hi] = q;
+        hi += 1;
+    }
+    hi
+}
+
+/// Allocation-free `h = e * b`; `h` must hold `2 * e.len()` components. Returns its length.
+pub fn scale_into(e: &[f64], b: f64, h: &mut [f64]) -> usize {
+    let mut hi = 0usize;
+    let (mut q, hh) = two_product(e[0], b);
+    if hh != 0.0 {
+        h[hi] = hh;
+        hi += 1;
+    }
+    for &en in &e[1..] {
+        let (p1, p0) = two_product(en, b);
+        let (sum, hh) = two_sum(q, p0);
+        if hh != 0.0 {
+            h[hi] = hh;
+            hi += 1;
+        }
+        let (qn, hh) = fast_two_sum(p1, sum);
+        q = qn;
+        if hh != 0.0 {
+            h[hi] = hh;
+            hi += 1;
+        }
+    }
+    if q != 0.0 || hi == 0 {
+        h[hi] = q;
+        hi += 1;
+    }
+    hi
+}
+
+/// Allocation-free `h = e * f`, using the scratch `t1` (`2 |e|`) and `t2` (`2 |e| |f|`);
+/// `h` must hold `2 |e| |f|` components. Returns its length.
+pub fn mul_into(e: &[f64], f: &[f64], h: &mut [f64], t1: &mut [f64], t2: &mut [f64]) -> usize {
+    let mut hl = scale_into(e, f[0], h);
+    for &c in &f[1..] {
+        let l1 = scale_into(e, c, t1);
+        let l2 = sum_into(&h[..hl], &t1[..l1], t2);
+        h[..l2].copy_from_slice(&t2[..l2]);
+        hl = l2;
+    }
+    hl
+}
+
+/// Sign of an expansion slice.
+#[inline]
+pub fn sign_of_slice(e: &[f64]) -> i32 {
+    let top = e.last().copied().unwrap_or(0.0);
+    if top > 0.0 {
+        1
+    } else if top < 0.0 {
+        -1
+    } else {
+        0
+    }
+}
+
+/// Exact `a * b - c * d` as an expansion of at most 4 components in `h`; returns its length.
+#[inline]
+pub fn two_products_diff(a: f64, b: f64, c: f64, d: f64, h: &mut [f64; 4]) -> usize {
+    let (x1, x0) = two_product(a, b);
+    let (y1, y0) = two_product(c, d);
+    sum_into(&[x0, x1], &[-y0, -y1], h)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,6 +9,8 @@ const HILBERT_BITS: u32 = 21;
 /// Fraction of points left out on each side when fitting the quantisation box, so a few far
 /// points (the wall spheres) do not squash all others into one Hilbert cell.
 const BOX_QUANTILE: f64 = 0.001;
+/// A point farther than this many box extents outside the quantile box is inserted first.
+const FAR_FACTOR: f64 = 10.0;
 
 /// A deterministic pseudo-random generator (SplitMix64): the order depends only on the input.
 pub(crate) struct SplitMix(pub u64);
@@ -103,12 +105,28 @@ pub(crate) fn insertion_order(positions: &[[f64; 3]]) -> Vec<u32> {
         hilbert_key(q)
     };
 
-    let mut order: Vec<u32> = (0..n as u32).collect();
+    // Far points (the wall spheres: far outside the box of the others) come first, in input
+    // order: they are hull vertices, and inserting them into a triangulation of small cells
+    // would make every power test with them as the query nearly degenerate (filter failures).
+    let far = |p: &[f64; 3]| {
+        (0..3).any(|axis| {
+            let extent = if scale[axis] > 0.0 {
+                max_q / scale[axis]
+            } else {
+                0.0
+            };
+            p[axis] < lo[axis] - FAR_FACTOR * extent
+                || p[axis] > lo[axis] + (1.0 + FAR_FACTOR) * extent
+        })
+    };
+    let (mut first, mut order): (Vec<u32>, Vec<u32>) =
+        (0..n as u32).partition(|&i| far(&positions[i as usize]));
     let mut rng = SplitMix(0x005E_ED0F_D3A7);
-    for i in (1..n).rev() {
+    for i in (1..order.len()).rev() {
         let j = (rng.next_u64() % (i as u64 + 1)) as usize;
         order.swap(i, j);
     }
+    let n = order.len();
     // Rounds from the end: the last half, the quarter before it, ... down to FIRST_ROUND.
     let mut bounds = vec![n];
     let mut end = n;
@@ -132,7 +150,8 @@ pub(crate) fn insertion_order(positions: &[[f64; 3]]) -> Vec<u32> {
             *slot = i;
         }
     }
-    order
+    first.extend_from_slice(&order);
+    first
 }
 
 #[cfg(test)]

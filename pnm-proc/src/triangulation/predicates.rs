@@ -8,7 +8,10 @@
 //! `gamma_k = k u / (1 - k u)`, `u = 2^-53`. Orient3d has `k = 8`, the power test `k = 17`; the
 //! constants below round up and absorb the rounding of `P` itself.
 
-use super::expansion::Expansion;
+use super::expansion::{
+    mul_into, scale_into, sign_of_slice, sum_into, two_diff, two_product, two_products_diff,
+    Expansion,
+};
 
 /// Unit roundoff of `f64`.
 const U: f64 = f64::EPSILON * 0.5;
@@ -72,7 +75,13 @@ fn det3_exact(u: &[Expansion; 3], v: &[Expansion; 3], w: &[Expansion; 3]) -> Exp
     u[0].mul(&m1).add(&u[1].mul(&m2)).add(&u[2].mul(&m3))
 }
 
+#[inline(never)]
 fn orient3d_exact(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3], d: &[f64; 3]) -> i32 {
+    if let (Some(u), Some(v), Some(w)) = (exact_diff3(b, a), exact_diff3(c, a), exact_diff3(d, a)) {
+        let mut m = [0.0; 24];
+        let l = det3_single(&u, &v, &w, &mut m);
+        return sign_of_slice(&m[..l]);
+    }
     let u = diff3(b, a);
     let v = diff3(c, a);
     let w = diff3(d, a);
@@ -174,6 +183,86 @@ fn lift_exact(x: &[Expansion; 3], w: f64, wq: f64) -> Expansion {
         .sub(&Expansion::diff(w, wq))
 }
 
+/// `p - q` if every coordinate difference is exact in `f64` (common on lattices).
+#[inline]
+fn exact_diff3(p: &[f64; 3], q: &[f64; 3]) -> Option<[f64; 3]> {
+    let mut r = [0.0; 3];
+    for k in 0..3 {
+        let (x, y) = two_diff(p[k], q[k]);
+        if y != 0.0 {
+            return None;
+        }
+        r[k] = x;
+    }
+    Some(r)
+}
+
+/// Exact `det[u; v; w]` of single-`f64` entries into `h` (at most 24 components).
+fn det3_single(u: &[f64; 3], v: &[f64; 3], w: &[f64; 3], h: &mut [f64; 24]) -> usize {
+    let mut m = [[0.0; 4]; 3];
+    let l1 = two_products_diff(v[1], w[2], v[2], w[1], &mut m[0]);
+    let l2 = two_products_diff(v[2], w[0], v[0], w[2], &mut m[1]);
+    let l3 = two_products_diff(v[0], w[1], v[1], w[0], &mut m[2]);
+    let mut s1 = [0.0; 8];
+    let mut s2 = [0.0; 8];
+    let mut s3 = [0.0; 8];
+    let k1 = scale_into(&m[0][..l1], u[0], &mut s1);
+    let k2 = scale_into(&m[1][..l2], u[1], &mut s2);
+    let k3 = scale_into(&m[2][..l3], u[2], &mut s3);
+    let mut t = [0.0; 16];
+    let kt = sum_into(&s1[..k1], &s2[..k2], &mut t);
+    sum_into(&t[..kt], &s3[..k3], h)
+}
+
+/// Exact lifted height `|x|^2 - (w - wq)` of a single-`f64` difference vector (at most 8).
+fn lift_single(x: &[f64; 3], w: f64, wq: f64, h: &mut [f64; 8]) -> usize {
+    let (a1, a0) = two_product(x[0], x[0]);
+    let (b1, b0) = two_product(x[1], x[1]);
+    let (c1, c0) = two_product(x[2], x[2]);
+    let (d1, d0) = two_diff(w, wq);
+    let mut t = [0.0; 4];
+    let lt = sum_into(&[a0, a1], &[b0, b1], &mut t);
+    let mut u = [0.0; 6];
+    let lu = sum_into(&t[..lt], &[c0, c1], &mut u);
+    sum_into(&u[..lu], &[-d0, -d1], h)
+}
+
+/// The exact power test when all coordinate differences to the query are exact.
+#[inline(never)]
+fn power_test_exact_single(x: &[[f64; 3]; 4], w: [f64; 4], wq: f64) -> i32 {
+    const N: usize = 2 * 8 * 24;
+    let mut acc = [0.0; 4 * N];
+    let mut acc_len = 1usize;
+    let mut tmp = [0.0; 4 * N];
+    // power = hA det[B;C;D] - hB det[A;C;D] + hC det[A;B;D] - hD det[A;B;C].
+    let rows = [
+        (0usize, [1usize, 2, 3]),
+        (1, [0, 2, 3]),
+        (2, [0, 1, 3]),
+        (3, [0, 1, 2]),
+    ];
+    for (i, o) in rows {
+        let mut h = [0.0; 8];
+        let lh = lift_single(&x[i], w[i], wq, &mut h);
+        let mut m = [0.0; 24];
+        let lm = det3_single(&x[o[0]], &x[o[1]], &x[o[2]], &mut m);
+        if i % 2 == 1 {
+            for v in &mut h[..lh] {
+                *v = -*v;
+            }
+        }
+        let mut p = [0.0; N];
+        let mut t1 = [0.0; 48];
+        let mut t2 = [0.0; N];
+        let lp = mul_into(&m[..lm], &h[..lh], &mut p, &mut t1, &mut t2);
+        let l = sum_into(&acc[..acc_len], &p[..lp], &mut tmp);
+        acc[..l].copy_from_slice(&tmp[..l]);
+        acc_len = l;
+    }
+    sign_of_slice(&acc[..acc_len])
+}
+
+#[inline(never)]
 fn power_test_exact(
     a: (&[f64; 3], f64),
     b: (&[f64; 3], f64),
@@ -183,6 +272,14 @@ fn power_test_exact(
 ) -> i32 {
     let q = e.0;
     let wq = e.1;
+    if let (Some(xa), Some(xb), Some(xc), Some(xd)) = (
+        exact_diff3(a.0, q),
+        exact_diff3(b.0, q),
+        exact_diff3(c.0, q),
+        exact_diff3(d.0, q),
+    ) {
+        return power_test_exact_single(&[xa, xb, xc, xd], [a.1, b.1, c.1, d.1], wq);
+    }
     let xa = diff3(a.0, q);
     let xb = diff3(b.0, q);
     let xc = diff3(c.0, q);
