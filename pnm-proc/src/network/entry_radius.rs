@@ -254,10 +254,12 @@ impl Msp {
             let (i, j) = ((k + 1) % 3, (k + 2) % 3);
             let (a, b) = (radii[i] + r, radii[j] + r);
             // Triangle (c_i, c_j, meniscus centre O) with sides a, b, e.
-            let beta_i = angle_opposite(a, e, b);
+            let cos_i = ((a * a + e * e - b * b) / (2.0 * a * e)).clamp(-1.0, 1.0);
+            let beta_i = cos_i.acos();
             let beta_j = angle_opposite(b, e, a);
             let alpha = PI - beta_i - beta_j;
-            let corner_triangle = 0.5 * a * e * beta_i.sin();
+            // sin(acos(c)) = sqrt(1 - c^2): saves a sine per pair and evaluation.
+            let corner_triangle = 0.5 * a * e * (1.0 - cos_i * cos_i).max(0.0).sqrt();
             let corner = corner_triangle
                 - 0.5 * beta_i * radii[i] * radii[i]
                 - 0.5 * beta_j * radii[j] * radii[j]
