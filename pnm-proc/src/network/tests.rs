@@ -352,3 +352,24 @@ fn network_reports_hidden_spheres() {
     let bv = box_volume(&net);
     assert!((cells - bv).abs() <= 1e-9 * bv);
 }
+
+/// The BL may come from another packing (thesis 4.2: Mono 100 on top of every small aggregate).
+#[test]
+fn network_boundary_layer_from_another_packing() {
+    let main = relaxed_random_packing(60, [3e-3, 3e-3, 4.5e-3], 0.40, 11, 2000).packing;
+    let source = mono100();
+    let net = PoreNetwork::build(&main, Some(&source), &NetworkConfig::default()).unwrap();
+    assert_eq!(net.main_sphere_count, 60);
+    let (src_lo, _) = source.extents();
+    let top = net.aggregate_bottom + net.aggregate_height;
+    for s in &net.spheres[60..] {
+        assert_eq!(s.region, Region::BoundaryLayer);
+        let orig = source.spheres()[s.source_id as usize];
+        assert!((s.centre[2] - (orig.centre[2] - src_lo[2] + top)).abs() < 1e-15);
+    }
+    assert!(net.spheres.len() > 60);
+    let cells: f64 = net.pores.iter().map(|p| p.cell_volume).sum();
+    let bv = box_volume(&net);
+    assert!((cells - bv).abs() <= 1e-9 * bv);
+    assert!(net.statistics().ambient_pores > 0);
+}
