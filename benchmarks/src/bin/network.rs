@@ -111,7 +111,7 @@ fn main() -> anyhow::Result<()> {
     );
     for (name, packing, cgal, goal) in cases {
         let cpu0 = process_cpu_seconds();
-        let (net, t) = build_timed(&packing, None, &cfg)?;
+        let (net, t) = build_timed(&packing, &cfg, None)?;
         let cpu = process_cpu_seconds() - cpu0;
         let ratio = cgal.map_or("-".to_string(), |c| format!("{:.2}", t.total / c));
         println!(

@@ -83,7 +83,7 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
         "building pore network of {}",
         args.packing.display()
     );
-    let (net, timings) = build_timed(&packing, bl_source.as_ref(), &cfg).map_err(|e| {
+    let (net, timings) = build_timed(&packing, &cfg, bl_source.as_ref()).map_err(|e| {
         use pnm_proc::network::NetworkError as E;
         let code = match e {
             E::SphereOutsideBox { .. } | E::InvalidBox(_) => EXIT_INPUT,

@@ -64,8 +64,8 @@ impl CellLike for crate::triangulation::Cell {
 /// Builds layout, triangulation and network, timing each stage.
 pub fn build_timed(
     packing: &Packing,
-    bl_source: Option<&Packing>,
     cfg: &NetworkConfig,
+    bl_source: Option<&Packing>,
 ) -> Result<(PoreNetwork, StageTimings), NetworkError> {
     let start = Instant::now();
     let lay = layout(packing, bl_source, cfg)?;

@@ -221,10 +221,10 @@ impl PoreNetwork {
     /// packing when `None`, if `cfg.boundary_layer`). See [`build::build_timed`].
     pub fn build(
         packing: &protocol::packing::Packing,
-        bl_source: Option<&protocol::packing::Packing>,
         cfg: &protocol::config::NetworkConfig,
+        bl_source: Option<&protocol::packing::Packing>,
     ) -> Result<Self, NetworkError> {
-        build::build_timed(packing, bl_source, cfg).map(|(net, _)| net)
+        build::build_timed(packing, cfg, bl_source).map(|(net, _)| net)
     }
 
     /// Writes the binary network file (see [`binary`]).

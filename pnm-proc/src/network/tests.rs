@@ -176,7 +176,7 @@ fn network_volumes_tile_the_box() {
             ..no_bl()
         },
     ] {
-        let net = PoreNetwork::build(&packing, None, &cfg).unwrap();
+        let net = PoreNetwork::build(&packing, &cfg, None).unwrap();
         assert!(net.hidden_spheres.is_empty());
         let cells: f64 = net.pores.iter().map(|p| p.cell_volume).sum();
         let bv = box_volume(&net);
@@ -193,7 +193,7 @@ fn network_volumes_tile_the_box() {
 #[test]
 fn network_with_boundary_layer_regions_and_ambient() {
     let packing = mono100();
-    let net = PoreNetwork::build(&packing, None, &NetworkConfig::default()).unwrap();
+    let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
     let cells: f64 = net.pores.iter().map(|p| p.cell_volume).sum();
     let bv = box_volume(&net);
     assert!((cells - bv).abs() <= 1e-9 * bv);
@@ -222,7 +222,7 @@ fn network_with_boundary_layer_regions_and_ambient() {
 #[test]
 fn network_adjacency_is_consistent_and_deterministic() {
     let packing = mono100();
-    let net = PoreNetwork::build(&packing, None, &NetworkConfig::default()).unwrap();
+    let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
     for (id, t) in net.throats.iter().enumerate() {
         assert!(t.pores[0] < t.pores[1]);
         for p in t.pores {
@@ -247,7 +247,7 @@ fn network_adjacency_is_consistent_and_deterministic() {
             }
         }
     }
-    let again = PoreNetwork::build(&packing, None, &NetworkConfig::default()).unwrap();
+    let again = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
     assert_eq!(
         binary::to_bytes(&net).unwrap(),
         binary::to_bytes(&again).unwrap()
@@ -266,7 +266,7 @@ fn network_mono100_and_mono1000_like_thesis_tables() {
         ("Mono 100", mono100(), 498.0, 971.0),
         ("Mono 1000", mono1000(), 5539.0, 11001.0),
     ] {
-        let net = PoreNetwork::build(&packing, None, &NetworkConfig::default()).unwrap();
+        let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
         let s = net.statistics();
         let mm = |x: Summary| format!("{:.4} {:.4} {:.2}", x.mean * 1e3, x.sd * 1e3, x.cov_percent);
         eprintln!(
@@ -317,7 +317,7 @@ fn network_cubic_lattice_tolerates_zero_lengths() {
         }
     }
     let packing = Packing::new(spheres).unwrap();
-    let net = PoreNetwork::build(&packing, None, &no_bl()).unwrap();
+    let net = PoreNetwork::build(&packing, &no_bl(), None).unwrap();
     let cells: f64 = net.pores.iter().map(|p| p.cell_volume).sum();
     assert!((cells - 64.0).abs() < 1e-9 * 64.0, "{cells}");
     let void: f64 = net.pores.iter().map(|p| p.void_volume).sum();
@@ -346,7 +346,7 @@ fn network_reports_hidden_spheres() {
         radius: 0.1 * host.radius,
     });
     let packing = Packing::new(spheres).unwrap();
-    let net = PoreNetwork::build(&packing, None, &no_bl()).unwrap();
+    let net = PoreNetwork::build(&packing, &no_bl(), None).unwrap();
     assert_eq!(net.hidden_spheres, vec![100]);
     let cells: f64 = net.pores.iter().map(|p| p.cell_volume).sum();
     let bv = box_volume(&net);
@@ -358,7 +358,7 @@ fn network_reports_hidden_spheres() {
 fn network_boundary_layer_from_another_packing() {
     let main = relaxed_random_packing(60, [3e-3, 3e-3, 4.5e-3], 0.40, 11, 2000).packing;
     let source = mono100();
-    let net = PoreNetwork::build(&main, Some(&source), &NetworkConfig::default()).unwrap();
+    let net = PoreNetwork::build(&main, &NetworkConfig::default(), Some(&source)).unwrap();
     assert_eq!(net.main_sphere_count, 60);
     let (src_lo, _) = source.extents();
     let top = net.aggregate_bottom + net.aggregate_height;
