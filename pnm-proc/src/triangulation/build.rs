@@ -43,7 +43,10 @@ pub(crate) struct Builder<'a> {
     conflict: Vec<u32>,
     boundary: Vec<(u32, u8)>,
     pending: Vec<([u32; 4], u32, u8, usize)>,
-    edges: Vec<(u64, u32, u8)>,
+    /// Open-addressing table matching the new facets around the new point, keyed by the
+    /// facet's edge opposite the point; a slot is live when its stamp is the current epoch.
+    table: Vec<(u64, u32, u8)>,
+    table_stamp: Vec<u32>,
     new_cells: Vec<u32>,
 }
 
@@ -71,7 +74,8 @@ impl<'a> Builder<'a> {
             conflict: Vec::new(),
             boundary: Vec::new(),
             pending: Vec::new(),
-            edges: Vec::new(),
+            table: Vec::new(),
+            table_stamp: Vec::new(),
             new_cells: Vec::new(),
         };
         let mut v = seed;
@@ -295,7 +299,17 @@ impl<'a> Builder<'a> {
             self.free.push(c);
         }
         self.new_cells.clear();
-        self.edges.clear();
+        // A table at least twice the number of facets to match (3 per new cell).
+        let bits = (6 * self.pending.len())
+            .next_power_of_two()
+            .trailing_zeros()
+            .max(4);
+        let size = 1usize << bits;
+        if self.table.len() < size {
+            self.table.resize(size, (0, 0, 0));
+            self.table_stamp.resize(size, 0);
+        }
+        let mask = size - 1;
         for i in 0..self.pending.len() {
             let (v, out, j, k) = self.pending[i];
             let mut n = [UNSET; 4];
@@ -316,17 +330,32 @@ impl<'a> Builder<'a> {
                         m += 1;
                     }
                 }
-                self.edges.push((edge_key(e[0], e[1]), id, f));
+                let key = edge_key(e[0], e[1]);
+                let mut slot = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - bits)) as usize;
+                loop {
+                    if self.table_stamp[slot] != epoch {
+                        self.table_stamp[slot] = epoch;
+                        self.table[slot] = (key, id, f);
+                        break;
+                    }
+                    let (k2, c2, f2) = self.table[slot];
+                    if k2 == key {
+                        // Second occurrence: link, and retire the slot (keys occur twice).
+                        self.cells[id as usize].n[f as usize] = c2;
+                        self.cells[c2 as usize].n[f2 as usize] = id;
+                        self.table[slot].0 = u64::MAX;
+                        break;
+                    }
+                    slot = (slot + 1) & mask;
+                }
             }
         }
-        self.edges.sort_unstable();
-        for pair in self.edges.chunks_exact(2) {
-            let (ka, ca, fa) = pair[0];
-            let (kb, cb, fb) = pair[1];
-            debug_assert_eq!(ka, kb, "unmatched facet in the conflict region boundary");
-            self.cells[ca as usize].n[fa as usize] = cb;
-            self.cells[cb as usize].n[fb as usize] = ca;
-        }
+        debug_assert!(
+            self.new_cells
+                .iter()
+                .all(|&c| !self.cells[c as usize].n.contains(&UNSET)),
+            "unmatched facet in the conflict region boundary"
+        );
         self.last = *self
             .new_cells
             .iter()

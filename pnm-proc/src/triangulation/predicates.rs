@@ -26,6 +26,60 @@ const POWER2D_BOUND: f64 = 14.0 * U;
 /// Below this permanent the error model may fail (underflow): decide exactly.
 const TINY: f64 = 1e-280;
 
+/// `x` is an odd multiple of `2^low_exponent(x)` (`x != 0`).
+#[inline]
+fn low_exponent(x: f64) -> i32 {
+    let bits = x.to_bits();
+    let exp = ((bits >> 52) & 0x7ff) as i32;
+    let mant = bits & ((1u64 << 52) - 1);
+    if exp == 0 {
+        -1074 + mant.trailing_zeros() as i32
+    } else {
+        exp - 1075 + (mant | (1u64 << 52)).trailing_zeros() as i32
+    }
+}
+
+/// Second exact stage, for lattices: if every coordinate difference `p - q` and weight
+/// difference `w - wq` is exact in `f64`, returns `g` such that the coordinate differences are
+/// integer multiples of `2^g` and the weight differences of `2^(2g)`. Then every intermediate
+/// of degree `k` is a multiple of `2^(kg)`, and the floating-point evaluation is exact when each
+/// intermediate (bounded by its permanent) stays below `2^(53 + kg)` ([`exact_limit`]).
+fn dyadic_grain(pts: &[&[f64; 3]], q: &[f64; 3], ws: &[f64], wq: f64) -> Option<i32> {
+    let mut g = i32::MAX;
+    for p in pts {
+        for k in 0..3 {
+            let (x, t) = two_diff(p[k], q[k]);
+            if t != 0.0 {
+                return None;
+            }
+            if x != 0.0 {
+                g = g.min(low_exponent(x));
+            }
+        }
+    }
+    for &w in ws {
+        let (x, t) = two_diff(w, wq);
+        if t != 0.0 {
+            return None;
+        }
+        if x != 0.0 {
+            g = g.min(low_exponent(x).div_euclid(2));
+        }
+    }
+    Some(if g == i32::MAX { 0 } else { g })
+}
+
+/// Magnitude below which a multiple of `2^(kg)` is exactly representable (with a margin for
+/// the rounding of the permanent that bounds it).
+#[inline]
+fn exact_limit(k: i32, g: i32) -> f64 {
+    if k * g < -1074 {
+        // Multiples of 2^(kg) below the subnormal grain are not all representable.
+        return 0.0;
+    }
+    2f64.powi(53 + k * g) * (1.0 - 1e-9)
+}
+
 #[inline(always)]
 fn sign_of(x: f64) -> i32 {
     if x > 0.0 {
@@ -55,6 +109,12 @@ pub fn orient3d(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3], d: &[f64; 3]) -> i32 {
     let bound = ORIENT3D_BOUND * perm;
     if (det > bound || -det > bound) && perm > TINY {
         return sign_of(det);
+    }
+    if let Some(g) = dyadic_grain(&[a, b, c, d][1..], a, &[], 0.0) {
+        let p2 = p1.max(p2).max(p3);
+        if p2 < exact_limit(2, g) && perm < exact_limit(3, g) {
+            return sign_of(det);
+        }
     }
     orient3d_exact(a, b, c, d)
 }
@@ -172,6 +232,15 @@ pub fn power_test(
     let bound = POWER_BOUND * perm;
     if (det > bound || -det > bound) && perm > TINY && perm.is_finite() {
         return sign_of(det);
+    }
+    if let Some(g) = dyadic_grain(&[a.0, b.0, c.0, d.0], q, &[a.1, b.1, c.1, d.1], wq) {
+        let p2 = [palift, pblift, pclift, pdlift, pab, pbc, pcd, pda, pac, pbd]
+            .iter()
+            .fold(0.0f64, |m, &x| m.max(x));
+        let p3 = pabc.max(pbcd).max(pcda).max(pdab);
+        if p2 < exact_limit(2, g) && p3 < exact_limit(3, g) && perm < exact_limit(5, g) {
+            return sign_of(det);
+        }
     }
     power_test_exact(a, b, c, d, e)
 }

@@ -755,7 +755,7 @@ fn power_test_matches_big_integers() {
             })
             .collect();
         let mut w: Vec<f64> = (0..5).map(|_| rng.random::<f64>() * 0.01).collect();
-        match case % 5 {
+        match case % 6 {
             1 => {
                 // e nearly orthogonal to the orthosphere of abcd: sphere through four points
                 // of the unit sphere, e on it up to a few ulps (unweighted).
@@ -803,6 +803,18 @@ fn power_test_matches_big_integers() {
                     ];
                     *wq = 0.0625 * f64::from(rng.random_range(0..2));
                 }
+            }
+            5 => {
+                // Lattice ties too large for exact floating-point evaluation: integer
+                // differences up to 2^13, degree-5 terms near 2^65 (expansion stage).
+                for q in p.iter_mut() {
+                    *q = [
+                        3e6 + 4097.0 * f64::from(rng.random_range(0..3)),
+                        -7e5 + 4097.0 * f64::from(rng.random_range(0..3)),
+                        4097.0 * f64::from(rng.random_range(0..3)),
+                    ];
+                }
+                w = vec![1e6; 5];
             }
             _ => {}
         }
