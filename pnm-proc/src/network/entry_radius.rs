@@ -132,16 +132,17 @@ impl TriangleThroat {
         let mean_r = (self.radii[0] + self.radii[1] + self.radii[2]) / 3.0;
         // dF diverges at r -> 0 for touching spheres: start just above zero, relative to size.
         let lo0 = self.lower_bound().max(1e-9 * mean_r);
+        // Solve g(r) = r dF(r) (same sign for r > 0): dF ~ -A_g / r blows up near touching
+        // spheres, while g stays smooth, so the interpolation steps work there too. The lower
+        // bound is tested first: most facets end there and skip the upper bound.
+        let f_lo = lo0 * msp.d_f(lo0);
+        if f_lo >= 0.0 {
+            return (lo0, EntryRadiusSource::LowerBound);
+        }
         let Some(hi0) = self.upper_bound() else {
             return (lo0, EntryRadiusSource::LowerBound);
         };
         if hi0 <= lo0 {
-            return (lo0, EntryRadiusSource::LowerBound);
-        }
-        // Solve g(r) = r dF(r) (same sign for r > 0): dF ~ -A_g / r blows up near touching
-        // spheres, while g stays smooth, so the false-position steps work there too.
-        let f_lo = lo0 * msp.d_f(lo0);
-        if f_lo >= 0.0 {
             return (lo0, EntryRadiusSource::LowerBound);
         }
         let f_hi = hi0 * msp.d_f(hi0);
