@@ -72,7 +72,7 @@ fn bad_inputs_fail_with_a_named_reason() {
     ] {
         let (out, _) = run_with(name, toml);
         assert!(!out.status.success(), "{name} must fail");
-        assert_eq!(out.status.code(), Some(2), "{name}");
+        assert_eq!(out.status.code(), Some(3), "{name}");
         let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
         assert!(text.contains(needle), "{name}: {text}");
     }
@@ -80,7 +80,7 @@ fn bad_inputs_fail_with_a_named_reason() {
         .args(["generate", "/nonexistent/run.toml", "--out", "/tmp/x"])
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(out.status.code(), Some(3));
 }
 
 #[test]

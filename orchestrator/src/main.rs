@@ -18,6 +18,9 @@ use protocol::services::{RunId, MAX_RUN_ID_LEN};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// The built-in default case: Mono 100 (thesis Tab. 4.2), generated from scratch.
+const DEFAULT_CONFIG: &str = include_str!("../../configs/mono100.toml");
+
 #[derive(Parser)]
 #[command(
     name = "orchestrator",
@@ -72,7 +75,13 @@ fn run_command(config: Option<PathBuf>, out: Option<PathBuf>, run_id: Option<Str
                 return ExitCode::from(exit_code::CONFIG);
             }
         },
-        None => (RunConfig::default(), PathBuf::from(".")),
+        None => match RunConfig::from_toml_str(DEFAULT_CONFIG) {
+            Ok(cfg) => (cfg, PathBuf::from(".")),
+            Err(e) => {
+                tracing::error!("built-in default config: {e}");
+                return ExitCode::from(exit_code::FAILURE);
+            }
+        },
     };
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)

@@ -129,6 +129,8 @@ pub struct Versions {
 /// Wall-clock seconds per stage of the orchestrator's loop.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Timings {
+    /// Generating the packing (0 when a packing file was given).
+    pub packing_s: f64,
     /// Spawn, handshake and readiness of both peers.
     pub startup_s: f64,
     /// From Step sent to the PNM report (PNM computing and sending forces).

@@ -59,24 +59,29 @@ fn program_of(cmd: &ProcessCommand, default_name: &str, config_dir: &Path) -> Pa
 pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
     let t0 = Instant::now();
     let cfg = &request.config;
-    if cfg.run.packing.is_empty() {
-        return Err(RunError::Input(
-            "no packing: set `packing = \"path/to/packing.csv\"` in [run] (generate one with `dem-proc generate`)".into(),
-        ));
-    }
-    let packing_path = resolve(&request.config_dir, &cfg.run.packing);
-    let packing = Packing::read(&packing_path).map_err(|e| RunError::Input(e.to_string()))?;
+    // A given packing is checked before anything is written; a missing one is generated.
+    let given = if cfg.run.packing.is_empty() {
+        None
+    } else {
+        let path = resolve(&request.config_dir, &cfg.run.packing);
+        let packing = Packing::read(&path).map_err(|e| RunError::Input(e.to_string()))?;
+        Some((path, packing))
+    };
     if request.out.join("run.json").exists() {
         return Err(RunError::Input(format!(
             "results directory {} already holds a run; choose another --out or move it away",
             request.out.display()
         )));
     }
-    let mut results =
-        Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
+    let mut results = Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
     let config_path = request.out.join("config.toml");
-    std::fs::write(&config_path, cfg.to_toml_string())
-        .map_err(|e| RunError::io(config_path.display(), e))?;
+    std::fs::write(&config_path, cfg.to_toml_string()).map_err(|e| RunError::io(config_path.display(), e))?;
+    let generate_started = Instant::now();
+    let (packing_path, packing) = match given {
+        Some(given) => given,
+        None => generate_packing(&config_path, results.dir())?,
+    };
+    let generate_s = generate_started.elapsed().as_secs_f64();
     let config_table: toml::Table = toml::from_str(&cfg.to_toml_string()).unwrap_or_default();
     let started_unix_s = SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -103,7 +108,10 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         .write_summary(&summary)
         .map_err(|e| RunError::io("run.json", e))?;
 
-    let mut timings = Timings::default();
+    let mut timings = Timings {
+        packing_s: generate_s,
+        ..Timings::default()
+    };
     let mut peers: Vec<Peer> = Vec::new();
     let mut steps_done = 0u64;
     let exchange = Exchange::open(&request.run_id);
@@ -238,6 +246,40 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         steps: steps_done,
         error,
     })
+}
+
+/// Stage 0: `dem-proc generate` writes `packing/packing.csv` (and `packing.json`) into the
+/// results directory from the config's `[packing]` section.
+fn generate_packing(config: &Path, results: &Path) -> Result<(PathBuf, Packing), RunError> {
+    let out = results.join("packing");
+    let program = default_program("dem-proc");
+    let log_path = results.join("logs").join("generate.log");
+    let log = std::fs::File::create(&log_path).map_err(|e| RunError::io(log_path.display(), e))?;
+    tracing::info!("generating the packing ([packing] of the config)");
+    let status = std::process::Command::new(&program)
+        .arg("generate")
+        .arg(config)
+        .arg("--out")
+        .arg(&out)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(log)
+        .status()
+        .map_err(|e| RunError::Spawn {
+            process: "dem-proc",
+            program: program.display().to_string(),
+            reason: e.to_string(),
+        })?;
+    if !status.success() {
+        let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+        return Err(RunError::Input(format!(
+            "packing generation failed ({status}): {}",
+            text.lines().last().unwrap_or("no message")
+        )));
+    }
+    let path = out.join("packing.csv");
+    let packing = Packing::read(&path).map_err(|e| RunError::Input(e.to_string()))?;
+    Ok((path, packing))
 }
 
 fn progress_bar(max_steps: u64) -> ProgressBar {

@@ -14,9 +14,9 @@ pub struct GenerateArgs {
 }
 
 /// Exit code for an invalid config or a packing that cannot be generated.
-const EXIT_INPUT: u8 = 2;
+const EXIT_INPUT: u8 = protocol::exit_code::CONFIG;
 /// Exit code for a failure to write the results.
-const EXIT_IO: u8 = 3;
+const EXIT_IO: u8 = protocol::exit_code::FAILURE;
 
 /// Runs the subcommand.
 pub fn run(args: GenerateArgs) -> ExitCode {

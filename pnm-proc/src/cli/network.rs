@@ -28,9 +28,14 @@ pub struct NetworkArgs {
     pub no_boundary_layer: bool,
 }
 
-const EXIT_INPUT: u8 = 2;
-const EXIT_BUILD: u8 = 3;
-const EXIT_OUTPUT: u8 = 4;
+/// Packing or geometry refused.
+const EXIT_INPUT: u8 = protocol::exit_code::INPUT;
+/// Config refused.
+const EXIT_CONFIG: u8 = protocol::exit_code::CONFIG;
+/// The build failed for another reason.
+const EXIT_BUILD: u8 = protocol::exit_code::FAILURE;
+/// Results could not be written.
+const EXIT_OUTPUT: u8 = protocol::exit_code::FAILURE;
 
 /// Runs the subcommand.
 pub fn run(args: NetworkArgs) -> ExitCode {
@@ -49,7 +54,7 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
     let mut cfg: NetworkConfig = match &args.config {
         Some(path) => {
             RunConfig::read(path)
-                .map_err(|e| input(e.to_string()))?
+                .map_err(|e| (EXIT_CONFIG, e.to_string()))?
                 .network
         }
         None => NetworkConfig::default(),
@@ -326,7 +331,7 @@ mod tests {
         );
         let (res, _) = run_with(GOOD, Some("[network]\nboundary_layer_thicknes = 1.0\n"));
         let (code, msg) = res.unwrap_err();
-        assert_eq!(code, EXIT_INPUT);
+        assert_eq!(code, EXIT_CONFIG);
         assert!(msg.contains("boundary_layer_thicknes"), "{msg}");
     }
 

@@ -22,7 +22,7 @@ pub use coupling::{CouplingConfig, CouplingMode};
 pub use dem::DemConfig;
 pub use drying::DryingConfig;
 pub use network::NetworkConfig;
-pub use packing::PackingConfig;
+pub use packing::{PackingConfig, SizeDistribution};
 pub use processes::{ProcessCommand, ProcessesConfig};
 
 use serde::{Deserialize, Serialize};
