@@ -30,10 +30,13 @@ pub(crate) struct TCell {
 /// The working triangulation and the scratch buffers of insertion.
 pub(crate) struct Builder<'a> {
     pts: &'a [WeightedPoint],
+    /// Perturbation rank (input index) of each vertex.
+    rank: &'a [u32],
     pub cells: Vec<TCell>,
     free: Vec<u32>,
-    tested: Vec<u32>,
-    conflict_flag: Vec<bool>,
+    /// Per cell: `2 epoch + 1` if in conflict with the current point, `2 epoch` if tested and
+    /// not in conflict (one array: one cache line per neighbour visited).
+    stamp: Vec<u32>,
     vmark: Vec<u32>,
     epoch: u32,
     pub hidden: Vec<u32>,
@@ -57,14 +60,15 @@ fn edge_key(a: u32, b: u32) -> u64 {
 }
 
 impl<'a> Builder<'a> {
-    /// Starts from the tetrahedron `seed` (four non-coplanar input indices).
-    pub fn new(pts: &'a [WeightedPoint], seed: [u32; 4]) -> Self {
+    /// Starts from the tetrahedron `seed` (four non-coplanar vertex ids); vertex `v` is
+    /// `pts[v]` with perturbation rank `rank[v]`.
+    pub fn new(pts: &'a [WeightedPoint], rank: &'a [u32], seed: [u32; 4]) -> Self {
         let mut b = Builder {
             pts,
+            rank,
             cells: Vec::with_capacity(pts.len() * 7 + 16),
             free: Vec::new(),
-            tested: Vec::new(),
-            conflict_flag: Vec::new(),
+            stamp: Vec::new(),
             vmark: vec![0; pts.len()],
             epoch: 0,
             hidden: Vec::new(),
@@ -108,8 +112,7 @@ impl<'a> Builder<'a> {
                 }
             }
         }
-        b.tested = vec![0; b.cells.len()];
-        b.conflict_flag = vec![false; b.cells.len()];
+        b.stamp = vec![0; b.cells.len()];
         b
     }
 
@@ -124,7 +127,7 @@ impl<'a> Builder<'a> {
         Site {
             p: &p.position,
             w: p.weight,
-            rank: v,
+            rank: self.rank[v as usize],
         }
     }
 
@@ -147,7 +150,7 @@ impl<'a> Builder<'a> {
             if o != 0 {
                 return o > 0;
             }
-            let f: Vec<u32> = v.iter().copied().filter(|&x| x != INF).collect();
+            let f = [v[(j + 1) & 3], v[(j + 2) & 3], v[(j + 3) & 3]];
             power_test_2d_perturbed([
                 self.site(f[0]),
                 self.site(f[1]),
@@ -218,8 +221,7 @@ impl<'a> Builder<'a> {
             id
         } else {
             self.cells.push(cell);
-            self.tested.push(0);
-            self.conflict_flag.push(false);
+            self.stamp.push(0);
             (self.cells.len() - 1) as u32
         }
     }
@@ -236,26 +238,27 @@ impl<'a> Builder<'a> {
         self.stack.clear();
         self.conflict.clear();
         self.boundary.clear();
-        self.tested[c0 as usize] = epoch;
-        self.conflict_flag[c0 as usize] = true;
+        let (tested, in_conflict) = (2 * epoch, 2 * epoch + 1);
+        self.stamp[c0 as usize] = in_conflict;
         self.stack.push(c0);
         self.conflict.push(c0);
         while let Some(c) = self.stack.pop() {
             for j in 0..4 {
                 let nb = self.cells[c as usize].n[j];
-                if self.tested[nb as usize] == epoch {
-                    if !self.conflict_flag[nb as usize] {
-                        self.boundary.push((c, j as u8));
-                    }
+                let st = self.stamp[nb as usize];
+                if st == in_conflict {
                     continue;
                 }
-                self.tested[nb as usize] = epoch;
+                if st == tested {
+                    self.boundary.push((c, j as u8));
+                    continue;
+                }
                 if self.in_conflict(nb, q) {
-                    self.conflict_flag[nb as usize] = true;
+                    self.stamp[nb as usize] = in_conflict;
                     self.stack.push(nb);
                     self.conflict.push(nb);
                 } else {
-                    self.conflict_flag[nb as usize] = false;
+                    self.stamp[nb as usize] = tested;
                     self.boundary.push((c, j as u8));
                 }
             }

@@ -124,15 +124,25 @@ pub fn triangulate(points: &[WeightedPoint]) -> Result<Triangulation, Triangulat
     }
     let positions: Vec<[f64; 3]> = points.iter().map(|p| p.position).collect();
     let order = order::insertion_order(&positions);
-    let seed = seed_tetrahedron(&positions, &order).ok_or(TriangulationError::Degenerate(n))?;
+    build_in_order(points, &order).ok_or(TriangulationError::Degenerate(n))
+}
 
-    let mut b = build::Builder::new(points, seed);
-    for &q in &order {
+/// Inserts the points in the given order (a permutation of the input indices). Internally the
+/// points are stored in insertion order (memory locality for the walk and the predicates) and
+/// keep their input index as perturbation rank, so the result does not depend on the order.
+/// `None` if the centres do not span 3D.
+fn build_in_order(points: &[WeightedPoint], order: &[u32]) -> Option<Triangulation> {
+    let sorted: Vec<WeightedPoint> = order.iter().map(|&i| points[i as usize]).collect();
+    let positions: Vec<[f64; 3]> = sorted.iter().map(|p| p.position).collect();
+    let ids: Vec<u32> = (0..sorted.len() as u32).collect();
+    let seed = seed_tetrahedron(&positions, &ids)?;
+    let mut b = build::Builder::new(&sorted, order, seed);
+    for q in ids {
         if !seed.contains(&q) {
             b.insert(q);
         }
     }
-    Ok(finish(b))
+    Some(finish(b, order))
 }
 
 /// The first four non-coplanar points in insertion order.
@@ -151,8 +161,8 @@ fn seed_tetrahedron(pos: &[[f64; 3]], order: &[u32]) -> Option<[u32; 4]> {
     Some([a, b, c, d])
 }
 
-/// Compacts the finite cells into the public form.
-fn finish(b: build::Builder) -> Triangulation {
+/// Compacts the finite cells into the public form, with input indices (`input[v]`).
+fn finish(b: build::Builder, input: &[u32]) -> Triangulation {
     let mut index = vec![NO_NEIGHBOUR; b.cells.len()];
     let mut count = 0u32;
     for (i, c) in b.cells.iter().enumerate() {
@@ -165,12 +175,12 @@ fn finish(b: build::Builder) -> Triangulation {
     for (i, c) in b.cells.iter().enumerate() {
         if index[i] != NO_NEIGHBOUR {
             cells.push(Cell {
-                vertices: c.v,
+                vertices: c.v.map(|v| input[v as usize]),
                 neighbours: c.n.map(|x| index[x as usize]),
             });
         }
     }
-    let mut hidden = b.hidden;
+    let mut hidden: Vec<u32> = b.hidden.iter().map(|&v| input[v as usize]).collect();
     hidden.sort_unstable();
     Triangulation { cells, hidden }
 }

@@ -269,15 +269,7 @@ fn random_points(rng: &mut ChaCha8Rng, n: usize, coord: i32, weight: i32) -> Vec
 
 /// Builds with a given insertion order (tests the independence of the result from the order).
 fn triangulate_in_order(points: &[WeightedPoint], order: &[u32]) -> Triangulation {
-    let pos: Vec<[f64; 3]> = points.iter().map(|p| p.position).collect();
-    let seed = seed_tetrahedron(&pos, order).expect("non-degenerate test input");
-    let mut b = build::Builder::new(points, seed);
-    for &q in order {
-        if !seed.contains(&q) {
-            b.insert(q);
-        }
-    }
-    finish(b)
+    build_in_order(points, order).expect("non-degenerate test input")
 }
 
 // ---------------------------------------------------------------------------------------------
