@@ -9,6 +9,8 @@ const HILBERT_BITS: u32 = 21;
 /// Fraction of points left out on each side when fitting the quantisation box, so a few far
 /// points (the wall spheres) do not squash all others into one Hilbert cell.
 const BOX_QUANTILE: f64 = 0.001;
+/// Fewest points left out on each side of the quantisation box.
+const MIN_LEFT_OUT: usize = 6;
 /// A point farther than this many box extents outside the quantile box is inserted first.
 const FAR_FACTOR: f64 = 10.0;
 
@@ -68,7 +70,10 @@ fn hilbert_key(mut x: [u32; 3]) -> u64 {
 /// Lower and upper quantiles of one coordinate.
 fn robust_range(values: &mut [f64]) -> (f64, f64) {
     let n = values.len();
-    let k = ((n as f64) * BOX_QUANTILE) as usize;
+    // At least 6 points (the walls) are left out of the box when there are enough points.
+    let k = (((n as f64) * BOX_QUANTILE) as usize)
+        .max(MIN_LEFT_OUT)
+        .min((n - 1) / 4);
     let lo = *values.select_nth_unstable_by(k, f64::total_cmp).1;
     let hi = *values.select_nth_unstable_by(n - 1 - k, f64::total_cmp).1;
     (lo, hi)
@@ -110,11 +115,11 @@ pub(crate) fn insertion_order(positions: &[[f64; 3]]) -> Vec<u32> {
     // would make every power test with them as the query nearly degenerate (filter failures).
     let far = |p: &[f64; 3]| {
         (0..3).any(|axis| {
-            let extent = if scale[axis] > 0.0 {
-                max_q / scale[axis]
-            } else {
-                0.0
-            };
+            if scale[axis] == 0.0 {
+                // A flat box says nothing about what is far on this axis.
+                return false;
+            }
+            let extent = max_q / scale[axis];
             p[axis] < lo[axis] - FAR_FACTOR * extent
                 || p[axis] > lo[axis] + (1.0 + FAR_FACTOR) * extent
         })
@@ -172,6 +177,25 @@ mod tests {
         keys.sort_unstable();
         keys.dedup();
         assert_eq!(keys.len(), 64);
+    }
+
+    #[test]
+    fn far_points_come_first() {
+        let mut pts: Vec<[f64; 3]> = (0..100)
+            .map(|i| {
+                let f = f64::from(i);
+                [f.sin(), (f * 0.7).cos(), (f * 0.3).sin()]
+            })
+            .collect();
+        for k in 0..3 {
+            for s in [-1.0, 1.0] {
+                let mut p = [0.0; 3];
+                p[k] = s * 1e5;
+                pts.push(p);
+            }
+        }
+        let o = insertion_order(&pts);
+        assert_eq!(&o[..6], &[100, 101, 102, 103, 104, 105]);
     }
 
     #[test]
