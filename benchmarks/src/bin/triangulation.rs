@@ -160,6 +160,30 @@ fn main() -> anyhow::Result<()> {
             GOAL_FACTOR * CGAL_RANDOM_100K,
         )?;
     }
+    if wanted("random + inner 100k") {
+        // Every 10th sphere gets a small sphere inside it, near its centre: hidden points.
+        let mut spheres = random_packing(46, 3);
+        let inner: Vec<WeightedPoint> = spheres
+            .iter()
+            .step_by(10)
+            .map(|s| {
+                let r = s.weight.sqrt();
+                WeightedPoint {
+                    position: [s.position[0] + 0.1 * r, s.position[1], s.position[2]],
+                    weight: 0.09 * s.weight,
+                }
+            })
+            .collect();
+        spheres.extend(inner);
+        let pts = with_walls(spheres);
+        run(
+            "random + inner 100k",
+            &pts,
+            3,
+            CGAL_RANDOM_100K,
+            GOAL_FACTOR * CGAL_RANDOM_100K,
+        )?;
+    }
     if wanted("fcc lattice 100k") {
         let pts = with_walls(fcc_lattice(59));
         run(
