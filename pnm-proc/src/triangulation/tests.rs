@@ -316,6 +316,23 @@ fn result_does_not_depend_on_insertion_order() {
     }
 }
 
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+    /// Property form of the brute-force check: any small integer input that spans 3D.
+    #[test]
+    fn any_small_integer_input_is_regular(
+        raw in proptest::collection::vec((0i32..7, 0i32..7, 0i32..7, 0i32..12), 5..28)
+    ) {
+        let pts: Vec<WeightedPoint> = raw
+            .iter()
+            .map(|&(x, y, z, w)| wp(f64::from(x), f64::from(y), f64::from(z), f64::from(w)))
+            .collect();
+        if let Ok(t) = triangulate(&pts) {
+            check_regular(&pts, &t);
+        }
+    }
+}
+
 /// `k^3` points with the given spacing and weight.
 fn cubic_lattice(k: i32, spacing: i32, w: f64) -> Vec<WeightedPoint> {
     let mut v = Vec::new();
