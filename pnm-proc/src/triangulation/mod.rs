@@ -59,6 +59,15 @@ pub enum TriangulationError {
         /// Which value ("position" or "weight").
         what: &'static str,
     },
+    /// A coordinate or weight is too large for exact evaluation in `f64` (degree-5 products
+    /// would overflow): `|coordinate| <= MAX_COORDINATE`, `|weight| <= MAX_COORDINATE^2`.
+    #[error("point {index}: {what} exceeds the supported magnitude (|x| <= 1e60, |w| <= 1e120)")]
+    OutOfRange {
+        /// Input index of the point.
+        index: usize,
+        /// Which value ("position" or "weight").
+        what: &'static str,
+    },
     /// The centres do not span 3D space (fewer than 4 non-coplanar points).
     #[error("fewer than 4 non-coplanar points ({0} points given): nothing to triangulate in 3D")]
     Degenerate(usize),
@@ -66,6 +75,10 @@ pub enum TriangulationError {
     #[error("{0} points exceed the supported maximum of 2^32 - 2")]
     TooManyPoints(usize),
 }
+
+/// Largest accepted coordinate magnitude: the power determinant has degree 5 in the
+/// coordinates, and its exact evaluation must not overflow `f64`.
+pub const MAX_COORDINATE: f64 = 1e60;
 
 /// Yade's wall radius factor: `R_w = factor x` the packing's y-extent (model.md sec. 1).
 pub const DEFAULT_WALL_RADIUS_FACTOR: f64 = 5e4;
@@ -101,8 +114,8 @@ pub fn wall_spheres(lo: [f64; 3], hi: [f64; 3], radius_factor: f64) -> [Weighted
 
 /// The regular triangulation of `points` (see the module documentation).
 ///
-/// Errors: a non-finite coordinate or weight (naming the index), fewer than 4 non-coplanar
-/// centres. Any finite weight is accepted (negative weights are valid in power geometry).
+/// Errors: a non-finite or out-of-range coordinate or weight (naming the index), fewer than 4
+/// non-coplanar centres. Any finite weight is accepted (negative weights are valid in power geometry).
 pub fn triangulate(points: &[WeightedPoint]) -> Result<Triangulation, TriangulationError> {
     let n = points.len();
     if n >= (u32::MAX - 1) as usize {
@@ -117,6 +130,18 @@ pub fn triangulate(points: &[WeightedPoint]) -> Result<Triangulation, Triangulat
         }
         if !p.weight.is_finite() {
             return Err(TriangulationError::NotFinite {
+                index,
+                what: "weight",
+            });
+        }
+        if p.position.iter().any(|x| x.abs() > MAX_COORDINATE) {
+            return Err(TriangulationError::OutOfRange {
+                index,
+                what: "position",
+            });
+        }
+        if p.weight.abs() > MAX_COORDINATE * MAX_COORDINATE {
+            return Err(TriangulationError::OutOfRange {
                 index,
                 what: "weight",
             });

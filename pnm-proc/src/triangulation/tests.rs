@@ -559,6 +559,15 @@ fn bad_input_is_named() {
             what: "weight"
         })
     );
+    let mut pts = cubic_lattice(2, 1, 0.0);
+    pts[2].position[0] = 1e70;
+    assert_eq!(
+        triangulate(&pts),
+        Err(TriangulationError::OutOfRange {
+            index: 2,
+            what: "position"
+        })
+    );
     let flat: Vec<WeightedPoint> = (0..10)
         .map(|i| wp(f64::from(i), f64::from(i * i), 0.0, 0.0))
         .collect();
