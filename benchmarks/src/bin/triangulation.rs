@@ -3,11 +3,13 @@
 //! class. Each case includes the six wall spheres (R_w = 5e4 x the y-extent).
 //!
 //! `cargo run --release -p benchmarks --bin triangulation [-- --quick] [-- random|fcc|cubic|1m]`
-//! (`--quick` skips 1M; a case name runs only the cases containing it). Reports wall time and
-//! the thread's CPU time (the machine is shared: CPU time is the steadier number).
+//! (`--quick` skips 1M; a case name runs only the cases containing it; `--check` also certifies
+//! each result: orientation, neighbour symmetry, local regularity, hidden/vertex partition).
+//! Reports wall time and the thread's CPU time (the machine is shared: CPU time is steadier).
 
 use pnm_proc::triangulation::{
-    triangulate, wall_spheres, WeightedPoint, DEFAULT_WALL_RADIUS_FACTOR,
+    orient3d, power_test, triangulate, wall_spheres, Triangulation, WeightedPoint,
+    DEFAULT_WALL_RADIUS_FACTOR, NO_NEIGHBOUR,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -112,6 +114,13 @@ fn run(
         best_cpu = best_cpu.min(thread_cpu_seconds() - cpu0);
         cells = t.cells.len();
         hidden = t.hidden.len();
+        if std::env::args().any(|a| a == "--check") {
+            let bad = certify(points, &t);
+            println!("{name}: certificate violations: {bad}");
+            if bad > 0 {
+                anyhow::bail!("{name}: the triangulation failed its certificate");
+            }
+        }
     }
     println!(
         "{name:<22} {:>8} {:>9} {:>6} {best:>8.3} {best_cpu:>8.3} {cgal:>6.2} {:>6.2} {goal:>6.2} {}",
@@ -122,6 +131,59 @@ fn run(
         if best_cpu <= goal { "met" } else { "MISSED" }
     );
     Ok(())
+}
+
+/// Certificate of the result at full size (`--check`): every cell positively oriented,
+/// neighbours symmetric, every interior facet locally regular (the vertex across it is not in
+/// conflict with the cell: local regularity of a triangulation of the hull implies
+/// regularity), and every input index a vertex or hidden, never both. Returns the number of
+/// violations.
+fn certify(points: &[WeightedPoint], t: &Triangulation) -> usize {
+    let mut bad = 0;
+    let mut is_vertex = vec![false; points.len()];
+    for (ci, c) in t.cells.iter().enumerate() {
+        let p = c.vertices.map(|v| &points[v as usize]);
+        if orient3d(
+            &p[0].position,
+            &p[1].position,
+            &p[2].position,
+            &p[3].position,
+        ) <= 0
+        {
+            bad += 1;
+        }
+        for &v in &c.vertices {
+            is_vertex[v as usize] = true;
+        }
+        for j in 0..4 {
+            let nb = c.neighbours[j];
+            if nb == NO_NEIGHBOUR {
+                continue;
+            }
+            let d = &t.cells[nb as usize];
+            let Some(back) = d.neighbours.iter().position(|&x| x as usize == ci) else {
+                bad += 1;
+                continue;
+            };
+            let e = &points[d.vertices[back] as usize];
+            let pt = power_test(
+                (&p[0].position, p[0].weight),
+                (&p[1].position, p[1].weight),
+                (&p[2].position, p[2].weight),
+                (&p[3].position, p[3].weight),
+                (&e.position, e.weight),
+            );
+            if pt > 0 {
+                bad += 1;
+            }
+        }
+    }
+    for (i, &v) in is_vertex.iter().enumerate() {
+        if v == t.hidden.binary_search(&(i as u32)).is_ok() {
+            bad += 1;
+        }
+    }
+    bad
 }
 
 /// CPU time consumed by the calling thread (s).
