@@ -169,8 +169,9 @@ impl<'a> Builder<'a> {
     }
 
     /// A cell containing `q` (closed), or an infinite cell whose hull facet `q` is strictly
-    /// outside of.
-    fn locate(&mut self, q: u32) -> u32 {
+    /// outside of. `None` if the walk visits more steps than there are cells, which exact
+    /// predicates exclude (the in-front relation of a regular triangulation is acyclic).
+    fn locate(&mut self, q: u32) -> Option<u32> {
         let qp = self.pos(q);
         let mut c = self.last;
         if self.cells[c as usize].v.contains(&INF) {
@@ -182,10 +183,10 @@ impl<'a> Builder<'a> {
             c = self.cells[c as usize].n[j];
         }
         let mut prev = UNSET;
-        loop {
+        for _ in 0..=self.cells.len() {
             let cell = self.cells[c as usize];
             if cell.v.contains(&INF) {
-                return c;
+                return Some(c);
             }
             let start = (self.rng.next_u64() & 3) as usize;
             let mut next = UNSET;
@@ -208,11 +209,12 @@ impl<'a> Builder<'a> {
                 }
             }
             if next == UNSET {
-                return c;
+                return Some(c);
             }
             prev = c;
             c = next;
         }
+        None
     }
 
     fn alloc(&mut self, cell: TCell) -> u32 {
@@ -226,12 +228,14 @@ impl<'a> Builder<'a> {
         }
     }
 
-    /// Inserts input point `q`. Returns false if `q` is hidden.
-    pub fn insert(&mut self, q: u32) -> bool {
-        let c0 = self.locate(q);
+    /// Inserts vertex `q`. Returns `Ok(false)` if `q` is hidden, `Err(input index of q)` if
+    /// the structure became inconsistent (a guard: exact predicates exclude it).
+    pub fn insert(&mut self, q: u32) -> Result<bool, usize> {
+        let input = self.rank[q as usize] as usize;
+        let c0 = self.locate(q).ok_or(input)?;
         if !self.in_conflict(c0, q) {
             self.hidden.push(q);
-            return false;
+            return Ok(false);
         }
         self.epoch += 1;
         let epoch = self.epoch;
@@ -353,18 +357,20 @@ impl<'a> Builder<'a> {
                 }
             }
         }
-        debug_assert!(
-            self.new_cells
-                .iter()
-                .all(|&c| !self.cells[c as usize].n.contains(&UNSET)),
-            "unmatched facet in the conflict region boundary"
-        );
+        // Every new facet must have found its twin (the boundary of the region is closed).
+        if self
+            .new_cells
+            .iter()
+            .any(|&c| self.cells[c as usize].n.contains(&UNSET))
+        {
+            return Err(input);
+        }
         self.last = *self
             .new_cells
             .iter()
             .find(|&&c| !self.cells[c as usize].v.contains(&INF))
             .unwrap_or(&self.new_cells[0]);
-        true
+        Ok(true)
     }
 }
 

@@ -71,6 +71,10 @@ pub enum TriangulationError {
     /// The centres do not span 3D space (fewer than 4 non-coplanar points).
     #[error("fewer than 4 non-coplanar points ({0} points given): nothing to triangulate in 3D")]
     Degenerate(usize),
+    /// The incremental construction found its structure inconsistent while inserting a point
+    /// (a guard that exact predicates should never trigger; please report the input).
+    #[error("internal inconsistency while inserting point {0}")]
+    Internal(usize),
     /// More points than vertex indices (`u32`) can name.
     #[error("{0} points exceed the supported maximum of 2^32 - 2")]
     TooManyPoints(usize),
@@ -149,25 +153,30 @@ pub fn triangulate(points: &[WeightedPoint]) -> Result<Triangulation, Triangulat
     }
     let positions: Vec<[f64; 3]> = points.iter().map(|p| p.position).collect();
     let order = order::insertion_order(&positions);
-    build_in_order(points, &order).ok_or(TriangulationError::Degenerate(n))
+    build_in_order(points, &order)?.ok_or(TriangulationError::Degenerate(n))
 }
 
 /// Inserts the points in the given order (a permutation of the input indices). Internally the
 /// points are stored in insertion order (memory locality for the walk and the predicates) and
 /// keep their input index as perturbation rank, so the result does not depend on the order.
-/// `None` if the centres do not span 3D.
-fn build_in_order(points: &[WeightedPoint], order: &[u32]) -> Option<Triangulation> {
+/// `Ok(None)` if the centres do not span 3D.
+fn build_in_order(
+    points: &[WeightedPoint],
+    order: &[u32],
+) -> Result<Option<Triangulation>, TriangulationError> {
     let sorted: Vec<WeightedPoint> = order.iter().map(|&i| points[i as usize]).collect();
     let positions: Vec<[f64; 3]> = sorted.iter().map(|p| p.position).collect();
     let ids: Vec<u32> = (0..sorted.len() as u32).collect();
-    let seed = seed_tetrahedron(&positions, &ids)?;
+    let Some(seed) = seed_tetrahedron(&positions, &ids) else {
+        return Ok(None);
+    };
     let mut b = build::Builder::new(&sorted, order, seed);
     for q in ids {
         if !seed.contains(&q) {
-            b.insert(q);
+            b.insert(q).map_err(TriangulationError::Internal)?;
         }
     }
-    Some(finish(b, order))
+    Ok(Some(finish(b, order)))
 }
 
 /// The first four non-coplanar points in insertion order.

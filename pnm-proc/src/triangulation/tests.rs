@@ -269,7 +269,9 @@ fn random_points(rng: &mut ChaCha8Rng, n: usize, coord: i32, weight: i32) -> Vec
 
 /// Builds with a given insertion order (tests the independence of the result from the order).
 fn triangulate_in_order(points: &[WeightedPoint], order: &[u32]) -> Triangulation {
-    build_in_order(points, order).expect("non-degenerate test input")
+    build_in_order(points, order)
+        .expect("consistent construction")
+        .expect("non-degenerate test input")
 }
 
 // ---------------------------------------------------------------------------------------------
