@@ -30,10 +30,13 @@ pub(crate) struct TCell {
 /// The working triangulation and the scratch buffers of insertion.
 pub(crate) struct Builder<'a> {
     pts: &'a [WeightedPoint],
+    /// Perturbation rank (input index) of each vertex.
+    rank: &'a [u32],
     pub cells: Vec<TCell>,
     free: Vec<u32>,
-    tested: Vec<u32>,
-    conflict_flag: Vec<bool>,
+    /// Per cell: `2 epoch + 1` if in conflict with the current point, `2 epoch` if tested and
+    /// not in conflict (one array: one cache line per neighbour visited).
+    stamp: Vec<u32>,
     vmark: Vec<u32>,
     epoch: u32,
     pub hidden: Vec<u32>,
@@ -57,14 +60,15 @@ fn edge_key(a: u32, b: u32) -> u64 {
 }
 
 impl<'a> Builder<'a> {
-    /// Starts from the tetrahedron `seed` (four non-coplanar input indices).
-    pub fn new(pts: &'a [WeightedPoint], seed: [u32; 4]) -> Self {
+    /// Starts from the tetrahedron `seed` (four non-coplanar vertex ids); vertex `v` is
+    /// `pts[v]` with perturbation rank `rank[v]`.
+    pub fn new(pts: &'a [WeightedPoint], rank: &'a [u32], seed: [u32; 4]) -> Self {
         let mut b = Builder {
             pts,
+            rank,
             cells: Vec::with_capacity(pts.len() * 7 + 16),
             free: Vec::new(),
-            tested: Vec::new(),
-            conflict_flag: Vec::new(),
+            stamp: Vec::new(),
             vmark: vec![0; pts.len()],
             epoch: 0,
             hidden: Vec::new(),
@@ -108,8 +112,7 @@ impl<'a> Builder<'a> {
                 }
             }
         }
-        b.tested = vec![0; b.cells.len()];
-        b.conflict_flag = vec![false; b.cells.len()];
+        b.stamp = vec![0; b.cells.len()];
         b
     }
 
@@ -124,7 +127,7 @@ impl<'a> Builder<'a> {
         Site {
             p: &p.position,
             w: p.weight,
-            rank: v,
+            rank: self.rank[v as usize],
         }
     }
 
@@ -147,7 +150,7 @@ impl<'a> Builder<'a> {
             if o != 0 {
                 return o > 0;
             }
-            let f: Vec<u32> = v.iter().copied().filter(|&x| x != INF).collect();
+            let f = [v[(j + 1) & 3], v[(j + 2) & 3], v[(j + 3) & 3]];
             power_test_2d_perturbed([
                 self.site(f[0]),
                 self.site(f[1]),
@@ -166,8 +169,9 @@ impl<'a> Builder<'a> {
     }
 
     /// A cell containing `q` (closed), or an infinite cell whose hull facet `q` is strictly
-    /// outside of.
-    fn locate(&mut self, q: u32) -> u32 {
+    /// outside of. `None` if the walk visits more steps than there are cells, which exact
+    /// predicates exclude (the in-front relation of a regular triangulation is acyclic).
+    fn locate(&mut self, q: u32) -> Option<u32> {
         let qp = self.pos(q);
         let mut c = self.last;
         if self.cells[c as usize].v.contains(&INF) {
@@ -179,10 +183,10 @@ impl<'a> Builder<'a> {
             c = self.cells[c as usize].n[j];
         }
         let mut prev = UNSET;
-        loop {
+        for _ in 0..=self.cells.len() {
             let cell = self.cells[c as usize];
             if cell.v.contains(&INF) {
-                return c;
+                return Some(c);
             }
             let start = (self.rng.next_u64() & 3) as usize;
             let mut next = UNSET;
@@ -205,11 +209,12 @@ impl<'a> Builder<'a> {
                 }
             }
             if next == UNSET {
-                return c;
+                return Some(c);
             }
             prev = c;
             c = next;
         }
+        None
     }
 
     fn alloc(&mut self, cell: TCell) -> u32 {
@@ -218,44 +223,46 @@ impl<'a> Builder<'a> {
             id
         } else {
             self.cells.push(cell);
-            self.tested.push(0);
-            self.conflict_flag.push(false);
+            self.stamp.push(0);
             (self.cells.len() - 1) as u32
         }
     }
 
-    /// Inserts input point `q`. Returns false if `q` is hidden.
-    pub fn insert(&mut self, q: u32) -> bool {
-        let c0 = self.locate(q);
+    /// Inserts vertex `q`. Returns `Ok(false)` if `q` is hidden, `Err(input index of q)` if
+    /// the structure became inconsistent (a guard: exact predicates exclude it).
+    pub fn insert(&mut self, q: u32) -> Result<bool, usize> {
+        let input = self.rank[q as usize] as usize;
+        let c0 = self.locate(q).ok_or(input)?;
         if !self.in_conflict(c0, q) {
             self.hidden.push(q);
-            return false;
+            return Ok(false);
         }
         self.epoch += 1;
         let epoch = self.epoch;
         self.stack.clear();
         self.conflict.clear();
         self.boundary.clear();
-        self.tested[c0 as usize] = epoch;
-        self.conflict_flag[c0 as usize] = true;
+        let (tested, in_conflict) = (2 * epoch, 2 * epoch + 1);
+        self.stamp[c0 as usize] = in_conflict;
         self.stack.push(c0);
         self.conflict.push(c0);
         while let Some(c) = self.stack.pop() {
             for j in 0..4 {
                 let nb = self.cells[c as usize].n[j];
-                if self.tested[nb as usize] == epoch {
-                    if !self.conflict_flag[nb as usize] {
-                        self.boundary.push((c, j as u8));
-                    }
+                let st = self.stamp[nb as usize];
+                if st == in_conflict {
                     continue;
                 }
-                self.tested[nb as usize] = epoch;
+                if st == tested {
+                    self.boundary.push((c, j as u8));
+                    continue;
+                }
                 if self.in_conflict(nb, q) {
-                    self.conflict_flag[nb as usize] = true;
+                    self.stamp[nb as usize] = in_conflict;
                     self.stack.push(nb);
                     self.conflict.push(nb);
                 } else {
-                    self.conflict_flag[nb as usize] = false;
+                    self.stamp[nb as usize] = tested;
                     self.boundary.push((c, j as u8));
                 }
             }
@@ -350,18 +357,20 @@ impl<'a> Builder<'a> {
                 }
             }
         }
-        debug_assert!(
-            self.new_cells
-                .iter()
-                .all(|&c| !self.cells[c as usize].n.contains(&UNSET)),
-            "unmatched facet in the conflict region boundary"
-        );
+        // Every new facet must have found its twin (the boundary of the region is closed).
+        if self
+            .new_cells
+            .iter()
+            .any(|&c| self.cells[c as usize].n.contains(&UNSET))
+        {
+            return Err(input);
+        }
         self.last = *self
             .new_cells
             .iter()
             .find(|&&c| !self.cells[c as usize].v.contains(&INF))
             .unwrap_or(&self.new_cells[0]);
-        true
+        Ok(true)
     }
 }
 

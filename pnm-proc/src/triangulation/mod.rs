@@ -59,13 +59,30 @@ pub enum TriangulationError {
         /// Which value ("position" or "weight").
         what: &'static str,
     },
+    /// A coordinate or weight is too large for exact evaluation in `f64` (degree-5 products
+    /// would overflow): `|coordinate| <= MAX_COORDINATE`, `|weight| <= MAX_COORDINATE^2`.
+    #[error("point {index}: {what} exceeds the supported magnitude (|x| <= 1e60, |w| <= 1e120)")]
+    OutOfRange {
+        /// Input index of the point.
+        index: usize,
+        /// Which value ("position" or "weight").
+        what: &'static str,
+    },
     /// The centres do not span 3D space (fewer than 4 non-coplanar points).
     #[error("fewer than 4 non-coplanar points ({0} points given): nothing to triangulate in 3D")]
     Degenerate(usize),
+    /// The incremental construction found its structure inconsistent while inserting a point
+    /// (a guard that exact predicates should never trigger; please report the input).
+    #[error("internal inconsistency while inserting point {0}")]
+    Internal(usize),
     /// More points than vertex indices (`u32`) can name.
     #[error("{0} points exceed the supported maximum of 2^32 - 2")]
     TooManyPoints(usize),
 }
+
+/// Largest accepted coordinate magnitude: the power determinant has degree 5 in the
+/// coordinates, and its exact evaluation must not overflow `f64`.
+pub const MAX_COORDINATE: f64 = 1e60;
 
 /// Yade's wall radius factor: `R_w = factor x` the packing's y-extent (model.md sec. 1).
 pub const DEFAULT_WALL_RADIUS_FACTOR: f64 = 5e4;
@@ -101,8 +118,8 @@ pub fn wall_spheres(lo: [f64; 3], hi: [f64; 3], radius_factor: f64) -> [Weighted
 
 /// The regular triangulation of `points` (see the module documentation).
 ///
-/// Errors: a non-finite coordinate or weight (naming the index), fewer than 4 non-coplanar
-/// centres. Any finite weight is accepted (negative weights are valid in power geometry).
+/// Errors: a non-finite or out-of-range coordinate or weight (naming the index), fewer than 4
+/// non-coplanar centres. Any finite weight is accepted (negative weights are valid in power geometry).
 pub fn triangulate(points: &[WeightedPoint]) -> Result<Triangulation, TriangulationError> {
     let n = points.len();
     if n >= (u32::MAX - 1) as usize {
@@ -121,18 +138,45 @@ pub fn triangulate(points: &[WeightedPoint]) -> Result<Triangulation, Triangulat
                 what: "weight",
             });
         }
+        if p.position.iter().any(|x| x.abs() > MAX_COORDINATE) {
+            return Err(TriangulationError::OutOfRange {
+                index,
+                what: "position",
+            });
+        }
+        if p.weight.abs() > MAX_COORDINATE * MAX_COORDINATE {
+            return Err(TriangulationError::OutOfRange {
+                index,
+                what: "weight",
+            });
+        }
     }
     let positions: Vec<[f64; 3]> = points.iter().map(|p| p.position).collect();
     let order = order::insertion_order(&positions);
-    let seed = seed_tetrahedron(&positions, &order).ok_or(TriangulationError::Degenerate(n))?;
+    build_in_order(points, &order)?.ok_or(TriangulationError::Degenerate(n))
+}
 
-    let mut b = build::Builder::new(points, seed);
-    for &q in &order {
+/// Inserts the points in the given order (a permutation of the input indices). Internally the
+/// points are stored in insertion order (memory locality for the walk and the predicates) and
+/// keep their input index as perturbation rank, so the result does not depend on the order.
+/// `Ok(None)` if the centres do not span 3D.
+fn build_in_order(
+    points: &[WeightedPoint],
+    order: &[u32],
+) -> Result<Option<Triangulation>, TriangulationError> {
+    let sorted: Vec<WeightedPoint> = order.iter().map(|&i| points[i as usize]).collect();
+    let positions: Vec<[f64; 3]> = sorted.iter().map(|p| p.position).collect();
+    let ids: Vec<u32> = (0..sorted.len() as u32).collect();
+    let Some(seed) = seed_tetrahedron(&positions, &ids) else {
+        return Ok(None);
+    };
+    let mut b = build::Builder::new(&sorted, order, seed);
+    for q in ids {
         if !seed.contains(&q) {
-            b.insert(q);
+            b.insert(q).map_err(TriangulationError::Internal)?;
         }
     }
-    Ok(finish(b))
+    Ok(Some(finish(b, order)))
 }
 
 /// The first four non-coplanar points in insertion order.
@@ -151,8 +195,8 @@ fn seed_tetrahedron(pos: &[[f64; 3]], order: &[u32]) -> Option<[u32; 4]> {
     Some([a, b, c, d])
 }
 
-/// Compacts the finite cells into the public form.
-fn finish(b: build::Builder) -> Triangulation {
+/// Compacts the finite cells into the public form, with input indices (`input[v]`).
+fn finish(b: build::Builder, input: &[u32]) -> Triangulation {
     let mut index = vec![NO_NEIGHBOUR; b.cells.len()];
     let mut count = 0u32;
     for (i, c) in b.cells.iter().enumerate() {
@@ -165,12 +209,12 @@ fn finish(b: build::Builder) -> Triangulation {
     for (i, c) in b.cells.iter().enumerate() {
         if index[i] != NO_NEIGHBOUR {
             cells.push(Cell {
-                vertices: c.v,
+                vertices: c.v.map(|v| input[v as usize]),
                 neighbours: c.n.map(|x| index[x as usize]),
             });
         }
     }
-    let mut hidden = b.hidden;
+    let mut hidden: Vec<u32> = b.hidden.iter().map(|&v| input[v as usize]).collect();
     hidden.sort_unstable();
     Triangulation { cells, hidden }
 }

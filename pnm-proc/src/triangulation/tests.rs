@@ -269,15 +269,9 @@ fn random_points(rng: &mut ChaCha8Rng, n: usize, coord: i32, weight: i32) -> Vec
 
 /// Builds with a given insertion order (tests the independence of the result from the order).
 fn triangulate_in_order(points: &[WeightedPoint], order: &[u32]) -> Triangulation {
-    let pos: Vec<[f64; 3]> = points.iter().map(|p| p.position).collect();
-    let seed = seed_tetrahedron(&pos, order).expect("non-degenerate test input");
-    let mut b = build::Builder::new(points, seed);
-    for &q in order {
-        if !seed.contains(&q) {
-            b.insert(q);
-        }
-    }
-    finish(b)
+    build_in_order(points, order)
+        .expect("consistent construction")
+        .expect("non-degenerate test input")
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -320,6 +314,23 @@ fn result_does_not_depend_on_insertion_order() {
             }
             let t = triangulate_in_order(&pts, &order);
             assert_eq!(canonical(&t), canonical(&reference), "case {case}");
+        }
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+    /// Property form of the brute-force check: any small integer input that spans 3D.
+    #[test]
+    fn any_small_integer_input_is_regular(
+        raw in proptest::collection::vec((0i32..7, 0i32..7, 0i32..7, 0i32..12), 5..28)
+    ) {
+        let pts: Vec<WeightedPoint> = raw
+            .iter()
+            .map(|&(x, y, z, w)| wp(f64::from(x), f64::from(y), f64::from(z), f64::from(w)))
+            .collect();
+        if let Ok(t) = triangulate(&pts) {
+            check_regular(&pts, &t);
         }
     }
 }
@@ -548,6 +559,15 @@ fn bad_input_is_named() {
         Err(TriangulationError::NotFinite {
             index: 5,
             what: "weight"
+        })
+    );
+    let mut pts = cubic_lattice(2, 1, 0.0);
+    pts[2].position[0] = 1e70;
+    assert_eq!(
+        triangulate(&pts),
+        Err(TriangulationError::OutOfRange {
+            index: 2,
+            what: "position"
         })
     );
     let flat: Vec<WeightedPoint> = (0..10)
