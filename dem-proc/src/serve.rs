@@ -98,7 +98,12 @@ fn broken_events(outcome: &RelaxOutcome) -> Vec<BondBreak> {
                 BreakMode::Tension => messages::BreakMode::Tension,
                 BreakMode::Shear => messages::BreakMode::Shear,
             };
-            BondBreak::new(b.bond as u64, [b.particles[0] as u64, b.particles[1] as u64], mode, b.position)
+            BondBreak::new(
+                b.bond as u64,
+                [b.particles[0] as u64, b.particles[1] as u64],
+                mode,
+                b.position,
+            )
         })
         .collect()
 }

@@ -73,9 +73,11 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             request.out.display()
         )));
     }
-    let mut results = Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
+    let mut results =
+        Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
     let config_path = request.out.join("config.toml");
-    std::fs::write(&config_path, cfg.to_toml_string()).map_err(|e| RunError::io(config_path.display(), e))?;
+    std::fs::write(&config_path, cfg.to_toml_string())
+        .map_err(|e| RunError::io(config_path.display(), e))?;
     let generate_started = Instant::now();
     let (packing_path, packing) = match given {
         Some(given) => given,

@@ -34,7 +34,11 @@ fn random_packing(n: usize, seed: u64) -> anyhow::Result<Packing> {
     let r0 = (0.3 / (n as f64 * 4.0 / 3.0 * PI * mean_r3)).cbrt();
     let spheres = (0..n)
         .map(|_| Sphere {
-            centre: [rng.random::<f64>(), rng.random::<f64>(), rng.random::<f64>()],
+            centre: [
+                rng.random::<f64>(),
+                rng.random::<f64>(),
+                rng.random::<f64>(),
+            ],
             radius: r0 * rng.random_range(0.5..1.0),
         })
         .collect();
@@ -45,7 +49,12 @@ fn fcc_packing(target: usize) -> anyhow::Result<Packing> {
     let cells = ((target as f64 / 4.0).cbrt()).round() as usize;
     let a = 1.0 / cells as f64;
     let r = a / (2.0 * 2f64.sqrt());
-    let basis = [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [0.5, 0.0, 0.5], [0.0, 0.5, 0.5]];
+    let basis = [
+        [0.0, 0.0, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.5, 0.0, 0.5],
+        [0.0, 0.5, 0.5],
+    ];
     let mut spheres = Vec::with_capacity(4 * cells.pow(3));
     for i in 0..cells {
         for j in 0..cells {
@@ -106,8 +115,18 @@ fn main() -> anyhow::Result<()> {
     cases.push(("FCC 1e5", fcc_packing(100_000)?, None, 3.0));
     println!(
         "{:<11} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10} {:>7}",
-        "case", "spheres", "pores", "throats", "tri s", "pores s", "thr s", "r_ce s", "total s",
-        "cpu s", "total/CGAL", "goal s"
+        "case",
+        "spheres",
+        "pores",
+        "throats",
+        "tri s",
+        "pores s",
+        "thr s",
+        "r_ce s",
+        "total s",
+        "cpu s",
+        "total/CGAL",
+        "goal s"
     );
     for (name, packing, cgal, goal) in cases {
         let cpu0 = process_cpu_seconds();

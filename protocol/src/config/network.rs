@@ -59,7 +59,10 @@ impl NetworkConfig {
             "network.min_throat_length_factor",
             self.min_throat_length_factor,
         )?;
-        require_positive("network.entry_radius_tolerance", self.entry_radius_tolerance)?;
+        require_positive(
+            "network.entry_radius_tolerance",
+            self.entry_radius_tolerance,
+        )?;
         if self.entry_radius_tolerance >= 0.1 {
             return Err(ConfigError::invalid(
                 "network.entry_radius_tolerance",
@@ -67,11 +70,17 @@ impl NetworkConfig {
                 "must be < 0.1",
             ));
         }
-        for (key, corner) in [("network.box_min", self.box_min), ("network.box_max", self.box_max)]
-        {
+        for (key, corner) in [
+            ("network.box_min", self.box_min),
+            ("network.box_max", self.box_max),
+        ] {
             if let Some(c) = corner {
                 if c.iter().any(|v| !v.is_finite()) {
-                    return Err(ConfigError::invalid(key, format!("{c:?}"), "must be finite"));
+                    return Err(ConfigError::invalid(
+                        key,
+                        format!("{c:?}"),
+                        "must be finite",
+                    ));
                 }
             }
         }
