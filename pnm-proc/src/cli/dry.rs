@@ -1,13 +1,495 @@
-//! `pnm-proc dry` (being written).
+//! `pnm-proc dry --network DIR --config CONFIG --out DIR`: dries a pore network with the TPNM and
+//! writes its kinetics, saturation profiles and plots.
+//!
+//! Input (a network directory, read through [`NetworkSource`] so the reader can be pointed at the
+//! network stage's binary file later):
+//! - `pores.csv`: `id,x,y,z,cell_volume,void_volume,walls,region,ambient` (region `main` or `bl`,
+//!   ambient 0/1; ids must be 0, 1, 2, ... in row order);
+//! - `throats.csv`: `id,pore_a,pore_b,walls,entry_radius,facet_area,void_area,length`;
+//! - `network.json` (optional): key `aggregate_height` (m) is the main aggregate height H. Without
+//!   it, `[drying] aggregate_height_m` of the config is used, else the extent (max - min) of the
+//!   main pores' z.
+//!
+//! Output in `--out`:
+//! - `drying.csv`: `step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore`;
+//!   row 0 is the initial state (invaded_pore -1, rate = initial rate), row k the state right
+//!   after the k-th pore emptied with the total rate during the interval that ended there;
+//! - `profiles.csv`: the slice saturations when S first fell to 0.9, 0.8, ..., 0.1;
+//! - `drying_rate.png`, `saturation_time.png`, `profiles.png`, `mlc_ratio.png`;
+//! - `config.toml`: the configuration used.
+//!
+//! Exit codes: 0 done; 2 invalid config or network (the message names the file, row or key);
+//! 1 I/O or solver failure.
 
+use anyhow::{anyhow, bail, Context, Result};
+use pnm_proc::drying::{
+    Dryer, DryingNetwork, DryingPore, DryingThroat, ProfileRecorder, Region, Slices, StepRecord,
+};
+use protocol::config::{DryingConfig, RunConfig};
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
 
 /// Arguments of `pnm-proc dry`.
 #[derive(clap::Args)]
-pub struct DryArgs {}
+pub struct DryArgs {
+    /// Network directory (pores.csv, throats.csv, optional network.json).
+    #[arg(long)]
+    pub network: PathBuf,
+    /// Run configuration (TOML); its `[drying]` section is used.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Results directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Input refused (exit code 2), as opposed to I/O or solver failures (exit code 1).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct InputError(String);
+
+/// Where a drying network comes from.
+pub trait NetworkSource {
+    /// Loads the network; `cfg` supplies fallbacks such as the aggregate height.
+    fn load(&self, cfg: &DryingConfig) -> Result<DryingNetwork>;
+}
+
+/// The CSV files the network stage writes.
+pub struct CsvNetworkDir {
+    /// The directory.
+    pub dir: PathBuf,
+}
+
+struct Table {
+    file: String,
+    columns: HashMap<String, usize>,
+    rows: Vec<(usize, Vec<String>)>,
+}
+
+impl Table {
+    fn read(path: &Path, required: &[&str]) -> Result<Self> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {file}"))?;
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines
+            .next()
+            .ok_or_else(|| InputError(format!("{file}: empty file, expected a header")))?;
+        let columns: HashMap<String, usize> = header
+            .split(',')
+            .enumerate()
+            .map(|(i, h)| (h.trim().to_string(), i))
+            .collect();
+        for r in required {
+            if !columns.contains_key(*r) {
+                return Err(InputError(format!("{file}: header lacks column `{r}`")).into());
+            }
+        }
+        let rows = lines
+            .map(|(i, l)| (i + 1, l.split(',').map(|s| s.trim().to_string()).collect()))
+            .collect();
+        Ok(Self {
+            file,
+            columns,
+            rows,
+        })
+    }
+
+    fn field<'a>(&self, line: usize, row: &'a [String], col: &str) -> Result<&'a str> {
+        let i = self.columns[col];
+        row.get(i).map(|s| s.as_str()).ok_or_else(|| {
+            InputError(format!("{} line {line}: missing column `{col}`", self.file)).into()
+        })
+    }
+
+    fn num<T: std::str::FromStr>(&self, line: usize, row: &[String], col: &str) -> Result<T> {
+        let s = self.field(line, row, col)?;
+        s.parse().map_err(|_| {
+            InputError(format!(
+                "{} line {line}: column `{col}`: cannot parse {s:?}",
+                self.file
+            ))
+            .into()
+        })
+    }
+}
+
+impl NetworkSource for CsvNetworkDir {
+    fn load(&self, cfg: &DryingConfig) -> Result<DryingNetwork> {
+        let pores_t = Table::read(
+            &self.dir.join("pores.csv"),
+            &["id", "z", "void_volume", "region", "ambient"],
+        )?;
+        let mut pores = Vec::with_capacity(pores_t.rows.len());
+        for (line, row) in &pores_t.rows {
+            let id: usize = pores_t.num(*line, row, "id")?;
+            if id != pores.len() {
+                bail!(InputError(format!(
+                    "{} line {line}: pore id {id}, expected {} (ids must count up from 0)",
+                    pores_t.file,
+                    pores.len()
+                )));
+            }
+            let region = match pores_t.field(*line, row, "region")? {
+                "main" => Region::Main,
+                "bl" => Region::BoundaryLayer,
+                other => bail!(InputError(format!(
+                    "{} line {line}: column `region`: {other:?}, expected `main` or `bl`",
+                    pores_t.file
+                ))),
+            };
+            let ambient = match pores_t.field(*line, row, "ambient")? {
+                "0" => false,
+                "1" => true,
+                other => bail!(InputError(format!(
+                    "{} line {line}: column `ambient`: {other:?}, expected 0 or 1",
+                    pores_t.file
+                ))),
+            };
+            pores.push(DryingPore {
+                volume: pores_t.num(*line, row, "void_volume")?,
+                z: pores_t.num(*line, row, "z")?,
+                region,
+                ambient,
+            });
+        }
+        let throats_t = Table::read(
+            &self.dir.join("throats.csv"),
+            &[
+                "pore_a",
+                "pore_b",
+                "entry_radius",
+                "facet_area",
+                "void_area",
+                "length",
+            ],
+        )?;
+        let mut throats = Vec::with_capacity(throats_t.rows.len());
+        for (line, row) in &throats_t.rows {
+            throats.push(DryingThroat {
+                pores: [
+                    throats_t.num(*line, row, "pore_a")?,
+                    throats_t.num(*line, row, "pore_b")?,
+                ],
+                entry_radius: throats_t.num(*line, row, "entry_radius")?,
+                facet_area: throats_t.num(*line, row, "facet_area")?,
+                void_area: throats_t.num(*line, row, "void_area")?,
+                length: throats_t.num(*line, row, "length")?,
+            });
+        }
+        let json_path = self.dir.join("network.json");
+        let from_json = if json_path.exists() {
+            let text = std::fs::read_to_string(&json_path)
+                .with_context(|| format!("cannot read {}", json_path.display()))?;
+            let v: serde_json::Value = serde_json::from_str(&text)
+                .map_err(|e| InputError(format!("{}: invalid JSON: {e}", json_path.display())))?;
+            match v.get("aggregate_height") {
+                None => None,
+                Some(h) => Some(h.as_f64().ok_or_else(|| {
+                    InputError(format!(
+                        "{}: key `aggregate_height` must be a number",
+                        json_path.display()
+                    ))
+                })?),
+            }
+        } else {
+            None
+        };
+        let height = match from_json.or(cfg.aggregate_height_m) {
+            Some(h) => h,
+            None => {
+                let zs = pores
+                    .iter()
+                    .filter(|p| p.region == Region::Main)
+                    .map(|p| p.z);
+                let (lo, hi) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| {
+                    (a.min(z), b.max(z))
+                });
+                hi - lo
+            }
+        };
+        Ok(DryingNetwork {
+            pores,
+            throats,
+            height,
+        })
+    }
+}
 
 /// Runs the subcommand.
-pub fn run(_args: DryArgs) -> ExitCode {
-    tracing::error!("pnm-proc dry is not implemented yet");
-    ExitCode::from(1)
+pub fn run(args: DryArgs) -> ExitCode {
+    match run_inner(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let input = e.downcast_ref::<InputError>().is_some()
+                || e.downcast_ref::<protocol::config::ConfigError>().is_some()
+                || matches!(
+                    e.downcast_ref::<pnm_proc::drying::DryingError>(),
+                    Some(
+                        pnm_proc::drying::DryingError::Network(_)
+                            | pnm_proc::drying::DryingError::Config(_)
+                    )
+                );
+            tracing::error!("pnm-proc dry: {e:#}");
+            ExitCode::from(if input { 2 } else { 1 })
+        }
+    }
+}
+
+fn run_inner(args: &DryArgs) -> Result<()> {
+    let run_cfg = RunConfig::read(&args.config)?;
+    let cfg = &run_cfg.drying;
+    let source = CsvNetworkDir {
+        dir: args.network.clone(),
+    };
+    let net = source.load(cfg)?;
+    tracing::info!(
+        pores = net.pores.len(),
+        throats = net.throats.len(),
+        height_m = net.height,
+        "network read"
+    );
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::write(args.out.join("config.toml"), run_cfg.to_toml_string())
+        .context("cannot write config.toml")?;
+    let slices = Slices::bottom_up(&net, cfg.profile_slices);
+    let started = Instant::now();
+    let mut dryer = Dryer::new(net, cfg)?;
+    let mut records = vec![StepRecord {
+        step: 0,
+        time: 0.0,
+        dt: 0.0,
+        invaded_pore: u32::MAX,
+        evaporation_rate: dryer.evaporation_rate(),
+        saturation: dryer.saturation(),
+        clusters: dryer.cluster_count(),
+        mlc_ratio: dryer.mlc_ratio(),
+    }];
+    let mut profiles = ProfileRecorder::deciles();
+    profiles.observe(dryer.saturation(), 0.0, &slices, dryer.liquid_volumes());
+    let mut next_log = 0.9;
+    while let Some(r) = dryer.step() {
+        let r = r?;
+        profiles.observe(r.saturation, r.time, &slices, dryer.liquid_volumes());
+        if r.saturation <= next_log {
+            tracing::info!(
+                step = r.step,
+                saturation = r.saturation,
+                time_h = r.time / 3600.0,
+                clusters = r.clusters,
+                "drying"
+            );
+            next_log -= 0.1;
+        }
+        records.push(r);
+    }
+    let stats = dryer.solver_stats();
+    tracing::info!(
+        steps = dryer.steps(),
+        drying_time_h = dryer.time() / 3600.0,
+        wall_s = started.elapsed().as_secs_f64(),
+        factorizations = stats.factorizations,
+        pcg_iterations = stats.pcg_iterations,
+        "dry"
+    );
+    write_drying_csv(&args.out.join("drying.csv"), &records)?;
+    write_profiles_csv(
+        &args.out.join("profiles.csv"),
+        &profiles,
+        &slices,
+        dryer.network(),
+    )?;
+    if let Err(e) = plots::all(&args.out, &records, &profiles, &slices, dryer.network()) {
+        tracing::warn!("plots not written: {e:#}");
+    }
+    Ok(())
+}
+
+fn write_drying_csv(path: &Path, records: &[StepRecord]) -> Result<()> {
+    let mut s = String::from(
+        "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore\n",
+    );
+    for r in records {
+        let invaded = if r.invaded_pore == u32::MAX {
+            -1
+        } else {
+            i64::from(r.invaded_pore)
+        };
+        let _ = writeln!(
+            s,
+            "{},{:e},{:e},{:e},{},{:e},{}",
+            r.step, r.time, r.saturation, r.evaporation_rate, r.clusters, r.mlc_ratio, invaded
+        );
+    }
+    std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn write_profiles_csv(
+    path: &Path,
+    profiles: &ProfileRecorder,
+    slices: &Slices,
+    net: &DryingNetwork,
+) -> Result<()> {
+    let mut s = String::from(
+        "target_saturation,saturation,time_s,slice,slice_height_m,normalized_height,slice_saturation\n",
+    );
+    for p in &profiles.profiles {
+        for (k, sat) in p.slices.iter().enumerate() {
+            let h = slices.height[k];
+            let _ = writeln!(
+                s,
+                "{},{:e},{:e},{},{:e},{:e},{:e}",
+                p.target,
+                p.saturation,
+                p.time,
+                k + 1,
+                h,
+                (h - slices.bottom) / net.height,
+                sat
+            );
+        }
+    }
+    std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
+}
+
+mod plots {
+    //! PNG plots with plotters (text uses system fonts through the `ttf` feature).
+    use super::*;
+    use plotters::prelude::*;
+
+    type Series = Vec<(f64, f64)>;
+
+    fn line_plot(
+        path: &Path,
+        title: &str,
+        x_label: &str,
+        y_label: &str,
+        series: &[(String, Series)],
+    ) -> Result<()> {
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for (_, s) in series {
+            for &(x, y) in s {
+                if x.is_finite() && y.is_finite() {
+                    x0 = x0.min(x);
+                    x1 = x1.max(x);
+                    y0 = y0.min(y);
+                    y1 = y1.max(y);
+                }
+            }
+        }
+        if x0.partial_cmp(&x1) != Some(std::cmp::Ordering::Less) {
+            x1 = x0 + 1.0;
+        }
+        if y0.partial_cmp(&y1) != Some(std::cmp::Ordering::Less) {
+            y1 = y0 + 1.0;
+        }
+        y0 = y0.min(0.0);
+        let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 24))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1 * 1.05)
+            .map_err(|e| anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .draw()
+            .map_err(|e| anyhow!("{e}"))?;
+        for (i, (name, s)) in series.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(s.iter().copied(), color.stroke_width(2)))
+                .map_err(|e| anyhow!("{e}"))?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+        if series.len() > 1 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        root.present().map_err(|e| anyhow!("{e}"))?;
+        Ok(())
+    }
+
+    pub(super) fn all(
+        out: &Path,
+        records: &[StepRecord],
+        profiles: &ProfileRecorder,
+        slices: &Slices,
+        net: &DryingNetwork,
+    ) -> Result<()> {
+        // Rate vs saturation: each interval's rate drawn at the saturation it started from.
+        let rate: Series = records
+            .windows(2)
+            .map(|w| (w[0].saturation, w[1].evaporation_rate * 1e6 * 3600.0))
+            .collect();
+        line_plot(
+            &out.join("drying_rate.png"),
+            "Drying rate",
+            "network saturation (-)",
+            "evaporation rate (mg/h)",
+            &[("rate".into(), rate)],
+        )?;
+        let sat: Series = records
+            .iter()
+            .map(|r| (r.time / 3600.0, r.saturation))
+            .collect();
+        line_plot(
+            &out.join("saturation_time.png"),
+            "Saturation over time",
+            "time (h)",
+            "network saturation (-)",
+            &[("S".into(), sat)],
+        )?;
+        let mlc: Series = records
+            .iter()
+            .map(|r| (r.time / 3600.0, r.mlc_ratio))
+            .collect();
+        line_plot(
+            &out.join("mlc_ratio.png"),
+            "Main liquid cluster ratio",
+            "time (h)",
+            "MLC volume / liquid volume (-)",
+            &[("MLC".into(), mlc)],
+        )?;
+        let prof: Vec<(String, Series)> = profiles
+            .profiles
+            .iter()
+            .map(|p| {
+                let s = p
+                    .slices
+                    .iter()
+                    .zip(&slices.height)
+                    .map(|(&sat, &h)| (sat, (h - slices.bottom) / net.height))
+                    .collect();
+                (format!("S = {:.1}", p.target), s)
+            })
+            .collect();
+        line_plot(
+            &out.join("profiles.png"),
+            "Saturation profiles (bottom-up slices)",
+            "slice saturation (-)",
+            "normalized height (-)",
+            &prof,
+        )
+    }
 }

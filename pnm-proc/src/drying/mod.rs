@@ -1,1 +1,38 @@
-//! drying stage (being written).
+//! The triangulation pore network model (TPNM) drying algorithm (thesis 3.3, model.md section 5).
+//!
+//! Every main pore starts full of liquid; boundary-layer (BL) pores are gas forever and the BL
+//! pores touching the top hold the ambient vapour pressure. Each [`Dryer::step`] empties exactly
+//! one pore:
+//!
+//! 1. Liquid-containing pores form clusters (module `clusters`). A liquid pore with a throat to a gas
+//!    pore is *reached*; its representative entry radius is the largest r_ce of those throats.
+//! 2. Each cluster has one moving meniscus: its draining pore is the reached pore with the largest
+//!    representative r_ce, **ties broken by the lowest pore id**. The cluster's liquid pressure is
+//!    -sigma / r_ce* (gauge), uniform over the cluster.
+//! 3. Vapour diffuses through the gas pores (main and BL) by Stefan's law, linear in
+//!    phi = ln(p - p_v): m_dot(i->j) = g_ij (phi_j - phi_i), g_ij = A_ij delta_v / L_ij p M_v / (R T),
+//!    with A_ij the facet area |S| (default) or the void area A_f (config switch). Liquid pores
+//!    bordering gas hold phi* = ln(p - p_v*), the top BL pores ln(p - p_v,inf). The system is
+//!    solved for psi = phi - phi* to keep the digits (module `diffusion`).
+//! 4. E_c = the flux leaving cluster c's menisci; t_c = rho_l V_l(e_c) / E_c for its draining pore
+//!    e_c; dt = min t_c, **ties broken by the lowest pore id**; every draining pore loses
+//!    E_c dt / rho_l (partial pores appear), the minimising one becomes empty, and only its
+//!    cluster is relabelled.
+//!
+//! [`synthetic`] builds test networks; [`profiles`] computes bottom-up slice saturations.
+//! No I/O and no logging here: the `pnm-proc dry` subcommand does that.
+
+mod clusters;
+mod diffusion;
+mod dryer;
+pub mod network;
+pub mod profiles;
+pub mod synthetic;
+
+pub use diffusion::{DiffusionError, SolverStats};
+pub use dryer::{throat_conductances, Dryer, DryingConstants, DryingError, PoreState, StepRecord};
+pub use network::{DryingNetwork, DryingPore, DryingThroat, NetworkError, Region};
+pub use profiles::{Profile, ProfileRecorder, Slices};
+
+#[cfg(test)]
+mod tests;

@@ -20,7 +20,7 @@ mod processes;
 
 pub use coupling::{CouplingConfig, CouplingMode};
 pub use dem::DemConfig;
-pub use drying::DryingConfig;
+pub use drying::{DryingConfig, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN};
 pub use network::NetworkConfig;
 pub use packing::PackingConfig;
 pub use processes::{ProcessCommand, ProcessesConfig};
