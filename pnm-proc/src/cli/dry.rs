@@ -388,6 +388,9 @@ mod plots {
                 }
             }
         }
+        if !x0.is_finite() || !y0.is_finite() {
+            (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+        }
         if x0.partial_cmp(&x1) != Some(std::cmp::Ordering::Less) {
             x1 = x0 + 1.0;
         }
@@ -491,5 +494,106 @@ mod plots {
             "normalized height (-)",
             &prof,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pnm_proc::drying::synthetic::{lattice, LatticeSpec};
+
+    fn write_network(dir: &Path, net: &DryingNetwork, height: Option<f64>) {
+        std::fs::create_dir_all(dir).unwrap();
+        let mut p = String::from("id,x,y,z,cell_volume,void_volume,walls,region,ambient\n");
+        for (i, q) in net.pores.iter().enumerate() {
+            let region = if q.region == Region::Main {
+                "main"
+            } else {
+                "bl"
+            };
+            let _ = writeln!(
+                p,
+                "{i},0,0,{:e},{:e},{:e},0,{region},{}",
+                q.z,
+                2.0 * q.volume,
+                q.volume,
+                u8::from(q.ambient)
+            );
+        }
+        std::fs::write(dir.join("pores.csv"), p).unwrap();
+        let mut t =
+            String::from("id,pore_a,pore_b,walls,entry_radius,facet_area,void_area,length\n");
+        for (i, th) in net.throats.iter().enumerate() {
+            let _ = writeln!(
+                t,
+                "{i},{},{},0,{:e},{:e},{:e},{:e}",
+                th.pores[0], th.pores[1], th.entry_radius, th.facet_area, th.void_area, th.length
+            );
+        }
+        std::fs::write(dir.join("throats.csv"), t).unwrap();
+        if let Some(h) = height {
+            std::fs::write(
+                dir.join("network.json"),
+                format!("{{\"aggregate_height\": {h:e}}}"),
+            )
+            .unwrap();
+        }
+    }
+
+    #[test]
+    fn drying_cli_reads_csv_and_writes_results() {
+        let root = std::env::temp_dir().join(format!("drysim-dry-cli-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let net = lattice(&LatticeSpec::cube(4, 6, 3, 8));
+        write_network(&root.join("net"), &net, Some(net.height));
+        let config = root.join("run.toml");
+        std::fs::write(&config, "[drying]\nprofile_slices = 6\n").unwrap();
+        let args = DryArgs {
+            network: root.join("net"),
+            config: config.clone(),
+            out: root.join("out"),
+        };
+        run_inner(&args).unwrap();
+        // The CSV round trip gives the same network as the one written.
+        let read = CsvNetworkDir {
+            dir: root.join("net"),
+        }
+        .load(&DryingConfig::default())
+        .unwrap();
+        assert_eq!(read, net);
+        let drying = std::fs::read_to_string(root.join("out/drying.csv")).unwrap();
+        let lines: Vec<&str> = drying.lines().collect();
+        assert_eq!(
+            lines[0],
+            "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore"
+        );
+        assert_eq!(lines.len(), 1 + 1 + 4 * 4 * 6);
+        assert!(lines[1].starts_with("0,0e0,1e0,") && lines[1].ends_with(",-1"));
+        let profiles = std::fs::read_to_string(root.join("out/profiles.csv")).unwrap();
+        assert!(profiles.lines().count() > 9);
+        for png in [
+            "drying_rate.png",
+            "saturation_time.png",
+            "profiles.png",
+            "mlc_ratio.png",
+        ] {
+            let meta = std::fs::metadata(root.join("out").join(png)).unwrap();
+            assert!(meta.len() > 1000, "{png}");
+        }
+        // A bad row is refused with its file, line and column.
+        let pores = std::fs::read_to_string(root.join("net/pores.csv")).unwrap();
+        std::fs::write(
+            root.join("net/pores.csv"),
+            pores.replacen(",main,", ",liquid,", 1),
+        )
+        .unwrap();
+        let err = run_inner(&args).unwrap_err();
+        assert!(err.downcast_ref::<InputError>().is_some());
+        let msg = format!("{err:#}");
+        assert!(
+            msg.contains("pores.csv line 2") && msg.contains("region"),
+            "{msg}"
+        );
+        let _ = std::fs::remove_dir_all(&root);
     }
 }

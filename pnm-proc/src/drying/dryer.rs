@@ -466,17 +466,20 @@ impl Dryer {
             .map(|c| (self.clusters.volume(c), self.clusters.size(c)))
     }
 
-    /// Volume of the largest cluster / total liquid volume (0 once dry).
+    /// Volume of the largest cluster / total liquid volume (0 once dry). Both volumes are sums of
+    /// the per-cluster running totals, so a single cluster gives exactly 1.
     pub fn mlc_ratio(&self) -> f64 {
-        if self.clusters.count() == 0 || self.liquid_total <= 0.0 {
-            return 0.0;
+        let (mut largest, mut total) = (0.0f64, 0.0);
+        for c in self.clusters.ids() {
+            let v = self.clusters.volume(c);
+            largest = largest.max(v);
+            total += v;
         }
-        let largest = self
-            .clusters
-            .ids()
-            .map(|c| self.clusters.volume(c))
-            .fold(0.0, f64::max);
-        largest / self.liquid_total
+        if total > 0.0 {
+            largest / total
+        } else {
+            0.0
+        }
     }
 
     /// psi = phi - phi* of pore `p` in the current vapour field (0 for liquid pores).
