@@ -10,7 +10,15 @@
 //! - `Direct`: numeric refactorisation with the stored symbolic part, then a direct solve;
 //! - `Pcg`: conjugate gradients warm-started from the previous solution, preconditioned by the
 //!   last numeric factor (which differs from the current matrix by a low-rank term, so few
-//!   iterations are needed); the factor is refreshed when a solve needs many iterations.
+//!   iterations are needed); the factor is refreshed when a solve needs many iterations;
+//! - `Bordered` (exact, the default): keep the factor F of the matrix A0 of the last
+//!   refactorisation. The pores that became gas since then (set K, m of them) had identity rows in
+//!   A0, so A0 = diag(A_RR, I_K) and the current matrix is A_RR bordered by their rows and columns.
+//!   With C = A_RK (sparse), W = A_RR^-1 C (one solve with F per new pore, stored) and the Schur
+//!   complement S = A_KK - C^T W (m x m, Cholesky extended by one row per new pore):
+//!   x_K = S^-1 (b_K - C^T z), x_R = z - W x_K with z = F^-1 b0 computed at the refactorisation.
+//!   A step costs one solve with F plus O(n m); F is refreshed when m reaches the configured
+//!   border size.
 //!
 //! Free of I/O and logging.
 
@@ -38,6 +46,12 @@ pub struct SolverStats {
     pub pcg_iterations: u64,
     /// PCG solves that hit the iteration cap and fell back to a direct solve.
     pub pcg_fallbacks: u64,
+    /// Solves with the stored factor (triangular solve pairs), all solvers.
+    pub factor_solves: u64,
+    /// Size of the system (non-ambient pores).
+    pub rows: usize,
+    /// Stored entries of the Cholesky factor (fill of the fixed pattern).
+    pub factor_nnz: usize,
 }
 
 /// Settings of the solver.
@@ -47,6 +61,7 @@ pub(crate) struct SolverOptions {
     pub(crate) tolerance: f64,
     pub(crate) refactor_iterations: usize,
     pub(crate) max_iterations: usize,
+    pub(crate) border_size: usize,
 }
 
 /// Why the diffusion system could not be solved.
@@ -82,6 +97,24 @@ pub(crate) struct VapourSystem {
     ap: Vec<f64>,
     options: SolverOptions,
     stats: SolverStats,
+    border: Border,
+}
+
+/// State of the bordered solver since the last factorisation (see the module docs).
+#[derive(Default)]
+struct Border {
+    /// Border index of each row, or NO_ROW for rows of A_RR.
+    index: Vec<u32>,
+    /// Rows that joined the border, in order.
+    rows: Vec<usize>,
+    /// Sparse columns c_i = A_R,k_i.
+    c: Vec<Vec<(usize, f64)>>,
+    /// W columns, dense.
+    w: Vec<Vec<f64>>,
+    /// Rows of the Cholesky factor of S (row i has i + 1 entries).
+    ls: Vec<Vec<f64>>,
+    /// z = F^-1 b0.
+    z: Vec<f64>,
 }
 
 impl VapourSystem {
@@ -165,6 +198,7 @@ impl VapourSystem {
         )
         .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
         let factor = vec![0.0; symbolic.len_val()];
+        let factor_nnz = symbolic.len_val();
         let factor_stack = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
@@ -190,7 +224,15 @@ impl VapourSystem {
             p: vec![0.0; n],
             ap: vec![0.0; n],
             options,
-            stats: SolverStats::default(),
+            stats: SolverStats {
+                rows: n,
+                factor_nnz,
+                ..SolverStats::default()
+            },
+            border: Border {
+                index: vec![NO_ROW; n],
+                ..Border::default()
+            },
         })
     }
 
@@ -221,6 +263,10 @@ impl VapourSystem {
         // Warm start of the new unknown: the conductance-weighted mean of its neighbours.
         self.x[r] = if diag > 0.0 { guess / diag } else { 0.0 };
         self.gas[k] = true;
+        if self.options.kind == LinearSolver::Bordered && self.has_factor {
+            self.border.index[r] = self.border.rows.len() as u32;
+            self.border.rows.push(r);
+        }
     }
 
     /// psi of pore `p` in the last solution (ambient pores psi_inf, liquid pores 0).
@@ -264,6 +310,7 @@ impl VapourSystem {
 
     /// Applies the inverse of the stored factor to `v` in place.
     fn apply_factor(&mut self, which: Buf) {
+        self.stats.factor_solves += 1;
         let v = match which {
             Buf::X => &mut self.x,
             Buf::Z => &mut self.z,
@@ -302,8 +349,11 @@ impl VapourSystem {
         if self.rhs.is_empty() {
             return Ok(());
         }
-        if self.options.kind == LinearSolver::Direct || !self.has_factor {
-            return self.direct_solve();
+        match self.options.kind {
+            LinearSolver::Direct => return self.direct_solve(),
+            LinearSolver::Bordered => return self.bordered_solve(),
+            LinearSolver::Pcg if !self.has_factor => return self.direct_solve(),
+            LinearSolver::Pcg => {}
         }
         let bnorm = dot(&self.rhs, &self.rhs).sqrt();
         if bnorm == 0.0 {
@@ -370,6 +420,116 @@ impl VapourSystem {
         if iterations >= self.options.refactor_iterations {
             // The preconditioner has drifted: refresh it for the next steps.
             self.factorize()?;
+        }
+        Ok(())
+    }
+}
+
+impl VapourSystem {
+    /// Refactorises, stores z = F^-1 b and empties the border.
+    fn restart_border(&mut self) -> Result<(), DiffusionError> {
+        self.direct_solve()?;
+        for &r in &self.border.rows {
+            self.border.index[r] = NO_ROW;
+        }
+        self.border.rows.clear();
+        self.border.c.clear();
+        self.border.w.clear();
+        self.border.ls.clear();
+        self.border.z.clone_from(&self.x);
+        Ok(())
+    }
+
+    // Dense triangular algebra on the small Schur factor reads clearest with index loops.
+    #[allow(clippy::needless_range_loop)]
+    fn bordered_solve(&mut self) -> Result<(), DiffusionError> {
+        if !self.has_factor || self.border.rows.len() > self.options.border_size {
+            return self.restart_border();
+        }
+        // Extend W, C and the Cholesky factor of S by the members added since the last solve.
+        while self.border.c.len() < self.border.rows.len() {
+            let i = self.border.c.len();
+            let r = self.border.rows[i];
+            let mut c = Vec::new();
+            let mut akk = vec![0.0; i + 1];
+            for slot in self.col_ptr[r]..self.col_ptr[r + 1] {
+                let q = self.row_idx[slot];
+                let v = self.values[slot];
+                let j = self.border.index[q];
+                if j != NO_ROW {
+                    akk[j as usize] += v;
+                } else if v != 0.0 {
+                    c.push((q, v));
+                }
+            }
+            self.z.fill(0.0);
+            for &(q, v) in &c {
+                self.z[q] = v;
+            }
+            self.apply_factor(Buf::Z);
+            let w = self.z.clone();
+            // Row i of S: S_ij = A_kikj - c_i . w_j (j <= i).
+            let mut srow = Vec::with_capacity(i + 1);
+            for j in 0..i {
+                let cw: f64 = c.iter().map(|&(q, v)| v * self.border.w[j][q]).sum();
+                srow.push(akk[j] - cw);
+            }
+            let cw: f64 = c.iter().map(|&(q, v)| v * w[q]).sum();
+            let sii = akk[i] - cw;
+            // Forward substitution for the new factor row.
+            let mut l = Vec::with_capacity(i + 1);
+            for j in 0..i {
+                let lj = &self.border.ls[j];
+                let mut acc = srow[j];
+                for k in 0..j {
+                    acc -= l[k] * lj[k];
+                }
+                l.push(acc / lj[j]);
+            }
+            let d2 = sii - l.iter().map(|v| v * v).sum::<f64>();
+            if d2.is_nan() || d2 <= 0.0 {
+                // Lost positive definiteness to rounding: start over from a fresh factor.
+                return self.restart_border();
+            }
+            l.push(d2.sqrt());
+            self.border.ls.push(l);
+            self.border.c.push(c);
+            self.border.w.push(w);
+        }
+        let m = self.border.rows.len();
+        // y = b_K - C^T z, then S u = y through the factor rows.
+        let mut u: Vec<f64> = (0..m)
+            .map(|i| {
+                let cz: f64 = self.border.c[i]
+                    .iter()
+                    .map(|&(q, v)| v * self.border.z[q])
+                    .sum();
+                self.rhs[self.border.rows[i]] - cz
+            })
+            .collect();
+        for i in 0..m {
+            let li = &self.border.ls[i];
+            let mut acc = u[i];
+            for k in 0..i {
+                acc -= li[k] * u[k];
+            }
+            u[i] = acc / li[i];
+        }
+        for i in (0..m).rev() {
+            let mut acc = u[i];
+            for k in i + 1..m {
+                acc -= self.border.ls[k][i] * u[k];
+            }
+            u[i] = acc / self.border.ls[i][i];
+        }
+        self.x.clone_from(&self.border.z);
+        for (ui, w) in u.iter().zip(&self.border.w) {
+            for (x, wv) in self.x.iter_mut().zip(w) {
+                *x -= ui * wv;
+            }
+        }
+        for (i, &r) in self.border.rows.iter().enumerate() {
+            self.x[r] = u[i];
         }
         Ok(())
     }

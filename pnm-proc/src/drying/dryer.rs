@@ -194,6 +194,7 @@ impl Dryer {
             tolerance: cfg.pcg_relative_tolerance,
             refactor_iterations: cfg.pcg_refactor_iterations,
             max_iterations: cfg.pcg_max_iterations,
+            border_size: cfg.border_size,
         };
         let mut system = VapourSystem::new(
             &adj,

@@ -223,6 +223,23 @@ fn cfg(solver: LinearSolver) -> DryingConfig {
     }
 }
 
+/// Every solver, and the bordered one with a small border so it refactorises often.
+fn all_solvers() -> Vec<DryingConfig> {
+    let mut v: Vec<DryingConfig> = [
+        LinearSolver::Direct,
+        LinearSolver::Pcg,
+        LinearSolver::Bordered,
+    ]
+    .into_iter()
+    .map(cfg)
+    .collect();
+    v.push(DryingConfig {
+        border_size: 5,
+        ..cfg(LinearSolver::Bordered)
+    });
+    v
+}
+
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / a.abs().max(b.abs()).max(f64::MIN_POSITIVE)
 }
@@ -295,8 +312,8 @@ fn compare_with_brute(net: DryingNetwork, cfg: &DryingConfig) -> usize {
 fn drying_matches_brute_force_on_random_graphs() {
     for seed in 0..6u64 {
         let net = random_graph(60, 4, 30, 5, seed);
-        for solver in [LinearSolver::Direct, LinearSolver::Pcg] {
-            let steps = compare_with_brute(net.clone(), &cfg(solver));
+        for c in all_solvers() {
+            let steps = compare_with_brute(net.clone(), &c);
             assert_eq!(steps, 60);
         }
     }
@@ -305,19 +322,21 @@ fn drying_matches_brute_force_on_random_graphs() {
 #[test]
 fn drying_matches_brute_force_on_lattice_with_bl_slab() {
     let net = lattice(&LatticeSpec::cube(4, 5, 3, 11));
-    for solver in [LinearSolver::Direct, LinearSolver::Pcg] {
-        let steps = compare_with_brute(net.clone(), &cfg(solver));
+    for c in all_solvers() {
+        let steps = compare_with_brute(net.clone(), &c);
         assert_eq!(steps, 4 * 4 * 5);
     }
     // Tree-like graphs split often: many clusters.
     let tree = random_graph(80, 2, 0, 3, 99);
-    compare_with_brute(tree, &cfg(LinearSolver::Pcg));
+    for c in all_solvers() {
+        compare_with_brute(tree.clone(), &c);
+    }
 }
 
 #[test]
 fn drying_conserves_liquid_mass_every_step() {
     let net = lattice(&LatticeSpec::cube(6, 6, 4, 5));
-    let c = cfg(LinearSolver::Pcg);
+    let c = DryingConfig::default();
     let rho = c.liquid_density_kg_m3;
     let mut d = Dryer::new(net, &c).unwrap();
     let v0 = d.main_volume();
@@ -397,8 +416,7 @@ fn chain_network(k: usize, n_chain: usize, area: f64, length: f64) -> DryingNetw
 #[test]
 fn drying_chain_reproduces_stefan_flux_and_constant_rate() {
     let (k, n_chain, area, length) = (5, 7, 4.0e-8, 2.5e-4);
-    for solver in [LinearSolver::Direct, LinearSolver::Pcg] {
-        let c = cfg(solver);
+    for c in all_solvers() {
         let net = chain_network(k, n_chain, area, length);
         let total_volume: f64 = net
             .pores
@@ -502,8 +520,8 @@ fn drying_void_area_switch_scales_conductances() {
 #[test]
 fn drying_is_bit_identical_between_runs_and_solvers_agree() {
     let net = lattice(&LatticeSpec::cube(5, 5, 3, 21));
-    let run = |solver| {
-        let mut d = Dryer::new(net.clone(), &cfg(solver)).unwrap();
+    let run = |c: &DryingConfig| {
+        let mut d = Dryer::new(net.clone(), c).unwrap();
         let mut out = Vec::new();
         while let Some(r) = d.step() {
             let r = r.unwrap();
@@ -518,11 +536,15 @@ fn drying_is_bit_identical_between_runs_and_solvers_agree() {
         }
         (out, d.time())
     };
-    let (a, ta) = run(LinearSolver::Pcg);
-    let (b, tb) = run(LinearSolver::Pcg);
-    assert_eq!(a, b);
-    assert_eq!(ta.to_bits(), tb.to_bits());
-    let (c, tc) = run(LinearSolver::Direct);
+    let solvers = all_solvers();
+    for s in &solvers {
+        let (a, ta) = run(s);
+        let (b, tb) = run(s);
+        assert_eq!(a, b);
+        assert_eq!(ta.to_bits(), tb.to_bits());
+    }
+    let (a, ta) = run(&DryingConfig::default());
+    let (c, tc) = run(&cfg(LinearSolver::Direct));
     let order =
         |v: &Vec<(u32, u64, u64, u64, u64, usize)>| v.iter().map(|x| x.0).collect::<Vec<_>>();
     assert_eq!(order(&a), order(&c));

@@ -30,14 +30,18 @@ pub enum MassExchangeArea {
     Void,
 }
 
-/// How the vapour diffusion system is solved at each step (results agree to the solver
-/// tolerance; `direct` is the reference, `pcg` the fast path).
+/// How the vapour diffusion system is solved at each step (`direct` and `bordered` are exact up
+/// to rounding, `pcg` to its tolerance).
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum LinearSolver {
+    /// Default. Keeps the sparse Cholesky factor of an earlier matrix and borders it with the
+    /// rows of the pores emptied since (Schur complement, one triangular solve per step); the
+    /// factor is refreshed when `border_size` pores have accumulated.
+    #[default]
+    Bordered,
     /// Conjugate gradients warm-started from the previous step's solution and preconditioned by
     /// a sparse Cholesky factor that is refreshed only when the iteration count grows.
-    #[default]
     Pcg,
     /// Sparse Cholesky refactorisation (symbolic part reused) and a direct solve every step.
     Direct,
@@ -78,8 +82,11 @@ pub struct DryingConfig {
     pub aggregate_height_m: Option<f64>,
     /// Number of saturation-profile slices (thesis Ch. 4 uses six). Default 6.
     pub profile_slices: usize,
-    /// Solver of the vapour diffusion system: `pcg` (default) or `direct`.
+    /// Solver of the vapour diffusion system: `bordered` (default), `pcg` or `direct`.
     pub linear_solver: LinearSolver,
+    /// `bordered`: number of emptied pores bordered onto a factor before it is refreshed.
+    /// Default 64.
+    pub border_size: usize,
     /// `pcg`: stop when the residual 2-norm is below this fraction of the right-hand side's.
     /// Default 1e-12.
     pub pcg_relative_tolerance: f64,
@@ -107,7 +114,8 @@ impl Default for DryingConfig {
             min_throat_length_m: 1.0e-9,
             aggregate_height_m: None,
             profile_slices: 6,
-            linear_solver: LinearSolver::Pcg,
+            linear_solver: LinearSolver::Bordered,
+            border_size: 64,
             pcg_relative_tolerance: 1.0e-12,
             pcg_refactor_iterations: 6,
             pcg_max_iterations: 200,
@@ -172,6 +180,13 @@ impl DryingConfig {
             return Err(ConfigError::invalid(
                 "drying.profile_slices",
                 self.profile_slices,
+                "must be at least 1",
+            ));
+        }
+        if self.border_size == 0 {
+            return Err(ConfigError::invalid(
+                "drying.border_size",
+                self.border_size,
                 "must be at least 1",
             ));
         }
