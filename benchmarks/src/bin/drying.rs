@@ -70,10 +70,11 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>5} {:>7} {:>7} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8} {:>9}",
+        "{:>5} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8} {:>9}",
         "n",
         "pores",
         "main",
+        "nnz(L)",
         "steps",
         "solver",
         "setup_s",
@@ -124,10 +125,11 @@ fn main() -> Result<()> {
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>5} {:>7} {:>7} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>8.2} {:>9}",
+                "{:>5} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>8.2} {:>9}",
                 n,
                 pores,
                 main,
+                stats.factor_nnz,
                 steps,
                 match solver {
                     LinearSolver::Pcg => "pcg",
