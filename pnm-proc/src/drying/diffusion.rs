@@ -100,20 +100,32 @@ pub(crate) struct VapourSystem {
     border: Border,
 }
 
-/// State of the bordered solver since the last factorisation (see the module docs).
+/// State of the bordered solver since the last factorisation (see the module docs). Its
+/// factor covers only the rows that were gas at the factorisation ("compact" indices).
 #[derive(Default)]
 struct Border {
+    /// Compact index of each full row, or NO_ROW (liquid at the factorisation).
+    of_row: Vec<u32>,
+    /// Full row of each compact index.
+    gas_rows: Vec<usize>,
+    /// Compact matrix (full symmetric storage).
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+    symbolic: Option<SymbolicCholesky<usize>>,
+    factor: Vec<f64>,
+    solve_stack: Option<MemBuffer>,
     /// Border index of each row, or NO_ROW for rows of A_RR.
     index: Vec<u32>,
     /// Rows that joined the border, in order.
     rows: Vec<usize>,
-    /// Sparse columns c_i = A_R,k_i.
+    /// Sparse columns c_i = A_R,k_i (compact indices).
     c: Vec<Vec<(usize, f64)>>,
     /// W columns, dense.
     w: Vec<Vec<f64>>,
     /// Rows of the Cholesky factor of S (row i has i + 1 entries).
     ls: Vec<Vec<f64>>,
-    /// z = F^-1 b0.
+    /// z = F^-1 b0 (compact).
     z: Vec<f64>,
 }
 
@@ -426,18 +438,108 @@ impl VapourSystem {
 }
 
 impl VapourSystem {
-    /// Refactorises, stores z = F^-1 b and empties the border.
+    /// Factorises the current system restricted to the gas rows (liquid rows are identity and
+    /// decoupled, so they are left out: early in drying the gas region is little more than the
+    /// boundary layer), stores z = F^-1 b and empties the border.
     fn restart_border(&mut self) -> Result<(), DiffusionError> {
-        self.direct_solve()?;
-        for &r in &self.border.rows {
-            self.border.index[r] = NO_ROW;
+        let b = &mut self.border;
+        for &r in &b.rows {
+            b.index[r] = NO_ROW;
         }
-        self.border.rows.clear();
-        self.border.c.clear();
-        self.border.w.clear();
-        self.border.ls.clear();
-        self.border.z.clone_from(&self.x);
+        b.rows.clear();
+        b.c.clear();
+        b.w.clear();
+        b.ls.clear();
+        // Compact pattern over the gas rows (ascending, so row indices stay sorted).
+        b.of_row.clear();
+        b.of_row.resize(self.rhs.len(), NO_ROW);
+        b.gas_rows.clear();
+        for (p, &r) in self.row_of.iter().enumerate() {
+            if r != NO_ROW && self.gas[p] {
+                b.gas_rows.push(r as usize);
+            }
+        }
+        b.gas_rows.sort_unstable();
+        for (i, &r) in b.gas_rows.iter().enumerate() {
+            b.of_row[r] = i as u32;
+        }
+        let nc = b.gas_rows.len();
+        b.col_ptr.clear();
+        b.row_idx.clear();
+        b.values.clear();
+        b.col_ptr.push(0);
+        for &r in &b.gas_rows {
+            for slot in self.col_ptr[r]..self.col_ptr[r + 1] {
+                let q = b.of_row[self.row_idx[slot]];
+                if q != NO_ROW {
+                    b.row_idx.push(q as usize);
+                    b.values.push(self.values[slot]);
+                }
+            }
+            b.col_ptr.push(b.row_idx.len());
+        }
+        self.x.fill(0.0);
+        b.z.clear();
+        if nc == 0 {
+            b.symbolic = None;
+            self.has_factor = true;
+            return Ok(());
+        }
+        let pattern = SymbolicSparseColMatRef::new_checked(nc, nc, &b.col_ptr, None, &b.row_idx);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
+        b.factor.clear();
+        b.factor.resize(symbolic.len_val(), 0.0);
+        let mut stack = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        symbolic
+            .factorize_numeric_llt(
+                &mut b.factor,
+                SparseColMatRef::new(pattern, &b.values),
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut stack),
+                Default::default(),
+            )
+            .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
+        b.solve_stack = Some(MemBuffer::new(
+            symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
+        ));
+        self.stats.factorizations += 1;
+        self.stats.factor_nnz = symbolic.len_val();
+        b.symbolic = Some(symbolic);
+        self.has_factor = true;
+        b.z = b.gas_rows.iter().map(|&r| self.rhs[r]).collect();
+        let mut z = std::mem::take(&mut b.z);
+        self.compact_solve(&mut z);
+        for (&r, &v) in self.border.gas_rows.iter().zip(&z) {
+            self.x[r] = v;
+        }
+        self.border.z = z;
         Ok(())
+    }
+
+    /// Applies the compact factor's inverse to `v` in place.
+    fn compact_solve(&mut self, v: &mut [f64]) {
+        let b = &mut self.border;
+        let (Some(symbolic), Some(stack)) = (&b.symbolic, &mut b.solve_stack) else {
+            return;
+        };
+        self.stats.factor_solves += 1;
+        let n = v.len();
+        LltRef::new(symbolic, &b.factor).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(v, n, 1),
+            Par::Seq,
+            MemStack::new(stack),
+        );
     }
 
     // Dense triangular algebra on the small Schur factor reads clearest with index loops.
@@ -446,6 +548,7 @@ impl VapourSystem {
         if !self.has_factor || self.border.rows.len() > self.options.border_size {
             return self.restart_border();
         }
+        let nc = self.border.gas_rows.len();
         // Extend W, C and the Cholesky factor of S by the members added since the last solve.
         while self.border.c.len() < self.border.rows.len() {
             let i = self.border.c.len();
@@ -458,16 +561,20 @@ impl VapourSystem {
                 let j = self.border.index[q];
                 if j != NO_ROW {
                     akk[j as usize] += v;
-                } else if v != 0.0 {
-                    c.push((q, v));
+                } else {
+                    let qc = self.border.of_row[q];
+                    if qc != NO_ROW && v != 0.0 {
+                        c.push((qc as usize, v));
+                    }
                 }
             }
-            self.z.fill(0.0);
+            let mut w = vec![0.0; nc];
             for &(q, v) in &c {
-                self.z[q] = v;
+                w[q] = v;
             }
-            self.apply_factor(Buf::Z);
-            let w = self.z.clone();
+            if !c.is_empty() {
+                self.compact_solve(&mut w);
+            }
             // Row i of S: S_ij = A_kikj - c_i . w_j (j <= i).
             let mut srow = Vec::with_capacity(i + 1);
             for j in 0..i {
@@ -522,11 +629,14 @@ impl VapourSystem {
             }
             u[i] = acc / self.border.ls[i][i];
         }
-        self.x.clone_from(&self.border.z);
+        let mut xc = self.border.z.clone();
         for (ui, w) in u.iter().zip(&self.border.w) {
-            for (x, wv) in self.x.iter_mut().zip(w) {
+            for (x, wv) in xc.iter_mut().zip(w) {
                 *x -= ui * wv;
             }
+        }
+        for (&r, &v) in self.border.gas_rows.iter().zip(&xc) {
+            self.x[r] = v;
         }
         for (i, &r) in self.border.rows.iter().enumerate() {
             self.x[r] = u[i];
