@@ -1,0 +1,656 @@
+//! Vapour diffusion in the gas pores, linear in psi = phi - phi* with phi = ln(p - p_v).
+//!
+//! One row per non-ambient pore, fixed for the whole run so the sparsity pattern (and the
+//! symbolic Cholesky factorisation, with its fill-reducing ordering) is computed once:
+//! - a gas pore i has A_ii = sum_j g_ij over all its throats, A_ij = -g_ij for each gas
+//!   non-ambient neighbour j, and b_i = sum over ambient neighbours of g_ij psi_inf;
+//! - a liquid pore (full or partial, Dirichlet psi = 0) has an identity row and b_i = 0.
+//!
+//! When a pore empties its row and column change (a rank-2 update). Two solvers:
+//! - `Direct`: numeric refactorisation with the stored symbolic part, then a direct solve;
+//! - `Pcg`: conjugate gradients warm-started from the previous solution, preconditioned by the
+//!   last numeric factor (which differs from the current matrix by a low-rank term, so few
+//!   iterations are needed); the factor is refreshed when a solve needs many iterations;
+//! - `Bordered` (exact, the default): keep the factor F of the matrix A0 of the last
+//!   refactorisation. The pores that became gas since then (set K, m of them) had identity rows in
+//!   A0, so A0 = diag(A_RR, I_K) and the current matrix is A_RR bordered by their rows and columns.
+//!   With C = A_RK (sparse), W = A_RR^-1 C (one solve with F per new pore, stored) and the Schur
+//!   complement S = A_KK - C^T W (m x m, Cholesky extended by one row per new pore):
+//!   x_K = S^-1 (b_K - C^T z), x_R = z - W x_K with z = F^-1 b0 computed at the refactorisation.
+//!   A step costs one solve with F plus O(n m); F is refreshed when m reaches the configured
+//!   border size.
+//!
+//! Free of I/O and logging.
+
+use super::network::Adjacency;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+use protocol::config::LinearSolver;
+
+/// Marks an ambient pore (not a row of the system).
+const NO_ROW: u32 = u32::MAX;
+
+/// Counters of the linear solver, for benchmarks and reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SolverStats {
+    /// Solves done.
+    pub solves: u64,
+    /// Numeric Cholesky factorisations done.
+    pub factorizations: u64,
+    /// Conjugate-gradient iterations done (all solves).
+    pub pcg_iterations: u64,
+    /// PCG solves that hit the iteration cap and fell back to a direct solve.
+    pub pcg_fallbacks: u64,
+    /// Solves with the stored factor (triangular solve pairs), all solvers.
+    pub factor_solves: u64,
+    /// Size of the system (non-ambient pores).
+    pub rows: usize,
+    /// Stored entries of the Cholesky factor (fill of the fixed pattern).
+    pub factor_nnz: usize,
+}
+
+/// Settings of the solver.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SolverOptions {
+    pub(crate) kind: LinearSolver,
+    pub(crate) tolerance: f64,
+    pub(crate) refactor_iterations: usize,
+    pub(crate) max_iterations: usize,
+    pub(crate) border_size: usize,
+}
+
+/// Why the diffusion system could not be solved.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum DiffusionError {
+    /// faer refused the symbolic or numeric factorisation.
+    #[error("vapour diffusion factorisation failed: {0}")]
+    Factorization(String),
+}
+
+/// The vapour diffusion system of one network.
+pub(crate) struct VapourSystem {
+    row_of: Vec<u32>,
+    gas: Vec<bool>,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+    diag: Vec<usize>,
+    /// Per throat: slots of (a, b) and (b, a), or usize::MAX when an end is ambient.
+    throat_slots: Vec<[usize; 2]>,
+    rhs: Vec<f64>,
+    psi_ambient: f64,
+    symbolic: SymbolicCholesky<usize>,
+    factor: Vec<f64>,
+    has_factor: bool,
+    factor_stack: MemBuffer,
+    solve_stack: MemBuffer,
+    /// Current solution (per row).
+    x: Vec<f64>,
+    r: Vec<f64>,
+    z: Vec<f64>,
+    p: Vec<f64>,
+    ap: Vec<f64>,
+    options: SolverOptions,
+    stats: SolverStats,
+    border: Border,
+}
+
+/// State of the bordered solver since the last factorisation (see the module docs). Its
+/// factor covers only the rows that were gas at the factorisation ("compact" indices).
+#[derive(Default)]
+struct Border {
+    /// Compact index of each full row, or NO_ROW (liquid at the factorisation).
+    of_row: Vec<u32>,
+    /// Full row of each compact index.
+    gas_rows: Vec<usize>,
+    /// Compact matrix (full symmetric storage).
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+    symbolic: Option<SymbolicCholesky<usize>>,
+    factor: Vec<f64>,
+    solve_stack: Option<MemBuffer>,
+    /// Border index of each row, or NO_ROW for rows of A_RR.
+    index: Vec<u32>,
+    /// Rows that joined the border, in order.
+    rows: Vec<usize>,
+    /// Sparse columns c_i = A_R,k_i (compact indices).
+    c: Vec<Vec<(usize, f64)>>,
+    /// W columns, dense.
+    w: Vec<Vec<f64>>,
+    /// Rows of the Cholesky factor of S (row i has i + 1 entries).
+    ls: Vec<Vec<f64>>,
+    /// z = F^-1 b0 (compact).
+    z: Vec<f64>,
+}
+
+impl VapourSystem {
+    /// Builds the pattern for all non-ambient pores, every pore liquid (identity rows).
+    /// `ambient[p]` marks Dirichlet psi_inf pores; `g[t]` is the conductance of throat t.
+    pub(crate) fn new(
+        adj: &Adjacency,
+        throats: &[[u32; 2]],
+        ambient: &[bool],
+        psi_ambient: f64,
+        options: SolverOptions,
+    ) -> Result<Self, DiffusionError> {
+        let n_pores = ambient.len();
+        let mut row_of = vec![NO_ROW; n_pores];
+        let mut n = 0usize;
+        for p in 0..n_pores {
+            if !ambient[p] {
+                row_of[p] = n as u32;
+                n += 1;
+            }
+        }
+        // Column r holds the diagonal and every non-ambient neighbour (sorted, unique); the
+        // matrix is symmetric, so rows and columns share the pattern.
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        col_ptr.push(0usize);
+        let mut row_idx = Vec::new();
+        let mut diag = vec![0usize; n];
+        let mut col = Vec::new();
+        for p in 0..n_pores {
+            let r = row_of[p];
+            if r == NO_ROW {
+                continue;
+            }
+            col.clear();
+            col.push(r as usize);
+            for &(_, q) in adj.neighbours(p) {
+                let rq = row_of[q as usize];
+                if rq != NO_ROW {
+                    col.push(rq as usize);
+                }
+            }
+            col.sort_unstable();
+            col.dedup();
+            let start = row_idx.len();
+            for (k, &i) in col.iter().enumerate() {
+                if i == r as usize {
+                    diag[r as usize] = start + k;
+                }
+            }
+            row_idx.extend_from_slice(&col);
+            col_ptr.push(row_idx.len());
+        }
+        let slot = |col_ptr: &[usize], row_idx: &[usize], c: usize, r: usize| -> usize {
+            let s = &row_idx[col_ptr[c]..col_ptr[c + 1]];
+            col_ptr[c] + s.binary_search(&r).unwrap_or_else(|_| unreachable!())
+        };
+        let throat_slots = throats
+            .iter()
+            .map(|&[a, b]| {
+                let (ra, rb) = (row_of[a as usize], row_of[b as usize]);
+                if ra == NO_ROW || rb == NO_ROW {
+                    [usize::MAX; 2]
+                } else {
+                    [
+                        slot(&col_ptr, &row_idx, rb as usize, ra as usize),
+                        slot(&col_ptr, &row_idx, ra as usize, rb as usize),
+                    ]
+                }
+            })
+            .collect();
+        let mut values = vec![0.0; row_idx.len()];
+        for &d in &diag {
+            values[d] = 1.0;
+        }
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
+        let factor = vec![0.0; symbolic.len_val()];
+        let factor_nnz = symbolic.len_val();
+        let factor_stack = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        let solve_stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        Ok(Self {
+            row_of,
+            gas: vec![false; n_pores],
+            col_ptr,
+            row_idx,
+            values,
+            diag,
+            throat_slots,
+            rhs: vec![0.0; n],
+            psi_ambient,
+            symbolic,
+            factor,
+            has_factor: false,
+            factor_stack,
+            solve_stack,
+            x: vec![0.0; n],
+            r: vec![0.0; n],
+            z: vec![0.0; n],
+            p: vec![0.0; n],
+            ap: vec![0.0; n],
+            options,
+            stats: SolverStats {
+                rows: n,
+                factor_nnz,
+                ..SolverStats::default()
+            },
+            border: Border {
+                index: vec![NO_ROW; n],
+                ..Border::default()
+            },
+        })
+    }
+
+    /// Makes non-ambient pore `k` a gas pore (unknown psi). `g[t]` are throat conductances.
+    pub(crate) fn set_gas(&mut self, k: usize, adj: &Adjacency, g: &[f64]) {
+        let r = self.row_of[k];
+        debug_assert!(r != NO_ROW && !self.gas[k]);
+        let r = r as usize;
+        let mut diag = 0.0;
+        let mut rhs = 0.0;
+        let mut guess = 0.0;
+        for &(t, q) in adj.neighbours(k) {
+            let gt = g[t as usize];
+            diag += gt;
+            let rq = self.row_of[q as usize];
+            if rq == NO_ROW {
+                rhs += gt * self.psi_ambient;
+                guess += gt * self.psi_ambient;
+            } else if self.gas[q as usize] {
+                let [s1, s2] = self.throat_slots[t as usize];
+                self.values[s1] -= gt;
+                self.values[s2] -= gt;
+                guess += gt * self.x[rq as usize];
+            }
+        }
+        self.values[self.diag[r]] = diag;
+        self.rhs[r] = rhs;
+        // Warm start of the new unknown: the conductance-weighted mean of its neighbours.
+        self.x[r] = if diag > 0.0 { guess / diag } else { 0.0 };
+        self.gas[k] = true;
+        if self.options.kind == LinearSolver::Bordered && self.has_factor {
+            self.border.index[r] = self.border.rows.len() as u32;
+            self.border.rows.push(r);
+        }
+    }
+
+    /// psi of pore `p` in the last solution (ambient pores psi_inf, liquid pores 0).
+    #[inline]
+    pub(crate) fn psi(&self, p: usize) -> f64 {
+        let r = self.row_of[p];
+        if r == NO_ROW {
+            self.psi_ambient
+        } else if self.gas[p] {
+            self.x[r as usize]
+        } else {
+            0.0
+        }
+    }
+
+    /// Solver counters.
+    pub(crate) fn stats(&self) -> SolverStats {
+        self.stats
+    }
+
+    fn factorize(&mut self) -> Result<(), DiffusionError> {
+        let n = self.rhs.len();
+        let pattern =
+            SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
+        let mat = SparseColMatRef::new(pattern, &self.values);
+        self.symbolic
+            .factorize_numeric_llt(
+                &mut self.factor,
+                mat,
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut self.factor_stack),
+                Default::default(),
+            )
+            .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
+        self.has_factor = true;
+        self.stats.factorizations += 1;
+        Ok(())
+    }
+
+    /// Applies the inverse of the stored factor to `v` in place.
+    fn apply_factor(&mut self, which: Buf) {
+        self.stats.factor_solves += 1;
+        let v = match which {
+            Buf::X => &mut self.x,
+            Buf::Z => &mut self.z,
+        };
+        let n = v.len();
+        let rhs = MatMut::from_column_major_slice_mut(v.as_mut_slice(), n, 1);
+        LltRef::new(&self.symbolic, &self.factor).solve_in_place_with_conj(
+            Conj::No,
+            rhs,
+            Par::Seq,
+            MemStack::new(&mut self.solve_stack),
+        );
+    }
+
+    fn direct_solve(&mut self) -> Result<(), DiffusionError> {
+        self.factorize()?;
+        self.x.copy_from_slice(&self.rhs);
+        self.apply_factor(Buf::X);
+        Ok(())
+    }
+
+    /// y = A v (full symmetric storage).
+    fn mul(col_ptr: &[usize], row_idx: &[usize], values: &[f64], v: &[f64], y: &mut [f64]) {
+        y.fill(0.0);
+        for c in 0..v.len() {
+            let vc = v[c];
+            for s in col_ptr[c]..col_ptr[c + 1] {
+                y[row_idx[s]] += values[s] * vc;
+            }
+        }
+    }
+
+    /// Solves the current system; the solution is read with [`VapourSystem::psi`].
+    pub(crate) fn solve(&mut self) -> Result<(), DiffusionError> {
+        self.stats.solves += 1;
+        if self.rhs.is_empty() {
+            return Ok(());
+        }
+        match self.options.kind {
+            LinearSolver::Direct => return self.direct_solve(),
+            LinearSolver::Bordered => return self.bordered_solve(),
+            LinearSolver::Pcg if !self.has_factor => return self.direct_solve(),
+            LinearSolver::Pcg => {}
+        }
+        let bnorm = dot(&self.rhs, &self.rhs).sqrt();
+        if bnorm == 0.0 {
+            self.x.fill(0.0);
+            return Ok(());
+        }
+        let target = self.options.tolerance * bnorm;
+        Self::mul(
+            &self.col_ptr,
+            &self.row_idx,
+            &self.values,
+            &self.x,
+            &mut self.r,
+        );
+        for (r, b) in self.r.iter_mut().zip(&self.rhs) {
+            *r = b - *r;
+        }
+        if dot(&self.r, &self.r).sqrt() <= target {
+            return Ok(());
+        }
+        self.z.copy_from_slice(&self.r);
+        self.apply_factor(Buf::Z);
+        self.p.copy_from_slice(&self.z);
+        let mut rz = dot(&self.r, &self.z);
+        let mut iterations = 0usize;
+        let converged = loop {
+            iterations += 1;
+            Self::mul(
+                &self.col_ptr,
+                &self.row_idx,
+                &self.values,
+                &self.p,
+                &mut self.ap,
+            );
+            let pap = dot(&self.p, &self.ap);
+            if pap.is_nan() || pap <= 0.0 {
+                break false;
+            }
+            let alpha = rz / pap;
+            for i in 0..self.x.len() {
+                self.x[i] += alpha * self.p[i];
+                self.r[i] -= alpha * self.ap[i];
+            }
+            if dot(&self.r, &self.r).sqrt() <= target {
+                break true;
+            }
+            if iterations >= self.options.max_iterations {
+                break false;
+            }
+            self.z.copy_from_slice(&self.r);
+            self.apply_factor(Buf::Z);
+            let rz_new = dot(&self.r, &self.z);
+            let beta = rz_new / rz;
+            rz = rz_new;
+            for i in 0..self.p.len() {
+                self.p[i] = self.z[i] + beta * self.p[i];
+            }
+        };
+        self.stats.pcg_iterations += iterations as u64;
+        if !converged {
+            self.stats.pcg_fallbacks += 1;
+            return self.direct_solve();
+        }
+        if iterations >= self.options.refactor_iterations {
+            // The preconditioner has drifted: refresh it for the next steps.
+            self.factorize()?;
+        }
+        Ok(())
+    }
+}
+
+impl VapourSystem {
+    /// Factorises the current system restricted to the gas rows (liquid rows are identity and
+    /// decoupled, so they are left out: early in drying the gas region is little more than the
+    /// boundary layer), stores z = F^-1 b and empties the border.
+    fn restart_border(&mut self) -> Result<(), DiffusionError> {
+        let b = &mut self.border;
+        for &r in &b.rows {
+            b.index[r] = NO_ROW;
+        }
+        b.rows.clear();
+        b.c.clear();
+        b.w.clear();
+        b.ls.clear();
+        // Compact pattern over the gas rows (ascending, so row indices stay sorted).
+        b.of_row.clear();
+        b.of_row.resize(self.rhs.len(), NO_ROW);
+        b.gas_rows.clear();
+        for (p, &r) in self.row_of.iter().enumerate() {
+            if r != NO_ROW && self.gas[p] {
+                b.gas_rows.push(r as usize);
+            }
+        }
+        b.gas_rows.sort_unstable();
+        for (i, &r) in b.gas_rows.iter().enumerate() {
+            b.of_row[r] = i as u32;
+        }
+        let nc = b.gas_rows.len();
+        b.col_ptr.clear();
+        b.row_idx.clear();
+        b.values.clear();
+        b.col_ptr.push(0);
+        for &r in &b.gas_rows {
+            for slot in self.col_ptr[r]..self.col_ptr[r + 1] {
+                let q = b.of_row[self.row_idx[slot]];
+                if q != NO_ROW {
+                    b.row_idx.push(q as usize);
+                    b.values.push(self.values[slot]);
+                }
+            }
+            b.col_ptr.push(b.row_idx.len());
+        }
+        self.x.fill(0.0);
+        b.z.clear();
+        if nc == 0 {
+            b.symbolic = None;
+            self.has_factor = true;
+            return Ok(());
+        }
+        let pattern = SymbolicSparseColMatRef::new_checked(nc, nc, &b.col_ptr, None, &b.row_idx);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
+        b.factor.clear();
+        b.factor.resize(symbolic.len_val(), 0.0);
+        let mut stack = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        symbolic
+            .factorize_numeric_llt(
+                &mut b.factor,
+                SparseColMatRef::new(pattern, &b.values),
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut stack),
+                Default::default(),
+            )
+            .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
+        b.solve_stack = Some(MemBuffer::new(
+            symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
+        ));
+        self.stats.factorizations += 1;
+        self.stats.factor_nnz = symbolic.len_val();
+        b.symbolic = Some(symbolic);
+        self.has_factor = true;
+        b.z = b.gas_rows.iter().map(|&r| self.rhs[r]).collect();
+        let mut z = std::mem::take(&mut b.z);
+        self.compact_solve(&mut z);
+        for (&r, &v) in self.border.gas_rows.iter().zip(&z) {
+            self.x[r] = v;
+        }
+        self.border.z = z;
+        Ok(())
+    }
+
+    /// Applies the compact factor's inverse to `v` in place.
+    fn compact_solve(&mut self, v: &mut [f64]) {
+        let b = &mut self.border;
+        let (Some(symbolic), Some(stack)) = (&b.symbolic, &mut b.solve_stack) else {
+            return;
+        };
+        self.stats.factor_solves += 1;
+        let n = v.len();
+        LltRef::new(symbolic, &b.factor).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(v, n, 1),
+            Par::Seq,
+            MemStack::new(stack),
+        );
+    }
+
+    // Dense triangular algebra on the small Schur factor reads clearest with index loops.
+    #[allow(clippy::needless_range_loop)]
+    fn bordered_solve(&mut self) -> Result<(), DiffusionError> {
+        if !self.has_factor || self.border.rows.len() > self.options.border_size {
+            return self.restart_border();
+        }
+        let nc = self.border.gas_rows.len();
+        // Extend W, C and the Cholesky factor of S by the members added since the last solve.
+        while self.border.c.len() < self.border.rows.len() {
+            let i = self.border.c.len();
+            let r = self.border.rows[i];
+            let mut c = Vec::new();
+            let mut akk = vec![0.0; i + 1];
+            for slot in self.col_ptr[r]..self.col_ptr[r + 1] {
+                let q = self.row_idx[slot];
+                let v = self.values[slot];
+                let j = self.border.index[q];
+                if j != NO_ROW {
+                    akk[j as usize] += v;
+                } else {
+                    let qc = self.border.of_row[q];
+                    if qc != NO_ROW && v != 0.0 {
+                        c.push((qc as usize, v));
+                    }
+                }
+            }
+            let mut w = vec![0.0; nc];
+            for &(q, v) in &c {
+                w[q] = v;
+            }
+            if !c.is_empty() {
+                self.compact_solve(&mut w);
+            }
+            // Row i of S: S_ij = A_kikj - c_i . w_j (j <= i).
+            let mut srow = Vec::with_capacity(i + 1);
+            for j in 0..i {
+                let cw: f64 = c.iter().map(|&(q, v)| v * self.border.w[j][q]).sum();
+                srow.push(akk[j] - cw);
+            }
+            let cw: f64 = c.iter().map(|&(q, v)| v * w[q]).sum();
+            let sii = akk[i] - cw;
+            // Forward substitution for the new factor row.
+            let mut l = Vec::with_capacity(i + 1);
+            for j in 0..i {
+                let lj = &self.border.ls[j];
+                let mut acc = srow[j];
+                for k in 0..j {
+                    acc -= l[k] * lj[k];
+                }
+                l.push(acc / lj[j]);
+            }
+            let d2 = sii - l.iter().map(|v| v * v).sum::<f64>();
+            if d2.is_nan() || d2 <= 0.0 {
+                // Lost positive definiteness to rounding: start over from a fresh factor.
+                return self.restart_border();
+            }
+            l.push(d2.sqrt());
+            self.border.ls.push(l);
+            self.border.c.push(c);
+            self.border.w.push(w);
+        }
+        let m = self.border.rows.len();
+        // y = b_K - C^T z, then S u = y through the factor rows.
+        let mut u: Vec<f64> = (0..m)
+            .map(|i| {
+                let cz: f64 = self.border.c[i]
+                    .iter()
+                    .map(|&(q, v)| v * self.border.z[q])
+                    .sum();
+                self.rhs[self.border.rows[i]] - cz
+            })
+            .collect();
+        for i in 0..m {
+            let li = &self.border.ls[i];
+            let mut acc = u[i];
+            for k in 0..i {
+                acc -= li[k] * u[k];
+            }
+            u[i] = acc / li[i];
+        }
+        for i in (0..m).rev() {
+            let mut acc = u[i];
+            for k in i + 1..m {
+                acc -= self.border.ls[k][i] * u[k];
+            }
+            u[i] = acc / self.border.ls[i][i];
+        }
+        let mut xc = self.border.z.clone();
+        for (ui, w) in u.iter().zip(&self.border.w) {
+            for (x, wv) in xc.iter_mut().zip(w) {
+                *x -= ui * wv;
+            }
+        }
+        for (&r, &v) in self.border.gas_rows.iter().zip(&xc) {
+            self.x[r] = v;
+        }
+        for (i, &r) in self.border.rows.iter().enumerate() {
+            self.x[r] = u[i];
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Buf {
+    X,
+    Z,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
