@@ -107,11 +107,15 @@ impl Transport {
     pub fn wait(&self, timeout: Duration) -> Result<bool, ProtocolError> {
         self.check_signals()?;
         let mut woke = false;
-        self.listener
-            .timed_wait(|_| woke = true, timeout)
-            .map_err(|e| ProtocolError::transport("wake-up wait", e))?;
+        let waited = self.listener.timed_wait(|_| woke = true, timeout);
+        // A signal (SIGINT, or SIGCHLD from a child that ended) interrupts the wait: a
+        // termination request is reported, anything else is just an early wake-up.
         self.check_signals()?;
-        Ok(woke)
+        match waited {
+            Ok(_) => Ok(woke),
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(true),
+            Err(e) => Err(ProtocolError::transport("wake-up wait", e)),
+        }
     }
 
     /// Waits, without spinning, until `poll` yields a value. Between polls it checks `alive`

@@ -46,7 +46,7 @@ pub struct DryArgs {
     pub out: PathBuf,
 }
 
-/// Input refused (exit code 2), as opposed to I/O or solver failures (exit code 1).
+/// Input refused (exit code 4, `protocol::exit_code::INPUT`), as opposed to I/O or solver failures (1).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 struct InputError(String);
@@ -226,17 +226,26 @@ pub fn run(args: DryArgs) -> ExitCode {
     match run_inner(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            let input = e.downcast_ref::<InputError>().is_some()
-                || e.downcast_ref::<protocol::config::ConfigError>().is_some()
+            use pnm_proc::drying::DryingError;
+            let config = e.downcast_ref::<protocol::config::ConfigError>().is_some()
                 || matches!(
-                    e.downcast_ref::<pnm_proc::drying::DryingError>(),
-                    Some(
-                        pnm_proc::drying::DryingError::Network(_)
-                            | pnm_proc::drying::DryingError::Config(_)
-                    )
+                    e.downcast_ref::<DryingError>(),
+                    Some(DryingError::Config(_))
+                );
+            let input = e.downcast_ref::<InputError>().is_some()
+                || matches!(
+                    e.downcast_ref::<DryingError>(),
+                    Some(DryingError::Network(_))
                 );
             tracing::error!("pnm-proc dry: {e:#}");
-            ExitCode::from(if input { 2 } else { 1 })
+            let code = if config {
+                protocol::exit_code::CONFIG
+            } else if input {
+                protocol::exit_code::INPUT
+            } else {
+                protocol::exit_code::FAILURE
+            };
+            ExitCode::from(code)
         }
     }
 }
