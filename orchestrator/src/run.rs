@@ -193,7 +193,8 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
                 Ok(())
             })();
             let shutdown = Instant::now();
-            let clean_exit = result.is_ok();
+            // Ctrl-C is an orderly stop too: the peers get the Stop command and the grace period.
+            let clean_exit = matches!(result, Ok(()) | Err(RunError::Interrupted(_)));
             exchange.stop(steps_done);
             let grace = Duration::from_secs_f64(cfg.coupling.shutdown_timeout_s);
             let mut result = result;

@@ -228,3 +228,71 @@ pub fn kill_time(work_dir: &Path) -> Option<std::time::SystemTime> {
     let nanos: u64 = text.trim().parse().ok()?;
     Some(std::time::UNIX_EPOCH + std::time::Duration::from_nanos(nanos))
 }
+
+/// Fault flags both test peers understand (put before `serve` on their command line).
+#[derive(clap::Args, Clone, Debug)]
+pub struct FaultFlags {
+    /// SIGKILL itself when this step arrives.
+    #[arg(long)]
+    pub die_at_step: Option<u64>,
+    /// Stop answering at this step.
+    #[arg(long)]
+    pub hang_at_step: Option<u64>,
+    /// Announce this protocol version.
+    #[arg(long)]
+    pub protocol_version: Option<u32>,
+    /// Announce this many particles more than the packing has.
+    #[arg(long, default_value_t = 0)]
+    pub particle_offset: i64,
+}
+
+/// The `serve` subcommand of a test peer.
+#[derive(clap::Subcommand, Clone, Debug)]
+pub enum Serve {
+    /// Serve one coupled run.
+    Serve(protocol::cli::ServeArgs),
+}
+
+impl FaultFlags {
+    /// Loads the inputs and the connection settings, with the announced values the flags
+    /// falsify.
+    pub fn connect_setup(
+        &self,
+        args: &protocol::cli::ServeArgs,
+        bond_count: impl FnOnce(u64) -> u64,
+    ) -> Result<protocol::peer::PeerSetup, protocol::ProtocolError> {
+        let inputs = args
+            .load()
+            .map_err(|e| protocol::ProtocolError::Unexpected(e.to_string()))?;
+        let n = inputs.packing.len() as u64;
+        let mut setup = args.peer_setup(&inputs, bond_count(n))?;
+        setup.particle_count = (n as i64 + self.particle_offset) as u64;
+        setup.protocol_version = self.protocol_version.unwrap_or(setup.protocol_version);
+        Ok(setup)
+    }
+
+    /// Dies (SIGKILL, after recording the time) or hangs if the flags say so for `step`.
+    pub fn act_at(&self, step: u64, work_dir: &Path) {
+        if self.die_at_step == Some(step) {
+            record_kill_time(work_dir);
+            // SAFETY: sending a signal to ourselves has no memory-safety implications.
+            unsafe { libc::kill(libc::getpid(), libc::SIGKILL) };
+        }
+        if self.hang_at_step == Some(step) {
+            loop {
+                std::thread::sleep(std::time::Duration::from_secs(3600));
+            }
+        }
+    }
+}
+
+/// Logs the error and maps it to the peer's exit code.
+pub fn exit_with(result: Result<(), protocol::ProtocolError>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e}");
+            std::process::ExitCode::from(e.exit_code())
+        }
+    }
+}
