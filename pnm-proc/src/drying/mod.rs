@@ -25,12 +25,14 @@
 mod clusters;
 mod diffusion;
 mod dryer;
+pub mod from_network;
 pub mod network;
 pub mod profiles;
 pub mod synthetic;
 
 pub use diffusion::{DiffusionError, SolverStats};
 pub use dryer::{throat_conductances, Dryer, DryingConstants, DryingError, PoreState, StepRecord};
+pub use from_network::{from_pore_network, negative_void_pores};
 pub use network::{DryingNetwork, DryingPore, DryingThroat, NetworkError, Region};
 pub use profiles::{Profile, ProfileRecorder, Slices};
 
