@@ -1,39 +1,298 @@
-//! The PNM side of a coupled run: `pnm-proc serve`, started by the orchestrator.
+//! The PNM side of a coupled run: `pnm-proc serve`, started by the orchestrator (PROTOCOL.md).
 //!
-//! It loads the packing, takes part in the handshake, and answers the step commands of
-//! PROTOCOL.md. The capillary forces of a coupling step need the drying and force stages,
-//! which are not in this build yet: the first Step is refused with a clear message and exit
-//! code 8 rather than answered with made-up forces.
+//! Stages, in order:
+//! 1. load the config and the packing (and the boundary-layer packing, if configured);
+//! 2. build the pore network of the packing (`[network]`);
+//! 3. adapt it for drying and build the [`Dryer`] (`[drying]`): every main pore full;
+//! 4. connect as PNM;
+//! 5. per `Step(k)`: for k > 0 empty one pore (coupling every drying step); in two-way mode read
+//!    the DEM positions of step k - 1 first; compute the capillary forces of the current
+//!    pressures into the loaned forces buffer; report drying step, time, saturation, evaporation
+//!    rate and force statistics, with `finished = 1` once the network is dry (S = 0).
+//!
+//! Positions do not change the network geometry yet: they are read, checked by the protocol,
+//! their largest displacement from the packing is logged, and the geometry stays the packing's.
+//! Errors are logged with `tracing::error!` and mapped to `protocol::exit_code`.
 
-use protocol::cli::ServeArgs;
+use pnm_proc::drying::{negative_void_pores, Dryer, DryingError, DryingNetwork};
+use pnm_proc::forces::{capillary_forces, CapillaryForces, ForceOptions, ForceStatistics};
+use pnm_proc::network::{build::build_timed, NetworkError, PoreNetwork};
+use protocol::cli::{ServeArgs, ServeInputs};
 use protocol::exit_code;
+use protocol::messages::PnmReport;
+use protocol::packing::Packing;
 use protocol::peer::{PnmCommand, PnmPeer};
+use std::path::Path;
 use std::process::ExitCode;
+use std::time::Instant;
+
+/// A failure with the exit code it maps to.
+struct Failure {
+    code: u8,
+    message: String,
+}
+
+impl Failure {
+    fn new(code: u8, message: impl Into<String>) -> Self {
+        Self {
+            code,
+            message: message.into(),
+        }
+    }
+}
+
+impl From<protocol::ProtocolError> for Failure {
+    fn from(e: protocol::ProtocolError) -> Self {
+        Self::new(e.exit_code(), e.to_string())
+    }
+}
+
+/// Wall-clock seconds spent per stage.
+#[derive(Default)]
+struct Timings {
+    network: f64,
+    dryer_setup: f64,
+    drying: f64,
+    forces: f64,
+    exchange: f64,
+}
 
 /// Serves one coupled run.
 pub fn run(args: ServeArgs) -> ExitCode {
-    let inputs = match args.load() {
-        Ok(inputs) => inputs,
-        Err(e) => {
-            tracing::error!("{e}");
-            return ExitCode::from(e.exit_code());
-        }
-    };
-    let result = args
-        .peer_setup(&inputs, 0)
-        .and_then(PnmPeer::connect)
-        .and_then(|mut pnm| pnm.next_command());
-    match result {
-        Ok(PnmCommand::Stop) => ExitCode::SUCCESS,
-        Ok(PnmCommand::Step(step)) => {
-            tracing::error!(
-                "pnm-proc cannot compute coupling step {step}: capillary forces from the drying network are not implemented yet"
-            );
-            ExitCode::from(exit_code::NOT_IMPLEMENTED)
-        }
-        Err(e) => {
-            tracing::error!("{e}");
-            ExitCode::from(e.exit_code())
+    match serve(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            tracing::error!("pnm-proc serve: {}", f.message);
+            ExitCode::from(f.code)
         }
     }
+}
+
+fn serve(args: &ServeArgs) -> Result<(), Failure> {
+    // 1. Inputs.
+    let inputs = args
+        .load()
+        .map_err(|e| Failure::new(e.exit_code(), e.to_string()))?;
+    let bl_source = boundary_layer_packing(&args.config, &inputs)?;
+    let mut timings = Timings::default();
+
+    // 2. Pore network.
+    let (net, build) = build_timed(&inputs.packing, &inputs.config.network, bl_source.as_ref())
+        .map_err(|e| {
+            let code = match e {
+                NetworkError::SphereOutsideBox { .. } | NetworkError::InvalidBox(_) => {
+                    exit_code::INPUT
+                }
+                _ => exit_code::FAILURE,
+            };
+            Failure::new(code, format!("pore network: {e}"))
+        })?;
+    timings.network = build.total;
+    if net.main_sphere_count as usize != inputs.packing.len() {
+        return Err(Failure::new(
+            exit_code::FAILURE,
+            format!(
+                "pore network has {} main spheres for a packing of {}",
+                net.main_sphere_count,
+                inputs.packing.len()
+            ),
+        ));
+    }
+    if !net.hidden_spheres.is_empty() {
+        tracing::warn!(
+            hidden = net.hidden_spheres.len(),
+            "spheres without a power cell get no capillary force"
+        );
+    }
+    let clamped = negative_void_pores(&net);
+    tracing::info!(
+        pores = net.pores.len(),
+        main_pores = net.main_pore_count(),
+        throats = net.throats.len(),
+        negative_void_pores_set_to_zero = clamped,
+        build_s = build.total,
+        "pore network built"
+    );
+
+    // 3. Dryer.
+    let t = Instant::now();
+    let mut dryer = Dryer::new(
+        DryingNetwork::from_pore_network(&net),
+        &inputs.config.drying,
+    )
+    .map_err(|e| {
+        let code = match e {
+            DryingError::Network(_) => exit_code::INPUT,
+            DryingError::Config(_) => exit_code::CONFIG,
+            DryingError::Diffusion(_) => exit_code::FAILURE,
+        };
+        Failure::new(code, format!("drying: {e}"))
+    })?;
+    timings.dryer_setup = t.elapsed().as_secs_f64();
+
+    // 4. Connect.
+    let mut pnm = PnmPeer::connect(args.peer_setup(&inputs, 0)?)?;
+    let two_way = pnm.two_way();
+    tracing::info!(two_way, "connected as PNM");
+
+    // 5. Steps.
+    let options = ForceOptions::default();
+    let mut max_displacement = 0.0f64;
+    let mut coupling_steps = 0u64;
+    loop {
+        let t = Instant::now();
+        let command = pnm.next_command()?;
+        timings.exchange += t.elapsed().as_secs_f64();
+        let k = match command {
+            PnmCommand::Stop => break,
+            PnmCommand::Step(k) => k,
+        };
+        if two_way && k > 0 {
+            let t = Instant::now();
+            let positions = pnm.receive_positions()?;
+            let d = largest_displacement(&inputs.packing, positions.values());
+            drop(positions);
+            timings.exchange += t.elapsed().as_secs_f64();
+            if k == 1 {
+                tracing::info!(
+                    "two-way coupling: DEM positions are read and checked, but do not change the pore network geometry yet"
+                );
+            }
+            max_displacement = max_displacement.max(d);
+        }
+        if k > 0 && !dryer.is_dry() {
+            let t = Instant::now();
+            match dryer.step() {
+                Some(Ok(_)) | None => {}
+                Some(Err(e)) => {
+                    return Err(Failure::new(
+                        exit_code::FAILURE,
+                        format!("drying step {}: {e}", dryer.steps() + 1),
+                    ))
+                }
+            }
+            timings.drying += t.elapsed().as_secs_f64();
+        }
+        let t = Instant::now();
+        let forces = forces_of(&net, &dryer, &options)?;
+        let stats = ForceStatistics::of(&forces.main);
+        timings.forces += t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let drying_step = dryer.steps() as u64;
+        let (time_s, saturation) = (dryer.time(), dryer.saturation());
+        pnm.send_forces(drying_step, time_s, saturation, |values| {
+            // Same length by construction: 3 x particle count = 3 x main spheres (checked above).
+            for (v, f) in values.iter_mut().zip(&forces.main) {
+                *v = *f;
+            }
+        })?;
+        let finished = dryer.is_dry();
+        pnm.send_report(PnmReport {
+            coupling_step: k,
+            drying_step,
+            time_s,
+            saturation,
+            evaporation_rate: dryer.evaporation_rate(),
+            loaded_particles: stats.count,
+            force_mean: stats.mean,
+            force_sd: stats.sd,
+            force_max: stats.max,
+            force_min: stats.min,
+            finished: u32::from(finished),
+            reserved: 0,
+        })?;
+        timings.exchange += t.elapsed().as_secs_f64();
+        coupling_steps = k + 1;
+        if finished {
+            tracing::info!(
+                coupling_step = k,
+                drying_step,
+                time_h = time_s / 3600.0,
+                "network dry"
+            );
+        }
+    }
+    tracing::info!(
+        coupling_steps,
+        drying_steps = dryer.steps(),
+        drying_time_h = dryer.time() / 3600.0,
+        saturation = dryer.saturation(),
+        network_build_s = timings.network,
+        dryer_setup_s = timings.dryer_setup,
+        drying_steps_s = timings.drying,
+        forces_s = timings.forces,
+        exchange_s = timings.exchange,
+        "pnm-proc serve done"
+    );
+    if two_way {
+        tracing::info!(
+            largest_displacement_m = max_displacement,
+            "positions were not fed back into the geometry"
+        );
+    }
+    Ok(())
+}
+
+/// The boundary-layer source packing: `[network] boundary_layer_packing`, relative to the
+/// config file's directory. The orchestrator hands serve a copy of the config in the results
+/// directory, so a relative path written for the original config may not resolve there.
+fn boundary_layer_packing(
+    config_path: &Path,
+    inputs: &ServeInputs,
+) -> Result<Option<Packing>, Failure> {
+    let cfg = &inputs.config.network;
+    if !cfg.boundary_layer || cfg.boundary_layer_packing.is_empty() {
+        return Ok(None);
+    }
+    let given = Path::new(&cfg.boundary_layer_packing);
+    let base = config_path.parent().unwrap_or(Path::new(""));
+    let path = base.join(given);
+    if !path.exists() {
+        let hint = if given.is_relative() {
+            format!(
+                " (relative paths are resolved against the config's directory {}; the config given to serve is the copy in the results directory, so use an absolute path)",
+                base.display()
+            )
+        } else {
+            String::new()
+        };
+        return Err(Failure::new(
+            exit_code::CONFIG,
+            format!(
+                "[network] boundary_layer_packing = {:?}: {} not found{hint}",
+                cfg.boundary_layer_packing,
+                path.display()
+            ),
+        ));
+    }
+    Packing::read(&path).map(Some).map_err(|e| {
+        Failure::new(
+            exit_code::INPUT,
+            format!("boundary-layer packing {}: {e}", path.display()),
+        )
+    })
+}
+
+/// Capillary forces of the dryer's current pressures.
+fn forces_of(
+    net: &PoreNetwork,
+    dryer: &Dryer,
+    options: &ForceOptions,
+) -> Result<CapillaryForces, Failure> {
+    capillary_forces(net, &dryer.liquid_pressures(), options)
+        .map_err(|e| Failure::new(exit_code::FAILURE, format!("capillary forces: {e}")))
+}
+
+/// Largest distance between the DEM positions `[x0, y0, z0, ...]` and the packing's centres, m.
+fn largest_displacement(packing: &Packing, positions: &[f64]) -> f64 {
+    packing
+        .spheres()
+        .iter()
+        .zip(positions.chunks_exact(3))
+        .map(|(s, x)| {
+            let d = [0, 1, 2].map(|i| x[i] - s.centre[i]);
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+        })
+        .fold(0.0, f64::max)
 }
