@@ -112,3 +112,46 @@ fn two_runs_at_the_same_time_do_not_interfere() {
         h.join().expect("run thread");
     }
 }
+
+/// The real processes, the built-in chain (generate -> network -> dry and couple to S = 0) on
+/// the smallest thesis aggregate, twice: both complete and write identical results.
+#[test]
+fn production_mono37_runs_to_dry_and_repeats_bit_for_bit() {
+    let thesis = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
+    let mut table: toml::Table =
+        toml::from_str(&std::fs::read_to_string(thesis).expect("mono37.toml")).expect("toml");
+    // Bound the relaxation so the debug-build suite stays short: the last, force-free step
+    // does not converge and would run the full default iteration budget (see docs/dem.md).
+    let dem = table
+        .entry("dem")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if let toml::Value::Table(dem) = dem {
+        dem.insert("max_iterations".into(), toml::Value::Integer(20_000));
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("mono37.toml");
+    std::fs::write(&config, toml::to_string(&table).expect("toml")).expect("write config");
+    let mut outputs = Vec::new();
+    for k in 0..2 {
+        let out = dir.path().join(format!("run{k}"));
+        let finished = run_orchestrator(&config, &out, &unique_run_id("mono37"));
+        assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+        let steps = completed_steps(&out);
+        assert!(
+            steps.len() > 100,
+            "a Mono 37 network has more than 100 main pores"
+        );
+        let text = std::fs::read_to_string(out.join("steps.csv")).expect("steps.csv");
+        let last = text.lines().last().expect("rows").to_string();
+        // The last step is the dry network: saturation 0.
+        assert_eq!(last.split(',').nth(3), Some("0.0"), "{last}");
+        outputs.push((
+            text,
+            std::fs::read(out.join("packing").join("packing.csv")).expect("packing"),
+        ));
+    }
+    assert!(
+        outputs[0] == outputs[1],
+        "two runs of the same config differ"
+    );
+}
