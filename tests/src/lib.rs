@@ -55,8 +55,13 @@ pub fn lattice_packing(n: usize) -> Packing {
     Packing::new(spheres).expect("valid lattice")
 }
 
-/// Path of a workspace binary (built by `cargo test --workspace`).
+/// Path of a workspace binary, built on first use.
+///
+/// `cargo test` does not build other packages' binaries (and would not rebuild a stale one),
+/// so the first call runs `cargo build --bins` for the whole workspace in the profile of the
+/// running tests; later calls only return the path.
 pub fn workspace_binary(name: &str) -> PathBuf {
+    static BUILT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     // Test executables live in target/<profile>/deps; binaries in target/<profile>.
     let exe = std::env::current_exe().expect("test executable path");
     let dir = exe
@@ -64,12 +69,25 @@ pub fn workspace_binary(name: &str) -> PathBuf {
         .and_then(Path::parent)
         .expect("target directory")
         .to_path_buf();
+    let built = BUILT.get_or_init(|| {
+        let cargo = option_env!("CARGO").unwrap_or("cargo");
+        let mut cmd = std::process::Command::new(cargo);
+        cmd.args(["build", "--workspace", "--bins", "--quiet"])
+            .current_dir(env!("CARGO_MANIFEST_DIR"));
+        if dir.file_name().is_some_and(|p| p == "release") {
+            cmd.arg("--release");
+        }
+        match cmd.status() {
+            Ok(status) if status.success() => Ok(()),
+            Ok(status) => Err(format!("cargo build --workspace --bins failed: {status}")),
+            Err(e) => Err(format!("cannot run cargo: {e}")),
+        }
+    });
+    if let Err(e) = built {
+        panic!("{e}");
+    }
     let path = dir.join(name);
-    assert!(
-        path.exists(),
-        "{} is not built; run the suite with `cargo test --workspace`",
-        path.display()
-    );
+    assert!(path.exists(), "{} was not built", path.display());
     path
 }
 
