@@ -12,4 +12,5 @@
 pub mod drying;
 pub mod forces;
 pub mod network;
+pub mod random;
 pub mod triangulation;

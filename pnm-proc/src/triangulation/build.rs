@@ -73,7 +73,7 @@ impl<'a> Builder<'a> {
             epoch: 0,
             hidden: Vec::new(),
             last: 0,
-            rng: SplitMix(0x00C0_FFEE),
+            rng: SplitMix::new(0x00C0_FFEE),
             stack: Vec::new(),
             conflict: Vec::new(),
             boundary: Vec::new(),

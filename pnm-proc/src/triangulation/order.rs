@@ -14,19 +14,8 @@ const MIN_LEFT_OUT: usize = 6;
 /// A point farther than this many box extents outside the quantile box is inserted first.
 const FAR_FACTOR: f64 = 10.0;
 
-/// A deterministic pseudo-random generator (SplitMix64): the order depends only on the input.
-pub(crate) struct SplitMix(pub u64);
-
-impl SplitMix {
-    #[inline]
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-}
+/// The deterministic generator of the insertion order: it depends only on the input.
+pub(crate) use crate::random::SplitMix64 as SplitMix;
 
 /// Position of a quantised point along the Hilbert curve (Skilling 2004, axes to transpose).
 fn hilbert_key(mut x: [u32; 3]) -> u64 {
@@ -126,7 +115,7 @@ pub(crate) fn insertion_order(positions: &[[f64; 3]]) -> Vec<u32> {
     };
     let (mut first, mut order): (Vec<u32>, Vec<u32>) =
         (0..n as u32).partition(|&i| far(&positions[i as usize]));
-    let mut rng = SplitMix(0x005E_ED0F_D3A7);
+    let mut rng = SplitMix::new(0x005E_ED0F_D3A7);
     for i in (1..order.len()).rev() {
         let j = (rng.next_u64() % (i as u64 + 1)) as usize;
         order.swap(i, j);
