@@ -5,18 +5,19 @@
 //! out, so a peer never computes with a malformed message.
 //!
 //! ```no_run
-//! use protocol::peer::{DemEvent, DemPeer, PeerSetup};
 //! use protocol::messages::DemReportHeader;
-//! # fn main() -> Result<(), protocol::ProtocolError> {
-//! # let setup: PeerSetup = unimplemented!();
-//! let mut dem = DemPeer::connect(setup)?;
-//! while let DemEvent::Forces(forces) = dem.next_forces()? {
-//!     let step = forces.header().coupling_step;
-//!     // ... relax under forces.values() ...
-//!     drop(forces);
-//!     dem.send_report(DemReportHeader { coupling_step: step, ..Default::default() }, &[])?;
+//! use protocol::peer::{DemEvent, DemPeer, PeerSetup};
+//!
+//! fn serve(setup: PeerSetup) -> Result<(), protocol::ProtocolError> {
+//!     let mut dem = DemPeer::connect(setup)?;
+//!     while let DemEvent::Forces(forces) = dem.next_forces()? {
+//!         let step = forces.header().coupling_step;
+//!         // ... relax under forces.values() ...
+//!         drop(forces);
+//!         dem.send_report(DemReportHeader { coupling_step: step, ..Default::default() }, &[])?;
+//!     }
+//!     Ok(())
 //! }
-//! # Ok(()) }
 //! ```
 
 use crate::config::CouplingMode;
