@@ -201,14 +201,7 @@ impl VapourSystem {
         for &d in &diag {
             values[d] = 1.0;
         }
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            pattern,
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            Default::default(),
-        )
-        .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
+        let symbolic = symbolic_cholesky(n, &col_ptr, &row_idx)?;
         let factor = vec![0.0; symbolic.len_val()];
         let factor_nnz = symbolic.len_val();
         let factor_stack = MemBuffer::new(
@@ -485,14 +478,8 @@ impl VapourSystem {
             self.has_factor = true;
             return Ok(());
         }
+        let symbolic = symbolic_cholesky(nc, &b.col_ptr, &b.row_idx)?;
         let pattern = SymbolicSparseColMatRef::new_checked(nc, nc, &b.col_ptr, None, &b.row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            pattern,
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            Default::default(),
-        )
-        .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))?;
         b.factor.clear();
         b.factor.resize(symbolic.len_val(), 0.0);
         let mut stack = MemBuffer::new(
@@ -653,4 +640,21 @@ enum Buf {
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Symbolic Cholesky (AMD ordering, lower triangle) of the n x n pattern given column-wise:
+/// the one analysis both the gas-pore system and the bordered system reuse.
+fn symbolic_cholesky(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+) -> Result<SymbolicCholesky<usize>, DiffusionError> {
+    let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    factorize_symbolic_cholesky(
+        pattern,
+        Side::Lower,
+        SymmetricOrdering::Amd,
+        Default::default(),
+    )
+    .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))
 }
