@@ -21,6 +21,13 @@ use std::process::ExitCode;
 /// The built-in default case: Mono 100 (thesis Tab. 4.2), generated from scratch.
 const DEFAULT_CONFIG: &str = include_str!("../../configs/mono100.toml");
 
+/// The boundary-layer packing the default config names (`packings/mono100.csv`), embedded so
+/// that the built-in default runs from any directory.
+const DEFAULT_INPUTS: &[(&str, &str)] = &[(
+    "packings/mono100.csv",
+    include_str!("../../configs/packings/mono100.csv"),
+)];
+
 #[derive(Parser)]
 #[command(
     name = "orchestrator",
@@ -60,6 +67,7 @@ fn main() -> ExitCode {
 }
 
 fn run_command(config: Option<PathBuf>, out: Option<PathBuf>, run_id: Option<String>) -> ExitCode {
+    let builtin = config.is_none();
     let (config, config_dir) = match &config {
         Some(path) => match RunConfig::read(path) {
             Ok(cfg) => {
@@ -113,9 +121,16 @@ fn run_command(config: Option<PathBuf>, out: Option<PathBuf>, run_id: Option<Str
     let out = out.unwrap_or_else(|| {
         PathBuf::from("results").join(format!("{}-{}", config.run.name, utc_stamp(now)))
     });
+    // The built-in default's inputs are written under the results directory and resolved there.
+    let (config_dir, inputs) = if builtin {
+        (out.join("inputs"), DEFAULT_INPUTS.to_vec())
+    } else {
+        (config_dir, Vec::new())
+    };
     let request = run::RunRequest {
         config,
         config_dir,
+        inputs,
         out: out.clone(),
         run_id,
     };

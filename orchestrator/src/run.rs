@@ -20,6 +20,9 @@ pub struct RunRequest {
     pub config: RunConfig,
     /// Directory relative paths in the config are taken from.
     pub config_dir: PathBuf,
+    /// Files `(path relative to config_dir, contents)` written before the run: the embedded
+    /// inputs of the built-in default config.
+    pub inputs: Vec<(&'static str, &'static str)>,
     /// Results directory.
     pub out: PathBuf,
     /// Run id (names the shared-memory resources).
@@ -75,6 +78,16 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
     }
     let mut results =
         Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
+    for (name, text) in &request.inputs {
+        let path = request.config_dir.join(name);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir.display(), e))?;
+        }
+        std::fs::write(&path, text).map_err(|e| RunError::io(path.display(), e))?;
+    }
+    // The peers read the copy in the results directory, so paths relative to the original
+    // config's directory are made absolute in it.
+    let cfg = &with_absolute_paths(cfg, &request.config_dir)?;
     let config_path = request.out.join("config.toml");
     std::fs::write(&config_path, cfg.to_toml_string())
         .map_err(|e| RunError::io(config_path.display(), e))?;
@@ -249,6 +262,25 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         steps: steps_done,
         error,
     })
+}
+
+/// `cfg` with `[network] boundary_layer_packing` resolved against `config_dir` and made
+/// absolute; a missing file is an input error named by its key.
+fn with_absolute_paths(cfg: &RunConfig, config_dir: &Path) -> Result<RunConfig, RunError> {
+    let mut cfg = cfg.clone();
+    let enabled = cfg.network.boundary_layer;
+    let bl = &mut cfg.network.boundary_layer_packing;
+    if enabled && !bl.is_empty() {
+        let path = resolve(config_dir, bl);
+        let absolute = std::fs::canonicalize(&path).map_err(|e| {
+            RunError::Input(format!(
+                "[network] boundary_layer_packing = {bl:?}: {}: {e}",
+                path.display()
+            ))
+        })?;
+        *bl = absolute.display().to_string();
+    }
+    Ok(cfg)
 }
 
 /// Stage 0: `dem-proc generate` writes `packing/packing.csv` (and `packing.json`) into the
