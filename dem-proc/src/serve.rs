@@ -3,11 +3,15 @@
 //! Bonds the packing ([`BondedAggregate::new`]), announces the bond count in the handshake,
 //! then per coupling step: set the capillary forces, relax to equilibrium, send positions back
 //! (two-way coupling) and report the bonds broken in the step (PROTOCOL.md section 5).
+//! At the frame steps of `[output]` ([`FrameSchedule`]) it writes `vtk/bonds_<step>.vtp` into
+//! its work directory: every bond made, as a line between the current particle centres, with
+//! its state.
 
 use dem_proc::{BondedAggregate, BreakMode, RelaxOutcome};
 use protocol::cli::ServeArgs;
 use protocol::exit_code;
 use protocol::messages::{self, BondBreak, DemReportHeader};
+use protocol::output::{frame_file_name, DataArray, FrameSchedule, PolyData};
 use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
 use std::process::ExitCode;
@@ -37,7 +41,10 @@ pub fn run(args: ServeArgs) -> ExitCode {
     let served = args
         .peer_setup(&inputs, aggregate.bond_count() as u64)
         .and_then(DemPeer::connect)
-        .and_then(|mut dem| serve_steps(&mut dem, &mut aggregate));
+        .and_then(|mut dem| {
+            let frames = BondFrames::new(&args, &inputs.config.output, &aggregate);
+            serve_steps(&mut dem, &mut aggregate, frames)
+        });
     match served {
         Ok(steps) => {
             let damage = aggregate.damage();
@@ -57,21 +64,89 @@ pub fn run(args: ServeArgs) -> ExitCode {
     }
 }
 
-fn serve_steps(dem: &mut DemPeer, aggregate: &mut BondedAggregate) -> Result<u64, ProtocolError> {
+/// Bond states for the VTK frames: 0 intact, 1 broken in tension, 2 broken in shear.
+struct BondFrames {
+    schedule: FrameSchedule,
+    dir: std::path::PathBuf,
+    state: Vec<f64>,
+}
+
+impl BondFrames {
+    fn new(
+        args: &ServeArgs,
+        cfg: &protocol::config::OutputConfig,
+        aggregate: &BondedAggregate,
+    ) -> Self {
+        Self {
+            schedule: FrameSchedule::new(cfg),
+            dir: args.work_dir.clone(),
+            state: vec![0.0; aggregate.bonded_pairs().len()],
+        }
+    }
+
+    fn record(&mut self, outcome: &RelaxOutcome) {
+        for b in &outcome.broken {
+            if let Some(s) = self.state.get_mut(b.bond) {
+                *s = match b.mode {
+                    BreakMode::Tension => 1.0,
+                    BreakMode::Shear => 2.0,
+                };
+            }
+        }
+    }
+
+    /// Writes the frame of `step` if the schedule says so. A frame that cannot be written is
+    /// logged and skipped: output trouble must not end the run.
+    fn write_if_due(&mut self, step: u64, saturation: f64, aggregate: &BondedAggregate) {
+        if !self.schedule.is_frame(saturation) {
+            return;
+        }
+        let mut frame = PolyData::new(aggregate.positions().to_vec());
+        frame.lines = aggregate
+            .bonded_pairs()
+            .iter()
+            .map(|&[i, j]| [i as u64, j as u64])
+            .collect();
+        frame.cell_data = vec![
+            DataArray::scalars("broken", self.state.clone()),
+            DataArray::scalars(
+                "intact",
+                self.state.iter().map(|&s| f64::from(s == 0.0)).collect(),
+            ),
+        ];
+        let path = self.dir.join(frame_file_name("bonds", step));
+        if let Err(e) = frame.write(&path) {
+            tracing::warn!("cannot write {}: {e}", path.display());
+        }
+    }
+}
+
+fn serve_steps(
+    dem: &mut DemPeer,
+    aggregate: &mut BondedAggregate,
+    mut frames: BondFrames,
+) -> Result<u64, ProtocolError> {
     let mut steps = 0;
     while let DemEvent::Forces(forces) = dem.next_forces()? {
         aggregate
             .set_external_forces(forces.values())
             .map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
+        let (step, saturation) = (forces.header().coupling_step, forces.header().saturation);
         // Release the shared-memory sample before the (long) relaxation.
         drop(forces);
         let outcome = aggregate.relax();
+        frames.record(&outcome);
+        frames.write_if_due(step, saturation, aggregate);
         if dem.two_way() {
             let mut result = Ok(());
             dem.send_positions(|out| result = aggregate.write_positions(out))?;
             result.map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
         }
-        dem.send_report(report_header(&outcome), &broken_events(&outcome))?;
+        let header = DemReportHeader {
+            weakest_bond_strength_n: aggregate.min_tensile_strength(),
+            ..report_header(&outcome)
+        };
+        dem.send_report(header, &broken_events(&outcome))?;
         steps += 1;
     }
     Ok(steps)
@@ -86,6 +161,7 @@ fn report_header(outcome: &RelaxOutcome) -> DemReportHeader {
         unbalanced_force_ratio: outcome.unbalanced_force_ratio,
         max_bond_utilisation: outcome.max_bond_utilisation,
         intact_bonds: outcome.intact_bonds as u64,
+        weakest_bond_strength_n: f64::INFINITY,
     }
 }
 

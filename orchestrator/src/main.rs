@@ -2,11 +2,15 @@
 //!
 //! Stages, in the order a run goes through them: read config ([`protocol::config`]) ->
 //! results directory ([`results`]) -> spawn and supervise the peers ([`supervisor`]) ->
-//! handshake and coupling loop ([`exchange`], driven by [`run`]) -> stop and remove the run's
-//! shared memory ([`protocol::resources`]).
+//! handshake and coupling loop ([`exchange`], driven by [`run`]; damage totals in [`damage`]) ->
+//! stop and remove the run's shared memory ([`protocol::resources`]) -> gather the peers'
+//! outputs ([`collect`]), `damage.json` and the plots ([`plots`]).
 
+mod collect;
+mod damage;
 mod error;
 mod exchange;
+mod plots;
 mod results;
 mod run;
 mod supervisor;

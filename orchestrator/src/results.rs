@@ -3,10 +3,15 @@
 //!
 //! - `config.toml`: the configuration as the run used it.
 //! - `run.json`: run id, seed, versions, status, exit code, timings (rewritten at the end).
-//! - `steps.csv`: one flushed line per completed coupling step.
+//! - `steps.csv`: one flushed line per completed coupling step (PNM and DEM reports).
+//! - `forces.csv`: one flushed line per coupling step: the capillary force statistics.
 //! - `bonds.csv`: every broken bond as it is reported.
+//! - `damage.json`: bonds initiated and broken by mode, damage %, Pi, largest utilisation.
+//! - `drying.csv`, `profiles.csv`, `plots/`, `vtk/`: gathered from the peers' directories at the
+//!   end of the run ([`crate::collect`]), with the orchestrator's own plots and `.pvd` series.
 //! - `logs/`: each peer's standard error.
 
+use crate::damage::{DamagePoint, DamageSummary};
 use protocol::messages::{BondBreak, BreakMode, DemReportHeader, PnmReport};
 use serde::Serialize;
 use std::fs::File;
@@ -16,6 +21,10 @@ use std::path::{Path, PathBuf};
 /// Header of `steps.csv`.
 pub const STEPS_HEADER: &str = "coupling_step,drying_step,time_s,saturation,evaporation_rate_kg_s,loaded_particles,force_mean_n,force_sd_n,force_max_n,force_min_n,dem_iterations,dem_converged,unbalanced_force_ratio,max_bond_utilisation,bonds_broken,bonds_intact";
 
+/// Header of `forces.csv`: statistics of |F| over the particles with a non-zero capillary
+/// force (N, before the DEM's `force_scale`); COV = SD / mean.
+pub const FORCES_HEADER: &str = "coupling_step,drying_step,time_s,saturation,loaded_particles,force_mean_n,force_sd_n,force_cov,force_max_n,force_min_n";
+
 /// Header of `bonds.csv`.
 pub const BONDS_HEADER: &str =
     "coupling_step,saturation,time_s,bond_id,particle_a,particle_b,mode,x,y,z";
@@ -24,23 +33,45 @@ pub const BONDS_HEADER: &str =
 pub struct Results {
     dir: PathBuf,
     steps: BufWriter<File>,
+    forces: BufWriter<File>,
     bonds: BufWriter<File>,
+    /// Running damage totals (`damage.json`).
+    pub damage: DamageSummary,
+    /// Per coupling step, for the plots and the `.pvd` times.
+    pub history: Vec<StepPoint>,
+}
+
+/// What the plots and the VTK series need of one coupling step.
+#[derive(Clone, Copy, Debug)]
+pub struct StepPoint {
+    /// Coupling step.
+    pub coupling_step: u64,
+    /// Drying time, s.
+    pub time_s: f64,
+    /// The PNM's force statistics (N) and saturation.
+    pub pnm: PnmReport,
+    /// Damage so far.
+    pub damage: DamagePoint,
+}
+
+fn csv_with_header(path: &Path, header: &str) -> std::io::Result<BufWriter<File>> {
+    let mut w = BufWriter::new(File::create(path)?);
+    writeln!(w, "{header}")?;
+    w.flush()?;
+    Ok(w)
 }
 
 impl Results {
-    /// Creates the directory (and `logs/`) and the two CSV files with their headers.
-    pub fn create(dir: &Path) -> std::io::Result<Self> {
+    /// Creates the directory (and `logs/`) and the CSV files with their headers.
+    pub fn create(dir: &Path, damage: DamageSummary) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir.join("logs"))?;
-        let mut steps = BufWriter::new(File::create(dir.join("steps.csv"))?);
-        writeln!(steps, "{STEPS_HEADER}")?;
-        steps.flush()?;
-        let mut bonds = BufWriter::new(File::create(dir.join("bonds.csv"))?);
-        writeln!(bonds, "{BONDS_HEADER}")?;
-        bonds.flush()?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            steps,
-            bonds,
+            steps: csv_with_header(&dir.join("steps.csv"), STEPS_HEADER)?,
+            forces: csv_with_header(&dir.join("forces.csv"), FORCES_HEADER)?,
+            bonds: csv_with_header(&dir.join("bonds.csv"), BONDS_HEADER)?,
+            damage,
+            history: Vec::new(),
         })
     }
 
@@ -98,7 +129,40 @@ impl Results {
             broken.len(),
             dem.intact_bonds
         )?;
-        self.steps.flush()
+        self.steps.flush()?;
+        let cov = if pnm.force_mean > 0.0 {
+            pnm.force_sd / pnm.force_mean
+        } else {
+            0.0
+        };
+        writeln!(
+            self.forces,
+            "{},{},{:?},{:?},{},{:?},{:?},{:?},{:?},{:?}",
+            pnm.coupling_step,
+            pnm.drying_step,
+            pnm.time_s,
+            pnm.saturation,
+            pnm.loaded_particles,
+            pnm.force_mean,
+            pnm.force_sd,
+            cov,
+            pnm.force_max,
+            pnm.force_min
+        )?;
+        self.forces.flush()?;
+        let damage = self.damage.record(pnm, dem, broken);
+        self.history.push(StepPoint {
+            coupling_step: pnm.coupling_step,
+            time_s: pnm.time_s,
+            pnm: *pnm,
+            damage,
+        });
+        Ok(())
+    }
+
+    /// Writes `damage.json` (atomically).
+    pub fn write_damage(&self) -> std::io::Result<()> {
+        write_json_atomic(&self.dir.join("damage.json"), &self.damage)
     }
 
     /// Writes `run.json` (atomically: a temporary file renamed over the old one).
@@ -141,6 +205,8 @@ pub struct Timings {
     pub write_s: f64,
     /// Stop, exit of the peers, resource cleanup.
     pub shutdown_s: f64,
+    /// damage.json, gathering the peers' outputs, plots.
+    pub output_s: f64,
     /// Whole run.
     pub total_s: f64,
 }

@@ -2,6 +2,7 @@
 //! coupling loop -> stop -> cleanup. Every way out goes through the same shutdown, so peers are
 //! stopped, iceoryx2 resources removed and `run.json` written whatever happened.
 
+use crate::damage::DamageSummary;
 use crate::error::{RunError, Stage};
 use crate::exchange::Exchange;
 use crate::results::{Results, RunSummary, Timings, Versions};
@@ -76,8 +77,8 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             request.out.display()
         )));
     }
-    let mut results =
-        Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
+    let mut results = Results::create(&request.out, DamageSummary::new(&cfg.dem))
+        .map_err(|e| RunError::io(request.out.display(), e))?;
     for (name, text) in &request.inputs {
         let path = request.config_dir.join(name);
         if let Some(dir) = path.parent() {
@@ -177,6 +178,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
                     packing.digest(),
                 )?;
                 timings.startup_s = t0.elapsed().as_secs_f64();
+                results.damage.bonds_initiated = accepted.bond_count;
                 tracing::info!(
                     particles = accepted.particle_count,
                     bonds = accepted.bond_count,
@@ -244,6 +246,30 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             "removed leftover iceoryx2 files of the run"
         );
     }
+    // Whatever ended the run: damage totals, the peers' outputs, the plots.
+    let finishing = Instant::now();
+    let mut outcome = outcome;
+    // A results file that cannot be written fails a run that had succeeded; an earlier error
+    // stays the one reported.
+    let mut note_failure = |e: RunError| {
+        tracing::error!("{e}");
+        if outcome.is_ok() {
+            outcome = Err(e);
+        }
+    };
+    if let Err(e) = results.write_damage() {
+        note_failure(RunError::io("damage.json", e));
+    }
+    match crate::collect::gather(results.dir(), &results.history) {
+        Ok(c) => tracing::debug!(moved = c.moved, frames = ?c.frames, "peer outputs gathered"),
+        Err(e) => note_failure(RunError::io("the peers' outputs (drying.csv, vtk/)", e)),
+    }
+    if cfg.output.plots {
+        if let Err(e) = crate::plots::write_all(results.dir(), &results.history) {
+            tracing::warn!("plots not written: {e}");
+        }
+    }
+    timings.output_s = finishing.elapsed().as_secs_f64();
     timings.total_s = t0.elapsed().as_secs_f64();
     summary.timings = timings;
     summary.steps_completed = steps_done;

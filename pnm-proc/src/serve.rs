@@ -5,21 +5,31 @@
 //! 2. build the pore network of the packing (`[network]`);
 //! 3. adapt it for drying and build the [`Dryer`] (`[drying]`): every main pore full;
 //! 4. connect as PNM;
-//! 5. per `Step(k)`: for k > 0 empty one pore (coupling every drying step); in two-way mode read
-//!    the DEM positions of step k - 1 first; compute the capillary forces of the current
-//!    pressures into the loaned forces buffer; report drying step, time, saturation, evaporation
-//!    rate and force statistics, with `finished = 1` once the network is dry (S = 0).
+//! 5. per `Step(k)`: for k > 0 empty one pore, or with `[coupling] saturation_interval` > 0 as
+//!    many as it takes to lower the saturation by that much; in two-way mode read the DEM
+//!    positions of step k - 1 first; compute the capillary forces of the current pressures into
+//!    the loaned forces buffer; report drying step, time, saturation, evaporation rate and force
+//!    statistics, with `finished = 1` once the network is dry (S = 0).
+//!
+//! Written into the work directory as the run goes: `drying.csv` (one flushed row per drying
+//! step, as `pnm-proc dry`), at the frame steps of `[output]` `vtk/particles_<k>.vtp` (centres,
+//! radius, capillary force) and `vtk/pores_<k>.vtp` (power centres, saturation, pressure,
+//! cluster); at the end `profiles.csv` and the drying plots.
 //!
 //! Positions do not change the network geometry yet: they are read, checked by the protocol,
 //! their largest displacement from the packing is logged, and the geometry stays the packing's.
 //! Errors are logged with `tracing::error!` and mapped to `protocol::exit_code`.
 
-use pnm_proc::drying::{negative_void_pores, Dryer, DryingError, DryingNetwork};
+use crate::cli::drying_output::{initial_record, plot_all, write_profiles_csv, DryingTable};
+use pnm_proc::drying::{
+    negative_void_pores, Dryer, DryingError, DryingNetwork, ProfileRecorder, Slices, StepRecord,
+};
 use pnm_proc::forces::{capillary_forces, CapillaryForces, ForceOptions, ForceStatistics};
 use pnm_proc::network::{build::build_timed, NetworkError, PoreNetwork};
 use protocol::cli::{ServeArgs, ServeInputs};
 use protocol::exit_code;
 use protocol::messages::PnmReport;
+use protocol::output::{frame_file_name, DataArray, FrameSchedule, PolyData};
 use protocol::packing::Packing;
 use protocol::peer::{PnmCommand, PnmPeer};
 use std::path::Path;
@@ -55,6 +65,7 @@ struct Timings {
     drying: f64,
     forces: f64,
     exchange: f64,
+    output: f64,
 }
 
 /// Serves one coupled run.
@@ -130,6 +141,26 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
     })?;
     timings.dryer_setup = t.elapsed().as_secs_f64();
 
+    // Drying results, streamed.
+    let drying_csv = args.work_dir.join("drying.csv");
+    let io_failure = |path: &Path, e: std::io::Error| {
+        Failure::new(
+            exit_code::FAILURE,
+            format!("cannot write {}: {e}", path.display()),
+        )
+    };
+    let mut table = DryingTable::create(&drying_csv).map_err(|e| io_failure(&drying_csv, e))?;
+    let mut records = vec![initial_record(&dryer)];
+    table
+        .push(&records[0])
+        .map_err(|e| io_failure(&drying_csv, e))?;
+    let slices = Slices::bottom_up(dryer.network(), inputs.config.drying.profile_slices);
+    let mut profiles = ProfileRecorder::deciles();
+    profiles.observe(dryer.saturation(), 0.0, &slices, dryer.liquid_volumes());
+    let mut frames = FrameSchedule::new(&inputs.config.output);
+    let mut positions: Vec<[f64; 3]> = inputs.packing.spheres().iter().map(|s| s.centre).collect();
+    let interval = inputs.config.coupling.saturation_interval;
+
     // 4. Connect.
     let mut pnm = PnmPeer::connect(args.peer_setup(&inputs, 0)?)?;
     let two_way = pnm.two_way();
@@ -149,8 +180,15 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         };
         if two_way && k > 0 {
             let t = Instant::now();
+            let positions_now = &mut positions;
             let positions = pnm.receive_positions()?;
             let d = largest_displacement(&inputs.packing, positions.values());
+            for (p, x) in positions_now
+                .iter_mut()
+                .zip(positions.values().chunks_exact(3))
+            {
+                *p = [x[0], x[1], x[2]];
+            }
             drop(positions);
             timings.exchange += t.elapsed().as_secs_f64();
             if k == 1 {
@@ -162,13 +200,20 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         }
         if k > 0 && !dryer.is_dry() {
             let t = Instant::now();
-            match dryer.step() {
-                Some(Ok(_)) | None => {}
-                Some(Err(e)) => {
-                    return Err(Failure::new(
+            let start = dryer.saturation();
+            // One pore per coupling step, or pores until S fell by the interval.
+            while let Some(step) = dryer.step() {
+                let r = step.map_err(|e| {
+                    Failure::new(
                         exit_code::FAILURE,
                         format!("drying step {}: {e}", dryer.steps() + 1),
-                    ))
+                    )
+                })?;
+                record_drying_step(&mut table, &mut records, r)
+                    .map_err(|e| io_failure(&drying_csv, e))?;
+                profiles.observe(r.saturation, r.time, &slices, dryer.liquid_volumes());
+                if start - r.saturation >= interval {
+                    break;
                 }
             }
             timings.drying += t.elapsed().as_secs_f64();
@@ -204,6 +249,11 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         })?;
         timings.exchange += t.elapsed().as_secs_f64();
         coupling_steps = k + 1;
+        if frames.is_frame(saturation) {
+            let t = Instant::now();
+            write_frames(&args.work_dir, k, &net, &dryer, &positions, &forces);
+            timings.output += t.elapsed().as_secs_f64();
+        }
         if finished {
             tracing::info!(
                 coupling_step = k,
@@ -213,6 +263,22 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
             );
         }
     }
+    let t = Instant::now();
+    let profiles_csv = args.work_dir.join("profiles.csv");
+    write_profiles_csv(&profiles_csv, &profiles, &slices, dryer.network())
+        .map_err(|e| io_failure(&profiles_csv, e))?;
+    if inputs.config.output.plots {
+        if let Err(e) = plot_all(
+            &args.work_dir,
+            &records,
+            &profiles,
+            &slices,
+            dryer.network(),
+        ) {
+            tracing::warn!("drying plots not written: {e}");
+        }
+    }
+    timings.output += t.elapsed().as_secs_f64();
     tracing::info!(
         coupling_steps,
         drying_steps = dryer.steps(),
@@ -223,6 +289,7 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         drying_steps_s = timings.drying,
         forces_s = timings.forces,
         exchange_s = timings.exchange,
+        output_s = timings.output,
         "pnm-proc serve done"
     );
     if two_way {
@@ -282,6 +349,87 @@ fn forces_of(
 ) -> Result<CapillaryForces, Failure> {
     capillary_forces(net, &dryer.liquid_pressures(), options)
         .map_err(|e| Failure::new(exit_code::FAILURE, format!("capillary forces: {e}")))
+}
+
+/// Appends a drying step to `drying.csv` and to the records kept for the plots.
+fn record_drying_step(
+    table: &mut DryingTable,
+    records: &mut Vec<StepRecord>,
+    r: StepRecord,
+) -> std::io::Result<()> {
+    table.push(&r)?;
+    records.push(r);
+    Ok(())
+}
+
+/// The particle and pore frames of coupling step `k`. A frame that cannot be written is
+/// logged and skipped: output trouble must not end the run.
+fn write_frames(
+    dir: &Path,
+    k: u64,
+    net: &PoreNetwork,
+    dryer: &Dryer,
+    positions: &[[f64; 3]],
+    forces: &CapillaryForces,
+) {
+    let force: Vec<[f64; 3]> = forces
+        .main
+        .chunks_exact(3)
+        .map(|f| [f[0], f[1], f[2]])
+        .collect();
+    let mut particles = PolyData::new(positions.to_vec());
+    particles.vertices = true;
+    particles.point_data = vec![
+        DataArray::scalars(
+            "radius",
+            net.spheres[..positions.len()]
+                .iter()
+                .map(|s| s.radius)
+                .collect(),
+        ),
+        DataArray::scalars(
+            "force_magnitude",
+            force
+                .iter()
+                .map(|f| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt())
+                .collect(),
+        ),
+        DataArray::vectors("force", &force),
+    ];
+    let liquid = dryer.liquid_volumes();
+    let volumes = &dryer.network().pores;
+    let mut pores = PolyData::new(net.pores.iter().map(|p| p.position).collect());
+    pores.vertices = true;
+    pores.point_data = vec![
+        DataArray::scalars(
+            "saturation",
+            liquid
+                .iter()
+                .zip(volumes)
+                .map(|(l, p)| if p.volume > 0.0 { l / p.volume } else { 0.0 })
+                .collect(),
+        ),
+        DataArray::scalars("liquid_pressure_pa", dryer.liquid_pressures()),
+        DataArray::scalars(
+            "cluster",
+            (0..liquid.len())
+                .map(|p| dryer.cluster_of(p).map_or(-1.0, f64::from))
+                .collect(),
+        ),
+        DataArray::scalars(
+            "boundary_layer",
+            net.pores
+                .iter()
+                .map(|p| f64::from(p.region != pnm_proc::network::Region::Main))
+                .collect(),
+        ),
+    ];
+    for (kind, frame) in [("particles", particles), ("pores", pores)] {
+        let path = dir.join(frame_file_name(kind, k));
+        if let Err(e) = frame.write(&path) {
+            tracing::warn!("cannot write {}: {e}", path.display());
+        }
+    }
 }
 
 /// Largest distance between the DEM positions `[x0, y0, z0, ...]` and the packing's centres, m.

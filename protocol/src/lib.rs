@@ -10,6 +10,7 @@ pub mod config;
 pub mod error;
 pub mod logging;
 pub mod messages;
+pub mod output;
 pub mod packing;
 pub mod resources;
 pub mod services;

@@ -15,7 +15,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the message layouts and exchange order described in PROTOCOL.md.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Unit system tag carried in [`Hello::units`]: metres, kilograms, seconds, newtons.
 pub const UNITS_SI: u32 = 0x0000_5349; // "SI"
@@ -216,6 +216,10 @@ pub struct DemReportHeader {
     pub max_bond_utilisation: f64,
     /// Bonds intact after this step.
     pub intact_bonds: u64,
+    /// Smallest tensile strength F_n,max among the bonds made at the start (N, strengths
+    /// scaled as configured; +inf without bonds). With the largest capillary force it gives
+    /// Pi = max |F_cap| / min F_n,max (model.md section 8). Added in protocol version 2.
+    pub weakest_bond_strength_n: f64,
 }
 
 /// How a bond broke.
@@ -283,7 +287,7 @@ mod tests {
         assert_eq!(size_of::<ForceHeader>(), 40);
         assert_eq!(size_of::<PositionHeader>(), 16);
         assert_eq!(size_of::<PnmReport>(), 88);
-        assert_eq!(size_of::<DemReportHeader>(), 48);
+        assert_eq!(size_of::<DemReportHeader>(), 56);
         assert_eq!(size_of::<BondBreak>(), 56);
     }
 }

@@ -67,6 +67,8 @@ pub struct BondedAggregate {
     sim: Simulation,
     cfg: DemConfig,
     initiated: usize,
+    /// Particle ids of every bond made, indexed by bond id (for output; broken ones included).
+    bonded_pairs: Vec<[usize; 2]>,
     min_tensile_strength: f64,
     max_external: f64,
     summary: DamageSummary,
@@ -107,6 +109,10 @@ impl BondedAggregate {
         let touching = sim.touching_pairs(cfg.bond_detection_factor);
         let mut min_tensile = f64::INFINITY;
         let mut k = 0;
+        let bonded_pairs = touching
+            .iter()
+            .map(|&(i, j, _)| [i as usize, j as usize])
+            .collect();
         for (id, (i, j, overlap)) in touching.into_iter().enumerate() {
             while (sim.pairs[k].i, sim.pairs[k].j) != (i, j) {
                 k += 1;
@@ -127,6 +133,7 @@ impl BondedAggregate {
             sim,
             cfg: cfg.clone(),
             initiated,
+            bonded_pairs,
             min_tensile_strength: min_tensile,
             max_external: 0.0,
             summary: DamageSummary {
@@ -298,5 +305,11 @@ impl BondedAggregate {
     /// Bonds initiated, broken by mode, damage and the largest utilisation so far.
     pub fn damage(&self) -> DamageSummary {
         self.summary
+    }
+
+    /// Particle ids of every bond made at the start, indexed by bond id, broken ones included
+    /// ([`RelaxOutcome::broken`] says which broke when).
+    pub fn bonded_pairs(&self) -> &[[usize; 2]] {
+        &self.bonded_pairs
     }
 }

@@ -21,13 +21,13 @@
 //! Exit codes: 0 done; 2 invalid config or network (the message names the file, row or key);
 //! 1 I/O or solver failure.
 
-use anyhow::{anyhow, bail, Context, Result};
+use super::drying_output::{initial_record, plot_all, write_profiles_csv, DryingTable};
+use anyhow::{bail, Context, Result};
 use pnm_proc::drying::{
-    Dryer, DryingNetwork, DryingPore, DryingThroat, ProfileRecorder, Region, Slices, StepRecord,
+    Dryer, DryingNetwork, DryingPore, DryingThroat, ProfileRecorder, Region, Slices,
 };
 use protocol::config::{DryingConfig, RunConfig};
 use std::collections::HashMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -270,16 +270,11 @@ fn run_inner(args: &DryArgs) -> Result<()> {
     let slices = Slices::bottom_up(&net, cfg.profile_slices);
     let started = Instant::now();
     let mut dryer = Dryer::new(net, cfg)?;
-    let mut records = vec![StepRecord {
-        step: 0,
-        time: 0.0,
-        dt: 0.0,
-        invaded_pore: u32::MAX,
-        evaporation_rate: dryer.evaporation_rate(),
-        saturation: dryer.saturation(),
-        clusters: dryer.cluster_count(),
-        mlc_ratio: dryer.mlc_ratio(),
-    }];
+    let drying_csv = args.out.join("drying.csv");
+    let mut table = DryingTable::create(&drying_csv)
+        .with_context(|| format!("cannot write {}", drying_csv.display()))?;
+    let mut records = vec![initial_record(&dryer)];
+    table.push(&records[0])?;
     let mut profiles = ProfileRecorder::deciles();
     profiles.observe(dryer.saturation(), 0.0, &slices, dryer.liquid_volumes());
     let mut next_log = 0.9;
@@ -296,6 +291,9 @@ fn run_inner(args: &DryArgs) -> Result<()> {
             );
             next_log -= 0.1;
         }
+        table
+            .push(&r)
+            .with_context(|| format!("cannot write {}", drying_csv.display()))?;
         records.push(r);
     }
     let stats = dryer.solver_stats();
@@ -307,209 +305,20 @@ fn run_inner(args: &DryArgs) -> Result<()> {
         pcg_iterations = stats.pcg_iterations,
         "dry"
     );
-    write_drying_csv(&args.out.join("drying.csv"), &records)?;
-    write_profiles_csv(
-        &args.out.join("profiles.csv"),
-        &profiles,
-        &slices,
-        dryer.network(),
-    )?;
-    if let Err(e) = plots::all(&args.out, &records, &profiles, &slices, dryer.network()) {
-        tracing::warn!("plots not written: {e:#}");
+    let profiles_csv = args.out.join("profiles.csv");
+    write_profiles_csv(&profiles_csv, &profiles, &slices, dryer.network())
+        .with_context(|| format!("cannot write {}", profiles_csv.display()))?;
+    if let Err(e) = plot_all(&args.out, &records, &profiles, &slices, dryer.network()) {
+        tracing::warn!("plots not written: {e}");
     }
     Ok(())
-}
-
-fn write_drying_csv(path: &Path, records: &[StepRecord]) -> Result<()> {
-    let mut s = String::from(
-        "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore\n",
-    );
-    for r in records {
-        let invaded = if r.invaded_pore == u32::MAX {
-            -1
-        } else {
-            i64::from(r.invaded_pore)
-        };
-        let _ = writeln!(
-            s,
-            "{},{:e},{:e},{:e},{},{:e},{}",
-            r.step, r.time, r.saturation, r.evaporation_rate, r.clusters, r.mlc_ratio, invaded
-        );
-    }
-    std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
-}
-
-fn write_profiles_csv(
-    path: &Path,
-    profiles: &ProfileRecorder,
-    slices: &Slices,
-    net: &DryingNetwork,
-) -> Result<()> {
-    let mut s = String::from(
-        "target_saturation,saturation,time_s,slice,slice_height_m,normalized_height,slice_saturation\n",
-    );
-    for p in &profiles.profiles {
-        for (k, sat) in p.slices.iter().enumerate() {
-            let h = slices.height[k];
-            let _ = writeln!(
-                s,
-                "{},{:e},{:e},{},{:e},{:e},{:e}",
-                p.target,
-                p.saturation,
-                p.time,
-                k + 1,
-                h,
-                (h - slices.bottom) / net.height,
-                sat
-            );
-        }
-    }
-    std::fs::write(path, s).with_context(|| format!("cannot write {}", path.display()))
-}
-
-mod plots {
-    //! PNG plots with plotters (text uses system fonts through the `ttf` feature).
-    use super::*;
-    use plotters::prelude::*;
-
-    type Series = Vec<(f64, f64)>;
-
-    fn line_plot(
-        path: &Path,
-        title: &str,
-        x_label: &str,
-        y_label: &str,
-        series: &[(String, Series)],
-    ) -> Result<()> {
-        let (mut x0, mut x1, mut y0, mut y1) = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for (_, s) in series {
-            for &(x, y) in s {
-                if x.is_finite() && y.is_finite() {
-                    x0 = x0.min(x);
-                    x1 = x1.max(x);
-                    y0 = y0.min(y);
-                    y1 = y1.max(y);
-                }
-            }
-        }
-        if !x0.is_finite() || !y0.is_finite() {
-            (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
-        }
-        if x0.partial_cmp(&x1) != Some(std::cmp::Ordering::Less) {
-            x1 = x0 + 1.0;
-        }
-        if y0.partial_cmp(&y1) != Some(std::cmp::Ordering::Less) {
-            y1 = y0 + 1.0;
-        }
-        y0 = y0.min(0.0);
-        let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 24))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1 * 1.05)
-            .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label)
-            .y_desc(y_label)
-            .draw()
-            .map_err(|e| anyhow!("{e}"))?;
-        for (i, (name, s)) in series.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
-            chart
-                .draw_series(LineSeries::new(s.iter().copied(), color.stroke_width(2)))
-                .map_err(|e| anyhow!("{e}"))?
-                .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
-        }
-        if series.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| anyhow!("{e}"))?;
-        }
-        root.present().map_err(|e| anyhow!("{e}"))?;
-        Ok(())
-    }
-
-    pub(super) fn all(
-        out: &Path,
-        records: &[StepRecord],
-        profiles: &ProfileRecorder,
-        slices: &Slices,
-        net: &DryingNetwork,
-    ) -> Result<()> {
-        // Rate vs saturation: each interval's rate drawn at the saturation it started from.
-        let rate: Series = records
-            .windows(2)
-            .map(|w| (w[0].saturation, w[1].evaporation_rate * 1e6 * 3600.0))
-            .collect();
-        line_plot(
-            &out.join("drying_rate.png"),
-            "Drying rate",
-            "network saturation (-)",
-            "evaporation rate (mg/h)",
-            &[("rate".into(), rate)],
-        )?;
-        let sat: Series = records
-            .iter()
-            .map(|r| (r.time / 3600.0, r.saturation))
-            .collect();
-        line_plot(
-            &out.join("saturation_time.png"),
-            "Saturation over time",
-            "time (h)",
-            "network saturation (-)",
-            &[("S".into(), sat)],
-        )?;
-        let mlc: Series = records
-            .iter()
-            .map(|r| (r.time / 3600.0, r.mlc_ratio))
-            .collect();
-        line_plot(
-            &out.join("mlc_ratio.png"),
-            "Main liquid cluster ratio",
-            "time (h)",
-            "MLC volume / liquid volume (-)",
-            &[("MLC".into(), mlc)],
-        )?;
-        let prof: Vec<(String, Series)> = profiles
-            .profiles
-            .iter()
-            .map(|p| {
-                let s = p
-                    .slices
-                    .iter()
-                    .zip(&slices.height)
-                    .map(|(&sat, &h)| (sat, (h - slices.bottom) / net.height))
-                    .collect();
-                (format!("S = {:.1}", p.target), s)
-            })
-            .collect();
-        line_plot(
-            &out.join("profiles.png"),
-            "Saturation profiles (bottom-up slices)",
-            "slice saturation (-)",
-            "normalized height (-)",
-            &prof,
-        )
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use pnm_proc::drying::synthetic::{lattice, LatticeSpec};
+    use std::fmt::Write as _;
 
     fn write_network(dir: &Path, net: &DryingNetwork, height: Option<f64>) {
         std::fs::create_dir_all(dir).unwrap();

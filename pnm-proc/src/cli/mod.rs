@@ -2,4 +2,5 @@
 //! library stages.
 
 pub mod dry;
+pub mod drying_output;
 pub mod network;

@@ -29,6 +29,10 @@ pub struct CouplingConfig {
     pub step_timeout_s: f64,
     /// Seconds a peer gets to exit after the stop command before it is killed. Default 5 s.
     pub shutdown_timeout_s: f64,
+    /// Saturation decrement between coupling steps. 0 (default) couples after every drying
+    /// step (one emptied pore); 0.01 lets the PNM empty pores until the saturation has dropped
+    /// by at least 0.01 since the last coupling step, so the DEM relaxes about 100 times.
+    pub saturation_interval: f64,
 }
 
 impl Default for CouplingConfig {
@@ -39,6 +43,7 @@ impl Default for CouplingConfig {
             startup_timeout_s: 30.0,
             step_timeout_s: 60.0,
             shutdown_timeout_s: 5.0,
+            saturation_interval: 0.0,
         }
     }
 }
@@ -49,6 +54,14 @@ impl CouplingConfig {
         require_positive("coupling.startup_timeout_s", self.startup_timeout_s)?;
         require_positive("coupling.step_timeout_s", self.step_timeout_s)?;
         require_positive("coupling.shutdown_timeout_s", self.shutdown_timeout_s)?;
+        if !(self.saturation_interval.is_finite() && (0.0..1.0).contains(&self.saturation_interval))
+        {
+            return Err(ConfigError::invalid(
+                "coupling.saturation_interval",
+                self.saturation_interval,
+                "must be in [0, 1): 0 couples after every drying step",
+            ));
+        }
         Ok(())
     }
 }

@@ -15,6 +15,7 @@ mod coupling;
 mod dem;
 mod drying;
 mod network;
+mod output;
 mod packing;
 mod processes;
 
@@ -22,6 +23,7 @@ pub use coupling::{CouplingConfig, CouplingMode};
 pub use dem::DemConfig;
 pub use drying::{DryingConfig, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN};
 pub use network::NetworkConfig;
+pub use output::OutputConfig;
 pub use packing::{PackingConfig, SizeDistribution};
 pub use processes::{ProcessCommand, ProcessesConfig};
 
@@ -111,6 +113,8 @@ pub struct RunConfig {
     pub network: NetworkConfig,
     /// `[drying]`: process conditions and the drying algorithm's options.
     pub drying: DryingConfig,
+    /// `[output]`: VTK frames and plots.
+    pub output: OutputConfig,
 }
 
 impl RunConfig {
@@ -166,6 +170,7 @@ impl RunConfig {
         self.dem.validate()?;
         self.network.validate()?;
         self.drying.validate()?;
+        self.output.validate()?;
         Ok(())
     }
 }
