@@ -15,6 +15,7 @@ use protocol::output::{frame_file_name, DataArray, FrameSchedule, PolyData};
 use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
 use std::process::ExitCode;
+use std::time::Instant;
 
 /// Serves one coupled run.
 pub fn run(args: ServeArgs) -> ExitCode {
@@ -25,6 +26,8 @@ pub fn run(args: ServeArgs) -> ExitCode {
             return ExitCode::from(e.exit_code());
         }
     };
+    let mut timings = Timings::default();
+    let t = Instant::now();
     let mut aggregate = match BondedAggregate::new(&inputs.packing, &inputs.config.dem) {
         Ok(a) => a,
         Err(e) => {
@@ -32,6 +35,7 @@ pub fn run(args: ServeArgs) -> ExitCode {
             return ExitCode::from(exit_code::INPUT);
         }
     };
+    timings.bonding = t.elapsed().as_secs_f64();
     tracing::info!(
         particles = aggregate.particle_count(),
         bonds = aggregate.bond_count(),
@@ -43,10 +47,16 @@ pub fn run(args: ServeArgs) -> ExitCode {
         .and_then(DemPeer::connect)
         .and_then(|mut dem| {
             let frames = BondFrames::new(&args, &inputs.config.output, &aggregate);
-            serve_steps(&mut dem, &mut aggregate, frames)
+            serve_steps(&mut dem, &mut aggregate, frames, &mut timings)
         });
     match served {
         Ok(steps) => {
+            let path = args.work_dir.join("timings.json");
+            let text = serde_json::to_string_pretty(&timings).unwrap_or_default();
+            if let Err(e) = std::fs::write(&path, text) {
+                tracing::error!("cannot write {}: {e}", path.display());
+                return ExitCode::from(exit_code::FAILURE);
+            }
             let damage = aggregate.damage();
             tracing::info!(
                 steps,
@@ -121,13 +131,31 @@ impl BondFrames {
     }
 }
 
+/// Wall-clock seconds per stage, written to `timings.json` in the work directory (the
+/// orchestrator copies it into `run.json`). `exchange` includes waiting for the PNM's forces.
+#[derive(Default, serde::Serialize)]
+struct Timings {
+    bonding: f64,
+    relax: f64,
+    exchange: f64,
+    output: f64,
+}
+
 fn serve_steps(
     dem: &mut DemPeer,
     aggregate: &mut BondedAggregate,
     mut frames: BondFrames,
+    timings: &mut Timings,
 ) -> Result<u64, ProtocolError> {
     let mut steps = 0;
-    while let DemEvent::Forces(forces) = dem.next_forces()? {
+    loop {
+        let t = Instant::now();
+        let DemEvent::Forces(forces) = dem.next_forces()? else {
+            timings.exchange += t.elapsed().as_secs_f64();
+            break;
+        };
+        timings.exchange += t.elapsed().as_secs_f64();
+        let t = Instant::now();
         aggregate
             .set_external_forces(forces.values())
             .map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
@@ -135,8 +163,12 @@ fn serve_steps(
         // Release the shared-memory sample before the (long) relaxation.
         drop(forces);
         let outcome = aggregate.relax();
+        timings.relax += t.elapsed().as_secs_f64();
+        let t = Instant::now();
         frames.record(&outcome);
         frames.write_if_due(step, saturation, aggregate);
+        timings.output += t.elapsed().as_secs_f64();
+        let t = Instant::now();
         if dem.two_way() {
             let mut result = Ok(());
             dem.send_positions(|out| result = aggregate.write_positions(out))?;
@@ -147,6 +179,7 @@ fn serve_steps(
             ..report_header(&outcome)
         };
         dem.send_report(header, &broken_events(&outcome))?;
+        timings.exchange += t.elapsed().as_secs_f64();
         steps += 1;
     }
     Ok(steps)

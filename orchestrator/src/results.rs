@@ -207,6 +207,10 @@ pub struct Timings {
     pub shutdown_s: f64,
     /// damage.json, gathering the peers' outputs, plots.
     pub output_s: f64,
+    /// The coupling loop (pnm_s + dem_s) minus the peers' own busy time (pnm-proc drying
+    /// and forces; dem-proc relaxation and output, from their `timings.json`): moving
+    /// the data through shared memory and waking the processes. Absent without peer timings.
+    pub exchange_s: Option<f64>,
     /// Whole run.
     pub total_s: f64,
 }
@@ -230,6 +234,8 @@ pub struct RunSummary {
     pub versions: Versions,
     /// Timings.
     pub timings: Timings,
+    /// Each peer's own per-stage seconds (`<peer>/timings.json`), when it wrote them.
+    pub peer_timings: serde_json::Map<String, serde_json::Value>,
     /// Peer command lines.
     pub commands: Vec<Vec<String>>,
     /// The configuration used (also in `config.toml`).

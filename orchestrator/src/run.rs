@@ -117,6 +117,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         },
         timings: Timings::default(),
         commands: Vec::new(),
+        peer_timings: serde_json::Map::new(),
         config: config_table,
         started_unix_s,
     };
@@ -269,6 +270,16 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             tracing::warn!("plots not written: {e}");
         }
     }
+    for name in ["pnm-proc", "dem-proc"] {
+        let path = results.dir().join(name).join("timings.json");
+        if let Some(value) = std::fs::read_to_string(path)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+        {
+            summary.peer_timings.insert(name.into(), value);
+        }
+    }
+    timings.exchange_s = exchange_overhead(&timings, &summary.peer_timings);
     timings.output_s = finishing.elapsed().as_secs_f64();
     timings.total_s = t0.elapsed().as_secs_f64();
     summary.timings = timings;
@@ -288,6 +299,21 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         steps: steps_done,
         error,
     })
+}
+
+/// The loop time neither peer spent working (see [`Timings::exchange_s`]).
+fn exchange_overhead(
+    timings: &Timings,
+    peers: &serde_json::Map<String, serde_json::Value>,
+) -> Option<f64> {
+    let busy = |peer: &str, stages: &[&str]| -> Option<f64> {
+        let t = peers.get(peer)?;
+        stages.iter().map(|s| t.get(*s)?.as_f64()).sum()
+    };
+    // pnm-proc writes its frames after its report, while the DEM relaxes: not in the loop time.
+    let pnm = busy("pnm-proc", &["drying", "forces"])?;
+    let dem = busy("dem-proc", &["relax", "output"])?;
+    Some((timings.pnm_s + timings.dem_s - pnm - dem).max(0.0))
 }
 
 /// `cfg` with `[network] boundary_layer_packing` resolved against `config_dir` and made

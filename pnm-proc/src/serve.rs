@@ -57,8 +57,10 @@ impl From<protocol::ProtocolError> for Failure {
     }
 }
 
-/// Wall-clock seconds spent per stage.
-#[derive(Default)]
+/// Wall-clock seconds spent per stage, written to `timings.json` in the work directory (the
+/// orchestrator copies it into `run.json`). `exchange` includes waiting for the next command,
+/// i.e. the DEM's relaxation.
+#[derive(Default, serde::Serialize)]
 struct Timings {
     network: f64,
     dryer_setup: f64,
@@ -279,6 +281,9 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         }
     }
     timings.output += t.elapsed().as_secs_f64();
+    let timings_json = args.work_dir.join("timings.json");
+    let text = serde_json::to_string_pretty(&timings).unwrap_or_default();
+    std::fs::write(&timings_json, text).map_err(|e| io_failure(&timings_json, e))?;
     tracing::info!(
         coupling_steps,
         drying_steps = dryer.steps(),

@@ -1,0 +1,107 @@
+//! Coupled-run benchmark: the whole chain (generate, network, drying, forces, DEM) of one
+//! configuration with the release binaries, and where the wall time goes.
+//!
+//! `cargo run --release -p benchmarks --bin coupled -- [CONFIG ...]` (default
+//! `configs/mono1000.toml`) builds nothing itself: run `cargo build --release --workspace`
+//! first. Per config it prints the wall time, the orchestrator's stage timings, each peer's
+//! own stage timings and the exchange share = time in the coupling loop that neither peer spent
+//! working (`run.json` `timings.exchange_s`) / wall time.
+
+use anyhow::{bail, Context, Result};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+fn release_binary(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../target/release")
+        .join(name)
+}
+
+fn seconds(v: &serde_json::Value, key: &str) -> f64 {
+    v.get(key).and_then(|x| x.as_f64()).unwrap_or(f64::NAN)
+}
+
+fn run(config: &Path) -> Result<()> {
+    let orchestrator = release_binary("orchestrator");
+    if !orchestrator.exists() {
+        bail!(
+            "{} missing: run `cargo build --release --workspace` first",
+            orchestrator.display()
+        );
+    }
+    let out = std::env::temp_dir().join(format!(
+        "drysim-bench-{}-{}",
+        std::process::id(),
+        config.file_stem().and_then(|s| s.to_str()).unwrap_or("run")
+    ));
+    let _ = std::fs::remove_dir_all(&out);
+    let started = Instant::now();
+    let status = std::process::Command::new(&orchestrator)
+        .arg("run")
+        .arg(config)
+        .arg("--out")
+        .arg(&out)
+        .env("DRYSIM_LOG", "warn")
+        .status()
+        .context("start orchestrator")?;
+    let wall = started.elapsed().as_secs_f64();
+    if !status.success() {
+        bail!(
+            "{} failed ({status}); see {}",
+            config.display(),
+            out.display()
+        );
+    }
+    let text = std::fs::read_to_string(out.join("run.json")).context("run.json")?;
+    let run: serde_json::Value = serde_json::from_str(&text)?;
+    let t = &run["timings"];
+    let steps = run["steps_completed"].as_u64().unwrap_or(0);
+    let exchange = seconds(t, "exchange_s");
+    println!("## {}", config.display());
+    println!(
+        "wall {wall:.1} s, {steps} coupling steps, {:.2} ms per step",
+        1e3 * wall / steps.max(1) as f64
+    );
+    println!("| stage | s |\n|---|---:|");
+    for k in [
+        "packing_s",
+        "startup_s",
+        "pnm_s",
+        "dem_s",
+        "write_s",
+        "shutdown_s",
+        "output_s",
+        "total_s",
+    ] {
+        println!("| orchestrator {k} | {:.3} |", seconds(t, k));
+    }
+    if let Some(peers) = run["peer_timings"].as_object() {
+        for (peer, stages) in peers {
+            if let Some(stages) = stages.as_object() {
+                for (k, v) in stages {
+                    println!("| {peer} {k} | {:.3} |", v.as_f64().unwrap_or(f64::NAN));
+                }
+            }
+        }
+    }
+    println!(
+        "exchange {exchange:.3} s = {:.2} % of the wall time, {:.1} us per coupling step\n",
+        100.0 * exchange / wall,
+        1e6 * exchange / steps.max(1) as f64
+    );
+    let _ = std::fs::remove_dir_all(&out);
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let args: Vec<PathBuf> = std::env::args().skip(1).map(PathBuf::from).collect();
+    let configs = if args.is_empty() {
+        vec![Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono1000.toml")]
+    } else {
+        args
+    };
+    for c in &configs {
+        run(c)?;
+    }
+    Ok(())
+}
