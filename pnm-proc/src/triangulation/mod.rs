@@ -13,6 +13,7 @@ mod order;
 mod predicates;
 #[cfg(test)]
 mod tests;
+mod wide;
 
 pub use predicates::{orient3d, power_test};
 

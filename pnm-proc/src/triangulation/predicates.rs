@@ -12,6 +12,7 @@ use super::expansion::{
     mul_into, scale_into, sign_of_slice, sum_into, two_diff, two_product, two_products_diff,
     Expansion,
 };
+use super::wide::{mul_i128_wide, mul_i64_i128};
 
 /// Unit roundoff of `f64`.
 const U: f64 = f64::EPSILON * 0.5;
@@ -241,8 +242,87 @@ pub fn power_test(
         if p2 < exact_limit(2, g) && p3 < exact_limit(3, g) && perm < exact_limit(5, g) {
             return sign_of(det);
         }
+        if let Some(s) = power_test_integer([a.0, b.0, c.0, d.0], q, [a.1, b.1, c.1, d.1], wq, g) {
+            return s;
+        }
     }
     power_test_exact(a, b, c, d, e)
+}
+
+/// Largest integer coordinate difference of the integer stage (exclusive).
+const INT_COORD_LIMIT: f64 = (1u64 << 62) as f64;
+/// Largest integer weight difference of the integer stage (exclusive).
+const INT_WEIGHT_LIMIT: f64 = (1u128 << 124) as f64;
+
+/// Third stage, for exact differences on a fine grain (lattices with non-dyadic spacing, where
+/// rounded coordinates make near-ties the float stages cannot decide): the differences are
+/// integer multiples of `2^g` (weights of `2^(2g)`, from [`dyadic_grain`]), so scaled by `2^-g`
+/// they are integers `X`, `W`. If `|X| < 2^62` and `|W| < 2^124` the lifted determinant is
+/// evaluated exactly with integers, in the same form as the float filter of [`power_test`]:
+/// 2x2 minors < 2^125 (`i128`), 3x3 determinants < 2^189, lifted heights < 2^126 (`i128`), the
+/// total < 2^317, inside the 320-bit ring of `wide::I320`. `None` when out of range.
+#[inline(never)]
+pub(crate) fn power_test_integer(
+    pts: [&[f64; 3]; 4],
+    q: &[f64; 3],
+    ws: [f64; 4],
+    wq: f64,
+    g: i32,
+) -> Option<i32> {
+    if !(-500..=500).contains(&g) {
+        return None;
+    }
+    let sx = 2f64.powi(-g);
+    let sw = 2f64.powi(-2 * g);
+    let mut x = [[0i64; 3]; 4];
+    let mut h = [0i128; 4];
+    for i in 0..4 {
+        let mut lift = 0i128;
+        for k in 0..3 {
+            // Exact: the difference is exact (dyadic_grain) and the scale a power of two.
+            let v = (pts[i][k] - q[k]) * sx;
+            if v.is_nan() || v.abs() >= INT_COORD_LIMIT {
+                return None;
+            }
+            debug_assert_eq!(v.fract(), 0.0);
+            let xi = v as i64;
+            x[i][k] = xi;
+            lift += i128::from(xi) * i128::from(xi);
+        }
+        let w = (ws[i] - wq) * sw;
+        if w.is_nan() || w.abs() >= INT_WEIGHT_LIMIT {
+            return None;
+        }
+        debug_assert_eq!(w.fract(), 0.0);
+        h[i] = lift - w as i128;
+    }
+    let [[ax, ay, az], [bx, by, bz], [cx, cy, cz], [dx, dy, dz]] = x;
+    let m = |p: i64, q: i64, r: i64, s: i64| {
+        i128::from(p) * i128::from(q) - i128::from(r) * i128::from(s)
+    };
+    let ab = m(ax, by, bx, ay);
+    let bc = m(bx, cy, cx, by);
+    let cd = m(cx, dy, dx, cy);
+    let da = m(dx, ay, ax, dy);
+    let ac = m(ax, cy, cx, ay);
+    let bd = m(bx, dy, dx, by);
+    let abc = mul_i64_i128(az, bc)
+        .sub(mul_i64_i128(bz, ac))
+        .add(mul_i64_i128(cz, ab));
+    let bcd = mul_i64_i128(bz, cd)
+        .sub(mul_i64_i128(cz, bd))
+        .add(mul_i64_i128(dz, bc));
+    let cda = mul_i64_i128(cz, da)
+        .add(mul_i64_i128(dz, ac))
+        .add(mul_i64_i128(az, cd));
+    let dab = mul_i64_i128(dz, ab)
+        .add(mul_i64_i128(az, bd))
+        .add(mul_i64_i128(bz, da));
+    let det = mul_i128_wide(h[0], bcd)
+        .sub(mul_i128_wide(h[1], cda))
+        .add(mul_i128_wide(h[2], dab))
+        .sub(mul_i128_wide(h[3], abc));
+    Some(det.sign())
 }
 
 fn lift_exact(x: &[Expansion; 3], w: f64, wq: f64) -> Expansion {
@@ -294,6 +374,19 @@ fn lift_single(x: &[f64; 3], w: f64, wq: f64, h: &mut [f64; 8]) -> usize {
     let mut u = [0.0; 6];
     let lu = sum_into(&t[..lt], &[c0, c1], &mut u);
     sum_into(&u[..lu], &[-d0, -d1], h)
+}
+
+/// [`dyadic_grain`] of five weighted points, the last one the query (for the tests).
+#[cfg(test)]
+pub(crate) fn dyadic_grain_for_tests(p: &[[f64; 3]], w: &[f64]) -> Option<i32> {
+    let pts: Vec<&[f64; 3]> = p[..4].iter().collect();
+    dyadic_grain(&pts, &p[4], &w[..4], w[4])
+}
+
+/// The expansion stage on exact differences (the reference for the integer stage's tests).
+#[cfg(test)]
+pub(crate) fn power_test_exact_single_for_tests(x: &[[f64; 3]; 4], w: [f64; 4], wq: f64) -> i32 {
+    power_test_exact_single(x, w, wq)
 }
 
 /// The exact power test when all coordinate differences to the query are exact.

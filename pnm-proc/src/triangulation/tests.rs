@@ -858,6 +858,84 @@ fn power_test_matches_big_integers() {
     assert!(zeros > 100, "degenerate cases were tested: {zeros}");
 }
 
+/// The integer stage on what defeats the float stages: an FCC lattice of spacing 1/29 (not
+/// dyadic, so rounded coordinates turn the lattice's cospherical ties into near-ties whose
+/// differences are exact but need ~50 bits). Checked against the big-integer determinant and
+/// the expansion stage, and the stage must actually decide these cases.
+#[test]
+fn integer_stage_matches_big_integers_on_a_rounded_lattice() {
+    use super::predicates::{power_test_exact_single_for_tests, power_test_integer};
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    let a = 1.0 / 29.0;
+    let basis = [
+        [0.0, 0.0, 0.0],
+        [0.5, 0.5, 0.0],
+        [0.5, 0.0, 0.5],
+        [0.0, 0.5, 0.5],
+    ];
+    let r2 = (a / (2.0 * 2f64.sqrt())).powi(2);
+    let (mut decided, mut zeros) = (0, 0);
+    for case in 0..3000 {
+        let o = [0, 1, 2].map(|_| rng.random_range(0..27) as f64);
+        let p: Vec<[f64; 3]> = (0..5)
+            .map(|_| {
+                let b = basis[rng.random_range(0..4)];
+                let c = [0, 1, 2].map(|_| rng.random_range(0..2) as f64);
+                [0, 1, 2].map(|k| (o[k] + c[k] + b[k]) * a)
+            })
+            .collect();
+        // Equal weights, or small dyadic weight differences.
+        let w: Vec<f64> = (0..5)
+            .map(|_| {
+                if case % 2 == 0 {
+                    r2
+                } else {
+                    r2 * (1.0 + rng.random_range(0..3) as f64 / 64.0)
+                }
+            })
+            .collect();
+        let s = power_test(
+            (&p[0], w[0]),
+            (&p[1], w[1]),
+            (&p[2], w[2]),
+            (&p[3], w[3]),
+            (&p[4], w[4]),
+        );
+        let e = power_big([
+            (&p[0], w[0]),
+            (&p[1], w[1]),
+            (&p[2], w[2]),
+            (&p[3], w[3]),
+            (&p[4], w[4]),
+        ]);
+        assert_eq!(s, e, "case {case}: {p:?} {w:?}");
+        let Some(g) = super::predicates::dyadic_grain_for_tests(&p, &w) else {
+            continue;
+        };
+        if let Some(si) = power_test_integer(
+            [&p[0], &p[1], &p[2], &p[3]],
+            &p[4],
+            [w[0], w[1], w[2], w[3]],
+            w[4],
+            g,
+        ) {
+            assert_eq!(si, e, "case {case}");
+            let x = [0, 1, 2, 3].map(|i| [0, 1, 2].map(|k| p[i][k] - p[4][k]));
+            assert_eq!(
+                power_test_exact_single_for_tests(&x, [w[0], w[1], w[2], w[3]], w[4]),
+                e
+            );
+            decided += 1;
+            zeros += i32::from(si == 0);
+        }
+    }
+    assert!(
+        decided > 2500,
+        "the integer stage decided {decided} of 3000"
+    );
+    assert!(zeros > 50, "exact ties were tested: {zeros}");
+}
+
 #[test]
 fn power_test_sign_convention() {
     // Unit-cube corner tetrahedron, positively oriented; its circumcentre is (0.5, 0.5, 0.5).
