@@ -79,10 +79,16 @@ impl TriangleThroat {
     /// lying between them (the inner Apollonius circle). `None` for a degenerate (collinear)
     /// triangle or when no such circle exists.
     pub fn upper_bound(&self) -> Option<f64> {
-        // Place the centres in a plane: c0 = (0,0), c1 = (e2, 0), c2 from the angle at c0.
         let [e0, e1, e2] = self.edges;
-        let t0 = angle_opposite(e1, e2, e0);
-        let c = [[0.0, 0.0], [e2, 0.0], [e1 * t0.cos(), e1 * t0.sin()]];
+        self.upper_bound_with_angle(angle_opposite(e1, e2, e0))
+    }
+
+    /// [`TriangleThroat::upper_bound`] with the triangle's angle `t0` at vertex 0 known.
+    fn upper_bound_with_angle(&self, t0: f64) -> Option<f64> {
+        // Place the centres in a plane: c0 = (0,0), c1 = (e2, 0), c2 from the angle at c0.
+        let [_, e1, e2] = self.edges;
+        let (sin_t0, cos_t0) = t0.sin_cos();
+        let c = [[0.0, 0.0], [e2, 0.0], [e1 * cos_t0, e1 * sin_t0]];
         if c[2][1] <= 0.0 {
             return None;
         }
@@ -128,7 +134,24 @@ impl TriangleThroat {
     /// always inside the bracket) down to `tol` times the upper bound; without a sign change the
     /// bound dF points to (model.md sec. 4).
     pub fn entry_radius(&self, tol: f64) -> (f64, EntryRadiusSource) {
-        let msp = Msp::new(self);
+        let [e0, e1, e2] = self.edges;
+        self.solve(&Msp::new(self), angle_opposite(e1, e2, e0), tol)
+    }
+
+    /// [`TriangleThroat::entry_radius`] with the triangle's interior angles (`angles[k]` at
+    /// vertex k) and area already known, as the network's facet geometry has them: saves the
+    /// law-of-cosines angles (equal up to rounding).
+    pub fn entry_radius_with_angles(
+        &self,
+        angles: [f64; 3],
+        area: f64,
+        tol: f64,
+    ) -> (f64, EntryRadiusSource) {
+        self.solve(&Msp::with_angles(self, angles, area), angles[0], tol)
+    }
+
+    /// The MS-P solve of [`TriangleThroat::entry_radius`]; `t0` is the angle at vertex 0.
+    fn solve(&self, msp: &Msp, t0: f64, tol: f64) -> (f64, EntryRadiusSource) {
         let mean_r = (self.radii[0] + self.radii[1] + self.radii[2]) / 3.0;
         // dF diverges at r -> 0 for touching spheres: start just above zero, relative to size.
         let lo0 = self.lower_bound().max(1e-9 * mean_r);
@@ -139,7 +162,7 @@ impl TriangleThroat {
         if f_lo >= 0.0 {
             return (lo0, EntryRadiusSource::LowerBound);
         }
-        let Some(hi0) = self.upper_bound() else {
+        let Some(hi0) = self.upper_bound_with_angle(t0) else {
             return (lo0, EntryRadiusSource::LowerBound);
         };
         if hi0 <= lo0 {
@@ -233,6 +256,11 @@ impl Msp {
     fn new(t: &TriangleThroat) -> Self {
         let theta = triangle_angles(t.edges);
         let triangle = 0.5 * t.edges[1] * t.edges[2] * theta[0].sin();
+        Self::with_angles(t, theta, triangle)
+    }
+
+    /// From the triangle's interior angles and area.
+    fn with_angles(t: &TriangleThroat, theta: [f64; 3], triangle: f64) -> Self {
         let open_area = triangle
             - (0..3)
                 .map(|k| 0.5 * theta[k] * t.radii[k] * t.radii[k])

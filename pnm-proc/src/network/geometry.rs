@@ -360,24 +360,8 @@ pub fn facet_geometry(v: &[Vertex; 3]) -> Option<FacetGeometry> {
         _ => return None,
     }
     let area = norm(area_vector);
-    let mut cross_sections = [0.0; 3];
-    let mut contact_lines = [0.0; 3];
-    for k in 0..3 {
-        if v[k].is_wall() {
-            continue;
-        }
-        let r = radii[k];
-        let sector = 0.5 * r * r * angles[k];
-        // The part of the sector beyond the opposite edge belongs to no sphere area of this
-        // facet: add it back so it is not subtracted twice.
-        let segment = if opposite_edge[k].is_finite() {
-            circular_segment(r, opposite_edge[k]).min(sector)
-        } else {
-            0.0
-        };
-        cross_sections[k] = sector - segment;
-        contact_lines[k] = r * angles[k];
-    }
+    let real = [0, 1, 2].map(|k| !v[k].is_wall());
+    let (cross_sections, contact_lines) = sphere_sections(radii, angles, opposite_edge, real);
     let mut overlap = 0.0;
     if walls == 0 {
         for k in 0..3 {
@@ -397,6 +381,110 @@ pub fn facet_geometry(v: &[Vertex; 3]) -> Option<FacetGeometry> {
         void_area,
         walls: walls as u8,
     })
+}
+
+/// Cross-sections cs_k = r_k^2 theta_k / 2 minus the circular segment beyond the opposite edge
+/// (at distance `opposite_edge[k]`, infinite for none), and contact lines l_k = r_k theta_k, of
+/// the real vertices (`real[k]`; zero for walls).
+fn sphere_sections(
+    radii: [f64; 3],
+    angles: [f64; 3],
+    opposite_edge: [f64; 3],
+    real: [bool; 3],
+) -> ([f64; 3], [f64; 3]) {
+    let mut cross_sections = [0.0; 3];
+    let mut contact_lines = [0.0; 3];
+    for k in 0..3 {
+        if !real[k] {
+            continue;
+        }
+        let r = radii[k];
+        let sector = 0.5 * r * r * angles[k];
+        // The part of the sector beyond the opposite edge belongs to no sphere area of this
+        // facet: add it back so it is not subtracted twice.
+        let segment = if opposite_edge[k].is_finite() {
+            circular_segment(r, opposite_edge[k]).min(sector)
+        } else {
+            0.0
+        };
+        cross_sections[k] = sector - segment;
+        contact_lines[k] = r * angles[k];
+    }
+    (cross_sections, contact_lines)
+}
+
+/// [`facet_geometry`] of an interior facet (three real spheres), with the three centre
+/// distances (`edges[k]` opposite vertex k) for the MS-P solve. Faster than the general form:
+/// every cross product of two sides has the length 2 |S|, so the angles are
+/// atan2(2 |S|, p . q) and the distances to the opposite edges 2 |S| / e_k, and each edge length
+/// is computed once (4 square roots instead of 10). Equal to [`facet_geometry`] up to rounding.
+pub fn interior_facet_geometry(centres: &[Vec3; 3], radii: [f64; 3]) -> (FacetGeometry, [f64; 3]) {
+    let (a, b, c) = (centres[0], centres[1], centres[2]);
+    let area_vector = scale(cross(sub(b, a), sub(c, a)), 0.5);
+    let area = norm(area_vector);
+    let twice_area = 2.0 * area;
+    let mut angles = [0.0; 3];
+    let mut edges = [0.0; 3];
+    let mut opposite_edge = [f64::INFINITY; 3];
+    for k in 0..3 {
+        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        let (p, q) = (sub(centres[i], centres[k]), sub(centres[j], centres[k]));
+        angles[k] = twice_area.atan2(dot(p, q));
+        edges[k] = norm(sub(centres[j], centres[i]));
+        if edges[k] > 0.0 {
+            opposite_edge[k] = twice_area / edges[k];
+        }
+    }
+    let (cross_sections, contact_lines) = sphere_sections(radii, angles, opposite_edge, [true; 3]);
+    let mut overlap = 0.0;
+    for (k, &e) in edges.iter().enumerate() {
+        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        // Half the lens lies inside the triangle; both sectors removed it.
+        overlap += 0.5 * lens_area(radii[i], radii[j], e);
+    }
+    let void_area = (area - cross_sections.iter().sum::<f64>() + overlap).max(0.0);
+    (
+        FacetGeometry {
+            area_vector,
+            area,
+            angles,
+            cross_sections,
+            contact_lines,
+            void_area,
+            walls: 0,
+        },
+        edges,
+    )
+}
+
+/// Cell volume and solid volume of a cell of four real spheres ([`cell_volume`] and
+/// [`cell_solid_volume`] without walls). Faster than the general forms: the triple product of
+/// the three edges at a vertex is +-6 V at every vertex, so it is computed once, and each of the
+/// six edge lengths once (6 square roots instead of 12). Equal to them up to rounding.
+pub fn tetrahedron_volumes(p: &[Vec3; 4], r: &[f64; 4]) -> (f64, f64) {
+    let six_volume = dot(sub(p[1], p[0]), cross(sub(p[2], p[0]), sub(p[3], p[0])));
+    let cell = six_volume.abs() / 6.0;
+    let numerator = six_volume.abs();
+    let mut len = [[0.0; 4]; 4];
+    for i in 0..4 {
+        for j in i + 1..4 {
+            let l = norm(sub(p[j], p[i]));
+            len[i][j] = l;
+            len[j][i] = l;
+        }
+    }
+    let mut solid = 0.0;
+    for k in 0..4 {
+        let o = [(k + 1) % 4, (k + 2) % 4, (k + 3) % 4];
+        let (a, b, c) = (sub(p[o[0]], p[k]), sub(p[o[1]], p[k]), sub(p[o[2]], p[k]));
+        let (la, lb, lc) = (len[k][o[0]], len[k][o[1]], len[k][o[2]]);
+        // Van Oosterom-Strackee, as in `solid_angle`.
+        let denominator = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la;
+        let half = numerator.atan2(denominator);
+        let omega = 2.0 * if half < 0.0 { half + PI } else { half };
+        solid += r[k].powi(3) / 3.0 * omega;
+    }
+    (cell, solid)
 }
 
 #[cfg(test)]
@@ -580,6 +668,34 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn fast_interior_forms_match_the_general_ones(
+            pts in proptest::array::uniform4(proptest::array::uniform3(-1.0f64..1.0)),
+            radii in proptest::array::uniform4(0.05f64..0.9),
+        ) {
+            // Cells: tetrahedron_volumes against cell_volume + cell_solid_volume.
+            let v: [Vertex; 4] = std::array::from_fn(|k| sphere(pts[k], radii[k]));
+            let (cell, solid) = tetrahedron_volumes(&pts, &radii);
+            prop_assert!((cell - cell_volume(&v)).abs() <= 1e-14 * cell.max(1e-300) + 1e-300);
+            let scale_ = radii.iter().map(|r| r.powi(3)).sum::<f64>() * 4.0 * PI;
+            prop_assert!((solid - cell_solid_volume(&v)).abs() <= 1e-13 * scale_);
+            // Facets: interior_facet_geometry against facet_geometry (overlapping spheres too).
+            let c = [pts[0], pts[1], pts[2]];
+            let r = [radii[0], radii[1], radii[2]];
+            let general = facet_geometry(&[v[0], v[1], v[2]]).unwrap();
+            let (fast, edges) = interior_facet_geometry(&c, r);
+            let size = radii.iter().fold(0.0f64, |m, &x| m.max(x)).powi(2) + general.area;
+            prop_assert_eq!(fast.area_vector, general.area_vector);
+            for (k, &e) in edges.iter().enumerate() {
+                prop_assert!((fast.angles[k] - general.angles[k]).abs() <= 1e-13);
+                prop_assert!((fast.cross_sections[k] - general.cross_sections[k]).abs() <= 1e-12 * size);
+                prop_assert!((fast.contact_lines[k] - general.contact_lines[k]).abs() <= 1e-12);
+                let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+                prop_assert_eq!(e, norm(sub(c[j], c[i])));
+            }
+            prop_assert!((fast.void_area - general.void_area).abs() <= 1e-12 * size);
+        }
+
         #[test]
         fn solid_angles_of_a_tetrahedron_sum_consistently(
             pts in proptest::array::uniform4(proptest::array::uniform3(-1.0f64..1.0))

@@ -17,6 +17,8 @@ pub mod entry_radius;
 pub mod fixtures;
 pub mod geometry;
 pub mod layout;
+#[cfg(test)]
+mod reference;
 pub mod statistics;
 
 pub use build::StageTimings;

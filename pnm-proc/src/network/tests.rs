@@ -373,3 +373,148 @@ fn network_boundary_layer_from_another_packing() {
     assert!((cells - bv).abs() <= 1e-9 * bv);
     assert!(net.statistics().ambient_pores > 0);
 }
+
+/// Largest relative difference |a - b| / max(|a|, |b|, floor).
+fn rel(a: f64, b: f64, floor: f64) -> f64 {
+    if a == b {
+        0.0
+    } else {
+        (a - b).abs() / a.abs().max(b.abs()).max(floor)
+    }
+}
+
+/// The fast assembly (shared edges, angles and triple products, merged throat pass, threads)
+/// against the first straightforward one (`reference.rs`): the same topology and counts, and
+/// every value equal up to rounding; entry radii within the solve tolerance. Also: one and two
+/// threads give bit-identical networks.
+#[test]
+fn network_fast_assembly_matches_the_reference() {
+    let fcc = {
+        let mut spheres = Vec::new();
+        let a = 1.0 / 7.0;
+        for i in 0..5 {
+            for j in 0..5 {
+                for k in 0..5 {
+                    for b in [
+                        [0.0, 0.0, 0.0],
+                        [0.5, 0.5, 0.0],
+                        [0.5, 0.0, 0.5],
+                        [0.0, 0.5, 0.5],
+                    ] {
+                        spheres.push(Sphere {
+                            centre: [
+                                (i as f64 + b[0]) * a,
+                                (j as f64 + b[1]) * a,
+                                (k as f64 + b[2]) * a,
+                            ],
+                            radius: a / (2.0 * 2f64.sqrt()),
+                        });
+                    }
+                }
+            }
+        }
+        Packing::new(spheres).unwrap()
+    };
+    for (name, packing, cfg) in [
+        ("mono100 BL", mono100(), NetworkConfig::default()),
+        ("mono1000", mono1000(), no_bl()),
+        ("fcc", fcc, no_bl()),
+    ] {
+        let lay = layout(&packing, None, &cfg).unwrap();
+        let mut points: Vec<crate::triangulation::WeightedPoint> = lay
+            .spheres
+            .iter()
+            .map(|s| crate::triangulation::WeightedPoint {
+                position: s.centre,
+                weight: s.radius * s.radius,
+            })
+            .collect();
+        points.extend(crate::triangulation::wall_spheres(
+            lay.box_min,
+            lay.box_max,
+            cfg.wall_radius_factor,
+        ));
+        let tri = crate::triangulation::triangulate(&points).unwrap();
+        let mut t = StageTimings::default();
+        let reference =
+            super::reference::reference_assemble(&lay, &tri.cells, &tri.hidden, &cfg, &mut t)
+                .unwrap();
+        let fast =
+            build::assemble_with_threads(&lay, &tri.cells, &tri.hidden, &cfg, &mut t, 1).unwrap();
+        let two =
+            build::assemble_with_threads(&lay, &tri.cells, &tri.hidden, &cfg, &mut t, 2).unwrap();
+        assert_eq!(fast, two, "{name}: thread count changed the network");
+        assert_eq!(fast.pores.len(), reference.pores.len(), "{name}");
+        assert_eq!(fast.throats.len(), reference.throats.len(), "{name}");
+        assert_eq!(fast.floored_lengths, reference.floored_lengths, "{name}");
+        assert_eq!(fast.degenerate_cells, reference.degenerate_cells, "{name}");
+        let r = mean_radius(&packing);
+        let vol = r.powi(3);
+        let area = r * r;
+        for (a, b) in reference.pores.iter().zip(&fast.pores) {
+            assert_eq!(
+                (a.vertices, a.throats, a.walls, a.region, a.ambient),
+                (b.vertices, b.throats, b.walls, b.region, b.ambient),
+                "{name}"
+            );
+            assert_eq!(a.position, b.position, "{name}");
+            assert!(
+                rel(a.cell_volume, b.cell_volume, 1e-9 * vol) < 1e-12,
+                "{name}: {a:?} {b:?}"
+            );
+            assert!(
+                rel(a.void_volume, b.void_volume, 1e-3 * vol) < 1e-10,
+                "{name}: {a:?} {b:?}"
+            );
+        }
+        for (a, b) in reference.throats.iter().zip(&fast.throats) {
+            assert_eq!(
+                (a.pores, a.spheres, a.walls),
+                (b.pores, b.spheres, b.walls),
+                "{name}"
+            );
+            assert_eq!(
+                (a.facet_area, a.length, a.normal),
+                (b.facet_area, b.length, b.normal),
+                "{name}"
+            );
+            assert!(
+                rel(a.void_area, b.void_area, 1e-3 * area) < 1e-10,
+                "{name}: {a:?} {b:?}"
+            );
+            for k in 0..3 {
+                assert!(
+                    rel(a.cross_sections[k], b.cross_sections[k], 1e-3 * area) < 1e-10,
+                    "{name}"
+                );
+                assert!(
+                    rel(a.contact_lines[k], b.contact_lines[k], 1e-3 * r) < 1e-10,
+                    "{name}"
+                );
+            }
+            // The root is found to 1e-10 x the upper bound; rounding-level differences in dF
+            // may move it within that tolerance.
+            let tol = 2.0 * NetworkConfig::default().entry_radius_tolerance;
+            assert!(
+                rel(a.entry_radius, b.entry_radius, 0.0) < tol.max(1e-12) * 10.0,
+                "{name}: {} {}",
+                a.entry_radius,
+                b.entry_radius
+            );
+        }
+        assert!(
+            rel(
+                fast.entry_radius_counts.lower_bound as f64,
+                reference.entry_radius_counts.lower_bound as f64,
+                1.0
+            ) < 1e-3,
+            "{name}: {:?} {:?}",
+            fast.entry_radius_counts,
+            reference.entry_radius_counts
+        );
+    }
+}
+
+fn mean_radius(p: &Packing) -> f64 {
+    p.spheres().iter().map(|s| s.radius).sum::<f64>() / p.len() as f64
+}
