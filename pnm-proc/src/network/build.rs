@@ -157,7 +157,7 @@ impl Ctx<'_> {
 
     /// The pore of a cell, `None` for a cell with the infinite vertex or without a real sphere.
     /// The flag tells whether the power centre was degenerate (centroid used).
-    fn pore(&self, ids: [u32; 4]) -> Option<(Pore, bool)> {
+    fn pore(&self, ids: [u32; 4], balls: &[([f64; 3], f64); 4]) -> Option<(Pore, bool)> {
         let (n_spheres, n_points) = (self.n_spheres, self.n_points);
         if ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres) {
             return None;
@@ -168,8 +168,7 @@ impl Ctx<'_> {
             None => (centroid(&v), true),
         };
         let (cell_volume, solid_volume) = if ids.iter().all(|&id| id < n_spheres) {
-            let b = ids.map(|id| self.balls[id as usize]);
-            tetrahedron_volumes(&b.map(|x| x.0), &b.map(|x| x.1))
+            tetrahedron_volumes(&balls.map(|x| x.0), &balls.map(|x| x.1))
         } else {
             (cell_volume(&v), cell_solid_volume(&v))
         };
@@ -200,18 +199,32 @@ impl Ctx<'_> {
 
     /// The throat across facet `j` of a cell with vertices `ids`, between pores `pa` (this
     /// cell) and `pb`: geometry, oriented normal, length and entry radius.
+    #[allow(clippy::too_many_arguments)]
+    /// The cell's vertex balls (centre, radius; zero for walls).
+    fn balls_of(&self, ids: [u32; 4]) -> [([f64; 3], f64); 4] {
+        ids.map(|id| {
+            if id < self.n_spheres {
+                self.balls[id as usize]
+            } else {
+                ([0.0; 3], 0.0)
+            }
+        })
+    }
+
     fn throat(
         &self,
         ids: [u32; 4],
+        balls: &[([f64; 3], f64); 4],
         j: usize,
         (pa, pb): (u32, u32),
-        positions: &[[f64; 3]],
+        (pos_a, pos_b): ([f64; 3], [f64; 3]),
         cfg: &NetworkConfig,
     ) -> (Throat, EntryRadiusSource) {
-        let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
+        let facet = [(j + 1) % 4, (j + 2) % 4, (j + 3) % 4];
+        let facet_ids = facet.map(|v| ids[v]);
         let (geom, anchor, entry) = if facet_ids.iter().all(|&id| id < self.n_spheres) {
             // Interior facet: geometry and MS-P share the edges and angles.
-            let b = facet_ids.map(|id| self.balls[id as usize]);
+            let b = facet.map(|v| balls[v]);
             let (centres, radii) = (b.map(|x| x.0), b.map(|x| x.1));
             let (geom, edges) = interior_facet_geometry(&centres, radii);
             let entry = TriangleThroat { radii, edges }.entry_radius_with_angles(
@@ -259,7 +272,7 @@ impl Ctx<'_> {
         if dot(normal, toward_opposite) > 0.0 {
             normal = scale(normal, -1.0);
         }
-        let length = norm(sub(positions[pb as usize], positions[pa as usize]));
+        let length = norm(sub(pos_b, pos_a));
         (
             Throat {
                 pores: [pa, pb],
@@ -296,6 +309,9 @@ fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
         _ => false,
     }
 }
+
+/// Cells or throats per gather block: the loads of a block are issued before its arithmetic.
+const BLOCK: usize = 32;
 
 /// One throat to build: the cell it is seen from (its lower pore), the facet, the two pores.
 #[derive(Clone, Copy)]
@@ -377,11 +393,22 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         |(range, local): (std::ops::Range<usize>, &mut [u32])| {
             let mut pores = Vec::with_capacity(range.len());
             let mut degenerate = 0u64;
-            for (i, cell) in cells[range].iter().enumerate() {
-                if let Some((pore, flat)) = ctx.pore(cell.vertex_ids()) {
-                    local[i] = pores.len() as u32;
-                    pores.push(pore);
-                    degenerate += u64::from(flat);
+            for (b, block) in cells[range].chunks(BLOCK).enumerate() {
+                // Gather first: independent loads, so the cache misses overlap.
+                let mut ids = [[0u32; 4]; BLOCK];
+                let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+                for (k, cell) in block.iter().enumerate() {
+                    ids[k] = cell.vertex_ids();
+                }
+                for k in 0..block.len() {
+                    balls[k] = ctx.balls_of(ids[k]);
+                }
+                for k in 0..block.len() {
+                    if let Some((pore, flat)) = ctx.pore(ids[k], &balls[k]) {
+                        local[b * BLOCK + k] = pores.len() as u32;
+                        pores.push(pore);
+                        degenerate += u64::from(flat);
+                    }
                 }
             }
             (pores, degenerate)
@@ -409,37 +436,57 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     // Throats: the plan, in the order of the cells (ids as in a single loop over the cells).
     let t = Instant::now();
     let mut plan: Vec<PlannedThroat> = Vec::with_capacity(2 * pores.len());
-    for (c, cell) in cells.iter().enumerate() {
-        let pa = pore_of[c];
-        if pa == u32::MAX {
-            continue;
+    let mut owned: Vec<(u32, u32, u32)> = Vec::with_capacity(4 * BLOCK);
+    for (b, block) in cells.chunks(BLOCK).enumerate() {
+        let first = b * BLOCK;
+        // Gather the neighbours' pores (independent loads: the misses overlap).
+        let mut neighbour_pore = [[u32::MAX; 4]; BLOCK];
+        for (k, cell) in block.iter().enumerate() {
+            for (j, &n) in cell.neighbour_ids().iter().enumerate() {
+                if (n as usize) < cells.len() {
+                    neighbour_pore[k][j] = pore_of[n as usize];
+                }
+            }
         }
-        let ids = cell.vertex_ids();
-        let neighbours = cell.neighbour_ids();
-        for j in 0..4 {
-            let n = neighbours[j] as usize;
-            if n >= cells.len() {
+        // The throats this block owns (seen from their lower pore), in cell order.
+        owned.clear();
+        for (k, cell) in block.iter().enumerate() {
+            let c = first + k;
+            let pa = pore_of[c];
+            if pa == u32::MAX {
                 continue;
             }
-            let pb = pore_of[n];
-            if pb == u32::MAX || pb <= pa {
-                continue;
+            let ids = cell.vertex_ids();
+            let neighbours = cell.neighbour_ids();
+            for j in 0..4 {
+                let pb = neighbour_pore[k][j];
+                if pb == u32::MAX || pb <= pa {
+                    continue;
+                }
+                let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
+                if !is_throat_facet(facet_ids, n_spheres) {
+                    continue;
+                }
+                let id = plan.len() as u32;
+                pores[pa as usize].throats[j] = id;
+                owned.push((neighbours[j], c as u32, id));
+                plan.push(PlannedThroat {
+                    cell: c as u32,
+                    facet: j as u8,
+                    pores: (pa, pb),
+                });
             }
-            let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
-            if !is_throat_facet(facet_ids, n_spheres) {
-                continue;
-            }
-            let id = plan.len() as u32;
-            pores[pa as usize].throats[j] = id;
-            let back = cells[n].neighbour_ids();
-            if let Some(k) = back.iter().position(|&x| x as usize == c) {
+        }
+        // The other pore's side: which of the neighbour's facets faces this cell.
+        let mut back = [[0u32; 4]; 4 * BLOCK];
+        for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
+            *slot = cells[n as usize].neighbour_ids();
+        }
+        for (nb, &(n, c, id)) in back.iter().zip(&owned) {
+            if let Some(k) = nb.iter().position(|&x| x == c) {
+                let pb = pore_of[n as usize];
                 pores[pb as usize].throats[k] = id;
             }
-            plan.push(PlannedThroat {
-                cell: c as u32,
-                facet: j as u8,
-                pores: (pa, pb),
-            });
         }
     }
     let positions: Vec<[f64; 3]> = pores.iter().map(|p| p.position).collect();
@@ -453,21 +500,34 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         let mut throats = Vec::with_capacity(range.len());
         let mut counts = EntryRadiusCounts::default();
         let mut floored = 0u64;
-        for p in &plan[range] {
-            let ids = cells[p.cell as usize].vertex_ids();
-            let (mut throat, source) = ctx.throat(ids, p.facet as usize, p.pores, &positions, cfg);
-            // Floor the length: cospherical cells share a power centre.
-            if throat.length < min_length {
-                throat.length = min_length;
-                floored += 1;
+        for block in plan[range].chunks(BLOCK) {
+            // Gather first: independent loads, so the cache misses overlap.
+            let mut ids = [[0u32; 4]; BLOCK];
+            let mut pos = [([0.0; 3], [0.0; 3]); BLOCK];
+            for (k, p) in block.iter().enumerate() {
+                ids[k] = cells[p.cell as usize].vertex_ids();
+                pos[k] = (positions[p.pores.0 as usize], positions[p.pores.1 as usize]);
             }
-            match source {
-                EntryRadiusSource::Root => counts.root += 1,
-                EntryRadiusSource::LowerBound => counts.lower_bound += 1,
-                EntryRadiusSource::UpperBound => counts.upper_bound += 1,
-                EntryRadiusSource::Inscribed => counts.inscribed += 1,
+            let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+            for k in 0..block.len() {
+                balls[k] = ctx.balls_of(ids[k]);
             }
-            throats.push(throat);
+            for (k, p) in block.iter().enumerate() {
+                let (mut throat, source) =
+                    ctx.throat(ids[k], &balls[k], p.facet as usize, p.pores, pos[k], cfg);
+                // Floor the length: cospherical cells share a power centre.
+                if throat.length < min_length {
+                    throat.length = min_length;
+                    floored += 1;
+                }
+                match source {
+                    EntryRadiusSource::Root => counts.root += 1,
+                    EntryRadiusSource::LowerBound => counts.lower_bound += 1,
+                    EntryRadiusSource::UpperBound => counts.upper_bound += 1,
+                    EntryRadiusSource::Inscribed => counts.inscribed += 1,
+                }
+                throats.push(throat);
+            }
         }
         (throats, counts, floored)
     });
