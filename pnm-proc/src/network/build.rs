@@ -133,6 +133,8 @@ struct Ctx<'a> {
     lay: &'a Layout,
     /// Centre and radius of each sphere (compact copy of `lay.spheres`).
     balls: Vec<([f64; 3], f64)>,
+    /// Whether each sphere is in the boundary layer (one byte each: stays in cache).
+    boundary_layer: Vec<bool>,
     n_spheres: u32,
     n_points: u32,
 }
@@ -173,9 +175,9 @@ impl Ctx<'_> {
             (cell_volume(&v), cell_solid_volume(&v))
         };
         let walls = ids.iter().filter(|&&v| v >= n_spheres).count() as u8;
-        let bl = ids.iter().any(|&v| {
-            v < n_spheres && self.lay.spheres[v as usize].region == Region::BoundaryLayer
-        });
+        let bl = ids
+            .iter()
+            .any(|&v| v < n_spheres && self.boundary_layer[v as usize]);
         let region = if bl {
             Region::BoundaryLayer
         } else {
@@ -372,6 +374,11 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     let ctx = Ctx {
         lay,
         balls: lay.spheres.iter().map(|s| (s.centre, s.radius)).collect(),
+        boundary_layer: lay
+            .spheres
+            .iter()
+            .map(|s| s.region == Region::BoundaryLayer)
+            .collect(),
         n_spheres,
         n_points: n_spheres + 6,
     };

@@ -158,6 +158,11 @@ impl TriangleThroat {
         // Solve g(r) = r dF(r) (same sign for r > 0): dF ~ -A_g / r blows up near touching
         // spheres, while g stays smooth, so the interpolation steps work there too. The lower
         // bound is tested first: most facets end there and skip the upper bound.
+        // Most facets end here: a cheap screen decides the sign of dF(lo) without the exact
+        // arccosines when its error bound allows (the same decision as the exact test, tested).
+        if msp.d_f_sign_screen(lo0) == Some(true) {
+            return (lo0, EntryRadiusSource::LowerBound);
+        }
         let f_lo = lo0 * msp.d_f(lo0);
         if f_lo >= 0.0 {
             return (lo0, EntryRadiusSource::LowerBound);
@@ -301,6 +306,86 @@ impl Msp {
     }
 }
 
+/// Arccosine to within [`ACOS_APPROX_ERROR`] (Abramowitz & Stegun 4.4.46: sqrt(1 - x) times a
+/// degree-7 polynomial, absolute error <= 2e-8 on [0, 1]; acos(-x) = pi - acos(x)). About four
+/// times cheaper than `f64::acos`; used only where its error is bounded explicitly.
+fn acos_approx(x: f64) -> f64 {
+    const A: [f64; 8] = [
+        1.570_796_305_0,
+        -0.214_598_801_6,
+        0.088_978_987_4,
+        -0.050_174_304_6,
+        0.030_891_881_0,
+        -0.017_088_125_6,
+        0.006_670_090_1,
+        -0.001_262_491_1,
+    ];
+    let ax = x.abs().min(1.0);
+    let poly = A.iter().rev().fold(0.0, |acc, &c| acc * ax + c);
+    let p = (1.0 - ax).sqrt() * poly;
+    if x >= 0.0 {
+        p
+    } else {
+        PI - p
+    }
+}
+
+/// Error bound used for [`acos_approx`] (the published 2e-8 with a margin; a test checks it).
+const ACOS_APPROX_ERROR: f64 = 5e-8;
+
+/// Relative bound on the rounding of the exact dF evaluation, against the sum of the magnitudes
+/// of its terms (far above the real ~1e-15: the screen only has to be safe).
+const D_F_ROUNDING: f64 = 1e-12;
+
+impl Msp {
+    /// Whether dF(r) >= 0, decided with [`acos_approx`] when the result is farther from zero
+    /// than the bound on its error: every angle beta enters dF linearly with a weight of at most
+    /// r + R + (R^2 + r^2) / (2 r) (through r alpha, R beta and the corner area / r), plus the
+    /// rounding of both evaluations. `None` when undecided (the caller evaluates exactly).
+    fn d_f_sign_screen(&self, r: f64) -> Option<bool> {
+        let radii = self.radii;
+        let mut gas_area = self.open_area;
+        let mut magnitude = self.open_area.abs() / r + self.arc_sum.abs();
+        let mut weight = 0.0;
+        let mut l_lg = 0.0;
+        let mut l_sg = self.arc_sum;
+        for (k, &e) in self.edges.iter().enumerate() {
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            let (a, b) = (radii[i] + r, radii[j] + r);
+            let cos_i = ((a * a + e * e - b * b) / (2.0 * a * e)).clamp(-1.0, 1.0);
+            let cos_j = ((b * b + e * e - a * a) / (2.0 * b * e)).clamp(-1.0, 1.0);
+            let (beta_i, beta_j) = (acos_approx(cos_i), acos_approx(cos_j));
+            let alpha = PI - beta_i - beta_j;
+            let corner_triangle = 0.5 * a * e * (1.0 - cos_i * cos_i).max(0.0).sqrt();
+            let (si, sj, so) = (
+                0.5 * beta_i * radii[i] * radii[i],
+                0.5 * beta_j * radii[j] * radii[j],
+                0.5 * alpha * r * r,
+            );
+            gas_area -= corner_triangle - si - sj - so;
+            l_lg += r * alpha;
+            l_sg -= radii[i] * beta_i + radii[j] * beta_j;
+            magnitude += (r * alpha).abs()
+                + (radii[i] * beta_i).abs()
+                + (radii[j] * beta_j).abs()
+                + (corner_triangle.abs() + si.abs() + sj.abs() + so.abs()) / r;
+            weight += 2.0 * r
+                + radii[i]
+                + radii[j]
+                + (radii[i] * radii[i] + radii[j] * radii[j] + 2.0 * r * r) / (2.0 * r);
+        }
+        let value = l_lg + l_sg - gas_area / r;
+        let bound = ACOS_APPROX_ERROR * weight + D_F_ROUNDING * magnitude;
+        if value > bound {
+            Some(true)
+        } else if value < -bound {
+            Some(false)
+        } else {
+            None
+        }
+    }
+}
+
 /// Real roots of a x^2 + b x + c = 0 (numerically stable form; linear when a ~ 0), as up to two
 /// values (NaN marks a missing root).
 fn solve_quadratic(a: f64, b: f64, c: f64) -> [f64; 2] {
@@ -438,6 +523,101 @@ mod tests {
             let x = found.unwrap();
             assert!((x - r).abs() <= (hi - lo) / n as f64 * 1.01, "{x} {r}");
         }
+    }
+
+    #[test]
+    fn approximate_arccosine_is_within_its_bound() {
+        let n = 2_000_000;
+        let mut worst: f64 = 0.0;
+        for i in 0..=n {
+            let x = -1.0 + 2.0 * i as f64 / n as f64;
+            worst = worst.max((acos_approx(x) - x.acos()).abs());
+        }
+        for x in [-1.0, -1.0 + 1e-12, 0.0, 1.0 - 1e-12, 1.0] {
+            worst = worst.max((acos_approx(x) - f64::acos(x)).abs());
+        }
+        assert!(worst <= 2.5e-8 && worst < ACOS_APPROX_ERROR, "{worst}");
+    }
+
+    /// The screen of the lower-bound test against the exact evaluation, on random throats and on
+    /// throats tuned to dF(lower bound) ~ 0 (where the screen must give up, not guess).
+    #[test]
+    fn lower_bound_screen_agrees_with_the_exact_sign() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
+        let (mut decided, mut undecided) = (0, 0);
+        let mut check = |t: &TriangleThroat| -> Option<bool> {
+            let mean_r = t.radii.iter().sum::<f64>() / 3.0;
+            let lo = t.lower_bound().max(1e-9 * mean_r);
+            let msp = Msp::new(t);
+            let exact = lo * msp.d_f(lo) >= 0.0;
+            let screen = msp.d_f_sign_screen(lo);
+            if let Some(s) = screen {
+                assert_eq!(s, exact, "{t:?}");
+            }
+            screen
+        };
+        for _ in 0..200_000 {
+            let radii = [0, 1, 2].map(|_| rng.random_range(0.3..1.0));
+            let gaps = [0, 1, 2].map(|_| rng.random_range(-0.2..0.8));
+            let edges = [
+                radii[1] + radii[2] + gaps[0],
+                radii[2] + radii[0] + gaps[1],
+                radii[0] + radii[1] + gaps[2],
+            ];
+            if !(edges[0] < edges[1] + edges[2]
+                && edges[1] < edges[0] + edges[2]
+                && edges[2] < edges[0] + edges[1])
+            {
+                continue;
+            }
+            match check(&TriangleThroat { radii, edges }) {
+                Some(_) => decided += 1,
+                None => undecided += 1,
+            }
+        }
+        // Near the threshold: bisect one gap until dF(lower bound) changes sign.
+        let mut near = 0;
+        for _ in 0..300 {
+            let radii = [0, 1, 2].map(|_| rng.random_range(0.5..1.0));
+            let g = [rng.random_range(0.0..0.3), rng.random_range(0.0..0.3)];
+            let make = |x: f64| TriangleThroat {
+                radii,
+                edges: [
+                    radii[1] + radii[2] + x,
+                    radii[2] + radii[0] + g[0],
+                    radii[0] + radii[1] + g[1],
+                ],
+            };
+            let sign = |x: f64| {
+                let t = make(x);
+                let lo = t.lower_bound().max(1e-9);
+                t.d_f(lo) >= 0.0
+            };
+            let (mut a, mut b) = (0.0, 1.5);
+            if sign(a) == sign(b) {
+                continue;
+            }
+            for _ in 0..60 {
+                let m = 0.5 * (a + b);
+                if sign(m) == sign(a) {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            for x in [a, b] {
+                near += 1;
+                if check(&make(x)).is_none() {
+                    undecided += 1;
+                }
+            }
+        }
+        assert!(
+            decided > 100_000,
+            "{decided} decided, {undecided} undecided"
+        );
+        assert!(near > 100, "{near} near-threshold throats");
     }
 
     #[test]
