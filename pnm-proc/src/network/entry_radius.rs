@@ -536,7 +536,8 @@ mod tests {
         for x in [-1.0, -1.0 + 1e-12, 0.0, 1.0 - 1e-12, 1.0] {
             worst = worst.max((acos_approx(x) - f64::acos(x)).abs());
         }
-        assert!(worst <= 2.5e-8 && worst < ACOS_APPROX_ERROR, "{worst}");
+        // Published bound 2e-8 (the screen uses ACOS_APPROX_ERROR = 5e-8).
+        assert!(worst <= 2.5e-8, "{worst}");
     }
 
     /// The screen of the lower-bound test against the exact evaluation, on random throats and on
@@ -546,7 +547,7 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
         let (mut decided, mut undecided) = (0, 0);
-        let mut check = |t: &TriangleThroat| -> Option<bool> {
+        let check = |t: &TriangleThroat| -> Option<bool> {
             let mean_r = t.radii.iter().sum::<f64>() / 3.0;
             let lo = t.lower_bound().max(1e-9 * mean_r);
             let msp = Msp::new(t);
