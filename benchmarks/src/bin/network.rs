@@ -7,11 +7,15 @@
 //! FCC lattice of touching equal spheres (about a third of the power tests are exact ties).
 //! Walls at the sphere extents, no boundary layer. Reports the stage times and the ratio of the
 //! total to CGAL 5.5's triangulation time on this machine class (model.md sec. 2): goal <= 1.5x
-//! (0.49 s / 5.5 s), FCC total within 3 s. Times are wall-clock per stage plus the process CPU
-//! time of the whole build (`cpu s`): on a shared machine the two differ.
+//! (0.49 s / 5.5 s), FCC total within 3 s. Times are wall-clock per stage (`thr s`: throat
+//! geometry, lengths and entry radii, one pass) plus the process CPU time of the triangulation
+//! (`tri cpu`), of the network stages (`net cpu`, all threads) and of the whole build (`cpu s`):
+//! on a shared machine wall and CPU time differ. `--threads 1` (default) gives single-threaded
+//! numbers; the network is bit-identical for every thread count.
 
 use clap::Parser;
-use pnm_proc::network::build::build_timed_with_threads;
+use pnm_proc::network::build::{assemble_with_threads, triangulate_layout, StageTimings};
+use pnm_proc::network::layout::layout;
 use pnm_proc::network::PoreNetwork;
 use protocol::config::NetworkConfig;
 use protocol::packing::{Packing, Sphere};
@@ -124,7 +128,7 @@ fn main() -> anyhow::Result<()> {
     names.push(("FCC 1e5", None, 3.0));
     names.retain(|(name, _, _)| args.case.as_ref().is_none_or(|c| name.contains(c.as_str())));
     println!(
-        "{:<11} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10} {:>7}",
+        "{:<11} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10} {:>7}",
         "case",
         "spheres",
         "pores",
@@ -132,8 +136,9 @@ fn main() -> anyhow::Result<()> {
         "tri s",
         "pores s",
         "thr s",
-        "r_ce s",
         "total s",
+        "tri cpu",
+        "net cpu",
         "cpu s",
         "total/CGAL",
         "goal s"
@@ -146,12 +151,27 @@ fn main() -> anyhow::Result<()> {
         };
         let mut totals = Vec::new();
         for _ in 0..args.repeat.max(1) {
+            // The stages of `build_timed_with_threads`, with the process CPU time of the
+            // triangulation and of the network stages (steadier than wall time on a shared
+            // machine).
+            let start = std::time::Instant::now();
             let cpu0 = process_cpu_seconds();
-            let (net, t) = build_timed_with_threads(&packing, &cfg, None, args.threads)?;
-            let cpu = process_cpu_seconds() - cpu0;
+            let lay = layout(&packing, None, &cfg)?;
+            let tri_start = std::time::Instant::now();
+            let tri = triangulate_layout(&lay, &cfg)?;
+            let mut t = StageTimings {
+                triangulate: tri_start.elapsed().as_secs_f64(),
+                ..StageTimings::default()
+            };
+            let cpu1 = process_cpu_seconds();
+            let net =
+                assemble_with_threads(&lay, &tri.cells, &tri.hidden, &cfg, &mut t, args.threads)?;
+            t.total = start.elapsed().as_secs_f64();
+            let cpu2 = process_cpu_seconds();
+            let cpu = cpu2 - cpu0;
             let ratio = cgal.map_or("-".to_string(), |c| format!("{:.2}", t.total / c));
             println!(
-                "{:<11} {:>8} {:>9} {:>9} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>10} {:>7.2}",
+                "{:<11} {:>8} {:>9} {:>9} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>10} {:>7.2}",
                 name,
                 packing.len(),
                 net.pores.len(),
@@ -159,8 +179,9 @@ fn main() -> anyhow::Result<()> {
                 t.triangulate,
                 t.pores,
                 t.throats,
-                t.entry_radii,
                 t.total,
+                cpu1 - cpu0,
+                cpu2 - cpu1,
                 cpu,
                 ratio,
                 goal

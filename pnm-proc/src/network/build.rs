@@ -89,6 +89,19 @@ pub fn build_timed_with_threads(
         ..StageTimings::default()
     };
     let t = Instant::now();
+    let tri = triangulate_layout(&lay, cfg)?;
+    timings.triangulate = t.elapsed().as_secs_f64();
+    let net = assemble_with_threads(&lay, &tri.cells, &tri.hidden, cfg, &mut timings, threads)?;
+    timings.total = start.elapsed().as_secs_f64();
+    Ok((net, timings))
+}
+
+/// The regular triangulation of the layout's spheres followed by its six wall spheres (the
+/// input [`assemble`] expects).
+pub fn triangulate_layout(
+    lay: &Layout,
+    cfg: &NetworkConfig,
+) -> Result<crate::triangulation::Triangulation, NetworkError> {
     let mut points: Vec<crate::triangulation::WeightedPoint> = lay
         .spheres
         .iter()
@@ -102,12 +115,8 @@ pub fn build_timed_with_threads(
         lay.box_max,
         cfg.wall_radius_factor,
     ));
-    let tri = crate::triangulation::triangulate(&points)
-        .map_err(|e| NetworkError::Triangulation(format!("{e:?}")))?;
-    timings.triangulate = t.elapsed().as_secs_f64();
-    let net = assemble_with_threads(&lay, &tri.cells, &tri.hidden, cfg, &mut timings, threads)?;
-    timings.total = start.elapsed().as_secs_f64();
-    Ok((net, timings))
+    crate::triangulation::triangulate(&points)
+        .map_err(|e| NetworkError::Triangulation(format!("{e:?}")))
 }
 
 /// Threads the build uses by default: at most two (the machine class of the project), fewer if
