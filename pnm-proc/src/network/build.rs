@@ -208,9 +208,6 @@ impl Ctx<'_> {
         ))
     }
 
-    /// The throat across facet `j` of a cell with vertices `ids`, between pores `pa` (this
-    /// cell) and `pb`: geometry, oriented normal, length and entry radius.
-    #[allow(clippy::too_many_arguments)]
     /// The cell's vertex balls (centre, radius; zero for walls).
     fn balls_of(&self, ids: [u32; 4]) -> [([f64; 3], f64); 4] {
         ids.map(|id| {
@@ -222,6 +219,9 @@ impl Ctx<'_> {
         })
     }
 
+    /// The throat across facet `j` of a cell with vertices `ids` (and their `balls`), between
+    /// pores `pa` (this cell) and `pb` at `pos_a`, `pos_b`: geometry, oriented normal, length
+    /// and entry radius.
     fn throat(
         &self,
         ids: [u32; 4],

@@ -344,9 +344,10 @@ impl Msp {
     /// rounding of both evaluations. `None` when undecided (the caller evaluates exactly).
     fn d_f_sign_screen(&self, r: f64) -> Option<bool> {
         let radii = self.radii;
+        let inv_r = 1.0 / r;
         let mut gas_area = self.open_area;
-        let mut magnitude = self.open_area.abs() / r + self.arc_sum.abs();
-        let mut weight = 0.0;
+        // Sum of the magnitudes of the terms (for the rounding allowance), times r.
+        let mut magnitude_r = self.open_area.abs() + self.arc_sum.abs() * r;
         let mut l_lg = 0.0;
         let mut l_sg = self.arc_sum;
         for (k, &e) in self.edges.iter().enumerate() {
@@ -363,17 +364,22 @@ impl Msp {
                 0.5 * alpha * r * r,
             );
             gas_area -= corner_triangle - si - sj - so;
-            l_lg += r * alpha;
-            l_sg -= radii[i] * beta_i + radii[j] * beta_j;
-            magnitude += (r * alpha).abs()
-                + (radii[i] * beta_i).abs()
-                + (radii[j] * beta_j).abs()
-                + (corner_triangle.abs() + si.abs() + sj.abs() + so.abs()) / r;
-            weight += 2.0 * r
-                + radii[i]
-                + radii[j]
-                + (radii[i] * radii[i] + radii[j] * radii[j] + 2.0 * r * r) / (2.0 * r);
+            let (lg, sgi, sgj) = (r * alpha, radii[i] * beta_i, radii[j] * beta_j);
+            l_lg += lg;
+            l_sg -= sgi + sgj;
+            magnitude_r += (lg.abs() + sgi.abs() + sgj.abs()) * r
+                + corner_triangle.abs()
+                + si.abs()
+                + sj.abs()
+                + so.abs();
         }
+        // Six angles, each with weight r + R + (R^2 + r^2) / (2 r); every R in two pairs.
+        let (sum_r, sum_r2) = (
+            radii[0] + radii[1] + radii[2],
+            radii[0] * radii[0] + radii[1] * radii[1] + radii[2] * radii[2],
+        );
+        let weight = 6.0 * r + 2.0 * sum_r + (sum_r2 + 3.0 * r * r) * inv_r;
+        let magnitude = magnitude_r * inv_r;
         let value = l_lg + l_sg - gas_area / r;
         let bound = ACOS_APPROX_ERROR * weight + D_F_ROUNDING * magnitude;
         if value > bound {
