@@ -99,8 +99,8 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
     tracing::info!(
         triangulate_s = timings.triangulate,
         pores_s = timings.pores,
+        // Includes the entry radii (one pass since the merge; `entry_radii` is 0).
         throats_s = timings.throats,
-        entry_radii_s = timings.entry_radii,
         "built {} pores, {} throats",
         net.pores.len(),
         net.throats.len()
