@@ -79,10 +79,16 @@ impl TriangleThroat {
     /// lying between them (the inner Apollonius circle). `None` for a degenerate (collinear)
     /// triangle or when no such circle exists.
     pub fn upper_bound(&self) -> Option<f64> {
-        // Place the centres in a plane: c0 = (0,0), c1 = (e2, 0), c2 from the angle at c0.
         let [e0, e1, e2] = self.edges;
-        let t0 = angle_opposite(e1, e2, e0);
-        let c = [[0.0, 0.0], [e2, 0.0], [e1 * t0.cos(), e1 * t0.sin()]];
+        self.upper_bound_with_angle(angle_opposite(e1, e2, e0))
+    }
+
+    /// [`TriangleThroat::upper_bound`] with the triangle's angle `t0` at vertex 0 known.
+    fn upper_bound_with_angle(&self, t0: f64) -> Option<f64> {
+        // Place the centres in a plane: c0 = (0,0), c1 = (e2, 0), c2 from the angle at c0.
+        let [_, e1, e2] = self.edges;
+        let (sin_t0, cos_t0) = t0.sin_cos();
+        let c = [[0.0, 0.0], [e2, 0.0], [e1 * cos_t0, e1 * sin_t0]];
         if c[2][1] <= 0.0 {
             return None;
         }
@@ -128,18 +134,40 @@ impl TriangleThroat {
     /// always inside the bracket) down to `tol` times the upper bound; without a sign change the
     /// bound dF points to (model.md sec. 4).
     pub fn entry_radius(&self, tol: f64) -> (f64, EntryRadiusSource) {
-        let msp = Msp::new(self);
+        let [e0, e1, e2] = self.edges;
+        self.solve(&Msp::new(self), angle_opposite(e1, e2, e0), tol)
+    }
+
+    /// [`TriangleThroat::entry_radius`] with the triangle's interior angles (`angles[k]` at
+    /// vertex k) and area already known, as the network's facet geometry has them: saves the
+    /// law-of-cosines angles (equal up to rounding).
+    pub fn entry_radius_with_angles(
+        &self,
+        angles: [f64; 3],
+        area: f64,
+        tol: f64,
+    ) -> (f64, EntryRadiusSource) {
+        self.solve(&Msp::with_angles(self, angles, area), angles[0], tol)
+    }
+
+    /// The MS-P solve of [`TriangleThroat::entry_radius`]; `t0` is the angle at vertex 0.
+    fn solve(&self, msp: &Msp, t0: f64, tol: f64) -> (f64, EntryRadiusSource) {
         let mean_r = (self.radii[0] + self.radii[1] + self.radii[2]) / 3.0;
         // dF diverges at r -> 0 for touching spheres: start just above zero, relative to size.
         let lo0 = self.lower_bound().max(1e-9 * mean_r);
         // Solve g(r) = r dF(r) (same sign for r > 0): dF ~ -A_g / r blows up near touching
         // spheres, while g stays smooth, so the interpolation steps work there too. The lower
         // bound is tested first: most facets end there and skip the upper bound.
+        // Most facets end here: a cheap screen decides the sign of dF(lo) without the exact
+        // arccosines when its error bound allows (the same decision as the exact test, tested).
+        if msp.d_f_sign_screen(lo0) == Some(true) {
+            return (lo0, EntryRadiusSource::LowerBound);
+        }
         let f_lo = lo0 * msp.d_f(lo0);
         if f_lo >= 0.0 {
             return (lo0, EntryRadiusSource::LowerBound);
         }
-        let Some(hi0) = self.upper_bound() else {
+        let Some(hi0) = self.upper_bound_with_angle(t0) else {
             return (lo0, EntryRadiusSource::LowerBound);
         };
         if hi0 <= lo0 {
@@ -233,6 +261,11 @@ impl Msp {
     fn new(t: &TriangleThroat) -> Self {
         let theta = triangle_angles(t.edges);
         let triangle = 0.5 * t.edges[1] * t.edges[2] * theta[0].sin();
+        Self::with_angles(t, theta, triangle)
+    }
+
+    /// From the triangle's interior angles and area.
+    fn with_angles(t: &TriangleThroat, theta: [f64; 3], triangle: f64) -> Self {
         let open_area = triangle
             - (0..3)
                 .map(|k| 0.5 * theta[k] * t.radii[k] * t.radii[k])
@@ -270,6 +303,92 @@ impl Msp {
             l_sg -= radii[i] * beta_i + radii[j] * beta_j;
         }
         l_lg + l_sg - gas_area / r
+    }
+}
+
+/// Arccosine to within [`ACOS_APPROX_ERROR`] (Abramowitz & Stegun 4.4.46: sqrt(1 - x) times a
+/// degree-7 polynomial, absolute error <= 2e-8 on [0, 1]; acos(-x) = pi - acos(x)). About four
+/// times cheaper than `f64::acos`; used only where its error is bounded explicitly.
+fn acos_approx(x: f64) -> f64 {
+    const A: [f64; 8] = [
+        1.570_796_305_0,
+        -0.214_598_801_6,
+        0.088_978_987_4,
+        -0.050_174_304_6,
+        0.030_891_881_0,
+        -0.017_088_125_6,
+        0.006_670_090_1,
+        -0.001_262_491_1,
+    ];
+    let ax = x.abs().min(1.0);
+    let poly = A.iter().rev().fold(0.0, |acc, &c| acc * ax + c);
+    let p = (1.0 - ax).sqrt() * poly;
+    if x >= 0.0 {
+        p
+    } else {
+        PI - p
+    }
+}
+
+/// Error bound used for [`acos_approx`] (the published 2e-8 with a margin; a test checks it).
+const ACOS_APPROX_ERROR: f64 = 5e-8;
+
+/// Relative bound on the rounding of the exact dF evaluation, against the sum of the magnitudes
+/// of its terms (far above the real ~1e-15: the screen only has to be safe).
+const D_F_ROUNDING: f64 = 1e-12;
+
+impl Msp {
+    /// Whether dF(r) >= 0, decided with [`acos_approx`] when the result is farther from zero
+    /// than the bound on its error: every angle beta enters dF linearly with a weight of at most
+    /// r + R + (R^2 + r^2) / (2 r) (through r alpha, R beta and the corner area / r), plus the
+    /// rounding of both evaluations. `None` when undecided (the caller evaluates exactly).
+    fn d_f_sign_screen(&self, r: f64) -> Option<bool> {
+        let radii = self.radii;
+        let inv_r = 1.0 / r;
+        let mut gas_area = self.open_area;
+        // Sum of the magnitudes of the terms (for the rounding allowance), times r.
+        let mut magnitude_r = self.open_area.abs() + self.arc_sum.abs() * r;
+        let mut l_lg = 0.0;
+        let mut l_sg = self.arc_sum;
+        for (k, &e) in self.edges.iter().enumerate() {
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            let (a, b) = (radii[i] + r, radii[j] + r);
+            let cos_i = ((a * a + e * e - b * b) / (2.0 * a * e)).clamp(-1.0, 1.0);
+            let cos_j = ((b * b + e * e - a * a) / (2.0 * b * e)).clamp(-1.0, 1.0);
+            let (beta_i, beta_j) = (acos_approx(cos_i), acos_approx(cos_j));
+            let alpha = PI - beta_i - beta_j;
+            let corner_triangle = 0.5 * a * e * (1.0 - cos_i * cos_i).max(0.0).sqrt();
+            let (si, sj, so) = (
+                0.5 * beta_i * radii[i] * radii[i],
+                0.5 * beta_j * radii[j] * radii[j],
+                0.5 * alpha * r * r,
+            );
+            gas_area -= corner_triangle - si - sj - so;
+            let (lg, sgi, sgj) = (r * alpha, radii[i] * beta_i, radii[j] * beta_j);
+            l_lg += lg;
+            l_sg -= sgi + sgj;
+            magnitude_r += (lg.abs() + sgi.abs() + sgj.abs()) * r
+                + corner_triangle.abs()
+                + si.abs()
+                + sj.abs()
+                + so.abs();
+        }
+        // Six angles, each with weight r + R + (R^2 + r^2) / (2 r); every R in two pairs.
+        let (sum_r, sum_r2) = (
+            radii[0] + radii[1] + radii[2],
+            radii[0] * radii[0] + radii[1] * radii[1] + radii[2] * radii[2],
+        );
+        let weight = 6.0 * r + 2.0 * sum_r + (sum_r2 + 3.0 * r * r) * inv_r;
+        let magnitude = magnitude_r * inv_r;
+        let value = l_lg + l_sg - gas_area / r;
+        let bound = ACOS_APPROX_ERROR * weight + D_F_ROUNDING * magnitude;
+        if value > bound {
+            Some(true)
+        } else if value < -bound {
+            Some(false)
+        } else {
+            None
+        }
     }
 }
 
@@ -410,6 +529,102 @@ mod tests {
             let x = found.unwrap();
             assert!((x - r).abs() <= (hi - lo) / n as f64 * 1.01, "{x} {r}");
         }
+    }
+
+    #[test]
+    fn approximate_arccosine_is_within_its_bound() {
+        let n = 2_000_000;
+        let mut worst: f64 = 0.0;
+        for i in 0..=n {
+            let x = -1.0 + 2.0 * i as f64 / n as f64;
+            worst = worst.max((acos_approx(x) - x.acos()).abs());
+        }
+        for x in [-1.0, -1.0 + 1e-12, 0.0, 1.0 - 1e-12, 1.0] {
+            worst = worst.max((acos_approx(x) - f64::acos(x)).abs());
+        }
+        // Published bound 2e-8 (the screen uses ACOS_APPROX_ERROR = 5e-8).
+        assert!(worst <= 2.5e-8, "{worst}");
+    }
+
+    /// The screen of the lower-bound test against the exact evaluation, on random throats and on
+    /// throats tuned to dF(lower bound) ~ 0 (where the screen must give up, not guess).
+    #[test]
+    fn lower_bound_screen_agrees_with_the_exact_sign() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
+        let (mut decided, mut undecided) = (0, 0);
+        let check = |t: &TriangleThroat| -> Option<bool> {
+            let mean_r = t.radii.iter().sum::<f64>() / 3.0;
+            let lo = t.lower_bound().max(1e-9 * mean_r);
+            let msp = Msp::new(t);
+            let exact = lo * msp.d_f(lo) >= 0.0;
+            let screen = msp.d_f_sign_screen(lo);
+            if let Some(s) = screen {
+                assert_eq!(s, exact, "{t:?}");
+            }
+            screen
+        };
+        for _ in 0..200_000 {
+            let radii = [0, 1, 2].map(|_| rng.random_range(0.3..1.0));
+            let gaps = [0, 1, 2].map(|_| rng.random_range(-0.2..0.8));
+            let edges = [
+                radii[1] + radii[2] + gaps[0],
+                radii[2] + radii[0] + gaps[1],
+                radii[0] + radii[1] + gaps[2],
+            ];
+            if !(edges[0] < edges[1] + edges[2]
+                && edges[1] < edges[0] + edges[2]
+                && edges[2] < edges[0] + edges[1])
+            {
+                continue;
+            }
+            match check(&TriangleThroat { radii, edges }) {
+                Some(_) => decided += 1,
+                None => undecided += 1,
+            }
+        }
+        // Near the threshold: bisect one gap until dF(lower bound) changes sign.
+        let mut near = 0;
+        for _ in 0..300 {
+            let radii = [0, 1, 2].map(|_| rng.random_range(0.5..1.0));
+            let g = [rng.random_range(0.0..0.3), rng.random_range(0.0..0.3)];
+            let make = |x: f64| TriangleThroat {
+                radii,
+                edges: [
+                    radii[1] + radii[2] + x,
+                    radii[2] + radii[0] + g[0],
+                    radii[0] + radii[1] + g[1],
+                ],
+            };
+            let sign = |x: f64| {
+                let t = make(x);
+                let lo = t.lower_bound().max(1e-9);
+                t.d_f(lo) >= 0.0
+            };
+            let (mut a, mut b) = (0.0, 1.5);
+            if sign(a) == sign(b) {
+                continue;
+            }
+            for _ in 0..60 {
+                let m = 0.5 * (a + b);
+                if sign(m) == sign(a) {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            for x in [a, b] {
+                near += 1;
+                if check(&make(x)).is_none() {
+                    undecided += 1;
+                }
+            }
+        }
+        assert!(
+            decided > 100_000,
+            "{decided} decided, {undecided} undecided"
+        );
+        assert!(near > 100, "{near} near-threshold throats");
     }
 
     #[test]
