@@ -11,7 +11,7 @@
 
 use anyhow::{bail, Context, Result};
 use pnm_proc::drying::synthetic::{lattice, LatticeSpec};
-use pnm_proc::drying::Dryer;
+use pnm_proc::drying::{Dryer, DryingNetwork, Region};
 use protocol::config::{DryingConfig, LinearSolver};
 use std::time::Instant;
 
@@ -21,6 +21,7 @@ struct Args {
     solvers: Vec<LinearSolver>,
     refactor_iterations: Option<usize>,
     border_size: Option<usize>,
+    networks: Vec<String>,
 }
 
 fn parse_args() -> Result<Args> {
@@ -34,6 +35,7 @@ fn parse_args() -> Result<Args> {
         ],
         refactor_iterations: None,
         border_size: None,
+        networks: Vec::new(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
@@ -42,6 +44,7 @@ fn parse_args() -> Result<Args> {
             "--sizes" => {
                 args.sizes = value()?
                     .split(',')
+                    .filter(|s| !s.trim().is_empty() && s.trim() != "none")
                     .map(|s| s.trim().parse().context("--sizes: integers"))
                     .collect::<Result<_>>()?
             }
@@ -49,6 +52,7 @@ fn parse_args() -> Result<Args> {
                 args.refactor_iterations = Some(value()?.parse().context("--refactor-iterations")?)
             }
             "--border-size" => args.border_size = Some(value()?.parse().context("--border-size")?),
+            "--network" => args.networks.push(value()?),
             "--max-steps" => args.max_steps = Some(value()?.parse().context("--max-steps")?),
             "--solvers" => {
                 args.solvers = value()?
@@ -70,7 +74,7 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>5} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8} {:>9}",
+        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8} {:>9}",
         "n",
         "pores",
         "main",
@@ -79,6 +83,7 @@ fn main() -> Result<()> {
         "solver",
         "setup_s",
         "total_s",
+        "cpu_s",
         "us/step",
         "us/1st10%",
         "us/last10%",
@@ -86,11 +91,28 @@ fn main() -> Result<()> {
         "pcg_it/st",
         "dry_h"
     );
+    let mut cases: Vec<(String, DryingNetwork)> = Vec::new();
     for &n in &args.sizes {
         let spec = LatticeSpec::cube(n, n, (n / 2).max(1), 2024);
-        let net = lattice(&spec);
+        cases.push((format!("lat{n}"), lattice(&spec)));
+    }
+    for dir in &args.networks {
+        let path = std::path::Path::new(dir).join("network.bin");
+        let built = pnm_proc::network::binary::read(&path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let name = std::path::Path::new(dir)
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| dir.clone());
+        cases.push((name, DryingNetwork::from_pore_network(&built)));
+    }
+    for (n, net) in &cases {
         let pores = net.pores.len();
-        let main = n * n * n;
+        let main = net
+            .pores
+            .iter()
+            .filter(|p| p.region == Region::Main)
+            .count();
         for &solver in &args.solvers {
             let mut cfg = DryingConfig {
                 linear_solver: solver,
@@ -109,6 +131,7 @@ fn main() -> Result<()> {
             let limit = args.max_steps.unwrap_or(usize::MAX).min(main);
             let mut step_times = Vec::with_capacity(limit);
             let t1 = Instant::now();
+            let c1 = cpu_seconds();
             while step_times.len() < limit {
                 let ts = Instant::now();
                 match dryer.step() {
@@ -120,12 +143,13 @@ fn main() -> Result<()> {
                 step_times.push(ts.elapsed().as_secs_f64());
             }
             let total = t1.elapsed().as_secs_f64();
+            let cpu = cpu_seconds() - c1;
             let steps = step_times.len();
             let tenth = (steps / 10).max(1);
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>5} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>8.2} {:>9}",
+                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>8.2} {:>9}",
                 n,
                 pores,
                 main,
@@ -138,6 +162,7 @@ fn main() -> Result<()> {
                 },
                 setup,
                 total,
+                cpu,
                 mean(&step_times),
                 mean(&step_times[..tenth.min(steps)]),
                 mean(&step_times[steps.saturating_sub(tenth)..]),
@@ -152,4 +177,17 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// CPU time of this process, s (user + system): less disturbed than wall time when the machine
+/// is shared.
+fn cpu_seconds() -> f64 {
+    // SAFETY: getrusage only writes the struct it is given.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid pointer to an owned rusage.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut ru) } != 0 {
+        return f64::NAN;
+    }
+    let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
 }

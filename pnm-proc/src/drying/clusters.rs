@@ -178,7 +178,8 @@ impl Clusters {
     }
 
     /// Pore `k` (radius `rep_k`, already drained to zero liquid) leaves its cluster; the cluster
-    /// is split into its connected parts. Returns the ids of newly created clusters.
+    /// is split into its connected parts. Returns the newly created clusters with their pores
+    /// (the parts that left the old label; their size is bounded by the smaller parts).
     pub(crate) fn remove_pore(
         &mut self,
         k: usize,
@@ -186,7 +187,7 @@ impl Clusters {
         adj: &Adjacency,
         rep: &[f64],
         volume: &[f64],
-    ) -> Vec<u32> {
+    ) -> Vec<(u32, Vec<usize>)> {
         let c = self.label[k];
         self.label[k] = NO_CLUSTER;
         {
@@ -224,7 +225,7 @@ impl Clusters {
         adj: &Adjacency,
         rep: &[f64],
         volume: &[f64],
-    ) -> Vec<u32> {
+    ) -> Vec<(u32, Vec<usize>)> {
         let d = seeds.len();
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
@@ -334,7 +335,9 @@ impl Clusters {
             let nc = self.new_cluster();
             let mut cl = Cluster::default();
             let mut moved_keys = Vec::new();
+            let mut moved = Vec::new();
             for &i in &members[r] {
+                moved.extend_from_slice(&visited[i]);
                 for &p in &visited[i] {
                     self.label[p] = nc;
                     cl.size += 1;
@@ -353,7 +356,7 @@ impl Clusters {
                 old.reached.remove(k);
             }
             self.slots[nc as usize] = Some(cl);
-            created.push(nc);
+            created.push((nc, moved));
         }
         created
     }

@@ -35,6 +35,15 @@ use protocol::config::LinearSolver;
 /// Marks an ambient pore (not a row of the system).
 const NO_ROW: u32 = u32::MAX;
 
+/// Bordered solver, cost model: a fresh factorisation (ordering, symbolic and numeric) costs
+/// about this many O(m^2) border operations per entry of the factor L. Measured on the Mono 1600
+/// network (docs/drying.md); only the restart points depend on it, never the accuracy.
+const REFACTOR_WORK_PER_FACTOR_ENTRY: f64 = 16.0;
+
+/// Bordered solver: at most this many stored entries of W (m columns of the factor's size),
+/// 128 MiB.
+const MAX_BORDER_ENTRIES: usize = 1 << 24;
+
 /// Counters of the linear solver, for benchmarks and reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct SolverStats {
@@ -98,6 +107,8 @@ pub(crate) struct VapourSystem {
     options: SolverOptions,
     stats: SolverStats,
     border: Border,
+    /// Counts the bordered solver's restarts (fresh factor, empty border).
+    generation: u64,
 }
 
 /// State of the bordered solver since the last factorisation (see the module docs). Its
@@ -125,8 +136,17 @@ struct Border {
     w: Vec<Vec<f64>>,
     /// Rows of the Cholesky factor of S (row i has i + 1 entries).
     ls: Vec<Vec<f64>>,
+    /// v = L_S^-1 y with y_i = b_ki - c_i . z: y_i never changes once row i has joined, so v
+    /// only grows by one entry per new border row.
+    v: Vec<f64>,
+    /// Border work since the last restart (sum of m^2 over the steps), for the cost model.
+    work: f64,
     /// z = F^-1 b0 (compact).
     z: Vec<f64>,
+    /// Solution on the border rows (x_K), in border order.
+    u: Vec<f64>,
+    /// Pore of each border row, in border order.
+    pores: Vec<u32>,
 }
 
 impl VapourSystem {
@@ -238,6 +258,7 @@ impl VapourSystem {
                 index: vec![NO_ROW; n],
                 ..Border::default()
             },
+            generation: 0,
         })
     }
 
@@ -271,6 +292,7 @@ impl VapourSystem {
         if self.options.kind == LinearSolver::Bordered && self.has_factor {
             self.border.index[r] = self.border.rows.len() as u32;
             self.border.rows.push(r);
+            self.border.pores.push(k as u32);
         }
     }
 
@@ -280,16 +302,84 @@ impl VapourSystem {
         let r = self.row_of[p];
         if r == NO_ROW {
             self.psi_ambient
-        } else if self.gas[p] {
-            self.x[r as usize]
-        } else {
+        } else if !self.gas[p] {
             0.0
+        } else if self.options.kind == LinearSolver::Bordered {
+            self.bordered_psi(r as usize)
+        } else {
+            self.x[r as usize]
         }
+    }
+
+    /// psi of gas row `r` under the bordered solver, computed on demand (the solve itself only
+    /// forms x on the border rows): x_K = u, x_R = z - W u.
+    fn bordered_psi(&self, r: usize) -> f64 {
+        let b = &self.border;
+        let i = b.index[r];
+        if i != NO_ROW {
+            // A border row that has not been solved for yet holds its warm start.
+            return b.u.get(i as usize).copied().unwrap_or(self.x[r]);
+        }
+        let c = b.of_row[r];
+        if c == NO_ROW {
+            return self.x[r];
+        }
+        let c = c as usize;
+        let mut v = b.z[c];
+        for (ui, w) in b.u.iter().zip(&b.w) {
+            v -= ui * w[c];
+        }
+        v
     }
 
     /// Solver counters.
     pub(crate) fn stats(&self) -> SolverStats {
         self.stats
+    }
+
+    /// True for the bordered solver, whose solution is kept as z, W and u (see the module docs)
+    /// and read through [`VapourSystem::factor_index`] and the `border_*` accessors.
+    pub(crate) fn is_bordered(&self) -> bool {
+        self.options.kind == LinearSolver::Bordered
+    }
+
+    /// Number of bordered restarts so far: changes whenever z and the factor rows change.
+    pub(crate) fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// Index into [`VapourSystem::z`] of gas pore `p` when its row belongs to the current
+    /// factor (it was gas at the last restart); `None` for ambient, liquid and border pores.
+    #[inline]
+    pub(crate) fn factor_index(&self, p: usize) -> Option<usize> {
+        let r = self.row_of[p];
+        if r == NO_ROW || !self.gas[p] {
+            return None;
+        }
+        match self.border.of_row.get(r as usize) {
+            Some(&c) if c != NO_ROW => Some(c as usize),
+            _ => None,
+        }
+    }
+
+    /// z = F^-1 b0 on the factor rows (the field at the last restart).
+    pub(crate) fn z(&self) -> &[f64] {
+        &self.border.z
+    }
+
+    /// Columns of W = F^-1 C, one per border pore, on the factor rows.
+    pub(crate) fn border_columns(&self) -> &[Vec<f64>] {
+        &self.border.w
+    }
+
+    /// psi on the border pores (x_K), in border order.
+    pub(crate) fn border_solution(&self) -> &[f64] {
+        &self.border.u
+    }
+
+    /// Pores that emptied since the last restart (the border), in order.
+    pub(crate) fn border_pores(&self) -> &[u32] {
+        &self.border.pores
     }
 
     fn factorize(&mut self) -> Result<(), DiffusionError> {
@@ -435,14 +525,19 @@ impl VapourSystem {
     /// decoupled, so they are left out: early in drying the gas region is little more than the
     /// boundary layer), stores z = F^-1 b and empties the border.
     fn restart_border(&mut self) -> Result<(), DiffusionError> {
+        self.generation += 1;
         let b = &mut self.border;
         for &r in &b.rows {
             b.index[r] = NO_ROW;
         }
         b.rows.clear();
+        b.pores.clear();
+        b.u.clear();
         b.c.clear();
         b.w.clear();
         b.ls.clear();
+        b.v.clear();
+        b.work = 0.0;
         // Compact pattern over the gas rows (ascending, so row indices stay sorted).
         b.of_row.clear();
         b.of_row.resize(self.rhs.len(), NO_ROW);
@@ -529,10 +624,23 @@ impl VapourSystem {
         );
     }
 
+    /// Restart rule of the bordered solver: the border has reached `border_size` pores, or W
+    /// would outgrow [`MAX_BORDER_ENTRIES`], or (cost model) the border work since the restart,
+    /// sum over steps of m^2 (the Schur solve and the new Schur row are O(m^2) each), exceeds
+    /// [`REFACTOR_WORK_PER_FACTOR_ENTRY`] x nnz(L) (the cost of a fresh factor). All counts, no
+    /// clocks: the restart steps, hence the results, are the same on every run.
+    fn border_full(&self) -> bool {
+        let b = &self.border;
+        let m = b.rows.len();
+        m > self.options.border_size
+            || m.saturating_mul(b.gas_rows.len().max(1)) > MAX_BORDER_ENTRIES
+            || b.work > REFACTOR_WORK_PER_FACTOR_ENTRY * self.stats.factor_nnz as f64
+    }
+
     // Dense triangular algebra on the small Schur factor reads clearest with index loops.
     #[allow(clippy::needless_range_loop)]
     fn bordered_solve(&mut self) -> Result<(), DiffusionError> {
-        if !self.has_factor || self.border.rows.len() > self.options.border_size {
+        if !self.has_factor || self.border_full() {
             return self.restart_border();
         }
         let nc = self.border.gas_rows.len();
@@ -586,48 +694,36 @@ impl VapourSystem {
                 return self.restart_border();
             }
             l.push(d2.sqrt());
+            // The new entry of v = L_S^-1 y.
+            let cz: f64 = c.iter().map(|&(q, v)| v * self.border.z[q]).sum();
+            let yi = self.rhs[r] - cz;
+            let vi = (yi
+                - l[..i]
+                    .iter()
+                    .zip(&self.border.v)
+                    .map(|(a, b)| a * b)
+                    .sum::<f64>())
+                / l[i];
+            self.border.v.push(vi);
             self.border.ls.push(l);
             self.border.c.push(c);
             self.border.w.push(w);
         }
         let m = self.border.rows.len();
-        // y = b_K - C^T z, then S u = y through the factor rows.
-        let mut u: Vec<f64> = (0..m)
-            .map(|i| {
-                let cz: f64 = self.border.c[i]
-                    .iter()
-                    .map(|&(q, v)| v * self.border.z[q])
-                    .sum();
-                self.rhs[self.border.rows[i]] - cz
-            })
-            .collect();
-        for i in 0..m {
-            let li = &self.border.ls[i];
-            let mut acc = u[i];
-            for k in 0..i {
-                acc -= li[k] * u[k];
-            }
-            u[i] = acc / li[i];
-        }
+        // u = L_S^-T v, sweeping the stored rows of L_S (row i holds L_S[i][0..=i]).
+        let mut u = std::mem::take(&mut self.border.u);
+        u.clear();
+        u.extend_from_slice(&self.border.v);
         for i in (0..m).rev() {
-            let mut acc = u[i];
-            for k in i + 1..m {
-                acc -= self.border.ls[k][i] * u[k];
-            }
-            u[i] = acc / self.border.ls[i][i];
-        }
-        let mut xc = self.border.z.clone();
-        for (ui, w) in u.iter().zip(&self.border.w) {
-            for (x, wv) in xc.iter_mut().zip(w) {
-                *x -= ui * wv;
+            let li = &self.border.ls[i];
+            u[i] /= li[i];
+            let ui = u[i];
+            for (uk, l) in u[..i].iter_mut().zip(&li[..i]) {
+                *uk -= l * ui;
             }
         }
-        for (&r, &v) in self.border.gas_rows.iter().zip(&xc) {
-            self.x[r] = v;
-        }
-        for (i, &r) in self.border.rows.iter().enumerate() {
-            self.x[r] = u[i];
-        }
+        self.border.work += (m * m) as f64;
+        self.border.u = u;
         Ok(())
     }
 }

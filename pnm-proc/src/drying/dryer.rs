@@ -3,6 +3,7 @@
 use super::clusters::{Clusters, NO_CLUSTER};
 use super::diffusion::{DiffusionError, SolverOptions, SolverStats, VapourSystem};
 use super::network::{Adjacency, DryingNetwork, NetworkError, Region};
+use super::rates::{full_rates, MeniscusRates};
 use protocol::config::{DryingConfig, MassExchangeArea};
 
 /// Liquid content of a pore.
@@ -116,6 +117,9 @@ pub struct Dryer {
     rep: Vec<f64>,
     clusters: Clusters,
     system: VapourSystem,
+    ambient: Vec<bool>,
+    throat_pores: Vec<[u32; 2]>,
+    tracker: MeniscusRates,
     rates: Vec<f64>,
     total_rate: f64,
     time: f64,
@@ -219,6 +223,9 @@ impl Dryer {
             rep,
             clusters,
             system,
+            ambient,
+            throat_pores,
+            tracker: MeniscusRates::new(constants.psi_ambient),
             rates: Vec::new(),
             total_rate: 0.0,
             time: 0.0,
@@ -232,21 +239,27 @@ impl Dryer {
     }
 
     /// E_c of every cluster from the current vapour field: sum over meniscus throats (liquid pore
-    /// of c, gas neighbour j) of g (psi_j - 0).
+    /// of c, gas neighbour j) of g (psi_j - 0). The bordered solver's rates are kept up to date
+    /// incrementally (module `rates`), the other solvers' by a pass over every throat.
     fn compute_rates(&mut self) {
-        self.rates.clear();
-        self.rates.resize(self.clusters.capacity(), 0.0);
-        for (t, th) in self.net.throats.iter().enumerate() {
-            let [a, b] = th.pores;
-            let (la, lb) = (
-                self.clusters.label(a as usize),
-                self.clusters.label(b as usize),
+        if self.system.is_bordered() {
+            self.tracker.rates(
+                &self.system,
+                &self.clusters,
+                &self.adj,
+                &self.throat_pores,
+                &self.g,
+                &self.ambient,
+                &mut self.rates,
             );
-            if la != NO_CLUSTER && lb == NO_CLUSTER {
-                self.rates[la as usize] += self.g[t] * self.system.psi(b as usize);
-            } else if lb != NO_CLUSTER && la == NO_CLUSTER {
-                self.rates[lb as usize] += self.g[t] * self.system.psi(a as usize);
-            }
+        } else {
+            full_rates(
+                &self.system,
+                &self.clusters,
+                &self.throat_pores,
+                &self.g,
+                &mut self.rates,
+            );
         }
         self.total_rate = self.clusters.ids().map(|c| self.rates[c as usize]).sum();
     }
@@ -323,6 +336,18 @@ impl Dryer {
     /// Pore `k` (drained to zero) becomes gas: its liquid neighbours are reached through the
     /// shared throats, its cluster is relabelled, and its row enters the vapour system.
     fn empty_pore(&mut self, k: usize) {
+        let c = self.clusters.label(k);
+        if self.system.is_bordered() {
+            self.tracker.pore_emptying(
+                &self.system,
+                &self.adj,
+                &self.g,
+                &self.ambient,
+                &self.clusters,
+                k,
+                c,
+            );
+        }
         self.state[k] = PoreState::Empty;
         self.liquid[k] = 0.0;
         for &(t, q) in self.adj.neighbours(k) {
@@ -336,8 +361,23 @@ impl Dryer {
             }
         }
         let rep_k = self.rep[k];
-        self.clusters
+        let parts = self
+            .clusters
             .remove_pore(k, rep_k, &self.adj, &self.rep, &self.liquid);
+        if self.system.is_bordered() {
+            for (to, part) in &parts {
+                self.tracker.part_moved(
+                    &self.system,
+                    &self.adj,
+                    &self.g,
+                    &self.ambient,
+                    &self.clusters,
+                    part,
+                    c,
+                    *to,
+                );
+            }
+        }
         if self.clusters.count() == 0 {
             // Dry: drop the rounding residue of the running total.
             self.liquid_total = 0.0;
@@ -486,6 +526,24 @@ impl Dryer {
     /// psi = phi - phi* of pore `p` in the current vapour field (0 for liquid pores).
     pub fn psi(&self, p: usize) -> f64 {
         self.system.psi(p)
+    }
+
+    /// (incrementally kept E_c, E_c from a pass over every throat) of every live cluster, by
+    /// cluster id: the reference the bordered solver's rate bookkeeping is tested against.
+    #[cfg(test)]
+    pub(crate) fn rates_against_reference(&self) -> Vec<(f64, f64)> {
+        let mut reference = Vec::new();
+        full_rates(
+            &self.system,
+            &self.clusters,
+            &self.throat_pores,
+            &self.g,
+            &mut reference,
+        );
+        self.clusters
+            .ids()
+            .map(|c| (self.rates[c as usize], reference[c as usize]))
+            .collect()
     }
 
     /// Counters of the linear solver.

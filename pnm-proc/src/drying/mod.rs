@@ -28,6 +28,7 @@ mod dryer;
 pub mod from_network;
 pub mod network;
 pub mod profiles;
+mod rates;
 pub mod synthetic;
 
 pub use diffusion::{DiffusionError, SolverStats};

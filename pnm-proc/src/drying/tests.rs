@@ -237,7 +237,54 @@ fn all_solvers() -> Vec<DryingConfig> {
         border_size: 5,
         ..cfg(LinearSolver::Bordered)
     });
+    // No cap: the border grows until the cost model restarts it.
+    v.push(DryingConfig {
+        border_size: usize::MAX,
+        ..cfg(LinearSolver::Bordered)
+    });
     v
+}
+
+/// The bordered solver's incrementally kept cluster rates (module `rates`: per-cluster sums
+/// updated when pores empty and clusters split) equal a plain pass over every throat with psi
+/// read from the solver, for every cluster at every step, on networks that split into many
+/// clusters, with small, default and uncapped borders.
+#[test]
+fn drying_incremental_cluster_rates_match_a_full_pass() {
+    let nets = [
+        lattice(&LatticeSpec::cube(6, 6, 4, 5)),
+        random_graph(120, 3, 10, 6, 7),
+        random_graph(150, 2, 0, 4, 3),
+    ];
+    let mut max_clusters = 0;
+    for net in nets {
+        for border_size in [3, 64, usize::MAX] {
+            let c = DryingConfig {
+                border_size,
+                ..cfg(LinearSolver::Bordered)
+            };
+            let mut d = Dryer::new(net.clone(), &c).unwrap();
+            let mut step = 0;
+            loop {
+                let pairs = d.rates_against_reference();
+                let total: f64 = pairs.iter().map(|p| p.1.abs()).sum();
+                for (k, &(fast, reference)) in pairs.iter().enumerate() {
+                    assert!(
+                        (fast - reference).abs() <= 1e-11 * total,
+                        "border {border_size} step {step} cluster #{k}: {fast} vs {reference}"
+                    );
+                }
+                max_clusters = max_clusters.max(pairs.len());
+                match d.step() {
+                    None => break,
+                    Some(r) => r.unwrap(),
+                };
+                step += 1;
+            }
+            assert!(d.is_dry());
+        }
+    }
+    assert!(max_clusters >= 5, "the networks must split: {max_clusters}");
 }
 
 fn rel(a: f64, b: f64) -> f64 {

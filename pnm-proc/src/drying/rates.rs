@@ -1,0 +1,273 @@
+//! Cluster evaporation rates E_c under the bordered solver, kept up to date per step in time
+//! proportional to what changed instead of a pass over every throat and every pore.
+//!
+//! E_c = sum over the menisci of c (throat from a liquid pore of c to a gas pore j) of g psi_j.
+//! Between two restarts of the bordered solver (see `diffusion`) every gas pore is either a
+//! factor row (gas at the restart: psi_j = z_j - sum_i u_i W_i[j]), a border pore (emptied since:
+//! psi = u_i) or ambient (psi_inf). Liquid never returns, so a meniscus whose gas side is a factor
+//! row or ambient already existed at the restart; such menisci only disappear (their liquid pore
+//! empties) or move to another cluster (a split). Per cluster this module therefore keeps
+//! - a_c = sum of g z_j (g psi_inf for an ambient side) over those menisci,
+//! - h_c[i] = sum of g W_i[j] over those menisci, one entry per border column,
+//!
+//! and E_c = a_c - h_c . u + sum over the border pores' throats into c of g u_i.
+//!
+//! Cost per step: one pass over the menisci of the last restart for the new border column,
+//! O(clusters x border) for the dot products, the emptied pore's throats, and the pores of the
+//! part that leaves a cluster at a split. The plain pass over every throat
+//! ([`full_rates`]) stays for the other solvers and is the reference this is tested against.
+
+use super::clusters::{Clusters, NO_CLUSTER};
+use super::diffusion::VapourSystem;
+use super::network::Adjacency;
+
+/// Gas side of a tracked meniscus: an index into z, or the ambient value.
+const AMBIENT: u32 = u32::MAX;
+
+#[derive(Clone, Copy, Debug)]
+struct Meniscus {
+    liquid: u32,
+    gas: u32,
+    g: f64,
+}
+
+/// Incrementally maintained per-cluster rate parts (see the module docs).
+#[derive(Debug, Default)]
+pub(crate) struct MeniscusRates {
+    /// Restart of the bordered solver the sums refer to (`None` before the first).
+    generation: Option<u64>,
+    menisci: Vec<Meniscus>,
+    a: Vec<f64>,
+    h: Vec<Vec<f64>>,
+    /// Border columns already folded into `h`.
+    columns: usize,
+    psi_ambient: f64,
+}
+
+impl MeniscusRates {
+    /// Empty tracker; `psi_ambient` is psi at the ambient pores.
+    pub(crate) fn new(psi_ambient: f64) -> Self {
+        Self {
+            psi_ambient,
+            ..Self::default()
+        }
+    }
+
+    fn ensure(&mut self, capacity: usize) {
+        if self.a.len() < capacity {
+            self.a.resize(capacity, 0.0);
+            self.h.resize(capacity, Vec::new());
+        }
+    }
+
+    /// Value of the restart-time field at a meniscus' gas side.
+    #[inline]
+    fn base(&self, system: &VapourSystem, gas: u32) -> f64 {
+        if gas == AMBIENT {
+            self.psi_ambient
+        } else {
+            system.z()[gas as usize]
+        }
+    }
+
+    /// Gas side of pore `q` if it is tracked here (factor row or ambient), else `None` (liquid
+    /// or border pore).
+    #[inline]
+    fn gas_side(system: &VapourSystem, q: usize, ambient: &[bool]) -> Option<u32> {
+        if ambient[q] {
+            Some(AMBIENT)
+        } else {
+            system.factor_index(q).map(|j| j as u32)
+        }
+    }
+
+    /// Rebuilds every sum from scratch (after a restart of the bordered solver).
+    fn rebuild(
+        &mut self,
+        system: &VapourSystem,
+        clusters: &Clusters,
+        throats: &[[u32; 2]],
+        g: &[f64],
+        ambient: &[bool],
+    ) {
+        self.generation = Some(system.generation());
+        self.columns = 0;
+        self.menisci.clear();
+        self.a.clear();
+        self.h.clear();
+        self.ensure(clusters.capacity());
+        for (t, &[p, q]) in throats.iter().enumerate() {
+            for (l, j) in [(p as usize, q as usize), (q as usize, p as usize)] {
+                let c = clusters.label(l);
+                if c == NO_CLUSTER || clusters.label(j) != NO_CLUSTER {
+                    continue;
+                }
+                if let Some(gas) = Self::gas_side(system, j, ambient) {
+                    self.menisci.push(Meniscus {
+                        liquid: l as u32,
+                        gas,
+                        g: g[t],
+                    });
+                    self.a[c as usize] += g[t] * self.base(system, gas);
+                }
+            }
+        }
+    }
+
+    /// Subtracts the tracked menisci of `pores` (liquid, currently labelled `from`) from cluster
+    /// `from`; with `to`, adds them to cluster `to` (a part leaving in a split).
+    #[allow(clippy::too_many_arguments)]
+    fn move_menisci(
+        &mut self,
+        system: &VapourSystem,
+        adj: &Adjacency,
+        g: &[f64],
+        ambient: &[bool],
+        labels: &Clusters,
+        pores: &[usize],
+        from: u32,
+        to: Option<u32>,
+    ) {
+        if self.generation != Some(system.generation()) {
+            return;
+        }
+        let w = system.border_columns();
+        let cols = self.columns;
+        let mut da = 0.0;
+        let mut dh = vec![0.0; cols];
+        for &p in pores {
+            for &(t, q) in adj.neighbours(p) {
+                let q = q as usize;
+                if labels.label(q) != NO_CLUSTER {
+                    continue;
+                }
+                let Some(gas) = Self::gas_side(system, q, ambient) else {
+                    continue;
+                };
+                let gt = g[t as usize];
+                da += gt * self.base(system, gas);
+                if gas != AMBIENT {
+                    for (d, wi) in dh.iter_mut().zip(w) {
+                        *d += gt * wi[gas as usize];
+                    }
+                }
+            }
+        }
+        let f = from as usize;
+        self.a[f] -= da;
+        for (h, d) in self.h[f].iter_mut().zip(&dh) {
+            *h -= d;
+        }
+        if let Some(to) = to {
+            self.ensure(to as usize + 1);
+            self.a[to as usize] = da;
+            self.h[to as usize] = dh;
+        }
+    }
+
+    /// Pore `k` of cluster `c` is about to empty (called before the clusters are relabelled):
+    /// its tracked menisci disappear.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn pore_emptying(
+        &mut self,
+        system: &VapourSystem,
+        adj: &Adjacency,
+        g: &[f64],
+        ambient: &[bool],
+        clusters: &Clusters,
+        k: usize,
+        c: u32,
+    ) {
+        self.move_menisci(system, adj, g, ambient, clusters, &[k], c, None);
+    }
+
+    /// After a split: `part` (now labelled `to`) left cluster `from`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn part_moved(
+        &mut self,
+        system: &VapourSystem,
+        adj: &Adjacency,
+        g: &[f64],
+        ambient: &[bool],
+        clusters: &Clusters,
+        part: &[usize],
+        from: u32,
+        to: u32,
+    ) {
+        self.move_menisci(system, adj, g, ambient, clusters, part, from, Some(to));
+    }
+
+    /// E_c of every cluster into `rates` (indexed by cluster id) after a solve.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn rates(
+        &mut self,
+        system: &VapourSystem,
+        clusters: &Clusters,
+        adj: &Adjacency,
+        throats: &[[u32; 2]],
+        g: &[f64],
+        ambient: &[bool],
+        rates: &mut Vec<f64>,
+    ) {
+        if self.generation != Some(system.generation()) {
+            self.rebuild(system, clusters, throats, g, ambient);
+        }
+        self.ensure(clusters.capacity());
+        // Fold the new border columns into h: one pass over the restart's menisci.
+        let w = system.border_columns();
+        let m = w.len();
+        if self.columns < m {
+            for c in clusters.ids() {
+                self.h[c as usize].resize(m, 0.0);
+            }
+            for mn in &self.menisci {
+                let c = clusters.label(mn.liquid as usize);
+                if c == NO_CLUSTER || mn.gas == AMBIENT {
+                    continue;
+                }
+                let h = &mut self.h[c as usize];
+                for i in self.columns..m {
+                    h[i] += mn.g * w[i][mn.gas as usize];
+                }
+            }
+            self.columns = m;
+        }
+        rates.clear();
+        rates.resize(clusters.capacity(), 0.0);
+        let u = system.border_solution();
+        for c in clusters.ids() {
+            let c = c as usize;
+            let hu: f64 = self.h[c].iter().zip(u).map(|(h, u)| h * u).sum();
+            rates[c] = self.a[c] - hu;
+        }
+        for (&k, &uk) in system.border_pores().iter().zip(u) {
+            for &(t, q) in adj.neighbours(k as usize) {
+                let c = clusters.label(q as usize);
+                if c != NO_CLUSTER {
+                    rates[c as usize] += g[t as usize] * uk;
+                }
+            }
+        }
+    }
+}
+
+/// E_c of every cluster by one pass over all throats, reading psi from the solver: the plain
+/// definition, used by the non-bordered solvers.
+pub(crate) fn full_rates(
+    system: &VapourSystem,
+    clusters: &Clusters,
+    throats: &[[u32; 2]],
+    g: &[f64],
+    rates: &mut Vec<f64>,
+) {
+    rates.clear();
+    rates.resize(clusters.capacity(), 0.0);
+    for (t, &[a, b]) in throats.iter().enumerate() {
+        let (la, lb) = (clusters.label(a as usize), clusters.label(b as usize));
+        if la != NO_CLUSTER && lb == NO_CLUSTER {
+            rates[la as usize] += g[t] * system.psi(b as usize);
+        } else if lb != NO_CLUSTER && la == NO_CLUSTER {
+            rates[lb as usize] += g[t] * system.psi(a as usize);
+        }
+    }
+}
