@@ -2,6 +2,7 @@
 //! coupling loop -> stop -> cleanup. Every way out goes through the same shutdown, so peers are
 //! stopped, iceoryx2 resources removed and `run.json` written whatever happened.
 
+use crate::damage::DamageSummary;
 use crate::error::{RunError, Stage};
 use crate::exchange::Exchange;
 use crate::results::{Results, RunSummary, Timings, Versions};
@@ -20,6 +21,9 @@ pub struct RunRequest {
     pub config: RunConfig,
     /// Directory relative paths in the config are taken from.
     pub config_dir: PathBuf,
+    /// Files `(path relative to config_dir, contents)` written before the run: the embedded
+    /// inputs of the built-in default config.
+    pub inputs: Vec<(&'static str, &'static str)>,
     /// Results directory.
     pub out: PathBuf,
     /// Run id (names the shared-memory resources).
@@ -73,8 +77,18 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             request.out.display()
         )));
     }
-    let mut results =
-        Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
+    let mut results = Results::create(&request.out, DamageSummary::new(&cfg.dem))
+        .map_err(|e| RunError::io(request.out.display(), e))?;
+    for (name, text) in &request.inputs {
+        let path = request.config_dir.join(name);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir.display(), e))?;
+        }
+        std::fs::write(&path, text).map_err(|e| RunError::io(path.display(), e))?;
+    }
+    // The peers read the copy in the results directory, so paths relative to the original
+    // config's directory are made absolute in it.
+    let cfg = &with_absolute_paths(cfg, &request.config_dir)?;
     let config_path = request.out.join("config.toml");
     std::fs::write(&config_path, cfg.to_toml_string())
         .map_err(|e| RunError::io(config_path.display(), e))?;
@@ -164,6 +178,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
                     packing.digest(),
                 )?;
                 timings.startup_s = t0.elapsed().as_secs_f64();
+                results.damage.bonds_initiated = accepted.bond_count;
                 tracing::info!(
                     particles = accepted.particle_count,
                     bonds = accepted.bond_count,
@@ -231,6 +246,30 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             "removed leftover iceoryx2 files of the run"
         );
     }
+    // Whatever ended the run: damage totals, the peers' outputs, the plots.
+    let finishing = Instant::now();
+    let mut outcome = outcome;
+    // A results file that cannot be written fails a run that had succeeded; an earlier error
+    // stays the one reported.
+    let mut note_failure = |e: RunError| {
+        tracing::error!("{e}");
+        if outcome.is_ok() {
+            outcome = Err(e);
+        }
+    };
+    if let Err(e) = results.write_damage() {
+        note_failure(RunError::io("damage.json", e));
+    }
+    match crate::collect::gather(results.dir(), &results.history) {
+        Ok(c) => tracing::debug!(moved = c.moved, frames = ?c.frames, "peer outputs gathered"),
+        Err(e) => note_failure(RunError::io("the peers' outputs (drying.csv, vtk/)", e)),
+    }
+    if cfg.output.plots {
+        if let Err(e) = crate::plots::write_all(results.dir(), &results.history) {
+            tracing::warn!("plots not written: {e}");
+        }
+    }
+    timings.output_s = finishing.elapsed().as_secs_f64();
     timings.total_s = t0.elapsed().as_secs_f64();
     summary.timings = timings;
     summary.steps_completed = steps_done;
@@ -249,6 +288,25 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         steps: steps_done,
         error,
     })
+}
+
+/// `cfg` with `[network] boundary_layer_packing` resolved against `config_dir` and made
+/// absolute; a missing file is an input error named by its key.
+fn with_absolute_paths(cfg: &RunConfig, config_dir: &Path) -> Result<RunConfig, RunError> {
+    let mut cfg = cfg.clone();
+    let enabled = cfg.network.boundary_layer;
+    let bl = &mut cfg.network.boundary_layer_packing;
+    if enabled && !bl.is_empty() {
+        let path = resolve(config_dir, bl);
+        let absolute = std::fs::canonicalize(&path).map_err(|e| {
+            RunError::Input(format!(
+                "[network] boundary_layer_packing = {bl:?}: {}: {e}",
+                path.display()
+            ))
+        })?;
+        *bl = absolute.display().to_string();
+    }
+    Ok(cfg)
 }
 
 /// Stage 0: `dem-proc generate` writes `packing/packing.csv` (and `packing.json`) into the
