@@ -1,8 +1,15 @@
 //! Drying benchmark: wall time of the TPNM drying algorithm on synthetic cubic-lattice networks
 //! with a boundary-layer slab, and cost per step vs network size, for both linear solvers.
 //!
-//! `cargo run --release -p benchmarks --bin drying -- [--sizes 10,21,30,40] [--max-steps N]
-//! [--solvers bordered,pcg,direct] [--border-size M] [--refactor-iterations K]`
+//! `cargo run --release -p benchmarks --bin drying -- [--sizes 10,21,30,40 | none]
+//! [--network DIR]... [--max-steps N] [--solvers bordered,pcg,direct] [--border-size M]
+//! [--refactor-iterations K]`
+//!
+//! `--network DIR` (repeatable) adds a real network: `DIR/network.bin` as written by
+//! `pnm-proc network`, adapted with `DryingNetwork::from_pore_network`. `--border-size 1000000`
+//! lifts the border cap so the bordered solver's cost model alone chooses the restarts. Times are
+//! reported as wall and CPU (user + system) seconds; the CPU figure is the one to compare on a
+//! shared machine.
 //!
 //! Size n means an n x n x n main lattice plus an n x n x (n/2) boundary-layer slab (the thesis'
 //! Mono 1600 network has ~9000 main pores plus its BL: n = 21 gives 9261 main + 4410 BL pores).
