@@ -126,6 +126,7 @@ impl NetworkSource for CsvNetworkDir {
             &["id", "z", "void_volume", "region", "ambient"],
         )?;
         let mut pores = Vec::with_capacity(pores_t.rows.len());
+        let mut clamped = 0usize;
         for (line, row) in &pores_t.rows {
             let id: usize = pores_t.num(*line, row, "id")?;
             if id != pores.len() {
@@ -151,12 +152,30 @@ impl NetworkSource for CsvNetworkDir {
                     pores_t.file
                 ))),
             };
+            let void: f64 = pores_t.num(*line, row, "void_volume")?;
+            if !void.is_finite() {
+                bail!(InputError(format!(
+                    "{} line {line}: column `void_volume`: {void}, expected a finite volume",
+                    pores_t.file
+                )));
+            }
+            if void < 0.0 {
+                clamped += 1;
+            }
             pores.push(DryingPore {
-                volume: pores_t.num(*line, row, "void_volume")?,
+                // As the in-memory adapter does (drying/from_network.rs): strongly overlapping
+                // spheres give cell - solid < 0; such a pore holds no liquid.
+                volume: void.max(0.0),
                 z: pores_t.num(*line, row, "z")?,
                 region,
                 ambient,
             });
+        }
+        if clamped > 0 {
+            tracing::info!(
+                pores = clamped,
+                "negative void volumes (overlapping spheres) set to zero"
+            );
         }
         let throats_t = Table::read(
             &self.dir.join("throats.csv"),
@@ -398,8 +417,30 @@ mod tests {
             let meta = std::fs::metadata(root.join("out").join(png)).unwrap();
             assert!(meta.len() > 1000, "{png}");
         }
-        // A bad row is refused with its file, line and column.
+        // A slightly negative void volume (overlapping spheres) is read as an empty pore, as
+        // the in-memory adapter does; a NaN one is refused with its line and column.
         let pores = std::fs::read_to_string(root.join("net/pores.csv")).unwrap();
+        let mut rows: Vec<String> = pores.lines().map(str::to_string).collect();
+        let mut fields: Vec<String> = rows[1].split(',').map(str::to_string).collect();
+        fields[5] = "-2.2e-12".into();
+        rows[1] = fields.join(",");
+        std::fs::write(root.join("net/pores.csv"), rows.join("\n") + "\n").unwrap();
+        let read = CsvNetworkDir {
+            dir: root.join("net"),
+        }
+        .load(&DryingConfig::default())
+        .unwrap();
+        assert_eq!(read.pores[0].volume, 0.0);
+        fields[5] = "NaN".into();
+        rows[1] = fields.join(",");
+        std::fs::write(root.join("net/pores.csv"), rows.join("\n") + "\n").unwrap();
+        let msg = format!("{:#}", run_inner(&args).unwrap_err());
+        assert!(
+            msg.contains("line 2") && msg.contains("void_volume"),
+            "{msg}"
+        );
+        std::fs::write(root.join("net/pores.csv"), &pores).unwrap();
+        // A bad row is refused with its file, line and column.
         std::fs::write(
             root.join("net/pores.csv"),
             pores.replacen(",main,", ",liquid,", 1),

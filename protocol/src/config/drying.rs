@@ -37,7 +37,7 @@ pub enum MassExchangeArea {
 pub enum LinearSolver {
     /// Default. Keeps the sparse Cholesky factor of an earlier matrix and borders it with the
     /// rows of the pores emptied since (Schur complement, one triangular solve per step); the
-    /// factor is refreshed when `border_size` pores have accumulated.
+    /// factor is refreshed when its cost model says so or `border_size` pores have accumulated.
     #[default]
     Bordered,
     /// Conjugate gradients warm-started from the previous step's solution and preconditioned by
@@ -84,8 +84,11 @@ pub struct DryingConfig {
     pub profile_slices: usize,
     /// Solver of the vapour diffusion system: `bordered` (default), `pcg` or `direct`.
     pub linear_solver: LinearSolver,
-    /// `bordered`: number of emptied pores bordered onto a factor before it is refreshed.
-    /// Default 64.
+    /// `bordered`: most emptied pores bordered onto a factor before it is refreshed. The
+    /// solver also refreshes earlier when its cost model says a new factor is cheaper than
+    /// the growing border (border work above a multiple of the factor size) or the border
+    /// would pass 128 MiB, so this is only a cap. Default 1 000 000 (the cost model decides:
+    /// Mono 1600 dries in 5.6 s CPU instead of 7.4 s with a cap of 64).
     pub border_size: usize,
     /// `pcg`: stop when the residual 2-norm is below this fraction of the right-hand side's.
     /// Default 1e-12.
@@ -115,7 +118,7 @@ impl Default for DryingConfig {
             aggregate_height_m: None,
             profile_slices: 6,
             linear_solver: LinearSolver::Bordered,
-            border_size: 64,
+            border_size: 1_000_000,
             pcg_relative_tolerance: 1.0e-12,
             pcg_refactor_iterations: 6,
             pcg_max_iterations: 200,
