@@ -143,7 +143,10 @@ fn protocol_version_mismatch_is_named() {
     expect_failure(
         setup,
         exit_code::PROTOCOL,
-        &["protocol version mismatch: dem-proc speaks version 99, this build speaks 1"],
+        &[&format!(
+            "protocol version mismatch: dem-proc speaks version 99, this build speaks {}",
+            protocol::messages::PROTOCOL_VERSION
+        )],
     );
 }
 
