@@ -1,7 +1,18 @@
 //! DEM benchmark: packing generation time (Mono 1000, Mono 1600) and the cost of one relaxation
 //! iteration per interaction. Reports numbers, asserts nothing.
 //!
-//! `cargo run --release -p benchmarks --bin dem`
+//! `cargo run --release -p benchmarks --bin dem` (generation and relaxation numbers), or the
+//! coupled-run replay used to profile the DEM side of a real drying run without the exchange:
+//!
+//! - `dem record RESULTS_DIR FORCES.bin`: rebuilds the pore network of a finished
+//!   `orchestrator run` (its `config.toml` and `packing/packing.csv`), dries it one pore per
+//!   coupling step as `pnm-proc serve` does, and writes every step's capillary force vector
+//!   (f64 little endian, 3 N per step);
+//! - `dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--steps K] [--csv OUT]`: relaxes the bonded
+//!   aggregate under that force sequence step by step (as `dem-proc serve` does) and reports
+//!   CPU time per step, iterations, unconverged steps, the largest displacement and a hash of
+//!   the final positions (the same hash on two runs = bit-identical results); `--csv` writes
+//!   step, iterations, converged, xi, max bond utilisation, CPU s per step.
 //!
 //! References (thesis setup, Yade): ~27 s to generate Mono 1600, ~314 ns per interaction per
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
@@ -9,6 +20,7 @@
 use anyhow::Context as _;
 use dem_proc::BondedAggregate;
 use protocol::config::{DemConfig, RunConfig};
+use protocol::packing::Packing;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
@@ -47,6 +59,168 @@ fn config(name: &str) -> anyhow::Result<RunConfig> {
 }
 
 fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.first().map(String::as_str) {
+        None => generation_and_relaxation(),
+        Some("record") => match &args[1..] {
+            [dir, out] => record(Path::new(dir), Path::new(out)),
+            _ => anyhow::bail!("usage: dem record RESULTS_DIR FORCES.bin"),
+        },
+        Some("replay") => replay(&args[1..]),
+        Some(other) => anyhow::bail!("unknown mode {other:?} (record, replay, or none)"),
+    }
+}
+
+/// Config and packing of a finished coupled run.
+fn results_inputs(dir: &Path) -> anyhow::Result<(RunConfig, Packing)> {
+    let cfg_path = dir.join("config.toml");
+    let cfg = RunConfig::read(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
+    let packing_path = dir.join("packing/packing.csv");
+    let packing =
+        Packing::read(&packing_path).with_context(|| format!("reading {}", packing_path.display()))?;
+    Ok((cfg, packing))
+}
+
+/// Dries the run's network one pore per step and writes the force vector of every step.
+fn record(dir: &Path, out: &Path) -> anyhow::Result<()> {
+    use pnm_proc::drying::{Dryer, DryingNetwork};
+    use pnm_proc::forces::{capillary_forces, ForceOptions};
+    use std::io::Write as _;
+    let (cfg, packing) = results_inputs(dir)?;
+    let net_cfg = &cfg.network;
+    let bl = if net_cfg.boundary_layer && !net_cfg.boundary_layer_packing.is_empty() {
+        let p = dir.join(&net_cfg.boundary_layer_packing);
+        Some(Packing::read(&p).with_context(|| format!("reading {}", p.display()))?)
+    } else {
+        None
+    };
+    let (net, _) = pnm_proc::network::build::build_timed(&packing, net_cfg, bl.as_ref())?;
+    let mut dryer = Dryer::new(DryingNetwork::from_pore_network(&net), &cfg.drying)?;
+    let mut file = std::io::BufWriter::new(
+        std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?,
+    );
+    let options = ForceOptions::default();
+    let mut steps = 0u64;
+    loop {
+        if steps > 0 && !dryer.is_dry() {
+            if let Some(r) = dryer.step() {
+                r?;
+            }
+        }
+        let forces = capillary_forces(&net, &dryer.liquid_pressures(), &options)?;
+        for v in &forces.main {
+            file.write_all(&v.to_le_bytes())?;
+        }
+        steps += 1;
+        if dryer.is_dry() || steps >= cfg.coupling.max_steps {
+            break;
+        }
+    }
+    file.flush()?;
+    println!(
+        "recorded {steps} steps of {} particles to {}",
+        packing.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// Relaxes the aggregate under a recorded force sequence and reports the DEM cost.
+fn replay(args: &[String]) -> anyhow::Result<()> {
+    let [dir, forces_path, rest @ ..] = args else {
+        anyhow::bail!("usage: dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--steps K]");
+    };
+    let (cfg, packing) = results_inputs(Path::new(dir))?;
+    let mut dem = cfg.dem.clone();
+    let mut max_steps = u64::MAX;
+    let mut csv: Option<std::fs::File> = None;
+    let mut it = rest.iter();
+    while let Some(a) = it.next() {
+        let value = it.next().with_context(|| format!("{a} needs a value"))?;
+        match a.as_str() {
+            "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
+            "--steps" => max_steps = value.parse().context("--steps")?,
+            "--csv" => csv = Some(std::fs::File::create(value).with_context(|| format!("creating {value}"))?),
+            other => anyhow::bail!("unknown option {other:?}"),
+        }
+    }
+    let bytes = std::fs::read(forces_path).with_context(|| format!("reading {forces_path}"))?;
+    let n = packing.len();
+    let per_step = 3 * n * 8;
+    if bytes.len() % per_step != 0 {
+        anyhow::bail!("{forces_path}: {} bytes is not a multiple of 3 x {n} f64", bytes.len());
+    }
+    let mut agg = BondedAggregate::new(&packing, &dem)?;
+    let start: Vec<[f64; 3]> = agg.positions().to_vec();
+    let mut forces = vec![0.0; 3 * n];
+    let (mut cpu, mut iterations, mut unconverged, mut steps) = (0.0, 0u64, 0u64, 0u64);
+    let mut slowest = (0u64, 0u64);
+    let wall = Instant::now();
+    for chunk in bytes.chunks_exact(per_step).take(max_steps.min(u64::MAX) as usize) {
+        for (f, b) in forces.iter_mut().zip(chunk.chunks_exact(8)) {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(b);
+            *f = f64::from_le_bytes(a);
+        }
+        let c = cpu_seconds();
+        agg.set_external_forces(&forces)?;
+        let out = agg.relax();
+        let step_cpu = cpu_seconds() - c;
+        cpu += step_cpu;
+        iterations += out.iterations;
+        if let Some(f) = csv.as_mut() {
+            use std::io::Write as _;
+            writeln!(
+                f,
+                "{steps},{},{},{:e},{:e},{:e}",
+                out.iterations,
+                u8::from(out.converged),
+                out.unbalanced_force_ratio,
+                out.max_bond_utilisation,
+                step_cpu
+            )?;
+        }
+        if !out.converged {
+            unconverged += 1;
+        }
+        if out.iterations > slowest.1 {
+            slowest = (steps, out.iterations);
+        }
+        steps += 1;
+    }
+    let wall = wall.elapsed().as_secs_f64();
+    let largest = agg
+        .positions()
+        .iter()
+        .zip(&start)
+        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    // FNV-1a over the bits of the final positions: equal hashes = bit-identical positions.
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    for x in agg.positions().iter().flatten() {
+        for b in x.to_bits().to_le_bytes() {
+            hash = (hash ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    let damage = agg.damage();
+    println!(
+        "replay {dir}: {steps} steps, DEM CPU {cpu:.2} s (wall {wall:.2} s), {:.2} ms/step, {iterations} iterations \
+         ({:.1} per step, {:.2} us/iteration), {unconverged} unconverged, slowest step {} ({} iterations), \
+         broken {} of {}, max utilisation {:.3e}, largest displacement {:.3e} m, positions hash {hash:016x}",
+        cpu / steps.max(1) as f64 * 1e3,
+        iterations as f64 / steps.max(1) as f64,
+        cpu / iterations.max(1) as f64 * 1e6,
+        slowest.0,
+        slowest.1,
+        damage.broken_tension + damage.broken_shear,
+        damage.initiated,
+        damage.max_bond_utilisation,
+        largest,
+    );
+    Ok(())
+}
+
+fn generation_and_relaxation() -> anyhow::Result<()> {
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     println!(
         "# dem benchmark (release build expected); load average {}",

@@ -163,8 +163,26 @@ impl PairState {
             self.shear = [0.0; 3];
             return INACTIVE;
         }
-        // Keep the old shear force in the new tangent plane, with its magnitude.
-        let n = input.normal;
+        self.advance_shear(input.normal, input.shear_increment, ks);
+        let shear_norm = norm(self.shear);
+        self.resolve(input.overlap, shear_norm, kn, friction_tan)
+    }
+
+    /// The kinematic half of [`PairState::update`]: turns the old shear force into the tangent
+    /// plane of `normal` keeping its magnitude, then adds `- ks increment`. It depends on the
+    /// geometry and velocities only, so the contact loop runs it for all pairs in a pass of its
+    /// own before [`PairState::resolve`].
+    #[inline]
+    pub fn advance_shear(&mut self, normal: [f64; 3], increment: [f64; 3], ks: f64) {
+        self.rotate_shear(normal);
+        sub_assign(&mut self.shear, scale(increment, ks));
+    }
+
+    /// The first part of [`PairState::advance_shear`]: the old shear force turned into the
+    /// tangent plane of `normal`, with its magnitude.
+    #[inline]
+    pub fn rotate_shear(&mut self, normal: [f64; 3]) {
+        let n = normal;
         let old = norm(self.shear);
         if old > 0.0 {
             let projected = sub(self.shear, scale(n, dot(self.shear, n)));
@@ -175,11 +193,28 @@ impl PairState {
                 [0.0; 3]
             };
         }
-        sub_assign(&mut self.shear, scale(input.shear_increment, ks));
+    }
+
+    /// The force half of [`PairState::update`], after [`PairState::advance_shear`];
+    /// `shear_norm` is |shear| after it. A pair that neither touches nor is bonded drops its
+    /// shear force and is inactive.
+    #[inline]
+    pub fn resolve(
+        &mut self,
+        overlap: f64,
+        shear_norm: f64,
+        kn: f64,
+        friction_tan: f64,
+    ) -> PairResponse {
+        let stretch = overlap - self.reference_overlap;
+        if self.bond.is_none() && stretch <= 0.0 {
+            self.shear = [0.0; 3];
+            return INACTIVE;
+        }
         let normal_force = kn * stretch;
         let mut broken = None;
         if let Some(bond) = self.bond {
-            let shear_now = norm(self.shear);
+            let shear_now = shear_norm;
             if -normal_force >= bond.strength.tensile {
                 self.bond = None;
                 broken = Some(Breakage {
@@ -209,7 +244,7 @@ impl PairState {
             return PairResponse { broken, ..INACTIVE };
         }
         let limit = normal_force * friction_tan;
-        let magnitude = norm(self.shear);
+        let magnitude = shear_norm;
         if magnitude > limit {
             self.shear = if magnitude > 0.0 {
                 scale(self.shear, limit / magnitude)

@@ -1,15 +1,18 @@
 //! Verlet neighbour list built with a uniform cell grid: linear in the number of particles.
 
-use super::Particles;
+use super::{Particles, Walls};
 use crate::vec3::{dot, sub};
 
-/// Candidate pairs (i < j) whose surfaces were within `skin` when the list was built. The list
-/// stays valid while every particle has moved (plus grown) by less than skin / 2.
+/// Candidate pairs (i < j) whose surfaces were within `skin` when the list was built, and for
+/// every wall the particles whose surface was within `skin` of it. The list stays valid while
+/// every particle has moved (plus grown) by less than skin / 2 minus the largest wall shift
+/// since the build.
 #[derive(Clone, Debug)]
 pub struct NeighbourList {
     skin: f64,
     ref_pos: Vec<[f64; 3]>,
     ref_radius: Vec<f64>,
+    ref_walls: Vec<f64>,
     /// Number of times the list has been rebuilt.
     pub rebuilds: u64,
 }
@@ -21,6 +24,7 @@ impl NeighbourList {
             skin,
             ref_pos: Vec::new(),
             ref_radius: Vec::new(),
+            ref_walls: Vec::new(),
             rebuilds: 0,
         }
     }
@@ -30,28 +34,68 @@ impl NeighbourList {
         self.skin
     }
 
-    /// True when some particle moved or grew enough that a pair may be missing.
-    pub fn needs_rebuild(&self, p: &Particles) -> bool {
-        if self.ref_pos.len() != p.len() {
+    /// True when some particle moved or grew, or a wall moved, enough that a pair or a wall
+    /// contact may be missing.
+    pub fn needs_rebuild(&self, p: &Particles, walls: &Walls) -> bool {
+        if self.ref_pos.len() != p.len() || self.ref_walls.len() != walls.list.len() {
             return true;
         }
-        let half = 0.5 * self.skin;
+        let shift = walls
+            .list
+            .iter()
+            .zip(&self.ref_walls)
+            .map(|(w, &x)| (w.position - x).abs())
+            .fold(0.0, f64::max);
+        let half = 0.5 * self.skin - shift;
+        if half <= 0.0 {
+            return true;
+        }
+        let half2 = half * half;
         for i in 0..p.len() {
             let d = sub(p.pos[i], self.ref_pos[i]);
-            let grow = (p.radius[i] - self.ref_radius[i]).max(0.0);
-            let moved = dot(d, d).sqrt();
-            if moved + grow > half {
+            let moved2 = dot(d, d);
+            let grow = p.radius[i] - self.ref_radius[i];
+            // Without growth (every relaxation) the squared comparison avoids the root.
+            let outside = if grow > 0.0 {
+                moved2.sqrt() + grow > half
+            } else {
+                moved2 > half2
+            };
+            if outside {
                 return true;
             }
         }
         false
     }
 
+    /// Rebuilds the wall candidates into `out` (one list per wall, ascending ids): particles
+    /// whose surface is within the skin of the plane, or behind it.
+    pub fn build_wall_candidates(&self, p: &Particles, walls: &Walls, out: &mut Vec<Vec<u32>>) {
+        out.resize_with(walls.list.len(), Vec::new);
+        for (w, list) in walls.list.iter().zip(out.iter_mut()) {
+            list.clear();
+            let k = w.axis;
+            for i in 0..p.len() {
+                let x = p.pos[i][k];
+                let gap = if w.upper {
+                    w.position - (x + p.radius[i])
+                } else {
+                    (x - p.radius[i]) - w.position
+                };
+                if gap < self.skin {
+                    list.push(i as u32);
+                }
+            }
+        }
+    }
+
     /// Rebuilds and returns the candidate pairs sorted by (i, j).
-    pub fn build(&mut self, p: &Particles) -> Vec<(u32, u32)> {
+    pub fn build(&mut self, p: &Particles, walls: &Walls) -> Vec<(u32, u32)> {
         self.rebuilds += 1;
         self.ref_pos.clone_from(&p.pos);
         self.ref_radius.clone_from(&p.radius);
+        self.ref_walls.clear();
+        self.ref_walls.extend(walls.list.iter().map(|w| w.position));
         let n = p.len();
         if n < 2 {
             return Vec::new();
@@ -169,7 +213,8 @@ mod tests {
             let p = Particles::new(pos.clone(), rad.clone());
             let skin = 0.01;
             let mut list = NeighbourList::new(skin);
-            let fast = list.build(&p);
+            let walls = Walls::default();
+            let fast = list.build(&p, &walls);
             let mut brute = Vec::new();
             for i in 0..n {
                 for j in i + 1..n {
@@ -181,7 +226,7 @@ mod tests {
                 }
             }
             assert_eq!(fast, brute, "trial {trial}");
-            assert!(!list.needs_rebuild(&p));
+            assert!(!list.needs_rebuild(&p, &walls));
         }
     }
 }

@@ -23,6 +23,9 @@ pub struct Particles {
     pub inv_mass: Vec<f64>,
     /// 1 / inertial moment of inertia (1/(kg m^2)).
     pub inv_inertia: Vec<f64>,
+    /// Held particles stay where they are: no external force, not integrated (see
+    /// [`crate::engine::Simulation::hold_unbonded`]). Their contacts still act on neighbours.
+    pub held: Vec<bool>,
 }
 
 impl Particles {
@@ -39,6 +42,7 @@ impl Particles {
             radius: radii,
             inv_mass: vec![0.0; n],
             inv_inertia: vec![0.0; n],
+            held: vec![false; n],
         }
     }
 

@@ -4,7 +4,7 @@
 //! [`Simulation::breakages`] for the caller to report.
 
 use super::{NeighbourList, Particles, Walls};
-use crate::contact::{normal_stiffness, wall_stiffness, BreakMode, PairInput, PairState};
+use crate::contact::{normal_stiffness, wall_stiffness, BreakMode, PairState};
 use crate::vec3::{add, add_assign, cross, dot, norm, scale, sub, sub_assign};
 
 /// Material constants of the contact law.
@@ -25,6 +25,9 @@ pub struct Interaction {
     pub i: u32,
     /// Higher particle id.
     pub j: u32,
+    /// Normal stiffness k_n of the pair (N/m), from the radii (kept in step with them by
+    /// [`Simulation::refresh_pairs`] and [`Simulation::scale_radii`]).
+    pub kn: f64,
     /// Shear force, reference overlap and bond.
     pub state: PairState,
 }
@@ -51,11 +54,12 @@ pub struct BreakEvent {
 /// Sums evaluated during a step when asked for.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepStats {
-    /// xi of thesis Eq. 6.10: mean |F_tot,i| over particles / mean |F_ij| over interactions that
-    /// carry force (particle pairs and sphere-wall contacts). 0 when nothing carries or feels a
-    /// force, infinite when particles feel forces but no interaction carries any.
+    /// xi of thesis Eq. 6.10: mean |F_tot,i| over the particles that are not held / mean |F_ij|
+    /// over interactions that carry force (particle pairs and sphere-wall contacts). 0 when
+    /// nothing carries or feels a force, infinite when particles feel forces but no interaction
+    /// carries any.
     pub unbalanced_force_ratio: f64,
-    /// Mean |F_tot,i| (N).
+    /// Mean |F_tot,i| over the particles that are not held (N).
     pub mean_resultant: f64,
     /// Mean |F_ij| (N).
     pub mean_contact_force: f64,
@@ -87,6 +91,34 @@ pub struct Simulation {
     /// Steps done.
     pub steps: u64,
     neighbours: NeighbourList,
+    /// Per wall, the particles that can touch it until the next neighbour-list rebuild.
+    wall_candidates: Vec<Vec<u32>>,
+    /// Intact bonds per particle, maintained only when unbonded particles are held.
+    bonds_of: Vec<u32>,
+    /// Whether a particle is held as soon as it has no intact bond.
+    hold_unbonded: bool,
+    /// Particles that lost their last bond during the current step.
+    newly_held: Vec<u32>,
+    /// Per-pair geometry of the current step (reused buffer).
+    geometry: Vec<PairGeometry>,
+}
+
+/// Unit normal and centre distance of a pair in this step; `distance` < 0 marks a pair that
+/// neither touches nor is bonded.
+#[derive(Clone, Copy, Debug)]
+struct PairGeometry {
+    normal: [f64; 3],
+    distance: f64,
+    /// |shear force| after this step's increment.
+    shear_norm: f64,
+}
+
+impl PairGeometry {
+    const APART: Self = Self {
+        normal: [0.0; 3],
+        distance: -1.0,
+        shear_norm: 0.0,
+    };
 }
 
 /// Damps one force component against the velocity (Cundall): F - lambda |F| sign(v).
@@ -122,6 +154,11 @@ impl Simulation {
             breakages: Vec::new(),
             steps: 0,
             neighbours: NeighbourList::new(skin),
+            wall_candidates: Vec::new(),
+            bonds_of: Vec::new(),
+            hold_unbonded: false,
+            newly_held: Vec::new(),
+            geometry: Vec::new(),
         };
         sim.refresh_pairs();
         sim
@@ -132,10 +169,50 @@ impl Simulation {
         self.neighbours.rebuilds
     }
 
+    /// From now on, every particle without an intact bond is held: it keeps its position, gets
+    /// no external force and is not integrated, while its contacts still push its neighbours.
+    /// A particle whose last bond breaks is held from that step on. Nothing in the model can
+    /// balance a force on such a particle (walls and broken bonds act in compression only,
+    /// liquid bridges are not modelled), so it would accelerate away and no equilibrium would
+    /// exist. Call after the bonds are made.
+    pub fn hold_unbonded(&mut self) {
+        let n = self.particles.len();
+        self.bonds_of = vec![0; n];
+        for pair in &self.pairs {
+            if pair.state.bond.is_some() {
+                self.bonds_of[pair.i as usize] += 1;
+                self.bonds_of[pair.j as usize] += 1;
+            }
+        }
+        self.hold_unbonded = true;
+        for i in 0..n {
+            if self.bonds_of[i] == 0 {
+                self.hold(i);
+            }
+        }
+    }
+
+    fn hold(&mut self, i: usize) {
+        let p = &mut self.particles;
+        p.held[i] = true;
+        p.vel[i] = [0.0; 3];
+        p.ang_vel[i] = [0.0; 3];
+    }
+
+    /// Number of held particles.
+    pub fn held_count(&self) -> usize {
+        self.particles.held.iter().filter(|&&h| h).count()
+    }
+
     /// Rebuilds the candidate pairs, keeping the state of pairs that stay and of every bonded
-    /// pair (bonds never leave the list while intact).
+    /// pair (bonds never leave the list while intact), and the wall candidates.
     pub fn refresh_pairs(&mut self) {
-        let candidates = self.neighbours.build(&self.particles);
+        let candidates = self.neighbours.build(&self.particles, &self.walls);
+        self.neighbours.build_wall_candidates(
+            &self.particles,
+            &self.walls,
+            &mut self.wall_candidates,
+        );
         let old = std::mem::take(&mut self.pairs);
         let mut merged = Vec::with_capacity(candidates.len());
         let mut o = 0;
@@ -153,17 +230,35 @@ impl Simulation {
                 merged.push(Interaction {
                     i,
                     j,
+                    kn: 0.0,
                     state: PairState::contact(),
                 });
             }
         }
         merged.extend(old[o..].iter().filter(|p| p.state.bond.is_some()));
         self.pairs = merged;
+        self.update_stiffnesses();
+    }
+
+    /// Multiplies every radius by `factor` (packing growth) and updates the pair stiffnesses.
+    /// Radii must only change through here: the contact loop reads the cached k_n.
+    pub fn scale_radii(&mut self, factor: f64) {
+        for r in self.particles.radius.iter_mut() {
+            *r *= factor;
+        }
+        self.update_stiffnesses();
+    }
+
+    fn update_stiffnesses(&mut self) {
+        let (e, rad) = (self.material.young_modulus, &self.particles.radius);
+        for pair in self.pairs.iter_mut() {
+            pair.kn = normal_stiffness(e, rad[pair.i as usize], rad[pair.j as usize]);
+        }
     }
 
     /// One explicit step. Returns the statistics of this step's forces when `stats` is true.
     pub fn step(&mut self, stats: bool) -> Option<StepStats> {
-        if self.neighbours.needs_rebuild(&self.particles) {
+        if self.neighbours.needs_rebuild(&self.particles, &self.walls) {
             self.refresh_pairs();
         }
         let dt = self.dt;
@@ -171,7 +266,7 @@ impl Simulation {
         let p = &mut self.particles;
         let n = p.len();
         for i in 0..n {
-            p.force[i] = p.external[i];
+            p.force[i] = if p.held[i] { [0.0; 3] } else { p.external[i] };
             p.torque[i] = [0.0; 3];
         }
         let mut contact_sum = 0.0;
@@ -184,39 +279,78 @@ impl Simulation {
         let rad = &p.radius;
         let force = &mut p.force;
         let torque = &mut p.torque;
+        // Pass 1, geometry: a short loop of independent iterations, so the square roots and
+        // divisions of many pairs overlap in the pipeline instead of stalling pass 2.
+        let geometry = &mut self.geometry;
+        geometry.clear();
         for pair in self.pairs.iter_mut() {
-            let i = pair.i as usize;
-            let j = pair.j as usize;
+            let (i, j) = (pair.i as usize, pair.j as usize);
             let d = sub(pos[j], pos[i]);
             let dist2 = dot(d, d);
-            let (ri, rj) = (rad[i], rad[j]);
-            let rsum = ri + rj;
             if pair.state.bond.is_none() {
-                let reach = rsum - pair.state.reference_overlap;
+                let reach = rad[i] + rad[j] - pair.state.reference_overlap;
                 if dist2 >= reach * reach {
                     pair.state.shear = [0.0; 3];
+                    geometry.push(PairGeometry::APART);
                     continue;
                 }
             }
             let dist = dist2.sqrt();
-            let nrm = scale(d, 1.0 / dist);
-            let overlap = rsum - dist;
+            geometry.push(PairGeometry {
+                normal: scale(d, 1.0 / dist),
+                distance: dist,
+                shear_norm: 0.0,
+            });
+        }
+        // Pass 2, shear kinematics (old shear force turned into the new tangent plane, then
+        // the increment of this step): geometry and velocities only, independent per pair,
+        // split in two short loops for the same reason as pass 1.
+        for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
+            if g.distance >= 0.0 {
+                pair.state.rotate_shear(g.normal);
+            }
+        }
+        for (pair, g) in self.pairs.iter_mut().zip(geometry.iter_mut()) {
+            if g.distance < 0.0 {
+                continue;
+            }
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let (ri, rj) = (rad[i], rad[j]);
+            let nrm = g.normal;
             // Velocity of each surface at the contact point.
             let vi = add(vel[i], cross(ang[i], scale(nrm, ri)));
             let vj = sub(vel[j], cross(ang[j], scale(nrm, rj)));
             let vrel = sub(vj, vi);
             let vt = sub(vrel, scale(nrm, dot(vrel, nrm)));
-            let kn = normal_stiffness(mat.young_modulus, ri, rj);
-            let input = PairInput {
-                normal: nrm,
-                overlap,
-                shear_increment: scale(vt, dt),
-            };
+            let ks = mat.stiffness_ratio * pair.kn;
+            sub_assign(&mut pair.state.shear, scale(scale(vt, dt), ks));
+            g.shear_norm = norm(pair.state.shear);
+        }
+        // Pass 3, the pair law and the force sums.
+        for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
+            if g.distance < 0.0 {
+                continue;
+            }
+            let i = pair.i as usize;
+            let j = pair.j as usize;
+            let (ri, rj) = (rad[i], rad[j]);
+            let rsum = ri + rj;
+            let nrm = g.normal;
+            let overlap = rsum - g.distance;
+            let kn = pair.kn;
             let bond = pair.state.bond;
             let out = pair
                 .state
-                .update(&input, kn, mat.stiffness_ratio * kn, mat.friction_tan);
+                .resolve(overlap, g.shear_norm, kn, mat.friction_tan);
             if let (Some(b), Some(broken)) = (bond, out.broken) {
+                if self.hold_unbonded {
+                    for k in [i, j] {
+                        self.bonds_of[k] -= 1;
+                        if self.bonds_of[k] == 0 {
+                            self.newly_held.push(k as u32);
+                        }
+                    }
+                }
                 self.breakages.push(BreakEvent {
                     bond: b.id,
                     particles: [pair.i, pair.j],
@@ -249,12 +383,19 @@ impl Simulation {
                 }
             }
         }
-        // Frictionless walls.
-        for w in self.walls.list.iter_mut() {
+        for k in self.newly_held.drain(..) {
+            let k = k as usize;
+            p.held[k] = true;
+            p.vel[k] = [0.0; 3];
+            p.ang_vel[k] = [0.0; 3];
+        }
+        // Frictionless walls; only particles near a wall can touch it.
+        for (w, candidates) in self.walls.list.iter_mut().zip(&self.wall_candidates) {
             w.force = 0.0;
             w.stiffness = 0.0;
             let k = w.axis;
-            for i in 0..n {
+            for &i in candidates {
+                let i = i as usize;
                 let r = rad[i];
                 let x = pos[i][k];
                 let overlap = if w.upper {
@@ -275,13 +416,18 @@ impl Simulation {
                 }
             }
         }
-        // Integrate with local damping.
+        // Integrate with local damping; held particles stay.
         let lambda = self.damping;
         let mut resultant_sum = 0.0;
+        let mut moving = 0usize;
         for i in 0..n {
+            if p.held[i] {
+                continue;
+            }
             let f = force[i];
             if stats {
                 resultant_sum += norm(f);
+                moving += 1;
             }
             let t = torque[i];
             let (im, ii) = (p.inv_mass[i], p.inv_inertia[i]);
@@ -298,7 +444,7 @@ impl Simulation {
         if !stats {
             return None;
         }
-        let mean_resultant = resultant_sum / n.max(1) as f64;
+        let mean_resultant = resultant_sum / moving.max(1) as f64;
         let mean_contact_force = if loaded > 0 {
             contact_sum / loaded as f64
         } else {

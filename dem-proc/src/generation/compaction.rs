@@ -68,9 +68,7 @@ pub fn compact(
             }
             if sigma < target {
                 let m = 1.0 + (cfg.growth_factor - 1.0) * (target - sigma) / target;
-                for r in sim.particles.radius.iter_mut() {
-                    *r *= m;
-                }
+                sim.scale_radii(m);
                 reset_masses(sim);
                 out.growth_events += 1;
                 out.total_growth *= m;
