@@ -2,6 +2,14 @@
 
 use dem_proc::contact::{normal_stiffness, wall_stiffness};
 use dem_proc::{BondedAggregate, BreakMode};
+
+fn norm(a: [f64; 3]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
 use protocol::config::DemConfig;
 use protocol::packing::{Packing, Sphere};
 use std::f64::consts::PI;
@@ -184,9 +192,11 @@ fn bad_force_vectors_are_refused() {
 
 #[test]
 fn generated_packing_under_uniform_load_balances_on_the_bottom_wall() {
-    // Mono 37 from its config; every particle pushed down by F. At equilibrium the bottom wall
-    // carries N F (internal forces cancel, side walls act horizontally), to within the residual
-    // sum of resultants that xi bounds.
+    // Mono 37 from its config without its rattlers (a held rattler would anchor the
+    // neighbours that come to rest on it, taking part of the load off the walls); every
+    // particle pushed down by F. At equilibrium the bottom wall carries N F (internal forces
+    // cancel, side walls act horizontally), to within the residual sum of resultants that xi
+    // bounds.
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
     let run = protocol::config::RunConfig::read(&path).unwrap();
     let g = dem_proc::generate(&run.packing, &run.dem, run.run.seed).unwrap();
@@ -194,8 +204,20 @@ fn generated_packing_under_uniform_load_balances_on_the_bottom_wall() {
         unbalanced_force_tolerance: 1e-4,
         ..DemConfig::default()
     };
-    let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
+    let all = g.packing.spheres();
+    let touches = |i: usize| {
+        (0..all.len()).any(|j| {
+            j != i && norm(sub(all[j].centre, all[i].centre)) <= all[i].radius + all[j].radius
+        })
+    };
+    let bonded: Vec<Sphere> = (0..all.len())
+        .filter(|&i| touches(i))
+        .map(|i| all[i])
+        .collect();
+    assert_eq!(all.len() - bonded.len(), g.report.rattlers);
+    let mut agg = BondedAggregate::new(&Packing::new(bonded).unwrap(), &cfg).unwrap();
     assert_eq!(agg.bonds_initiated(), g.report.bonds_at_detection_factor_1);
+    assert_eq!(agg.held().iter().filter(|&&h| h).count(), 0);
     let n = agg.particle_count();
     let f = 1e-4;
     let forces: Vec<f64> = (0..n).flat_map(|_| [0.0, 0.0, -f]).collect();
@@ -214,5 +236,140 @@ fn generated_packing_under_uniform_load_balances_on_the_bottom_wall() {
         (bottom.force - total).abs() / total < 1e-2,
         "bottom wall {} N, load {total} N",
         bottom.force
+    );
+}
+
+#[test]
+fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
+    // The last coupling step of a drying run has no capillary force at all. xi (Eq. 6.10) is
+    // then a ratio of two vanishing sums and stays of order 1; the absolute criterion (mean
+    // unbalanced force below tol times the largest mean interaction force of an equilibrium
+    // reached before) must end the relaxation, with the bonds back at their reference.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
+    let run = protocol::config::RunConfig::read(&path).unwrap();
+    let g = dem_proc::generate(&run.packing, &run.dem, run.run.seed).unwrap();
+    let cfg = DemConfig::default();
+    let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
+    let n = agg.particle_count();
+    // Downward load of 1e-4 N plus a lateral part that varies from particle to particle.
+    let forces: Vec<f64> = (0..n)
+        .flat_map(|i| {
+            let s = (i as f64 * 0.7).sin();
+            [2e-5 * s, -2e-5 * s, -1e-4]
+        })
+        .collect();
+    agg.set_external_forces(&forces).unwrap();
+    let loaded = agg.relax();
+    assert!(loaded.converged && !loaded.converged_absolute, "{loaded:?}");
+    assert!(agg.convergence_force_scale() > 0.0);
+    // The bonded reference is the bond lengths at bonding; positions alone can also change
+    // through the aggregate's zero-stiffness mechanisms (bonds carry no moment, so a sphere
+    // held by one or two bonds can roll about its neighbours), which unloading does not undo.
+    let spheres = g.packing.spheres();
+    let mut bonds = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = norm(sub(spheres[j].centre, spheres[i].centre));
+            if d <= spheres[i].radius + spheres[j].radius {
+                bonds.push((i, j, d));
+            }
+        }
+    }
+    assert_eq!(bonds.len(), agg.bonds_initiated());
+    let stretch = |agg: &BondedAggregate| {
+        let x = agg.positions();
+        bonds
+            .iter()
+            .map(|&(i, j, d0)| (norm(sub(x[j], x[i])) - d0).abs())
+            .fold(0.0, f64::max)
+    };
+    let under_load = stretch(&agg);
+    assert!(under_load > 0.0);
+    agg.set_external_forces(&vec![0.0; 3 * n]).unwrap();
+    let unloaded = agg.relax();
+    assert!(unloaded.converged, "{unloaded:?}");
+    assert!(
+        unloaded.converged_absolute,
+        "xi alone should not be met here: {unloaded:?}"
+    );
+    assert!(
+        unloaded.iterations < loaded.iterations.max(1000),
+        "unloading took {} iterations, loading {}",
+        unloaded.iterations,
+        loaded.iterations
+    );
+    assert!(
+        unloaded.mean_unbalanced_force
+            < cfg.unbalanced_force_tolerance * agg.convergence_force_scale()
+    );
+    let after = stretch(&agg);
+    assert!(
+        after < 0.05 * under_load,
+        "after unloading the largest bond stretch is {after:e} m, under load {under_load:e} m"
+    );
+}
+
+#[test]
+fn particles_without_bonds_are_held_and_their_force_reported() {
+    // A bonded pair on the bottom wall and a sphere touching nothing (a rattler) that gets an
+    // upward force: without holding, it would leave through the open top and the relaxation
+    // could never converge.
+    let r = 0.3e-3;
+    let mut spheres = column(&[r, r]).spheres().to_vec();
+    spheres.push(Sphere {
+        centre: [4.0 * r, 0.0, r],
+        radius: r,
+    });
+    let packing = Packing::new(spheres).unwrap();
+    let mut agg = BondedAggregate::new(&packing, &tight()).unwrap();
+    assert_eq!(agg.bond_count(), 1);
+    assert_eq!(agg.held(), &[false, false, true]);
+    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let f = 1e-4;
+    agg.set_external_forces(&[0.0, 0.0, -f, 0.0, 0.0, -f, 0.0, 0.0, f])
+        .unwrap();
+    let out = agg.relax();
+    assert!(out.converged, "{out:?}");
+    assert_eq!(agg.positions()[2], before[2], "the rattler must not move");
+    assert_eq!((out.held_particles, out.held_loaded), (1, 1));
+    assert_eq!(out.held_max_force, f);
+    // The bonded pair carries its load into the bottom wall as before.
+    let bottom = agg
+        .walls()
+        .iter()
+        .find(|w| w.axis == 2 && !w.upper)
+        .unwrap();
+    assert!(
+        (bottom.force - 2.0 * f).abs() / (2.0 * f) < 1e-3,
+        "{}",
+        bottom.force
+    );
+}
+
+#[test]
+fn a_particle_whose_last_bond_breaks_is_held_from_then_on() {
+    // Pull the top sphere of a bonded pair up past F_n,max: its only bond breaks, and with
+    // nothing left to hold it the pull is not applied any more; the relaxation converges
+    // instead of letting the sphere fly off.
+    let r = 0.18e-3;
+    let packing = column(&[r, r]);
+    let cfg = DemConfig {
+        strength_scale: 1e-3,
+        ..tight()
+    };
+    let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+    let pull = 2.0 * agg.min_tensile_strength();
+    agg.set_external_forces(&[0.0, 0.0, -pull, 0.0, 0.0, pull])
+        .unwrap();
+    let out = agg.relax();
+    assert_eq!(out.broken.len(), 1, "{out:?}");
+    assert_eq!(out.broken[0].mode, BreakMode::Tension);
+    assert_eq!(agg.held(), &[true, true]);
+    assert!(out.converged, "{out:?}");
+    assert_eq!((out.held_loaded, out.held_max_force), (2, pull));
+    let gap = agg.positions()[1][2] - agg.positions()[0][2] - 2.0 * r;
+    assert!(
+        gap.abs() < 0.01 * r,
+        "the spheres stay where the bond broke: gap {gap:e} m"
     );
 }

@@ -12,7 +12,8 @@
 //!   aggregate under that force sequence step by step (as `dem-proc serve` does) and reports
 //!   CPU time per step, iterations, unconverged steps, the largest displacement and a hash of
 //!   the final positions (the same hash on two runs = bit-identical results); `--csv` writes
-//!   step, iterations, converged, xi, max bond utilisation, CPU s per step.
+//!   step, iterations, converged, converged by the absolute criterion, held particles with a
+//!   force, xi, max bond utilisation, CPU s per step.
 //!
 //! References (thesis setup, Yade): ~27 s to generate Mono 1600, ~314 ns per interaction per
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
@@ -74,10 +75,11 @@ fn main() -> anyhow::Result<()> {
 /// Config and packing of a finished coupled run.
 fn results_inputs(dir: &Path) -> anyhow::Result<(RunConfig, Packing)> {
     let cfg_path = dir.join("config.toml");
-    let cfg = RunConfig::read(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
+    let cfg =
+        RunConfig::read(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?;
     let packing_path = dir.join("packing/packing.csv");
-    let packing =
-        Packing::read(&packing_path).with_context(|| format!("reading {}", packing_path.display()))?;
+    let packing = Packing::read(&packing_path)
+        .with_context(|| format!("reading {}", packing_path.display()))?;
     Ok((cfg, packing))
 }
 
@@ -140,7 +142,11 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         match a.as_str() {
             "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
             "--steps" => max_steps = value.parse().context("--steps")?,
-            "--csv" => csv = Some(std::fs::File::create(value).with_context(|| format!("creating {value}"))?),
+            "--csv" => {
+                csv = Some(
+                    std::fs::File::create(value).with_context(|| format!("creating {value}"))?,
+                )
+            }
             other => anyhow::bail!("unknown option {other:?}"),
         }
     }
@@ -148,7 +154,10 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
     let n = packing.len();
     let per_step = 3 * n * 8;
     if bytes.len() % per_step != 0 {
-        anyhow::bail!("{forces_path}: {} bytes is not a multiple of 3 x {n} f64", bytes.len());
+        anyhow::bail!(
+            "{forces_path}: {} bytes is not a multiple of 3 x {n} f64",
+            bytes.len()
+        );
     }
     let mut agg = BondedAggregate::new(&packing, &dem)?;
     let start: Vec<[f64; 3]> = agg.positions().to_vec();
@@ -156,7 +165,10 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
     let (mut cpu, mut iterations, mut unconverged, mut steps) = (0.0, 0u64, 0u64, 0u64);
     let mut slowest = (0u64, 0u64);
     let wall = Instant::now();
-    for chunk in bytes.chunks_exact(per_step).take(max_steps.min(u64::MAX) as usize) {
+    for chunk in bytes
+        .chunks_exact(per_step)
+        .take(usize::try_from(max_steps).unwrap_or(usize::MAX))
+    {
         for (f, b) in forces.iter_mut().zip(chunk.chunks_exact(8)) {
             let mut a = [0u8; 8];
             a.copy_from_slice(b);
@@ -172,9 +184,11 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
             use std::io::Write as _;
             writeln!(
                 f,
-                "{steps},{},{},{:e},{:e},{:e}",
+                "{steps},{},{},{},{},{:e},{:e},{:e}",
                 out.iterations,
                 u8::from(out.converged),
+                u8::from(out.converged_absolute),
+                out.held_loaded,
                 out.unbalanced_force_ratio,
                 out.max_bond_utilisation,
                 step_cpu
@@ -202,6 +216,33 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
             hash = (hash ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
         }
     }
+    // Where the largest displacements are: particles by number of bonds at the start.
+    let spheres = packing.spheres();
+    let mut bonds = vec![0usize; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let d: f64 = (0..3)
+                .map(|k| (spheres[j].centre[k] - spheres[i].centre[k]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            if d <= dem.bond_detection_factor * (spheres[i].radius + spheres[j].radius) {
+                bonds[i] += 1;
+                bonds[j] += 1;
+            }
+        }
+    }
+    let mut by_bonds = [0.0f64; 4];
+    let mut count = [0usize; 4];
+    for (k, (a, b)) in agg.positions().iter().zip(&start).enumerate() {
+        let d = (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>().sqrt();
+        let class = bonds[k].min(3);
+        by_bonds[class] = by_bonds[class].max(d);
+        count[class] += 1;
+    }
+    println!(
+        "largest displacement by bonds at start: 0 bonds ({} particles) {:.2e} m, 1 bond ({}) {:.2e} m, 2 bonds ({}) {:.2e} m, 3+ bonds ({}) {:.2e} m",
+        count[0], by_bonds[0], count[1], by_bonds[1], count[2], by_bonds[2], count[3], by_bonds[3]
+    );
     let damage = agg.damage();
     println!(
         "replay {dir}: {steps} steps, DEM CPU {cpu:.2} s (wall {wall:.2} s), {:.2} ms/step, {iterations} iterations \

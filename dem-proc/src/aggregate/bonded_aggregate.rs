@@ -29,8 +29,13 @@ pub struct BrokenBond {
 /// Result of one [`BondedAggregate::relax`].
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct RelaxOutcome {
-    /// True when xi dropped below `dem.unbalanced_force_tolerance`.
+    /// True when the relaxation reached equilibrium: xi < `dem.unbalanced_force_tolerance`, or
+    /// the mean unbalanced force below that tolerance times the aggregate's force scale (see
+    /// [`BondedAggregate::relax`]).
     pub converged: bool,
+    /// True when it was the absolute criterion (mean unbalanced force against the force scale)
+    /// that was met while xi was not.
+    pub converged_absolute: bool,
     /// Iterations done.
     pub iterations: u64,
     /// xi (Eq. 6.10) at the last check.
@@ -43,6 +48,16 @@ pub struct RelaxOutcome {
     pub max_shear_utilisation: f64,
     /// Intact bonds after the call.
     pub intact_bonds: usize,
+    /// Mean |resultant| over the particles that are not held, at the last check (N).
+    pub mean_unbalanced_force: f64,
+    /// Mean |F_ij| over the interactions carrying force, at the last check (N).
+    pub mean_interaction_force: f64,
+    /// Particles held after the call (no intact bond; see [`BondedAggregate::new`]).
+    pub held_particles: usize,
+    /// Held particles with a non-zero external force set: forces the model does not apply.
+    pub held_loaded: usize,
+    /// Largest |external force| on a held particle (N, after `force_scale`), not applied.
+    pub held_max_force: f64,
 }
 
 /// Bond statistics since [`BondedAggregate::new`] (model.md sec. 8).
@@ -70,6 +85,9 @@ pub struct BondedAggregate {
     min_tensile_strength: f64,
     max_external: f64,
     summary: DamageSummary,
+    /// Force scale of the absolute convergence criterion: the largest mean interaction force
+    /// of any equilibrium reached so far (N), 0 before the first.
+    force_scale_reached: f64,
 }
 
 impl BondedAggregate {
@@ -77,6 +95,14 @@ impl BondedAggregate {
     /// (R1 + R2)), reference distance = current, so no bond starts with a force; frictionless
     /// non-cohesive walls at the packing extents on the bottom (z min) and the four sides, top
     /// open. Strengths are sigma_t and c times `strength_scale`.
+    ///
+    /// Particles without any bond (rattlers), and later every particle whose last bond breaks,
+    /// are held where they are: no external force is applied to them and they do not move,
+    /// while their contacts still push the neighbours that run into them. Nothing in the model
+    /// can balance a force on such a particle (walls and broken bonds only push, liquid
+    /// bridges are not modelled): it would accelerate until it hit something or left through
+    /// the open top, and the relaxation would never reach equilibrium. The forces they would
+    /// have received are reported in [`RelaxOutcome`] (`held_loaded`, `held_max_force`).
     pub fn new(packing: &Packing, cfg: &DemConfig) -> Result<Self, DemError> {
         cfg.validate()?;
         let spheres = packing.spheres();
@@ -123,6 +149,7 @@ impl BondedAggregate {
             );
         }
         let initiated = sim.intact_bonds();
+        sim.hold_unbonded();
         Ok(Self {
             sim,
             cfg: cfg.clone(),
@@ -133,6 +160,7 @@ impl BondedAggregate {
                 initiated,
                 ..DamageSummary::default()
             },
+            force_scale_reached: 0.0,
         })
     }
 
@@ -194,26 +222,43 @@ impl BondedAggregate {
         Ok(())
     }
 
-    /// Relaxes to equilibrium: steps until xi < `unbalanced_force_tolerance` (checked every
-    /// `check_interval` iterations) or `max_iterations`.
+    /// Relaxes to equilibrium: steps until, at a check (every `check_interval` iterations and
+    /// after the first), xi < tol (`unbalanced_force_tolerance`, Eq. 6.10), or the mean
+    /// unbalanced force is below tol times the force scale, or `max_iterations`.
+    ///
+    /// The force scale is the largest mean interaction force (xi's denominator) of any
+    /// equilibrium reached so far. xi alone is ill-conditioned once the external forces have
+    /// (nearly) vanished, as in the last coupling step of a drying run: the interaction forces
+    /// then relax towards zero together with the resultants and their ratio stays of order 1.
+    /// The absolute criterion stops the relaxation when the residual forces are negligible
+    /// against the forces the aggregate carried before; while the load is of the order it had,
+    /// mean |F_ij| is of the order of that scale and xi decides.
     pub fn relax(&mut self) -> RelaxOutcome {
         let tol = self.cfg.unbalanced_force_tolerance;
         let interval = self.cfg.check_interval;
         let first_step = self.sim.steps;
         let mut outcome = RelaxOutcome {
             converged: false,
+            converged_absolute: false,
             iterations: 0,
             unbalanced_force_ratio: f64::INFINITY,
             broken: Vec::new(),
             max_bond_utilisation: 0.0,
             max_shear_utilisation: 0.0,
             intact_bonds: 0,
+            mean_unbalanced_force: f64::INFINITY,
+            mean_interaction_force: 0.0,
+            held_particles: 0,
+            held_loaded: 0,
+            held_max_force: 0.0,
         };
         while outcome.iterations < self.cfg.max_iterations {
             outcome.iterations += 1;
             let check = outcome.iterations.is_multiple_of(interval) || outcome.iterations == 1;
             if let Some(stats) = self.sim.step(check) {
                 outcome.unbalanced_force_ratio = stats.unbalanced_force_ratio;
+                outcome.mean_unbalanced_force = stats.mean_resultant;
+                outcome.mean_interaction_force = stats.mean_contact_force;
                 outcome.max_bond_utilisation =
                     outcome.max_bond_utilisation.max(stats.max_bond_utilisation);
                 outcome.max_shear_utilisation = outcome
@@ -221,6 +266,13 @@ impl BondedAggregate {
                     .max(stats.max_shear_utilisation);
                 if stats.unbalanced_force_ratio < tol {
                     outcome.converged = true;
+                    self.force_scale_reached =
+                        self.force_scale_reached.max(stats.mean_contact_force);
+                    break;
+                }
+                if stats.mean_resultant < tol * self.force_scale_reached {
+                    outcome.converged = true;
+                    outcome.converged_absolute = true;
                     break;
                 }
             }
@@ -241,6 +293,15 @@ impl BondedAggregate {
             });
         }
         outcome.intact_bonds = self.sim.intact_bonds();
+        let p = &self.sim.particles;
+        for (ext, _) in p.external.iter().zip(&p.held).filter(|(_, &h)| h) {
+            outcome.held_particles += 1;
+            let f = norm(*ext);
+            if f > 0.0 {
+                outcome.held_loaded += 1;
+                outcome.held_max_force = outcome.held_max_force.max(f);
+            }
+        }
         self.summary.max_bond_utilisation = self
             .summary
             .max_bond_utilisation
@@ -293,6 +354,17 @@ impl BondedAggregate {
     /// Pi = max |F_cap| / min F_n,max (model.md sec. 8) for the forces currently set (-).
     pub fn load_ratio(&self) -> f64 {
         self.max_external / self.min_tensile_strength
+    }
+
+    /// Held particles (no intact bond), by id.
+    pub fn held(&self) -> &[bool] {
+        &self.sim.particles.held
+    }
+
+    /// The force scale of the absolute convergence criterion so far (N); see
+    /// [`BondedAggregate::relax`].
+    pub fn convergence_force_scale(&self) -> f64 {
+        self.force_scale_reached
     }
 
     /// Bonds initiated, broken by mode, damage and the largest utilisation so far.
