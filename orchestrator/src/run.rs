@@ -2,6 +2,7 @@
 //! coupling loop -> stop -> cleanup. Every way out goes through the same shutdown, so peers are
 //! stopped, iceoryx2 resources removed and `run.json` written whatever happened.
 
+use crate::damage::DamageSummary;
 use crate::error::{RunError, Stage};
 use crate::exchange::Exchange;
 use crate::results::{Results, RunSummary, Timings, Versions};
@@ -76,8 +77,8 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             request.out.display()
         )));
     }
-    let mut results =
-        Results::create(&request.out).map_err(|e| RunError::io(request.out.display(), e))?;
+    let mut results = Results::create(&request.out, DamageSummary::new(&cfg.dem))
+        .map_err(|e| RunError::io(request.out.display(), e))?;
     for (name, text) in &request.inputs {
         let path = request.config_dir.join(name);
         if let Some(dir) = path.parent() {
@@ -116,6 +117,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         },
         timings: Timings::default(),
         commands: Vec::new(),
+        peer_timings: serde_json::Map::new(),
         config: config_table,
         started_unix_s,
     };
@@ -177,6 +179,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
                     packing.digest(),
                 )?;
                 timings.startup_s = t0.elapsed().as_secs_f64();
+                results.damage.bonds_initiated = accepted.bond_count;
                 tracing::info!(
                     particles = accepted.particle_count,
                     bonds = accepted.bond_count,
@@ -244,6 +247,40 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             "removed leftover iceoryx2 files of the run"
         );
     }
+    // Whatever ended the run: damage totals, the peers' outputs, the plots.
+    let finishing = Instant::now();
+    let mut outcome = outcome;
+    // A results file that cannot be written fails a run that had succeeded; an earlier error
+    // stays the one reported.
+    let mut note_failure = |e: RunError| {
+        tracing::error!("{e}");
+        if outcome.is_ok() {
+            outcome = Err(e);
+        }
+    };
+    if let Err(e) = results.write_damage() {
+        note_failure(RunError::io("damage.json", e));
+    }
+    match crate::collect::gather(results.dir(), &results.history) {
+        Ok(c) => tracing::debug!(moved = c.moved, frames = ?c.frames, "peer outputs gathered"),
+        Err(e) => note_failure(RunError::io("the peers' outputs (drying.csv, vtk/)", e)),
+    }
+    if cfg.output.plots {
+        if let Err(e) = crate::plots::write_all(results.dir(), &results.history) {
+            tracing::warn!("plots not written: {e}");
+        }
+    }
+    for name in ["pnm-proc", "dem-proc"] {
+        let path = results.dir().join(name).join("timings.json");
+        if let Some(value) = std::fs::read_to_string(path)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+        {
+            summary.peer_timings.insert(name.into(), value);
+        }
+    }
+    timings.exchange_s = exchange_overhead(&timings, &summary.peer_timings);
+    timings.output_s = finishing.elapsed().as_secs_f64();
     timings.total_s = t0.elapsed().as_secs_f64();
     summary.timings = timings;
     summary.steps_completed = steps_done;
@@ -262,6 +299,21 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         steps: steps_done,
         error,
     })
+}
+
+/// The loop time neither peer spent working (see [`Timings::exchange_s`]).
+fn exchange_overhead(
+    timings: &Timings,
+    peers: &serde_json::Map<String, serde_json::Value>,
+) -> Option<f64> {
+    let busy = |peer: &str, stages: &[&str]| -> Option<f64> {
+        let t = peers.get(peer)?;
+        stages.iter().map(|s| t.get(*s)?.as_f64()).sum()
+    };
+    // pnm-proc writes its frames after its report, while the DEM relaxes: not in the loop time.
+    let pnm = busy("pnm-proc", &["drying", "forces"])?;
+    let dem = busy("dem-proc", &["relax", "output"])?;
+    Some((timings.pnm_s + timings.dem_s - pnm - dem).max(0.0))
 }
 
 /// `cfg` with `[network] boundary_layer_packing` resolved against `config_dir` and made
