@@ -1,0 +1,397 @@
+//! Thesis-style tables from the results directories of coupled runs, next to the thesis values.
+//!
+//! `cargo run --release -p benchmarks --bin thesis_tables -- RUNS_DIR [--forces-only]`
+//!
+//! RUNS_DIR holds one `orchestrator run` results directory per run, named `<case>-s<scale>`
+//! (`mono100-s1.0`, `poly1164-s1e-3`, ...; `<scale>` is `[dem] strength_scale`). Printed as
+//! markdown:
+//! - capillary force statistics at S = 0.7, 0.5, 0.3 (thesis Tab. 5.1-5.4): mean, SD, COV, max,
+//!   min of |F| over the particles with a non-zero force, from `steps.csv` at the first coupling
+//!   step at or below each saturation;
+//! - the distribution of the per-step maximum force over the whole drying (Tab. 5.5-5.7);
+//! - damage per run from `damage.json` (Tab. 6.1-6.5), with Pi and the largest bond
+//!   utilisation, and the DEM convergence from `steps.csv`.
+//!
+//! The thesis numbers below are transcribed from `shared/spec/thesis.md` (mN, %); they are
+//! reference data to compare with, not results. Reports, asserts nothing.
+
+use anyhow::{bail, Context, Result};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Cases in the order of the thesis tables.
+const CASES: [&str; 10] = [
+    "mono37", "mono100", "mono200", "mono500", "mono1000", "bi860", "bi1047", "mono1600",
+    "poly1449", "poly1164",
+];
+
+/// Network saturations of Tab. 5.1-5.4.
+const SATURATIONS: [f64; 3] = [0.7, 0.5, 0.3];
+
+/// Thesis mean, SD (mN) and COV (%) of |F| at S = 0.7, 0.5, 0.3 (Tab. 5.1; 5.2 and 5.3 "all
+/// particles"; 5.4 as decoded from its shifted rows: COV = SD / mean checks every triple).
+fn thesis_forces(case: &str) -> Option<[(f64, f64, f64); 3]> {
+    Some(match case {
+        "mono37" => [
+            (0.145, 0.043, 29.7),
+            (0.246, 0.066, 27.0),
+            (0.148, 0.061, 41.2),
+        ],
+        "mono100" => [
+            (0.175, 0.055, 31.6),
+            (0.145, 0.055, 37.6),
+            (0.141, 0.054, 38.1),
+        ],
+        "mono200" => [
+            (0.112, 0.037, 33.0),
+            (0.105, 0.029, 27.7),
+            (0.187, 0.063, 33.9),
+        ],
+        "mono500" => [
+            (0.088, 0.018, 21.0),
+            (0.150, 0.050, 33.4),
+            (0.088, 0.035, 39.9),
+        ],
+        "mono1000" => [
+            (0.066, 0.017, 25.9),
+            (0.055, 0.015, 27.8),
+            (0.097, 0.042, 43.6),
+        ],
+        "bi860" => [
+            (0.040, 0.069, 170.3),
+            (0.083, 0.147, 176.9),
+            (0.028, 0.048, 171.9),
+        ],
+        "bi1047" => [
+            (0.119, 0.101, 84.6),
+            (0.029, 0.023, 78.0),
+            (0.066, 0.052, 78.2),
+        ],
+        "mono1600" => [
+            (0.286, 0.089, 31.1),
+            (0.146, 0.048, 32.96),
+            (0.196, 0.073, 37.13),
+        ],
+        "poly1449" => [
+            (0.206, 0.096, 46.4),
+            (0.127, 0.057, 45.09),
+            (0.277, 0.145, 52.42),
+        ],
+        "poly1164" => [
+            (0.156, 0.105, 67.3),
+            (0.205, 0.140, 68.67),
+            (0.286, 0.210, 73.51),
+        ],
+        _ => return None,
+    })
+}
+
+/// Thesis mean, SD (mN), COV (%) of the per-step maximum |F| over the drying (Tab. 5.5-5.7).
+// 0.318 mN is a table entry, not an approximation of 1/pi.
+#[allow(clippy::approx_constant)]
+fn thesis_max_force(case: &str) -> Option<(f64, f64, f64)> {
+    Some(match case {
+        "mono37" => (0.334, 0.077, 23.1),
+        "mono100" => (0.230, 0.058, 25.3),
+        "mono200" => (0.263, 0.084, 32.1),
+        "mono500" => (0.198, 0.061, 30.7),
+        "mono1000" => (0.176, 0.057, 32.5),
+        "bi860" => (0.680, 0.289, 42.4),
+        "bi1047" => (0.867, 0.318, 36.7),
+        "mono1600" => (0.482, 0.176, 36.5),
+        "poly1449" => (0.539, 0.171, 31.8),
+        "poly1164" => (1.027, 0.308, 30.0),
+        _ => return None,
+    })
+}
+
+/// Thesis mean particle radius (mm, Tab. 4.5 / 5.1 / 5.7).
+fn thesis_radius(case: &str) -> Option<f64> {
+    Some(match case {
+        "mono37" => 0.501,
+        "mono100" => 0.364,
+        "mono200" => 0.298,
+        "mono500" => 0.222,
+        "mono1000" => 0.178,
+        "bi860" => 0.123,
+        "bi1047" => 0.166,
+        "mono1600" | "poly1449" => 0.409,
+        "poly1164" => 0.415,
+        _ => return None,
+    })
+}
+
+/// Thesis bonds initiated, broken and damage % with Tab. 4.1 strengths (Tab. 6.1, 6.3, 6.5).
+fn thesis_damage(case: &str) -> Option<(u64, u64, f64)> {
+    Some(match case {
+        "mono37" => (65, 0, 0.0),
+        "mono100" => (208, 0, 0.0),
+        "mono200" => (446, 0, 0.0),
+        "mono500" => (1209, 70, 5.8),
+        "mono1000" => (2537, 238, 9.4),
+        "bi860" => (1576, 1576, 100.0),
+        "bi1047" => (2628, 370, 14.08),
+        "mono1600" => (3364, 265, 7.9),
+        "poly1449" => (3641, 760, 20.9),
+        "poly1164" => (2700, 1001, 37.1),
+        _ => return None,
+    })
+}
+
+/// Thesis damage with half the Tab. 4.1 strengths (Tab. 6.2, 6.4).
+fn thesis_damage_half(case: &str) -> Option<(u64, u64, f64)> {
+    Some(match case {
+        "mono37" => (64, 3, 4.7),
+        "mono100" => (208, 48, 23.1),
+        "mono200" => (443, 53, 12.0),
+        "mono500" => (1208, 409, 33.9),
+        "mono1000" => (2534, 1183, 46.7),
+        "bi860" => (1576, 1576, 100.0),
+        "bi1047" => (2625, 2625, 100.0),
+        _ => return None,
+    })
+}
+
+/// One row of `steps.csv`.
+#[derive(Clone, Debug)]
+struct Step {
+    saturation: f64,
+    loaded: u64,
+    mean: f64,
+    sd: f64,
+    max: f64,
+    min: f64,
+    iterations: u64,
+    converged: bool,
+}
+
+/// One results directory.
+struct Run {
+    dir: PathBuf,
+    steps: Vec<Step>,
+    damage: Option<serde_json::Value>,
+    mean_radius: Option<f64>,
+}
+
+fn read_steps(path: &Path) -> Result<Vec<Step>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines
+        .next()
+        .context("empty steps.csv")?
+        .split(',')
+        .collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .with_context(|| format!("{}: no column {name}", path.display()))
+    };
+    let (s, l, m, sd, mx, mn, it, cv) = (
+        col("saturation")?,
+        col("loaded_particles")?,
+        col("force_mean_n")?,
+        col("force_sd_n")?,
+        col("force_max_n")?,
+        col("force_min_n")?,
+        col("dem_iterations")?,
+        col("dem_converged")?,
+    );
+    let mut out = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |c: usize| -> Result<f64> {
+            f.get(c)
+                .with_context(|| format!("{} row {}: too few fields", path.display(), k + 2))?
+                .parse::<f64>()
+                .with_context(|| format!("{} row {} column {}", path.display(), k + 2, header[c]))
+        };
+        out.push(Step {
+            saturation: num(s)?,
+            loaded: num(l)? as u64,
+            mean: num(m)?,
+            sd: num(sd)?,
+            max: num(mx)?,
+            min: num(mn)?,
+            iterations: num(it)? as u64,
+            converged: num(cv)? != 0.0,
+        });
+    }
+    Ok(out)
+}
+
+fn mean_radius(dir: &Path) -> Option<f64> {
+    let packing = protocol::packing::Packing::read(&dir.join("packing/packing.csv")).ok()?;
+    let s = packing.spheres();
+    Some(s.iter().map(|s| s.radius).sum::<f64>() / s.len() as f64)
+}
+
+fn read_run(dir: &Path) -> Result<Run> {
+    let steps = read_steps(&dir.join("steps.csv"))?;
+    let damage = std::fs::read_to_string(dir.join("damage.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    Ok(Run {
+        dir: dir.to_path_buf(),
+        steps,
+        damage,
+        mean_radius: mean_radius(dir),
+    })
+}
+
+/// First step at or below `s` with a loaded particle.
+fn at_saturation(steps: &[Step], s: f64) -> Option<&Step> {
+    steps.iter().find(|st| st.saturation <= s && st.loaded > 0)
+}
+
+fn mn(x: f64) -> String {
+    format!("{:.3}", x * 1e3)
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let forces_only = args.iter().any(|a| a == "--forces-only");
+    let Some(root) = args.iter().find(|a| !a.starts_with("--")) else {
+        bail!("usage: thesis_tables RUNS_DIR [--forces-only] (subdirectories <case>-s<strength_scale>)");
+    };
+    let root = PathBuf::from(root);
+    let mut runs: BTreeMap<(String, String), Run> = BTreeMap::new();
+    for entry in std::fs::read_dir(&root).with_context(|| format!("reading {}", root.display()))? {
+        let path = entry?.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+            continue;
+        };
+        let Some((case, scale)) = name.split_once("-s") else {
+            continue;
+        };
+        if !path.join("steps.csv").exists() {
+            continue;
+        }
+        match read_run(&path) {
+            Ok(run) => {
+                runs.insert((case.to_string(), scale.to_string()), run);
+            }
+            Err(e) => eprintln!("skipping {}: {e:#}", path.display()),
+        }
+    }
+    let strength1 = |case: &str| runs.get(&(case.to_string(), "1.0".to_string()));
+
+    println!("### Capillary force at S = 0.7, 0.5, 0.3 (Tab. 5.1-5.4 style), strength_scale 1\n");
+    println!("Over particles with a non-zero force, at the first coupling step at or below S (S used in brackets). Ours | thesis. Mean force relative to Mono 1000 in the last column (thesis factor in brackets).\n");
+    println!("| Aggregate | S (used) | loaded | mean mN | SD mN | COV % | max mN | min mN | thesis mean / SD mN, COV % | mean / Mono 1000 |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for (k, &s) in SATURATIONS.iter().enumerate() {
+        let reference = strength1("mono1000").and_then(|r| at_saturation(&r.steps, s));
+        let thesis_ref = thesis_forces("mono1000").map(|t| t[k].0);
+        for case in CASES {
+            let Some(run) = strength1(case) else { continue };
+            let Some(st) = at_saturation(&run.steps, s) else {
+                continue;
+            };
+            let thesis = thesis_forces(case).map(|t| t[k]);
+            let ratio = match (reference, thesis, thesis_ref) {
+                (Some(r), Some(t), Some(tr)) => {
+                    format!("{:.2} ({:.2})", st.mean / r.mean, t.0 / tr)
+                }
+                (Some(r), _, _) => format!("{:.2}", st.mean / r.mean),
+                _ => String::new(),
+            };
+            println!(
+                "| {case} | {s} ({:.3}) | {} | {} | {} | {:.1} | {} | {} | {} | {ratio} |",
+                st.saturation,
+                st.loaded,
+                mn(st.mean),
+                mn(st.sd),
+                100.0 * st.sd / st.mean,
+                mn(st.max),
+                mn(st.min),
+                thesis.map_or(String::new(), |t| format!(
+                    "{:.3} / {:.3}, {:.1}",
+                    t.0, t.1, t.2
+                )),
+            );
+        }
+    }
+
+    println!("\n### Maximum force per coupling step over the whole drying (Tab. 5.5-5.7 style)\n");
+    println!("| Aggregate | mean radius mm (thesis) | steps | mean of max mN | SD mN | COV % | thesis mean / SD mN, COV % |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for case in CASES {
+        let Some(run) = strength1(case) else { continue };
+        let maxima: Vec<f64> = run
+            .steps
+            .iter()
+            .filter(|s| s.loaded > 0)
+            .map(|s| s.max)
+            .collect();
+        let n = maxima.len() as f64;
+        let mean = maxima.iter().sum::<f64>() / n;
+        let sd = (maxima.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / n).sqrt();
+        println!(
+            "| {case} | {} ({}) | {} | {} | {} | {:.1} | {} |",
+            run.mean_radius
+                .map_or("?".into(), |r| format!("{:.3}", r * 1e3)),
+            thesis_radius(case).map_or(String::new(), |r| format!("{r}")),
+            maxima.len(),
+            mn(mean),
+            mn(sd),
+            100.0 * sd / mean,
+            thesis_max_force(case).map_or(String::new(), |t| format!(
+                "{:.3} / {:.3}, {:.1}",
+                t.0, t.1, t.2
+            )),
+        );
+    }
+
+    if forces_only {
+        return Ok(());
+    }
+    println!("\n### Damage (Tab. 6.1-6.5 style), every run\n");
+    println!("strength_scale 1 = thesis Tab. 4.1; any other value is a calibration, not physics. Thesis columns: Tab. 6.1/6.3/6.5 for strength 1 (the thesis' own Tab. 4.1 runs) and, for 5e-4, Tab. 6.2/6.4 (half strength, compared with half the 1e-3 calibration).\n");
+    println!("| Aggregate | strength_scale | steps (unconverged) | DEM iterations | bonds | broken (tension / shear) | damage % | Pi | max utilisation | thesis bonds / broken / damage % |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let mut scales: Vec<String> = runs.keys().map(|(_, s)| s.clone()).collect();
+    scales.sort_by(|a, b| {
+        let (x, y) = (
+            a.parse::<f64>().unwrap_or(0.0),
+            b.parse::<f64>().unwrap_or(0.0),
+        );
+        y.total_cmp(&x)
+    });
+    scales.dedup();
+    for scale in &scales {
+        for case in CASES {
+            let Some(run) = runs.get(&(case.to_string(), scale.clone())) else {
+                continue;
+            };
+            let unconverged = run.steps.iter().filter(|s| !s.converged).count();
+            let iterations: u64 = run.steps.iter().map(|s| s.iterations).sum();
+            let d = run.damage.as_ref();
+            let g = |k: &str| d.and_then(|d| d.get(k)).and_then(|v| v.as_f64());
+            let thesis = match scale.as_str() {
+                "1.0" => thesis_damage(case),
+                "5e-4" => thesis_damage_half(case),
+                _ => None,
+            };
+            println!(
+                "| {case} | {scale} | {} ({unconverged}) | {iterations} | {} | {} ({} / {}) | {} | {} | {} | {} |",
+                run.steps.len(),
+                g("bonds_initiated").map_or("?".into(), |v| format!("{v}")),
+                g("bonds_broken").map_or("?".into(), |v| format!("{v}")),
+                g("broken_tension").map_or("?".into(), |v| format!("{v}")),
+                g("broken_shear").map_or("?".into(), |v| format!("{v}")),
+                g("damage_percent").map_or("?".into(), |v| format!("{v:.1}")),
+                g("pi").map_or("?".into(), |v| format!("{v:.2e}")),
+                g("max_bond_utilisation").map_or("?".into(), |v| format!("{v:.2e}")),
+                thesis.map_or(String::new(), |t| format!("{} / {} / {:.1}", t.0, t.1, t.2)),
+            );
+        }
+    }
+    for run in runs.values() {
+        if run.damage.is_none() {
+            eprintln!("{}: no damage.json", run.dir.display());
+        }
+    }
+    Ok(())
+}
