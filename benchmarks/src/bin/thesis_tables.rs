@@ -388,6 +388,27 @@ fn main() -> Result<()> {
             );
         }
     }
+    println!("\n### Damage % by strength_scale (sweep)\n");
+    print!("| Aggregate |");
+    for scale in &scales {
+        print!(" {scale} |");
+    }
+    println!(" thesis (Tab. 4.1 / half) |");
+    println!("| --- |{}", " --- |".repeat(scales.len() + 1));
+    for case in CASES {
+        print!("| {case} |");
+        for scale in &scales {
+            let v = runs
+                .get(&(case.to_string(), scale.clone()))
+                .and_then(|r| r.damage.as_ref())
+                .and_then(|d| d.get("damage_percent"))
+                .and_then(|v| v.as_f64());
+            print!(" {} |", v.map_or("".into(), |v| format!("{v:.1}")));
+        }
+        let full = thesis_damage(case).map_or("".into(), |t| format!("{:.1}", t.2));
+        let half = thesis_damage_half(case).map_or("-".into(), |t| format!("{:.1}", t.2));
+        println!(" {full} / {half} |");
+    }
     for run in runs.values() {
         if run.damage.is_none() {
             eprintln!("{}: no damage.json", run.dir.display());
