@@ -261,7 +261,10 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
     agg.set_external_forces(&forces).unwrap();
     let loaded = agg.relax();
     assert!(loaded.converged && !loaded.converged_absolute, "{loaded:?}");
-    assert!(agg.convergence_force_scale() > 0.0);
+    // The scale of the absolute criterion is the mean interaction force of this equilibrium.
+    let scale = agg.convergence_force_scale();
+    assert_eq!(scale, loaded.mean_interaction_force);
+    assert!(scale > 0.0);
     // The bonded reference is the bond lengths at bonding; positions alone can also change
     // through the aggregate's zero-stiffness mechanisms (bonds carry no moment, so a sphere
     // held by one or two bonds can roll about its neighbours), which unloading does not undo.
@@ -299,8 +302,8 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
         loaded.iterations
     );
     assert!(
-        unloaded.mean_unbalanced_force
-            < cfg.unbalanced_force_tolerance * agg.convergence_force_scale()
+        unloaded.mean_unbalanced_force < cfg.unbalanced_force_tolerance * scale,
+        "{unloaded:?}"
     );
     let after = stretch(&agg);
     assert!(

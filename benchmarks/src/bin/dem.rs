@@ -13,7 +13,8 @@
 //!   CPU time per step, iterations, unconverged steps, the largest displacement and a hash of
 //!   the final positions (the same hash on two runs = bit-identical results); `--csv` writes
 //!   step, iterations, converged, converged by the absolute criterion, held particles with a
-//!   force, xi, max bond utilisation, CPU s per step.
+//!   force, mean interaction force, force scale of the absolute criterion (N), xi, max bond
+//!   utilisation, CPU s per step.
 //!
 //! References (thesis setup, Yade): ~27 s to generate Mono 1600, ~314 ns per interaction per
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
@@ -184,11 +185,13 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
             use std::io::Write as _;
             writeln!(
                 f,
-                "{steps},{},{},{},{},{:e},{:e},{:e}",
+                "{steps},{},{},{},{},{:e},{:e},{:e},{:e},{:e}",
                 out.iterations,
                 u8::from(out.converged),
                 u8::from(out.converged_absolute),
                 out.held_loaded,
+                out.mean_interaction_force,
+                agg.convergence_force_scale(),
                 out.unbalanced_force_ratio,
                 out.max_bond_utilisation,
                 step_cpu

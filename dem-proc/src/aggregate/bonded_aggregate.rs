@@ -87,8 +87,8 @@ pub struct BondedAggregate {
     min_tensile_strength: f64,
     max_external: f64,
     summary: DamageSummary,
-    /// Force scale of the absolute convergence criterion: the largest mean interaction force
-    /// of any equilibrium reached so far (N), 0 before the first.
+    /// Force scale of the absolute convergence criterion: the mean interaction force at the
+    /// end of the last converged relaxation (N), 0 before the first.
     force_scale_reached: f64,
 }
 
@@ -233,13 +233,17 @@ impl BondedAggregate {
     /// after the first), xi < tol (`unbalanced_force_tolerance`, Eq. 6.10), or the mean
     /// unbalanced force is below tol times the force scale, or `max_iterations`.
     ///
-    /// The force scale is the largest mean interaction force (xi's denominator) of any
-    /// equilibrium reached so far. xi alone is ill-conditioned once the external forces have
+    /// The force scale is the mean interaction force (xi's denominator) at the end of the last
+    /// converged relaxation. xi alone is ill-conditioned once the external forces have
     /// (nearly) vanished, as in the last coupling step of a drying run: the interaction forces
     /// then relax towards zero together with the resultants and their ratio stays of order 1.
     /// The absolute criterion stops the relaxation when the residual forces are negligible
-    /// against the forces the aggregate carried before; while the load is of the order it had,
-    /// mean |F_ij| is of the order of that scale and xi decides.
+    /// against the forces the aggregate carried at its last equilibrium. It is looser than xi
+    /// only in a call in which mean |F_ij| falls below that scale, by the factor it falls;
+    /// when the load changes little from one call to the next both are the same test. (A
+    /// running maximum over all equilibria would loosen every later step in which the
+    /// aggregate carries less than at its peak.) A second force-free call in a row starts
+    /// with a scale that is itself ~0 and relies on xi alone.
     pub fn relax(&mut self) -> RelaxOutcome {
         let tol = self.cfg.unbalanced_force_tolerance;
         let interval = self.cfg.check_interval;
@@ -273,13 +277,13 @@ impl BondedAggregate {
                     .max(stats.max_shear_utilisation);
                 if stats.unbalanced_force_ratio < tol {
                     outcome.converged = true;
-                    self.force_scale_reached =
-                        self.force_scale_reached.max(stats.mean_contact_force);
+                    self.force_scale_reached = stats.mean_contact_force;
                     break;
                 }
                 if stats.mean_resultant < tol * self.force_scale_reached {
                     outcome.converged = true;
                     outcome.converged_absolute = true;
+                    self.force_scale_reached = stats.mean_contact_force;
                     break;
                 }
             }
@@ -368,8 +372,8 @@ impl BondedAggregate {
         &self.sim.particles.held
     }
 
-    /// The force scale of the absolute convergence criterion so far (N); see
-    /// [`BondedAggregate::relax`].
+    /// The force scale of the absolute convergence criterion now (N): the mean interaction
+    /// force at the end of the last converged relaxation; see [`BondedAggregate::relax`].
     pub fn convergence_force_scale(&self) -> f64 {
         self.force_scale_reached
     }
