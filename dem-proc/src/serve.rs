@@ -131,6 +131,26 @@ impl BondFrames {
     }
 }
 
+/// What the relaxations did over the run, logged at the end.
+#[derive(Default)]
+struct RelaxTally {
+    unconverged: u64,
+    converged_absolute: u64,
+    held_particles: usize,
+    held_loaded: usize,
+    held_max_force: f64,
+}
+
+impl RelaxTally {
+    fn add(&mut self, o: &RelaxOutcome) {
+        self.unconverged += u64::from(!o.converged);
+        self.converged_absolute += u64::from(o.converged_absolute);
+        self.held_particles = self.held_particles.max(o.held_particles);
+        self.held_loaded = self.held_loaded.max(o.held_loaded);
+        self.held_max_force = self.held_max_force.max(o.held_max_force);
+    }
+}
+
 /// Wall-clock seconds per stage, written to `timings.json` in the work directory (the
 /// orchestrator copies it into `run.json`). `exchange` includes waiting for the PNM's forces.
 #[derive(Default, serde::Serialize)]
@@ -148,6 +168,7 @@ fn serve_steps(
     timings: &mut Timings,
 ) -> Result<u64, ProtocolError> {
     let mut steps = 0;
+    let mut tally = RelaxTally::default();
     loop {
         let t = Instant::now();
         let DemEvent::Forces(forces) = dem.next_forces()? else {
@@ -164,6 +185,7 @@ fn serve_steps(
         drop(forces);
         let outcome = aggregate.relax();
         timings.relax += t.elapsed().as_secs_f64();
+        tally.add(&outcome);
         let t = Instant::now();
         frames.record(&outcome);
         frames.write_if_due(step, saturation, aggregate);
@@ -182,6 +204,15 @@ fn serve_steps(
         timings.exchange += t.elapsed().as_secs_f64();
         steps += 1;
     }
+    tracing::info!(
+        steps,
+        unconverged_steps = tally.unconverged,
+        converged_by_absolute_criterion = tally.converged_absolute,
+        held_particles = tally.held_particles,
+        held_loaded_particles = tally.held_loaded,
+        held_max_force_n = tally.held_max_force,
+        "relaxations (held particles: no intact bond, capillary force not applied)"
+    );
     Ok(steps)
 }
 

@@ -24,8 +24,9 @@ fn mono37_config(dir: &Path, name: &str, overrides: &str) -> PathBuf {
             "boundary_layer_packing".into(),
             toml::Value::String(bl.canonicalize().expect("bl packing").display().to_string()),
         );
-    // Bound the relaxation so the debug-build suite stays short (docs/dem.md: the force-free
-    // last step relaxes slowly).
+    // Bound the relaxation so the debug-build suite stays short: Mono 37 (coordination ~3) has
+    // a few steps that relax like a mechanism and would use the default 200 000 iterations
+    // (docs/dem.md).
     sections
         .entry("dem")
         .or_insert_with(|| toml::Value::Table(toml::Table::new()))
