@@ -421,20 +421,7 @@ fn network_fast_assembly_matches_the_reference() {
         ("fcc", fcc, no_bl()),
     ] {
         let lay = layout(&packing, None, &cfg).unwrap();
-        let mut points: Vec<crate::triangulation::WeightedPoint> = lay
-            .spheres
-            .iter()
-            .map(|s| crate::triangulation::WeightedPoint {
-                position: s.centre,
-                weight: s.radius * s.radius,
-            })
-            .collect();
-        points.extend(crate::triangulation::wall_spheres(
-            lay.box_min,
-            lay.box_max,
-            cfg.wall_radius_factor,
-        ));
-        let tri = crate::triangulation::triangulate(&points).unwrap();
+        let tri = build::triangulate_layout(&lay, &cfg).unwrap();
         let mut t = StageTimings::default();
         let reference =
             super::reference::reference_assemble(&lay, &tri.cells, &tri.hidden, &cfg, &mut t)
