@@ -56,7 +56,7 @@ pub fn gather(results: &Path, history: &[StepPoint]) -> std::io::Result<Collecte
     }
     let time_of: BTreeMap<u64, f64> = history
         .iter()
-        .map(|h| (h.coupling_step, h.time_s))
+        .map(|h| (h.pnm.coupling_step, h.pnm.time_s))
         .collect();
     let vtk = results.join("vtk");
     let mut series: BTreeMap<&str, Vec<(u64, String)>> = BTreeMap::new();
@@ -84,7 +84,7 @@ pub fn gather(results: &Path, history: &[StepPoint]) -> std::io::Result<Collecte
         frames.sort();
         // Frames of steps that never completed (the run died inside the step) get the time of
         // the last completed step; they are still the peer's last state.
-        let last_time = history.last().map_or(0.0, |h| h.time_s);
+        let last_time = history.last().map_or(0.0, |h| h.pnm.time_s);
         let list: Vec<(f64, String)> = frames
             .iter()
             .map(|(step, name)| {

@@ -1,7 +1,7 @@
 //! The coupled run's own plots (PNG in `plots/`): capillary force statistics and damage versus
 //! network saturation. The drying plots come from pnm-proc.
 
-use crate::results::StepPoint;
+use crate::results::{force_cov, StepPoint};
 use protocol::output::plot::{line_plot, PlotError, Series};
 use std::path::Path;
 
@@ -37,7 +37,7 @@ pub fn write_all(dir: &Path, history: &[StepPoint]) -> Result<(), PlotError> {
         "Coefficient of variation of the capillary force",
         "network saturation (-)",
         "COV = SD / mean (-)",
-        &[("COV".into(), series(&|h| h.pnm.force_sd / h.pnm.force_mean))],
+        &[("COV".into(), series(&|h| force_cov(&h.pnm)))],
     )?;
     let all = |f: &dyn Fn(&StepPoint) -> f64| -> Series {
         history.iter().map(|h| (h.pnm.saturation, f(h))).collect()

@@ -44,11 +44,7 @@ pub struct Results {
 /// What the plots and the VTK series need of one coupling step.
 #[derive(Clone, Copy, Debug)]
 pub struct StepPoint {
-    /// Coupling step.
-    pub coupling_step: u64,
-    /// Drying time, s.
-    pub time_s: f64,
-    /// The PNM's force statistics (N) and saturation.
+    /// The PNM's report: step, drying time, saturation, force statistics (N).
     pub pnm: PnmReport,
     /// Damage so far.
     pub damage: DamagePoint,
@@ -130,11 +126,6 @@ impl Results {
             dem.intact_bonds
         )?;
         self.steps.flush()?;
-        let cov = if pnm.force_mean > 0.0 {
-            pnm.force_sd / pnm.force_mean
-        } else {
-            0.0
-        };
         writeln!(
             self.forces,
             "{},{},{:?},{:?},{},{:?},{:?},{:?},{:?},{:?}",
@@ -145,18 +136,13 @@ impl Results {
             pnm.loaded_particles,
             pnm.force_mean,
             pnm.force_sd,
-            cov,
+            force_cov(pnm),
             pnm.force_max,
             pnm.force_min
         )?;
         self.forces.flush()?;
         let damage = self.damage.record(pnm, dem, broken);
-        self.history.push(StepPoint {
-            coupling_step: pnm.coupling_step,
-            time_s: pnm.time_s,
-            pnm: *pnm,
-            damage,
-        });
+        self.history.push(StepPoint { pnm: *pnm, damage });
         Ok(())
     }
 
@@ -171,12 +157,19 @@ impl Results {
     }
 }
 
+/// COV = SD / mean of the force magnitude over the loaded particles; 0 without any.
+pub fn force_cov(pnm: &PnmReport) -> f64 {
+    if pnm.force_mean > 0.0 {
+        pnm.force_sd / pnm.force_mean
+    } else {
+        0.0
+    }
+}
+
 /// Writes `value` as pretty JSON to `path` via a temporary file and a rename.
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> std::io::Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text + "\n")?;
-    std::fs::rename(tmp, path)
+    protocol::output::write_atomic(path, (text + "\n").as_bytes())
 }
 
 /// Versions recorded with every run.

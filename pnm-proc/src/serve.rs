@@ -22,7 +22,7 @@
 
 use crate::cli::drying_output::{initial_record, plot_all, write_profiles_csv, DryingTable};
 use pnm_proc::drying::{
-    negative_void_pores, Dryer, DryingError, DryingNetwork, ProfileRecorder, Slices, StepRecord,
+    negative_void_pores, Dryer, DryingError, DryingNetwork, ProfileRecorder, Slices,
 };
 use pnm_proc::forces::{capillary_forces, CapillaryForces, ForceOptions, ForceStatistics};
 use pnm_proc::network::{build::build_timed, NetworkError, PoreNetwork};
@@ -152,9 +152,8 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         )
     };
     let mut table = DryingTable::create(&drying_csv).map_err(|e| io_failure(&drying_csv, e))?;
-    let mut records = vec![initial_record(&dryer)];
     table
-        .push(&records[0])
+        .push(&initial_record(&dryer))
         .map_err(|e| io_failure(&drying_csv, e))?;
     let slices = Slices::bottom_up(dryer.network(), inputs.config.drying.profile_slices);
     let mut profiles = ProfileRecorder::deciles();
@@ -182,16 +181,12 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         };
         if two_way && k > 0 {
             let t = Instant::now();
-            let positions_now = &mut positions;
-            let positions = pnm.receive_positions()?;
-            let d = largest_displacement(&inputs.packing, positions.values());
-            for (p, x) in positions_now
-                .iter_mut()
-                .zip(positions.values().chunks_exact(3))
-            {
+            let received = pnm.receive_positions()?;
+            let d = largest_displacement(&inputs.packing, received.values());
+            for (p, x) in positions.iter_mut().zip(received.values().chunks_exact(3)) {
                 *p = [x[0], x[1], x[2]];
             }
-            drop(positions);
+            drop(received);
             timings.exchange += t.elapsed().as_secs_f64();
             if k == 1 {
                 tracing::info!(
@@ -211,8 +206,7 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
                         format!("drying step {}: {e}", dryer.steps() + 1),
                     )
                 })?;
-                record_drying_step(&mut table, &mut records, r)
-                    .map_err(|e| io_failure(&drying_csv, e))?;
+                table.push(&r).map_err(|e| io_failure(&drying_csv, e))?;
                 profiles.observe(r.saturation, r.time, &slices, dryer.liquid_volumes());
                 if start - r.saturation >= interval {
                     break;
@@ -272,7 +266,7 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
     if inputs.config.output.plots {
         if let Err(e) = plot_all(
             &args.work_dir,
-            &records,
+            table.records(),
             &profiles,
             &slices,
             dryer.network(),
@@ -356,17 +350,6 @@ fn forces_of(
         .map_err(|e| Failure::new(exit_code::FAILURE, format!("capillary forces: {e}")))
 }
 
-/// Appends a drying step to `drying.csv` and to the records kept for the plots.
-fn record_drying_step(
-    table: &mut DryingTable,
-    records: &mut Vec<StepRecord>,
-    r: StepRecord,
-) -> std::io::Result<()> {
-    table.push(&r)?;
-    records.push(r);
-    Ok(())
-}
-
 /// The particle and pore frames of coupling step `k`. A frame that cannot be written is
 /// logged and skipped: output trouble must not end the run.
 fn write_frames(
@@ -377,11 +360,8 @@ fn write_frames(
     positions: &[[f64; 3]],
     forces: &CapillaryForces,
 ) {
-    let force: Vec<[f64; 3]> = forces
-        .main
-        .chunks_exact(3)
-        .map(|f| [f[0], f[1], f[2]])
-        .collect();
+    // Main spheres come first among the network's spheres (and their forces).
+    let force = &forces.spheres[..positions.len()];
     let mut particles = PolyData::new(positions.to_vec());
     particles.vertices = true;
     particles.point_data = vec![
@@ -399,7 +379,7 @@ fn write_frames(
                 .map(|f| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt())
                 .collect(),
         ),
-        DataArray::vectors("force", &force),
+        DataArray::vectors("force", force),
     ];
     let liquid = dryer.liquid_volumes();
     let volumes = &dryer.network().pores;

@@ -292,8 +292,7 @@ fn run_inner(args: &DryArgs) -> Result<()> {
     let drying_csv = args.out.join("drying.csv");
     let mut table = DryingTable::create(&drying_csv)
         .with_context(|| format!("cannot write {}", drying_csv.display()))?;
-    let mut records = vec![initial_record(&dryer)];
-    table.push(&records[0])?;
+    table.push(&initial_record(&dryer))?;
     let mut profiles = ProfileRecorder::deciles();
     profiles.observe(dryer.saturation(), 0.0, &slices, dryer.liquid_volumes());
     let mut next_log = 0.9;
@@ -313,7 +312,6 @@ fn run_inner(args: &DryArgs) -> Result<()> {
         table
             .push(&r)
             .with_context(|| format!("cannot write {}", drying_csv.display()))?;
-        records.push(r);
     }
     let stats = dryer.solver_stats();
     tracing::info!(
@@ -327,7 +325,13 @@ fn run_inner(args: &DryArgs) -> Result<()> {
     let profiles_csv = args.out.join("profiles.csv");
     write_profiles_csv(&profiles_csv, &profiles, &slices, dryer.network())
         .with_context(|| format!("cannot write {}", profiles_csv.display()))?;
-    if let Err(e) = plot_all(&args.out, &records, &profiles, &slices, dryer.network()) {
+    if let Err(e) = plot_all(
+        &args.out,
+        table.records(),
+        &profiles,
+        &slices,
+        dryer.network(),
+    ) {
         tracing::warn!("plots not written: {e}");
     }
     Ok(())

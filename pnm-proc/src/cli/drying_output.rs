@@ -27,9 +27,10 @@ pub fn initial_record(dryer: &Dryer) -> StepRecord {
     }
 }
 
-/// `drying.csv`, written row by row.
+/// `drying.csv`, written row by row; the rows are also kept for the plots.
 pub struct DryingTable {
     out: BufWriter<File>,
+    records: Vec<StepRecord>,
 }
 
 impl DryingTable {
@@ -38,11 +39,20 @@ impl DryingTable {
         let mut out = BufWriter::new(File::create(path)?);
         writeln!(out, "{DRYING_HEADER}")?;
         out.flush()?;
-        Ok(Self { out })
+        Ok(Self {
+            out,
+            records: Vec::new(),
+        })
+    }
+
+    /// The rows written so far.
+    pub fn records(&self) -> &[StepRecord] {
+        &self.records
     }
 
     /// Appends one row (invaded pore -1 for the initial state) and flushes it.
     pub fn push(&mut self, r: &StepRecord) -> std::io::Result<()> {
+        self.records.push(*r);
         let invaded = if r.invaded_pore == u32::MAX {
             -1
         } else {

@@ -15,7 +15,7 @@ pub mod plot;
 mod vtk;
 
 pub use frames::FrameSchedule;
-pub use vtk::{write_atomic, DataArray, PolyData};
+pub use vtk::{DataArray, PolyData};
 
 /// Frame kinds and the process that writes them.
 pub const FRAME_KINDS: [(&str, &str); 3] = [
@@ -46,4 +46,16 @@ pub fn parse_frame_file_name(name: &str) -> Option<(&str, u64)> {
         return None;
     }
     Some((kind, step.parse().ok()?))
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it and a rename, so a reader never
+/// sees half a file; creates the directory if needed.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(tmp, path)
 }

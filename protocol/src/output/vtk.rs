@@ -2,7 +2,6 @@
 //! frames by time, the two formats ParaView opens directly.
 
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::Path;
 
 /// One named data array: `components` values per point or per cell.
@@ -172,7 +171,7 @@ impl PolyData {
     /// frame), creating the directory if needed.
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         self.check().map_err(std::io::Error::other)?;
-        write_atomic(path, self.to_xml().as_bytes())
+        super::write_atomic(path, self.to_xml().as_bytes())
     }
 }
 
@@ -195,21 +194,6 @@ impl PolyData {
         out.push_str("</Collection>\n</VTKFile>\n");
         out
     }
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let mut tmp_name = path.as_os_str().to_owned();
-    tmp_name.push(".tmp");
-    let tmp = std::path::PathBuf::from(tmp_name);
-    let mut f = std::fs::File::create(&tmp)?;
-    f.write_all(bytes)?;
-    f.flush()?;
-    drop(f);
-    std::fs::rename(tmp, path)
 }
 
 #[cfg(test)]
