@@ -152,6 +152,11 @@ impl Clusters {
             .map(|&(Reverse(bits), p)| (p, f64::from_bits(bits)))
     }
 
+    /// The reached pores of cluster `c` in draining order (the draining pore first).
+    pub(crate) fn reached_in_order(&self, c: u32) -> impl Iterator<Item = u32> + '_ {
+        self.get(c).reached.iter().map(|&(_, p)| p)
+    }
+
     /// Liquid volume of cluster `c`, m3.
     pub(crate) fn volume(&self, c: u32) -> f64 {
         self.get(c).volume

@@ -17,17 +17,25 @@
 //!   With C = A_RK (sparse), W = A_RR^-1 C (one solve with F per new pore, stored) and the Schur
 //!   complement S = A_KK - C^T W (m x m, Cholesky extended by one row per new pore):
 //!   x_K = S^-1 (b_K - C^T z), x_R = z - W x_K with z = F^-1 b0 computed at the refactorisation.
-//!   A step costs one solve with F plus O(n m); F is refreshed when m reaches the configured
-//!   border size.
+//!   W is only ever read on the front (factor rows next to liquid at the refactorisation: the
+//!   menisci and the border columns' rows), so it is computed and kept there only, by a forward
+//!   sweep over the reach of c_i's few non-zeros and a backward sweep over the front's paths
+//!   (module `sparse_solve`). A pore whose factor neighbours are all border pores has c_i = 0 and
+//!   needs no solve; otherwise its column is usually ready, solved in a batch with the columns of
+//!   the pores expected to empty next ([`VapourSystem::prefetch_columns`]). F is refreshed by
+//!   the cost model of [`VapourSystem::border_full`].
 //!
 //! Free of I/O and logging.
 
 use super::network::Adjacency;
+use super::sparse_solve::{dot, SparseRhsSolver, MAX_BATCH};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 use protocol::config::LinearSolver;
@@ -40,7 +48,7 @@ const NO_ROW: u32 = u32::MAX;
 /// network (docs/drying.md); only the restart points depend on it, never the accuracy.
 const REFACTOR_WORK_PER_FACTOR_ENTRY: f64 = 16.0;
 
-/// Bordered solver: at most this many stored entries of W (m columns of the factor's size),
+/// Bordered solver: at most this many stored entries of W (m columns of the front's size),
 /// 128 MiB.
 const MAX_BORDER_ENTRIES: usize = 1 << 24;
 
@@ -55,8 +63,12 @@ pub struct SolverStats {
     pub pcg_iterations: u64,
     /// PCG solves that hit the iteration cap and fell back to a direct solve.
     pub pcg_fallbacks: u64,
-    /// Solves with the stored factor (triangular solve pairs), all solvers.
+    /// Solves with the stored factor (triangular solve pairs; a batch of border columns counts
+    /// once), all solvers.
     pub factor_solves: u64,
+    /// Bordered solver: border columns W_i that were solved ahead, in a batch, before their pore
+    /// emptied.
+    pub prefetched_columns: u64,
     /// Size of the system (non-ambient pores).
     pub rows: usize,
     /// Stored entries of the Cholesky factor (fill of the fixed pattern).
@@ -126,13 +138,26 @@ struct Border {
     symbolic: Option<SymbolicCholesky<usize>>,
     factor: Vec<f64>,
     solve_stack: Option<MemBuffer>,
+    /// Solves for the sparse border columns c_i (forward sweep over their reach only).
+    column_solver: Option<SparseRhsSolver>,
+    /// Front index of each compact row, or NO_ROW: the front is the rows next to a liquid pore
+    /// at the restart. Only these rows of W are ever read (by the rates and the Schur rows: a
+    /// border pore was liquid at the restart, so its factor neighbours are front rows), so W is
+    /// computed and stored on them only.
+    front_of: Vec<u32>,
+    /// Compact row of each front index.
+    front_rows: Vec<usize>,
+    /// W columns solved ahead for pores that are still liquid, with their pore: a pore's
+    /// column c = A_R,k is fixed from the restart on (its factor neighbours are gas and stay
+    /// so), so its W can be computed before it empties, several in one sweep.
+    prefetched: Vec<(u32, Vec<f64>)>,
     /// Border index of each row, or NO_ROW for rows of A_RR.
     index: Vec<u32>,
     /// Rows that joined the border, in order.
     rows: Vec<usize>,
     /// Sparse columns c_i = A_R,k_i (compact indices).
     c: Vec<Vec<(usize, f64)>>,
-    /// W columns, dense.
+    /// W columns on the front rows (front index order).
     w: Vec<Vec<f64>>,
     /// Rows of the Cholesky factor of S (row i has i + 1 entries).
     ls: Vec<Vec<f64>>,
@@ -325,11 +350,40 @@ impl VapourSystem {
             return self.x[r];
         }
         let c = c as usize;
+        let f = b.front_of[c];
+        if f == NO_ROW {
+            return self.interior_psi(c);
+        }
         let mut v = b.z[c];
         for (ui, w) in b.u.iter().zip(&b.w) {
-            v -= ui * w[c];
+            v -= ui * w[f as usize];
         }
         v
+    }
+
+    /// psi on a factor row away from the front, where W is not computed: x_R = z - F^-1 (C u)
+    /// by one solve with the factor. Only for on-demand reads ([`VapourSystem::psi`]); the
+    /// stepping never needs it.
+    fn interior_psi(&self, c: usize) -> f64 {
+        let b = &self.border;
+        let Some(symbolic) = &b.symbolic else {
+            return b.z[c];
+        };
+        let nc = b.z.len();
+        let mut v = vec![0.0; nc];
+        for (ui, col) in b.u.iter().zip(&b.c) {
+            for &(q, cq) in col {
+                v[q] += cq * ui;
+            }
+        }
+        let mut stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        LltRef::new(symbolic, &b.factor).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(&mut v, nc, 1),
+            Par::Seq,
+            MemStack::new(&mut stack),
+        );
+        b.z[c] - v[c]
     }
 
     /// Solver counters.
@@ -362,12 +416,24 @@ impl VapourSystem {
         }
     }
 
+    /// Index into the [`VapourSystem::border_columns`] of factor row `c` (a
+    /// [`VapourSystem::factor_index`]) when it is a front row (next to liquid at the last
+    /// restart; the only rows W is kept on).
+    #[inline]
+    pub(crate) fn front_index(&self, c: usize) -> Option<usize> {
+        match self.border.front_of.get(c) {
+            Some(&f) if f != NO_ROW => Some(f as usize),
+            _ => None,
+        }
+    }
+
     /// z = F^-1 b0 on the factor rows (the field at the last restart).
     pub(crate) fn z(&self) -> &[f64] {
         &self.border.z
     }
 
-    /// Columns of W = F^-1 C, one per border pore, on the factor rows.
+    /// Columns of W = F^-1 C, one per border pore, on the front rows
+    /// ([`VapourSystem::front_index`]).
     pub(crate) fn border_columns(&self) -> &[Vec<f64>] {
         &self.border.w
     }
@@ -537,6 +603,7 @@ impl VapourSystem {
         b.w.clear();
         b.ls.clear();
         b.v.clear();
+        b.prefetched.clear();
         b.work = 0.0;
         // Compact pattern over the gas rows (ascending, so row indices stay sorted).
         b.of_row.clear();
@@ -552,6 +619,19 @@ impl VapourSystem {
             b.of_row[r] = i as u32;
         }
         let nc = b.gas_rows.len();
+        b.front_of.clear();
+        b.front_rows.clear();
+        for (i, &r) in b.gas_rows.iter().enumerate() {
+            let next_to_liquid = self.row_idx[self.col_ptr[r]..self.col_ptr[r + 1]]
+                .iter()
+                .any(|&q| b.of_row[q] == NO_ROW);
+            if next_to_liquid {
+                b.front_of.push(b.front_rows.len() as u32);
+                b.front_rows.push(i);
+            } else {
+                b.front_of.push(NO_ROW);
+            }
+        }
         b.col_ptr.clear();
         b.row_idx.clear();
         b.values.clear();
@@ -573,7 +653,13 @@ impl VapourSystem {
             self.has_factor = true;
             return Ok(());
         }
-        let symbolic = symbolic_cholesky(nc, &b.col_ptr, &b.row_idx)?;
+        // Supernodal even when small, so the border columns always take the sparse solve.
+        let symbolic = symbolic_cholesky_with(
+            nc,
+            &b.col_ptr,
+            &b.row_idx,
+            SupernodalThreshold::FORCE_SUPERNODAL,
+        )?;
         let pattern = SymbolicSparseColMatRef::new_checked(nc, nc, &b.col_ptr, None, &b.row_idx);
         b.factor.clear();
         b.factor.resize(symbolic.len_val(), 0.0);
@@ -596,6 +682,7 @@ impl VapourSystem {
         ));
         self.stats.factorizations += 1;
         self.stats.factor_nnz = symbolic.len_val();
+        b.column_solver = SparseRhsSolver::new(&symbolic, b.front_rows.clone());
         b.symbolic = Some(symbolic);
         self.has_factor = true;
         b.z = b.gas_rows.iter().map(|&r| self.rhs[r]).collect();
@@ -624,6 +711,85 @@ impl VapourSystem {
         );
     }
 
+    /// Bordered solver: `pores` are the pores expected to empty next, most likely first. When
+    /// the first has no W column yet, solves the columns of the first [`MAX_BATCH`] of them
+    /// that have none in one sweep over the factor (bit-identical to solving each alone when
+    /// it empties). Does nothing for the other solvers or when the next solve restarts.
+    pub(crate) fn prefetch_columns(&mut self, pores: &[u32], adj: &Adjacency, g: &[f64]) {
+        if !self.is_bordered() || !self.has_factor || self.border_full() {
+            return;
+        }
+        let cached = |b: &Border, p: u32| b.prefetched.iter().any(|e| e.0 == p);
+        match pores.first() {
+            Some(&p) if !cached(&self.border, p) => {}
+            _ => return,
+        }
+        let mut batch: Vec<(u32, Vec<(usize, f64)>)> = Vec::with_capacity(MAX_BATCH);
+        for &p in pores {
+            if batch.len() == MAX_BATCH {
+                break;
+            }
+            let pu = p as usize;
+            if self.row_of[pu] == NO_ROW || self.gas[pu] || cached(&self.border, p) {
+                continue;
+            }
+            // c = A_R,p as set_gas will make it: -g to every neighbour that is a factor row,
+            // in adjacency order (repeated throats add up in the same order).
+            let mut c: Vec<(usize, f64)> = Vec::new();
+            for &(t, q) in adj.neighbours(pu) {
+                let rq = self.row_of[q as usize];
+                if rq == NO_ROW {
+                    continue;
+                }
+                let qc = self.border.of_row[rq as usize];
+                if qc != NO_ROW && g[t as usize] != 0.0 {
+                    c.push((qc as usize, -g[t as usize]));
+                }
+            }
+            if !c.is_empty() {
+                batch.push((p, c));
+            } else if batch.is_empty() {
+                // The pore emptying now needs no column: nothing to solve this step.
+                return;
+            }
+        }
+        let b = &mut self.border;
+        let (Some(symbolic), Some(solver)) = (&b.symbolic, &mut b.column_solver) else {
+            return;
+        };
+        let columns: Vec<&[(usize, f64)]> = batch.iter().map(|e| e.1.as_slice()).collect();
+        let mut out = vec![vec![0.0; b.front_rows.len()]; batch.len()];
+        let mut views: Vec<&mut [f64]> = out.iter_mut().map(|o| o.as_mut_slice()).collect();
+        solver.solve_batch(symbolic, &b.factor, &columns, &mut views);
+        self.stats.factor_solves += 1;
+        // Keep the newest few batches; a guess that did not come true ages out.
+        if b.prefetched.len() >= 4 * MAX_BATCH {
+            b.prefetched.drain(..MAX_BATCH);
+        }
+        b.prefetched.extend(batch.iter().map(|e| e.0).zip(out));
+    }
+
+    /// F^-1 c on the front rows for a sparse border column c (compact indices): the sparse-rhs
+    /// solver when the factor is supernodal, else the general solve.
+    fn column_solve(&mut self, c: &[(usize, f64)]) -> Vec<f64> {
+        let b = &mut self.border;
+        let mut w = vec![0.0; b.front_rows.len()];
+        if let (Some(symbolic), Some(solver)) = (&b.symbolic, &mut b.column_solver) {
+            self.stats.factor_solves += 1;
+            solver.solve(symbolic, &b.factor, c, &mut w);
+            return w;
+        }
+        let mut full = vec![0.0; b.gas_rows.len()];
+        for &(q, v) in c {
+            full[q] += v;
+        }
+        self.compact_solve(&mut full);
+        for (wf, &r) in w.iter_mut().zip(&self.border.front_rows) {
+            *wf = full[r];
+        }
+        w
+    }
+
     /// Restart rule of the bordered solver: the border has reached `border_size` pores, or W
     /// would outgrow [`MAX_BORDER_ENTRIES`], or (cost model) the border work since the restart,
     /// sum over steps of m^2 (the Schur solve and the new Schur row are O(m^2) each), exceeds
@@ -633,7 +799,7 @@ impl VapourSystem {
         let b = &self.border;
         let m = b.rows.len();
         m > self.options.border_size
-            || m.saturating_mul(b.gas_rows.len().max(1)) > MAX_BORDER_ENTRIES
+            || m.saturating_mul(b.front_rows.len().max(1)) > MAX_BORDER_ENTRIES
             || b.work > REFACTOR_WORK_PER_FACTOR_ENTRY * self.stats.factor_nnz as f64
     }
 
@@ -643,7 +809,6 @@ impl VapourSystem {
         if !self.has_factor || self.border_full() {
             return self.restart_border();
         }
-        let nc = self.border.gas_rows.len();
         // Extend W, C and the Cholesky factor of S by the members added since the last solve.
         while self.border.c.len() < self.border.rows.len() {
             let i = self.border.c.len();
@@ -663,32 +828,48 @@ impl VapourSystem {
                     }
                 }
             }
-            let mut w = vec![0.0; nc];
-            for &(q, v) in &c {
-                w[q] = v;
-            }
-            if !c.is_empty() {
-                self.compact_solve(&mut w);
-            }
+            // c_i sits on front rows only; keep its front indices for the dot products with W.
+            let pore = self.border.pores[i];
+            let w = if c.is_empty() {
+                vec![0.0; self.border.front_rows.len()]
+            } else if let Some(at) = self.border.prefetched.iter().position(|e| e.0 == pore) {
+                let w = self.border.prefetched.swap_remove(at).1;
+                self.stats.prefetched_columns += 1;
+                // Tests check every prefetched column bit for bit against its own solve (not
+                // counted in the stats).
+                #[cfg(test)]
+                {
+                    let solves = self.stats.factor_solves;
+                    let own = self.column_solve(&c);
+                    self.stats.factor_solves = solves;
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&w), bits(&own), "prefetched W column of pore {pore}");
+                }
+                w
+            } else {
+                self.column_solve(&c)
+            };
+            let cf: Vec<(usize, f64)> = c
+                .iter()
+                .map(|&(q, v)| (self.border.front_of[q] as usize, v))
+                .collect();
+            debug_assert!(cf.iter().all(|&(f, _)| f != NO_ROW as usize));
             // Row i of S: S_ij = A_kikj - c_i . w_j (j <= i).
             let mut srow = Vec::with_capacity(i + 1);
             for j in 0..i {
-                let cw: f64 = c.iter().map(|&(q, v)| v * self.border.w[j][q]).sum();
+                let cw: f64 = cf.iter().map(|&(f, v)| v * self.border.w[j][f]).sum();
                 srow.push(akk[j] - cw);
             }
-            let cw: f64 = c.iter().map(|&(q, v)| v * w[q]).sum();
+            let cw: f64 = cf.iter().map(|&(f, v)| v * w[f]).sum();
             let sii = akk[i] - cw;
             // Forward substitution for the new factor row.
             let mut l = Vec::with_capacity(i + 1);
             for j in 0..i {
                 let lj = &self.border.ls[j];
-                let mut acc = srow[j];
-                for k in 0..j {
-                    acc -= l[k] * lj[k];
-                }
+                let acc = srow[j] - dot(&l[..j], &lj[..j]);
                 l.push(acc / lj[j]);
             }
-            let d2 = sii - l.iter().map(|v| v * v).sum::<f64>();
+            let d2 = sii - dot(&l, &l);
             if d2.is_nan() || d2 <= 0.0 {
                 // Lost positive definiteness to rounding: start over from a fresh factor.
                 return self.restart_border();
@@ -697,13 +878,7 @@ impl VapourSystem {
             // The new entry of v = L_S^-1 y.
             let cz: f64 = c.iter().map(|&(q, v)| v * self.border.z[q]).sum();
             let yi = self.rhs[r] - cz;
-            let vi = (yi
-                - l[..i]
-                    .iter()
-                    .zip(&self.border.v)
-                    .map(|(a, b)| a * b)
-                    .sum::<f64>())
-                / l[i];
+            let vi = (yi - dot(&l[..i], &self.border.v)) / l[i];
             self.border.v.push(vi);
             self.border.ls.push(l);
             self.border.c.push(c);
@@ -734,10 +909,6 @@ enum Buf {
     Z,
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
 /// Symbolic Cholesky (AMD ordering, lower triangle) of the n x n pattern given column-wise:
 /// the one analysis both the gas-pore system and the bordered system reuse.
 fn symbolic_cholesky(
@@ -745,12 +916,25 @@ fn symbolic_cholesky(
     col_ptr: &[usize],
     row_idx: &[usize],
 ) -> Result<SymbolicCholesky<usize>, DiffusionError> {
+    symbolic_cholesky_with(n, col_ptr, row_idx, SupernodalThreshold::AUTO)
+}
+
+/// [`symbolic_cholesky`] with the choice between simplicial and supernodal storage.
+fn symbolic_cholesky_with(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    storage: SupernodalThreshold,
+) -> Result<SymbolicCholesky<usize>, DiffusionError> {
     let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
     factorize_symbolic_cholesky(
         pattern,
         Side::Lower,
         SymmetricOrdering::Amd,
-        Default::default(),
+        CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: storage,
+            ..Default::default()
+        },
     )
     .map_err(|e| DiffusionError::Factorization(format!("{e:?}")))
 }

@@ -4,6 +4,7 @@ use super::clusters::{Clusters, NO_CLUSTER};
 use super::diffusion::{DiffusionError, SolverOptions, SolverStats, VapourSystem};
 use super::network::{Adjacency, DryingNetwork, NetworkError, Region};
 use super::rates::{full_rates, MeniscusRates};
+use super::sparse_solve::MAX_BATCH;
 use protocol::config::{DryingConfig, MassExchangeArea};
 
 /// Liquid content of a pore.
@@ -264,6 +265,33 @@ impl Dryer {
         self.total_rate = self.clusters.ids().map(|c| self.rates[c as usize]).sum();
     }
 
+    /// The pores likely to empty in the next steps, `winner` (emptying now) first: its liquid
+    /// neighbours by entry radius (it reaches them), the next pores of its cluster in draining
+    /// order, then the draining pores of the clusters that empty next (`next`, by time).
+    fn likely_next_pores(&self, winner: u32, next: &[(f64, u32)]) -> Vec<u32> {
+        let mut likely = vec![winner];
+        let mut neighbours: Vec<(f64, u32)> = self
+            .adj
+            .neighbours(winner as usize)
+            .iter()
+            .filter(|&&(_, q)| self.clusters.label(q as usize) != NO_CLUSTER && q != winner)
+            .map(|&(t, q)| (self.net.throats[t as usize].entry_radius, q))
+            .collect();
+        neighbours.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let c = self.clusters.label(winner as usize);
+        let own = self.clusters.reached_in_order(c).skip(1).take(3);
+        let others = next.iter().map(|e| e.1);
+        for p in neighbours.iter().map(|n| n.1).chain(own).chain(others) {
+            if likely.len() == MAX_BATCH {
+                break;
+            }
+            if !likely.contains(&p) {
+                likely.push(p);
+            }
+        }
+        likely
+    }
+
     /// Empties the next pore. Returns `None` when no liquid is left (or, which validation rules
     /// out, no cluster evaporates).
     pub fn step(&mut self) -> Option<Result<StepRecord, DryingError>> {
@@ -271,8 +299,10 @@ impl Dryer {
             return None;
         }
         let rho = self.constants.liquid_density;
-        // The cluster whose draining pore empties first (ties: lowest pore id).
+        // The cluster whose draining pore empties first (ties: lowest pore id), and the few that
+        // follow it (the bordered solver prepares their columns together).
         let mut best: Option<(f64, u32)> = None;
+        let mut next = NextPores::default();
         for c in self.clusters.ids() {
             let e_c = self.rates[c as usize];
             let Some((pore, _)) = self.clusters.draining(c) else {
@@ -282,6 +312,7 @@ impl Dryer {
                 continue;
             }
             let t_c = rho * self.liquid[pore as usize] / e_c;
+            next.offer(t_c, pore);
             let better = match best {
                 None => true,
                 Some((t, p)) => t_c < t || (t_c == t && pore < p),
@@ -291,6 +322,10 @@ impl Dryer {
             }
         }
         let (dt, winner) = best?;
+        if self.system.is_bordered() {
+            let likely = self.likely_next_pores(winner, &next.entries);
+            self.system.prefetch_columns(&likely, &self.adj, &self.g);
+        }
         let rate = self.total_rate;
         let ids: Vec<u32> = self.clusters.ids().collect();
         for c in ids {
@@ -549,5 +584,23 @@ impl Dryer {
     /// Counters of the linear solver.
     pub fn solver_stats(&self) -> SolverStats {
         self.system.stats()
+    }
+}
+
+/// The pores with the smallest times to empty, in order (ties: lowest pore id), at most
+/// [`MAX_BATCH`] of them: the likely next invaded pores.
+#[derive(Default)]
+struct NextPores {
+    entries: Vec<(f64, u32)>,
+}
+
+impl NextPores {
+    fn offer(&mut self, t: f64, pore: u32) {
+        let before = |a: &(f64, u32)| a.0 < t || (a.0 == t && a.1 < pore);
+        let at = self.entries.partition_point(before);
+        if at < MAX_BATCH {
+            self.entries.insert(at, (t, pore));
+            self.entries.truncate(MAX_BATCH);
+        }
     }
 }

@@ -29,6 +29,7 @@ pub mod from_network;
 pub mod network;
 pub mod profiles;
 mod rates;
+mod sparse_solve;
 pub mod synthetic;
 
 pub use diffusion::{DiffusionError, SolverStats};

@@ -20,6 +20,7 @@
 use super::clusters::{Clusters, NO_CLUSTER};
 use super::diffusion::VapourSystem;
 use super::network::Adjacency;
+use super::sparse_solve::dot;
 
 /// Gas side of a tracked meniscus: an index into z, or the ambient value.
 const AMBIENT: u32 = u32::MAX;
@@ -28,6 +29,8 @@ const AMBIENT: u32 = u32::MAX;
 struct Meniscus {
     liquid: u32,
     gas: u32,
+    /// Row of W (front index) of the gas side; unused for an ambient side.
+    front: u32,
     g: f64,
 }
 
@@ -81,6 +84,21 @@ impl MeniscusRates {
         }
     }
 
+    /// Front index (row of W) of a tracked gas side. The gas side of a meniscus is next to
+    /// liquid, and was so at the restart (liquid never returns), so it is a front row.
+    #[inline]
+    fn front_side(system: &VapourSystem, gas: u32) -> u32 {
+        if gas == AMBIENT {
+            return AMBIENT;
+        }
+        let front = system.front_index(gas as usize);
+        debug_assert!(
+            front.is_some(),
+            "meniscus gas side {gas} is not a front row"
+        );
+        front.map_or(AMBIENT, |f| f as u32)
+    }
+
     /// Rebuilds every sum from scratch (after a restart of the bordered solver).
     fn rebuild(
         &mut self,
@@ -106,6 +124,7 @@ impl MeniscusRates {
                     self.menisci.push(Meniscus {
                         liquid: l as u32,
                         gas,
+                        front: Self::front_side(system, gas),
                         g: g[t],
                     });
                     self.a[c as usize] += g[t] * self.base(system, gas);
@@ -147,8 +166,9 @@ impl MeniscusRates {
                 let gt = g[t as usize];
                 da += gt * self.base(system, gas);
                 if gas != AMBIENT {
+                    let f = Self::front_side(system, gas) as usize;
                     for (d, wi) in dh.iter_mut().zip(w) {
-                        *d += gt * wi[gas as usize];
+                        *d += gt * wi[f];
                     }
                 }
             }
@@ -227,7 +247,7 @@ impl MeniscusRates {
                 }
                 let h = &mut self.h[c as usize];
                 for i in self.columns..m {
-                    h[i] += mn.g * w[i][mn.gas as usize];
+                    h[i] += mn.g * w[i][mn.front as usize];
                 }
             }
             self.columns = m;
@@ -237,7 +257,7 @@ impl MeniscusRates {
         let u = system.border_solution();
         for c in clusters.ids() {
             let c = c as usize;
-            let hu: f64 = self.h[c].iter().zip(u).map(|(h, u)| h * u).sum();
+            let hu = dot(&self.h[c], u);
             rates[c] = self.a[c] - hu;
         }
         for (&k, &uk) in system.border_pores().iter().zip(u) {

@@ -104,7 +104,7 @@ mod brute {
             label
         }
 
-        fn psi(&self) -> Vec<f64> {
+        pub fn psi(&self) -> Vec<f64> {
             let n = self.net.pores.len();
             let unknown: Vec<usize> = (0..n)
                 .filter(|&p| self.gas[p] && !self.net.pores[p].ambient)
@@ -343,6 +343,17 @@ fn compare_with_brute(net: DryingNetwork, cfg: &DryingConfig) -> usize {
                     );
                 }
                 assert_labels_match_components(&fast, steps);
+                // The whole vapour field, front and interior (the bordered solver computes
+                // interior rows on demand only).
+                let psi = slow.psi();
+                let scale = psi.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                for (p, &y) in psi.iter().enumerate() {
+                    let x = fast.psi(p);
+                    assert!(
+                        (x - y).abs() <= 1e-9 * scale,
+                        "psi of pore {p} at step {steps}: {x} vs {y}"
+                    );
+                }
             }
             (a, b) => panic!(
                 "step {steps}: fast {:?} brute {:?}",
@@ -378,6 +389,30 @@ fn drying_matches_brute_force_on_lattice_with_bl_slab() {
     for c in all_solvers() {
         compare_with_brute(tree.clone(), &c);
     }
+}
+
+/// The bordered solver solves some border columns ahead, in batches, for the pores expected to
+/// empty next. In test builds every such column is compared bit for bit with its own solve when
+/// it is used (diffusion.rs); this checks that the path is taken, and that the columns that
+/// need a solve mostly come from a batch.
+#[test]
+fn drying_uses_prefetched_border_columns() {
+    let net = lattice(&LatticeSpec::cube(8, 8, 6, 7));
+    let cfg = DryingConfig {
+        border_size: usize::MAX,
+        ..cfg(LinearSolver::Bordered)
+    };
+    let mut dryer = Dryer::new(net, &cfg).unwrap();
+    while let Some(r) = dryer.step() {
+        r.unwrap();
+    }
+    let stats = dryer.solver_stats();
+    assert!(stats.prefetched_columns > 0, "{stats:?}");
+    // Solves with the factor: restarts and batches, fewer than the columns they served.
+    assert!(
+        stats.factor_solves < stats.factorizations + stats.prefetched_columns,
+        "{stats:?}"
+    );
 }
 
 #[test]

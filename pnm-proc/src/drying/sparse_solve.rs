@@ -1,0 +1,482 @@
+//! Solves with a supernodal Cholesky factor for a right-hand side with a few non-zeros.
+//!
+//! The bordered diffusion solver needs W_i = F^-1 c_i for every pore that empties, where c_i has
+//! one entry per gas neighbour of that pore (a handful). With F = P^T L L^T P, the forward solve
+//! L y = P c only touches the supernodes on the elimination-tree paths from c's rows to the root
+//! (its *reach*, measured at 20-40 % of the factor on the Mono 1600 and a 60 k-pore network). The
+//! backward solve L^T x = y is dense, but the caller only reads x on a fixed set of rows (the gas
+//! pores next to liquid at the factorisation), and x on a row needs x on its ancestors only: the
+//! backward sweep covers the union of those rows' paths to the root (about 50-65 % of the factor
+//! on the same networks). Both sweeps are plain loops over faer's column-major supernode blocks:
+//! most blocks are ~3 columns wide, where the general solve's per-block dispatch costs more than
+//! the arithmetic; the off-diagonal part of a block is applied as dense dot products and axpys on
+//! a gathered copy of its rows, which keeps the wide blocks at the top of the tree vectorised.
+//!
+//! Free of I/O and logging.
+
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
+use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
+
+/// No parent: a root of the elimination forest.
+const ROOT: u32 = u32::MAX;
+
+/// Most right-hand sides [`SparseRhsSolver::solve_batch`] takes in one sweep: enough to read
+/// each factor entry once for several columns, few enough that a column of a supernode block
+/// stays in the first-level cache while it is applied to all of them.
+pub(crate) const MAX_BATCH: usize = 8;
+
+/// Elimination forest of a supernodal factor plus the workspace of one solve.
+pub(crate) struct SparseRhsSolver {
+    /// Permuted position of each original row (P).
+    position: Vec<usize>,
+    /// Supernode holding each permuted row.
+    supernode_of: Vec<u32>,
+    /// Parent supernode (the one holding the first off-diagonal row), or [`ROOT`].
+    parent: Vec<u32>,
+    /// Dense work vector in permuted order; all zero between solves.
+    work: Vec<f64>,
+    /// Values on one supernode's off-diagonal rows, gathered or to be scattered.
+    rows_buf: Vec<f64>,
+    /// Visit stamps per supernode for the reach walk.
+    stamp: Vec<u32>,
+    current: u32,
+    reach: Vec<u32>,
+    /// Rows the solution is wanted on (original order) and the supernodes of their paths to the
+    /// root, parents first: the backward sweep.
+    wanted: Vec<usize>,
+    backward: Vec<u32>,
+}
+
+impl SparseRhsSolver {
+    /// Reads the elimination forest of `symbolic`; `None` unless it is supernodal (the bordered
+    /// solver forces that). [`SparseRhsSolver::solve`] will give the solution on the rows
+    /// `wanted` (original order) only.
+    pub(crate) fn new(symbolic: &SymbolicCholesky<usize>, wanted: Vec<usize>) -> Option<Self> {
+        let SymbolicCholeskyRaw::Supernodal(s) = symbolic.raw() else {
+            return None;
+        };
+        let n = s.nrows();
+        let position = match symbolic.perm() {
+            Some(p) => p.arrays().1.to_vec(),
+            None => (0..n).collect(),
+        };
+        let ns = s.n_supernodes();
+        let mut supernode_of = vec![0u32; n];
+        for k in 0..ns {
+            supernode_of[s.supernode_begin()[k]..s.supernode_end()[k]].fill(k as u32);
+        }
+        let parent: Vec<u32> = (0..ns)
+            .map(|k| match pattern(s, k).first() {
+                Some(&r) => supernode_of[r],
+                None => ROOT,
+            })
+            .collect();
+        let mut on_path = vec![false; ns];
+        for &row in &wanted {
+            let mut k = supernode_of[position[row]];
+            while k != ROOT && !on_path[k as usize] {
+                on_path[k as usize] = true;
+                k = parent[k as usize];
+            }
+        }
+        let backward = (0..ns as u32)
+            .rev()
+            .filter(|&k| on_path[k as usize])
+            .collect();
+        Some(Self {
+            position,
+            supernode_of,
+            parent,
+            work: vec![0.0; n],
+            rows_buf: Vec::new(),
+            stamp: vec![0; ns],
+            current: 0,
+            reach: Vec::new(),
+            wanted,
+            backward,
+        })
+    }
+
+    /// Share of the factor's supernodes the backward sweep covers (for reports).
+    #[cfg(test)]
+    pub(crate) fn backward_share(&self) -> f64 {
+        self.backward.len() as f64 / self.stamp.len().max(1) as f64
+    }
+
+    /// out = F^-1 c on the wanted rows for the sparse `rhs` = [(row, value)] (original row
+    /// order), with `values` the numeric factor of `symbolic` (the one given to
+    /// [`SparseRhsSolver::new`]). `out[k]` receives the solution on the k-th wanted row.
+    pub(crate) fn solve(
+        &mut self,
+        symbolic: &SymbolicCholesky<usize>,
+        values: &[f64],
+        rhs: &[(usize, f64)],
+        out: &mut [f64],
+    ) {
+        self.solve_batch(symbolic, values, &[rhs], &mut [out]);
+    }
+
+    /// [`SparseRhsSolver::solve`] for up to [`MAX_BATCH`] right-hand sides in one sweep over
+    /// the factor: the sweeps are bound by reading the factor from memory, which a batch does
+    /// once. Each column gets exactly the arithmetic of its own solve (a column is zero outside
+    /// its reach, and zeros are skipped as there), so the results are bit-identical to one
+    /// [`SparseRhsSolver::solve`] per column whatever the batch.
+    pub(crate) fn solve_batch(
+        &mut self,
+        symbolic: &SymbolicCholesky<usize>,
+        values: &[f64],
+        rhs: &[&[(usize, f64)]],
+        out: &mut [&mut [f64]],
+    ) {
+        let SymbolicCholeskyRaw::Supernodal(s) = symbolic.raw() else {
+            return;
+        };
+        let nb = rhs.len().min(out.len()).min(MAX_BATCH);
+        let n = self.position.len();
+        if self.work.len() < nb * n {
+            self.work.resize(nb * n, 0.0);
+        }
+        // Reach: the supernodes on the paths from the right-hand sides' rows to their roots.
+        self.current = self.current.wrapping_add(1);
+        if self.current == 0 {
+            self.stamp.fill(0);
+            self.current = 1;
+        }
+        self.reach.clear();
+        for (b, column) in rhs.iter().take(nb).enumerate() {
+            for &(row, v) in column.iter() {
+                let p = self.position[row];
+                self.work[b * n + p] += v;
+                let mut k = self.supernode_of[p];
+                while k != ROOT && self.stamp[k as usize] != self.current {
+                    self.stamp[k as usize] = self.current;
+                    self.reach.push(k);
+                    k = self.parent[k as usize];
+                }
+            }
+        }
+        // Children come before parents in supernode order, so ascending order is a valid
+        // elimination order for the forward sweep. Column b lives in work[b n..(b + 1) n],
+        // its gathered supernode rows in buf[b h..(b + 1) h].
+        self.reach.sort_unstable();
+        let sweep = Sweep {
+            s,
+            values,
+            reach: &self.reach,
+            backward: &self.backward,
+            n,
+            nb,
+        };
+        sweep.run(&mut self.work, &mut self.rows_buf);
+        let x = &mut self.work;
+        for (b, column) in out.iter_mut().take(nb).enumerate() {
+            for (o, &row) in column.iter_mut().zip(&self.wanted) {
+                *o = x[b * n + self.position[row]];
+            }
+        }
+        x[..nb * n].fill(0.0);
+    }
+}
+
+/// The forward and backward sweeps of one batch (see [`SparseRhsSolver::solve_batch`]).
+struct Sweep<'a> {
+    s: &'a SymbolicSupernodalCholesky<usize>,
+    values: &'a [f64],
+    reach: &'a [u32],
+    backward: &'a [u32],
+    n: usize,
+    nb: usize,
+}
+
+impl Sweep<'_> {
+    fn run(&self, x: &mut [f64], buf: &mut Vec<f64>) {
+        let Self {
+            s,
+            values,
+            reach,
+            backward,
+            n,
+            nb,
+        } = *self;
+        for &k in reach {
+            let (start, width, rows, block) = supernode(s, values, k as usize);
+            let (height, h) = (width + rows.len(), rows.len());
+            // Diagonal block: x_s = L_ss^-1 x_s, column by column.
+            for j in 0..width {
+                let col = &block[j * height..j * height + width];
+                for b in 0..nb {
+                    let xs = &mut x[b * n + start..b * n + start + width];
+                    let xj = xs[j] / col[j];
+                    xs[j] = xj;
+                    if xj != 0.0 {
+                        for (xi, l) in xs[j + 1..].iter_mut().zip(&col[j + 1..]) {
+                            *xi -= l * xj;
+                        }
+                    }
+                }
+            }
+            // Off-diagonal block: x[rows] -= L_ps x_s, accumulated densely then scattered.
+            buf.clear();
+            buf.resize(nb * h, 0.0);
+            for j in 0..width {
+                let col = &block[j * height + width..(j + 1) * height];
+                for b in 0..nb {
+                    let xj = x[b * n + start + j];
+                    if xj != 0.0 {
+                        for (acc, l) in buf[b * h..(b + 1) * h].iter_mut().zip(col) {
+                            *acc += l * xj;
+                        }
+                    }
+                }
+            }
+            for b in 0..nb {
+                let xb = &mut x[b * n..(b + 1) * n];
+                for (&r, acc) in rows.iter().zip(&buf[b * h..(b + 1) * h]) {
+                    xb[r] -= acc;
+                }
+            }
+        }
+        // Backward sweep over the wanted rows' paths, parents first.
+        for &k in backward {
+            let (start, width, rows, block) = supernode(s, values, k as usize);
+            let (height, h) = (width + rows.len(), rows.len());
+            buf.clear();
+            for b in 0..nb {
+                buf.extend(rows.iter().map(|&r| x[b * n + r]));
+            }
+            // x_s -= L_ps^T x[rows]: independent dot products, one per column.
+            for j in 0..width {
+                let col = &block[j * height + width..(j + 1) * height];
+                for b in 0..nb {
+                    x[b * n + start + j] -= dot(col, &buf[b * h..(b + 1) * h]);
+                }
+            }
+            // Diagonal block: x_s = L_ss^-T x_s, last column first.
+            for j in (0..width).rev() {
+                let col = &block[j * height..j * height + width];
+                for b in 0..nb {
+                    let xs = &mut x[b * n + start..b * n + start + width];
+                    let acc = xs[j] - dot(&col[j + 1..], &xs[j + 1..]);
+                    xs[j] = acc / col[j];
+                }
+            }
+        }
+    }
+}
+
+/// a . b with four partial sums (a single running sum makes every product wait for the
+/// previous addition; the wide supernodes at the top of the tree are long dot products).
+#[inline]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let split = n - n % 4;
+    let mut acc = [0.0f64; 4];
+    for (x, y) in a[..split].chunks_exact(4).zip(b[..split].chunks_exact(4)) {
+        acc[0] += x[0] * y[0];
+        acc[1] += x[1] * y[1];
+        acc[2] += x[2] * y[2];
+        acc[3] += x[3] * y[3];
+    }
+    let tail: f64 = a[split..n]
+        .iter()
+        .zip(&b[split..n])
+        .map(|(x, y)| x * y)
+        .sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Off-diagonal row pattern (permuted rows) of supernode `k`.
+fn pattern(s: &SymbolicSupernodalCholesky<usize>, k: usize) -> &[usize] {
+    let ptr = s.col_ptr_for_row_idx();
+    &s.row_idx()[ptr[k]..ptr[k + 1]]
+}
+
+/// Supernode `k`: first column, width, off-diagonal rows, column-major block
+/// (width + rows) x width.
+fn supernode<'a>(
+    s: &'a SymbolicSupernodalCholesky<usize>,
+    values: &'a [f64],
+    k: usize,
+) -> (usize, usize, &'a [usize], &'a [f64]) {
+    let start = s.supernode_begin()[k];
+    let width = s.supernode_end()[k] - start;
+    let val = s.col_ptr_for_val();
+    (start, width, pattern(s, k), &values[val[k]..val[k + 1]])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::llt::factor::LltRegularization;
+    use faer::sparse::linalg::cholesky::{
+        factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymmetricOrdering,
+    };
+    use faer::sparse::linalg::SupernodalThreshold;
+    use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+    use faer::{Conj, MatMut, Par, Side};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A diffusion-like SPD matrix on an nx x ny x nz lattice with random conductances and a
+    /// few absorbing rows (full symmetric storage, sorted columns).
+    fn lattice(nx: usize, ny: usize, nz: usize, seed: u64) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = nx * ny * nz;
+        let id = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
+        let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+        let mut diag = vec![0.0; n];
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    let a = id(x, y, z);
+                    let mut link = |b: usize, rng: &mut ChaCha8Rng| {
+                        let g = rng.random_range(0.1..2.0);
+                        cols[a].push((b, -g));
+                        cols[b].push((a, -g));
+                        diag[a] += g;
+                        diag[b] += g;
+                    };
+                    if x + 1 < nx {
+                        link(id(x + 1, y, z), &mut rng);
+                    }
+                    if y + 1 < ny {
+                        link(id(x, y + 1, z), &mut rng);
+                    }
+                    if z + 1 < nz {
+                        link(id(x, y, z + 1), &mut rng);
+                    }
+                }
+            }
+        }
+        let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
+        for (c, col) in cols.iter_mut().enumerate() {
+            // The top layer is absorbing (a Dirichlet neighbour), which makes the matrix SPD.
+            let absorb = if c / (nx * ny) == nz - 1 { 1.0 } else { 0.0 };
+            col.push((c, diag[c] + absorb + 1e-3));
+            col.sort_by_key(|e| e.0);
+            for &(r, v) in col.iter() {
+                row_idx.push(r);
+                values.push(v);
+            }
+            col_ptr.push(row_idx.len());
+        }
+        (col_ptr, row_idx, values)
+    }
+
+    fn check(nx: usize, ny: usize, nz: usize, seed: u64) {
+        let n = nx * ny * nz;
+        let (col_ptr, row_idx, values) = lattice(nx, ny, nz, seed);
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        let symbolic = factorize_symbolic_cholesky(
+            pattern,
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut factor = vec![0.0; symbolic.len_val()];
+        let mut stack = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        symbolic
+            .factorize_numeric_llt(
+                &mut factor,
+                SparseColMatRef::new(pattern, &values),
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut stack),
+                Default::default(),
+            )
+            .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
+        // All rows, then a random fifth of them (a backward sweep over part of the factor).
+        let some: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.2)).collect();
+        for wanted in [(0..n).collect::<Vec<_>>(), some] {
+            check_rows(&symbolic, &factor, wanted, &mut rng, (nx, ny, nz));
+        }
+    }
+
+    fn check_rows(
+        symbolic: &SymbolicCholesky<usize>,
+        factor: &[f64],
+        wanted: Vec<usize>,
+        rng: &mut ChaCha8Rng,
+        (nx, ny, nz): (usize, usize, usize),
+    ) {
+        let n = symbolic.nrows();
+        let Some(mut solver) = SparseRhsSolver::new(symbolic, wanted.clone()) else {
+            panic!("{nx}x{ny}x{nz}: not supernodal");
+        };
+        if wanted.len() == n {
+            assert_eq!(solver.backward_share(), 1.0);
+        }
+        let mut solve_stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        for trial in 0..20 {
+            // 1-8 non-zeros, repeated rows allowed (they add up, as in the dense reference).
+            let nnz = 1 + trial % 8;
+            let rhs: Vec<(usize, f64)> = (0..nnz)
+                .map(|_| (rng.random_range(0..n), rng.random_range(-1.0..1.0)))
+                .collect();
+            let mut dense = vec![0.0; n];
+            for &(r, v) in &rhs {
+                dense[r] += v;
+            }
+            LltRef::new(symbolic, factor).solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(&mut dense, n, 1),
+                Par::Seq,
+                MemStack::new(&mut solve_stack),
+            );
+            let mut out = vec![f64::NAN; wanted.len()];
+            solver.solve(symbolic, factor, &rhs, &mut out);
+            let scale = dense.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (&a, &i) in out.iter().zip(&wanted) {
+                let b = dense[i];
+                assert!(
+                    (a - b).abs() <= 1e-12 * scale,
+                    "{nx}x{ny}x{nz} trial {trial} row {i}: sparse {a} vs faer {b}"
+                );
+            }
+            // A batch with other columns gives this column bit for bit.
+            let others: Vec<Vec<(usize, f64)>> = (0..MAX_BATCH - 1)
+                .map(|b| vec![(rng.random_range(0..n), 1.0 + b as f64)])
+                .collect();
+            let mut columns: Vec<&[(usize, f64)]> = others.iter().map(|c| c.as_slice()).collect();
+            columns.insert(trial % MAX_BATCH, &rhs);
+            let mut outs = vec![vec![0.0; wanted.len()]; MAX_BATCH];
+            let mut views: Vec<&mut [f64]> = outs.iter_mut().map(|o| o.as_mut_slice()).collect();
+            solver.solve_batch(symbolic, factor, &columns, &mut views);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&outs[trial % MAX_BATCH]),
+                bits(&out),
+                "batched column {trial}"
+            );
+            for (o, c) in outs.iter().zip(&columns) {
+                let mut single = vec![0.0; wanted.len()];
+                solver.solve(symbolic, factor, c, &mut single);
+                assert_eq!(bits(o), bits(&single));
+            }
+            // The work vector is clean again: a second solve of the same rhs is identical.
+            let mut again = vec![f64::NAN; wanted.len()];
+            solver.solve(symbolic, factor, &rhs, &mut again);
+            assert_eq!(
+                out.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                again.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+        }
+    }
+
+    #[test]
+    fn sparse_rhs_solve_matches_faer_full_solve() {
+        check(5, 1, 1, 2);
+        check(2, 1, 1, 1);
+        check(6, 5, 4, 3);
+        check(14, 13, 12, 4);
+    }
+}
