@@ -23,7 +23,7 @@ const ROOT: u32 = u32::MAX;
 /// Most right-hand sides [`SparseRhsSolver::solve_batch`] takes in one sweep: enough to read
 /// each factor entry once for several columns, few enough that a column of a supernode block
 /// stays in the first-level cache while it is applied to all of them.
-pub(crate) const MAX_BATCH: usize = 8;
+pub(crate) const MAX_BATCH: usize = 16;
 
 /// Elimination forest of a supernodal factor plus the workspace of one solve.
 pub(crate) struct SparseRhsSolver {
