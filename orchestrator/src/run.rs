@@ -90,7 +90,8 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
     // config's directory are made absolute in it.
     let cfg = &with_absolute_paths(cfg, &request.config_dir)?;
     let config_path = request.out.join("config.toml");
-    std::fs::write(&config_path, cfg.to_toml_string())
+    let config_text = cfg.to_toml_string();
+    std::fs::write(&config_path, &config_text)
         .map_err(|e| RunError::io(config_path.display(), e))?;
     let generate_started = Instant::now();
     let (packing_path, packing) = match given {
@@ -98,7 +99,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         None => generate_packing(&config_path, results.dir())?,
     };
     let generate_s = generate_started.elapsed().as_secs_f64();
-    let config_table: toml::Table = toml::from_str(&cfg.to_toml_string()).unwrap_or_default();
+    let config_table: toml::Table = toml::from_str(&config_text).unwrap_or_default();
     let started_unix_s = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_secs())
