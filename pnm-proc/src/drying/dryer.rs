@@ -274,7 +274,7 @@ impl Dryer {
             .adj
             .neighbours(winner as usize)
             .iter()
-            .filter(|&&(_, q)| self.clusters.label(q as usize) != NO_CLUSTER && q != winner)
+            .filter(|&&(_, q)| self.clusters.label(q as usize) != NO_CLUSTER)
             .map(|&(t, q)| (self.net.throats[t as usize].entry_radius, q))
             .collect();
         neighbours.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));

@@ -465,10 +465,7 @@ mod tests {
             // The work vector is clean again: a second solve of the same rhs is identical.
             let mut again = vec![f64::NAN; wanted.len()];
             solver.solve(symbolic, factor, &rhs, &mut again);
-            assert_eq!(
-                out.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                again.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
-            );
+            assert_eq!(bits(&out), bits(&again));
         }
     }
 
