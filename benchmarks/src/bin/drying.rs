@@ -81,7 +81,7 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8} {:>9} {:>9} {:>9}",
+        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>8} {:>9} {:>9} {:>9}",
         "n",
         "pores",
         "main",
@@ -95,6 +95,7 @@ fn main() -> Result<()> {
         "us/1st10%",
         "us/last10%",
         "factors",
+        "nd",
         "pcg_it/st",
         "solves/st",
         "prefetch%",
@@ -158,7 +159,7 @@ fn main() -> Result<()> {
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>8.2} {:>9.3} {:>9.1} {:>9}",
+                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>8.2} {:>9.3} {:>9.1} {:>9}",
                 n,
                 pores,
                 main,
@@ -176,6 +177,7 @@ fn main() -> Result<()> {
                 mean(&step_times[..tenth.min(steps)]),
                 mean(&step_times[steps.saturating_sub(tenth)..]),
                 stats.factorizations,
+                stats.dissection_orderings,
                 stats.pcg_iterations as f64 / steps.max(1) as f64,
                 stats.factor_solves as f64 / steps.max(1) as f64,
                 100.0 * stats.prefetched_columns as f64 / steps.max(1) as f64,

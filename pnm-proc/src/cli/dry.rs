@@ -123,7 +123,7 @@ impl NetworkSource for CsvNetworkDir {
     fn load(&self, cfg: &DryingConfig) -> Result<DryingNetwork> {
         let pores_t = Table::read(
             &self.dir.join("pores.csv"),
-            &["id", "z", "void_volume", "region", "ambient"],
+            &["id", "x", "y", "z", "void_volume", "region", "ambient"],
         )?;
         let mut pores = Vec::with_capacity(pores_t.rows.len());
         let mut clamped = 0usize;
@@ -166,7 +166,11 @@ impl NetworkSource for CsvNetworkDir {
                 // As the in-memory adapter does (drying/from_network.rs): strongly overlapping
                 // spheres give cell - solid < 0; such a pore holds no liquid.
                 volume: void.max(0.0),
-                z: pores_t.num(*line, row, "z")?,
+                position: [
+                    pores_t.num(*line, row, "x")?,
+                    pores_t.num(*line, row, "y")?,
+                    pores_t.num(*line, row, "z")?,
+                ],
                 region,
                 ambient,
             });
@@ -225,7 +229,7 @@ impl NetworkSource for CsvNetworkDir {
                 let zs = pores
                     .iter()
                     .filter(|p| p.region == Region::Main)
-                    .map(|p| p.z);
+                    .map(|p| p.position[2]);
                 let (lo, hi) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| {
                     (a.min(z), b.max(z))
                 });
@@ -354,8 +358,10 @@ mod tests {
             };
             let _ = writeln!(
                 p,
-                "{i},0,0,{:e},{:e},{:e},0,{region},{}",
-                q.z,
+                "{i},{:e},{:e},{:e},{:e},{:e},0,{region},{}",
+                q.position[0],
+                q.position[1],
+                q.position[2],
                 2.0 * q.volume,
                 q.volume,
                 u8::from(q.ambient)

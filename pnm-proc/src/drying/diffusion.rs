@@ -23,14 +23,18 @@
 //!   (module `sparse_solve`). A pore whose factor neighbours are all border pores has c_i = 0 and
 //!   needs no solve; otherwise its column is usually ready, solved in a batch with the columns of
 //!   the pores expected to empty next ([`VapourSystem::prefetch_columns`]). F is refreshed by
-//!   the cost model of [`VapourSystem::border_full`].
+//!   the cost model of [`VapourSystem::border_full`]; its elimination order is AMD or, on large
+//!   gas regions, nested dissection of the pore positions (module `ordering`), whichever puts
+//!   fewer factor entries on the front rows' paths.
 //!
 //! Free of I/O and logging.
 
 use super::network::Adjacency;
+use super::ordering::nested_dissection;
 use super::sparse_solve::{dot, SparseRhsSolver, MAX_BATCH};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymmetricOrdering,
@@ -47,6 +51,16 @@ const NO_ROW: u32 = u32::MAX;
 /// about this many O(m^2) border operations per entry of the factor L. Measured on the Mono 1600
 /// network (docs/drying.md); only the restart points depend on it, never the accuracy.
 const REFACTOR_WORK_PER_FACTOR_ENTRY: f64 = 16.0;
+
+/// Bordered solver: gas regions of at least this many rows also get a nested-dissection order,
+/// kept when its front paths hold fewer factor entries than AMD's. Below, the two fill alike
+/// (mono1600, 14 k rows: 1.45 M vs 1.52 M entries all gas) and the second analysis would cost
+/// more than it saves (a third more restart time there, perf); from 45 k rows on dissection wins by up to
+/// 1.7x (docs/drying.md). Unit tests compare both orders on small networks.
+#[cfg(not(test))]
+const DISSECTION_MIN_ROWS: usize = 20_000;
+#[cfg(test)]
+const DISSECTION_MIN_ROWS: usize = 1;
 
 /// Bordered solver: at most this many stored entries of W (m columns of the front's size),
 /// 128 MiB.
@@ -69,6 +83,9 @@ pub struct SolverStats {
     /// Bordered solver: border columns W_i that were solved ahead, in a batch, before their pore
     /// emptied.
     pub prefetched_columns: u64,
+    /// Bordered solver: restarts whose factor took the nested-dissection order (fewer entries
+    /// on the front rows' paths than AMD's); the others took AMD.
+    pub dissection_orderings: u64,
     /// Size of the system (non-ambient pores).
     pub rows: usize,
     /// Stored entries of the Cholesky factor (fill of the fixed pattern).
@@ -96,6 +113,8 @@ pub enum DiffusionError {
 /// The vapour diffusion system of one network.
 pub(crate) struct VapourSystem {
     row_of: Vec<u32>,
+    /// Power centre of each row's pore, for the bordered solver's nested-dissection ordering.
+    row_positions: Vec<[f64; 3]>,
     gas: Vec<bool>,
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
@@ -181,6 +200,7 @@ impl VapourSystem {
         adj: &Adjacency,
         throats: &[[u32; 2]],
         ambient: &[bool],
+        positions: &[[f64; 3]],
         psi_ambient: f64,
         options: SolverOptions,
     ) -> Result<Self, DiffusionError> {
@@ -253,8 +273,13 @@ impl VapourSystem {
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
         let solve_stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        let row_positions = (0..n_pores)
+            .filter(|&p| row_of[p] != NO_ROW)
+            .map(|p| positions[p])
+            .collect();
         Ok(Self {
             row_of,
+            row_positions,
             gas: vec![false; n_pores],
             col_ptr,
             row_idx,
@@ -653,13 +678,34 @@ impl VapourSystem {
             self.has_factor = true;
             return Ok(());
         }
-        // Supernodal even when small, so the border columns always take the sparse solve.
-        let symbolic = symbolic_cholesky_with(
-            nc,
-            &b.col_ptr,
-            &b.row_idx,
-            SupernodalThreshold::FORCE_SUPERNODAL,
-        )?;
+        // The border columns are sweeps over this factor along the front rows' paths to the
+        // root: keep the ordering, AMD or nested dissection, whose paths hold fewer entries
+        // (AMD wins on the irregular gas regions of mid-drying, nested dissection late in
+        // drying, when the gas region is the whole 3D body; docs/drying.md). Supernodal even
+        // when small, so the border columns always take the sparse solve.
+        let storage = SupernodalThreshold::FORCE_SUPERNODAL;
+        let amd = symbolic_cholesky_with(nc, &b.col_ptr, &b.row_idx, None, storage)?;
+        let amd_solver = SparseRhsSolver::new(&amd, b.front_rows.clone());
+        let (symbolic, solver) = if nc >= DISSECTION_MIN_ROWS {
+            let positions: Vec<[f64; 3]> =
+                b.gas_rows.iter().map(|&r| self.row_positions[r]).collect();
+            let order = nested_dissection(&positions, &b.col_ptr, &b.row_idx);
+            let dissected =
+                symbolic_cholesky_with(nc, &b.col_ptr, &b.row_idx, Some(&order), storage)?;
+            let dissected_solver = SparseRhsSolver::new(&dissected, b.front_rows.clone());
+            let cost = |solver: &Option<SparseRhsSolver>, symbolic| {
+                solver.as_ref().map(|s| s.backward_entries(symbolic))
+            };
+            match (cost(&amd_solver, &amd), cost(&dissected_solver, &dissected)) {
+                (Some(a), Some(d)) if d < a => {
+                    self.stats.dissection_orderings += 1;
+                    (dissected, dissected_solver)
+                }
+                _ => (amd, amd_solver),
+            }
+        } else {
+            (amd, amd_solver)
+        };
         let pattern = SymbolicSparseColMatRef::new_checked(nc, nc, &b.col_ptr, None, &b.row_idx);
         b.factor.clear();
         b.factor.resize(symbolic.len_val(), 0.0);
@@ -682,7 +728,7 @@ impl VapourSystem {
         ));
         self.stats.factorizations += 1;
         self.stats.factor_nnz = symbolic.len_val();
-        b.column_solver = SparseRhsSolver::new(&symbolic, b.front_rows.clone());
+        b.column_solver = solver;
         b.symbolic = Some(symbolic);
         self.has_factor = true;
         b.z = b.gas_rows.iter().map(|&r| self.rhs[r]).collect();
@@ -916,21 +962,34 @@ fn symbolic_cholesky(
     col_ptr: &[usize],
     row_idx: &[usize],
 ) -> Result<SymbolicCholesky<usize>, DiffusionError> {
-    symbolic_cholesky_with(n, col_ptr, row_idx, SupernodalThreshold::AUTO)
+    symbolic_cholesky_with(n, col_ptr, row_idx, None, SupernodalThreshold::AUTO)
 }
 
-/// [`symbolic_cholesky`] with the choice between simplicial and supernodal storage.
+/// [`symbolic_cholesky`] with a given elimination order (`order[k]` = row eliminated k-th;
+/// `None` for AMD) and the choice between simplicial and supernodal storage.
 fn symbolic_cholesky_with(
     n: usize,
     col_ptr: &[usize],
     row_idx: &[usize],
+    order: Option<&[usize]>,
     storage: SupernodalThreshold,
 ) -> Result<SymbolicCholesky<usize>, DiffusionError> {
     let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    let mut inverse = Vec::new();
+    let ordering = match order {
+        Some(order) => {
+            inverse.resize(n, 0);
+            for (k, &r) in order.iter().enumerate() {
+                inverse[r] = k;
+            }
+            SymmetricOrdering::Custom(PermRef::new_checked(order, &inverse, n))
+        }
+        None => SymmetricOrdering::Amd,
+    };
     factorize_symbolic_cholesky(
         pattern,
         Side::Lower,
-        SymmetricOrdering::Amd,
+        ordering,
         CholeskySymbolicParams {
             supernodal_flop_ratio_threshold: storage,
             ..Default::default()

@@ -193,6 +193,7 @@ impl Dryer {
         }
         let clusters = Clusters::build(&adj, &main, &rep, &liquid);
         let ambient: Vec<bool> = network.pores.iter().map(|p| p.ambient).collect();
+        let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
         let throat_pores: Vec<[u32; 2]> = network.throats.iter().map(|t| t.pores).collect();
         let options = SolverOptions {
             kind: cfg.linear_solver,
@@ -205,6 +206,7 @@ impl Dryer {
             &adj,
             &throat_pores,
             &ambient,
+            &positions,
             constants.psi_ambient,
             options,
         )?;

@@ -19,7 +19,7 @@ pub fn from_pore_network(net: &PoreNetwork) -> DryingNetwork {
         .iter()
         .map(|p| DryingPore {
             volume: p.void_volume.max(0.0),
-            z: p.position[2],
+            position: p.position,
             region: match p.region {
                 NetworkRegion::Main => Region::Main,
                 NetworkRegion::BoundaryLayer => Region::BoundaryLayer,
@@ -76,7 +76,7 @@ mod tests {
         assert!(d.pores.iter().any(|p| p.ambient));
         for (a, b) in d.pores.iter().zip(&net.pores) {
             assert_eq!(a.volume, b.void_volume.max(0.0));
-            assert_eq!(a.z, b.position[2]);
+            assert_eq!(a.position, b.position);
             assert_eq!(a.ambient, b.ambient);
             assert_eq!(a.region == Region::Main, b.region == NetworkRegion::Main);
         }

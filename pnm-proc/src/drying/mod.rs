@@ -27,6 +27,7 @@ mod diffusion;
 mod dryer;
 pub mod from_network;
 pub mod network;
+mod ordering;
 pub mod profiles;
 mod rates;
 mod sparse_solve;

@@ -18,8 +18,9 @@ pub enum Region {
 pub struct DryingPore {
     /// Void volume, m3 (>= 0).
     pub volume: f64,
-    /// Height of the pore's power centre, m (used for saturation-profile slices).
-    pub z: f64,
+    /// The pore's power centre, m: its height z = `position[2]` sets the saturation-profile
+    /// slices, all three coordinates the vapour solver's elimination order.
+    pub position: [f64; 3],
     /// Main aggregate or boundary layer.
     pub region: Region,
     /// Boundary-layer cell touching the top wall: holds the ambient vapour pressure (Dirichlet).
@@ -101,10 +102,10 @@ impl DryingNetwork {
                     reason: format!("void volume must be finite and >= 0, got {}", p.volume),
                 });
             }
-            if !p.z.is_finite() {
+            if !p.position.iter().all(|c| c.is_finite()) {
                 return Err(NetworkError::Pore {
                     pore: i,
-                    reason: format!("height z must be finite, got {}", p.z),
+                    reason: format!("position must be finite, got {:?}", p.position),
                 });
             }
             if p.ambient && p.region != Region::BoundaryLayer {

@@ -29,7 +29,7 @@ impl Slices {
             .collect();
         let bottom = main
             .iter()
-            .map(|&p| net.pores[p].z)
+            .map(|&p| net.pores[p].position[2])
             .fold(f64::INFINITY, f64::min);
         let mut assigned = vec![false; net.pores.len()];
         let mut this = Self {
@@ -42,7 +42,7 @@ impl Slices {
             let limit = k as f64 * net.height / n as f64;
             let mut slice = Vec::new();
             for &p in &main {
-                if !assigned[p] && (k == n || net.pores[p].z - bottom < limit) {
+                if !assigned[p] && (k == n || net.pores[p].position[2] - bottom < limit) {
                     assigned[p] = true;
                     slice.push(p as u32);
                 }
@@ -50,8 +50,11 @@ impl Slices {
             if slice.is_empty() {
                 continue;
             }
-            let mean_z =
-                slice.iter().map(|&p| net.pores[p as usize].z).sum::<f64>() / slice.len() as f64;
+            let mean_z = slice
+                .iter()
+                .map(|&p| net.pores[p as usize].position[2])
+                .sum::<f64>()
+                / slice.len() as f64;
             let volume = slice.iter().map(|&p| net.pores[p as usize].volume).sum();
             this.pores.push(slice);
             this.height.push(mean_z);

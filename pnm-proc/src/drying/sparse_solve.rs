@@ -97,6 +97,20 @@ impl SparseRhsSolver {
         })
     }
 
+    /// Stored factor entries the backward sweep reads: the cost of one sweep, and a bound on
+    /// the forward reach of a right-hand side whose rows are wanted rows (as the border
+    /// columns' are), so the bordered solver picks its ordering by it.
+    pub(crate) fn backward_entries(&self, symbolic: &SymbolicCholesky<usize>) -> usize {
+        let SymbolicCholeskyRaw::Supernodal(s) = symbolic.raw() else {
+            return 0;
+        };
+        let val = s.col_ptr_for_val();
+        self.backward
+            .iter()
+            .map(|&k| val[k as usize + 1] - val[k as usize])
+            .sum()
+    }
+
     /// Share of the factor's supernodes the backward sweep covers (for reports).
     #[cfg(test)]
     pub(crate) fn backward_share(&self) -> f64 {
@@ -309,6 +323,7 @@ mod tests {
     use super::*;
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::linalg::cholesky::llt::factor::LltRegularization;
+    use faer::perm::PermRef;
     use faer::sparse::linalg::cholesky::{
         factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymmetricOrdering,
     };
@@ -367,11 +382,49 @@ mod tests {
     fn check(nx: usize, ny: usize, nz: usize, seed: u64) {
         let n = nx * ny * nz;
         let (col_ptr, row_idx, values) = lattice(nx, ny, nz, seed);
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+        // Both orderings the bordered solver chooses from: AMD and nested dissection.
+        let positions: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                [
+                    (i % nx) as f64,
+                    ((i / nx) % ny) as f64,
+                    (i / (nx * ny)) as f64,
+                ]
+            })
+            .collect();
+        let order = super::super::ordering::nested_dissection(&positions, &col_ptr, &row_idx);
+        let mut inverse = vec![0; n];
+        for (k, &r) in order.iter().enumerate() {
+            inverse[r] = k;
+        }
+        for dissected in [false, true] {
+            let ordering = if dissected {
+                SymmetricOrdering::Custom(PermRef::new_checked(&order, &inverse, n))
+            } else {
+                SymmetricOrdering::Amd
+            };
+            check_ordering(
+                n,
+                (&col_ptr, &row_idx, &values),
+                ordering,
+                seed,
+                (nx, ny, nz),
+            );
+        }
+    }
+
+    fn check_ordering(
+        n: usize,
+        (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
+        ordering: SymmetricOrdering<'_, usize>,
+        seed: u64,
+        (nx, ny, nz): (usize, usize, usize),
+    ) {
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
         let symbolic = factorize_symbolic_cholesky(
             pattern,
             Side::Lower,
-            SymmetricOrdering::Amd,
+            ordering,
             CholeskySymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
@@ -385,7 +438,7 @@ mod tests {
         symbolic
             .factorize_numeric_llt(
                 &mut factor,
-                SparseColMatRef::new(pattern, &values),
+                SparseColMatRef::new(pattern, values),
                 Side::Lower,
                 LltRegularization::default(),
                 Par::Seq,

@@ -57,8 +57,8 @@ pub fn lattice(spec: &LatticeSpec) -> DryingNetwork {
     let id = |x: usize, y: usize, z: usize| (z * ny + y) * nx + x;
     let mut pores = Vec::with_capacity(nx * ny * nz);
     for z in 0..nz {
-        for _y in 0..ny {
-            for _x in 0..nx {
+        for y in 0..ny {
+            for x in 0..nx {
                 let main = z < nz_main;
                 pores.push(DryingPore {
                     volume: if main {
@@ -66,7 +66,11 @@ pub fn lattice(spec: &LatticeSpec) -> DryingNetwork {
                     } else {
                         a * a * a
                     },
-                    z: (z as f64 + rng.uniform(0.25, 0.75)) * a,
+                    position: [
+                        (x as f64 + 0.5) * a,
+                        (y as f64 + 0.5) * a,
+                        (z as f64 + rng.uniform(0.25, 0.75)) * a,
+                    ],
                     region: if main {
                         Region::Main
                     } else {
@@ -128,7 +132,8 @@ pub fn random_graph(
     for _ in 0..n_main {
         pores.push(DryingPore {
             volume: rng.uniform(0.2, 0.6) * a * a * a,
-            z: rng.uniform(0.0, 10.0 * a),
+            // Random throats, no geometry: only the height matters (profiles).
+            position: [0.0, 0.0, rng.uniform(0.0, 10.0 * a)],
             region: Region::Main,
             ambient: false,
         });
@@ -136,7 +141,7 @@ pub fn random_graph(
     for k in 0..n_bl {
         pores.push(DryingPore {
             volume: a * a * a,
-            z: (10 + k) as f64 * a,
+            position: [0.0, 0.0, (10 + k) as f64 * a],
             region: Region::BoundaryLayer,
             ambient: k == n_bl - 1,
         });

@@ -391,6 +391,29 @@ fn drying_matches_brute_force_on_lattice_with_bl_slab() {
     }
 }
 
+/// At each restart the bordered solver keeps AMD's or the nested-dissection factor, whichever
+/// has fewer entries on the front rows' paths (unit-test builds compare the two at every size).
+/// On this tree-like graph both are taken, and the run still matches the brute force at every
+/// step.
+#[test]
+fn drying_matches_brute_force_with_either_ordering() {
+    let tree = random_graph(80, 2, 0, 3, 99);
+    let cfg = DryingConfig {
+        border_size: usize::MAX,
+        ..cfg(LinearSolver::Bordered)
+    };
+    compare_with_brute(tree.clone(), &cfg);
+    let mut dryer = Dryer::new(tree, &cfg).unwrap();
+    while let Some(r) = dryer.step() {
+        r.unwrap();
+    }
+    let stats = dryer.solver_stats();
+    assert!(
+        stats.dissection_orderings > 0 && stats.dissection_orderings < stats.factorizations,
+        "{stats:?}"
+    );
+}
+
 /// The bordered solver solves some border columns ahead, in batches, for the pores expected to
 /// empty next. In test builds every such column is compared bit for bit with its own solve when
 /// it is used (diffusion.rs); this checks that the path is taken, and that the columns that
@@ -455,7 +478,7 @@ fn chain_network(k: usize, n_chain: usize, area: f64, length: f64) -> DryingNetw
     };
     let main = |v: f64, z: f64| DryingPore {
         volume: v,
-        z,
+        position: [0.0, 0.0, z],
         region: Region::Main,
         ambient: false,
     };
@@ -467,7 +490,7 @@ fn chain_network(k: usize, n_chain: usize, area: f64, length: f64) -> DryingNetw
     for i in 1..=k {
         pores.push(DryingPore {
             volume: 1e-11,
-            z: -(i as f64) * length,
+            position: [length, 0.0, -(i as f64) * length],
             region: Region::BoundaryLayer,
             ambient: false,
         });
@@ -479,7 +502,7 @@ fn chain_network(k: usize, n_chain: usize, area: f64, length: f64) -> DryingNetw
     for c in 0..n_chain {
         pores.push(DryingPore {
             volume: 1e-11,
-            z: (c + 1) as f64 * length,
+            position: [0.0, 0.0, (c + 1) as f64 * length],
             region: Region::BoundaryLayer,
             ambient: c + 1 == n_chain,
         });
@@ -542,7 +565,7 @@ fn drying_tie_rules_pick_lowest_pore_id() {
     // representative radii in one cluster, so pore 0 drains first.
     let pore = |region, ambient| DryingPore {
         volume: 1e-11,
-        z: 0.0,
+        position: [0.0; 3],
         region,
         ambient,
     };
