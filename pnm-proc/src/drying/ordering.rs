@@ -172,31 +172,43 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// Symmetric pattern (full storage, diagonal included, sorted) of n rows joined by `joins`
+    /// (taken modulo n; self-joins dropped).
+    fn pattern(n: usize, joins: &[(usize, usize)]) -> (Vec<usize>, Vec<usize>) {
+        let mut cols: Vec<Vec<usize>> = (0..n).map(|i| vec![i]).collect();
+        for &(a, b) in joins {
+            let (a, b) = (a % n, b % n);
+            if a != b {
+                cols[a].push(b);
+                cols[b].push(a);
+            }
+        }
+        let mut col_ptr = vec![0];
+        let mut row_idx = Vec::new();
+        for mut c in cols {
+            c.sort_unstable();
+            c.dedup();
+            row_idx.extend(c);
+            col_ptr.push(row_idx.len());
+        }
+        (col_ptr, row_idx)
+    }
+
+    fn points() -> impl Strategy<Value = Vec<[f64; 3]>> {
+        proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0), 2..200)
+            .prop_map(|p| p.into_iter().map(|(x, y, z)| [x, y, z]).collect())
+    }
+
+    fn joins() -> impl Strategy<Value = Vec<(usize, usize)>> {
+        proptest::collection::vec((0usize..200, 0usize..200), 0..600)
+    }
+
     proptest! {
-        /// Any points and pattern: the order lists every row exactly once.
+        /// Any points, pattern and leaf size: the order lists every row exactly once.
         #[test]
-        fn order_is_a_permutation(
-            points in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0), 1..300),
-            leaf in 1usize..40,
-        ) {
-            let positions: Vec<[f64; 3]> = points.iter().map(|&(x, y, z)| [x, y, z]).collect();
+        fn order_is_a_permutation(positions in points(), joins in joins(), leaf in 1usize..40) {
             let n = positions.len();
-            // Each point joined to the next three by index (an arbitrary sparse pattern).
-            let mut cols = vec![vec![]; n];
-            for i in 0..n {
-                cols[i].push(i);
-                for j in i + 1..(i + 4).min(n) {
-                    cols[i].push(j);
-                    cols[j].push(i);
-                }
-            }
-            let mut col_ptr = vec![0];
-            let mut row_idx = Vec::new();
-            for mut c in cols {
-                c.sort_unstable();
-                row_idx.extend(c);
-                col_ptr.push(row_idx.len());
-            }
+            let (col_ptr, row_idx) = pattern(n, &joins);
             let order = nested_dissection_with_leaf(&positions, &col_ptr, &row_idx, leaf);
             let mut seen = vec![false; n];
             for &r in &order {
@@ -206,31 +218,12 @@ mod tests {
             prop_assert_eq!(order.len(), n);
         }
 
-        /// One bisection of random points with random joins: the three parts tile the rows and
-        /// no join crosses from the first side to the second.
+        /// One bisection: the three parts tile the rows and no join crosses from the first side
+        /// to the second.
         #[test]
-        fn a_separator_separates(
-            points in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0), 2..200),
-            joins in proptest::collection::vec((0usize..200, 0usize..200), 0..600),
-        ) {
-            let positions: Vec<[f64; 3]> = points.iter().map(|&(x, y, z)| [x, y, z]).collect();
+        fn a_separator_separates(positions in points(), joins in joins()) {
             let n = positions.len();
-            let mut cols: Vec<Vec<usize>> = (0..n).map(|i| vec![i]).collect();
-            for &(a, b) in &joins {
-                let (a, b) = (a % n, b % n);
-                if a != b {
-                    cols[a].push(b);
-                    cols[b].push(a);
-                }
-            }
-            let mut col_ptr = vec![0];
-            let mut row_idx = Vec::new();
-            for mut c in cols {
-                c.sort_unstable();
-                c.dedup();
-                row_idx.extend(c);
-                col_ptr.push(row_idx.len());
-            }
+            let (col_ptr, row_idx) = pattern(n, &joins);
             let mut dissection = Dissection {
                 positions: &positions,
                 col_ptr: &col_ptr,
