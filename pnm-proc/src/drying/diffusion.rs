@@ -54,9 +54,9 @@ const REFACTOR_WORK_PER_FACTOR_ENTRY: f64 = 16.0;
 
 /// Bordered solver: gas regions of at least this many rows also get a nested-dissection order,
 /// kept when its front paths hold fewer factor entries than AMD's. Below, the two fill alike
-/// (mono1600, 14 k rows: 1.45 M vs 1.52 M entries all gas) and the second analysis would cost
-/// more than it saves (a third more restart time there, perf); from 45 k rows on dissection wins by up to
-/// 1.7x (docs/drying.md). Unit tests compare both orders on small networks.
+/// (Mono 1600, 14 k rows: 1.45 M vs 1.52 M entries all gas) and the second analysis would cost
+/// more than it saves (a third more restart time there, perf); from 45 k rows on dissection
+/// wins by up to 1.7x (docs/drying.md). Unit tests compare both orders on small networks.
 #[cfg(not(test))]
 const DISSECTION_MIN_ROWS: usize = 20_000;
 #[cfg(test)]

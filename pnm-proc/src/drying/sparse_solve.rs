@@ -466,7 +466,9 @@ mod tests {
             panic!("{nx}x{ny}x{nz}: not supernodal");
         };
         if wanted.len() == n {
+            // Every row wanted: the backward sweep is the whole factor.
             assert_eq!(solver.backward_share(), 1.0);
+            assert_eq!(solver.backward_entries(symbolic), symbolic.len_val());
         }
         let mut solve_stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
         for trial in 0..20 {
