@@ -402,12 +402,7 @@ impl VapourSystem {
             }
         }
         let mut stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
-        LltRef::new(symbolic, &b.factor).solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(&mut v, nc, 1),
-            Par::Seq,
-            MemStack::new(&mut stack),
-        );
+        llt_solve(symbolic, &b.factor, &mut v, &mut stack);
         b.z[c] - v[c]
     }
 
@@ -501,14 +496,7 @@ impl VapourSystem {
             Buf::X => &mut self.x,
             Buf::Z => &mut self.z,
         };
-        let n = v.len();
-        let rhs = MatMut::from_column_major_slice_mut(v.as_mut_slice(), n, 1);
-        LltRef::new(&self.symbolic, &self.factor).solve_in_place_with_conj(
-            Conj::No,
-            rhs,
-            Par::Seq,
-            MemStack::new(&mut self.solve_stack),
-        );
+        llt_solve(&self.symbolic, &self.factor, v, &mut self.solve_stack);
     }
 
     fn direct_solve(&mut self) -> Result<(), DiffusionError> {
@@ -748,13 +736,7 @@ impl VapourSystem {
             return;
         };
         self.stats.factor_solves += 1;
-        let n = v.len();
-        LltRef::new(symbolic, &b.factor).solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(v, n, 1),
-            Par::Seq,
-            MemStack::new(stack),
-        );
+        llt_solve(symbolic, &b.factor, v, stack);
     }
 
     /// Bordered solver: `pores` are the pores expected to empty next, most likely first. When
@@ -762,14 +744,11 @@ impl VapourSystem {
     /// that have none in one sweep over the factor (bit-identical to solving each alone when
     /// it empties). Does nothing for the other solvers or when the next solve restarts.
     pub(crate) fn prefetch_columns(&mut self, pores: &[u32], adj: &Adjacency, g: &[f64]) {
-        if !self.is_bordered() || !self.has_factor || self.border_full() {
-            return;
-        }
-        let cached = |b: &Border, p: u32| b.prefetched.iter().any(|e| e.0 == p);
         match pores.first() {
-            Some(&p) if !cached(&self.border, p) => {}
+            Some(&p) if self.may_prefetch_for(p) => {}
             _ => return,
         }
+        let cached = |b: &Border, p: u32| b.prefetched.iter().any(|e| e.0 == p);
         let mut batch: Vec<(u32, Vec<(usize, f64)>)> = Vec::with_capacity(MAX_BATCH);
         for &p in pores {
             if batch.len() == MAX_BATCH {
@@ -813,6 +792,17 @@ impl VapourSystem {
             b.prefetched.drain(..MAX_BATCH);
         }
         b.prefetched.extend(batch.iter().map(|e| e.0).zip(out));
+    }
+
+    /// False when [`VapourSystem::prefetch_columns`] with `winner` (the pore emptying now) first
+    /// would do nothing whatever the other pores: not the bordered solver, no factor, the next
+    /// solve restarts, or the column of `winner` is already solved. Lets the caller skip
+    /// building its list of likely pores on most steps.
+    pub(crate) fn may_prefetch_for(&self, winner: u32) -> bool {
+        self.is_bordered()
+            && self.has_factor
+            && !self.border_full()
+            && !self.border.prefetched.iter().any(|e| e.0 == winner)
     }
 
     /// F^-1 c on the front rows for a sparse border column c (compact indices): the sparse-rhs
@@ -953,6 +943,23 @@ impl VapourSystem {
 enum Buf {
     X,
     Z,
+}
+
+/// v = F^-1 v for the numeric Cholesky factor `factor` of `symbolic` (one right-hand side;
+/// `stack` sized by `solve_in_place_scratch(1, ..)`).
+fn llt_solve(
+    symbolic: &SymbolicCholesky<usize>,
+    factor: &[f64],
+    v: &mut [f64],
+    stack: &mut MemBuffer,
+) {
+    let n = v.len();
+    LltRef::new(symbolic, factor).solve_in_place_with_conj(
+        Conj::No,
+        MatMut::from_column_major_slice_mut(v, n, 1),
+        Par::Seq,
+        MemStack::new(stack),
+    );
 }
 
 /// Symbolic Cholesky (AMD ordering, lower triangle) of the n x n pattern given column-wise:

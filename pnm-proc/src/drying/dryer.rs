@@ -324,7 +324,7 @@ impl Dryer {
             }
         }
         let (dt, winner) = best?;
-        if self.system.is_bordered() {
+        if self.system.may_prefetch_for(winner) {
             let likely = self.likely_next_pores(winner, &next.entries);
             self.system.prefetch_columns(&likely, &self.adj, &self.g);
         }
