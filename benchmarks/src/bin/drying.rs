@@ -15,6 +15,11 @@
 //! Mono 1600 network has ~9000 main pores plus its BL: n = 21 gives 9261 main + 4410 BL pores).
 //! With `--max-steps` a run stops after that many emptied pores (reported as such); otherwise
 //! every run dries completely. Reports times and ratios, asserts nothing.
+//!
+//! Bordered-solver counters per step: `solves/st` factor sweeps (a batch counts once),
+//! `cols/st` border columns those sweeps solved (guesses that did not come true included),
+//! `prefetch%` steps whose pore's column was ready; `clust/st` is the mean number of clusters,
+//! each of which gets a new rate every step.
 
 use anyhow::{bail, Context, Result};
 use pnm_proc::drying::synthetic::{lattice, LatticeSpec};
@@ -81,7 +86,7 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>8} {:>9} {:>9} {:>9}",
+        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "n",
         "pores",
         "main",
@@ -98,7 +103,9 @@ fn main() -> Result<()> {
         "nd",
         "pcg_it/st",
         "solves/st",
+        "cols/st",
         "prefetch%",
+        "clust/st",
         "dry_h"
     );
     let mut cases: Vec<(String, DryingNetwork)> = Vec::new();
@@ -140,6 +147,9 @@ fn main() -> Result<()> {
             let setup = t0.elapsed().as_secs_f64();
             let limit = args.max_steps.unwrap_or(usize::MAX).min(main);
             let mut step_times = Vec::with_capacity(limit);
+            // Clusters after each step: every step re-evaluates each cluster's rate, the floor
+            // of the cost per step.
+            let mut cluster_steps = 0usize;
             let t1 = Instant::now();
             let c1 = cpu_seconds();
             while step_times.len() < limit {
@@ -147,7 +157,7 @@ fn main() -> Result<()> {
                 match dryer.step() {
                     None => break,
                     Some(r) => {
-                        r?;
+                        cluster_steps += r?.clusters;
                     }
                 }
                 step_times.push(ts.elapsed().as_secs_f64());
@@ -159,7 +169,7 @@ fn main() -> Result<()> {
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>8.2} {:>9.3} {:>9.1} {:>9}",
+                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>8.2} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9}",
                 n,
                 pores,
                 main,
@@ -180,7 +190,9 @@ fn main() -> Result<()> {
                 stats.dissection_orderings,
                 stats.pcg_iterations as f64 / steps.max(1) as f64,
                 stats.factor_solves as f64 / steps.max(1) as f64,
+                stats.batch_columns as f64 / steps.max(1) as f64,
                 100.0 * stats.prefetched_columns as f64 / steps.max(1) as f64,
+                cluster_steps as f64 / steps.max(1) as f64,
                 if dryer.is_dry() {
                     format!("{:.2}", dryer.time() / 3600.0)
                 } else {

@@ -83,6 +83,9 @@ pub struct SolverStats {
     /// Bordered solver: border columns W_i that were solved ahead, in a batch, before their pore
     /// emptied.
     pub prefetched_columns: u64,
+    /// Bordered solver: border columns solved in batches, the guesses that did not come true
+    /// included (the sweeps' arithmetic grows with it).
+    pub batch_columns: u64,
     /// Bordered solver: restarts whose factor took the nested-dissection order (fewer entries
     /// on the front rows' paths than AMD's); the others took AMD.
     pub dissection_orderings: u64,
@@ -787,6 +790,7 @@ impl VapourSystem {
         let mut views: Vec<&mut [f64]> = out.iter_mut().map(|o| o.as_mut_slice()).collect();
         solver.solve_batch(symbolic, &b.factor, &columns, &mut views);
         self.stats.factor_solves += 1;
+        self.stats.batch_columns += batch.len() as u64;
         // Keep the newest few batches; a guess that did not come true ages out.
         if b.prefetched.len() >= 4 * MAX_BATCH {
             b.prefetched.drain(..MAX_BATCH);
