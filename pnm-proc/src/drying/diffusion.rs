@@ -978,7 +978,7 @@ fn symbolic_cholesky(
 
 /// [`symbolic_cholesky`] with a given elimination order (`order[k]` = row eliminated k-th;
 /// `None` for AMD) and the choice between simplicial and supernodal storage.
-fn symbolic_cholesky_with(
+pub(super) fn symbolic_cholesky_with(
     n: usize,
     col_ptr: &[usize],
     row_idx: &[usize],

@@ -320,13 +320,11 @@ fn supernode<'a>(
 
 #[cfg(test)]
 mod tests {
+    use super::super::diffusion::symbolic_cholesky_with;
     use super::*;
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::linalg::cholesky::llt::factor::LltRegularization;
-    use faer::perm::PermRef;
-    use faer::sparse::linalg::cholesky::{
-        factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymmetricOrdering,
-    };
+    use faer::sparse::linalg::cholesky::LltRef;
     use faer::sparse::linalg::SupernodalThreshold;
     use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
     use faer::{Conj, MatMut, Par, Side};
@@ -393,44 +391,28 @@ mod tests {
             })
             .collect();
         let order = super::super::ordering::nested_dissection(&positions, &col_ptr, &row_idx);
-        let mut inverse = vec![0; n];
-        for (k, &r) in order.iter().enumerate() {
-            inverse[r] = k;
-        }
-        for dissected in [false, true] {
-            let ordering = if dissected {
-                SymmetricOrdering::Custom(PermRef::new_checked(&order, &inverse, n))
-            } else {
-                SymmetricOrdering::Amd
-            };
-            check_ordering(
-                n,
-                (&col_ptr, &row_idx, &values),
-                ordering,
-                seed,
-                (nx, ny, nz),
-            );
+        for order in [None, Some(order.as_slice())] {
+            check_ordering(n, (&col_ptr, &row_idx, &values), order, seed, (nx, ny, nz));
         }
     }
 
     fn check_ordering(
         n: usize,
         (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
-        ordering: SymmetricOrdering<'_, usize>,
+        order: Option<&[usize]>,
         seed: u64,
         (nx, ny, nz): (usize, usize, usize),
     ) {
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            pattern,
-            Side::Lower,
-            ordering,
-            CholeskySymbolicParams {
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            },
+        // The analysis the bordered solver runs at a restart (AMD for `None`).
+        let symbolic = symbolic_cholesky_with(
+            n,
+            col_ptr,
+            row_idx,
+            order,
+            SupernodalThreshold::FORCE_SUPERNODAL,
         )
         .unwrap();
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
         let mut factor = vec![0.0; symbolic.len_val()];
         let mut stack = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
