@@ -26,7 +26,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    protocol::logging::init();
+    results::logging::init();
     let cli = Cli::parse();
     match cli.command {
         Command::Generate(args) => cli::generate::run(args),

@@ -7,19 +7,20 @@
 //! its work directory: every bond made, as a line between the current particle centres, with
 //! its state.
 
-use dem_proc::{BondedAggregate, BreakMode, RelaxOutcome};
+use dem::{BondedAggregate, BreakMode, RelaxOutcome};
 use protocol::cli::ServeArgs;
 use protocol::exit_code;
+use protocol::frames::{frame_file_name, FrameSchedule};
 use protocol::messages::{self, BondBreak, DemReportHeader};
-use protocol::output::{frame_file_name, DataArray, FrameSchedule, PolyData};
 use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
+use results::{DataArray, PolyData};
 use std::process::ExitCode;
 use std::time::Instant;
 
 /// Serves one coupled run.
 pub fn run(args: ServeArgs) -> ExitCode {
-    let inputs = match args.load() {
+    let inputs = match run_config::load_serve_inputs(&args) {
         Ok(inputs) => inputs,
         Err(e) => {
             tracing::error!("{e}");
@@ -43,7 +44,11 @@ pub fn run(args: ServeArgs) -> ExitCode {
         "bonded aggregate ready"
     );
     let served = args
-        .peer_setup(&inputs, aggregate.bond_count() as u64)
+        .peer_setup(
+            &inputs.config.coupling,
+            &inputs.packing,
+            aggregate.bond_count() as u64,
+        )
         .and_then(DemPeer::connect)
         .and_then(|mut dem| {
             let frames = BondFrames::new(&args, &inputs.config.output, &aggregate);

@@ -9,8 +9,9 @@
 //! Files are moved (same file system), never copied, so nothing is written twice; what a peer
 //! did not write is simply absent.
 
-use crate::results::StepPoint;
-use protocol::output::{parse_frame_file_name, write_atomic, PolyData, FRAME_KINDS};
+use crate::results_dir::StepPoint;
+use protocol::frames::{parse_frame_file_name, FRAME_KINDS};
+use results::{write_atomic, PolyData};
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -3,8 +3,8 @@
 //! Pi = force_scale x max |F_cap| / min F_n,max compares the largest capillary force the DEM
 //! applied with the weakest bond; with thesis Tab. 4.1 strengths it is ~1e-3 and no bond breaks.
 
-use protocol::config::DemConfig;
 use protocol::messages::{BondBreak, BreakMode, DemReportHeader, PnmReport};
+use run_config::DemConfig;
 use serde::Serialize;
 
 /// Damage after one coupling step, for the plot against saturation.

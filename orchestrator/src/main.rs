@@ -1,7 +1,7 @@
 //! `orchestrator`: runs a coupled drying simulation (pnm-proc + dem-proc) from one command.
 //!
 //! Stages, in the order a run goes through them: read config ([`protocol::config`]) ->
-//! results directory ([`results`]) -> spawn and supervise the peers ([`supervisor`]) ->
+//! results directory ([`results_dir`]) -> spawn and supervise the peers ([`supervisor`]) ->
 //! handshake and coupling loop ([`exchange`], driven by [`run`]; damage totals in [`damage`]) ->
 //! stop and remove the run's shared memory ([`protocol::resources`]) -> gather the peers'
 //! outputs ([`collect`]), `damage.json` and the plots ([`plots`]).
@@ -11,14 +11,14 @@ mod damage;
 mod error;
 mod exchange;
 mod plots;
-mod results;
+mod results_dir;
 mod run;
 mod supervisor;
 
 use clap::{Parser, Subcommand};
-use protocol::config::RunConfig;
 use protocol::exit_code;
 use protocol::services::{RunId, MAX_RUN_ID_LEN};
+use run_config::RunConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -59,7 +59,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    protocol::logging::init();
+    results::logging::init();
     let cli = Cli::parse();
     match cli.command {
         Command::Run {

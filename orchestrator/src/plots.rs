@@ -1,8 +1,8 @@
 //! The coupled run's own plots (PNG in `plots/`): capillary force statistics and damage versus
 //! network saturation. The drying plots come from pnm-proc.
 
-use crate::results::{force_cov, StepPoint};
-use protocol::output::plot::{line_plot, PlotError, Series};
+use crate::results_dir::{force_cov, StepPoint};
+use results::plot::{line_plot, PlotError, Series};
 use std::path::Path;
 
 /// `plots/forces.png`, `plots/force_cov.png`, `plots/damage.png`, `plots/bond_utilisation.png`.

@@ -5,13 +5,13 @@
 use crate::damage::DamageSummary;
 use crate::error::{RunError, Stage};
 use crate::exchange::Exchange;
-use crate::results::{Results, RunSummary, Timings, Versions};
+use crate::results_dir::{Results, RunSummary, Timings, Versions};
 use crate::supervisor::{default_program, Peer};
 use indicatif::{ProgressBar, ProgressStyle};
-use protocol::config::{ProcessCommand, RunConfig};
 use protocol::messages::{coupling_mode_to_wire, PROTOCOL_VERSION};
 use protocol::packing::Packing;
 use protocol::services::RunId;
+use run_config::{ProcessCommand, RunConfig};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 

@@ -28,7 +28,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    protocol::logging::init();
+    results::logging::init();
     let cli = Cli::parse();
     match cli.command {
         Command::Network(args) => cli::network::run(args),

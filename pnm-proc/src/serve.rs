@@ -21,17 +21,19 @@
 //! Errors are logged with `tracing::error!` and mapped to `protocol::exit_code`.
 
 use crate::cli::drying_output::{initial_record, plot_all, write_profiles_csv, DryingTable};
-use pnm_proc::drying::{
+use pnm::drying::{
     negative_void_pores, Dryer, DryingError, DryingNetwork, ProfileRecorder, Slices,
 };
-use pnm_proc::forces::{capillary_forces, CapillaryForces, ForceOptions, ForceStatistics};
-use pnm_proc::network::{build::build_timed, NetworkError, PoreNetwork};
-use protocol::cli::{ServeArgs, ServeInputs};
+use pnm::forces::{capillary_forces, CapillaryForces, ForceOptions, ForceStatistics};
+use pnm::network::{build::build_timed, NetworkError, PoreNetwork};
+use protocol::cli::ServeArgs;
 use protocol::exit_code;
+use protocol::frames::{frame_file_name, FrameSchedule};
 use protocol::messages::PnmReport;
-use protocol::output::{frame_file_name, DataArray, FrameSchedule, PolyData};
 use protocol::packing::Packing;
 use protocol::peer::{PnmCommand, PnmPeer};
+use results::{DataArray, PolyData};
+use run_config::ServeInputs;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -83,8 +85,7 @@ pub fn run(args: ServeArgs) -> ExitCode {
 
 fn serve(args: &ServeArgs) -> Result<(), Failure> {
     // 1. Inputs.
-    let inputs = args
-        .load()
+    let inputs = run_config::load_serve_inputs(args)
         .map_err(|e| Failure::new(e.exit_code(), e.to_string()))?;
     let bl_source = boundary_layer_packing(&args.config, &inputs)?;
     let mut timings = Timings::default();
@@ -163,7 +164,8 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
     let interval = inputs.config.coupling.saturation_interval;
 
     // 4. Connect.
-    let mut pnm = PnmPeer::connect(args.peer_setup(&inputs, 0)?)?;
+    let mut pnm =
+        PnmPeer::connect(args.peer_setup(&inputs.config.coupling, &inputs.packing, 0)?)?;
     let two_way = pnm.two_way();
     tracing::info!(two_way, "connected as PNM");
 
@@ -405,7 +407,7 @@ fn write_frames(
             "boundary_layer",
             net.pores
                 .iter()
-                .map(|p| f64::from(p.region != pnm_proc::network::Region::Main))
+                .map(|p| f64::from(p.region != pnm::network::Region::Main))
                 .collect(),
         ),
     ];

@@ -22,54 +22,19 @@ pub struct ServeArgs {
     pub work_dir: PathBuf,
 }
 
-/// What every peer loads before it connects.
-pub struct ServeInputs {
-    /// The run configuration.
-    pub config: crate::config::RunConfig,
-    /// The packing.
-    pub packing: crate::packing::Packing,
-}
-
-/// Why the inputs could not be loaded, with the exit code it maps to.
-#[derive(Debug, thiserror::Error)]
-pub enum InputError {
-    /// Config refused.
-    #[error(transparent)]
-    Config(#[from] crate::config::ConfigError),
-    /// Packing refused.
-    #[error(transparent)]
-    Packing(#[from] crate::packing::PackingError),
-}
-
-impl InputError {
-    /// [`crate::exit_code::CONFIG`] or [`crate::exit_code::INPUT`].
-    pub fn exit_code(&self) -> u8 {
-        match self {
-            Self::Config(_) => crate::exit_code::CONFIG,
-            Self::Packing(_) => crate::exit_code::INPUT,
-        }
-    }
-}
-
 impl ServeArgs {
-    /// Reads and validates the config and the packing.
-    pub fn load(&self) -> Result<ServeInputs, InputError> {
-        let config = crate::config::RunConfig::read(&self.config)?;
-        let packing = crate::packing::Packing::read(&self.packing)?;
-        Ok(ServeInputs { config, packing })
-    }
-
-    /// The connection settings for a peer with `bond_count` bonds, from the loaded inputs.
+    /// The connection settings for a peer with `bond_count` bonds that loaded `packing` and
+    /// the `[coupling]` section `coupling`.
     pub fn peer_setup(
         &self,
-        inputs: &ServeInputs,
+        coupling: &crate::config::CouplingConfig,
+        packing: &crate::packing::Packing,
         bond_count: u64,
     ) -> Result<crate::peer::PeerSetup, crate::ProtocolError> {
-        let coupling = &inputs.config.coupling;
         Ok(crate::peer::PeerSetup {
             run: crate::services::RunId::new(&self.run_id)?,
-            particle_count: inputs.packing.len() as u64,
-            packing_digest: inputs.packing.digest(),
+            particle_count: packing.len() as u64,
+            packing_digest: packing.digest(),
             bond_count,
             coupling_mode: coupling.mode,
             startup_timeout: std::time::Duration::from_secs_f64(coupling.startup_timeout_s),

@@ -1,22 +1,22 @@
 //! # protocol
 //!
-//! Everything that crosses a process boundary in drysim: the packing file, the run
-//! configuration, the shared-memory message types, the iceoryx2 service names and their sizing,
-//! and the exit codes. A replacement DEM written in another language needs only
-//! `PROTOCOL.md` beside this crate; Rust peers can use [`peer`] directly.
+//! The contract between the processes of a drysim run: the packing file, the configuration
+//! sections every peer reads, the shared-memory message types, the iceoryx2 service names and
+//! their sizing, the handshake, the frames rule, and the exit codes. A replacement DEM written
+//! in another language needs only `PROTOCOL.md` beside this crate; Rust peers can use [`peer`]
+//! directly.
 
 pub mod cli;
 pub mod config;
 pub mod error;
-pub mod logging;
+pub mod frames;
+pub mod handshake;
 pub mod messages;
-pub mod output;
 pub mod packing;
+pub mod peer;
 pub mod resources;
 pub mod services;
 pub mod transport;
+pub mod validate;
 
 pub use error::{exit_code, ProtocolError};
-pub mod handshake;
-pub mod peer;
-pub mod validate;

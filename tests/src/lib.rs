@@ -279,11 +279,13 @@ impl FaultFlags {
         args: &protocol::cli::ServeArgs,
         bond_count: impl FnOnce(u64) -> u64,
     ) -> Result<protocol::peer::PeerSetup, protocol::ProtocolError> {
-        let inputs = args
-            .load()
+        // The test peers read only the protocol's sections, as a DEM of your own would.
+        let config = protocol::config::PeerConfig::read(&args.config)
             .map_err(|e| protocol::ProtocolError::Unexpected(e.to_string()))?;
-        let n = inputs.packing.len() as u64;
-        let mut setup = args.peer_setup(&inputs, bond_count(n))?;
+        let packing = protocol::packing::Packing::read(&args.packing)
+            .map_err(|e| protocol::ProtocolError::Unexpected(e.to_string()))?;
+        let n = packing.len() as u64;
+        let mut setup = args.peer_setup(&config.coupling, &packing, bond_count(n))?;
         setup.particle_count = (n as i64 + self.particle_offset) as u64;
         setup.protocol_version = self.protocol_version.unwrap_or(setup.protocol_version);
         Ok(setup)

@@ -20,11 +20,11 @@
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
 
 use anyhow::Context as _;
-use dem_proc::BondedAggregate;
-use protocol::config::{DemConfig, RunConfig};
+use dem::BondedAggregate;
 use protocol::packing::Packing;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use run_config::{DemConfig, RunConfig};
 use std::path::Path;
 use std::time::Instant;
 
@@ -86,8 +86,8 @@ fn results_inputs(dir: &Path) -> anyhow::Result<(RunConfig, Packing)> {
 
 /// Dries the run's network one pore per step and writes the force vector of every step.
 fn record(dir: &Path, out: &Path) -> anyhow::Result<()> {
-    use pnm_proc::drying::{Dryer, DryingNetwork};
-    use pnm_proc::forces::{capillary_forces, ForceOptions};
+    use pnm::drying::{Dryer, DryingNetwork};
+    use pnm::forces::{capillary_forces, ForceOptions};
     use std::io::Write as _;
     let (cfg, packing) = results_inputs(dir)?;
     let net_cfg = &cfg.network;
@@ -97,7 +97,7 @@ fn record(dir: &Path, out: &Path) -> anyhow::Result<()> {
     } else {
         None
     };
-    let (net, _) = pnm_proc::network::build::build_timed(&packing, net_cfg, bl.as_ref())?;
+    let (net, _) = pnm::network::build::build_timed(&packing, net_cfg, bl.as_ref())?;
     let mut dryer = Dryer::new(DryingNetwork::from_pore_network(&net), &cfg.drying)?;
     let mut file = std::io::BufWriter::new(
         std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?,
@@ -273,7 +273,7 @@ fn generation_and_relaxation() -> anyhow::Result<()> {
     let mut mono1600 = None;
     for (name, yade_s) in [("mono1000", None), ("mono1600", Some(27.0))] {
         let cfg = config(name)?;
-        let (g, wall, s) = timed(|| dem_proc::generate(&cfg.packing, &cfg.dem, cfg.run.seed));
+        let (g, wall, s) = timed(|| dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed));
         let g = g?;
         let steps = g.report.compaction.growth_steps + g.report.compaction.final_steps;
         print!(

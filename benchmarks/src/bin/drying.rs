@@ -22,9 +22,9 @@
 //! each of which gets a new rate every step.
 
 use anyhow::{bail, Context, Result};
-use pnm_proc::drying::synthetic::{lattice, LatticeSpec};
-use pnm_proc::drying::{Dryer, DryingNetwork, Region};
-use protocol::config::{DryingConfig, LinearSolver};
+use pnm::drying::synthetic::{lattice, LatticeSpec};
+use pnm::drying::{Dryer, DryingNetwork, Region};
+use run_config::{DryingConfig, LinearSolver};
 use std::time::Instant;
 
 struct Args {
@@ -115,7 +115,7 @@ fn main() -> Result<()> {
     }
     for dir in &args.networks {
         let path = std::path::Path::new(dir).join("network.bin");
-        let built = pnm_proc::network::binary::read(&path)
+        let built = pnm::network::binary::read(&path)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let name = std::path::Path::new(dir)
             .file_name()

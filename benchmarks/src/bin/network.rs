@@ -14,12 +14,12 @@
 //! numbers; the network is bit-identical for every thread count.
 
 use clap::Parser;
-use pnm_proc::network::build::{assemble_with_threads, triangulate_layout, StageTimings};
-use pnm_proc::network::layout::layout;
-use pnm_proc::network::PoreNetwork;
-use protocol::config::NetworkConfig;
+use pnm::network::build::{assemble_with_threads, triangulate_layout, StageTimings};
+use pnm::network::layout::layout;
+use pnm::network::PoreNetwork;
 use protocol::packing::{Packing, Sphere};
 use rand::{Rng, SeedableRng};
+use run_config::NetworkConfig;
 use std::f64::consts::PI;
 
 #[derive(Parser)]
@@ -114,7 +114,7 @@ fn process_cpu_seconds() -> f64 {
 }
 
 fn main() -> anyhow::Result<()> {
-    protocol::logging::init();
+    results::logging::init();
     let args = Args::parse();
     let cfg = NetworkConfig {
         boundary_layer: false,
@@ -287,7 +287,7 @@ fn compare(reference: &PoreNetwork, net: &PoreNetwork) -> anyhow::Result<()> {
         .zip(&net.throats)
         .enumerate()
         .max_by(|x, y| {
-            let d = |(a, b): (&pnm_proc::network::Throat, &pnm_proc::network::Throat)| {
+            let d = |(a, b): (&pnm::network::Throat, &pnm::network::Throat)| {
                 max_rel(std::iter::once((a.entry_radius, b.entry_radius)))
             };
             d(x.1).total_cmp(&d(y.1))

@@ -7,7 +7,7 @@
 //! each result: orientation, neighbour symmetry, local regularity, hidden/vertex partition).
 //! Reports wall time and the thread's CPU time (the machine is shared: CPU time is steadier).
 
-use pnm_proc::triangulation::{
+use geometry::{
     orient3d, power_test, triangulate, wall_spheres, Triangulation, WeightedPoint,
     DEFAULT_WALL_RADIUS_FACTOR, NO_NEIGHBOUR,
 };
@@ -201,7 +201,7 @@ fn thread_cpu_seconds() -> f64 {
 }
 
 fn main() -> anyhow::Result<()> {
-    protocol::logging::init();
+    results::logging::init();
     let quick = std::env::args().any(|a| a == "--quick");
     println!(
         "{:<22} {:>8} {:>9} {:>6} {:>8} {:>8} {:>6} {:>6} {:>6}",

@@ -20,7 +20,7 @@ const EXIT_IO: u8 = protocol::exit_code::FAILURE;
 
 /// Runs the subcommand.
 pub fn run(args: GenerateArgs) -> ExitCode {
-    let cfg = match protocol::config::RunConfig::read(&args.config) {
+    let cfg = match run_config::RunConfig::read(&args.config) {
         Ok(cfg) => cfg,
         Err(e) => {
             tracing::error!("{e}");
@@ -28,7 +28,7 @@ pub fn run(args: GenerateArgs) -> ExitCode {
         }
     };
     let started = std::time::Instant::now();
-    let generated = match dem_proc::generate(&cfg.packing, &cfg.dem, cfg.run.seed) {
+    let generated = match dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed) {
         Ok(g) => g,
         Err(e) => {
             tracing::error!("{}: {e}", args.config.display());
@@ -55,7 +55,7 @@ pub fn run(args: GenerateArgs) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn write(out: &std::path::Path, g: &dem_proc::Generated) -> anyhow::Result<()> {
+fn write(out: &std::path::Path, g: &dem::Generated) -> anyhow::Result<()> {
     use anyhow::Context as _;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let csv = out.join("packing.csv");

@@ -23,10 +23,10 @@
 
 use super::drying_output::{initial_record, plot_all, write_profiles_csv, DryingTable};
 use anyhow::{bail, Context, Result};
-use pnm_proc::drying::{
+use pnm::drying::{
     Dryer, DryingNetwork, DryingPore, DryingThroat, ProfileRecorder, Region, Slices,
 };
-use protocol::config::{DryingConfig, RunConfig};
+use run_config::{DryingConfig, RunConfig};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -249,7 +249,7 @@ pub fn run(args: DryArgs) -> ExitCode {
     match run_inner(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            use pnm_proc::drying::DryingError;
+            use pnm::drying::DryingError;
             let config = e.downcast_ref::<protocol::config::ConfigError>().is_some()
                 || matches!(
                     e.downcast_ref::<DryingError>(),
@@ -344,7 +344,7 @@ fn run_inner(args: &DryArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pnm_proc::drying::synthetic::{lattice, LatticeSpec};
+    use pnm::drying::synthetic::{lattice, LatticeSpec};
     use std::fmt::Write as _;
 
     fn write_network(dir: &Path, net: &DryingNetwork, height: Option<f64>) {

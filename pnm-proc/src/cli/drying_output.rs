@@ -2,8 +2,8 @@
 //! (streamed, one flushed row per drying step, so a run that dies keeps its rows),
 //! `profiles.csv` and the PNG plots.
 
-use pnm_proc::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
-use protocol::output::plot::{line_plot, PlotError, Series};
+use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
+use results::plot::{line_plot, PlotError, Series};
 use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};

@@ -4,9 +4,9 @@
 //! Exit codes: 0 success, 2 bad input (packing, config, box), 3 the network could not be built,
 //! 4 an output file could not be written.
 
-use pnm_proc::network::{build::build_timed, PoreNetwork, Region, StageTimings};
-use protocol::config::{NetworkConfig, RunConfig};
+use pnm::network::{build::build_timed, PoreNetwork, Region, StageTimings};
 use protocol::packing::Packing;
+use run_config::{NetworkConfig, RunConfig};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -89,7 +89,7 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
         args.packing.display()
     );
     let (net, timings) = build_timed(&packing, &cfg, bl_source.as_ref()).map_err(|e| {
-        use pnm_proc::network::NetworkError as E;
+        use pnm::network::NetworkError as E;
         let code = match e {
             E::SphereOutsideBox { .. } | E::InvalidBox(_) => EXIT_INPUT,
             _ => EXIT_BUILD,
@@ -228,7 +228,7 @@ pub fn vtk(net: &PoreNetwork) -> String {
         let _ = writeln!(s, "2 {} {}", t.pores[0], t.pores[1]);
     }
     let _ = writeln!(s, "POINT_DATA {np}");
-    let scalar_p = |s: &mut String, name: &str, f: &dyn Fn(&pnm_proc::network::Pore) -> f64| {
+    let scalar_p = |s: &mut String, name: &str, f: &dyn Fn(&pnm::network::Pore) -> f64| {
         let _ = writeln!(s, "SCALARS {name} double 1\nLOOKUP_TABLE default");
         for p in &net.pores {
             let _ = writeln!(s, "{:e}", f(p));
@@ -243,7 +243,7 @@ pub fn vtk(net: &PoreNetwork) -> String {
     scalar_p(&mut s, "ambient", &|p| f64::from(u8::from(p.ambient)));
     // Cells are the vertices first, then the lines.
     let _ = writeln!(s, "CELL_DATA {}", np + nt);
-    let scalar_t = |s: &mut String, name: &str, f: &dyn Fn(&pnm_proc::network::Throat) -> f64| {
+    let scalar_t = |s: &mut String, name: &str, f: &dyn Fn(&pnm::network::Throat) -> f64| {
         let _ = writeln!(s, "SCALARS {name} double 1\nLOOKUP_TABLE default");
         for _ in 0..np {
             s.push_str("0\n");
@@ -337,14 +337,9 @@ mod tests {
 
     #[test]
     fn network_cli_writes_all_files() {
-        let packing = pnm_proc::network::fixtures::relaxed_random_packing(
-            30,
-            [2e-3, 2e-3, 3e-3],
-            0.45,
-            3,
-            2000,
-        )
-        .packing;
+        let packing =
+            pnm::network::fixtures::relaxed_random_packing(30, [2e-3, 2e-3, 3e-3], 0.45, 3, 2000)
+                .packing;
         let (res, dir) = run_with(
             &packing.to_csv(),
             Some("[network]\nboundary_layer_thickness = 1e-3\n"),

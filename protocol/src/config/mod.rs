@@ -1,30 +1,24 @@
-//! The run configuration: one TOML file read by every process of a run.
+//! The sections of the run configuration that the protocol defines: what every peer reads
+//! (`[coupling]`, `[output]`) and what the orchestrator reads to start the peers (`[run]`,
+//! `[processes]`).
 //!
-//! Every process parses the whole file with the same schema, so an unknown key anywhere is
-//! rejected by name no matter which process reads it. Each section lives in its own module and
-//! documents its SI units and defaults (thesis Tab. 4.1 and 4.6).
+//! A run has one TOML file. Its other sections (`[packing]`, `[dem]`, `[network]`, `[drying]`)
+//! belong to drysim's own processes and are defined in the `run-config` crate; a DEM of your
+//! own reads [`PeerConfig`], which takes the protocol's sections and ignores the rest.
 //!
 //! ```
-//! use protocol::config::RunConfig;
-//! let cfg = RunConfig::from_toml_str("[run]\nseed = 7\n").unwrap();
-//! assert_eq!(cfg.run.seed, 7);
-//! assert!(RunConfig::from_toml_str("[run]\nsede = 7\n").is_err());
+//! use protocol::config::PeerConfig;
+//! let cfg = PeerConfig::from_toml_str("[coupling]\nmode = \"two-way\"\n[dem]\nanything = 1\n").unwrap();
+//! assert_eq!(cfg.coupling.mode, protocol::config::CouplingMode::TwoWay);
+//! assert!(PeerConfig::from_toml_str("[coupling]\nmdoe = \"two-way\"\n").is_err());
 //! ```
 
 mod coupling;
-mod dem;
-mod drying;
-mod network;
 mod output;
-mod packing;
 mod processes;
 
 pub use coupling::{CouplingConfig, CouplingMode};
-pub use dem::DemConfig;
-pub use drying::{DryingConfig, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN};
-pub use network::NetworkConfig;
 pub use output::OutputConfig;
-pub use packing::{PackingConfig, SizeDistribution};
 pub use processes::{ProcessCommand, ProcessesConfig};
 
 use serde::{Deserialize, Serialize};
@@ -95,86 +89,6 @@ impl Default for RunSection {
     }
 }
 
-/// The whole configuration file. Every section is optional and has documented defaults.
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct RunConfig {
-    /// `[run]`: name and seed.
-    pub run: RunSection,
-    /// `[coupling]`: how the orchestrator drives the PNM/DEM exchange.
-    pub coupling: CouplingConfig,
-    /// `[processes]`: which executables play the PNM and DEM roles.
-    pub processes: ProcessesConfig,
-    /// `[packing]`: how `dem-proc generate` builds the aggregate.
-    pub packing: PackingConfig,
-    /// `[dem]`: bonded DEM parameters of the relaxation.
-    pub dem: DemConfig,
-    /// `[network]`: pore network construction.
-    pub network: NetworkConfig,
-    /// `[drying]`: process conditions and the drying algorithm's options.
-    pub drying: DryingConfig,
-    /// `[output]`: VTK frames and plots.
-    pub output: OutputConfig,
-}
-
-impl RunConfig {
-    /// Parses TOML text; unknown keys, wrong types and out-of-range values are errors.
-    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: None,
-            message: e.to_string(),
-        })?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    /// Reads and validates a config file.
-    pub fn read(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        Self::from_toml_str(&text).map_err(|e| match e {
-            ConfigError::Parse { message, .. } => ConfigError::Parse {
-                path: Some(path.display().to_string()),
-                message,
-            },
-            other => other,
-        })
-    }
-
-    /// The configuration as TOML text (recorded in every results directory).
-    pub fn to_toml_string(&self) -> String {
-        // Serialising plain structs of numbers, strings and tables cannot fail.
-        toml::to_string(self).unwrap_or_default()
-    }
-
-    /// Checks every section's ranges.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        if self.run.name.is_empty()
-            || !self
-                .run
-                .name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
-        {
-            return Err(ConfigError::invalid(
-                "run.name",
-                format!("{:?}", self.run.name),
-                "must be non-empty and use only ASCII letters, digits, '-', '_', '.'",
-            ));
-        }
-        self.coupling.validate()?;
-        self.processes.validate()?;
-        self.packing.validate()?;
-        self.dem.validate()?;
-        self.network.validate()?;
-        self.drying.validate()?;
-        self.output.validate()?;
-        Ok(())
-    }
-}
-
 /// Checks that `value` is finite and strictly positive.
 pub fn require_positive(key: &str, value: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value > 0.0 {
@@ -184,26 +98,84 @@ pub fn require_positive(key: &str, value: f64) -> Result<(), ConfigError> {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+/// The protocol's sections of a run configuration, as a peer reads them: `[coupling]` and
+/// `[output]` checked strictly (unknown keys are named), `[run]` and `[processes]` likewise,
+/// every other section ignored (it belongs to another process).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(default)]
+pub struct PeerConfig {
+    /// `[run]`: name, seed, packing.
+    pub run: RunSection,
+    /// `[coupling]`: how the orchestrator drives the exchange.
+    pub coupling: CouplingConfig,
+    /// `[processes]`: which executables play the PNM and DEM roles.
+    pub processes: ProcessesConfig,
+    /// `[output]`: VTK frames and plots.
+    pub output: OutputConfig,
+}
 
-    #[test]
-    fn defaults_round_trip() {
-        let cfg = RunConfig::default();
-        let back = RunConfig::from_toml_str(&cfg.to_toml_string()).unwrap();
-        assert_eq!(back, cfg);
+impl PeerConfig {
+    /// Parses TOML text; the protocol's sections are checked, the others ignored.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: None,
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
     }
 
-    #[test]
-    fn unknown_key_is_named() {
-        let err = RunConfig::from_toml_str("[coupling]\nmode = \"one-way\"\nstepz = 3\n")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("stepz"), "{err}");
-        let err = RunConfig::from_toml_str("[nonsense]\n")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("nonsense"), "{err}");
+    /// Reads and checks a config file.
+    pub fn read(path: &Path) -> Result<Self, ConfigError> {
+        let text = read_text(path)?;
+        Self::from_toml_str(&text).map_err(|e| e.in_file(path))
+    }
+
+    /// Checks the ranges of the protocol's sections.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.run.validate()?;
+        self.coupling.validate()?;
+        self.processes.validate()?;
+        self.output.validate()
+    }
+}
+
+/// The text of a config file, or [`ConfigError::Io`] naming it.
+pub fn read_text(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+impl ConfigError {
+    /// The same error, naming `path` when it is a parse error (which knows no file by itself).
+    pub fn in_file(self, path: &Path) -> Self {
+        match self {
+            ConfigError::Parse { message, .. } => ConfigError::Parse {
+                path: Some(path.display().to_string()),
+                message,
+            },
+            other => other,
+        }
+    }
+}
+
+impl RunSection {
+    /// Checks the run name (it names the results directory).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.name.is_empty()
+            || !self
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        {
+            return Err(ConfigError::invalid(
+                "run.name",
+                format!("{:?}", self.name),
+                "must be non-empty and use only ASCII letters, digits, '-', '_', '.'",
+            ));
+        }
+        Ok(())
     }
 }

@@ -22,7 +22,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    protocol::logging::init();
+    results::logging::init();
     exit_with(run(&Cli::parse()))
 }
 

@@ -1,0 +1,391 @@
+//! [`BondedAggregate`]: bonds at the contacts of a packing, relaxed under external forces.
+
+use crate::contact::{Bond, BondStrength, BreakMode, PairState};
+use crate::engine::{Material, Particles, Simulation, Wall, Walls};
+use crate::error::DemError;
+use crate::vec3::norm;
+use protocol::packing::Packing;
+use run_config::DemConfig;
+
+/// One bond that failed during a relaxation.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct BrokenBond {
+    /// Bond id (0.. in the order of [`BondedAggregate::new`]).
+    pub bond: usize,
+    /// The two particle ids.
+    pub particles: [usize; 2],
+    /// Mode 1 (tension) or mode 2 (shear).
+    pub mode: BreakMode,
+    /// Contact point at failure (m).
+    pub position: [f64; 3],
+    /// Normal force at failure (N, compression positive).
+    pub normal_force: f64,
+    /// Shear force magnitude at failure (N).
+    pub shear_force: f64,
+    /// Iteration of the relaxation at which it failed (1-based).
+    pub iteration: u64,
+}
+
+/// Result of one [`BondedAggregate::relax`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct RelaxOutcome {
+    /// True when the relaxation reached equilibrium: xi < `dem.unbalanced_force_tolerance`, or
+    /// the mean unbalanced force below that tolerance times the aggregate's force scale (see
+    /// [`BondedAggregate::relax`]).
+    pub converged: bool,
+    /// True when it was the absolute criterion (mean unbalanced force against the force scale)
+    /// that was met while xi was not.
+    pub converged_absolute: bool,
+    /// Iterations done.
+    pub iterations: u64,
+    /// xi (Eq. 6.10) at the last check.
+    pub unbalanced_force_ratio: f64,
+    /// Bonds broken during this call, in the order they failed.
+    pub broken: Vec<BrokenBond>,
+    /// Largest |F_n| / F_n,max over intact bonds seen at the checks of this call (-).
+    pub max_bond_utilisation: f64,
+    /// Largest |F_s| / F_s,max over intact bonds seen at the checks of this call (-).
+    pub max_shear_utilisation: f64,
+    /// Intact bonds after the call.
+    pub intact_bonds: usize,
+    /// Mean |resultant| over the particles that are not held, at the last check (N).
+    pub mean_unbalanced_force: f64,
+    /// Mean |F_ij| over the interactions carrying force, at the last check (N).
+    pub mean_interaction_force: f64,
+    /// Particles held after the call (no intact bond; see [`BondedAggregate::new`]).
+    pub held_particles: usize,
+    /// Held particles with a non-zero external force set: forces the model does not apply.
+    pub held_loaded: usize,
+    /// Largest |external force| on a held particle (N, after `force_scale`), not applied.
+    pub held_max_force: f64,
+}
+
+/// Bond statistics since [`BondedAggregate::new`] (model.md sec. 8).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct DamageSummary {
+    /// Bonds made at construction.
+    pub initiated: usize,
+    /// Broken in tension (mode 1).
+    pub broken_tension: usize,
+    /// Broken in shear (mode 2).
+    pub broken_shear: usize,
+    /// (broken_tension + broken_shear) / initiated (-), 0 without bonds.
+    pub damage_fraction: f64,
+    /// Largest |F_n| / F_n,max ever seen at a check (-).
+    pub max_bond_utilisation: f64,
+}
+
+/// A packing whose touching pairs are bonded, held by frictionless walls on the bottom and the
+/// four sides (top open), relaxed quasi-statically under one external force per particle.
+#[derive(Clone, Debug)]
+pub struct BondedAggregate {
+    sim: Simulation,
+    cfg: DemConfig,
+    initiated: usize,
+    /// Particle ids of every bond made, indexed by bond id (for output; broken ones included).
+    bonded_pairs: Vec<[usize; 2]>,
+    min_tensile_strength: f64,
+    max_external: f64,
+    summary: DamageSummary,
+    /// Force scale of the absolute convergence criterion: the mean interaction force at the
+    /// end of the last converged relaxation (N), 0 before the first.
+    force_scale_reached: f64,
+}
+
+impl BondedAggregate {
+    /// Bonds at touching pairs of the packing (centre distance <= `bond_detection_factor`
+    /// (R1 + R2)), reference distance = current, so no bond starts with a force; frictionless
+    /// non-cohesive walls at the packing extents on the bottom (z min) and the four sides, top
+    /// open. Strengths are sigma_t and c times `strength_scale`.
+    ///
+    /// Particles without any bond (rattlers), and later every particle whose last bond breaks,
+    /// are held where they are: no external force is applied to them and they do not move,
+    /// while their contacts still push the neighbours that run into them. Nothing in the model
+    /// can balance a force on such a particle (walls and broken bonds only push, liquid
+    /// bridges are not modelled): it would accelerate until it hit something or left through
+    /// the open top, and the relaxation would never reach equilibrium. The forces they would
+    /// have received are reported in [`RelaxOutcome`] (`held_loaded`, `held_max_force`).
+    pub fn new(packing: &Packing, cfg: &DemConfig) -> Result<Self, DemError> {
+        cfg.validate()?;
+        let spheres = packing.spheres();
+        let centres: Vec<[f64; 3]> = spheres.iter().map(|s| s.centre).collect();
+        let radii: Vec<f64> = spheres.iter().map(|s| s.radius).collect();
+        let mean_radius = radii.iter().sum::<f64>() / radii.len() as f64;
+        let max_radius = radii.iter().copied().fold(0.0, f64::max);
+        let mut particles = Particles::new(centres, radii);
+        let dt = particles.set_masses(
+            cfg.density,
+            cfg.young_modulus,
+            cfg.time_step_safety,
+            cfg.density_scaling,
+        );
+        let (lo, hi) = packing.extents();
+        let walls = Walls::box_faces(lo, hi, false);
+        // The neighbour list must see every pair the detection factor can bond.
+        let detection_reach = (cfg.bond_detection_factor - 1.0).max(0.0) * 2.0 * max_radius;
+        let skin = (cfg.neighbour_skin * mean_radius).max(2.0 * detection_reach);
+        let material = Material {
+            young_modulus: cfg.young_modulus,
+            stiffness_ratio: cfg.stiffness_ratio,
+            friction_tan: cfg.friction_tan(),
+        };
+        let mut sim = Simulation::new(particles, walls, material, cfg.local_damping, dt, skin);
+        let sigma_t = cfg.tensile_strength * cfg.strength_scale;
+        let cohesion = cfg.cohesion * cfg.strength_scale;
+        let touching = sim.touching_pairs(cfg.bond_detection_factor);
+        let mut min_tensile = f64::INFINITY;
+        let mut k = 0;
+        let bonded_pairs = touching
+            .iter()
+            .map(|&(i, j, _)| [i as usize, j as usize])
+            .collect();
+        for (id, (i, j, overlap)) in touching.into_iter().enumerate() {
+            while (sim.pairs[k].i, sim.pairs[k].j) != (i, j) {
+                k += 1;
+            }
+            let r = &sim.particles.radius;
+            let strength = BondStrength::new(r[i as usize], r[j as usize], sigma_t, cohesion);
+            min_tensile = min_tensile.min(strength.tensile);
+            sim.pairs[k].state = PairState::bonded(
+                Bond {
+                    id: id as u32,
+                    strength,
+                },
+                overlap,
+            );
+        }
+        let initiated = sim.intact_bonds();
+        sim.hold_unbonded();
+        Ok(Self {
+            sim,
+            cfg: cfg.clone(),
+            initiated,
+            bonded_pairs,
+            min_tensile_strength: min_tensile,
+            max_external: 0.0,
+            summary: DamageSummary {
+                initiated,
+                ..DamageSummary::default()
+            },
+            force_scale_reached: 0.0,
+        })
+    }
+
+    /// Intact bonds now.
+    pub fn bond_count(&self) -> usize {
+        self.sim.intact_bonds()
+    }
+
+    /// Bonds made by [`BondedAggregate::new`].
+    pub fn bonds_initiated(&self) -> usize {
+        self.initiated
+    }
+
+    /// Number of particles N.
+    pub fn particle_count(&self) -> usize {
+        self.sim.particles.len()
+    }
+
+    /// Time step (s).
+    pub fn time_step(&self) -> f64 {
+        self.sim.dt
+    }
+
+    /// Interactions in the neighbour list (bonded, touching or within the skin).
+    pub fn interaction_count(&self) -> usize {
+        self.sim.pairs.len()
+    }
+
+    /// SETS (does not accumulate) the external force of every particle, multiplied by
+    /// `force_scale`: `forces` = [fx0, fy0, fz0, fx1, ...] (N), length 3 N.
+    pub fn set_external_forces(&mut self, forces: &[f64]) -> Result<(), DemError> {
+        let n = self.particle_count();
+        if forces.len() != 3 * n {
+            return Err(DemError::ForceLength {
+                expected: 3 * n,
+                found: forces.len(),
+            });
+        }
+        if let Some((k, &value)) = forces.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(DemError::ForceNotFinite {
+                particle: k / 3,
+                component: k % 3,
+                value,
+            });
+        }
+        let scale = self.cfg.force_scale;
+        let mut max_external = 0.0f64;
+        for (ext, f) in self
+            .sim
+            .particles
+            .external
+            .iter_mut()
+            .zip(forces.chunks_exact(3))
+        {
+            *ext = [f[0] * scale, f[1] * scale, f[2] * scale];
+            max_external = max_external.max(norm(*ext));
+        }
+        self.max_external = max_external;
+        Ok(())
+    }
+
+    /// Relaxes to equilibrium: steps until, at a check (every `check_interval` iterations and
+    /// after the first), xi < tol (`unbalanced_force_tolerance`, Eq. 6.10), or the mean
+    /// unbalanced force is below tol times the force scale, or `max_iterations`.
+    ///
+    /// The force scale is the mean interaction force (xi's denominator) at the end of the last
+    /// converged relaxation. xi alone is ill-conditioned once the external forces have
+    /// (nearly) vanished, as in the last coupling step of a drying run: the interaction forces
+    /// then relax towards zero together with the resultants and their ratio stays of order 1.
+    /// The absolute criterion stops the relaxation when the residual forces are negligible
+    /// against the forces the aggregate carried at its last equilibrium. It is looser than xi
+    /// only in a call in which mean |F_ij| falls below that scale, by the factor it falls;
+    /// when the load changes little from one call to the next both are the same test. (A
+    /// running maximum over all equilibria would loosen every later step in which the
+    /// aggregate carries less than at its peak.) A second force-free call in a row starts
+    /// with a scale that is itself ~0 and relies on xi alone.
+    pub fn relax(&mut self) -> RelaxOutcome {
+        let tol = self.cfg.unbalanced_force_tolerance;
+        let interval = self.cfg.check_interval;
+        let first_step = self.sim.steps;
+        let mut outcome = RelaxOutcome {
+            converged: false,
+            converged_absolute: false,
+            iterations: 0,
+            unbalanced_force_ratio: f64::INFINITY,
+            broken: Vec::new(),
+            max_bond_utilisation: 0.0,
+            max_shear_utilisation: 0.0,
+            intact_bonds: 0,
+            mean_unbalanced_force: f64::INFINITY,
+            mean_interaction_force: 0.0,
+            held_particles: 0,
+            held_loaded: 0,
+            held_max_force: 0.0,
+        };
+        while outcome.iterations < self.cfg.max_iterations {
+            outcome.iterations += 1;
+            let check = outcome.iterations.is_multiple_of(interval) || outcome.iterations == 1;
+            if let Some(stats) = self.sim.step(check) {
+                outcome.unbalanced_force_ratio = stats.unbalanced_force_ratio;
+                outcome.mean_unbalanced_force = stats.mean_resultant;
+                outcome.mean_interaction_force = stats.mean_contact_force;
+                outcome.max_bond_utilisation =
+                    outcome.max_bond_utilisation.max(stats.max_bond_utilisation);
+                outcome.max_shear_utilisation = outcome
+                    .max_shear_utilisation
+                    .max(stats.max_shear_utilisation);
+                if stats.unbalanced_force_ratio < tol {
+                    outcome.converged = true;
+                    self.force_scale_reached = stats.mean_contact_force;
+                    break;
+                }
+                if stats.mean_resultant < tol * self.force_scale_reached {
+                    outcome.converged = true;
+                    outcome.converged_absolute = true;
+                    self.force_scale_reached = stats.mean_contact_force;
+                    break;
+                }
+            }
+        }
+        for e in self.sim.breakages.drain(..) {
+            match e.mode {
+                BreakMode::Tension => self.summary.broken_tension += 1,
+                BreakMode::Shear => self.summary.broken_shear += 1,
+            }
+            outcome.broken.push(BrokenBond {
+                bond: e.bond as usize,
+                particles: [e.particles[0] as usize, e.particles[1] as usize],
+                mode: e.mode,
+                position: e.position,
+                normal_force: e.normal_force,
+                shear_force: e.shear_force,
+                iteration: e.step - first_step + 1,
+            });
+        }
+        outcome.intact_bonds = self.sim.intact_bonds();
+        let p = &self.sim.particles;
+        for (ext, _) in p.external.iter().zip(&p.held).filter(|(_, &h)| h) {
+            outcome.held_particles += 1;
+            let f = norm(*ext);
+            if f > 0.0 {
+                outcome.held_loaded += 1;
+                outcome.held_max_force = outcome.held_max_force.max(f);
+            }
+        }
+        self.summary.max_bond_utilisation = self
+            .summary
+            .max_bond_utilisation
+            .max(outcome.max_bond_utilisation);
+        let broken = self.summary.broken_tension + self.summary.broken_shear;
+        self.summary.damage_fraction = if self.initiated > 0 {
+            broken as f64 / self.initiated as f64
+        } else {
+            0.0
+        };
+        outcome
+    }
+
+    /// Particle centres (m), indexed by particle id.
+    pub fn positions(&self) -> &[[f64; 3]] {
+        &self.sim.particles.pos
+    }
+
+    /// Writes the centres as [x0, y0, z0, x1, ...] (m) into `out` of length 3 N.
+    pub fn write_positions(&self, out: &mut [f64]) -> Result<(), DemError> {
+        let n = self.particle_count();
+        if out.len() != 3 * n {
+            return Err(DemError::PositionLength {
+                expected: 3 * n,
+                found: out.len(),
+            });
+        }
+        for (o, x) in out.chunks_exact_mut(3).zip(&self.sim.particles.pos) {
+            o.copy_from_slice(x);
+        }
+        Ok(())
+    }
+
+    /// The walls (bottom and four sides) with the normal force each carried in the last
+    /// iteration (N).
+    pub fn walls(&self) -> &[Wall] {
+        &self.sim.walls.list
+    }
+
+    /// Smallest F_n,max among the bonds made (N, with `strength_scale`); infinite without bonds.
+    pub fn min_tensile_strength(&self) -> f64 {
+        self.min_tensile_strength
+    }
+
+    /// Largest |external force| currently set (N, after `force_scale`).
+    pub fn max_external_force(&self) -> f64 {
+        self.max_external
+    }
+
+    /// Pi = max |F_cap| / min F_n,max (model.md sec. 8) for the forces currently set (-).
+    pub fn load_ratio(&self) -> f64 {
+        self.max_external / self.min_tensile_strength
+    }
+
+    /// Held particles (no intact bond), by id.
+    pub fn held(&self) -> &[bool] {
+        &self.sim.particles.held
+    }
+
+    /// The force scale of the absolute convergence criterion now (N): the mean interaction
+    /// force at the end of the last converged relaxation; see [`BondedAggregate::relax`].
+    pub fn convergence_force_scale(&self) -> f64 {
+        self.force_scale_reached
+    }
+
+    /// Bonds initiated, broken by mode, damage and the largest utilisation so far.
+    pub fn damage(&self) -> DamageSummary {
+        self.summary
+    }
+
+    /// Particle ids of every bond made at the start, indexed by bond id, broken ones included
+    /// ([`RelaxOutcome::broken`] says which broke when).
+    pub fn bonded_pairs(&self) -> &[[usize; 2]] {
+        &self.bonded_pairs
+    }
+}

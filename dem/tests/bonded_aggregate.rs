@@ -1,0 +1,378 @@
+//! BondedAggregate against statics with known answers.
+
+use dem::contact::{normal_stiffness, wall_stiffness};
+use dem::{BondedAggregate, BreakMode};
+
+fn norm(a: [f64; 3]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+use protocol::packing::{Packing, Sphere};
+use run_config::DemConfig;
+use std::f64::consts::PI;
+
+/// Spheres stacked on the z axis, each touching the one below, the first on z = 0.
+fn column(radii: &[f64]) -> Packing {
+    let mut z = 0.0;
+    let spheres = radii
+        .iter()
+        .map(|&r| {
+            let s = Sphere {
+                centre: [0.0, 0.0, z + r * (1.0 - 1e-9)],
+                radius: r,
+            };
+            z += 2.0 * r * (1.0 - 1e-9);
+            s
+        })
+        .collect();
+    Packing::new(spheres).unwrap()
+}
+
+fn tight() -> DemConfig {
+    DemConfig {
+        unbalanced_force_tolerance: 1e-6,
+        ..DemConfig::default()
+    }
+}
+
+#[test]
+fn loaded_column_reaches_the_analytic_displacement() {
+    // Bottom wall, then three bonds in series, with different radii: the top sphere sinks by
+    // F (1/k_wall + 1/k_01 + 1/k_12) and the middle one by F (1/k_wall + 1/k_01).
+    // Density scaling changes masses only, so both settings must reach the same statics.
+    for density_scaling in [true, false] {
+        let cfg = DemConfig {
+            density_scaling,
+            ..tight()
+        };
+        check_column(&cfg);
+    }
+}
+
+fn check_column(cfg: &DemConfig) {
+    let radii = [0.5e-3, 0.3e-3, 0.4e-3];
+    let packing = column(&radii);
+    let mut agg = BondedAggregate::new(&packing, cfg).unwrap();
+    assert_eq!(agg.bond_count(), 2);
+    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let f = 0.01;
+    let mut forces = vec![0.0; 9];
+    forces[8] = -f;
+    agg.set_external_forces(&forces).unwrap();
+    let out = agg.relax();
+    assert!(out.converged, "{out:?}");
+    assert!(out.broken.is_empty());
+    let e = cfg.young_modulus;
+    let kw = wall_stiffness(e, radii[0]);
+    let k01 = normal_stiffness(e, radii[0], radii[1]);
+    let k12 = normal_stiffness(e, radii[1], radii[2]);
+    let expected = [f / kw, f / kw + f / k01, f / kw + f / k01 + f / k12];
+    for (k, want) in expected.iter().enumerate() {
+        let sink = before[k][2] - agg.positions()[k][2];
+        assert!(
+            (sink - want).abs() / want < 0.01,
+            "sphere {k}: sank {sink:e} m, analytic {want:e} m"
+        );
+        // No lateral drift under an axial load.
+        assert!(agg.positions()[k][0].abs() < 1e-3 * want);
+    }
+    // The bottom wall carries the whole load.
+    let bottom = agg
+        .walls()
+        .iter()
+        .find(|w| w.axis == 2 && !w.upper)
+        .unwrap();
+    assert!((bottom.force - f).abs() / f < 0.01, "{}", bottom.force);
+}
+
+#[test]
+fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
+    // Equal and opposite pulls on the two spheres (walls cannot pull): bond tension = load.
+    let r = 0.18e-3;
+    let packing = column(&[r, r]);
+    let cfg = DemConfig {
+        max_iterations: 20_000,
+        ..tight()
+    };
+    let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+    assert_eq!(agg.bond_count(), 1);
+    let fn_max = cfg.tensile_strength * PI * r * r;
+    assert!((agg.min_tensile_strength() - fn_max).abs() / fn_max < 1e-12);
+    let mut broken_at = None;
+    // Quasi-static ramp: a step load overshoots its static value, so approach F_n,max in
+    // steps of 0.05 up to 0.9, 0.01 up to 0.99, then 1e-4 up to 1.01.
+    let coarse = (1..=18).map(|k| 0.05 * k as f64);
+    let medium = (1..=9).map(|k| 0.9 + 0.01 * k as f64);
+    let fine = (1..=200).map(|k| 0.99 + 1e-4 * k as f64);
+    for fraction in coarse.chain(medium).chain(fine) {
+        let load = fraction * fn_max;
+        agg.set_external_forces(&[0.0, 0.0, -load, 0.0, 0.0, load])
+            .unwrap();
+        let out = agg.relax();
+        if let Some(b) = out.broken.first() {
+            assert_eq!(b.mode, BreakMode::Tension);
+            assert_eq!(b.particles, [0, 1]);
+            assert!((-b.normal_force - fn_max).abs() / fn_max < 1e-3, "{b:?}");
+            broken_at = Some(load);
+            break;
+        }
+        assert!(out.converged, "load {load}: {out:?}");
+        assert!(out.max_bond_utilisation <= 1.0 + 1e-9);
+    }
+    let load = broken_at.expect("the bond must break");
+    assert!(
+        (load - fn_max).abs() / fn_max < 1e-3,
+        "broke at {load} N, F_n,max {fn_max} N"
+    );
+    let damage = agg.damage();
+    assert_eq!(
+        (damage.initiated, damage.broken_tension, damage.broken_shear),
+        (1, 1, 0)
+    );
+    assert_eq!(agg.bond_count(), 0);
+}
+
+#[test]
+fn external_forces_are_set_not_accumulated() {
+    let packing = column(&[0.3e-3, 0.3e-3, 0.3e-3]);
+    let cfg = tight();
+    let forces = [0.0, 0.0, -1e-3, 0.0, 0.0, -2e-3, 0.0, 0.0, -3e-3];
+    let mut once = BondedAggregate::new(&packing, &cfg).unwrap();
+    once.set_external_forces(&forces).unwrap();
+    once.relax();
+    let mut twice = BondedAggregate::new(&packing, &cfg).unwrap();
+    twice.set_external_forces(&forces).unwrap();
+    twice.set_external_forces(&forces).unwrap();
+    twice.relax();
+    assert_eq!(once.positions(), twice.positions());
+    // Pi = max |F| / min F_n,max.
+    let fn_max = cfg.tensile_strength * PI * 0.3e-3f64.powi(2);
+    assert!((once.load_ratio() - 3e-3 / fn_max).abs() < 1e-12 * once.load_ratio().abs().max(1.0));
+}
+
+#[test]
+fn force_scale_multiplies_the_load() {
+    let packing = column(&[0.3e-3, 0.3e-3]);
+    let base = tight();
+    let scaled = DemConfig {
+        force_scale: 2.0,
+        ..tight()
+    };
+    let mut a = BondedAggregate::new(&packing, &base).unwrap();
+    let mut b = BondedAggregate::new(&packing, &scaled).unwrap();
+    let before = a.positions()[1][2];
+    a.set_external_forces(&[0.0, 0.0, 0.0, 0.0, 0.0, -2e-3])
+        .unwrap();
+    b.set_external_forces(&[0.0, 0.0, 0.0, 0.0, 0.0, -1e-3])
+        .unwrap();
+    a.relax();
+    b.relax();
+    let (da, db) = (before - a.positions()[1][2], before - b.positions()[1][2]);
+    assert!((da - db).abs() / da < 1e-3, "{da:e} vs {db:e}");
+}
+
+#[test]
+fn bad_force_vectors_are_refused() {
+    let packing = column(&[0.3e-3, 0.3e-3]);
+    let mut agg = BondedAggregate::new(&packing, &DemConfig::default()).unwrap();
+    assert!(agg.set_external_forces(&[0.0; 5]).is_err());
+    let err = agg
+        .set_external_forces(&[0.0, 0.0, 0.0, 0.0, f64::NAN, 0.0])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("particle 1"), "{err}");
+    let mut out = vec![0.0; 6];
+    agg.write_positions(&mut out).unwrap();
+    assert_eq!(out[5], agg.positions()[1][2]);
+    assert!(agg.write_positions(&mut [0.0; 4]).is_err());
+}
+
+#[test]
+fn generated_packing_under_uniform_load_balances_on_the_bottom_wall() {
+    // Mono 37 from its config without its rattlers (a held rattler would anchor the
+    // neighbours that come to rest on it, taking part of the load off the walls); every
+    // particle pushed down by F. At equilibrium the bottom wall carries N F (internal forces
+    // cancel, side walls act horizontally), to within the residual sum of resultants that xi
+    // bounds.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
+    let run = run_config::RunConfig::read(&path).unwrap();
+    let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
+    let cfg = DemConfig {
+        unbalanced_force_tolerance: 1e-4,
+        ..DemConfig::default()
+    };
+    let all = g.packing.spheres();
+    let touches = |i: usize| {
+        (0..all.len()).any(|j| {
+            j != i && norm(sub(all[j].centre, all[i].centre)) <= all[i].radius + all[j].radius
+        })
+    };
+    let bonded: Vec<Sphere> = (0..all.len())
+        .filter(|&i| touches(i))
+        .map(|i| all[i])
+        .collect();
+    assert_eq!(all.len() - bonded.len(), g.report.rattlers);
+    let mut agg = BondedAggregate::new(&Packing::new(bonded).unwrap(), &cfg).unwrap();
+    assert_eq!(agg.bonds_initiated(), g.report.bonds_at_detection_factor_1);
+    assert_eq!(agg.held().iter().filter(|&&h| h).count(), 0);
+    let n = agg.particle_count();
+    let f = 1e-4;
+    let forces: Vec<f64> = (0..n).flat_map(|_| [0.0, 0.0, -f]).collect();
+    agg.set_external_forces(&forces).unwrap();
+    let out = agg.relax();
+    assert!(out.converged, "{out:?}");
+    assert!(out.broken.is_empty());
+    assert!(out.max_bond_utilisation < 1.0);
+    let bottom = agg
+        .walls()
+        .iter()
+        .find(|w| w.axis == 2 && !w.upper)
+        .unwrap();
+    let total = n as f64 * f;
+    assert!(
+        (bottom.force - total).abs() / total < 1e-2,
+        "bottom wall {} N, load {total} N",
+        bottom.force
+    );
+}
+
+#[test]
+fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
+    // The last coupling step of a drying run has no capillary force at all. xi (Eq. 6.10) is
+    // then a ratio of two vanishing sums and stays of order 1; the absolute criterion (mean
+    // unbalanced force below tol times the largest mean interaction force of an equilibrium
+    // reached before) must end the relaxation, with the bonds back at their reference.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
+    let run = run_config::RunConfig::read(&path).unwrap();
+    let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
+    let cfg = DemConfig::default();
+    let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
+    let n = agg.particle_count();
+    // Downward load of 1e-4 N plus a lateral part that varies from particle to particle.
+    let forces: Vec<f64> = (0..n)
+        .flat_map(|i| {
+            let s = (i as f64 * 0.7).sin();
+            [2e-5 * s, -2e-5 * s, -1e-4]
+        })
+        .collect();
+    agg.set_external_forces(&forces).unwrap();
+    let loaded = agg.relax();
+    assert!(loaded.converged && !loaded.converged_absolute, "{loaded:?}");
+    // The scale of the absolute criterion is the mean interaction force of this equilibrium.
+    let scale = agg.convergence_force_scale();
+    assert_eq!(scale, loaded.mean_interaction_force);
+    assert!(scale > 0.0);
+    // The bonded reference is the bond lengths at bonding; positions alone can also change
+    // through the aggregate's zero-stiffness mechanisms (bonds carry no moment, so a sphere
+    // held by one or two bonds can roll about its neighbours), which unloading does not undo.
+    let spheres = g.packing.spheres();
+    let mut bonds = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = norm(sub(spheres[j].centre, spheres[i].centre));
+            if d <= spheres[i].radius + spheres[j].radius {
+                bonds.push((i, j, d));
+            }
+        }
+    }
+    assert_eq!(bonds.len(), agg.bonds_initiated());
+    let stretch = |agg: &BondedAggregate| {
+        let x = agg.positions();
+        bonds
+            .iter()
+            .map(|&(i, j, d0)| (norm(sub(x[j], x[i])) - d0).abs())
+            .fold(0.0, f64::max)
+    };
+    let under_load = stretch(&agg);
+    assert!(under_load > 0.0);
+    agg.set_external_forces(&vec![0.0; 3 * n]).unwrap();
+    let unloaded = agg.relax();
+    assert!(unloaded.converged, "{unloaded:?}");
+    assert!(
+        unloaded.converged_absolute,
+        "xi alone should not be met here: {unloaded:?}"
+    );
+    assert!(
+        unloaded.iterations < loaded.iterations.max(1000),
+        "unloading took {} iterations, loading {}",
+        unloaded.iterations,
+        loaded.iterations
+    );
+    assert!(
+        unloaded.mean_unbalanced_force < cfg.unbalanced_force_tolerance * scale,
+        "{unloaded:?}"
+    );
+    let after = stretch(&agg);
+    assert!(
+        after < 0.05 * under_load,
+        "after unloading the largest bond stretch is {after:e} m, under load {under_load:e} m"
+    );
+}
+
+#[test]
+fn particles_without_bonds_are_held_and_their_force_reported() {
+    // A bonded pair on the bottom wall and a sphere touching nothing (a rattler) that gets an
+    // upward force: without holding, it would leave through the open top and the relaxation
+    // could never converge.
+    let r = 0.3e-3;
+    let mut spheres = column(&[r, r]).spheres().to_vec();
+    spheres.push(Sphere {
+        centre: [4.0 * r, 0.0, r],
+        radius: r,
+    });
+    let packing = Packing::new(spheres).unwrap();
+    let mut agg = BondedAggregate::new(&packing, &tight()).unwrap();
+    assert_eq!(agg.bond_count(), 1);
+    assert_eq!(agg.held(), &[false, false, true]);
+    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let f = 1e-4;
+    agg.set_external_forces(&[0.0, 0.0, -f, 0.0, 0.0, -f, 0.0, 0.0, f])
+        .unwrap();
+    let out = agg.relax();
+    assert!(out.converged, "{out:?}");
+    assert_eq!(agg.positions()[2], before[2], "the rattler must not move");
+    assert_eq!((out.held_particles, out.held_loaded), (1, 1));
+    assert_eq!(out.held_max_force, f);
+    // The bonded pair carries its load into the bottom wall as before.
+    let bottom = agg
+        .walls()
+        .iter()
+        .find(|w| w.axis == 2 && !w.upper)
+        .unwrap();
+    assert!(
+        (bottom.force - 2.0 * f).abs() / (2.0 * f) < 1e-3,
+        "{}",
+        bottom.force
+    );
+}
+
+#[test]
+fn a_particle_whose_last_bond_breaks_is_held_from_then_on() {
+    // Pull the top sphere of a bonded pair up past F_n,max: its only bond breaks, and with
+    // nothing left to hold it the pull is not applied any more; the relaxation converges
+    // instead of letting the sphere fly off.
+    let r = 0.18e-3;
+    let packing = column(&[r, r]);
+    let cfg = DemConfig {
+        strength_scale: 1e-3,
+        ..tight()
+    };
+    let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+    let pull = 2.0 * agg.min_tensile_strength();
+    agg.set_external_forces(&[0.0, 0.0, -pull, 0.0, 0.0, pull])
+        .unwrap();
+    let out = agg.relax();
+    assert_eq!(out.broken.len(), 1, "{out:?}");
+    assert_eq!(out.broken[0].mode, BreakMode::Tension);
+    assert_eq!(agg.held(), &[true, true]);
+    assert!(out.converged, "{out:?}");
+    assert_eq!((out.held_loaded, out.held_max_force), (2, pull));
+    let gap = agg.positions()[1][2] - agg.positions()[0][2] - 2.0 * r;
+    assert!(
+        gap.abs() < 0.01 * r,
+        "the spheres stay where the bond broke: gap {gap:e} m"
+    );
+}

@@ -1,0 +1,87 @@
+//! Generated packings against thesis Tab. 4.5 (small cases; the big ones are measured with the
+//! release binary, see docs/dem.md).
+
+use run_config::RunConfig;
+use std::path::Path;
+
+fn config(name: &str) -> RunConfig {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../configs/{name}.toml"));
+    RunConfig::read(&path).unwrap()
+}
+
+fn check_case(name: &str, thesis_mean_radius: f64) {
+    let cfg = config(name);
+    let g = dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed).unwrap();
+    let r = &g.report;
+    assert_eq!(r.particles as u64, cfg.packing.particles);
+    let rel = (r.mean_radius - thesis_mean_radius) / thesis_mean_radius;
+    assert!(
+        rel.abs() < 0.05,
+        "{name}: mean radius {:.4} mm vs thesis {:.4} mm ({:+.1} %)",
+        r.mean_radius * 1e3,
+        thesis_mean_radius * 1e3,
+        rel * 100.0
+    );
+    // Final state: wall stresses at the confining pressure, equilibrium.
+    let target = cfg.packing.confining_pressure;
+    for s in &r.compaction.wall_stresses {
+        assert!(
+            (s - target).abs() <= cfg.packing.stress_tolerance * target,
+            "{s}"
+        );
+    }
+    assert!(r.compaction.unbalanced_force_ratio < cfg.packing.unbalanced_force_tolerance);
+    // Every sphere finite and inside the box (up to the tiny wall overlap at 275 kPa).
+    let size = [cfg.packing.width, cfg.packing.depth, cfg.packing.height];
+    for s in g.packing.spheres() {
+        assert!(s.radius.is_finite() && s.centre.iter().all(|c| c.is_finite()));
+        for (x, side) in s.centre.iter().zip(size) {
+            assert!(x - s.radius > -1e-3 * s.radius, "{s:?}");
+            assert!(x + s.radius < side + 1e-3 * s.radius, "{s:?}");
+        }
+    }
+    // Porosity as defined in the report.
+    let solid: f64 = g
+        .packing
+        .spheres()
+        .iter()
+        .map(|s| 4.0 / 3.0 * std::f64::consts::PI * s.radius.powi(3))
+        .sum();
+    let vol: f64 = (0..3).map(|k| r.walls_hi[k] - r.walls_lo[k]).product();
+    assert!((r.porosity.value - (1.0 - solid / vol)).abs() < 1e-12);
+    assert!(r.bonds_at_detection_factor_1 > 0);
+}
+
+#[test]
+fn mono37_mean_radius_matches_tab_4_5() {
+    check_case("mono37", 0.501e-3);
+}
+
+#[test]
+fn mono100_mean_radius_matches_tab_4_5() {
+    check_case("mono100", 0.364e-3);
+}
+
+#[test]
+fn same_seed_gives_identical_bytes_and_other_seed_differs() {
+    let cfg = config("mono37");
+    let a = dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed).unwrap();
+    let b = dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed).unwrap();
+    assert_eq!(a.packing.to_csv().as_bytes(), b.packing.to_csv().as_bytes());
+    let c = dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed + 1).unwrap();
+    assert_ne!(a.packing.digest(), c.packing.digest());
+}
+
+#[test]
+fn small_bidisperse_packing_keeps_both_sizes() {
+    let text = "[run]\nname = \"bi-small\"\nseed = 4\n[packing]\ndistribution = \"bidisperse\"\n\
+                coarse_radius = 0.6e-3\nsize_ratio = 2.0\nfine_volume_fraction = 0.4\n";
+    let cfg = RunConfig::from_toml_str(text).unwrap();
+    let g = dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed).unwrap();
+    let r = &g.report;
+    let (nc, nf) = (r.coarse_particles.unwrap(), r.fine_particles.unwrap());
+    assert_eq!(nc + nf, r.particles);
+    // Growth is proportional: the size ratio is preserved exactly (to rounding).
+    assert!((r.max_radius / r.min_radius - 2.0).abs() < 1e-9);
+    assert!((r.fine_volume_fraction.unwrap() - 0.4).abs() < 0.05);
+}

@@ -1,0 +1,608 @@
+//! The stepping drying algorithm (model.md section 5, thesis 3.3): one pore empties per step.
+
+use super::clusters::{Clusters, NO_CLUSTER};
+use super::diffusion::{DiffusionError, SolverOptions, SolverStats, VapourSystem};
+use super::network::{Adjacency, DryingNetwork, NetworkError, Region};
+use super::rates::{full_rates, MeniscusRates};
+use super::sparse_solve::MAX_BATCH;
+use run_config::{DryingConfig, MassExchangeArea};
+
+/// Liquid content of a pore.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PoreState {
+    /// Main pore full of liquid.
+    Full,
+    /// Main pore that has started to drain (vapour-saturated gas plus liquid).
+    Partial,
+    /// Gas: an emptied main pore, or any boundary-layer pore.
+    Empty,
+}
+
+/// What one step did, and the state right after it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepRecord {
+    /// Step number k (1 for the first emptied pore).
+    pub step: usize,
+    /// Time at the end of the step, s.
+    pub time: f64,
+    /// Duration of the step, s.
+    pub dt: f64,
+    /// The pore that became empty.
+    pub invaded_pore: u32,
+    /// Total evaporation rate during the step, kg/s.
+    pub evaporation_rate: f64,
+    /// Network saturation after the step.
+    pub saturation: f64,
+    /// Number of liquid clusters after the step.
+    pub clusters: usize,
+    /// Main liquid cluster ratio after the step (0 once dry).
+    pub mlc_ratio: f64,
+}
+
+/// Why a dryer could not be built or advanced.
+#[derive(Debug, thiserror::Error)]
+pub enum DryingError {
+    /// The network is invalid.
+    #[error(transparent)]
+    Network(#[from] NetworkError),
+    /// The config is invalid.
+    #[error(transparent)]
+    Config(#[from] protocol::config::ConfigError),
+    /// The linear solver failed.
+    #[error(transparent)]
+    Diffusion(#[from] DiffusionError),
+}
+
+/// Derived physical constants of a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DryingConstants {
+    /// Stefan conductance prefactor delta_v p M_v / (R T), kg/(m s); g = prefactor * A / L.
+    pub conductance_factor: f64,
+    /// psi at the ambient pores: ln((p - p_v,inf) / (p - p_v*)).
+    pub psi_ambient: f64,
+    /// Liquid density, kg/m3.
+    pub liquid_density: f64,
+    /// Surface tension, N/m.
+    pub surface_tension: f64,
+}
+
+impl DryingConstants {
+    /// Constants of `cfg`.
+    pub fn new(cfg: &DryingConfig) -> Self {
+        Self {
+            conductance_factor: cfg.vapour_diffusivity_m2_s
+                * cfg.pressure_pa
+                * cfg.vapour_molar_mass_kg_per_kmol
+                / (cfg.gas_constant_j_per_kmol_k * cfg.temperature_k()),
+            psi_ambient: ((cfg.pressure_pa - cfg.ambient_vapour_pressure_pa)
+                / (cfg.pressure_pa - cfg.saturation_vapour_pressure_pa))
+                .ln(),
+            liquid_density: cfg.liquid_density_kg_m3,
+            surface_tension: cfg.surface_tension_n_m,
+        }
+    }
+}
+
+/// Vapour conductance g_ij (kg/s per unit psi) of every throat for `cfg`.
+pub fn throat_conductances(net: &DryingNetwork, cfg: &DryingConfig) -> Vec<f64> {
+    let k = DryingConstants::new(cfg).conductance_factor;
+    net.throats
+        .iter()
+        .map(|t| {
+            let area = match cfg.mass_exchange_area {
+                MassExchangeArea::Facet => t.facet_area,
+                MassExchangeArea::Void => t.void_area,
+            };
+            k * area / t.length.max(cfg.min_throat_length_m)
+        })
+        .collect()
+}
+
+/// A drying run that advances one emptied pore per [`Dryer::step`].
+///
+/// Rules (model.md section 5):
+/// - a liquid pore is reached when a throat leads to a gas pore; its representative entry radius
+///   is the largest r_ce over those throats;
+/// - the draining pore of a cluster has the largest representative r_ce, ties broken by the
+///   lowest pore id; it alone loses liquid, at the cluster's whole evaporation rate E_c;
+/// - the step ends when the first draining pore empties: t_c = rho_l V_l / E_c, the smallest t_c
+///   wins, ties broken by the lowest pore id; every other draining pore loses E_c dt / rho_l and
+///   becomes partial.
+pub struct Dryer {
+    net: DryingNetwork,
+    adj: Adjacency,
+    g: Vec<f64>,
+    constants: DryingConstants,
+    state: Vec<PoreState>,
+    liquid: Vec<f64>,
+    rep: Vec<f64>,
+    clusters: Clusters,
+    system: VapourSystem,
+    ambient: Vec<bool>,
+    throat_pores: Vec<[u32; 2]>,
+    tracker: MeniscusRates,
+    rates: Vec<f64>,
+    total_rate: f64,
+    time: f64,
+    steps: usize,
+    main_volume: f64,
+    liquid_total: f64,
+    evaporated_mass: f64,
+}
+
+impl Dryer {
+    /// Validates `network` and `cfg`, fills every main pore with liquid and solves the initial
+    /// vapour field.
+    pub fn new(network: DryingNetwork, cfg: &DryingConfig) -> Result<Self, DryingError> {
+        cfg.validate()?;
+        network.validate()?;
+        for (t, th) in network.throats.iter().enumerate() {
+            let area = match cfg.mass_exchange_area {
+                MassExchangeArea::Facet => th.facet_area,
+                MassExchangeArea::Void => th.void_area,
+            };
+            if area <= 0.0 {
+                return Err(NetworkError::Throat {
+                    throat: t,
+                    reason: format!(
+                        "mass-exchange area ({:?}) must be > 0, got {area}",
+                        cfg.mass_exchange_area
+                    ),
+                }
+                .into());
+            }
+        }
+        let adj = Adjacency::new(&network);
+        let g = throat_conductances(&network, cfg);
+        let constants = DryingConstants::new(cfg);
+        let n = network.pores.len();
+        let main: Vec<bool> = network
+            .pores
+            .iter()
+            .map(|p| p.region == Region::Main)
+            .collect();
+        let state: Vec<PoreState> = main
+            .iter()
+            .map(|&m| if m { PoreState::Full } else { PoreState::Empty })
+            .collect();
+        let liquid: Vec<f64> = network
+            .pores
+            .iter()
+            .map(|p| {
+                if p.region == Region::Main {
+                    p.volume
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let main_volume: f64 = liquid.iter().sum();
+        if main_volume <= 0.0 {
+            return Err(
+                NetworkError::Network("main pores hold no void volume to dry".into()).into(),
+            );
+        }
+        let mut rep = vec![0.0; n];
+        for th in &network.throats {
+            let [a, b] = th.pores;
+            for (p, q) in [(a as usize, b as usize), (b as usize, a as usize)] {
+                if main[p] && !main[q] {
+                    rep[p] = f64::max(rep[p], th.entry_radius);
+                }
+            }
+        }
+        let clusters = Clusters::build(&adj, &main, &rep, &liquid);
+        let ambient: Vec<bool> = network.pores.iter().map(|p| p.ambient).collect();
+        let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
+        let throat_pores: Vec<[u32; 2]> = network.throats.iter().map(|t| t.pores).collect();
+        let options = SolverOptions {
+            kind: cfg.linear_solver,
+            tolerance: cfg.pcg_relative_tolerance,
+            refactor_iterations: cfg.pcg_refactor_iterations,
+            max_iterations: cfg.pcg_max_iterations,
+            border_size: cfg.border_size,
+        };
+        let mut system = VapourSystem::new(
+            &adj,
+            &throat_pores,
+            &ambient,
+            &positions,
+            constants.psi_ambient,
+            options,
+        )?;
+        for p in 0..n {
+            if !main[p] && !ambient[p] {
+                system.set_gas(p, &adj, &g);
+            }
+        }
+        system.solve()?;
+        let mut this = Self {
+            net: network,
+            adj,
+            g,
+            constants,
+            state,
+            liquid,
+            rep,
+            clusters,
+            system,
+            ambient,
+            throat_pores,
+            tracker: MeniscusRates::new(constants.psi_ambient),
+            rates: Vec::new(),
+            total_rate: 0.0,
+            time: 0.0,
+            steps: 0,
+            main_volume,
+            liquid_total: main_volume,
+            evaporated_mass: 0.0,
+        };
+        this.compute_rates();
+        Ok(this)
+    }
+
+    /// E_c of every cluster from the current vapour field: sum over meniscus throats (liquid pore
+    /// of c, gas neighbour j) of g (psi_j - 0). The bordered solver's rates are kept up to date
+    /// incrementally (module `rates`), the other solvers' by a pass over every throat.
+    fn compute_rates(&mut self) {
+        if self.system.is_bordered() {
+            self.tracker.rates(
+                &self.system,
+                &self.clusters,
+                &self.adj,
+                &self.throat_pores,
+                &self.g,
+                &self.ambient,
+                &mut self.rates,
+            );
+        } else {
+            full_rates(
+                &self.system,
+                &self.clusters,
+                &self.throat_pores,
+                &self.g,
+                &mut self.rates,
+            );
+        }
+        self.total_rate = self.clusters.ids().map(|c| self.rates[c as usize]).sum();
+    }
+
+    /// The pores likely to empty in the next steps, `winner` (emptying now) first: its liquid
+    /// neighbours by entry radius (it reaches them), the next pores of its cluster in draining
+    /// order, then the draining pores of the clusters that empty next (`next`, by time).
+    fn likely_next_pores(&self, winner: u32, next: &[(f64, u32)]) -> Vec<u32> {
+        let mut likely = vec![winner];
+        let mut neighbours: Vec<(f64, u32)> = self
+            .adj
+            .neighbours(winner as usize)
+            .iter()
+            .filter(|&&(_, q)| self.clusters.label(q as usize) != NO_CLUSTER)
+            .map(|&(t, q)| (self.net.throats[t as usize].entry_radius, q))
+            .collect();
+        neighbours.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        let c = self.clusters.label(winner as usize);
+        let own = self.clusters.reached_in_order(c).skip(1).take(3);
+        let others = next.iter().map(|e| e.1);
+        for p in neighbours.iter().map(|n| n.1).chain(own).chain(others) {
+            if likely.len() == MAX_BATCH {
+                break;
+            }
+            if !likely.contains(&p) {
+                likely.push(p);
+            }
+        }
+        likely
+    }
+
+    /// Empties the next pore. Returns `None` when no liquid is left (or, which validation rules
+    /// out, no cluster evaporates).
+    pub fn step(&mut self) -> Option<Result<StepRecord, DryingError>> {
+        if self.clusters.count() == 0 {
+            return None;
+        }
+        let rho = self.constants.liquid_density;
+        // The cluster whose draining pore empties first (ties: lowest pore id), and the few that
+        // follow it (the bordered solver prepares their columns together).
+        let mut best: Option<(f64, u32)> = None;
+        let mut next = NextPores::default();
+        for c in self.clusters.ids() {
+            let e_c = self.rates[c as usize];
+            let Some((pore, _)) = self.clusters.draining(c) else {
+                continue;
+            };
+            if e_c <= 0.0 {
+                continue;
+            }
+            let t_c = rho * self.liquid[pore as usize] / e_c;
+            next.offer(t_c, pore);
+            let better = match best {
+                None => true,
+                Some((t, p)) => t_c < t || (t_c == t && pore < p),
+            };
+            if better {
+                best = Some((t_c, pore));
+            }
+        }
+        let (dt, winner) = best?;
+        if self.system.may_prefetch_for(winner) {
+            let likely = self.likely_next_pores(winner, &next.entries);
+            self.system.prefetch_columns(&likely, &self.adj, &self.g);
+        }
+        let rate = self.total_rate;
+        let ids: Vec<u32> = self.clusters.ids().collect();
+        for c in ids {
+            let e_c = self.rates[c as usize];
+            let Some((pore, _)) = self.clusters.draining(c) else {
+                continue;
+            };
+            if e_c <= 0.0 {
+                continue;
+            }
+            let p = pore as usize;
+            let old = self.liquid[p];
+            let new = if pore == winner {
+                0.0
+            } else {
+                (old - e_c * dt / rho).max(0.0)
+            };
+            self.liquid[p] = new;
+            self.state[p] = PoreState::Partial;
+            self.liquid_total -= old - new;
+            self.clusters.remove_volume(c, old - new);
+        }
+        self.evaporated_mass += rate * dt;
+        self.time += dt;
+        self.steps += 1;
+        self.empty_pore(winner as usize);
+        if let Err(e) = self.system.solve() {
+            return Some(Err(e.into()));
+        }
+        self.compute_rates();
+        Some(Ok(StepRecord {
+            step: self.steps,
+            time: self.time,
+            dt,
+            invaded_pore: winner,
+            evaporation_rate: rate,
+            saturation: self.saturation(),
+            clusters: self.clusters.count(),
+            mlc_ratio: self.mlc_ratio(),
+        }))
+    }
+
+    /// Pore `k` (drained to zero) becomes gas: its liquid neighbours are reached through the
+    /// shared throats, its cluster is relabelled, and its row enters the vapour system.
+    fn empty_pore(&mut self, k: usize) {
+        let c = self.clusters.label(k);
+        if self.system.is_bordered() {
+            self.tracker.pore_emptying(
+                &self.system,
+                &self.adj,
+                &self.g,
+                &self.ambient,
+                &self.clusters,
+                k,
+                c,
+            );
+        }
+        self.state[k] = PoreState::Empty;
+        self.liquid[k] = 0.0;
+        for &(t, q) in self.adj.neighbours(k) {
+            let q = q as usize;
+            if self.clusters.label(q) != NO_CLUSTER {
+                let r = self.net.throats[t as usize].entry_radius;
+                if r > self.rep[q] {
+                    self.clusters.update_reach(q as u32, self.rep[q], r);
+                    self.rep[q] = r;
+                }
+            }
+        }
+        let rep_k = self.rep[k];
+        let parts = self
+            .clusters
+            .remove_pore(k, rep_k, &self.adj, &self.rep, &self.liquid);
+        if self.system.is_bordered() {
+            for (to, part) in &parts {
+                self.tracker.part_moved(
+                    &self.system,
+                    &self.adj,
+                    &self.g,
+                    &self.ambient,
+                    &self.clusters,
+                    part,
+                    c,
+                    *to,
+                );
+            }
+        }
+        if self.clusters.count() == 0 {
+            // Dry: drop the rounding residue of the running total.
+            self.liquid_total = 0.0;
+        }
+        self.system.set_gas(k, &self.adj, &self.g);
+    }
+
+    /// The network being dried.
+    pub fn network(&self) -> &DryingNetwork {
+        &self.net
+    }
+
+    /// Derived constants (conductance prefactor, psi_inf, density, surface tension).
+    pub fn constants(&self) -> DryingConstants {
+        self.constants
+    }
+
+    /// Time since the start, s.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Number of pores emptied so far.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// True when no liquid is left.
+    pub fn is_dry(&self) -> bool {
+        self.clusters.count() == 0
+    }
+
+    /// Liquid volume / main pore volume.
+    pub fn saturation(&self) -> f64 {
+        self.liquid_total / self.main_volume
+    }
+
+    /// Total void volume of the main pores, m3 (the initial liquid volume).
+    pub fn main_volume(&self) -> f64 {
+        self.main_volume
+    }
+
+    /// Liquid volume left, m3 (running total of what was removed).
+    pub fn liquid_total(&self) -> f64 {
+        self.liquid_total
+    }
+
+    /// Liquid mass evaporated so far, kg: the integral of the evaporation rate over time.
+    pub fn evaporated_mass(&self) -> f64 {
+        self.evaporated_mass
+    }
+
+    /// Current total evaporation rate, kg/s (the rate of the next step).
+    pub fn evaporation_rate(&self) -> f64 {
+        self.total_rate
+    }
+
+    /// State of every pore.
+    pub fn pore_states(&self) -> &[PoreState] {
+        &self.state
+    }
+
+    /// Liquid volume of every pore, m3 (0 for gas pores).
+    pub fn liquid_volumes(&self) -> &[f64] {
+        &self.liquid
+    }
+
+    /// Cluster label of pore `p`, `None` for gas. Labels are small integers reused after a
+    /// cluster disappears; they identify clusters only within one state.
+    pub fn cluster_of(&self, p: usize) -> Option<u32> {
+        match self.clusters.label(p) {
+            NO_CLUSTER => None,
+            c => Some(c),
+        }
+    }
+
+    /// Number of liquid clusters.
+    pub fn cluster_count(&self) -> usize {
+        self.clusters.count()
+    }
+
+    /// Draining pore of the cluster containing `p` (the moving meniscus), if `p` holds liquid.
+    pub fn draining_pore_of(&self, p: usize) -> Option<u32> {
+        self.cluster_of(p)
+            .and_then(|c| self.clusters.draining(c))
+            .map(|(q, _)| q)
+    }
+
+    /// Representative entry radius of every pore, m (0 for pores not reached by gas).
+    pub fn representative_radii(&self) -> &[f64] {
+        &self.rep
+    }
+
+    /// Gauge liquid pressure of every pore, Pa: -sigma / r_ce* of its cluster (r_ce* = the
+    /// draining pore's representative radius) for liquid pores, full or partial; 0 for gas.
+    pub fn liquid_pressures(&self) -> Vec<f64> {
+        let sigma = self.constants.surface_tension;
+        let mut per_cluster = vec![0.0; self.clusters.capacity()];
+        for c in self.clusters.ids() {
+            if let Some((_, r)) = self.clusters.draining(c) {
+                per_cluster[c as usize] = -sigma / r;
+            }
+        }
+        self.clusters
+            .labels()
+            .iter()
+            .map(|&c| {
+                if c == NO_CLUSTER {
+                    0.0
+                } else {
+                    per_cluster[c as usize]
+                }
+            })
+            .collect()
+    }
+
+    /// Evaporation rate E_c of the cluster containing `p`, kg/s (0 for gas pores).
+    pub fn cluster_rate_of(&self, p: usize) -> f64 {
+        self.cluster_of(p)
+            .map(|c| self.rates[c as usize])
+            .unwrap_or(0.0)
+    }
+
+    /// Liquid volume of the cluster containing `p`, m3, and its number of pores.
+    pub fn cluster_volume_of(&self, p: usize) -> Option<(f64, usize)> {
+        self.cluster_of(p)
+            .map(|c| (self.clusters.volume(c), self.clusters.size(c)))
+    }
+
+    /// Volume of the largest cluster / total liquid volume (0 once dry). Both volumes are sums of
+    /// the per-cluster running totals, so a single cluster gives exactly 1.
+    pub fn mlc_ratio(&self) -> f64 {
+        let (mut largest, mut total) = (0.0f64, 0.0);
+        for c in self.clusters.ids() {
+            let v = self.clusters.volume(c);
+            largest = largest.max(v);
+            total += v;
+        }
+        if total > 0.0 {
+            largest / total
+        } else {
+            0.0
+        }
+    }
+
+    /// psi = phi - phi* of pore `p` in the current vapour field (0 for liquid pores).
+    pub fn psi(&self, p: usize) -> f64 {
+        self.system.psi(p)
+    }
+
+    /// (incrementally kept E_c, E_c from a pass over every throat) of every live cluster, by
+    /// cluster id: the reference the bordered solver's rate bookkeeping is tested against.
+    #[cfg(test)]
+    pub(crate) fn rates_against_reference(&self) -> Vec<(f64, f64)> {
+        let mut reference = Vec::new();
+        full_rates(
+            &self.system,
+            &self.clusters,
+            &self.throat_pores,
+            &self.g,
+            &mut reference,
+        );
+        self.clusters
+            .ids()
+            .map(|c| (self.rates[c as usize], reference[c as usize]))
+            .collect()
+    }
+
+    /// Counters of the linear solver.
+    pub fn solver_stats(&self) -> SolverStats {
+        self.system.stats()
+    }
+}
+
+/// The pores with the smallest times to empty, in order (ties: lowest pore id), at most
+/// [`MAX_BATCH`] of them: the likely next invaded pores.
+#[derive(Default)]
+struct NextPores {
+    entries: Vec<(f64, u32)>,
+}
+
+impl NextPores {
+    fn offer(&mut self, t: f64, pore: u32) {
+        let before = |a: &(f64, u32)| a.0 < t || (a.0 == t && a.1 < pore);
+        let at = self.entries.partition_point(before);
+        if at < MAX_BATCH {
+            self.entries.insert(at, (t, pore));
+            self.entries.truncate(MAX_BATCH);
+        }
+    }
+}

@@ -1,0 +1,646 @@
+//! Assembling pores and throats from the cells of the regular triangulation.
+
+use super::entry_radius::{
+    inscribed_radius_one_wall, inscribed_radius_two_walls, EntryRadiusSource, TriangleThroat,
+};
+use super::geometry::{
+    cell_solid_volume, cell_volume, dot, facet_geometry, interior_facet_geometry, norm,
+    power_centre, scale, sub, tetrahedron_volumes, FacetGeometry, Vertex,
+};
+use super::layout::{layout, Layout};
+use super::{
+    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, FIRST_WALL_ID, NO_THROAT,
+    TOP_WALL,
+};
+use protocol::packing::Packing;
+use run_config::NetworkConfig;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Wall-clock seconds of the build stages (reported in `network.json`, never in the binary file:
+/// the network itself stays bit-identical between runs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StageTimings {
+    /// Layout of spheres, BL and walls.
+    pub layout: f64,
+    /// Regular triangulation.
+    pub triangulate: f64,
+    /// Pores: power centres, cell and void volumes.
+    pub pores: f64,
+    /// Throats: facet geometry, cross-sections, lengths and, since both are computed in one pass
+    /// over the facets, the entry radii.
+    pub throats: f64,
+    /// Entry radii alone: zero since they are computed in the throat pass (kept for the
+    /// `network.json` schema).
+    pub entry_radii: f64,
+    /// Everything.
+    pub total: f64,
+}
+
+/// What the assembly needs from a triangulation cell.
+pub trait CellLike {
+    /// Vertex indices into the point list (spheres then the six walls); an index past the
+    /// point list is the infinite vertex.
+    fn vertex_ids(&self) -> [u32; 4];
+    /// Neighbour cell across the facet opposite each vertex (an index past the cells = none).
+    fn neighbour_ids(&self) -> [u32; 4];
+}
+
+impl CellLike for ([u32; 4], [u32; 4]) {
+    fn vertex_ids(&self) -> [u32; 4] {
+        self.0
+    }
+    fn neighbour_ids(&self) -> [u32; 4] {
+        self.1
+    }
+}
+
+impl CellLike for geometry::Cell {
+    fn vertex_ids(&self) -> [u32; 4] {
+        self.vertices
+    }
+    fn neighbour_ids(&self) -> [u32; 4] {
+        self.neighbours
+    }
+}
+
+/// Builds layout, triangulation and network, timing each stage, on [`default_threads`]
+/// threads for the network stages (the triangulation is sequential).
+pub fn build_timed(
+    packing: &Packing,
+    cfg: &NetworkConfig,
+    bl_source: Option<&Packing>,
+) -> Result<(PoreNetwork, StageTimings), NetworkError> {
+    build_timed_with_threads(packing, cfg, bl_source, default_threads())
+}
+
+/// [`build_timed`] with the network stages on `threads` threads (the result is bit-identical for
+/// every count).
+pub fn build_timed_with_threads(
+    packing: &Packing,
+    cfg: &NetworkConfig,
+    bl_source: Option<&Packing>,
+    threads: usize,
+) -> Result<(PoreNetwork, StageTimings), NetworkError> {
+    let start = Instant::now();
+    let lay = layout(packing, bl_source, cfg)?;
+    let mut timings = StageTimings {
+        layout: start.elapsed().as_secs_f64(),
+        ..StageTimings::default()
+    };
+    let t = Instant::now();
+    let tri = triangulate_layout(&lay, cfg)?;
+    timings.triangulate = t.elapsed().as_secs_f64();
+    let net = assemble_with_threads(&lay, &tri.cells, &tri.hidden, cfg, &mut timings, threads)?;
+    timings.total = start.elapsed().as_secs_f64();
+    Ok((net, timings))
+}
+
+/// The regular triangulation of the layout's spheres followed by its six wall spheres (the
+/// input [`assemble`] expects).
+pub fn triangulate_layout(
+    lay: &Layout,
+    cfg: &NetworkConfig,
+) -> Result<geometry::Triangulation, NetworkError> {
+    let mut points: Vec<geometry::WeightedPoint> = lay
+        .spheres
+        .iter()
+        .map(|s| geometry::WeightedPoint {
+            position: s.centre,
+            weight: s.radius * s.radius,
+        })
+        .collect();
+    points.extend(geometry::wall_spheres(
+        lay.box_min,
+        lay.box_max,
+        cfg.wall_radius_factor,
+    ));
+    geometry::triangulate(&points).map_err(|e| NetworkError::Triangulation(format!("{e:?}")))
+}
+
+/// Threads the build uses by default: at most two (the machine class of the project), fewer if
+/// the system has fewer. The result does not depend on it (bit-identical, tested).
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(2))
+}
+
+/// Assembles the network from the cells of the triangulation of `lay`'s spheres followed by its
+/// six wall spheres, on one thread (see [`assemble_with_threads`]).
+pub fn assemble<C: CellLike + Sync>(
+    lay: &Layout,
+    cells: &[C],
+    hidden: &[u32],
+    cfg: &NetworkConfig,
+    timings: &mut StageTimings,
+) -> Result<PoreNetwork, NetworkError> {
+    assemble_with_threads(lay, cells, hidden, cfg, timings, 1)
+}
+
+/// Read-only inputs of the assembly stages.
+struct Ctx<'a> {
+    lay: &'a Layout,
+    /// Centre and radius of each sphere (compact copy of `lay.spheres`).
+    balls: Vec<([f64; 3], f64)>,
+    /// Whether each sphere is in the boundary layer (one byte each: stays in cache).
+    boundary_layer: Vec<bool>,
+    n_spheres: u32,
+    n_points: u32,
+}
+
+impl Ctx<'_> {
+    fn vertex(&self, id: u32) -> Vertex {
+        if id < self.n_spheres {
+            let (centre, radius) = self.balls[id as usize];
+            Vertex::Sphere { centre, radius }
+        } else {
+            self.lay.walls[(id - self.n_spheres) as usize]
+        }
+    }
+
+    fn network_id(&self, id: u32) -> u32 {
+        if id < self.n_spheres {
+            id
+        } else {
+            FIRST_WALL_ID + (id - self.n_spheres)
+        }
+    }
+
+    /// The pore of a cell, `None` for a cell with the infinite vertex or without a real sphere.
+    /// The flag tells whether the power centre was degenerate (centroid used).
+    fn pore(&self, ids: [u32; 4], balls: &[([f64; 3], f64); 4]) -> Option<(Pore, bool)> {
+        let (n_spheres, n_points) = (self.n_spheres, self.n_points);
+        if ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres) {
+            return None;
+        }
+        let v = ids.map(|id| self.vertex(id));
+        let (position, degenerate) = match power_centre(&v) {
+            Some(p) => (p, false),
+            None => (centroid(&v), true),
+        };
+        let (cell_volume, solid_volume) = if ids.iter().all(|&id| id < n_spheres) {
+            tetrahedron_volumes(&balls.map(|x| x.0), &balls.map(|x| x.1))
+        } else {
+            (cell_volume(&v), cell_solid_volume(&v))
+        };
+        let walls = ids.iter().filter(|&&v| v >= n_spheres).count() as u8;
+        let bl = ids
+            .iter()
+            .any(|&v| v < n_spheres && self.boundary_layer[v as usize]);
+        let region = if bl {
+            Region::BoundaryLayer
+        } else {
+            Region::Main
+        };
+        let ambient = bl && ids.contains(&(n_spheres + TOP_WALL));
+        Some((
+            Pore {
+                position,
+                cell_volume,
+                void_volume: cell_volume - solid_volume,
+                walls,
+                region,
+                ambient,
+                vertices: ids.map(|id| self.network_id(id)),
+                throats: [NO_THROAT; 4],
+            },
+            degenerate,
+        ))
+    }
+
+    /// The cell's vertex balls (centre, radius; zero for walls).
+    fn balls_of(&self, ids: [u32; 4]) -> [([f64; 3], f64); 4] {
+        ids.map(|id| {
+            if id < self.n_spheres {
+                self.balls[id as usize]
+            } else {
+                ([0.0; 3], 0.0)
+            }
+        })
+    }
+
+    /// The throat across facet `j` of a cell with vertices `ids` (and their `balls`), between
+    /// pores `pa` (this cell) and `pb` at `pos_a`, `pos_b`: geometry, oriented normal, length
+    /// and entry radius.
+    fn throat(
+        &self,
+        ids: [u32; 4],
+        balls: &[([f64; 3], f64); 4],
+        j: usize,
+        (pa, pb): (u32, u32),
+        (pos_a, pos_b): ([f64; 3], [f64; 3]),
+        cfg: &NetworkConfig,
+    ) -> (Throat, EntryRadiusSource) {
+        let facet = [(j + 1) % 4, (j + 2) % 4, (j + 3) % 4];
+        let facet_ids = facet.map(|v| ids[v]);
+        let (geom, anchor, entry) = if facet_ids.iter().all(|&id| id < self.n_spheres) {
+            // Interior facet: geometry and MS-P share the edges and angles.
+            let b = facet.map(|v| balls[v]);
+            let (centres, radii) = (b.map(|x| x.0), b.map(|x| x.1));
+            let (geom, edges) = interior_facet_geometry(&centres, radii);
+            let entry = TriangleThroat { radii, edges }.entry_radius_with_angles(
+                geom.angles,
+                geom.area,
+                cfg.entry_radius_tolerance,
+            );
+            (geom, centres[0], entry)
+        } else {
+            let fv = facet_ids.map(|id| self.vertex(id));
+            // Callers pass throat facets only (see `is_throat_facet`).
+            let geom = facet_geometry(&fv).unwrap_or(FacetGeometry {
+                area_vector: [0.0; 3],
+                area: 0.0,
+                angles: [0.0; 3],
+                cross_sections: [0.0; 3],
+                contact_lines: [0.0; 3],
+                void_area: 0.0,
+                walls: 3,
+            });
+            let anchor = fv
+                .iter()
+                .find_map(|x| match *x {
+                    Vertex::Sphere { centre, .. } => Some(centre),
+                    Vertex::Wall { .. } => None,
+                })
+                .unwrap_or([0.0; 3]);
+            let entry = entry_radius_of_facet(&fv, cfg.entry_radius_tolerance);
+            (geom, anchor, entry)
+        };
+        // Orient the normal out of the cell (away from its vertex opposite the facet).
+        let mut normal = if geom.area > 0.0 {
+            scale(geom.area_vector, 1.0 / geom.area)
+        } else {
+            [0.0; 3]
+        };
+        let toward_opposite = match self.vertex(ids[j]) {
+            Vertex::Sphere { centre, .. } => sub(centre, anchor),
+            Vertex::Wall { axis, side, .. } => {
+                let mut e = [0.0; 3];
+                e[axis] = side;
+                e
+            }
+        };
+        if dot(normal, toward_opposite) > 0.0 {
+            normal = scale(normal, -1.0);
+        }
+        let length = norm(sub(pos_b, pos_a));
+        (
+            Throat {
+                pores: [pa, pb],
+                walls: geom.walls,
+                entry_radius: entry.0,
+                facet_area: geom.area,
+                void_area: geom.void_area,
+                length,
+                normal,
+                spheres: facet_ids.map(|id| self.network_id(id)),
+                cross_sections: geom.cross_sections,
+                contact_lines: geom.contact_lines,
+            },
+            entry.1,
+        )
+    }
+}
+
+/// Whether the facet with these vertex ids is a throat: not three walls, and not two walls of one
+/// axis (a box one sphere thick, no area in the wall limit) - exactly where [`facet_geometry`]
+/// gives `None`.
+fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
+    let mut axes = [u32::MAX; 3];
+    let mut n = 0;
+    for &id in &facet_ids {
+        if id >= n_spheres {
+            axes[n] = (id - n_spheres) / 2;
+            n += 1;
+        }
+    }
+    match n {
+        0 | 1 => true,
+        2 => axes[0] != axes[1],
+        _ => false,
+    }
+}
+
+/// Cells or throats per gather block: the loads of a block are issued before its arithmetic.
+const BLOCK: usize = 32;
+
+/// One throat to build: the cell it is seen from (its lower pore), the facet, the two pores.
+#[derive(Clone, Copy)]
+struct PlannedThroat {
+    cell: u32,
+    facet: u8,
+    pores: (u32, u32),
+}
+
+/// Contiguous ranges splitting `0..n` into `parts` nearly equal pieces.
+fn split_ranges(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
+    let parts = parts.max(1);
+    (0..parts)
+        .map(|k| (k * n / parts)..((k + 1) * n / parts))
+        .collect()
+}
+
+/// Runs `f` on each item, on its own scoped thread when there is more than one, and returns
+/// the results in item order (so the output does not depend on the thread count).
+fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T + Sync) -> Vec<T> {
+    if items.len() <= 1 {
+        return items.into_iter().map(&f).collect();
+    }
+    std::thread::scope(|scope| {
+        let f = &f;
+        let handles: Vec<_> = items
+            .into_iter()
+            .map(|item| scope.spawn(move || f(item)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| match h.join() {
+                Ok(v) => v,
+                Err(panic) => std::panic::resume_unwind(panic),
+            })
+            .collect()
+    })
+}
+
+/// [`assemble`] on up to `threads` threads. The pores and the throats are computed per
+/// contiguous range of cells / planned throats and concatenated in order, so the network is
+/// bit-identical for every thread count.
+///
+/// Stages: pores (power centre, volumes); throats: a plan pass in cell order (which facets are
+/// throats, their ids, the pores' throat lists: memory access only, so the random accesses to
+/// neighbour cells overlap), then one pass over the plan computing facet geometry, normal,
+/// length and entry radius together (the MS-P solve reuses the facet's edges and angles).
+/// `timings.throats` covers both passes, `timings.entry_radii` is zero (merged into throats).
+pub fn assemble_with_threads<C: CellLike + Sync>(
+    lay: &Layout,
+    cells: &[C],
+    hidden: &[u32],
+    cfg: &NetworkConfig,
+    timings: &mut StageTimings,
+    threads: usize,
+) -> Result<PoreNetwork, NetworkError> {
+    let n_spheres = lay.spheres.len() as u32;
+    let ctx = Ctx {
+        lay,
+        balls: lay.spheres.iter().map(|s| (s.centre, s.radius)).collect(),
+        boundary_layer: lay
+            .spheres
+            .iter()
+            .map(|s| s.region == Region::BoundaryLayer)
+            .collect(),
+        n_spheres,
+        n_points: n_spheres + 6,
+    };
+    let threads = threads.max(1);
+
+    // Pores, per range of cells; `pore_of` holds range-local ids until the offsets are known.
+    let t = Instant::now();
+    let mut pore_of = vec![u32::MAX; cells.len()];
+    let cell_ranges = split_ranges(cells.len(), threads);
+    let mut items = Vec::with_capacity(threads);
+    let mut rest = pore_of.as_mut_slice();
+    for r in &cell_ranges {
+        let (head, tail) = rest.split_at_mut(r.len());
+        items.push((r.clone(), head));
+        rest = tail;
+    }
+    let parts = map_parallel(
+        items,
+        |(range, local): (std::ops::Range<usize>, &mut [u32])| {
+            let mut pores = Vec::with_capacity(range.len());
+            let mut degenerate = 0u64;
+            for (b, block) in cells[range].chunks(BLOCK).enumerate() {
+                // Gather first: independent loads, so the cache misses overlap.
+                let mut ids = [[0u32; 4]; BLOCK];
+                let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+                for (k, cell) in block.iter().enumerate() {
+                    ids[k] = cell.vertex_ids();
+                }
+                for k in 0..block.len() {
+                    balls[k] = ctx.balls_of(ids[k]);
+                }
+                for k in 0..block.len() {
+                    if let Some((pore, flat)) = ctx.pore(ids[k], &balls[k]) {
+                        local[b * BLOCK + k] = pores.len() as u32;
+                        pores.push(pore);
+                        degenerate += u64::from(flat);
+                    }
+                }
+            }
+            (pores, degenerate)
+        },
+    );
+    let mut pores: Vec<Pore> = Vec::with_capacity(cells.len());
+    let mut degenerate_cells = 0u64;
+    for (r, (part, degenerate)) in cell_ranges.iter().zip(parts) {
+        let offset = pores.len() as u32;
+        if offset > 0 {
+            for p in &mut pore_of[r.clone()] {
+                if *p != u32::MAX {
+                    *p += offset;
+                }
+            }
+        }
+        pores.extend(part);
+        degenerate_cells += degenerate;
+    }
+    if pores.is_empty() {
+        return Err(NetworkError::Empty);
+    }
+    timings.pores = t.elapsed().as_secs_f64();
+
+    // Throats: the plan, in the order of the cells (ids as in a single loop over the cells).
+    let t = Instant::now();
+    let mut plan: Vec<PlannedThroat> = Vec::with_capacity(2 * pores.len());
+    let mut owned: Vec<(u32, u32, u32)> = Vec::with_capacity(4 * BLOCK);
+    for (b, block) in cells.chunks(BLOCK).enumerate() {
+        let first = b * BLOCK;
+        // Gather the neighbours' pores (independent loads: the misses overlap).
+        let mut neighbour_pore = [[u32::MAX; 4]; BLOCK];
+        for (k, cell) in block.iter().enumerate() {
+            for (j, &n) in cell.neighbour_ids().iter().enumerate() {
+                if (n as usize) < cells.len() {
+                    neighbour_pore[k][j] = pore_of[n as usize];
+                }
+            }
+        }
+        // The throats this block owns (seen from their lower pore), in cell order.
+        owned.clear();
+        for (k, cell) in block.iter().enumerate() {
+            let c = first + k;
+            let pa = pore_of[c];
+            if pa == u32::MAX {
+                continue;
+            }
+            let ids = cell.vertex_ids();
+            let neighbours = cell.neighbour_ids();
+            for j in 0..4 {
+                let pb = neighbour_pore[k][j];
+                if pb == u32::MAX || pb <= pa {
+                    continue;
+                }
+                let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
+                if !is_throat_facet(facet_ids, n_spheres) {
+                    continue;
+                }
+                let id = plan.len() as u32;
+                pores[pa as usize].throats[j] = id;
+                owned.push((neighbours[j], c as u32, id));
+                plan.push(PlannedThroat {
+                    cell: c as u32,
+                    facet: j as u8,
+                    pores: (pa, pb),
+                });
+            }
+        }
+        // The other pore's side: which of the neighbour's facets faces this cell.
+        let mut back = [[0u32; 4]; 4 * BLOCK];
+        for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
+            *slot = cells[n as usize].neighbour_ids();
+        }
+        for (nb, &(n, c, id)) in back.iter().zip(&owned) {
+            if let Some(k) = nb.iter().position(|&x| x == c) {
+                let pb = pore_of[n as usize];
+                pores[pb as usize].throats[k] = id;
+            }
+        }
+    }
+    let positions: Vec<[f64; 3]> = pores.iter().map(|p| p.position).collect();
+    let mean_radius = lay.spheres[..lay.main_count]
+        .iter()
+        .map(|s| s.radius)
+        .sum::<f64>()
+        / lay.main_count.max(1) as f64;
+    let min_length = cfg.min_throat_length_factor * mean_radius;
+    let parts = map_parallel(split_ranges(plan.len(), threads), |range| {
+        let mut throats = Vec::with_capacity(range.len());
+        let mut counts = EntryRadiusCounts::default();
+        let mut floored = 0u64;
+        for block in plan[range].chunks(BLOCK) {
+            // Gather first: independent loads, so the cache misses overlap.
+            let mut ids = [[0u32; 4]; BLOCK];
+            let mut pos = [([0.0; 3], [0.0; 3]); BLOCK];
+            for (k, p) in block.iter().enumerate() {
+                ids[k] = cells[p.cell as usize].vertex_ids();
+                pos[k] = (positions[p.pores.0 as usize], positions[p.pores.1 as usize]);
+            }
+            let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+            for k in 0..block.len() {
+                balls[k] = ctx.balls_of(ids[k]);
+            }
+            for (k, p) in block.iter().enumerate() {
+                let (mut throat, source) =
+                    ctx.throat(ids[k], &balls[k], p.facet as usize, p.pores, pos[k], cfg);
+                // Floor the length: cospherical cells share a power centre.
+                if throat.length < min_length {
+                    throat.length = min_length;
+                    floored += 1;
+                }
+                match source {
+                    EntryRadiusSource::Root => counts.root += 1,
+                    EntryRadiusSource::LowerBound => counts.lower_bound += 1,
+                    EntryRadiusSource::UpperBound => counts.upper_bound += 1,
+                    EntryRadiusSource::Inscribed => counts.inscribed += 1,
+                }
+                throats.push(throat);
+            }
+        }
+        (throats, counts, floored)
+    });
+    let mut throats: Vec<Throat> = Vec::new();
+    let mut counts = EntryRadiusCounts::default();
+    let mut floored_lengths = 0u64;
+    for (part, c, floored) in parts {
+        if throats.is_empty() {
+            throats = part;
+        } else {
+            throats.extend(part);
+        }
+        counts.root += c.root;
+        counts.lower_bound += c.lower_bound;
+        counts.upper_bound += c.upper_bound;
+        counts.inscribed += c.inscribed;
+        floored_lengths += floored;
+    }
+    timings.throats = t.elapsed().as_secs_f64();
+    timings.entry_radii = 0.0;
+
+    let mut hidden_spheres = hidden.to_vec();
+    hidden_spheres.sort_unstable();
+    Ok(PoreNetwork {
+        pores,
+        throats,
+        spheres: lay.spheres.clone(),
+        main_sphere_count: lay.main_count as u32,
+        box_min: lay.box_min,
+        box_max: lay.box_max,
+        aggregate_bottom: lay.aggregate_bottom,
+        aggregate_height: lay.aggregate_height,
+        boundary_layer_thickness: lay.bl_thickness,
+        hidden_spheres,
+        min_throat_length: min_length,
+        floored_lengths,
+        degenerate_cells,
+        entry_radius_counts: counts,
+    })
+}
+
+/// Centroid of the real vertices projected onto the cell's wall planes (fallback position).
+fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
+    let mut c = [0.0; 3];
+    let mut n: f64 = 0.0;
+    for x in v {
+        if let Vertex::Sphere { centre, .. } = *x {
+            c = super::geometry::add(c, centre);
+            n += 1.0;
+        }
+    }
+    let mut c = scale(c, 1.0 / n.max(1.0));
+    for x in v {
+        if let Vertex::Wall { axis, plane, .. } = *x {
+            c[axis] = plane;
+        }
+    }
+    c
+}
+
+/// Entry radius of a facet: MS-P for three real spheres, inscribed radius with walls.
+pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSource) {
+    let mut spheres = [([0.0; 3], 0.0); 3];
+    let mut walls = [(0usize, 0.0, 0.0); 3];
+    let (mut ns, mut nw) = (0, 0);
+    for x in fv {
+        match *x {
+            Vertex::Sphere { centre, radius } => {
+                spheres[ns] = (centre, radius);
+                ns += 1;
+            }
+            Vertex::Wall { axis, plane, side } => {
+                walls[nw] = (axis, plane, side);
+                nw += 1;
+            }
+        }
+    }
+    let dist = |p: [f64; 3], (axis, plane, side): (usize, f64, f64)| side * (plane - p[axis]);
+    match nw {
+        0 => TriangleThroat::from_centres(
+            [spheres[0].0, spheres[1].0, spheres[2].0],
+            [spheres[0].1, spheres[1].1, spheres[2].1],
+        )
+        .entry_radius(tol),
+        1 => {
+            let w = walls[0];
+            let (a, b) = (spheres[0], spheres[1]);
+            let ab = sub(b.0, a.0);
+            let mut along = ab;
+            along[w.0] = 0.0;
+            let r =
+                inscribed_radius_one_wall([a.1, b.1], [dist(a.0, w), dist(b.0, w)], norm(along));
+            (r, EntryRadiusSource::Inscribed)
+        }
+        _ => {
+            let a = spheres[0];
+            let r = inscribed_radius_two_walls(a.1, [dist(a.0, walls[0]), dist(a.0, walls[1])]);
+            (r, EntryRadiusSource::Inscribed)
+        }
+    }
+}

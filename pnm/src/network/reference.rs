@@ -1,0 +1,241 @@
+//! The first, straightforward network assembly (one pass per stage, every quantity from its
+//! own formula), kept for the tests as the reference for the fast path in [`super::build`].
+
+use super::build::{entry_radius_of_facet, CellLike, StageTimings};
+use super::entry_radius::EntryRadiusSource;
+use super::geometry::{
+    cell_solid_volume, cell_volume, dot, facet_geometry, norm, power_centre, scale, sub, Vertex,
+};
+use super::layout::Layout;
+use super::{
+    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, FIRST_WALL_ID, NO_THROAT,
+    TOP_WALL,
+};
+use run_config::NetworkConfig;
+use std::time::Instant;
+
+/// Assembles the network from the cells of the triangulation of `lay`'s spheres followed by its
+/// six wall spheres.
+pub(crate) fn reference_assemble<C: CellLike>(
+    lay: &Layout,
+    cells: &[C],
+    hidden: &[u32],
+    cfg: &NetworkConfig,
+    timings: &mut StageTimings,
+) -> Result<PoreNetwork, NetworkError> {
+    let n_spheres = lay.spheres.len() as u32;
+    let n_points = n_spheres + 6;
+    let vertex = |id: u32| -> Vertex {
+        if id < n_spheres {
+            let s = &lay.spheres[id as usize];
+            Vertex::Sphere {
+                centre: s.centre,
+                radius: s.radius,
+            }
+        } else {
+            lay.walls[(id - n_spheres) as usize]
+        }
+    };
+    let network_id = |id: u32| -> u32 {
+        if id < n_spheres {
+            id
+        } else {
+            FIRST_WALL_ID + (id - n_spheres)
+        }
+    };
+
+    // Pores.
+    let t = Instant::now();
+    let mut pore_of = vec![u32::MAX; cells.len()];
+    let mut pores = Vec::with_capacity(cells.len());
+    let mut degenerate_cells = 0u64;
+    for (c, cell) in cells.iter().enumerate() {
+        let ids = cell.vertex_ids();
+        if ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres) {
+            continue;
+        }
+        let v = ids.map(vertex);
+        let position = match power_centre(&v) {
+            Some(p) => p,
+            None => {
+                degenerate_cells += 1;
+                centroid(&v)
+            }
+        };
+        let cell_volume = cell_volume(&v);
+        let void_volume = cell_volume - cell_solid_volume(&v);
+        let walls = ids.iter().filter(|&&v| v >= n_spheres).count() as u8;
+        let bl = ids
+            .iter()
+            .any(|&v| v < n_spheres && lay.spheres[v as usize].region == Region::BoundaryLayer);
+        let region = if bl {
+            Region::BoundaryLayer
+        } else {
+            Region::Main
+        };
+        let ambient = bl && ids.contains(&(n_spheres + TOP_WALL));
+        pore_of[c] = pores.len() as u32;
+        pores.push(Pore {
+            position,
+            cell_volume,
+            void_volume,
+            walls,
+            region,
+            ambient,
+            vertices: ids.map(network_id),
+            throats: [NO_THROAT; 4],
+        });
+    }
+    if pores.is_empty() {
+        return Err(NetworkError::Empty);
+    }
+    timings.pores = t.elapsed().as_secs_f64();
+
+    // Throats.
+    let t = Instant::now();
+    let mean_radius = lay.spheres[..lay.main_count]
+        .iter()
+        .map(|s| s.radius)
+        .sum::<f64>()
+        / lay.main_count.max(1) as f64;
+    let min_length = cfg.min_throat_length_factor * mean_radius;
+    let mut floored_lengths = 0u64;
+    let mut throats = Vec::with_capacity(2 * pores.len());
+    for (c, cell) in cells.iter().enumerate() {
+        let pa = pore_of[c];
+        if pa == u32::MAX {
+            continue;
+        }
+        let ids = cell.vertex_ids();
+        let neighbours = cell.neighbour_ids();
+        for j in 0..4 {
+            let n = neighbours[j] as usize;
+            if n >= cells.len() {
+                continue;
+            }
+            let pb = pore_of[n];
+            if pb == u32::MAX || pb <= pa {
+                continue;
+            }
+            let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
+            let fv = facet_ids.map(vertex);
+            let Some(geom) = facet_geometry(&fv) else {
+                continue;
+            };
+            // Orient the normal out of cell c (away from its vertex opposite the facet).
+            let mut normal = if geom.area > 0.0 {
+                scale(geom.area_vector, 1.0 / geom.area)
+            } else {
+                [0.0; 3]
+            };
+            let anchor = fv
+                .iter()
+                .find_map(|x| match *x {
+                    Vertex::Sphere { centre, .. } => Some(centre),
+                    Vertex::Wall { .. } => None,
+                })
+                .unwrap_or([0.0; 3]);
+            let toward_opposite = match vertex(ids[j]) {
+                Vertex::Sphere { centre, .. } => sub(centre, anchor),
+                Vertex::Wall { axis, side, .. } => {
+                    let mut e = [0.0; 3];
+                    e[axis] = side;
+                    e
+                }
+            };
+            if dot(normal, toward_opposite) > 0.0 {
+                normal = scale(normal, -1.0);
+            }
+            let raw_length = norm(sub(
+                pores[pb as usize].position,
+                pores[pa as usize].position,
+            ));
+            let length = if raw_length < min_length {
+                floored_lengths += 1;
+                min_length
+            } else {
+                raw_length
+            };
+            let id = throats.len() as u32;
+            pores[pa as usize].throats[j] = id;
+            let back = cells[n].neighbour_ids();
+            if let Some(k) = back.iter().position(|&x| x as usize == c) {
+                pores[pb as usize].throats[k] = id;
+            }
+            throats.push(Throat {
+                pores: [pa, pb],
+                walls: geom.walls,
+                entry_radius: 0.0,
+                facet_area: geom.area,
+                void_area: geom.void_area,
+                length,
+                normal,
+                spheres: facet_ids.map(network_id),
+                cross_sections: geom.cross_sections,
+                contact_lines: geom.contact_lines,
+            });
+        }
+    }
+    timings.throats = t.elapsed().as_secs_f64();
+
+    // Entry radii.
+    let t = Instant::now();
+    let mut counts = EntryRadiusCounts::default();
+    let to_local = |id: u32| -> u32 {
+        if id >= FIRST_WALL_ID {
+            n_spheres + (id - FIRST_WALL_ID)
+        } else {
+            id
+        }
+    };
+    for throat in &mut throats {
+        let fv = throat.spheres.map(|id| vertex(to_local(id)));
+        let (r, source) = entry_radius_of_facet(&fv, cfg.entry_radius_tolerance);
+        throat.entry_radius = r;
+        match source {
+            EntryRadiusSource::Root => counts.root += 1,
+            EntryRadiusSource::LowerBound => counts.lower_bound += 1,
+            EntryRadiusSource::UpperBound => counts.upper_bound += 1,
+            EntryRadiusSource::Inscribed => counts.inscribed += 1,
+        }
+    }
+    timings.entry_radii = t.elapsed().as_secs_f64();
+
+    let mut hidden_spheres = hidden.to_vec();
+    hidden_spheres.sort_unstable();
+    Ok(PoreNetwork {
+        pores,
+        throats,
+        spheres: lay.spheres.clone(),
+        main_sphere_count: lay.main_count as u32,
+        box_min: lay.box_min,
+        box_max: lay.box_max,
+        aggregate_bottom: lay.aggregate_bottom,
+        aggregate_height: lay.aggregate_height,
+        boundary_layer_thickness: lay.bl_thickness,
+        hidden_spheres,
+        min_throat_length: min_length,
+        floored_lengths,
+        degenerate_cells,
+        entry_radius_counts: counts,
+    })
+}
+
+/// Centroid of the real vertices projected onto the cell's wall planes (fallback position).
+fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
+    let mut c = [0.0; 3];
+    let mut n: f64 = 0.0;
+    for x in v {
+        if let Vertex::Sphere { centre, .. } = *x {
+            c = super::geometry::add(c, centre);
+            n += 1.0;
+        }
+    }
+    let mut c = scale(c, 1.0 / n.max(1.0));
+    for x in v {
+        if let Vertex::Wall { axis, plane, .. } = *x {
+            c[axis] = plane;
+        }
+    }
+    c
+}

@@ -1,0 +1,227 @@
+//! A minimal writer of VTK XML PolyData (`.vtp`, ASCII) and of the `.pvd` series that lists
+//! frames by time, the two formats ParaView opens directly.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// One named data array: `components` values per point or per cell.
+#[derive(Clone, Debug)]
+pub struct DataArray {
+    /// Name shown in ParaView.
+    pub name: String,
+    /// Values per tuple (1 scalar, 3 vector).
+    pub components: usize,
+    /// `components` x tuples values.
+    pub values: Vec<f64>,
+}
+
+impl DataArray {
+    /// A scalar array.
+    pub fn scalars(name: &str, values: Vec<f64>) -> Self {
+        Self {
+            name: name.into(),
+            components: 1,
+            values,
+        }
+    }
+
+    /// A vector array from `[x, y, z]` tuples.
+    pub fn vectors(name: &str, values: &[[f64; 3]]) -> Self {
+        Self {
+            name: name.into(),
+            components: 3,
+            values: values.iter().flatten().copied().collect(),
+        }
+    }
+}
+
+/// Points, optionally drawn as vertices, and lines between them, with point and cell data.
+/// Cells are the vertices (if any) followed by the lines, as VTK orders them.
+///
+/// ```
+/// use results::{DataArray, PolyData};
+/// let mut bonds = PolyData::new(vec![[0.0; 3], [1.0, 0.0, 0.0]]);
+/// bonds.lines.push([0, 1]);
+/// bonds.cell_data.push(DataArray::scalars("intact", vec![1.0]));
+/// let xml = bonds.to_xml();
+/// assert!(xml.contains("NumberOfLines=\"1\""));
+/// ```
+#[derive(Clone, Debug, Default)]
+pub struct PolyData {
+    /// Point coordinates (m).
+    pub points: Vec<[f64; 3]>,
+    /// Draw every point as a vertex cell.
+    pub vertices: bool,
+    /// Line cells between two points.
+    pub lines: Vec<[u64; 2]>,
+    /// Arrays with one tuple per point.
+    pub point_data: Vec<DataArray>,
+    /// Arrays with one tuple per cell (vertices first, then lines).
+    pub cell_data: Vec<DataArray>,
+}
+
+fn write_array(out: &mut String, array: &DataArray) {
+    let _ = write!(
+        out,
+        "<DataArray type=\"Float64\" Name=\"{}\" NumberOfComponents=\"{}\" format=\"ascii\">",
+        array.name, array.components
+    );
+    for v in &array.values {
+        let _ = write!(out, "{v:e} ");
+    }
+    out.push_str("</DataArray>\n");
+}
+
+fn write_ints(out: &mut String, name: &str, values: impl Iterator<Item = u64>) {
+    let _ = write!(
+        out,
+        "<DataArray type=\"Int64\" Name=\"{name}\" format=\"ascii\">"
+    );
+    for v in values {
+        let _ = write!(out, "{v} ");
+    }
+    out.push_str("</DataArray>\n");
+}
+
+impl PolyData {
+    /// Points without cells.
+    pub fn new(points: Vec<[f64; 3]>) -> Self {
+        Self {
+            points,
+            ..Self::default()
+        }
+    }
+
+    fn cell_count(&self) -> usize {
+        self.lines.len() + if self.vertices { self.points.len() } else { 0 }
+    }
+
+    /// The document text.
+    pub fn to_xml(&self) -> String {
+        let n = self.points.len();
+        let verts = if self.vertices { n } else { 0 };
+        let mut out = String::with_capacity(64 * n + 64 * self.lines.len());
+        out.push_str("<?xml version=\"1.0\"?>\n<VTKFile type=\"PolyData\" version=\"0.1\" byte_order=\"LittleEndian\">\n<PolyData>\n");
+        let _ = writeln!(
+            out,
+            "<Piece NumberOfPoints=\"{n}\" NumberOfVerts=\"{verts}\" NumberOfLines=\"{}\" NumberOfStrips=\"0\" NumberOfPolys=\"0\">",
+            self.lines.len()
+        );
+        out.push_str("<PointData>\n");
+        for a in &self.point_data {
+            write_array(&mut out, a);
+        }
+        out.push_str("</PointData>\n<CellData>\n");
+        for a in &self.cell_data {
+            write_array(&mut out, a);
+        }
+        out.push_str("</CellData>\n<Points>\n");
+        write_array(&mut out, &DataArray::vectors("points", &self.points));
+        out.push_str("</Points>\n");
+        if verts > 0 {
+            out.push_str("<Verts>\n");
+            write_ints(&mut out, "connectivity", 0..n as u64);
+            write_ints(&mut out, "offsets", 1..=n as u64);
+            out.push_str("</Verts>\n");
+        }
+        if !self.lines.is_empty() {
+            out.push_str("<Lines>\n");
+            write_ints(
+                &mut out,
+                "connectivity",
+                self.lines.iter().flatten().copied(),
+            );
+            write_ints(
+                &mut out,
+                "offsets",
+                (1..=self.lines.len() as u64).map(|k| 2 * k),
+            );
+            out.push_str("</Lines>\n");
+        }
+        out.push_str("</Piece>\n</PolyData>\n</VTKFile>\n");
+        out
+    }
+
+    /// Checks that every array has one tuple per point or cell and every line names points
+    /// that exist; names the first array that does not.
+    pub fn check(&self) -> Result<(), String> {
+        let n = self.points.len();
+        for (arrays, count, what) in [
+            (&self.point_data, n, "point"),
+            (&self.cell_data, self.cell_count(), "cell"),
+        ] {
+            for a in arrays {
+                if a.components == 0 || a.values.len() != a.components * count {
+                    return Err(format!(
+                        "{what} array {:?} has {} values for {count} {what}s x {} components",
+                        a.name,
+                        a.values.len(),
+                        a.components
+                    ));
+                }
+            }
+        }
+        if let Some(l) = self.lines.iter().find(|l| l.iter().any(|&p| p >= n as u64)) {
+            return Err(format!("line {l:?} names a point beyond {n}"));
+        }
+        Ok(())
+    }
+
+    /// Writes the file (via a temporary file and a rename, so a reader never sees half a
+    /// frame), creating the directory if needed.
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        self.check().map_err(std::io::Error::other)?;
+        super::write_atomic(path, self.to_xml().as_bytes())
+    }
+}
+
+/// Writes a `.pvd` collection: one `(time, file relative to the .pvd)` per frame.
+///
+/// ```
+/// let xml = results::PolyData::pvd(&[(0.0, "a.vtp".into()), (1.5, "b.vtp".into())]);
+/// assert!(xml.contains("timestep=\"1.5\""));
+/// ```
+impl PolyData {
+    /// The `.pvd` text for frames `(time in s, file)`.
+    pub fn pvd(frames: &[(f64, String)]) -> String {
+        let mut out = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n<Collection>\n");
+        for (t, file) in frames {
+            let _ = writeln!(
+                out,
+                "<DataSet timestep=\"{t:?}\" part=\"0\" file=\"{file}\"/>"
+            );
+        }
+        out.push_str("</Collection>\n</VTKFile>\n");
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arrays_must_match_the_points_and_cells() {
+        let mut p = PolyData::new(vec![[0.0; 3]; 3]);
+        p.vertices = true;
+        p.lines.push([0, 2]);
+        p.point_data.push(DataArray::scalars("r", vec![1.0; 3]));
+        p.cell_data.push(DataArray::scalars("c", vec![0.0; 4]));
+        assert!(p.check().is_ok());
+        p.cell_data.push(DataArray::scalars("bad", vec![0.0; 3]));
+        assert!(p.check().unwrap_err().contains("\"bad\""));
+        p.cell_data.pop();
+        p.lines.push([1, 3]);
+        assert!(p.check().is_err());
+    }
+
+    #[test]
+    fn xml_lists_every_value_and_offsets() {
+        let mut p = PolyData::new(vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+        p.lines.push([0, 1]);
+        let xml = p.to_xml();
+        assert!(xml.contains("1e0 2e0 3e0 4e0 5e0 6e0"));
+        assert!(xml.contains("Name=\"offsets\" format=\"ascii\">2 </DataArray>"));
+        assert!(!xml.contains("<Verts>"));
+    }
+}

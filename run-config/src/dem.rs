@@ -1,0 +1,161 @@
+//! `[dem]` section: the bonded DEM (thesis 6.1, Tab. 4.1; model.md sec. 7 and 8).
+//!
+//! The same contact stiffnesses, density and damping are used by `dem-proc generate` (thesis 4.1);
+//! the bond strengths, friction and tolerances apply to the relaxation under capillary forces.
+
+use protocol::config::{require_positive, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// `[dem]` settings. SI units; defaults are thesis Tab. 4.1 and model.md sec. 8.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DemConfig {
+    /// Elastic modulus E (Pa) in k_n = 2 E R1 R2 / (R1 + R2). Default 30e9 Pa (Tab. 4.1).
+    pub young_modulus: f64,
+    /// Stiffness ratio psi = k_s / k_n (-). Default 0.2 (Tab. 4.1).
+    pub stiffness_ratio: f64,
+    /// Bond tensile strength sigma_t (Pa); F_n,max = sigma_t pi min(R1, R2)^2.
+    /// Default 4e6 Pa (Tab. 4.1).
+    pub tensile_strength: f64,
+    /// Bond cohesion c (Pa); F_s,max = c pi min(R1, R2)^2 + F_n tan(phi). Default 40e6 Pa.
+    pub cohesion: f64,
+    /// Interparticle friction angle phi (degrees) of the coupled run. Default 30 deg (thesis 6.1).
+    pub friction_angle_deg: f64,
+    /// Cundall local damping coefficient (-), 0 <= lambda < 1. Default 0.2 (Yade default).
+    pub local_damping: f64,
+    /// Equilibrium when the unbalanced force ratio xi (Eq. 6.10) drops below this (-).
+    /// Default 0.01 (model.md sec. 8).
+    pub unbalanced_force_tolerance: f64,
+    /// Upper bound on iterations of one relaxation. Default 200000.
+    pub max_iterations: u64,
+    /// Iterations between two evaluations of xi during a relaxation. Default 10.
+    pub check_interval: u64,
+    /// Pairs with centre distance <= factor * (R1 + R2) are bonded (-). Default 1.0 (touching).
+    pub bond_detection_factor: f64,
+    /// Multiplies sigma_t and c (-). Default 1 (Tab. 4.1 as published); model.md sec. 8 explains
+    /// the calibration preset 1e-3.
+    pub strength_scale: f64,
+    /// Multiplies every external (capillary) force before it is applied (-). Default 1.
+    pub force_scale: f64,
+    /// Particle material density (kg/m^3). Default 2500 kg/m^3 (soda-lime glass). Without gravity
+    /// it sets only the time scale, not the quasi-static equilibrium.
+    pub density: f64,
+    /// Density scaling for quasi-static runs: each particle's inertial mass is raised so that its
+    /// critical time step equals the largest particle's. Changes the path to equilibrium, not the
+    /// equilibrium itself. No effect on monodisperse packings. Default true.
+    pub density_scaling: bool,
+    /// Time step = safety * min_i sqrt(m_i / (2 E R_i)) (-), 2 E R_i being the stiffest contact
+    /// particle i can have. Default 0.5.
+    pub time_step_safety: f64,
+    /// Verlet skin of the neighbour list as a fraction of the mean radius (-). Default 0.2.
+    pub neighbour_skin: f64,
+}
+
+impl Default for DemConfig {
+    fn default() -> Self {
+        Self {
+            young_modulus: 30e9,
+            stiffness_ratio: 0.2,
+            tensile_strength: 4e6,
+            cohesion: 40e6,
+            friction_angle_deg: 30.0,
+            local_damping: 0.2,
+            unbalanced_force_tolerance: 0.01,
+            max_iterations: 200_000,
+            check_interval: 10,
+            bond_detection_factor: 1.0,
+            strength_scale: 1.0,
+            force_scale: 1.0,
+            density: 2500.0,
+            density_scaling: true,
+            time_step_safety: 0.5,
+            neighbour_skin: 0.2,
+        }
+    }
+}
+
+impl DemConfig {
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        require_positive("dem.young_modulus", self.young_modulus)?;
+        require_positive("dem.stiffness_ratio", self.stiffness_ratio)?;
+        require_positive("dem.tensile_strength", self.tensile_strength)?;
+        require_positive("dem.cohesion", self.cohesion)?;
+        if !(self.friction_angle_deg.is_finite() && (0.0..90.0).contains(&self.friction_angle_deg))
+        {
+            return Err(ConfigError::invalid(
+                "dem.friction_angle_deg",
+                self.friction_angle_deg,
+                "must be in [0, 90) degrees",
+            ));
+        }
+        if !(self.local_damping.is_finite() && (0.0..1.0).contains(&self.local_damping)) {
+            return Err(ConfigError::invalid(
+                "dem.local_damping",
+                self.local_damping,
+                "must be in [0, 1)",
+            ));
+        }
+        require_positive(
+            "dem.unbalanced_force_tolerance",
+            self.unbalanced_force_tolerance,
+        )?;
+        if self.max_iterations == 0 {
+            return Err(ConfigError::invalid(
+                "dem.max_iterations",
+                self.max_iterations,
+                "must be >= 1",
+            ));
+        }
+        if self.check_interval == 0 {
+            return Err(ConfigError::invalid(
+                "dem.check_interval",
+                self.check_interval,
+                "must be >= 1",
+            ));
+        }
+        require_positive("dem.bond_detection_factor", self.bond_detection_factor)?;
+        require_positive("dem.strength_scale", self.strength_scale)?;
+        require_positive("dem.force_scale", self.force_scale)?;
+        require_positive("dem.density", self.density)?;
+        if !(self.time_step_safety.is_finite()
+            && self.time_step_safety > 0.0
+            && self.time_step_safety <= 1.0)
+        {
+            return Err(ConfigError::invalid(
+                "dem.time_step_safety",
+                self.time_step_safety,
+                "must be in (0, 1]",
+            ));
+        }
+        require_positive("dem.neighbour_skin", self.neighbour_skin)?;
+        Ok(())
+    }
+
+    /// tan(phi) of the friction angle.
+    pub fn friction_tan(&self) -> f64 {
+        self.friction_angle_deg.to_radians().tan()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_bad_values_are_named() {
+        DemConfig::default().validate().unwrap();
+        let bad = DemConfig {
+            young_modulus: -1.0,
+            ..DemConfig::default()
+        };
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("dem.young_modulus"), "{err}");
+        let bad = DemConfig {
+            local_damping: 1.0,
+            ..DemConfig::default()
+        };
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("dem.local_damping"), "{err}");
+    }
+}

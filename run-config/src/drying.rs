@@ -1,0 +1,257 @@
+//! `[drying]` section: process conditions of the drying run (thesis Tab. 4.6), liquid properties,
+//! and the options of the TPNM drying algorithm.
+//!
+//! Units are SI except where the key name says otherwise: the temperature is stored in degrees
+//! Celsius (`temperature_c`, converted to kelvin with [`DryingConfig::temperature_k`]) and the
+//! molar mass and gas constant use kmol as the thesis does (their ratio is what enters).
+//!
+//! ```
+//! use run_config::{DryingConfig, MassExchangeArea};
+//! let d = DryingConfig::default();
+//! assert_eq!(d.temperature_c, 26.0);
+//! assert_eq!(d.mass_exchange_area, MassExchangeArea::Facet);
+//! assert!((d.temperature_k() - 299.15).abs() < 1e-12);
+//! ```
+
+use protocol::config::{require_positive, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// Offset between the Celsius and kelvin scales (unit conversion, not a model parameter).
+pub const CELSIUS_TO_KELVIN: f64 = 273.15;
+
+/// Which throat area carries the vapour between two pores (model.md section 4).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum MassExchangeArea {
+    /// The whole facet area |S| (default; matches the thesis' Tab. 4.9 and Yade).
+    #[default]
+    Facet,
+    /// The void (fluid) area A_f of the facet: |S| minus the sphere cross-sections.
+    Void,
+}
+
+/// How the vapour diffusion system is solved at each step (`direct` and `bordered` are exact up
+/// to rounding, `pcg` to its tolerance).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinearSolver {
+    /// Default. Keeps the sparse Cholesky factor of an earlier matrix and borders it with the
+    /// rows of the pores emptied since (Schur complement, one triangular solve per step); the
+    /// factor is refreshed when its cost model says so or `border_size` pores have accumulated.
+    #[default]
+    Bordered,
+    /// Conjugate gradients warm-started from the previous step's solution and preconditioned by
+    /// a sparse Cholesky factor that is refreshed only when the iteration count grows.
+    Pcg,
+    /// Sparse Cholesky refactorisation (symbolic part reused) and a direct solve every step.
+    Direct,
+}
+
+/// `[drying]` settings. Defaults are thesis Tab. 4.6 (water at 26 C, 1 bar, dry air).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DryingConfig {
+    /// Temperature T of gas and liquid, in degrees Celsius. Default 26.
+    pub temperature_c: f64,
+    /// Total gas pressure p, Pa. Default 1e5 (1 bar).
+    pub pressure_pa: f64,
+    /// Equilibrium (saturation) vapour pressure p_v* at the menisci, Pa. Default 3365.
+    pub saturation_vapour_pressure_pa: f64,
+    /// Vapour pressure p_v,inf of the ambient gas at the top of the boundary layer, Pa. Default 0.
+    pub ambient_vapour_pressure_pa: f64,
+    /// Molar mass of the vapour M_v, kg/kmol. Default 18.02.
+    pub vapour_molar_mass_kg_per_kmol: f64,
+    /// Binary diffusion coefficient delta_v of vapour in air, m2/s. Default 2.5685e-5.
+    pub vapour_diffusivity_m2_s: f64,
+    /// Universal gas constant R, J/(kmol K). Default 8314.5.
+    pub gas_constant_j_per_kmol_k: f64,
+    /// Surface tension sigma of the liquid, N/m. Default 0.072 (water).
+    pub surface_tension_n_m: f64,
+    /// Liquid density rho_l, kg/m3. Default 997 (water).
+    pub liquid_density_kg_m3: f64,
+    /// Throat area used for vapour exchange: `facet` (|S|, default) or `void` (A_f).
+    pub mass_exchange_area: MassExchangeArea,
+    /// Floor applied to throat lengths L_ij (m) before computing conductances: power centres of
+    /// cospherical cells coincide, so L = 0 occurs. Default 1e-9 m (about 1e-5 of a particle
+    /// radius, so it only touches degenerate throats).
+    pub min_throat_length_m: f64,
+    /// Height H of the main aggregate (m) used for the saturation-profile slices when the network
+    /// does not record it (`network.json` key `aggregate_height`). Unset by default, in which case
+    /// the extent of the main pores' power-centre heights is used.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub aggregate_height_m: Option<f64>,
+    /// Number of saturation-profile slices (thesis Ch. 4 uses six). Default 6.
+    pub profile_slices: usize,
+    /// Solver of the vapour diffusion system: `bordered` (default), `pcg` or `direct`.
+    pub linear_solver: LinearSolver,
+    /// `bordered`: most emptied pores bordered onto a factor before it is refreshed. The
+    /// solver also refreshes earlier when its cost model says a new factor is cheaper than
+    /// the growing border (border work above a multiple of the factor size) or the border
+    /// would pass 128 MiB, so this is only a cap. Default 1 000 000 (the cost model decides:
+    /// Mono 1600 dries in 5.6 s CPU instead of 7.4 s with a cap of 64).
+    pub border_size: usize,
+    /// `pcg`: stop when the residual 2-norm is below this fraction of the right-hand side's.
+    /// Default 1e-12.
+    pub pcg_relative_tolerance: f64,
+    /// `pcg`: refresh the Cholesky preconditioner after a solve that needed at least this many
+    /// iterations. Default 6.
+    pub pcg_refactor_iterations: usize,
+    /// `pcg`: iteration cap of one solve; reaching it falls back to a fresh factorisation and a
+    /// direct solve. Default 200.
+    pub pcg_max_iterations: usize,
+}
+
+impl Default for DryingConfig {
+    fn default() -> Self {
+        Self {
+            temperature_c: 26.0,
+            pressure_pa: 1.0e5,
+            saturation_vapour_pressure_pa: 3365.0,
+            ambient_vapour_pressure_pa: 0.0,
+            vapour_molar_mass_kg_per_kmol: 18.02,
+            vapour_diffusivity_m2_s: 2.5685e-5,
+            gas_constant_j_per_kmol_k: 8314.5,
+            surface_tension_n_m: 0.072,
+            liquid_density_kg_m3: 997.0,
+            mass_exchange_area: MassExchangeArea::Facet,
+            min_throat_length_m: 1.0e-9,
+            aggregate_height_m: None,
+            profile_slices: 6,
+            linear_solver: LinearSolver::Bordered,
+            border_size: 1_000_000,
+            pcg_relative_tolerance: 1.0e-12,
+            pcg_refactor_iterations: 6,
+            pcg_max_iterations: 200,
+        }
+    }
+}
+
+impl DryingConfig {
+    /// Absolute temperature T in kelvin.
+    pub fn temperature_k(&self) -> f64 {
+        self.temperature_c + CELSIUS_TO_KELVIN
+    }
+
+    /// Checks ranges: positive physical constants, 0 <= p_v,inf < p_v* < p, T above 0 K.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !self.temperature_c.is_finite() || self.temperature_k() <= 0.0 {
+            return Err(ConfigError::invalid(
+                "drying.temperature_c",
+                self.temperature_c,
+                "must be finite and above absolute zero (-273.15)",
+            ));
+        }
+        require_positive("drying.pressure_pa", self.pressure_pa)?;
+        require_positive(
+            "drying.saturation_vapour_pressure_pa",
+            self.saturation_vapour_pressure_pa,
+        )?;
+        if self.saturation_vapour_pressure_pa >= self.pressure_pa {
+            return Err(ConfigError::invalid(
+                "drying.saturation_vapour_pressure_pa",
+                self.saturation_vapour_pressure_pa,
+                "must be below drying.pressure_pa",
+            ));
+        }
+        let pv_inf = self.ambient_vapour_pressure_pa;
+        if !pv_inf.is_finite() || pv_inf < 0.0 || pv_inf >= self.saturation_vapour_pressure_pa {
+            return Err(ConfigError::invalid(
+                "drying.ambient_vapour_pressure_pa",
+                pv_inf,
+                "must be >= 0 and below drying.saturation_vapour_pressure_pa (else nothing dries)",
+            ));
+        }
+        require_positive(
+            "drying.vapour_molar_mass_kg_per_kmol",
+            self.vapour_molar_mass_kg_per_kmol,
+        )?;
+        require_positive(
+            "drying.vapour_diffusivity_m2_s",
+            self.vapour_diffusivity_m2_s,
+        )?;
+        require_positive(
+            "drying.gas_constant_j_per_kmol_k",
+            self.gas_constant_j_per_kmol_k,
+        )?;
+        require_positive("drying.surface_tension_n_m", self.surface_tension_n_m)?;
+        require_positive("drying.liquid_density_kg_m3", self.liquid_density_kg_m3)?;
+        require_positive("drying.min_throat_length_m", self.min_throat_length_m)?;
+        if let Some(h) = self.aggregate_height_m {
+            require_positive("drying.aggregate_height_m", h)?;
+        }
+        if self.profile_slices == 0 {
+            return Err(ConfigError::invalid(
+                "drying.profile_slices",
+                self.profile_slices,
+                "must be at least 1",
+            ));
+        }
+        if self.border_size == 0 {
+            return Err(ConfigError::invalid(
+                "drying.border_size",
+                self.border_size,
+                "must be at least 1",
+            ));
+        }
+        let tol = self.pcg_relative_tolerance;
+        if !(tol.is_finite() && tol > 0.0 && tol < 1.0) {
+            return Err(ConfigError::invalid(
+                "drying.pcg_relative_tolerance",
+                tol,
+                "must be in (0, 1)",
+            ));
+        }
+        if self.pcg_refactor_iterations == 0 {
+            return Err(ConfigError::invalid(
+                "drying.pcg_refactor_iterations",
+                self.pcg_refactor_iterations,
+                "must be at least 1",
+            ));
+        }
+        if self.pcg_max_iterations < self.pcg_refactor_iterations {
+            return Err(ConfigError::invalid(
+                "drying.pcg_max_iterations",
+                self.pcg_max_iterations,
+                "must be at least drying.pcg_refactor_iterations",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::RunConfig;
+
+    #[test]
+    fn drying_defaults_are_tab_4_6_and_valid() {
+        let d = DryingConfig::default();
+        d.validate().unwrap();
+        assert_eq!(d.pressure_pa, 1.0e5);
+        assert_eq!(d.saturation_vapour_pressure_pa, 3365.0);
+        assert_eq!(d.vapour_diffusivity_m2_s, 2.5685e-5);
+    }
+
+    #[test]
+    fn drying_keys_parse_and_bad_values_are_named() {
+        let cfg = RunConfig::from_toml_str(
+            "[drying]\nmass_exchange_area = \"void\"\nlinear_solver = \"direct\"\naggregate_height_m = 0.0045\n",
+        )
+        .unwrap();
+        assert_eq!(cfg.drying.mass_exchange_area, MassExchangeArea::Void);
+        assert_eq!(cfg.drying.linear_solver, LinearSolver::Direct);
+        assert_eq!(cfg.drying.aggregate_height_m, Some(0.0045));
+        let err = RunConfig::from_toml_str("[drying]\nsaturation_vapour_pressure_pa = 2e5\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("drying.saturation_vapour_pressure_pa"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml_str("[drying]\nambient_vapour_pressure_pa = 4000.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("drying.ambient_vapour_pressure_pa"), "{err}");
+    }
+}

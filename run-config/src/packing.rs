@@ -1,0 +1,368 @@
+//! `[packing]` section: how `dem-proc generate` builds an aggregate (thesis 4.1, Tab. 4.1).
+//!
+//! A loose cloud at `initial_porosity` is placed in a W x D x H box; radii grow by up to
+//! `growth_factor` every `growth_interval` steps with the walls fixed and friction
+//! `compaction_friction_deg` until the mean wall stress reaches `confining_pressure`; then the
+//! friction becomes `final_friction_deg` and the walls are servo-controlled until equilibrium.
+//! Contact stiffness, density, damping and time step come from `[dem]`.
+//!
+//! ```toml
+//! [packing]
+//! distribution = "mono"
+//! particles = 100
+//! width = 3e-3
+//! depth = 3e-3
+//! height = 4.5e-3
+//! ```
+
+use protocol::config::{require_positive, ConfigError};
+use serde::{Deserialize, Serialize};
+
+/// Particle size distribution of the loose cloud.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum SizeDistribution {
+    /// `particles` equal spheres; their initial radius follows from thesis Eq. 4.1-4.2.
+    #[default]
+    Mono,
+    /// Coarse and fine spheres: `coarse_radius`, `size_ratio` d_c/d_f, `fine_volume_fraction` Q_f.
+    Bidisperse,
+    /// Cumulative volume distribution linear between `mean_radius` (1 - w) and
+    /// `mean_radius` (1 + w), w = `radius_spread`.
+    Polydisperse,
+}
+
+/// `[packing]` settings. SI units.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PackingConfig {
+    /// `"mono"` (default), `"bidisperse"` or `"polydisperse"`.
+    pub distribution: SizeDistribution,
+    /// Box width W along x (m). Default 3e-3 m.
+    pub width: f64,
+    /// Box depth D along y (m). Default 3e-3 m.
+    pub depth: f64,
+    /// Box height H along z (m). Default 4.5e-3 m.
+    pub height: f64,
+    /// Mono: number of particles. Default 100.
+    pub particles: u64,
+    /// Bidisperse: radius of the coarse spheres in the loose cloud (m); the counts follow from
+    /// the solid volume WDH (1 - initial_porosity). Default 0.43e-3 m.
+    pub coarse_radius: f64,
+    /// Bidisperse: diameter ratio d_c / d_f (-), >= 1. Default 5.
+    pub size_ratio: f64,
+    /// Bidisperse: volume fraction of the fine spheres Q_f (-), in (0, 1). Default 0.2.
+    pub fine_volume_fraction: f64,
+    /// Polydisperse: centre r_mean of the initial volume distribution (m). Default 0.36e-3 m.
+    pub mean_radius: f64,
+    /// Polydisperse: half width w of the volume distribution as a fraction of r_mean (-),
+    /// in [0, 1). Default 0.3.
+    pub radius_spread: f64,
+    /// Porosity of the loose cloud (-), thesis Eq. 4.1. Default 0.7.
+    pub initial_porosity: f64,
+    /// Largest radius multiplier of one growth event (-), > 1. Default 1.001 (thesis 4.1).
+    pub growth_factor: f64,
+    /// DEM steps between two growth events. Default 10.
+    pub growth_interval: u64,
+    /// Target mean wall stress (Pa). Default 275e3 Pa (Tab. 4.1).
+    pub confining_pressure: f64,
+    /// Friction angle while the radii grow (degrees). Default 9 deg (thesis 4.1).
+    pub compaction_friction_deg: f64,
+    /// Friction angle of the final servo-controlled stage (degrees). Default 30 deg.
+    pub final_friction_deg: f64,
+    /// Wall servo gain (-): a wall moves by gain * (sigma_wall - target) * area / sum of its
+    /// contact stiffnesses per step. Default 0.25.
+    pub servo_gain: f64,
+    /// Largest wall displacement per step as a fraction of the mean radius (-). Default 1e-5.
+    pub servo_max_step: f64,
+    /// Relative tolerance on the wall stresses at the end of each stage (-). Default 0.01.
+    pub stress_tolerance: f64,
+    /// Unbalanced force ratio xi that ends each stage (-). Default 0.01.
+    pub unbalanced_force_tolerance: f64,
+    /// Upper bound on DEM steps of the whole generation. Default 2000000.
+    pub max_steps: u64,
+    /// Random placement attempts per particle before the cloud is declared too dense.
+    /// Default 100000.
+    pub placement_attempts: u64,
+    /// When the cloud does not fit at `initial_porosity` (walls exclude the centres from a
+    /// layer r thick, so small boxes jam early), it is placed with all radii times 0.95, 0.95^2,
+    /// ... down to this factor (-), and growth starts from there; the porosity used is reported.
+    /// Default 0.5.
+    pub placement_min_scale: f64,
+}
+
+impl Default for PackingConfig {
+    fn default() -> Self {
+        Self {
+            distribution: SizeDistribution::Mono,
+            width: 3e-3,
+            depth: 3e-3,
+            height: 4.5e-3,
+            particles: 100,
+            coarse_radius: 0.43e-3,
+            size_ratio: 5.0,
+            fine_volume_fraction: 0.2,
+            mean_radius: 0.36e-3,
+            radius_spread: 0.3,
+            initial_porosity: 0.7,
+            growth_factor: 1.001,
+            growth_interval: 10,
+            confining_pressure: 275e3,
+            compaction_friction_deg: 9.0,
+            final_friction_deg: 30.0,
+            servo_gain: 0.25,
+            servo_max_step: 1e-5,
+            stress_tolerance: 0.01,
+            unbalanced_force_tolerance: 0.01,
+            max_steps: 2_000_000,
+            placement_attempts: 100_000,
+            placement_min_scale: 0.5,
+        }
+    }
+}
+
+fn require_fraction(key: &str, value: f64, lo_inclusive: bool) -> Result<(), ConfigError> {
+    let ok = value.is_finite()
+        && value < 1.0
+        && if lo_inclusive {
+            value >= 0.0
+        } else {
+            value > 0.0
+        };
+    if ok {
+        Ok(())
+    } else if lo_inclusive {
+        Err(ConfigError::invalid(key, value, "must be in [0, 1)"))
+    } else {
+        Err(ConfigError::invalid(key, value, "must be in (0, 1)"))
+    }
+}
+
+fn require_angle(key: &str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && (0.0..90.0).contains(&value) {
+        Ok(())
+    } else {
+        Err(ConfigError::invalid(
+            key,
+            value,
+            "must be in [0, 90) degrees",
+        ))
+    }
+}
+
+impl PackingConfig {
+    /// Checks ranges, including that the loose cloud's spheres can fit the box at all.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        require_positive("packing.width", self.width)?;
+        require_positive("packing.depth", self.depth)?;
+        require_positive("packing.height", self.height)?;
+        require_fraction("packing.initial_porosity", self.initial_porosity, false)?;
+        if !(self.growth_factor.is_finite() && self.growth_factor > 1.0) {
+            return Err(ConfigError::invalid(
+                "packing.growth_factor",
+                self.growth_factor,
+                "must be > 1",
+            ));
+        }
+        if self.growth_interval == 0 {
+            return Err(ConfigError::invalid(
+                "packing.growth_interval",
+                self.growth_interval,
+                "must be >= 1",
+            ));
+        }
+        require_positive("packing.confining_pressure", self.confining_pressure)?;
+        require_angle(
+            "packing.compaction_friction_deg",
+            self.compaction_friction_deg,
+        )?;
+        require_angle("packing.final_friction_deg", self.final_friction_deg)?;
+        if !(self.servo_gain.is_finite() && self.servo_gain > 0.0 && self.servo_gain <= 1.0) {
+            return Err(ConfigError::invalid(
+                "packing.servo_gain",
+                self.servo_gain,
+                "must be in (0, 1]",
+            ));
+        }
+        require_positive("packing.servo_max_step", self.servo_max_step)?;
+        require_positive("packing.stress_tolerance", self.stress_tolerance)?;
+        require_positive(
+            "packing.unbalanced_force_tolerance",
+            self.unbalanced_force_tolerance,
+        )?;
+        if self.max_steps == 0 {
+            return Err(ConfigError::invalid(
+                "packing.max_steps",
+                self.max_steps,
+                "must be >= 1",
+            ));
+        }
+        if self.placement_attempts == 0 {
+            return Err(ConfigError::invalid(
+                "packing.placement_attempts",
+                self.placement_attempts,
+                "must be >= 1",
+            ));
+        }
+        if !(self.placement_min_scale.is_finite()
+            && self.placement_min_scale > 0.0
+            && self.placement_min_scale <= 1.0)
+        {
+            return Err(ConfigError::invalid(
+                "packing.placement_min_scale",
+                self.placement_min_scale,
+                "must be in (0, 1]",
+            ));
+        }
+        let smallest_side = self.width.min(self.depth).min(self.height);
+        let largest_radius = match self.distribution {
+            SizeDistribution::Mono => {
+                if self.particles == 0 {
+                    return Err(ConfigError::invalid(
+                        "packing.particles",
+                        self.particles,
+                        "must be >= 1",
+                    ));
+                }
+                self.mono_initial_radius()
+            }
+            SizeDistribution::Bidisperse => {
+                require_positive("packing.coarse_radius", self.coarse_radius)?;
+                if !(self.size_ratio.is_finite() && self.size_ratio >= 1.0) {
+                    return Err(ConfigError::invalid(
+                        "packing.size_ratio",
+                        self.size_ratio,
+                        "must be >= 1 (d_c / d_f)",
+                    ));
+                }
+                require_fraction(
+                    "packing.fine_volume_fraction",
+                    self.fine_volume_fraction,
+                    false,
+                )?;
+                self.coarse_radius
+            }
+            SizeDistribution::Polydisperse => {
+                require_positive("packing.mean_radius", self.mean_radius)?;
+                require_fraction("packing.radius_spread", self.radius_spread, true)?;
+                self.mean_radius * (1.0 + self.radius_spread)
+            }
+        };
+        if 2.0 * largest_radius >= smallest_side {
+            return Err(ConfigError::invalid(
+                "packing",
+                format!("largest initial radius {largest_radius:e} m"),
+                "spheres of the loose cloud do not fit the box (diameter >= smallest box side); \
+                 use fewer particles, smaller radii or a bigger box",
+            ));
+        }
+        Ok(())
+    }
+
+    /// True for `distribution = "mono"`. (The enum is not re-exported by `config/mod.rs`, so
+    /// other crates ask through these three methods.)
+    pub fn is_mono(&self) -> bool {
+        self.distribution == SizeDistribution::Mono
+    }
+
+    /// True for `distribution = "bidisperse"`.
+    pub fn is_bidisperse(&self) -> bool {
+        self.distribution == SizeDistribution::Bidisperse
+    }
+
+    /// True for `distribution = "polydisperse"`.
+    pub fn is_polydisperse(&self) -> bool {
+        self.distribution == SizeDistribution::Polydisperse
+    }
+
+    /// The distribution's name as written in the config.
+    pub fn distribution_name(&self) -> &'static str {
+        match self.distribution {
+            SizeDistribution::Mono => "mono",
+            SizeDistribution::Bidisperse => "bidisperse",
+            SizeDistribution::Polydisperse => "polydisperse",
+        }
+    }
+
+    /// Box volume W D H (m^3).
+    pub fn box_volume(&self) -> f64 {
+        self.width * self.depth * self.height
+    }
+
+    /// Solid volume of the loose cloud, thesis Eq. 4.1 (m^3).
+    pub fn initial_solid_volume(&self) -> f64 {
+        self.box_volume() * (1.0 - self.initial_porosity)
+    }
+
+    /// Initial radius of a mono cloud, thesis Eq. 4.2 (m).
+    pub fn mono_initial_radius(&self) -> f64 {
+        let n = self.particles.max(1) as f64;
+        (self.initial_solid_volume() / n / (4.0 / 3.0 * std::f64::consts::PI)).cbrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_bad_values_are_named() {
+        PackingConfig::default().validate().unwrap();
+        for (cfg, key) in [
+            (
+                PackingConfig {
+                    width: 0.0,
+                    ..PackingConfig::default()
+                },
+                "packing.width",
+            ),
+            (
+                PackingConfig {
+                    height: -1e-3,
+                    ..PackingConfig::default()
+                },
+                "packing.height",
+            ),
+            (
+                PackingConfig {
+                    particles: 0,
+                    ..PackingConfig::default()
+                },
+                "packing.particles",
+            ),
+            (
+                PackingConfig {
+                    distribution: SizeDistribution::Bidisperse,
+                    fine_volume_fraction: 1.5,
+                    ..PackingConfig::default()
+                },
+                "packing.fine_volume_fraction",
+            ),
+        ] {
+            let err = cfg.validate().unwrap_err().to_string();
+            assert!(err.contains(key), "{err}");
+        }
+    }
+
+    #[test]
+    fn mono_radius_follows_eq_4_2() {
+        let cfg = PackingConfig::default();
+        let r = cfg.mono_initial_radius();
+        let solid = cfg.particles as f64 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        assert!((solid / cfg.box_volume() - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn spheres_bigger_than_the_box_are_refused() {
+        // One sphere holding 30 % of a 1 x 1 x 10 mm box has a diameter of 1.8 mm.
+        let cfg = PackingConfig {
+            particles: 1,
+            width: 1e-3,
+            depth: 1e-3,
+            height: 10e-3,
+            ..PackingConfig::default()
+        };
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(err.contains("do not fit"), "{err}");
+    }
+}
