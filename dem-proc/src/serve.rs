@@ -116,7 +116,7 @@ impl BondFrames {
         if !self.schedule.is_frame(saturation) {
             return;
         }
-        let mut frame = PolyData::new(aggregate.positions().to_vec());
+        let mut frame = PolyData::new(aggregate.positions().iter().map(|&x| x.into()).collect());
         frame.lines = aggregate
             .bonded_pairs()
             .iter()
@@ -247,7 +247,7 @@ fn broken_events(outcome: &RelaxOutcome) -> Vec<BondBreak> {
                 b.bond as u64,
                 [b.particles[0] as u64, b.particles[1] as u64],
                 mode,
-                b.position,
+                b.position.into(),
             )
         })
         .collect()

@@ -34,7 +34,9 @@ pub mod contact;
 pub mod engine;
 pub mod error;
 pub mod generation;
-mod vec3;
+
+/// The vector type of the public API (positions, forces), so callers name the same version.
+pub use nalgebra;
 
 pub use aggregate::{BondedAggregate, BrokenBond, DamageSummary, RelaxOutcome};
 pub use contact::BreakMode;

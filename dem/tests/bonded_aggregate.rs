@@ -1,15 +1,8 @@
 //! BondedAggregate against statics with known answers.
 
 use dem::contact::{normal_stiffness, wall_stiffness};
+use dem::nalgebra::Vector3;
 use dem::{BondedAggregate, BreakMode};
-
-fn norm(a: [f64; 3]) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
 use protocol::packing::{Packing, Sphere};
 use run_config::DemConfig;
 use std::f64::consts::PI;
@@ -29,6 +22,11 @@ fn column(radii: &[f64]) -> Packing {
         })
         .collect();
     Packing::new(spheres).unwrap()
+}
+
+/// Centre distance of two packing spheres (m).
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (Vector3::from(a) - Vector3::from(b)).norm()
 }
 
 fn tight() -> DemConfig {
@@ -57,7 +55,7 @@ fn check_column(cfg: &DemConfig) {
     let packing = column(&radii);
     let mut agg = BondedAggregate::new(&packing, cfg).unwrap();
     assert_eq!(agg.bond_count(), 2);
-    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let before: Vec<Vector3<f64>> = agg.positions().to_vec();
     let f = 0.01;
     let mut forces = vec![0.0; 9];
     forces[8] = -f;
@@ -207,7 +205,7 @@ fn generated_packing_under_uniform_load_balances_on_the_bottom_wall() {
     let all = g.packing.spheres();
     let touches = |i: usize| {
         (0..all.len()).any(|j| {
-            j != i && norm(sub(all[j].centre, all[i].centre)) <= all[i].radius + all[j].radius
+            j != i && distance(all[j].centre, all[i].centre) <= all[i].radius + all[j].radius
         })
     };
     let bonded: Vec<Sphere> = (0..all.len())
@@ -272,7 +270,7 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
     let mut bonds = Vec::new();
     for i in 0..n {
         for j in i + 1..n {
-            let d = norm(sub(spheres[j].centre, spheres[i].centre));
+            let d = distance(spheres[j].centre, spheres[i].centre);
             if d <= spheres[i].radius + spheres[j].radius {
                 bonds.push((i, j, d));
             }
@@ -283,7 +281,7 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
         let x = agg.positions();
         bonds
             .iter()
-            .map(|&(i, j, d0)| (norm(sub(x[j], x[i])) - d0).abs())
+            .map(|&(i, j, d0)| ((x[j] - x[i]).norm() - d0).abs())
             .fold(0.0, f64::max)
     };
     let under_load = stretch(&agg);
@@ -327,7 +325,7 @@ fn particles_without_bonds_are_held_and_their_force_reported() {
     let mut agg = BondedAggregate::new(&packing, &tight()).unwrap();
     assert_eq!(agg.bond_count(), 1);
     assert_eq!(agg.held(), &[false, false, true]);
-    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let before: Vec<Vector3<f64>> = agg.positions().to_vec();
     let f = 1e-4;
     agg.set_external_forces(&[0.0, 0.0, -f, 0.0, 0.0, -f, 0.0, 0.0, f])
         .unwrap();

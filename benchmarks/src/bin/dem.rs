@@ -161,7 +161,7 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         );
     }
     let mut agg = BondedAggregate::new(&packing, &dem)?;
-    let start: Vec<[f64; 3]> = agg.positions().to_vec();
+    let start = agg.positions().to_vec();
     let mut forces = vec![0.0; 3 * n];
     let (mut cpu, mut iterations, mut unconverged, mut steps) = (0.0, 0u64, 0u64, 0u64);
     let mut slowest = (0u64, 0u64);
@@ -210,7 +210,7 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         .positions()
         .iter()
         .zip(&start)
-        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt())
+        .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
     // FNV-1a over the bits of the final positions: equal hashes = bit-identical positions.
     let mut hash = 0xcbf2_9ce4_8422_2325u64;
@@ -237,7 +237,7 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
     let mut by_bonds = [0.0f64; 4];
     let mut count = [0usize; 4];
     for (k, (a, b)) in agg.positions().iter().zip(&start).enumerate() {
-        let d = (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>().sqrt();
+        let d = (a - b).norm();
         let class = bonds[k].min(3);
         by_bonds[class] = by_bonds[class].max(d);
         count[class] += 1;

@@ -3,12 +3,12 @@
 use crate::contact::{Bond, BondStrength, BreakMode, PairState};
 use crate::engine::{Material, Particles, Simulation, Wall, Walls};
 use crate::error::DemError;
-use crate::vec3::norm;
+use nalgebra::Vector3;
 use protocol::packing::Packing;
 use run_config::DemConfig;
 
 /// One bond that failed during a relaxation.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BrokenBond {
     /// Bond id (0.. in the order of [`BondedAggregate::new`]).
     pub bond: usize,
@@ -17,7 +17,7 @@ pub struct BrokenBond {
     /// Mode 1 (tension) or mode 2 (shear).
     pub mode: BreakMode,
     /// Contact point at failure (m).
-    pub position: [f64; 3],
+    pub position: Vector3<f64>,
     /// Normal force at failure (N, compression positive).
     pub normal_force: f64,
     /// Shear force magnitude at failure (N).
@@ -27,7 +27,7 @@ pub struct BrokenBond {
 }
 
 /// Result of one [`BondedAggregate::relax`].
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct RelaxOutcome {
     /// True when the relaxation reached equilibrium: xi < `dem.unbalanced_force_tolerance`, or
     /// the mean unbalanced force below that tolerance times the aggregate's force scale (see
@@ -108,7 +108,7 @@ impl BondedAggregate {
     pub fn new(packing: &Packing, cfg: &DemConfig) -> Result<Self, DemError> {
         cfg.validate()?;
         let spheres = packing.spheres();
-        let centres: Vec<[f64; 3]> = spheres.iter().map(|s| s.centre).collect();
+        let centres: Vec<Vector3<f64>> = spheres.iter().map(|s| s.centre.into()).collect();
         let radii: Vec<f64> = spheres.iter().map(|s| s.radius).collect();
         let mean_radius = radii.iter().sum::<f64>() / radii.len() as f64;
         let max_radius = radii.iter().copied().fold(0.0, f64::max);
@@ -222,8 +222,8 @@ impl BondedAggregate {
             .iter_mut()
             .zip(forces.chunks_exact(3))
         {
-            *ext = [f[0] * scale, f[1] * scale, f[2] * scale];
-            max_external = max_external.max(norm(*ext));
+            *ext = Vector3::new(f[0] * scale, f[1] * scale, f[2] * scale);
+            max_external = max_external.max(ext.norm());
         }
         self.max_external = max_external;
         Ok(())
@@ -307,7 +307,7 @@ impl BondedAggregate {
         let p = &self.sim.particles;
         for (ext, _) in p.external.iter().zip(&p.held).filter(|(_, &h)| h) {
             outcome.held_particles += 1;
-            let f = norm(*ext);
+            let f = ext.norm();
             if f > 0.0 {
                 outcome.held_loaded += 1;
                 outcome.held_max_force = outcome.held_max_force.max(f);
@@ -327,7 +327,7 @@ impl BondedAggregate {
     }
 
     /// Particle centres (m), indexed by particle id.
-    pub fn positions(&self) -> &[[f64; 3]] {
+    pub fn positions(&self) -> &[Vector3<f64>] {
         &self.sim.particles.pos
     }
 
@@ -341,7 +341,7 @@ impl BondedAggregate {
             });
         }
         for (o, x) in out.chunks_exact_mut(3).zip(&self.sim.particles.pos) {
-            o.copy_from_slice(x);
+            o.copy_from_slice(x.as_slice());
         }
         Ok(())
     }

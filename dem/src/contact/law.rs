@@ -5,7 +5,7 @@
 //! is positive in compression and pushes j along +n; the shear force is the tangential force on j.
 //! The force on i is the opposite.
 
-use crate::vec3::{dot, norm, scale, sub, sub_assign};
+use nalgebra::Vector3;
 
 /// Normal stiffness k_n = 2 E R1 R2 / (R1 + R2) (N/m), thesis Eq. 6.4.
 #[inline]
@@ -71,7 +71,7 @@ pub struct Bond {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairState {
     /// Shear force on j (N), kept in the current tangent plane.
-    pub shear: [f64; 3],
+    pub shear: Vector3<f64>,
     /// Overlap at which the normal force is zero (m): the overlap at bonding for pairs that were
     /// bonded (so bonds start force-free and keep that reference after breaking, as JCFpm), zero
     /// for contacts that were never bonded.
@@ -84,7 +84,7 @@ impl PairState {
     /// A fresh contact without bond.
     pub fn contact() -> Self {
         Self {
-            shear: [0.0; 3],
+            shear: Vector3::zeros(),
             reference_overlap: 0.0,
             bond: None,
         }
@@ -93,7 +93,7 @@ impl PairState {
     /// A force-free bond at the current overlap.
     pub fn bonded(bond: Bond, overlap: f64) -> Self {
         Self {
-            shear: [0.0; 3],
+            shear: Vector3::zeros(),
             reference_overlap: overlap,
             bond: Some(bond),
         }
@@ -104,12 +104,12 @@ impl PairState {
 #[derive(Clone, Copy, Debug)]
 pub struct PairInput {
     /// Unit normal from i to j.
-    pub normal: [f64; 3],
+    pub normal: Vector3<f64>,
     /// Current overlap R_i + R_j - distance (m).
     pub overlap: f64,
     /// Relative tangential displacement of j with respect to i at the contact point during this
     /// step (m), perpendicular to `normal`.
-    pub shear_increment: [f64; 3],
+    pub shear_increment: Vector3<f64>,
 }
 
 /// A bond failure reported by [`PairState::update`].
@@ -129,7 +129,7 @@ pub struct PairResponse {
     /// Normal force (N, compression positive).
     pub normal_force: f64,
     /// Shear force on j (N).
-    pub shear_force: [f64; 3],
+    pub shear_force: Vector3<f64>,
     /// False when the pair neither touches nor is bonded (all forces zero).
     pub active: bool,
     /// Set when the bond failed during this step.
@@ -138,7 +138,7 @@ pub struct PairResponse {
 
 const INACTIVE: PairResponse = PairResponse {
     normal_force: 0.0,
-    shear_force: [0.0; 3],
+    shear_force: Vector3::new(0.0, 0.0, 0.0),
     active: false,
     broken: None,
 };
@@ -160,11 +160,11 @@ impl PairState {
     ) -> PairResponse {
         let stretch = input.overlap - self.reference_overlap;
         if self.bond.is_none() && stretch <= 0.0 {
-            self.shear = [0.0; 3];
+            self.shear = Vector3::zeros();
             return INACTIVE;
         }
         self.advance_shear(input.normal, input.shear_increment, ks);
-        let shear_norm = norm(self.shear);
+        let shear_norm = self.shear.norm();
         self.resolve(input.overlap, shear_norm, kn, friction_tan)
     }
 
@@ -173,24 +173,24 @@ impl PairState {
     /// geometry and velocities only, so the contact loop runs it for all pairs in a pass of its
     /// own before [`PairState::resolve`].
     #[inline]
-    pub fn advance_shear(&mut self, normal: [f64; 3], increment: [f64; 3], ks: f64) {
+    pub fn advance_shear(&mut self, normal: Vector3<f64>, increment: Vector3<f64>, ks: f64) {
         self.rotate_shear(normal);
-        sub_assign(&mut self.shear, scale(increment, ks));
+        self.shear -= increment * ks;
     }
 
     /// The first part of [`PairState::advance_shear`]: the old shear force turned into the
     /// tangent plane of `normal`, with its magnitude.
     #[inline]
-    pub fn rotate_shear(&mut self, normal: [f64; 3]) {
+    pub fn rotate_shear(&mut self, normal: Vector3<f64>) {
         let n = normal;
-        let old = norm(self.shear);
+        let old = self.shear.norm();
         if old > 0.0 {
-            let projected = sub(self.shear, scale(n, dot(self.shear, n)));
-            let now = norm(projected);
+            let projected = self.shear - n * self.shear.dot(&n);
+            let now = projected.norm();
             self.shear = if now > 0.0 {
-                scale(projected, old / now)
+                projected * (old / now)
             } else {
-                [0.0; 3]
+                Vector3::zeros()
             };
         }
     }
@@ -208,7 +208,7 @@ impl PairState {
     ) -> PairResponse {
         let stretch = overlap - self.reference_overlap;
         if self.bond.is_none() && stretch <= 0.0 {
-            self.shear = [0.0; 3];
+            self.shear = Vector3::zeros();
             return INACTIVE;
         }
         let normal_force = kn * stretch;
@@ -240,16 +240,16 @@ impl PairState {
         }
         // Frictional contact without cohesion (never bonded, or just broken).
         if stretch <= 0.0 {
-            self.shear = [0.0; 3];
+            self.shear = Vector3::zeros();
             return PairResponse { broken, ..INACTIVE };
         }
         let limit = normal_force * friction_tan;
         let magnitude = shear_norm;
         if magnitude > limit {
             self.shear = if magnitude > 0.0 {
-                scale(self.shear, limit / magnitude)
+                self.shear * (limit / magnitude)
             } else {
-                [0.0; 3]
+                Vector3::zeros()
             };
         }
         PairResponse {
@@ -276,9 +276,9 @@ mod tests {
 
     fn input(overlap: f64, shear_increment: [f64; 3]) -> PairInput {
         PairInput {
-            normal: [0.0, 0.0, 1.0],
+            normal: Vector3::z(),
             overlap,
-            shear_increment,
+            shear_increment: shear_increment.into(),
         }
     }
 
@@ -372,13 +372,13 @@ mod tests {
         for _ in 0..1000 {
             let out = state.update(&input(overlap, [dslip, 0.0, 0.0]), kn, ks, tan30());
             assert!(out.active && out.broken.is_none());
-            let ratio = norm(out.shear_force) / out.normal_force;
+            let ratio = out.shear_force.norm() / out.normal_force;
             assert!((ratio - tan30()).abs() / tan30() < 1e-9, "{ratio}");
         }
         // Without compression there is no cohesion left: separating removes every force.
         let out = state.update(&input(-1e-9, [dslip, 0.0, 0.0]), kn, ks, tan30());
         assert!(!out.active);
-        assert_eq!(out.shear_force, [0.0; 3]);
+        assert_eq!(out.shear_force, Vector3::zeros());
     }
 
     #[test]
@@ -386,16 +386,16 @@ mod tests {
         let kn = 1e6;
         let mut state = PairState::contact();
         let _ = state.update(&input(1e-6, [1e-7, 0.0, 0.0]), kn, 0.2 * kn, 1.0);
-        let before = norm(state.shear);
+        let before = state.shear.norm();
         // Rotate the normal by 10 degrees about y: the shear stays tangent with its magnitude.
         let a = 10f64.to_radians();
         let rotated = PairInput {
-            normal: [a.sin(), 0.0, a.cos()],
+            normal: Vector3::new(a.sin(), 0.0, a.cos()),
             overlap: 1e-6,
-            shear_increment: [0.0; 3],
+            shear_increment: Vector3::zeros(),
         };
         let out = state.update(&rotated, kn, 0.2 * kn, 1.0);
-        assert!(dot(out.shear_force, rotated.normal).abs() < 1e-12 * before);
-        assert!((norm(out.shear_force) - before).abs() < 1e-12 * before);
+        assert!(out.shear_force.dot(&rotated.normal).abs() < 1e-12 * before);
+        assert!((out.shear_force.norm() - before).abs() < 1e-12 * before);
     }
 }

@@ -1,7 +1,7 @@
 //! Verlet neighbour list built with a uniform cell grid: linear in the number of particles.
 
 use super::{Particles, Walls};
-use crate::vec3::{dot, sub};
+use nalgebra::Vector3;
 
 /// Candidate pairs (i < j) whose surfaces were within `skin` when the list was built, and for
 /// every wall the particles whose surface was within `skin` of it. The list stays valid while
@@ -10,7 +10,7 @@ use crate::vec3::{dot, sub};
 #[derive(Clone, Debug)]
 pub struct NeighbourList {
     skin: f64,
-    ref_pos: Vec<[f64; 3]>,
+    ref_pos: Vec<Vector3<f64>>,
     ref_radius: Vec<f64>,
     ref_walls: Vec<f64>,
     /// Number of times the list has been rebuilt.
@@ -52,8 +52,7 @@ impl NeighbourList {
         }
         let half2 = half * half;
         for i in 0..p.len() {
-            let d = sub(p.pos[i], self.ref_pos[i]);
-            let moved2 = dot(d, d);
+            let moved2 = (p.pos[i] - self.ref_pos[i]).norm_squared();
             let grow = p.radius[i] - self.ref_radius[i];
             // Without growth (every relaxation) the squared comparison avoids the root.
             let outside = if grow > 0.0 {
@@ -124,7 +123,7 @@ impl NeighbourList {
             cell *= 2.0;
             d = dims(cell);
         }
-        let cell_of = |x: &[f64; 3]| -> [usize; 3] {
+        let cell_of = |x: &Vector3<f64>| -> [usize; 3] {
             let mut c = [0usize; 3];
             for k in 0..3 {
                 c[k] = (((x[k] - lo[k]) / cell) as usize).min(d[k] - 1);
@@ -175,8 +174,7 @@ impl NeighbourList {
                                 continue;
                             }
                             let reach = ri + p.radius[j] + self.skin;
-                            let dd = sub(p.pos[j], xi);
-                            if dot(dd, dd) < reach * reach {
+                            if (p.pos[j] - xi).norm_squared() < reach * reach {
                                 pairs.push((i as u32, j as u32));
                             }
                         }
@@ -200,13 +198,13 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for trial in 0..5 {
             let n = 50 + 100 * trial;
-            let pos: Vec<[f64; 3]> = (0..n)
+            let pos: Vec<Vector3<f64>> = (0..n)
                 .map(|_| {
-                    [
+                    Vector3::new(
                         rng.random::<f64>(),
                         rng.random::<f64>(),
                         2.0 * rng.random::<f64>(),
-                    ]
+                    )
                 })
                 .collect();
             let rad: Vec<f64> = (0..n).map(|_| 0.02 + 0.06 * rng.random::<f64>()).collect();
@@ -219,8 +217,7 @@ mod tests {
             for i in 0..n {
                 for j in i + 1..n {
                     let reach = rad[i] + rad[j] + skin;
-                    let dd = sub(pos[j], pos[i]);
-                    if dot(dd, dd) < reach * reach {
+                    if (pos[j] - pos[i]).norm_squared() < reach * reach {
                         brute.push((i as u32, j as u32));
                     }
                 }

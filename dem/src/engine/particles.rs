@@ -1,22 +1,23 @@
 //! Particle state, stored as one array per quantity (ids are indices).
 
 use crate::contact::wall_stiffness;
+use nalgebra::Vector3;
 
 /// Spheres with translational and rotational state. Inertial masses may be density-scaled.
 #[derive(Clone, Debug, Default)]
 pub struct Particles {
     /// Centres (m).
-    pub pos: Vec<[f64; 3]>,
+    pub pos: Vec<Vector3<f64>>,
     /// Velocities (m/s).
-    pub vel: Vec<[f64; 3]>,
+    pub vel: Vec<Vector3<f64>>,
     /// Angular velocities (rad/s).
-    pub ang_vel: Vec<[f64; 3]>,
+    pub ang_vel: Vec<Vector3<f64>>,
     /// Force accumulator of the current step (N).
-    pub force: Vec<[f64; 3]>,
+    pub force: Vec<Vector3<f64>>,
     /// Torque accumulator of the current step (N m).
-    pub torque: Vec<[f64; 3]>,
+    pub torque: Vec<Vector3<f64>>,
     /// External force set by the caller, applied every step (N).
-    pub external: Vec<[f64; 3]>,
+    pub external: Vec<Vector3<f64>>,
     /// Radii (m).
     pub radius: Vec<f64>,
     /// 1 / inertial mass (1/kg).
@@ -30,15 +31,15 @@ pub struct Particles {
 
 impl Particles {
     /// Particles at rest at `centres` with `radii`; call [`Particles::set_masses`] next.
-    pub fn new(centres: Vec<[f64; 3]>, radii: Vec<f64>) -> Self {
+    pub fn new(centres: Vec<Vector3<f64>>, radii: Vec<f64>) -> Self {
         let n = centres.len();
         Self {
             pos: centres,
-            vel: vec![[0.0; 3]; n],
-            ang_vel: vec![[0.0; 3]; n],
-            force: vec![[0.0; 3]; n],
-            torque: vec![[0.0; 3]; n],
-            external: vec![[0.0; 3]; n],
+            vel: vec![Vector3::zeros(); n],
+            ang_vel: vec![Vector3::zeros(); n],
+            force: vec![Vector3::zeros(); n],
+            torque: vec![Vector3::zeros(); n],
+            external: vec![Vector3::zeros(); n],
             radius: radii,
             inv_mass: vec![0.0; n],
             inv_inertia: vec![0.0; n],

@@ -5,7 +5,7 @@
 
 use super::{NeighbourList, Particles, Walls};
 use crate::contact::{normal_stiffness, wall_stiffness, BreakMode, PairState};
-use crate::vec3::{add, add_assign, cross, dot, norm, scale, sub, sub_assign};
+use nalgebra::Vector3;
 
 /// Material constants of the contact law.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,7 +42,7 @@ pub struct BreakEvent {
     /// Failure mode.
     pub mode: BreakMode,
     /// Contact point (m): on the line of centres, between the surfaces.
-    pub position: [f64; 3],
+    pub position: Vector3<f64>,
     /// Normal force at failure (N, compression positive).
     pub normal_force: f64,
     /// Shear force magnitude at failure (N).
@@ -107,7 +107,7 @@ pub struct Simulation {
 /// neither touches nor is bonded.
 #[derive(Clone, Copy, Debug)]
 struct PairGeometry {
-    normal: [f64; 3],
+    normal: Vector3<f64>,
     distance: f64,
     /// |shear force| after this step's increment.
     shear_norm: f64,
@@ -115,7 +115,7 @@ struct PairGeometry {
 
 impl PairGeometry {
     const APART: Self = Self {
-        normal: [0.0; 3],
+        normal: Vector3::new(0.0, 0.0, 0.0),
         distance: -1.0,
         shear_norm: 0.0,
     };
@@ -195,8 +195,8 @@ impl Simulation {
     fn hold(&mut self, i: usize) {
         let p = &mut self.particles;
         p.held[i] = true;
-        p.vel[i] = [0.0; 3];
-        p.ang_vel[i] = [0.0; 3];
+        p.vel[i] = Vector3::zeros();
+        p.ang_vel[i] = Vector3::zeros();
     }
 
     /// Number of held particles.
@@ -266,8 +266,12 @@ impl Simulation {
         let p = &mut self.particles;
         let n = p.len();
         for i in 0..n {
-            p.force[i] = if p.held[i] { [0.0; 3] } else { p.external[i] };
-            p.torque[i] = [0.0; 3];
+            p.force[i] = if p.held[i] {
+                Vector3::zeros()
+            } else {
+                p.external[i]
+            };
+            p.torque[i] = Vector3::zeros();
         }
         let mut contact_sum = 0.0;
         let mut loaded = 0usize;
@@ -285,19 +289,19 @@ impl Simulation {
         geometry.clear();
         for pair in self.pairs.iter_mut() {
             let (i, j) = (pair.i as usize, pair.j as usize);
-            let d = sub(pos[j], pos[i]);
-            let dist2 = dot(d, d);
+            let d = pos[j] - pos[i];
+            let dist2 = d.norm_squared();
             if pair.state.bond.is_none() {
                 let reach = rad[i] + rad[j] - pair.state.reference_overlap;
                 if dist2 >= reach * reach {
-                    pair.state.shear = [0.0; 3];
+                    pair.state.shear = Vector3::zeros();
                     geometry.push(PairGeometry::APART);
                     continue;
                 }
             }
             let dist = dist2.sqrt();
             geometry.push(PairGeometry {
-                normal: scale(d, 1.0 / dist),
+                normal: d * (1.0 / dist),
                 distance: dist,
                 shear_norm: 0.0,
             });
@@ -318,13 +322,13 @@ impl Simulation {
             let (ri, rj) = (rad[i], rad[j]);
             let nrm = g.normal;
             // Velocity of each surface at the contact point.
-            let vi = add(vel[i], cross(ang[i], scale(nrm, ri)));
-            let vj = sub(vel[j], cross(ang[j], scale(nrm, rj)));
-            let vrel = sub(vj, vi);
-            let vt = sub(vrel, scale(nrm, dot(vrel, nrm)));
+            let vi = vel[i] + ang[i].cross(&(nrm * ri));
+            let vj = vel[j] - ang[j].cross(&(nrm * rj));
+            let vrel = vj - vi;
+            let vt = vrel - nrm * vrel.dot(&nrm);
             let ks = mat.stiffness_ratio * pair.kn;
-            sub_assign(&mut pair.state.shear, scale(scale(vt, dt), ks));
-            g.shear_norm = norm(pair.state.shear);
+            pair.state.shear -= vt * dt * ks;
+            g.shear_norm = pair.state.shear.norm();
         }
         // Pass 3, the pair law and the force sums.
         for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
@@ -355,7 +359,7 @@ impl Simulation {
                     bond: b.id,
                     particles: [pair.i, pair.j],
                     mode: broken.mode,
-                    position: add(pos[i], scale(nrm, ri - 0.5 * overlap)),
+                    position: pos[i] + nrm * (ri - 0.5 * overlap),
                     normal_force: broken.normal_force,
                     shear_force: broken.shear_force,
                     step: self.steps,
@@ -364,14 +368,14 @@ impl Simulation {
             if !out.active {
                 continue;
             }
-            let f = add(scale(nrm, out.normal_force), out.shear_force);
-            add_assign(&mut force[j], f);
-            sub_assign(&mut force[i], f);
-            let t = cross(nrm, out.shear_force);
-            sub_assign(&mut torque[i], scale(t, ri));
-            sub_assign(&mut torque[j], scale(t, rj));
+            let f = nrm * out.normal_force + out.shear_force;
+            force[j] += f;
+            force[i] -= f;
+            let t = nrm.cross(&out.shear_force);
+            torque[i] -= t * ri;
+            torque[j] -= t * rj;
             if stats {
-                let magnitude = norm(f);
+                let magnitude = f.norm();
                 if magnitude > 0.0 {
                     contact_sum += magnitude;
                     loaded += 1;
@@ -379,15 +383,15 @@ impl Simulation {
                 if let Some(b) = pair.state.bond {
                     max_util = max_util.max(out.normal_force.abs() / b.strength.tensile);
                     let limit = b.strength.shear_limit(out.normal_force, mat.friction_tan);
-                    max_shear_util = max_shear_util.max(norm(out.shear_force) / limit);
+                    max_shear_util = max_shear_util.max(out.shear_force.norm() / limit);
                 }
             }
         }
         for k in self.newly_held.drain(..) {
             let k = k as usize;
             p.held[k] = true;
-            p.vel[k] = [0.0; 3];
-            p.ang_vel[k] = [0.0; 3];
+            p.vel[k] = Vector3::zeros();
+            p.ang_vel[k] = Vector3::zeros();
         }
         // Frictionless walls; only particles near a wall can touch it.
         for (w, candidates) in self.walls.list.iter_mut().zip(&self.wall_candidates) {
@@ -426,7 +430,7 @@ impl Simulation {
             }
             let f = force[i];
             if stats {
-                resultant_sum += norm(f);
+                resultant_sum += f.norm();
                 moving += 1;
             }
             let t = torque[i];
@@ -438,7 +442,7 @@ impl Simulation {
                 *w += damped(t[k], *w, lambda) * ii * dt;
             }
             let v = p.vel[i];
-            add_assign(&mut p.pos[i], scale(v, dt));
+            p.pos[i] += v * dt;
         }
         self.steps += 1;
         if !stats {
@@ -480,7 +484,7 @@ impl Simulation {
         let mut out = Vec::new();
         for pair in &self.pairs {
             let (i, j) = (pair.i as usize, pair.j as usize);
-            let d = norm(sub(p.pos[j], p.pos[i]));
+            let d = (p.pos[j] - p.pos[i]).norm();
             let rsum = p.radius[i] + p.radius[j];
             if d <= factor * rsum {
                 out.push((pair.i, pair.j, rsum - d));

@@ -1,7 +1,7 @@
 //! Random sequential placement of the loose cloud without overlap (thesis 4.1 step 3).
 
 use super::GenerationError;
-use crate::vec3::{dot, sub};
+use nalgebra::Vector3;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -13,24 +13,25 @@ pub fn place_randomly(
     size: [f64; 3],
     attempts: u64,
     rng: &mut ChaCha8Rng,
-) -> Result<Vec<[f64; 3]>, GenerationError> {
+) -> Result<Vec<Vector3<f64>>, GenerationError> {
     let r_max = radii.iter().copied().fold(0.0, f64::max);
     let cell = 2.0 * r_max;
     let dims: [usize; 3] = std::array::from_fn(|k| ((size[k] / cell).floor() as usize).max(1));
-    let cell_of = |x: &[f64; 3]| -> [usize; 3] {
+    let cell_of = |x: &Vector3<f64>| -> [usize; 3] {
         std::array::from_fn(|k| (((x[k] / size[k]) * dims[k] as f64) as usize).min(dims[k] - 1))
     };
     let widths: [f64; 3] = std::array::from_fn(|k| size[k] / dims[k] as f64);
     let index = |c: [usize; 3]| (c[2] * dims[1] + c[1]) * dims[0] + c[0];
     let mut grid: Vec<Vec<u32>> = vec![Vec::new(); dims[0] * dims[1] * dims[2]];
-    let mut centres: Vec<[f64; 3]> = Vec::with_capacity(radii.len());
+    let mut centres: Vec<Vector3<f64>> = Vec::with_capacity(radii.len());
     for (id, &r) in radii.iter().enumerate() {
         // How many cells away a sphere of radius r_max can still overlap this one.
         let reach: [i64; 3] = std::array::from_fn(|k| ((r + r_max) / widths[k]).ceil() as i64);
         let mut placed = None;
         for _ in 0..attempts {
-            let x: [f64; 3] =
-                std::array::from_fn(|k| r + rng.random::<f64>() * (size[k] - 2.0 * r));
+            // One draw per axis, x first.
+            let x: Vector3<f64> =
+                std::array::from_fn(|k| r + rng.random::<f64>() * (size[k] - 2.0 * r)).into();
             let c = cell_of(&x);
             let mut free = true;
             'search: for dz in -reach[2]..=reach[2] {
@@ -50,9 +51,8 @@ pub fn place_randomly(
                         }
                         for &j in &grid[index([xx as usize, y as usize, z as usize])] {
                             let j = j as usize;
-                            let d = sub(centres[j], x);
                             let min = r + radii[j];
-                            if dot(d, d) < min * min {
+                            if (centres[j] - x).norm_squared() < min * min {
                                 free = false;
                                 break 'search;
                             }
@@ -94,8 +94,7 @@ mod tests {
                 assert!(c[i][k] - radii[i] >= 0.0 && c[i][k] + radii[i] <= size[k]);
             }
             for j in 0..i {
-                let d = sub(c[j], c[i]);
-                assert!(dot(d, d).sqrt() >= radii[i] + radii[j]);
+                assert!((c[j] - c[i]).norm() >= radii[i] + radii[j]);
             }
         }
     }

@@ -197,7 +197,10 @@ pub fn generate(
         .pos
         .iter()
         .zip(&sim.particles.radius)
-        .map(|(&centre, &radius)| Sphere { centre, radius })
+        .map(|(centre, &radius)| Sphere {
+            centre: (*centre).into(),
+            radius,
+        })
         .collect();
     let packing = Packing::new(spheres)?;
     sim.refresh_pairs();
