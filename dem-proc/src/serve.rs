@@ -7,11 +7,11 @@
 //! its work directory: every bond made, as a line between the current particle centres, with
 //! its state.
 
-use dem::{BondedAggregate, BreakMode, RelaxOutcome};
+use dem::{BondedAggregate, RelaxOutcome};
 use protocol::cli::ServeArgs;
 use protocol::exit_code;
 use protocol::frames::{frame_file_name, FrameSchedule};
-use protocol::messages::{self, BondBreak, DemReportHeader};
+use protocol::messages::{BondBreak, BreakMode, DemReportHeader};
 use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
 use results::{DataArray, PolyData};
@@ -95,14 +95,14 @@ impl BondFrames {
         Self {
             schedule: FrameSchedule::new(cfg),
             dir: args.work_dir.clone(),
-            state: vec![0.0; aggregate.bonded_pairs().len()],
+            state: vec![0.0; aggregate.bonds().len()],
         }
     }
 
     fn record(&mut self, outcome: &RelaxOutcome) {
         for b in &outcome.broken {
-            if let Some(s) = self.state.get_mut(b.bond) {
-                *s = match b.mode {
+            if let Some(s) = self.state.get_mut(b.bond.index()) {
+                *s = match b.failure.mode {
                     BreakMode::Tension => 1.0,
                     BreakMode::Shear => 2.0,
                 };
@@ -118,9 +118,9 @@ impl BondFrames {
         }
         let mut frame = PolyData::new(aggregate.positions().iter().map(|&x| x.into()).collect());
         frame.lines = aggregate
-            .bonded_pairs()
+            .bonds()
             .iter()
-            .map(|&[i, j]| [i as u64, j as u64])
+            .map(|b| b.particles.map(u64::from))
             .collect();
         frame.cell_data = vec![
             DataArray::scalars("broken", self.state.clone()),
@@ -202,7 +202,8 @@ fn serve_steps(
             result.map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
         }
         let header = DemReportHeader {
-            weakest_bond_strength_n: aggregate.min_tensile_strength(),
+            // PROTOCOL.md: +inf when no bond was made.
+            weakest_bond_strength_n: aggregate.min_tensile_strength().unwrap_or(f64::INFINITY),
             ..report_header(&outcome)
         };
         dem.send_report(header, &broken_events(&outcome))?;
@@ -239,14 +240,10 @@ fn broken_events(outcome: &RelaxOutcome) -> Vec<BondBreak> {
         .broken
         .iter()
         .map(|b| {
-            let mode = match b.mode {
-                BreakMode::Tension => messages::BreakMode::Tension,
-                BreakMode::Shear => messages::BreakMode::Shear,
-            };
             BondBreak::new(
-                b.bond as u64,
-                [b.particles[0] as u64, b.particles[1] as u64],
-                mode,
+                u64::from(b.bond.0),
+                b.particles.map(u64::from),
+                b.failure.mode,
                 b.position.into(),
             )
         })

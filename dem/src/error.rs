@@ -1,7 +1,10 @@
-//! Errors of the DEM library.
+//! Errors of the DEM library, each with the error it comes from as its source.
+
+use protocol::config::ConfigError;
+use protocol::packing::PackingError;
 
 /// Why a DEM operation was refused.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, thiserror::Error)]
 pub enum DemError {
     /// The force vector does not have 3 N entries.
     #[error("external forces: expected {expected} values (3 per particle), got {found}")]
@@ -29,18 +32,68 @@ pub enum DemError {
         /// Length given.
         found: usize,
     },
-    /// The configuration is invalid.
+    /// The `[dem]` section is invalid.
     #[error(transparent)]
-    Config(#[from] ConfigErrorText),
+    Config(#[from] ConfigError),
 }
 
-/// A config error kept as text (so `DemError` stays comparable).
-#[derive(Debug, thiserror::Error, PartialEq)]
-#[error("{0}")]
-pub struct ConfigErrorText(pub String);
-
-impl From<protocol::config::ConfigError> for DemError {
-    fn from(e: protocol::config::ConfigError) -> Self {
-        DemError::Config(ConfigErrorText(e.to_string()))
-    }
+/// Why a packing could not be generated.
+#[derive(Debug, thiserror::Error)]
+pub enum GenerationError {
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The loose cloud does not fit the box.
+    #[error(
+        "only {placed} of {total} spheres could be placed without overlap ({attempts} attempts \
+         for the next one): too many particles for the box at this initial porosity"
+    )]
+    TooDense {
+        /// Spheres placed.
+        placed: usize,
+        /// Spheres requested.
+        total: usize,
+        /// Attempts per sphere.
+        attempts: u64,
+    },
+    /// The size parameters ask for an absurd number of spheres.
+    #[error("`{key}` gives {count:e} spheres, more than can be indexed")]
+    TooManyParticles {
+        /// The key responsible.
+        key: String,
+        /// The count.
+        count: f64,
+    },
+    /// A bidisperse fraction rounds to zero spheres.
+    #[error("bidisperse cloud has {coarse} coarse and {fine} fine spheres; both must be >= 1")]
+    EmptyFraction {
+        /// Coarse count.
+        coarse: usize,
+        /// Fine count.
+        fine: usize,
+    },
+    /// A stage did not reach equilibrium within `packing.max_steps`.
+    #[error(
+        "{stage} stage did not converge in {steps} steps (mean wall stress {mean_stress:.4e} Pa, \
+         target {target:.4e} Pa); raise packing.max_steps"
+    )]
+    NotConverged {
+        /// Stage name.
+        stage: &'static str,
+        /// Steps done.
+        steps: u64,
+        /// Mean wall stress reached (Pa).
+        mean_stress: f64,
+        /// Target (Pa).
+        target: f64,
+    },
+    /// Compaction needs a wall on every face of the box (the wall stresses need face areas).
+    #[error("compaction needs a closed box of six walls, the simulation has {walls}")]
+    OpenBox {
+        /// Walls present.
+        walls: usize,
+    },
+    /// The result is not a valid packing (NaN etc.).
+    #[error("generated packing is invalid")]
+    Packing(#[from] PackingError),
 }

@@ -27,7 +27,7 @@
 //! assert!(out.converged && out.broken.is_empty());
 //! ```
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod aggregate;
 pub mod contact;
@@ -38,7 +38,7 @@ pub mod generation;
 /// The vector type of the public API (positions, forces), so callers name the same version.
 pub use nalgebra;
 
-pub use aggregate::{BondedAggregate, BrokenBond, DamageSummary, RelaxOutcome};
-pub use contact::BreakMode;
-pub use error::DemError;
-pub use generation::{generate, Generated, GenerationError, PackingReport};
+pub use aggregate::{BondStatus, BondedAggregate, DamageSummary, RelaxOutcome, RelaxationSummary};
+pub use engine::BrokenBond;
+pub use error::{DemError, GenerationError};
+pub use generation::{generate, Generated, PackingReport};

@@ -2,7 +2,8 @@
 
 use dem::contact::{normal_stiffness, wall_stiffness};
 use dem::nalgebra::Vector3;
-use dem::{BondedAggregate, BreakMode};
+use dem::BondedAggregate;
+use protocol::messages::BreakMode;
 use protocol::packing::{Packing, Sphere};
 use run_config::DemConfig;
 use std::f64::consts::PI;
@@ -98,7 +99,8 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
     let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
     assert_eq!(agg.bond_count(), 1);
     let fn_max = cfg.tensile_strength * PI * r * r;
-    assert!((agg.min_tensile_strength() - fn_max).abs() / fn_max < 1e-12);
+    let weakest = agg.min_tensile_strength().expect("one bond");
+    assert!((weakest - fn_max).abs() / fn_max < 1e-12);
     let mut broken_at = None;
     // Quasi-static ramp: a step load overshoots its static value, so approach F_n,max in
     // steps of 0.05 up to 0.9, 0.01 up to 0.99, then 1e-4 up to 1.01.
@@ -111,9 +113,12 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
             .unwrap();
         let out = agg.relax();
         if let Some(b) = out.broken.first() {
-            assert_eq!(b.mode, BreakMode::Tension);
+            assert_eq!(b.failure.mode, BreakMode::Tension);
             assert_eq!(b.particles, [0, 1]);
-            assert!((-b.normal_force - fn_max).abs() / fn_max < 1e-3, "{b:?}");
+            assert!(
+                (-b.failure.normal_force - fn_max).abs() / fn_max < 1e-3,
+                "{b:?}"
+            );
             broken_at = Some(load);
             break;
         }
@@ -148,7 +153,8 @@ fn external_forces_are_set_not_accumulated() {
     assert_eq!(once.positions(), twice.positions());
     // Pi = max |F| / min F_n,max.
     let fn_max = cfg.tensile_strength * PI * 0.3e-3f64.powi(2);
-    assert!((once.load_ratio() - 3e-3 / fn_max).abs() < 1e-12 * once.load_ratio().abs().max(1.0));
+    let pi = once.load_ratio().expect("bonds were made");
+    assert!((pi - 3e-3 / fn_max).abs() < 1e-12 * pi.abs().max(1.0));
 }
 
 #[test]
@@ -359,12 +365,12 @@ fn a_particle_whose_last_bond_breaks_is_held_from_then_on() {
         ..tight()
     };
     let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
-    let pull = 2.0 * agg.min_tensile_strength();
+    let pull = 2.0 * agg.min_tensile_strength().expect("one bond");
     agg.set_external_forces(&[0.0, 0.0, -pull, 0.0, 0.0, pull])
         .unwrap();
     let out = agg.relax();
     assert_eq!(out.broken.len(), 1, "{out:?}");
-    assert_eq!(out.broken[0].mode, BreakMode::Tension);
+    assert_eq!(out.broken[0].failure.mode, BreakMode::Tension);
     assert_eq!(agg.held(), &[true, true]);
     assert!(out.converged, "{out:?}");
     assert_eq!((out.held_loaded, out.held_max_force), (2, pull));

@@ -220,18 +220,10 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         }
     }
     // Where the largest displacements are: particles by number of bonds at the start.
-    let spheres = packing.spheres();
     let mut bonds = vec![0usize; n];
-    for i in 0..n {
-        for j in i + 1..n {
-            let d: f64 = (0..3)
-                .map(|k| (spheres[j].centre[k] - spheres[i].centre[k]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            if d <= dem.bond_detection_factor * (spheres[i].radius + spheres[j].radius) {
-                bonds[i] += 1;
-                bonds[j] += 1;
-            }
+    for b in agg.bonds() {
+        for i in b.particles {
+            bonds[i as usize] += 1;
         }
     }
     let mut by_bonds = [0.0f64; 4];
@@ -328,7 +320,7 @@ fn generation_and_relaxation() -> anyhow::Result<()> {
     let (out, wall, s) = timed(|| agg.relax());
     println!(
         "relax mono1600 to xi < {}: converged {}, {} iterations, CPU {s:.3} s (wall {wall:.3} s), xi {:.2e}, broken {}, \
-         max bond utilisation {:.2e}, Pi {:.2e}",
+         max bond utilisation {:.2e}, Pi {}",
         dem.unbalanced_force_tolerance,
         out.converged,
         out.iterations,
@@ -336,34 +328,23 @@ fn generation_and_relaxation() -> anyhow::Result<()> {
         out.broken.len(),
         out.max_bond_utilisation,
         agg.load_ratio()
+            .map_or("- (no bonds)".to_string(), |pi| format!("{pi:.2e}"))
     );
-    // Same forces, but none on the rattlers (particles touching no other particle).
-    let spheres = g.packing.spheres();
-    let mut touches = vec![false; spheres.len()];
-    for i in 0..spheres.len() {
-        for j in i + 1..spheres.len() {
-            let d: f64 = (0..3)
-                .map(|k| (spheres[j].centre[k] - spheres[i].centre[k]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            if d <= spheres[i].radius + spheres[j].radius {
-                touches[i] = true;
-                touches[j] = true;
-            }
-        }
-    }
+    // Same forces, but none on the rattlers (particles touching no other particle: with the
+    // default detection factor 1.0, those without a bond, held from the start).
+    let mut no_rattlers = BondedAggregate::new(&g.packing, &dem)?;
+    let rattlers = no_rattlers.held().to_vec();
     let caged: Vec<f64> = forces
         .iter()
         .enumerate()
-        .map(|(k, &f)| if touches[k / 3] { f } else { 0.0 })
+        .map(|(k, &f)| if rattlers[k / 3] { 0.0 } else { f })
         .collect();
-    let mut no_rattlers = BondedAggregate::new(&g.packing, &dem)?;
     no_rattlers.set_external_forces(&caged)?;
     let (out, wall, s) = timed(|| no_rattlers.relax());
     println!(
         "relax mono1600 without forces on the {} rattlers: converged {}, {} iterations, CPU {s:.3} s \
          (wall {wall:.3} s), xi {:.2e}",
-        touches.iter().filter(|t| !**t).count(),
+        rattlers.iter().filter(|&&r| r).count(),
         out.converged,
         out.iterations,
         out.unbalanced_force_ratio,

@@ -1,30 +1,12 @@
 //! [`BondedAggregate`]: bonds at the contacts of a packing, relaxed under external forces.
 
-use crate::contact::{Bond, BondStrength, BreakMode, PairState};
-use crate::engine::{Material, Particles, Simulation, Wall, Walls};
+use crate::contact::{Bond, BondId, BondStrength, PairState};
+use crate::engine::{BrokenBond, Particles, Simulation, Wall, Walls};
 use crate::error::DemError;
 use nalgebra::Vector3;
+use protocol::messages::BreakMode;
 use protocol::packing::Packing;
 use run_config::DemConfig;
-
-/// One bond that failed during a relaxation.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BrokenBond {
-    /// Bond id (0.. in the order of [`BondedAggregate::new`]).
-    pub bond: usize,
-    /// The two particle ids.
-    pub particles: [usize; 2],
-    /// Mode 1 (tension) or mode 2 (shear).
-    pub mode: BreakMode,
-    /// Contact point at failure (m).
-    pub position: Vector3<f64>,
-    /// Normal force at failure (N, compression positive).
-    pub normal_force: f64,
-    /// Shear force magnitude at failure (N).
-    pub shear_force: f64,
-    /// Iteration of the relaxation at which it failed (1-based).
-    pub iteration: u64,
-}
 
 /// Result of one [`BondedAggregate::relax`].
 #[derive(Clone, Debug, PartialEq)]
@@ -40,7 +22,8 @@ pub struct RelaxOutcome {
     pub iterations: u64,
     /// xi (Eq. 6.10) at the last check.
     pub unbalanced_force_ratio: f64,
-    /// Bonds broken during this call, in the order they failed.
+    /// Bonds broken during this call, in the order they failed (`step` counts the steps of
+    /// the aggregate since [`BondedAggregate::new`]).
     pub broken: Vec<BrokenBond>,
     /// Largest |F_n| / F_n,max over intact bonds seen at the checks of this call (-).
     pub max_bond_utilisation: f64,
@@ -75,18 +58,60 @@ pub struct DamageSummary {
     pub max_bond_utilisation: f64,
 }
 
+/// One bond made by [`BondedAggregate::new`] and what became of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BondStatus {
+    /// Its two particles, lower id first.
+    pub particles: [u32; 2],
+    /// How it broke; `None` while intact.
+    pub broken: Option<BreakMode>,
+}
+
+/// What the relaxations since [`BondedAggregate::new`] did: how they ended and the held
+/// particles they met (largest counts of any call).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RelaxationSummary {
+    /// Calls of [`BondedAggregate::relax`].
+    pub relaxations: u64,
+    /// Iterations of all of them.
+    pub iterations: u64,
+    /// Calls that stopped at `max_iterations` without converging.
+    pub unconverged: u64,
+    /// Calls that converged by the absolute criterion while xi was not met.
+    pub converged_absolute: u64,
+    /// Largest number of held particles after a call.
+    pub held_particles: usize,
+    /// Largest number of held particles with a non-zero external force in a call.
+    pub held_loaded: usize,
+    /// Largest |external force| on a held particle (N, after `force_scale`), not applied.
+    pub held_max_force: f64,
+}
+
+impl RelaxationSummary {
+    fn add(&mut self, o: &RelaxOutcome) {
+        self.relaxations += 1;
+        self.iterations += o.iterations;
+        self.unconverged += u64::from(!o.converged);
+        self.converged_absolute += u64::from(o.converged_absolute);
+        self.held_particles = self.held_particles.max(o.held_particles);
+        self.held_loaded = self.held_loaded.max(o.held_loaded);
+        self.held_max_force = self.held_max_force.max(o.held_max_force);
+    }
+}
+
 /// A packing whose touching pairs are bonded, held by frictionless walls on the bottom and the
 /// four sides (top open), relaxed quasi-statically under one external force per particle.
 #[derive(Clone, Debug)]
 pub struct BondedAggregate {
     sim: Simulation,
     cfg: DemConfig,
-    initiated: usize,
-    /// Particle ids of every bond made, indexed by bond id (for output; broken ones included).
-    bonded_pairs: Vec<[usize; 2]>,
-    min_tensile_strength: f64,
+    /// Every bond made, indexed by [`BondId`], broken ones included.
+    bonds: Vec<BondStatus>,
+    /// Smallest F_n,max of the bonds made; `None` without bonds.
+    min_tensile_strength: Option<f64>,
     max_external: f64,
     summary: DamageSummary,
+    relaxations: RelaxationSummary,
     /// Force scale of the absolute convergence criterion: the mean interaction force at the
     /// end of the last converged relaxation (N), 0 before the first.
     force_scale_reached: f64,
@@ -112,61 +137,49 @@ impl BondedAggregate {
         let radii: Vec<f64> = spheres.iter().map(|s| s.radius).collect();
         let mean_radius = radii.iter().sum::<f64>() / radii.len() as f64;
         let max_radius = radii.iter().copied().fold(0.0, f64::max);
-        let mut particles = Particles::new(centres, radii);
-        let dt = particles.set_masses(
-            cfg.density,
-            cfg.young_modulus,
-            cfg.time_step_safety,
-            cfg.density_scaling,
-        );
         let (lo, hi) = packing.extents();
-        let walls = Walls::box_faces(lo, hi, false);
         // The neighbour list must see every pair the detection factor can bond.
         let detection_reach = (cfg.bond_detection_factor - 1.0).max(0.0) * 2.0 * max_radius;
         let skin = (cfg.neighbour_skin * mean_radius).max(2.0 * detection_reach);
-        let material = Material {
-            young_modulus: cfg.young_modulus,
-            stiffness_ratio: cfg.stiffness_ratio,
-            friction_tan: cfg.friction_tan(),
-        };
-        let mut sim = Simulation::new(particles, walls, material, cfg.local_damping, dt, skin);
+        let mut sim = Simulation::from_config(
+            Particles::new(centres, radii),
+            Walls::box_faces(lo, hi, false),
+            cfg,
+            cfg.friction_tan(),
+            skin,
+        );
         let sigma_t = cfg.tensile_strength * cfg.strength_scale;
         let cohesion = cfg.cohesion * cfg.strength_scale;
         let touching = sim.touching_pairs(cfg.bond_detection_factor);
-        let mut min_tensile = f64::INFINITY;
+        let mut min_tensile: Option<f64> = None;
+        let mut bonds = Vec::with_capacity(touching.len());
         let mut k = 0;
-        let bonded_pairs = touching
-            .iter()
-            .map(|&(i, j, _)| [i as usize, j as usize])
-            .collect();
-        for (id, (i, j, overlap)) in touching.into_iter().enumerate() {
+        for (i, j, overlap) in touching {
             while (sim.pairs[k].i, sim.pairs[k].j) != (i, j) {
                 k += 1;
             }
             let r = &sim.particles.radius;
             let strength = BondStrength::new(r[i as usize], r[j as usize], sigma_t, cohesion);
-            min_tensile = min_tensile.min(strength.tensile);
-            sim.pairs[k].state = PairState::bonded(
-                Bond {
-                    id: id as u32,
-                    strength,
-                },
-                overlap,
-            );
+            min_tensile = Some(min_tensile.map_or(strength.tensile, |m| m.min(strength.tensile)));
+            let id = BondId(bonds.len() as u32);
+            sim.pairs[k].state = PairState::bonded(Bond { id, strength }, overlap);
+            bonds.push(BondStatus {
+                particles: [i, j],
+                broken: None,
+            });
         }
-        let initiated = sim.intact_bonds();
         sim.hold_unbonded();
         Ok(Self {
             sim,
             cfg: cfg.clone(),
-            initiated,
-            bonded_pairs,
-            min_tensile_strength: min_tensile,
-            max_external: 0.0,
             summary: DamageSummary {
-                initiated,
+                initiated: bonds.len(),
                 ..DamageSummary::default()
             },
+            bonds,
+            min_tensile_strength: min_tensile,
+            max_external: 0.0,
+            relaxations: RelaxationSummary::default(),
             force_scale_reached: 0.0,
         })
     }
@@ -178,7 +191,7 @@ impl BondedAggregate {
 
     /// Bonds made by [`BondedAggregate::new`].
     pub fn bonds_initiated(&self) -> usize {
-        self.initiated
+        self.bonds.len()
     }
 
     /// Number of particles N.
@@ -247,7 +260,8 @@ impl BondedAggregate {
     pub fn relax(&mut self) -> RelaxOutcome {
         let tol = self.cfg.unbalanced_force_tolerance;
         let interval = self.cfg.check_interval;
-        let first_step = self.sim.steps;
+        // Placeholders until the first iteration, which is always a check
+        // (`max_iterations` >= 1).
         let mut outcome = RelaxOutcome {
             converged: false,
             converged_absolute: false,
@@ -288,20 +302,13 @@ impl BondedAggregate {
                 }
             }
         }
-        for e in self.sim.breakages.drain(..) {
-            match e.mode {
+        outcome.broken = std::mem::take(&mut self.sim.breakages);
+        for b in &outcome.broken {
+            match b.failure.mode {
                 BreakMode::Tension => self.summary.broken_tension += 1,
                 BreakMode::Shear => self.summary.broken_shear += 1,
             }
-            outcome.broken.push(BrokenBond {
-                bond: e.bond as usize,
-                particles: [e.particles[0] as usize, e.particles[1] as usize],
-                mode: e.mode,
-                position: e.position,
-                normal_force: e.normal_force,
-                shear_force: e.shear_force,
-                iteration: e.step - first_step + 1,
-            });
+            self.bonds[b.bond.index()].broken = Some(b.failure.mode);
         }
         outcome.intact_bonds = self.sim.intact_bonds();
         let p = &self.sim.particles;
@@ -318,11 +325,12 @@ impl BondedAggregate {
             .max_bond_utilisation
             .max(outcome.max_bond_utilisation);
         let broken = self.summary.broken_tension + self.summary.broken_shear;
-        self.summary.damage_fraction = if self.initiated > 0 {
-            broken as f64 / self.initiated as f64
+        self.summary.damage_fraction = if self.summary.initiated > 0 {
+            broken as f64 / self.summary.initiated as f64
         } else {
             0.0
         };
+        self.relaxations.add(&outcome);
         outcome
     }
 
@@ -352,8 +360,8 @@ impl BondedAggregate {
         &self.sim.walls.list
     }
 
-    /// Smallest F_n,max among the bonds made (N, with `strength_scale`); infinite without bonds.
-    pub fn min_tensile_strength(&self) -> f64 {
+    /// Smallest F_n,max among the bonds made (N, with `strength_scale`); `None` without bonds.
+    pub fn min_tensile_strength(&self) -> Option<f64> {
         self.min_tensile_strength
     }
 
@@ -362,9 +370,10 @@ impl BondedAggregate {
         self.max_external
     }
 
-    /// Pi = max |F_cap| / min F_n,max (model.md sec. 8) for the forces currently set (-).
-    pub fn load_ratio(&self) -> f64 {
-        self.max_external / self.min_tensile_strength
+    /// Pi = max |F_cap| / min F_n,max (model.md sec. 8) for the forces currently set (-);
+    /// `None` without bonds.
+    pub fn load_ratio(&self) -> Option<f64> {
+        self.min_tensile_strength.map(|s| self.max_external / s)
     }
 
     /// Held particles (no intact bond), by id.
@@ -383,9 +392,14 @@ impl BondedAggregate {
         self.summary
     }
 
-    /// Particle ids of every bond made at the start, indexed by bond id, broken ones included
-    /// ([`RelaxOutcome::broken`] says which broke when).
-    pub fn bonded_pairs(&self) -> &[[usize; 2]] {
-        &self.bonded_pairs
+    /// Every bond made at the start, indexed by [`BondId`], broken ones included, with how it
+    /// broke ([`RelaxOutcome::broken`] says when).
+    pub fn bonds(&self) -> &[BondStatus] {
+        &self.bonds
+    }
+
+    /// How the relaxations so far ended, and the held particles they met.
+    pub fn relaxations(&self) -> RelaxationSummary {
+        self.relaxations
     }
 }

@@ -2,4 +2,6 @@
 
 mod bonded_aggregate;
 
-pub use bonded_aggregate::{BondedAggregate, BrokenBond, DamageSummary, RelaxOutcome};
+pub use bonded_aggregate::{
+    BondStatus, BondedAggregate, DamageSummary, RelaxOutcome, RelaxationSummary,
+};

@@ -6,6 +6,7 @@
 //! The force on i is the opposite.
 
 use nalgebra::Vector3;
+use protocol::messages::BreakMode;
 
 /// Normal stiffness k_n = 2 E R1 R2 / (R1 + R2) (N/m), thesis Eq. 6.4.
 #[inline]
@@ -18,16 +19,6 @@ pub fn normal_stiffness(young_modulus: f64, r1: f64, r2: f64) -> f64 {
 #[inline]
 pub fn wall_stiffness(young_modulus: f64, r: f64) -> f64 {
     2.0 * young_modulus * r
-}
-
-/// How a bond failed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum BreakMode {
-    /// Mode 1: the tensile normal force reached F_n,max.
-    Tension,
-    /// Mode 2: the shear force reached F_s,max = c A + F_n tan(phi).
-    Shear,
 }
 
 /// Strength of one bond, from the smaller radius (thesis Eq. 6.7-6.8, model.md sec. 7).
@@ -58,11 +49,22 @@ impl BondStrength {
     }
 }
 
+/// Index of a bond in the order the bonds were made (0, 1, ...).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct BondId(pub u32);
+
+impl BondId {
+    /// The id as an index into a per-bond list.
+    pub fn index(self) -> usize {
+        self.0 as usize
+    }
+}
+
 /// An intact bond.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Bond {
-    /// Bond id (index in the order bonds were made).
-    pub id: u32,
+    /// Its id.
+    pub id: BondId,
     /// Its strength.
     pub strength: BondStrength,
 }
@@ -112,7 +114,9 @@ pub struct PairInput {
     pub shear_increment: Vector3<f64>,
 }
 
-/// A bond failure reported by [`PairState::update`].
+/// A bond failure as the pair law sees it (reported by [`PairState::update`]): how and under
+/// which forces. Mode 1 ([`BreakMode::Tension`]): the tensile normal force reached F_n,max;
+/// mode 2 ([`BreakMode::Shear`]): the shear force reached F_s,max = c A + F_n tan(phi).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Breakage {
     /// Failure mode.
@@ -310,7 +314,13 @@ mod tests {
         let fn_max = SIGMA_T * std::f64::consts::PI * r * r;
         assert!((strength.tensile - fn_max).abs() / fn_max < 1e-12);
         let overlap0 = 2e-9;
-        let mut state = PairState::bonded(Bond { id: 0, strength }, overlap0);
+        let mut state = PairState::bonded(
+            Bond {
+                id: BondId(0),
+                strength,
+            },
+            overlap0,
+        );
         // At the bonding distance the bond carries no force.
         let out = state.update(&input(overlap0, [0.0; 3]), kn, PSI * kn, tan30());
         assert_eq!(out.normal_force, 0.0);
@@ -343,7 +353,13 @@ mod tests {
         let ks = PSI * kn;
         let strength = BondStrength::new(r1, r2, SIGMA_T, C);
         let area = std::f64::consts::PI * r1 * r1;
-        let mut state = PairState::bonded(Bond { id: 3, strength }, 0.0);
+        let mut state = PairState::bonded(
+            Bond {
+                id: BondId(3),
+                strength,
+            },
+            0.0,
+        );
         // Compressive preload F_n = 0.3 N raises the shear strength by F_n tan(phi).
         let preload = 0.3;
         let overlap = preload / kn;

@@ -4,6 +4,6 @@
 mod law;
 
 pub use law::{
-    normal_stiffness, wall_stiffness, Bond, BondStrength, BreakMode, Breakage, PairInput,
+    normal_stiffness, wall_stiffness, Bond, BondId, BondStrength, Breakage, PairInput,
     PairResponse, PairState,
 };

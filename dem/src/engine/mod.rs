@@ -6,6 +6,6 @@ mod simulation;
 mod walls;
 
 pub use neighbours::NeighbourList;
-pub use particles::Particles;
-pub use simulation::{BreakEvent, Interaction, Material, Simulation, StepStats};
+pub use particles::{Inertia, Particles};
+pub use simulation::{BrokenBond, Interaction, Material, Simulation, StepStats};
 pub use walls::{Wall, Walls};

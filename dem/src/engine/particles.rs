@@ -2,6 +2,29 @@
 
 use crate::contact::wall_stiffness;
 use nalgebra::Vector3;
+use run_config::DemConfig;
+
+/// How masses and the stable time step follow from the radii ([`Particles::set_masses`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inertia {
+    /// Solid density rho (kg/m^3).
+    pub density: f64,
+    /// Fraction of the critical time step used (-).
+    pub time_step_safety: f64,
+    /// Raise the inertial masses so that every particle has the same critical step.
+    pub density_scaling: bool,
+}
+
+impl Inertia {
+    /// The `[dem]` values.
+    pub fn from_config(dem: &DemConfig) -> Self {
+        Self {
+            density: dem.density,
+            time_step_safety: dem.time_step_safety,
+            density_scaling: dem.density_scaling,
+        }
+    }
+}
 
 /// Spheres with translational and rotational state. Inertial masses may be density-scaled.
 #[derive(Clone, Debug, Default)]
@@ -30,7 +53,10 @@ pub struct Particles {
 }
 
 impl Particles {
-    /// Particles at rest at `centres` with `radii`; call [`Particles::set_masses`] next.
+    /// Particles at rest at `centres` with `radii`, masses not set yet ([`Simulation::new`]
+    /// sets them).
+    ///
+    /// [`Simulation::new`]: crate::engine::Simulation::new
     pub fn new(centres: Vec<Vector3<f64>>, radii: Vec<f64>) -> Self {
         let n = centres.len();
         Self {
@@ -58,18 +84,18 @@ impl Particles {
     }
 
     /// Sets masses m = rho 4/3 pi R^3 and inertia 2/5 m R^2 and returns the stable time step
-    /// `safety * min_i sqrt(m_i / (2 E R_i))`; 2 E R_i bounds the stiffness of any contact of i.
+    /// `time_step_safety * min_i sqrt(m_i / (2 E R_i))` for elastic modulus `young` (Pa);
+    /// 2 E R_i bounds the stiffness of any contact of i.
     ///
     /// With `density_scaling`, the time step is instead taken from the particle with the
     /// largest sqrt(m_i / (2 E R_i)) and every other particle's inertial mass (and inertia) is
     /// raised so that its own critical step equals it. Statics are unchanged (no gravity).
-    pub fn set_masses(
-        &mut self,
-        density: f64,
-        young: f64,
-        safety: f64,
-        density_scaling: bool,
-    ) -> f64 {
+    pub fn set_masses(&mut self, inertia: &Inertia, young: f64) -> f64 {
+        let Inertia {
+            density,
+            time_step_safety: safety,
+            density_scaling,
+        } = *inertia;
         let mass: Vec<f64> = self
             .radius
             .iter()

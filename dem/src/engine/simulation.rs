@@ -3,9 +3,10 @@
 //! The loop is free of I/O and logging; bond failures are collected into
 //! [`Simulation::breakages`] for the caller to report.
 
-use super::{NeighbourList, Particles, Walls};
-use crate::contact::{normal_stiffness, wall_stiffness, BreakMode, PairState};
+use super::{Inertia, NeighbourList, Particles, Walls};
+use crate::contact::{normal_stiffness, wall_stiffness, BondId, Breakage, PairState};
 use nalgebra::Vector3;
+use run_config::DemConfig;
 
 /// Material constants of the contact law.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -16,6 +17,17 @@ pub struct Material {
     pub stiffness_ratio: f64,
     /// tan(phi) of the interparticle friction angle (-). Walls are frictionless.
     pub friction_tan: f64,
+}
+
+impl Material {
+    /// The `[dem]` stiffnesses with interparticle friction `friction_tan` = tan(phi).
+    pub fn from_config(dem: &DemConfig, friction_tan: f64) -> Self {
+        Self {
+            young_modulus: dem.young_modulus,
+            stiffness_ratio: dem.stiffness_ratio,
+            friction_tan,
+        }
+    }
 }
 
 /// A pair of particles in the neighbour list, with its carried state.
@@ -32,23 +44,19 @@ pub struct Interaction {
     pub state: PairState,
 }
 
-/// A bond that failed during a step.
+/// A bond that failed: which, where, when and how.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BreakEvent {
-    /// Bond id.
-    pub bond: u32,
-    /// The two particles.
+pub struct BrokenBond {
+    /// The bond.
+    pub bond: BondId,
+    /// Its two particles, lower id first.
     pub particles: [u32; 2],
-    /// Failure mode.
-    pub mode: BreakMode,
-    /// Contact point (m): on the line of centres, between the surfaces.
+    /// Contact point at failure (m): on the line of centres, between the surfaces.
     pub position: Vector3<f64>,
-    /// Normal force at failure (N, compression positive).
-    pub normal_force: f64,
-    /// Shear force magnitude at failure (N).
-    pub shear_force: f64,
-    /// Step at which it failed (counted from the start of the simulation).
+    /// Step of the simulation in which it failed (counted from its start, 0-based).
     pub step: u64,
+    /// Mode and forces at failure.
+    pub failure: Breakage,
 }
 
 /// Sums evaluated during a step when asked for.
@@ -82,12 +90,14 @@ pub struct Simulation {
     pub pairs: Vec<Interaction>,
     /// Contact constants.
     pub material: Material,
+    /// How masses and the time step follow from the radii.
+    pub inertia: Inertia,
     /// Cundall local damping coefficient (-).
     pub damping: f64,
     /// Time step (s).
     pub dt: f64,
     /// Bond failures since the caller last drained this.
-    pub breakages: Vec<BreakEvent>,
+    pub breakages: Vec<BrokenBond>,
     /// Steps done.
     pub steps: u64,
     neighbours: NeighbourList,
@@ -134,21 +144,23 @@ fn damped(f: f64, v: f64, lambda: f64) -> f64 {
 }
 
 impl Simulation {
-    /// A simulation of `particles` (masses already set) inside `walls`, with Verlet skin
-    /// `skin` (m) and time step `dt` (s).
+    /// A simulation of `particles` inside `walls`, with Cundall damping `damping` (-) and
+    /// Verlet skin `skin` (m); sets the masses and the stable time step from `inertia`.
     pub fn new(
-        particles: Particles,
+        mut particles: Particles,
         walls: Walls,
         material: Material,
+        inertia: Inertia,
         damping: f64,
-        dt: f64,
         skin: f64,
     ) -> Self {
+        let dt = particles.set_masses(&inertia, material.young_modulus);
         let mut sim = Self {
             particles,
             walls,
             pairs: Vec::new(),
             material,
+            inertia,
             damping,
             dt,
             breakages: Vec::new(),
@@ -162,6 +174,20 @@ impl Simulation {
         };
         sim.refresh_pairs();
         sim
+    }
+
+    /// [`Simulation::new`] with the stiffnesses, masses and damping of `[dem]` and friction
+    /// `friction_tan` = tan(phi).
+    pub fn from_config(
+        particles: Particles,
+        walls: Walls,
+        dem: &DemConfig,
+        friction_tan: f64,
+        skin: f64,
+    ) -> Self {
+        let material = Material::from_config(dem, friction_tan);
+        let inertia = Inertia::from_config(dem);
+        Self::new(particles, walls, material, inertia, dem.local_damping, skin)
     }
 
     /// Number of neighbour-list rebuilds so far.
@@ -240,13 +266,17 @@ impl Simulation {
         self.update_stiffnesses();
     }
 
-    /// Multiplies every radius by `factor` (packing growth) and updates the pair stiffnesses.
-    /// Radii must only change through here: the contact loop reads the cached k_n.
+    /// Multiplies every radius by `factor` (packing growth) and updates the pair stiffnesses,
+    /// the masses and the time step. Radii must only change through here: the contact loop
+    /// reads the cached k_n.
     pub fn scale_radii(&mut self, factor: f64) {
         for r in self.particles.radius.iter_mut() {
             *r *= factor;
         }
         self.update_stiffnesses();
+        self.dt = self
+            .particles
+            .set_masses(&self.inertia, self.material.young_modulus);
     }
 
     fn update_stiffnesses(&mut self) {
@@ -355,14 +385,12 @@ impl Simulation {
                         }
                     }
                 }
-                self.breakages.push(BreakEvent {
+                self.breakages.push(BrokenBond {
                     bond: b.id,
                     particles: [pair.i, pair.j],
-                    mode: broken.mode,
                     position: pos[i] + nrm * (ri - 0.5 * overlap),
-                    normal_force: broken.normal_force,
-                    shear_force: broken.shear_force,
                     step: self.steps,
+                    failure: broken,
                 });
             }
             if !out.active {

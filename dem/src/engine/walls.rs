@@ -51,31 +51,31 @@ impl Walls {
             .map(|w| w.position)
     }
 
-    /// Box lower and upper corners from the walls present (NaN where a wall is missing).
-    pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
-        let mut lo = [f64::NAN; 3];
-        let mut hi = [f64::NAN; 3];
-        for w in &self.list {
-            if w.upper {
-                hi[w.axis] = w.position;
-            } else {
-                lo[w.axis] = w.position;
-            }
-        }
-        (lo, hi)
+    /// Box lower and upper corners, when every face of the box has a wall (a closed box).
+    pub fn bounds(&self) -> Option<([f64; 3], [f64; 3])> {
+        let lo: [Option<f64>; 3] = std::array::from_fn(|axis| self.position(axis, false));
+        let hi: [Option<f64>; 3] = std::array::from_fn(|axis| self.position(axis, true));
+        let lo = [lo[0]?, lo[1]?, lo[2]?];
+        let hi = [hi[0]?, hi[1]?, hi[2]?];
+        Some((lo, hi))
     }
 
-    /// Normal stress on each wall (Pa): force / area of the box face (needs all six walls for
-    /// a finite area).
-    pub fn stresses(&self) -> Vec<f64> {
-        let (lo, hi) = self.bounds();
-        self.list
-            .iter()
-            .map(|w| {
-                let a = (w.axis + 1) % 3;
-                let b = (w.axis + 2) % 3;
-                w.force / ((hi[a] - lo[a]) * (hi[b] - lo[b]))
-            })
-            .collect()
+    /// Area of the face of the closed box `bounds` that `wall` stands on (m^2).
+    pub fn face_area(wall: &Wall, (lo, hi): ([f64; 3], [f64; 3])) -> f64 {
+        let a = (wall.axis + 1) % 3;
+        let b = (wall.axis + 2) % 3;
+        (hi[a] - lo[a]) * (hi[b] - lo[b])
+    }
+
+    /// Normal stress on each wall (Pa): force / area of its face; `None` unless the box is
+    /// closed (an open face has no area).
+    pub fn stresses(&self) -> Option<Vec<f64>> {
+        let bounds = self.bounds()?;
+        Some(
+            self.list
+                .iter()
+                .map(|w| w.force / Self::face_area(w, bounds))
+                .collect(),
+        )
     }
 }

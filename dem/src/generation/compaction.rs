@@ -1,7 +1,7 @@
 //! The two DEM stages of thesis 4.1: growth with fixed walls, then servo-controlled walls.
 
-use super::GenerationError;
-use crate::engine::Simulation;
+use crate::engine::{Simulation, Walls};
+use crate::error::GenerationError;
 use run_config::{DemConfig, PackingConfig};
 
 /// What the compaction did.
@@ -27,6 +27,18 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
+/// Corners and wall stresses of the closed box `sim` is compacted in.
+type BoxState = (([f64; 3], [f64; 3]), Vec<f64>);
+
+fn box_state(sim: &Simulation) -> Result<BoxState, GenerationError> {
+    let open = || GenerationError::OpenBox {
+        walls: sim.walls.list.len(),
+    };
+    let bounds = sim.walls.bounds().ok_or_else(open)?;
+    let stresses = sim.walls.stresses().ok_or_else(open)?;
+    Ok((bounds, stresses))
+}
+
 /// Runs both stages on `sim` (six walls, no bonds). The radii, masses and time step of `sim`
 /// are updated at every growth event.
 pub fn compact(
@@ -40,14 +52,6 @@ pub fn compact(
         ..CompactionOutcome::default()
     };
     let budget = cfg.max_steps;
-    let reset_masses = |sim: &mut Simulation| {
-        sim.dt = sim.particles.set_masses(
-            dem.density,
-            dem.young_modulus,
-            dem.time_step_safety,
-            dem.density_scaling,
-        );
-    };
     // Stage 1: grow while the mean wall stress is below the target, by a multiplier that
     // shrinks in proportion to the remaining stress gap; stop once the stress is reached and
     // the packing is in equilibrium.
@@ -59,7 +63,7 @@ pub fn compact(
         let check = sim.steps.is_multiple_of(cfg.growth_interval);
         let stats = sim.step(check);
         if let Some(stats) = stats {
-            let sigma = mean(&sim.walls.stresses());
+            let sigma = mean(&box_state(sim)?.1);
             out.unbalanced_force_ratio = stats.unbalanced_force_ratio;
             if sigma >= target * (1.0 - cfg.stress_tolerance)
                 && stats.unbalanced_force_ratio < cfg.unbalanced_force_tolerance
@@ -69,7 +73,6 @@ pub fn compact(
             if sigma < target {
                 let m = 1.0 + (cfg.growth_factor - 1.0) * (target - sigma) / target;
                 sim.scale_radii(m);
-                reset_masses(sim);
                 out.growth_events += 1;
                 out.total_growth *= m;
             }
@@ -86,8 +89,7 @@ pub fn compact(
         }
         let check = sim.steps.is_multiple_of(dem.check_interval);
         let stats = sim.step(check);
-        let stresses = sim.walls.stresses();
-        let (lo, hi) = sim.walls.bounds();
+        let (bounds, stresses) = box_state(sim)?;
         if let Some(stats) = stats {
             out.unbalanced_force_ratio = stats.unbalanced_force_ratio;
             let in_band = stresses
@@ -99,9 +101,7 @@ pub fn compact(
             }
         }
         for (w, sigma) in sim.walls.list.iter_mut().zip(&stresses) {
-            let a = (w.axis + 1) % 3;
-            let b = (w.axis + 2) % 3;
-            let area = (hi[a] - lo[a]) * (hi[b] - lo[b]);
+            let area = Walls::face_area(w, bounds);
             // Outward when over-stressed; a wall touching nothing moves inward at full speed.
             let outward = if w.stiffness > 0.0 {
                 (cfg.servo_gain * (sigma - target) * area / w.stiffness).clamp(-max_move, max_move)
@@ -117,10 +117,13 @@ pub fn compact(
 }
 
 fn not_converged(stage: &'static str, sim: &Simulation, target: f64) -> GenerationError {
-    GenerationError::NotConverged {
-        stage,
-        steps: sim.steps,
-        mean_stress: mean(&sim.walls.stresses()),
-        target,
+    match box_state(sim) {
+        Ok((_, stresses)) => GenerationError::NotConverged {
+            stage,
+            steps: sim.steps,
+            mean_stress: mean(&stresses),
+            target,
+        },
+        Err(open) => open,
     }
 }

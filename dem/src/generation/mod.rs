@@ -8,5 +8,6 @@ mod sizes;
 
 pub use compaction::{compact, CompactionOutcome};
 pub use placement::place_randomly;
-pub use report::{generate, Generated, GenerationError, PackingReport};
+pub use report::{generate, Generated, PackingReport, Porosity};
+pub(crate) use sizes::sphere_volume;
 pub use sizes::{initial_radii, InitialSizes};

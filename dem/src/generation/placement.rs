@@ -1,6 +1,6 @@
 //! Random sequential placement of the loose cloud without overlap (thesis 4.1 step 3).
 
-use super::GenerationError;
+use crate::error::GenerationError;
 use nalgebra::Vector3;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

@@ -1,68 +1,13 @@
 //! [`generate`]: the whole generation, and the `packing.json` summary it produces.
 
-use super::{compact, initial_radii, place_randomly, CompactionOutcome};
-use crate::engine::{Material, Particles, Simulation, Walls};
-use protocol::packing::{Packing, PackingError, Sphere};
+use super::{compact, initial_radii, place_randomly, sphere_volume, CompactionOutcome};
+use crate::engine::{Particles, Simulation, Walls};
+use crate::error::GenerationError;
+use protocol::packing::{Packing, Sphere};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use run_config::{DemConfig, PackingConfig};
 use serde::Serialize;
-use std::f64::consts::PI;
-
-/// Why a packing could not be generated.
-#[derive(Debug, thiserror::Error)]
-pub enum GenerationError {
-    /// The configuration is invalid.
-    #[error(transparent)]
-    Config(#[from] protocol::config::ConfigError),
-    /// The loose cloud does not fit the box.
-    #[error(
-        "only {placed} of {total} spheres could be placed without overlap ({attempts} attempts \
-         for the next one): too many particles for the box at this initial porosity"
-    )]
-    TooDense {
-        /// Spheres placed.
-        placed: usize,
-        /// Spheres requested.
-        total: usize,
-        /// Attempts per sphere.
-        attempts: u64,
-    },
-    /// The size parameters ask for an absurd number of spheres.
-    #[error("`{key}` gives {count:e} spheres, more than can be indexed")]
-    TooManyParticles {
-        /// The key responsible.
-        key: String,
-        /// The count.
-        count: f64,
-    },
-    /// A bidisperse fraction rounds to zero spheres.
-    #[error("bidisperse cloud has {coarse} coarse and {fine} fine spheres; both must be >= 1")]
-    EmptyFraction {
-        /// Coarse count.
-        coarse: usize,
-        /// Fine count.
-        fine: usize,
-    },
-    /// A stage did not reach equilibrium within `packing.max_steps`.
-    #[error(
-        "{stage} stage did not converge in {steps} steps (mean wall stress {mean_stress:.4e} Pa, \
-         target {target:.4e} Pa); raise packing.max_steps"
-    )]
-    NotConverged {
-        /// Stage name.
-        stage: &'static str,
-        /// Steps done.
-        steps: u64,
-        /// Mean wall stress reached (Pa).
-        mean_stress: f64,
-        /// Target (Pa).
-        target: f64,
-    },
-    /// The result is not a valid packing (NaN etc.).
-    #[error("generated packing is invalid: {0}")]
-    Packing(#[from] PackingError),
-}
 
 /// A porosity with the volume it refers to.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -141,10 +86,6 @@ pub struct Generated {
 /// `packing.placement_min_scale`).
 const PLACEMENT_SHRINK: f64 = 0.95;
 
-fn volume(r: f64) -> f64 {
-    4.0 / 3.0 * PI * r.powi(3)
-}
-
 /// Generates a packing as thesis 4.1 from `[packing]` and the stiffness/density/damping of
 /// `[dem]`, seeded with `seed` (ChaCha8). Same inputs, bit-identical spheres.
 pub fn generate(
@@ -168,27 +109,13 @@ pub fn generate(
         }
     };
     let initial_porosity_used =
-        1.0 - radii.iter().map(|&r| volume(r)).sum::<f64>() / cfg.box_volume();
-    let mut particles = Particles::new(centres, radii);
-    let dt = particles.set_masses(
-        dem.density,
-        dem.young_modulus,
-        dem.time_step_safety,
-        dem.density_scaling,
-    );
+        1.0 - radii.iter().map(|&r| sphere_volume(r)).sum::<f64>() / cfg.box_volume();
     let r_mean0 = sizes.radii.iter().sum::<f64>() / sizes.radii.len() as f64;
-    let material = Material {
-        young_modulus: dem.young_modulus,
-        stiffness_ratio: dem.stiffness_ratio,
-        friction_tan: cfg.compaction_friction_deg.to_radians().tan(),
-    };
-    let walls = Walls::box_faces([0.0; 3], size, true);
-    let mut sim = Simulation::new(
-        particles,
-        walls,
-        material,
-        dem.local_damping,
-        dt,
+    let mut sim = Simulation::from_config(
+        Particles::new(centres, radii),
+        Walls::box_faces([0.0; 3], size, true),
+        dem,
+        cfg.compaction_friction_deg.to_radians().tan(),
         dem.neighbour_skin * r_mean0,
     );
     let compaction = compact(&mut sim, cfg, dem)?;
@@ -212,8 +139,10 @@ pub fn generate(
         contacts[j as usize] += 1;
     }
     let radii = &sim.particles.radius;
-    let solid: f64 = radii.iter().map(|&r| volume(r)).sum();
-    let (walls_lo, walls_hi) = sim.walls.bounds();
+    let solid: f64 = radii.iter().map(|&r| sphere_volume(r)).sum();
+    let (walls_lo, walls_hi) = sim.walls.bounds().ok_or(GenerationError::OpenBox {
+        walls: sim.walls.list.len(),
+    })?;
     let wall_box: f64 = (0..3).map(|k| walls_hi[k] - walls_lo[k]).product();
     let (extents_lo, extents_hi) = packing.extents();
     let extents_box: f64 = (0..3).map(|k| extents_hi[k] - extents_lo[k]).product();
@@ -222,7 +151,7 @@ pub fn generate(
     let mut acc = 0.0;
     let mut volume_median_radius = by_size[0];
     for &r in &by_size {
-        acc += volume(r);
+        acc += sphere_volume(r);
         if acc >= 0.5 * solid {
             volume_median_radius = r;
             break;
@@ -230,7 +159,7 @@ pub fn generate(
     }
     let (coarse_particles, fine_particles, fine_volume_fraction) = match sizes.coarse {
         Some(nc) => {
-            let fine: f64 = radii[nc..].iter().map(|&r| volume(r)).sum();
+            let fine: f64 = radii[nc..].iter().map(|&r| sphere_volume(r)).sum();
             (Some(nc), Some(n - nc), Some(fine / solid))
         }
         None => (None, None, None),

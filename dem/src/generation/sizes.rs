@@ -1,6 +1,6 @@
 //! Radii of the loose cloud: mono, bidisperse or polydisperse (thesis 4.1, model.md sec. 7).
 
-use super::GenerationError;
+use crate::error::GenerationError;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use run_config::PackingConfig;
@@ -15,7 +15,8 @@ pub struct InitialSizes {
     pub coarse: Option<usize>,
 }
 
-fn sphere_volume(r: f64) -> f64 {
+/// Volume of a sphere of radius `r`, 4/3 pi r^3 (m^3).
+pub(crate) fn sphere_volume(r: f64) -> f64 {
     4.0 / 3.0 * PI * r.powi(3)
 }
 
