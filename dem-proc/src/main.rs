@@ -1,6 +1,7 @@
 //! `dem-proc`: generates packings and serves the DEM side of a coupled run.
 
-mod cli;
+mod error;
+mod generate;
 mod serve;
 
 use clap::{Parser, Subcommand};
@@ -20,16 +21,22 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Generate a packing (thesis 4.1) and write packing.csv and packing.json.
-    Generate(cli::generate::GenerateArgs),
+    Generate(generate::GenerateArgs),
     /// Serve the DEM side of a coupled run (started by the orchestrator; see PROTOCOL.md).
     Serve(protocol::cli::ServeArgs),
 }
 
 fn main() -> ExitCode {
     results::logging::init();
-    let cli = Cli::parse();
-    match cli.command {
-        Command::Generate(args) => cli::generate::run(args),
-        Command::Serve(args) => serve::run(args),
+    let result = match Cli::parse().command {
+        Command::Generate(args) => generate::run(&args),
+        Command::Serve(args) => serve::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{}", e.report());
+            ExitCode::from(e.exit_code())
+        }
     }
 }

@@ -1,251 +1,175 @@
 //! The DEM side of a coupled run: `dem-proc serve`, started by the orchestrator.
 //!
-//! Bonds the packing ([`BondedAggregate::new`]), announces the bond count in the handshake,
-//! then per coupling step: set the capillary forces, relax to equilibrium, send positions back
-//! (two-way coupling) and report the bonds broken in the step (PROTOCOL.md section 5).
-//! At the frame steps of `[output]` ([`FrameSchedule`]) it writes `vtk/bonds_<step>.vtp` into
-//! its work directory: every bond made, as a line between the current particle centres, with
-//! its state.
+//! Stages: load the config and the packing, bond the packing ([`BondedAggregate::new`]),
+//! connect (the bond count goes into the handshake), then per coupling step: set the capillary
+//! forces, relax to equilibrium, write the frame if due, send the positions back (two-way
+//! coupling) and report the bonds broken in the step (PROTOCOL.md section 5). At the frame
+//! steps of `[output]` ([`FrameSchedule`]) it writes `vtk/bonds_<step>.vtp` into its work
+//! directory: every bond made, as a line between the current particle centres, with its state.
+//! Time per stage goes to `timings.json` in the work directory (the orchestrator copies it
+//! into `run.json`).
 
+use crate::error::Error;
 use dem::{BondedAggregate, RelaxOutcome};
 use protocol::cli::ServeArgs;
-use protocol::exit_code;
 use protocol::frames::{frame_file_name, FrameSchedule};
-use protocol::messages::{BondBreak, BreakMode, DemReportHeader};
+use protocol::messages::{BondBreak, DemReportHeader, ForceHeader};
 use protocol::peer::{DemEvent, DemPeer};
-use protocol::ProtocolError;
-use results::{DataArray, PolyData};
-use std::process::ExitCode;
-use std::time::Instant;
+use results::{Counters, DataArray, PolyData};
+use std::path::PathBuf;
+
+/// The stages of `timings.json`. `exchange` includes waiting for the PNM's forces; `relax`
+/// includes setting them.
+const STAGES: [&str; 4] = ["bonding", "relax", "exchange", "output"];
 
 /// Serves one coupled run.
-pub fn run(args: ServeArgs) -> ExitCode {
-    let inputs = match run_config::load_serve_inputs(&args) {
-        Ok(inputs) => inputs,
-        Err(e) => {
-            tracing::error!("{e}");
-            return ExitCode::from(e.exit_code());
-        }
-    };
-    let mut timings = Timings::default();
-    let t = Instant::now();
-    let mut aggregate = match BondedAggregate::new(&inputs.packing, &inputs.config.dem) {
-        Ok(a) => a,
-        Err(e) => {
-            tracing::error!("cannot bond the packing: {e}");
-            return ExitCode::from(exit_code::INPUT);
-        }
-    };
-    timings.bonding = t.elapsed().as_secs_f64();
+pub fn run(args: &ServeArgs) -> Result<(), Error> {
+    let mut timings = Counters::new(&STAGES);
+    let inputs = run_config::load_serve_inputs(args)?;
+    let mut aggregate = timings
+        .time("bonding", || {
+            BondedAggregate::new(&inputs.packing, &inputs.config.dem)
+        })
+        .map_err(Error::Bonding)?;
     tracing::info!(
         particles = aggregate.particle_count(),
         bonds = aggregate.bond_count(),
         time_step_s = aggregate.time_step(),
         "bonded aggregate ready"
     );
-    let served = args
-        .peer_setup(
-            &inputs.config.coupling,
-            &inputs.packing,
-            aggregate.bond_count() as u64,
-        )
-        .and_then(DemPeer::connect)
-        .and_then(|mut dem| {
-            let frames = BondFrames::new(&args, &inputs.config.output, &aggregate);
-            serve_steps(&mut dem, &mut aggregate, frames, &mut timings)
-        });
-    match served {
-        Ok(steps) => {
-            let path = args.work_dir.join("timings.json");
-            let text = serde_json::to_string_pretty(&timings).unwrap_or_default();
-            if let Err(e) = std::fs::write(&path, text) {
-                tracing::error!("cannot write {}: {e}", path.display());
-                return ExitCode::from(exit_code::FAILURE);
-            }
-            let damage = aggregate.damage();
-            tracing::info!(
-                steps,
-                broken_tension = damage.broken_tension,
-                broken_shear = damage.broken_shear,
-                max_bond_utilisation = damage.max_bond_utilisation,
-                "run finished"
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            tracing::error!("{e}");
-            ExitCode::from(e.exit_code())
-        }
-    }
-}
-
-/// Bond states for the VTK frames: 0 intact, 1 broken in tension, 2 broken in shear.
-struct BondFrames {
-    schedule: FrameSchedule,
-    dir: std::path::PathBuf,
-    state: Vec<f64>,
-}
-
-impl BondFrames {
-    fn new(
-        args: &ServeArgs,
-        cfg: &protocol::config::OutputConfig,
-        aggregate: &BondedAggregate,
-    ) -> Self {
-        Self {
-            schedule: FrameSchedule::new(cfg),
-            dir: args.work_dir.clone(),
-            state: vec![0.0; aggregate.bonds().len()],
-        }
-    }
-
-    fn record(&mut self, outcome: &RelaxOutcome) {
-        for b in &outcome.broken {
-            if let Some(s) = self.state.get_mut(b.bond.index()) {
-                *s = match b.failure.mode {
-                    BreakMode::Tension => 1.0,
-                    BreakMode::Shear => 2.0,
-                };
-            }
-        }
-    }
-
-    /// Writes the frame of `step` if the schedule says so. A frame that cannot be written is
-    /// logged and skipped: output trouble must not end the run.
-    fn write_if_due(&mut self, step: u64, saturation: f64, aggregate: &BondedAggregate) {
-        if !self.schedule.is_frame(saturation) {
-            return;
-        }
-        let mut frame = PolyData::new(aggregate.positions().iter().map(|&x| x.into()).collect());
-        frame.lines = aggregate
-            .bonds()
-            .iter()
-            .map(|b| b.particles.map(u64::from))
-            .collect();
-        frame.cell_data = vec![
-            DataArray::scalars("broken", self.state.clone()),
-            DataArray::scalars(
-                "intact",
-                self.state.iter().map(|&s| f64::from(s == 0.0)).collect(),
-            ),
-        ];
-        let path = self.dir.join(frame_file_name("bonds", step));
-        if let Err(e) = frame.write(&path) {
-            tracing::warn!("cannot write {}: {e}", path.display());
-        }
-    }
-}
-
-/// What the relaxations did over the run, logged at the end.
-#[derive(Default)]
-struct RelaxTally {
-    unconverged: u64,
-    converged_absolute: u64,
-    held_particles: usize,
-    held_loaded: usize,
-    held_max_force: f64,
-}
-
-impl RelaxTally {
-    fn add(&mut self, o: &RelaxOutcome) {
-        self.unconverged += u64::from(!o.converged);
-        self.converged_absolute += u64::from(o.converged_absolute);
-        self.held_particles = self.held_particles.max(o.held_particles);
-        self.held_loaded = self.held_loaded.max(o.held_loaded);
-        self.held_max_force = self.held_max_force.max(o.held_max_force);
-    }
-}
-
-/// Wall-clock seconds per stage, written to `timings.json` in the work directory (the
-/// orchestrator copies it into `run.json`). `exchange` includes waiting for the PNM's forces.
-#[derive(Default, serde::Serialize)]
-struct Timings {
-    bonding: f64,
-    relax: f64,
-    exchange: f64,
-    output: f64,
-}
-
-fn serve_steps(
-    dem: &mut DemPeer,
-    aggregate: &mut BondedAggregate,
-    mut frames: BondFrames,
-    timings: &mut Timings,
-) -> Result<u64, ProtocolError> {
-    let mut steps = 0;
-    let mut tally = RelaxTally::default();
+    let setup = args.peer_setup(
+        &inputs.config.coupling,
+        &inputs.packing,
+        aggregate.bond_count() as u64,
+    )?;
+    let mut peer = DemPeer::connect(setup)?;
+    let mut frames = BondFrames {
+        schedule: FrameSchedule::new(&inputs.config.output),
+        dir: args.work_dir.clone(),
+    };
+    let mut steps = 0u64;
     loop {
-        let t = Instant::now();
-        let DemEvent::Forces(forces) = dem.next_forces()? else {
-            timings.exchange += t.elapsed().as_secs_f64();
+        let DemEvent::Forces(forces) = timings.time("exchange", || peer.next_forces())? else {
             break;
         };
-        timings.exchange += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        aggregate
-            .set_external_forces(forces.values())
-            .map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
-        let (step, saturation) = (forces.header().coupling_step, forces.header().saturation);
-        // Release the shared-memory sample before the (long) relaxation.
-        drop(forces);
-        let outcome = aggregate.relax();
-        timings.relax += t.elapsed().as_secs_f64();
-        tally.add(&outcome);
-        let t = Instant::now();
-        frames.record(&outcome);
-        frames.write_if_due(step, saturation, aggregate);
-        timings.output += t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        if dem.two_way() {
-            let mut result = Ok(());
-            dem.send_positions(|out| result = aggregate.write_positions(out))?;
-            result.map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
-        }
-        let header = DemReportHeader {
-            // PROTOCOL.md: +inf when no bond was made.
-            weakest_bond_strength_n: aggregate.min_tensile_strength().unwrap_or(f64::INFINITY),
-            ..report_header(&outcome)
-        };
-        dem.send_report(header, &broken_events(&outcome))?;
-        timings.exchange += t.elapsed().as_secs_f64();
+        let step = timings.time("relax", || set_forces(&mut aggregate, forces))?;
+        let outcome = timings.time("relax", || aggregate.relax());
+        timings.time("output", || frames.write_if_due(&step, &aggregate));
+        timings.time("exchange", || {
+            send_results(&mut peer, &aggregate, &outcome, step.coupling_step)
+        })?;
         steps += 1;
     }
+    let path = args.work_dir.join("timings.json");
+    timings
+        .write_json(&path)
+        .map_err(|source| Error::Write { path, source })?;
+    let r = aggregate.relaxations();
+    let damage = aggregate.damage();
     tracing::info!(
         steps,
-        unconverged_steps = tally.unconverged,
-        converged_by_absolute_criterion = tally.converged_absolute,
-        held_particles = tally.held_particles,
-        held_loaded_particles = tally.held_loaded,
-        held_max_force_n = tally.held_max_force,
-        "relaxations (held particles: no intact bond, capillary force not applied)"
+        unconverged_steps = r.unconverged,
+        converged_by_absolute_criterion = r.converged_absolute,
+        held_particles = r.held_particles,
+        held_loaded_particles = r.held_loaded,
+        held_max_force_n = r.held_max_force,
+        broken_tension = damage.broken_tension,
+        broken_shear = damage.broken_shear,
+        max_bond_utilisation = damage.max_bond_utilisation,
+        "run finished (held particles: no intact bond, capillary force not applied)"
     );
-    Ok(steps)
+    Ok(())
 }
 
-fn report_header(outcome: &RelaxOutcome) -> DemReportHeader {
-    DemReportHeader {
-        coupling_step: 0, // set by DemPeer::send_report
+/// Sets the forces of one coupling step and releases their shared-memory sample before the
+/// (long) relaxation; returns the step's header.
+fn set_forces(
+    aggregate: &mut BondedAggregate,
+    forces: protocol::peer::Vectors<ForceHeader>,
+) -> Result<ForceHeader, Error> {
+    let header = *forces.header();
+    aggregate
+        .set_external_forces(forces.values())
+        .map_err(|source| Error::Exchange {
+            step: header.coupling_step,
+            source,
+        })?;
+    Ok(header)
+}
+
+/// Sends the positions (two-way coupling) and the step report with the bonds broken in it.
+fn send_results(
+    peer: &mut DemPeer,
+    aggregate: &BondedAggregate,
+    outcome: &RelaxOutcome,
+    step: u64,
+) -> Result<(), Error> {
+    if peer.two_way() {
+        let mut written = Ok(());
+        peer.send_positions(|out| written = aggregate.write_positions(out))?;
+        written.map_err(|source| Error::Exchange { step, source })?;
+    }
+    let header = DemReportHeader {
+        coupling_step: 0, // DemPeer::send_report sets it
         iterations: outcome.iterations,
         converged: u32::from(outcome.converged),
         reserved: 0,
         unbalanced_force_ratio: outcome.unbalanced_force_ratio,
         max_bond_utilisation: outcome.max_bond_utilisation,
         intact_bonds: outcome.intact_bonds as u64,
-        weakest_bond_strength_n: f64::INFINITY,
-    }
-}
-
-fn broken_events(outcome: &RelaxOutcome) -> Vec<BondBreak> {
-    outcome
+        // PROTOCOL.md: +inf when no bond was made.
+        weakest_bond_strength_n: aggregate.min_tensile_strength().unwrap_or(f64::INFINITY),
+    };
+    let broken: Vec<BondBreak> = outcome
         .broken
         .iter()
         .map(|b| {
+            let [i, j] = b.particles;
             BondBreak::new(
                 u64::from(b.bond.0),
-                b.particles.map(u64::from),
+                [u64::from(i), u64::from(j)],
                 b.failure.mode,
                 b.position.into(),
             )
         })
-        .collect()
+        .collect();
+    peer.send_report(header, &broken)?;
+    Ok(())
+}
+
+/// The VTK frames of the bonds.
+struct BondFrames {
+    schedule: FrameSchedule,
+    dir: PathBuf,
+}
+
+impl BondFrames {
+    /// Writes the frame of `step` if the schedule says so: every bond made as a line, with
+    /// `broken` = 0 intact, 1 broken in tension, 2 broken in shear (the wire values of
+    /// [`protocol::messages::BreakMode`]) and `intact` = 1 or 0. A frame that cannot be
+    /// written is logged and skipped: output trouble must not end the run.
+    fn write_if_due(&mut self, step: &ForceHeader, aggregate: &BondedAggregate) {
+        if !self.schedule.is_frame(step.saturation) {
+            return;
+        }
+        let bonds = aggregate.bonds();
+        let mut frame = PolyData::new(aggregate.positions().iter().map(|&x| x.into()).collect());
+        frame.lines = bonds.iter().map(|b| b.particles.map(u64::from)).collect();
+        let broken = bonds
+            .iter()
+            .map(|b| b.broken.map_or(0.0, |mode| f64::from(mode as u32)))
+            .collect();
+        let intact = bonds
+            .iter()
+            .map(|b| f64::from(b.broken.is_none()))
+            .collect();
+        frame.cell_data = vec![
+            DataArray::scalars("broken", broken),
+            DataArray::scalars("intact", intact),
+        ];
+        let path = self.dir.join(frame_file_name("bonds", step.coupling_step));
+        if let Err(e) = frame.write(&path) {
+            tracing::warn!("cannot write {}: {e}", path.display());
+        }
+    }
 }

@@ -1,3 +1,0 @@
-//! Subcommands of the `dem-proc` binary.
-
-pub mod generate;
