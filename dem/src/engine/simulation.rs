@@ -109,26 +109,18 @@ pub struct Simulation {
     hold_unbonded: bool,
     /// Particles that lost their last bond during the current step.
     newly_held: Vec<u32>,
-    /// Per-pair geometry of the current step (reused buffer).
-    geometry: Vec<PairGeometry>,
+    /// Per-pair geometry of the current step (reused buffer); `None` for a pair that neither
+    /// touches nor is bonded.
+    geometry: Vec<Option<PairGeometry>>,
 }
 
-/// Unit normal and centre distance of a pair in this step; `distance` < 0 marks a pair that
-/// neither touches nor is bonded.
+/// Unit normal and centre distance of a pair that touches or is bonded, in this step.
 #[derive(Clone, Copy, Debug)]
 struct PairGeometry {
     normal: Vector3<f64>,
     distance: f64,
     /// |shear force| after this step's increment.
     shear_norm: f64,
-}
-
-impl PairGeometry {
-    const APART: Self = Self {
-        normal: Vector3::new(0.0, 0.0, 0.0),
-        distance: -1.0,
-        shear_norm: 0.0,
-    };
 }
 
 /// Damps one force component against the velocity (Cundall): F - lambda |F| sign(v).
@@ -325,29 +317,29 @@ impl Simulation {
                 let reach = rad[i] + rad[j] - pair.state.reference_overlap;
                 if dist2 >= reach * reach {
                     pair.state.shear = Vector3::zeros();
-                    geometry.push(PairGeometry::APART);
+                    geometry.push(None);
                     continue;
                 }
             }
             let dist = dist2.sqrt();
-            geometry.push(PairGeometry {
+            geometry.push(Some(PairGeometry {
                 normal: d * (1.0 / dist),
                 distance: dist,
                 shear_norm: 0.0,
-            });
+            }));
         }
         // Pass 2, shear kinematics (old shear force turned into the new tangent plane, then
         // the increment of this step): geometry and velocities only, independent per pair,
         // split in two short loops for the same reason as pass 1.
         for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
-            if g.distance >= 0.0 {
+            if let Some(g) = g {
                 pair.state.rotate_shear(g.normal);
             }
         }
         for (pair, g) in self.pairs.iter_mut().zip(geometry.iter_mut()) {
-            if g.distance < 0.0 {
+            let Some(g) = g else {
                 continue;
-            }
+            };
             let (i, j) = (pair.i as usize, pair.j as usize);
             let (ri, rj) = (rad[i], rad[j]);
             let nrm = g.normal;
@@ -362,9 +354,9 @@ impl Simulation {
         }
         // Pass 3, the pair law and the force sums.
         for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
-            if g.distance < 0.0 {
+            let Some(g) = g else {
                 continue;
-            }
+            };
             let i = pair.i as usize;
             let j = pair.j as usize;
             let (ri, rj) = (rad[i], rad[j]);
