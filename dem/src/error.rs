@@ -60,7 +60,7 @@ pub enum GenerationError {
     #[error("`{key}` gives {count:e} spheres, more than can be indexed")]
     TooManyParticles {
         /// The key responsible.
-        key: String,
+        key: &'static str,
         /// The count.
         count: f64,
     },

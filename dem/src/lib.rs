@@ -38,7 +38,7 @@ pub mod generation;
 /// The vector type of the public API (positions, forces), so callers name the same version.
 pub use nalgebra;
 
-pub use aggregate::{BondStatus, BondedAggregate, DamageSummary, RelaxOutcome, RelaxationSummary};
+pub use aggregate::{BondDamage, BondStatus, BondedAggregate, RelaxOutcome, RelaxationSummary};
 pub use engine::BrokenBond;
 pub use error::{DemError, GenerationError};
 pub use generation::{generate, Generated, PackingReport};

@@ -12,9 +12,9 @@
 //!   aggregate under that force sequence step by step (as `dem-proc serve` does) and reports
 //!   CPU time per step, iterations, unconverged steps, the largest displacement and a hash of
 //!   the final positions (the same hash on two runs = bit-identical results); `--csv` writes
-//!   step, iterations, converged, converged by the absolute criterion, held particles with a
-//!   force, mean interaction force, force scale of the absolute criterion (N), xi, max bond
-//!   utilisation, CPU s per step.
+//!   one row per step (columns named in its header: iterations, convergence, held particles
+//!   with a force, mean interaction force, force scale of the absolute criterion, xi, max bond
+//!   utilisation, CPU seconds).
 //!
 //! References (thesis setup, Yade): ~27 s to generate Mono 1600, ~314 ns per interaction per
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
@@ -24,6 +24,7 @@ use dem::BondedAggregate;
 use protocol::packing::Packing;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use results::CsvTable;
 use run_config::{DemConfig, RunConfig};
 use std::path::Path;
 use std::time::Instant;
@@ -128,26 +129,43 @@ fn record(dir: &Path, out: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One row of `dem replay --csv`: one coupling step.
+#[derive(Default, serde::Serialize)]
+struct ReplayStep {
+    step: u64,
+    iterations: u64,
+    converged: bool,
+    /// Converged by the absolute criterion while xi was not met.
+    converged_absolute: bool,
+    /// Held particles with a non-zero force (not applied).
+    held_loaded: usize,
+    mean_interaction_force_n: f64,
+    /// F_ref of the absolute criterion after the step.
+    convergence_force_scale_n: f64,
+    unbalanced_force_ratio: f64,
+    max_bond_utilisation: f64,
+    /// CPU time of set forces + relax.
+    cpu_s: f64,
+}
+
 /// Relaxes the aggregate under a recorded force sequence and reports the DEM cost.
 fn replay(args: &[String]) -> anyhow::Result<()> {
     let [dir, forces_path, rest @ ..] = args else {
-        anyhow::bail!("usage: dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--steps K]");
+        anyhow::bail!(
+            "usage: dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--steps K] [--csv OUT]"
+        );
     };
     let (cfg, packing) = results_inputs(Path::new(dir))?;
     let mut dem = cfg.dem.clone();
     let mut max_steps = u64::MAX;
-    let mut csv: Option<std::fs::File> = None;
+    let mut csv: Option<CsvTable<ReplayStep>> = None;
     let mut it = rest.iter();
     while let Some(a) = it.next() {
         let value = it.next().with_context(|| format!("{a} needs a value"))?;
         match a.as_str() {
             "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
             "--steps" => max_steps = value.parse().context("--steps")?,
-            "--csv" => {
-                csv = Some(
-                    std::fs::File::create(value).with_context(|| format!("creating {value}"))?,
-                )
-            }
+            "--csv" => csv = Some(CsvTable::create(Path::new(value))?),
             other => anyhow::bail!("unknown option {other:?}"),
         }
     }
@@ -163,7 +181,7 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
     let mut agg = BondedAggregate::new(&packing, &dem)?;
     let start = agg.positions().to_vec();
     let mut forces = vec![0.0; 3 * n];
-    let (mut cpu, mut iterations, mut unconverged, mut steps) = (0.0, 0u64, 0u64, 0u64);
+    let (mut cpu, mut steps) = (0.0, 0u64);
     let mut slowest = (0u64, 0u64);
     let wall = Instant::now();
     for chunk in bytes
@@ -180,25 +198,19 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         let out = agg.relax();
         let step_cpu = cpu_seconds() - c;
         cpu += step_cpu;
-        iterations += out.iterations;
-        if let Some(f) = csv.as_mut() {
-            use std::io::Write as _;
-            writeln!(
-                f,
-                "{steps},{},{},{},{},{:e},{:e},{:e},{:e},{:e}",
-                out.iterations,
-                u8::from(out.converged),
-                u8::from(out.converged_absolute),
-                out.held_loaded,
-                out.mean_interaction_force,
-                agg.convergence_force_scale(),
-                out.unbalanced_force_ratio,
-                out.max_bond_utilisation,
-                step_cpu
-            )?;
-        }
-        if !out.converged {
-            unconverged += 1;
+        if let Some(table) = csv.as_mut() {
+            table.push(&ReplayStep {
+                step: steps,
+                iterations: out.iterations,
+                converged: out.converged,
+                converged_absolute: out.converged_absolute,
+                held_loaded: out.held_loaded,
+                mean_interaction_force_n: out.mean_interaction_force,
+                convergence_force_scale_n: agg.convergence_force_scale(),
+                unbalanced_force_ratio: out.unbalanced_force_ratio,
+                max_bond_utilisation: out.max_bond_utilisation,
+                cpu_s: step_cpu,
+            })?;
         }
         if out.iterations > slowest.1 {
             slowest = (steps, out.iterations);
@@ -206,6 +218,8 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         steps += 1;
     }
     let wall = wall.elapsed().as_secs_f64();
+    let relaxations = agg.relaxations();
+    let (iterations, unconverged) = (relaxations.iterations, relaxations.unconverged);
     let largest = agg
         .positions()
         .iter()

@@ -43,9 +43,10 @@ pub struct RelaxOutcome {
     pub held_max_force: f64,
 }
 
-/// Bond statistics since [`BondedAggregate::new`] (model.md sec. 8).
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
-pub struct DamageSummary {
+/// Bond statistics since [`BondedAggregate::new`] (model.md sec. 8). The coupled run's
+/// `damage.json` is built by the orchestrator from the DEM's reports, not from this.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BondDamage {
     /// Bonds made at construction.
     pub initiated: usize,
     /// Broken in tension (mode 1).
@@ -110,7 +111,7 @@ pub struct BondedAggregate {
     /// Smallest F_n,max of the bonds made; `None` without bonds.
     min_tensile_strength: Option<f64>,
     max_external: f64,
-    summary: DamageSummary,
+    damage: BondDamage,
     relaxations: RelaxationSummary,
     /// Force scale of the absolute convergence criterion: the mean interaction force at the
     /// end of the last converged relaxation (N), 0 before the first.
@@ -172,9 +173,9 @@ impl BondedAggregate {
         Ok(Self {
             sim,
             cfg: cfg.clone(),
-            summary: DamageSummary {
+            damage: BondDamage {
                 initiated: bonds.len(),
-                ..DamageSummary::default()
+                ..BondDamage::default()
             },
             bonds,
             min_tensile_strength: min_tensile,
@@ -305,8 +306,8 @@ impl BondedAggregate {
         outcome.broken = std::mem::take(&mut self.sim.breakages);
         for b in &outcome.broken {
             match b.failure.mode {
-                BreakMode::Tension => self.summary.broken_tension += 1,
-                BreakMode::Shear => self.summary.broken_shear += 1,
+                BreakMode::Tension => self.damage.broken_tension += 1,
+                BreakMode::Shear => self.damage.broken_shear += 1,
             }
             self.bonds[b.bond.index()].broken = Some(b.failure.mode);
         }
@@ -320,13 +321,13 @@ impl BondedAggregate {
                 outcome.held_max_force = outcome.held_max_force.max(f);
             }
         }
-        self.summary.max_bond_utilisation = self
-            .summary
+        self.damage.max_bond_utilisation = self
+            .damage
             .max_bond_utilisation
             .max(outcome.max_bond_utilisation);
-        let broken = self.summary.broken_tension + self.summary.broken_shear;
-        self.summary.damage_fraction = if self.summary.initiated > 0 {
-            broken as f64 / self.summary.initiated as f64
+        let broken = self.damage.broken_tension + self.damage.broken_shear;
+        self.damage.damage_fraction = if self.damage.initiated > 0 {
+            broken as f64 / self.damage.initiated as f64
         } else {
             0.0
         };
@@ -388,8 +389,8 @@ impl BondedAggregate {
     }
 
     /// Bonds initiated, broken by mode, damage and the largest utilisation so far.
-    pub fn damage(&self) -> DamageSummary {
-        self.summary
+    pub fn damage(&self) -> BondDamage {
+        self.damage
     }
 
     /// Every bond made at the start, indexed by [`BondId`], broken ones included, with how it

@@ -3,5 +3,5 @@
 mod bonded_aggregate;
 
 pub use bonded_aggregate::{
-    BondStatus, BondedAggregate, DamageSummary, RelaxOutcome, RelaxationSummary,
+    BondDamage, BondStatus, BondedAggregate, RelaxOutcome, RelaxationSummary,
 };

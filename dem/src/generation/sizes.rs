@@ -20,13 +20,10 @@ pub(crate) fn sphere_volume(r: f64) -> f64 {
     4.0 / 3.0 * PI * r.powi(3)
 }
 
-fn count(volume: f64, r: f64, key: &str) -> Result<usize, GenerationError> {
+fn count(volume: f64, r: f64, key: &'static str) -> Result<usize, GenerationError> {
     let n = (volume / sphere_volume(r)).round();
     if n > u32::MAX as f64 {
-        return Err(GenerationError::TooManyParticles {
-            key: key.to_string(),
-            count: n,
-        });
+        return Err(GenerationError::TooManyParticles { key, count: n });
     }
     Ok(n as usize)
 }
@@ -59,11 +56,8 @@ pub fn initial_radii(
             rc,
             "packing.coarse_radius",
         )?;
-        let nf = count(
-            solid * cfg.fine_volume_fraction,
-            rf,
-            "packing.coarse_radius",
-        )?;
+        // The fine radius is coarse_radius / size_ratio.
+        let nf = count(solid * cfg.fine_volume_fraction, rf, "packing.size_ratio")?;
         if nc == 0 || nf == 0 {
             return Err(GenerationError::EmptyFraction {
                 coarse: nc,
