@@ -123,6 +123,46 @@ struct PairGeometry {
     shear_norm: f64,
 }
 
+/// Force statistics summed over one step's interactions (pairs, then walls).
+#[derive(Clone, Copy, Debug, Default)]
+struct ForceSums {
+    /// Sum of |F_ij| over the interactions that carry force (N).
+    contact: f64,
+    /// Their number.
+    loaded: usize,
+    /// max |F_n| / F_n,max over intact bonds.
+    max_utilisation: f64,
+    /// max |F_s| / F_s,max over intact bonds.
+    max_shear_utilisation: f64,
+}
+
+impl ForceSums {
+    /// The step's statistics, with the sum of |resultant| over the `moving` particles.
+    fn into_stats(self, resultant_sum: f64, moving: usize) -> StepStats {
+        let mean_resultant = resultant_sum / moving.max(1) as f64;
+        let mean_contact_force = if self.loaded > 0 {
+            self.contact / self.loaded as f64
+        } else {
+            0.0
+        };
+        let xi = if mean_contact_force > 0.0 {
+            mean_resultant / mean_contact_force
+        } else if mean_resultant > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        };
+        StepStats {
+            unbalanced_force_ratio: xi,
+            mean_resultant,
+            mean_contact_force,
+            loaded_interactions: self.loaded,
+            max_bond_utilisation: self.max_utilisation,
+            max_shear_utilisation: self.max_shear_utilisation,
+        }
+    }
+}
+
 /// Damps one force component against the velocity (Cundall): F - lambda |F| sign(v).
 #[inline(always)]
 fn damped(f: f64, v: f64, lambda: f64) -> f64 {
@@ -278,16 +318,25 @@ impl Simulation {
         }
     }
 
-    /// One explicit step. Returns the statistics of this step's forces when `stats` is true.
+    /// One explicit step: forces of the current positions and velocities, then one damped
+    /// integration. Returns the statistics of this step's forces when `stats` is true.
     pub fn step(&mut self, stats: bool) -> Option<StepStats> {
         if self.neighbours.needs_rebuild(&self.particles, &self.walls) {
             self.refresh_pairs();
         }
-        let dt = self.dt;
-        let mat = self.material;
+        let mut sums = ForceSums::default();
+        self.compute_forces(stats, &mut sums);
+        let (resultant_sum, moving) = self.integrate(stats);
+        self.steps += 1;
+        stats.then(|| sums.into_stats(resultant_sum, moving))
+    }
+
+    /// Sets every particle's force and torque for the current state: external force (zero for
+    /// held particles), pair forces, wall forces. Holds particles whose last bond breaks in
+    /// this pass and records the breakages. Adds the force statistics to `sums` if `stats`.
+    fn compute_forces(&mut self, stats: bool, sums: &mut ForceSums) {
         let p = &mut self.particles;
-        let n = p.len();
-        for i in 0..n {
+        for i in 0..p.len() {
             p.force[i] = if p.held[i] {
                 Vector3::zeros()
             } else {
@@ -295,10 +344,22 @@ impl Simulation {
             };
             p.torque[i] = Vector3::zeros();
         }
-        let mut contact_sum = 0.0;
-        let mut loaded = 0usize;
-        let mut max_util = 0.0f64;
-        let mut max_shear_util = 0.0f64;
+        self.pair_forces(stats, sums);
+        let p = &mut self.particles;
+        for k in self.newly_held.drain(..) {
+            let k = k as usize;
+            p.held[k] = true;
+            p.vel[k] = Vector3::zeros();
+            p.ang_vel[k] = Vector3::zeros();
+        }
+        self.wall_forces(stats, sums);
+    }
+
+    /// Adds the pair forces and torques (contact loop; see docs/dem.md "Speed").
+    fn pair_forces(&mut self, stats: bool, sums: &mut ForceSums) {
+        let dt = self.dt;
+        let mat = self.material;
+        let p = &mut self.particles;
         let pos = &p.pos;
         let vel = &p.vel;
         let ang = &p.ang_vel;
@@ -397,63 +458,72 @@ impl Simulation {
             if stats {
                 let magnitude = f.norm();
                 if magnitude > 0.0 {
-                    contact_sum += magnitude;
-                    loaded += 1;
+                    sums.contact += magnitude;
+                    sums.loaded += 1;
                 }
                 if let Some(b) = pair.state.bond {
-                    max_util = max_util.max(out.normal_force.abs() / b.strength.tensile);
+                    sums.max_utilisation = sums
+                        .max_utilisation
+                        .max(out.normal_force.abs() / b.strength.tensile);
                     let limit = b.strength.shear_limit(out.normal_force, mat.friction_tan);
-                    max_shear_util = max_shear_util.max(out.shear_force.norm() / limit);
+                    sums.max_shear_utilisation = sums
+                        .max_shear_utilisation
+                        .max(out.shear_force.norm() / limit);
                 }
             }
         }
-        for k in self.newly_held.drain(..) {
-            let k = k as usize;
-            p.held[k] = true;
-            p.vel[k] = Vector3::zeros();
-            p.ang_vel[k] = Vector3::zeros();
-        }
-        // Frictionless walls; only particles near a wall can touch it.
+    }
+
+    /// Adds the forces of the frictionless walls; only particles near a wall can touch it.
+    fn wall_forces(&mut self, stats: bool, sums: &mut ForceSums) {
+        let young = self.material.young_modulus;
+        let p = &mut self.particles;
         for (w, candidates) in self.walls.list.iter_mut().zip(&self.wall_candidates) {
             w.force = 0.0;
             w.stiffness = 0.0;
             let k = w.axis;
             for &i in candidates {
                 let i = i as usize;
-                let r = rad[i];
-                let x = pos[i][k];
+                let r = p.radius[i];
+                let x = p.pos[i][k];
                 let overlap = if w.upper {
                     x + r - w.position
                 } else {
                     w.position - (x - r)
                 };
                 if overlap > 0.0 {
-                    let kw = wall_stiffness(mat.young_modulus, r);
+                    let kw = wall_stiffness(young, r);
                     let f = kw * overlap;
-                    force[i][k] += if w.upper { -f } else { f };
+                    p.force[i][k] += if w.upper { -f } else { f };
                     w.force += f;
                     w.stiffness += kw;
                     if stats {
-                        contact_sum += f;
-                        loaded += 1;
+                        sums.contact += f;
+                        sums.loaded += 1;
                     }
                 }
             }
         }
-        // Integrate with local damping; held particles stay.
-        let lambda = self.damping;
+    }
+
+    /// Advances velocities and positions by one step with Cundall local damping; held
+    /// particles stay. Returns the sum of |resultant| over the particles that move and their
+    /// number when `stats` is true (zeros otherwise).
+    fn integrate(&mut self, stats: bool) -> (f64, usize) {
+        let (dt, lambda) = (self.dt, self.damping);
+        let p = &mut self.particles;
         let mut resultant_sum = 0.0;
         let mut moving = 0usize;
-        for i in 0..n {
+        for i in 0..p.len() {
             if p.held[i] {
                 continue;
             }
-            let f = force[i];
+            let f = p.force[i];
             if stats {
                 resultant_sum += f.norm();
                 moving += 1;
             }
-            let t = torque[i];
+            let t = p.torque[i];
             let (im, ii) = (p.inv_mass[i], p.inv_inertia[i]);
             for k in 0..3 {
                 let v = &mut p.vel[i][k];
@@ -464,31 +534,7 @@ impl Simulation {
             let v = p.vel[i];
             p.pos[i] += v * dt;
         }
-        self.steps += 1;
-        if !stats {
-            return None;
-        }
-        let mean_resultant = resultant_sum / moving.max(1) as f64;
-        let mean_contact_force = if loaded > 0 {
-            contact_sum / loaded as f64
-        } else {
-            0.0
-        };
-        let xi = if mean_contact_force > 0.0 {
-            mean_resultant / mean_contact_force
-        } else if mean_resultant > 0.0 {
-            f64::INFINITY
-        } else {
-            0.0
-        };
-        Some(StepStats {
-            unbalanced_force_ratio: xi,
-            mean_resultant,
-            mean_contact_force,
-            loaded_interactions: loaded,
-            max_bond_utilisation: max_util,
-            max_shear_utilisation: max_shear_util,
-        })
+        (resultant_sum, moving)
     }
 
     /// Number of intact bonds.
