@@ -93,3 +93,31 @@ fn same_seed_writes_byte_identical_files() {
     assert_eq!(read(&dir_a, "packing.csv"), read(&dir_b, "packing.csv"));
     assert_eq!(read(&dir_a, "packing.json"), read(&dir_b, "packing.json"));
 }
+
+#[test]
+fn an_output_directory_that_cannot_be_made_fails_with_exit_1_naming_the_file() {
+    let dir = temp_dir("unwritable");
+    let cfg = dir.join("run.toml");
+    std::fs::write(
+        &cfg,
+        "[run]\nname = \"t\"\nseed = 3\n[packing]\nparticles = 37\n",
+    )
+    .unwrap();
+    // A file where the output directory should be.
+    let blocker = dir.join("file");
+    std::fs::write(&blocker, "").unwrap();
+    let out = dem_proc()
+        .arg("generate")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(blocker.join("out"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(
+        text.contains("cannot write") && text.contains("packing.csv"),
+        "{text}"
+    );
+}

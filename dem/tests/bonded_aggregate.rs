@@ -102,6 +102,8 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
     let weakest = agg.min_tensile_strength().expect("one bond");
     assert!((weakest - fn_max).abs() / fn_max < 1e-12);
     let mut broken_at = None;
+    let mut calls = 0;
+    let mut iterations = 0;
     // Quasi-static ramp: a step load overshoots its static value, so approach F_n,max in
     // steps of 0.05 up to 0.9, 0.01 up to 0.99, then 1e-4 up to 1.01.
     let coarse = (1..=18).map(|k| 0.05 * k as f64);
@@ -112,6 +114,8 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
         agg.set_external_forces(&[0.0, 0.0, -load, 0.0, 0.0, load])
             .unwrap();
         let out = agg.relax();
+        calls += 1;
+        iterations += out.iterations;
         if let Some(b) = out.broken.first() {
             assert_eq!(b.failure.mode, BreakMode::Tension);
             assert_eq!(b.particles, [0, 1]);
@@ -136,6 +140,42 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
         (1, 1, 0)
     );
     assert_eq!(agg.bond_count(), 0);
+    // The aggregate's record of its bonds and relaxations agrees with what the calls said.
+    assert_eq!(
+        agg.bonds(),
+        &[dem::BondStatus {
+            particles: [0, 1],
+            broken: Some(BreakMode::Tension)
+        }]
+    );
+    let r = agg.relaxations();
+    assert_eq!((r.relaxations, r.iterations), (calls, iterations));
+    assert_eq!(r.unconverged, 0);
+}
+
+#[test]
+fn a_packing_without_bonds_has_no_weakest_bond_and_no_load_ratio() {
+    // Two spheres far apart: nothing to bond, so Pi = max |F| / min F_n,max is undefined.
+    let r = 0.3e-3;
+    let packing = Packing::new(vec![
+        Sphere {
+            centre: [0.0, 0.0, r],
+            radius: r,
+        },
+        Sphere {
+            centre: [4.0 * r, 0.0, r],
+            radius: r,
+        },
+    ])
+    .unwrap();
+    let mut agg = BondedAggregate::new(&packing, &tight()).unwrap();
+    assert_eq!(agg.bonds_initiated(), 0);
+    agg.set_external_forces(&[0.0, 0.0, -1e-4, 0.0, 0.0, -1e-4])
+        .unwrap();
+    assert_eq!(agg.max_external_force(), 1e-4);
+    assert_eq!(agg.min_tensile_strength(), None);
+    assert_eq!(agg.load_ratio(), None);
+    assert_eq!(agg.damage().damage_fraction, 0.0);
 }
 
 #[test]

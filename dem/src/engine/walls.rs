@@ -79,3 +79,31 @@ impl Walls {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_closed_box_has_bounds_and_stresses() {
+        let (lo, hi) = ([0.0, 0.0, 0.0], [1.0, 2.0, 4.0]);
+        let open = Walls::box_faces(lo, hi, false);
+        assert_eq!(open.list.len(), 5);
+        assert_eq!((open.bounds(), open.stresses()), (None, None));
+        let mut closed = Walls::box_faces(lo, hi, true);
+        assert_eq!(closed.bounds(), Some((lo, hi)));
+        // 8 N on each face: stress = 8 N / the face's area.
+        for w in closed.list.iter_mut() {
+            w.force = 8.0;
+        }
+        let expected = [
+            8.0 / 8.0,
+            8.0 / 8.0,
+            8.0 / 4.0,
+            8.0 / 4.0,
+            8.0 / 2.0,
+            8.0 / 2.0,
+        ];
+        assert_eq!(closed.stresses(), Some(expected.to_vec()));
+    }
+}
