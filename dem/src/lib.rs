@@ -27,16 +27,18 @@
 //! assert!(out.converged && out.broken.is_empty());
 //! ```
 
-#![warn(missing_docs)]
+#![deny(missing_docs)]
 
 pub mod aggregate;
 pub mod contact;
 pub mod engine;
 pub mod error;
 pub mod generation;
-mod vec3;
 
-pub use aggregate::{BondedAggregate, BrokenBond, DamageSummary, RelaxOutcome};
-pub use contact::BreakMode;
-pub use error::DemError;
-pub use generation::{generate, Generated, GenerationError, PackingReport};
+/// The vector type of the public API (positions, forces), so callers name the same version.
+pub use nalgebra;
+
+pub use aggregate::{BondDamage, BondStatus, BondedAggregate, RelaxOutcome, RelaxationSummary};
+pub use engine::BrokenBond;
+pub use error::{DemError, GenerationError};
+pub use generation::{generate, Generated, PackingReport};

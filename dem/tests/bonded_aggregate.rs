@@ -1,15 +1,9 @@
 //! BondedAggregate against statics with known answers.
 
 use dem::contact::{normal_stiffness, wall_stiffness};
-use dem::{BondedAggregate, BreakMode};
-
-fn norm(a: [f64; 3]) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
+use dem::nalgebra::Vector3;
+use dem::BondedAggregate;
+use protocol::messages::BreakMode;
 use protocol::packing::{Packing, Sphere};
 use run_config::DemConfig;
 use std::f64::consts::PI;
@@ -29,6 +23,11 @@ fn column(radii: &[f64]) -> Packing {
         })
         .collect();
     Packing::new(spheres).unwrap()
+}
+
+/// Centre distance of two packing spheres (m).
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (Vector3::from(a) - Vector3::from(b)).norm()
 }
 
 fn tight() -> DemConfig {
@@ -57,7 +56,7 @@ fn check_column(cfg: &DemConfig) {
     let packing = column(&radii);
     let mut agg = BondedAggregate::new(&packing, cfg).unwrap();
     assert_eq!(agg.bond_count(), 2);
-    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let before: Vec<Vector3<f64>> = agg.positions().to_vec();
     let f = 0.01;
     let mut forces = vec![0.0; 9];
     forces[8] = -f;
@@ -100,8 +99,11 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
     let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
     assert_eq!(agg.bond_count(), 1);
     let fn_max = cfg.tensile_strength * PI * r * r;
-    assert!((agg.min_tensile_strength() - fn_max).abs() / fn_max < 1e-12);
+    let weakest = agg.min_tensile_strength().expect("one bond");
+    assert!((weakest - fn_max).abs() / fn_max < 1e-12);
     let mut broken_at = None;
+    let mut calls = 0;
+    let mut iterations = 0;
     // Quasi-static ramp: a step load overshoots its static value, so approach F_n,max in
     // steps of 0.05 up to 0.9, 0.01 up to 0.99, then 1e-4 up to 1.01.
     let coarse = (1..=18).map(|k| 0.05 * k as f64);
@@ -112,10 +114,15 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
         agg.set_external_forces(&[0.0, 0.0, -load, 0.0, 0.0, load])
             .unwrap();
         let out = agg.relax();
+        calls += 1;
+        iterations += out.iterations;
         if let Some(b) = out.broken.first() {
-            assert_eq!(b.mode, BreakMode::Tension);
+            assert_eq!(b.failure.mode, BreakMode::Tension);
             assert_eq!(b.particles, [0, 1]);
-            assert!((-b.normal_force - fn_max).abs() / fn_max < 1e-3, "{b:?}");
+            assert!(
+                (-b.failure.normal_force - fn_max).abs() / fn_max < 1e-3,
+                "{b:?}"
+            );
             broken_at = Some(load);
             break;
         }
@@ -133,6 +140,42 @@ fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
         (1, 1, 0)
     );
     assert_eq!(agg.bond_count(), 0);
+    // The aggregate's record of its bonds and relaxations agrees with what the calls said.
+    assert_eq!(
+        agg.bonds(),
+        &[dem::BondStatus {
+            particles: [0, 1],
+            broken: Some(BreakMode::Tension)
+        }]
+    );
+    let r = agg.relaxations();
+    assert_eq!((r.relaxations, r.iterations), (calls, iterations));
+    assert_eq!(r.unconverged, 0);
+}
+
+#[test]
+fn a_packing_without_bonds_has_no_weakest_bond_and_no_load_ratio() {
+    // Two spheres far apart: nothing to bond, so Pi = max |F| / min F_n,max is undefined.
+    let r = 0.3e-3;
+    let packing = Packing::new(vec![
+        Sphere {
+            centre: [0.0, 0.0, r],
+            radius: r,
+        },
+        Sphere {
+            centre: [4.0 * r, 0.0, r],
+            radius: r,
+        },
+    ])
+    .unwrap();
+    let mut agg = BondedAggregate::new(&packing, &tight()).unwrap();
+    assert_eq!(agg.bonds_initiated(), 0);
+    agg.set_external_forces(&[0.0, 0.0, -1e-4, 0.0, 0.0, -1e-4])
+        .unwrap();
+    assert_eq!(agg.max_external_force(), 1e-4);
+    assert_eq!(agg.min_tensile_strength(), None);
+    assert_eq!(agg.load_ratio(), None);
+    assert_eq!(agg.damage().damage_fraction, 0.0);
 }
 
 #[test]
@@ -150,7 +193,8 @@ fn external_forces_are_set_not_accumulated() {
     assert_eq!(once.positions(), twice.positions());
     // Pi = max |F| / min F_n,max.
     let fn_max = cfg.tensile_strength * PI * 0.3e-3f64.powi(2);
-    assert!((once.load_ratio() - 3e-3 / fn_max).abs() < 1e-12 * once.load_ratio().abs().max(1.0));
+    let pi = once.load_ratio().expect("bonds were made");
+    assert!((pi - 3e-3 / fn_max).abs() < 1e-12 * pi.abs().max(1.0));
 }
 
 #[test]
@@ -207,7 +251,7 @@ fn generated_packing_under_uniform_load_balances_on_the_bottom_wall() {
     let all = g.packing.spheres();
     let touches = |i: usize| {
         (0..all.len()).any(|j| {
-            j != i && norm(sub(all[j].centre, all[i].centre)) <= all[i].radius + all[j].radius
+            j != i && distance(all[j].centre, all[i].centre) <= all[i].radius + all[j].radius
         })
     };
     let bonded: Vec<Sphere> = (0..all.len())
@@ -272,7 +316,7 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
     let mut bonds = Vec::new();
     for i in 0..n {
         for j in i + 1..n {
-            let d = norm(sub(spheres[j].centre, spheres[i].centre));
+            let d = distance(spheres[j].centre, spheres[i].centre);
             if d <= spheres[i].radius + spheres[j].radius {
                 bonds.push((i, j, d));
             }
@@ -283,7 +327,7 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
         let x = agg.positions();
         bonds
             .iter()
-            .map(|&(i, j, d0)| (norm(sub(x[j], x[i])) - d0).abs())
+            .map(|&(i, j, d0)| ((x[j] - x[i]).norm() - d0).abs())
             .fold(0.0, f64::max)
     };
     let under_load = stretch(&agg);
@@ -327,7 +371,7 @@ fn particles_without_bonds_are_held_and_their_force_reported() {
     let mut agg = BondedAggregate::new(&packing, &tight()).unwrap();
     assert_eq!(agg.bond_count(), 1);
     assert_eq!(agg.held(), &[false, false, true]);
-    let before: Vec<[f64; 3]> = agg.positions().to_vec();
+    let before: Vec<Vector3<f64>> = agg.positions().to_vec();
     let f = 1e-4;
     agg.set_external_forces(&[0.0, 0.0, -f, 0.0, 0.0, -f, 0.0, 0.0, f])
         .unwrap();
@@ -361,12 +405,12 @@ fn a_particle_whose_last_bond_breaks_is_held_from_then_on() {
         ..tight()
     };
     let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
-    let pull = 2.0 * agg.min_tensile_strength();
+    let pull = 2.0 * agg.min_tensile_strength().expect("one bond");
     agg.set_external_forces(&[0.0, 0.0, -pull, 0.0, 0.0, pull])
         .unwrap();
     let out = agg.relax();
     assert_eq!(out.broken.len(), 1, "{out:?}");
-    assert_eq!(out.broken[0].mode, BreakMode::Tension);
+    assert_eq!(out.broken[0].failure.mode, BreakMode::Tension);
     assert_eq!(agg.held(), &[true, true]);
     assert!(out.converged, "{out:?}");
     assert_eq!((out.held_loaded, out.held_max_force), (2, pull));

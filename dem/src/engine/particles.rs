@@ -1,22 +1,46 @@
 //! Particle state, stored as one array per quantity (ids are indices).
 
 use crate::contact::wall_stiffness;
+use nalgebra::Vector3;
+use run_config::DemConfig;
+
+/// How masses and the stable time step follow from the radii ([`Particles::set_masses`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inertia {
+    /// Solid density rho (kg/m^3).
+    pub density: f64,
+    /// Fraction of the critical time step used (-).
+    pub time_step_safety: f64,
+    /// Raise the inertial masses so that every particle has the same critical step.
+    pub density_scaling: bool,
+}
+
+impl Inertia {
+    /// The `[dem]` values.
+    pub fn from_config(dem: &DemConfig) -> Self {
+        Self {
+            density: dem.density,
+            time_step_safety: dem.time_step_safety,
+            density_scaling: dem.density_scaling,
+        }
+    }
+}
 
 /// Spheres with translational and rotational state. Inertial masses may be density-scaled.
 #[derive(Clone, Debug, Default)]
 pub struct Particles {
     /// Centres (m).
-    pub pos: Vec<[f64; 3]>,
+    pub pos: Vec<Vector3<f64>>,
     /// Velocities (m/s).
-    pub vel: Vec<[f64; 3]>,
+    pub vel: Vec<Vector3<f64>>,
     /// Angular velocities (rad/s).
-    pub ang_vel: Vec<[f64; 3]>,
+    pub ang_vel: Vec<Vector3<f64>>,
     /// Force accumulator of the current step (N).
-    pub force: Vec<[f64; 3]>,
+    pub force: Vec<Vector3<f64>>,
     /// Torque accumulator of the current step (N m).
-    pub torque: Vec<[f64; 3]>,
+    pub torque: Vec<Vector3<f64>>,
     /// External force set by the caller, applied every step (N).
-    pub external: Vec<[f64; 3]>,
+    pub external: Vec<Vector3<f64>>,
     /// Radii (m).
     pub radius: Vec<f64>,
     /// 1 / inertial mass (1/kg).
@@ -29,16 +53,19 @@ pub struct Particles {
 }
 
 impl Particles {
-    /// Particles at rest at `centres` with `radii`; call [`Particles::set_masses`] next.
-    pub fn new(centres: Vec<[f64; 3]>, radii: Vec<f64>) -> Self {
+    /// Particles at rest at `centres` with `radii`, masses not set yet ([`Simulation::new`]
+    /// sets them).
+    ///
+    /// [`Simulation::new`]: crate::engine::Simulation::new
+    pub fn new(centres: Vec<Vector3<f64>>, radii: Vec<f64>) -> Self {
         let n = centres.len();
         Self {
             pos: centres,
-            vel: vec![[0.0; 3]; n],
-            ang_vel: vec![[0.0; 3]; n],
-            force: vec![[0.0; 3]; n],
-            torque: vec![[0.0; 3]; n],
-            external: vec![[0.0; 3]; n],
+            vel: vec![Vector3::zeros(); n],
+            ang_vel: vec![Vector3::zeros(); n],
+            force: vec![Vector3::zeros(); n],
+            torque: vec![Vector3::zeros(); n],
+            external: vec![Vector3::zeros(); n],
             radius: radii,
             inv_mass: vec![0.0; n],
             inv_inertia: vec![0.0; n],
@@ -57,18 +84,18 @@ impl Particles {
     }
 
     /// Sets masses m = rho 4/3 pi R^3 and inertia 2/5 m R^2 and returns the stable time step
-    /// `safety * min_i sqrt(m_i / (2 E R_i))`; 2 E R_i bounds the stiffness of any contact of i.
+    /// `time_step_safety * min_i sqrt(m_i / (2 E R_i))` for elastic modulus `young` (Pa);
+    /// 2 E R_i bounds the stiffness of any contact of i.
     ///
     /// With `density_scaling`, the time step is instead taken from the particle with the
     /// largest sqrt(m_i / (2 E R_i)) and every other particle's inertial mass (and inertia) is
     /// raised so that its own critical step equals it. Statics are unchanged (no gravity).
-    pub fn set_masses(
-        &mut self,
-        density: f64,
-        young: f64,
-        safety: f64,
-        density_scaling: bool,
-    ) -> f64 {
+    pub fn set_masses(&mut self, inertia: &Inertia, young: f64) -> f64 {
+        let Inertia {
+            density,
+            time_step_safety: safety,
+            density_scaling,
+        } = *inertia;
         let mass: Vec<f64> = self
             .radius
             .iter()

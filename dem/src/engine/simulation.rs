@@ -3,9 +3,10 @@
 //! The loop is free of I/O and logging; bond failures are collected into
 //! [`Simulation::breakages`] for the caller to report.
 
-use super::{NeighbourList, Particles, Walls};
-use crate::contact::{normal_stiffness, wall_stiffness, BreakMode, PairState};
-use crate::vec3::{add, add_assign, cross, dot, norm, scale, sub, sub_assign};
+use super::{Inertia, NeighbourList, Particles, Walls};
+use crate::contact::{normal_stiffness, wall_stiffness, BondId, Breakage, PairState};
+use nalgebra::Vector3;
+use run_config::DemConfig;
 
 /// Material constants of the contact law.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -16,6 +17,17 @@ pub struct Material {
     pub stiffness_ratio: f64,
     /// tan(phi) of the interparticle friction angle (-). Walls are frictionless.
     pub friction_tan: f64,
+}
+
+impl Material {
+    /// The `[dem]` stiffnesses with interparticle friction `friction_tan` = tan(phi).
+    pub fn from_config(dem: &DemConfig, friction_tan: f64) -> Self {
+        Self {
+            young_modulus: dem.young_modulus,
+            stiffness_ratio: dem.stiffness_ratio,
+            friction_tan,
+        }
+    }
 }
 
 /// A pair of particles in the neighbour list, with its carried state.
@@ -32,23 +44,19 @@ pub struct Interaction {
     pub state: PairState,
 }
 
-/// A bond that failed during a step.
+/// A bond that failed: which, where, when and how.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BreakEvent {
-    /// Bond id.
-    pub bond: u32,
-    /// The two particles.
+pub struct BrokenBond {
+    /// The bond.
+    pub bond: BondId,
+    /// Its two particles, lower id first.
     pub particles: [u32; 2],
-    /// Failure mode.
-    pub mode: BreakMode,
-    /// Contact point (m): on the line of centres, between the surfaces.
-    pub position: [f64; 3],
-    /// Normal force at failure (N, compression positive).
-    pub normal_force: f64,
-    /// Shear force magnitude at failure (N).
-    pub shear_force: f64,
-    /// Step at which it failed (counted from the start of the simulation).
+    /// Contact point at failure (m): on the line of centres, between the surfaces.
+    pub position: Vector3<f64>,
+    /// Step of the simulation in which it failed (counted from its start, 0-based).
     pub step: u64,
+    /// Mode and forces at failure.
+    pub failure: Breakage,
 }
 
 /// Sums evaluated during a step when asked for.
@@ -82,12 +90,14 @@ pub struct Simulation {
     pub pairs: Vec<Interaction>,
     /// Contact constants.
     pub material: Material,
+    /// How masses and the time step follow from the radii.
+    pub inertia: Inertia,
     /// Cundall local damping coefficient (-).
     pub damping: f64,
     /// Time step (s).
     pub dt: f64,
     /// Bond failures since the caller last drained this.
-    pub breakages: Vec<BreakEvent>,
+    pub breakages: Vec<BrokenBond>,
     /// Steps done.
     pub steps: u64,
     neighbours: NeighbourList,
@@ -99,26 +109,58 @@ pub struct Simulation {
     hold_unbonded: bool,
     /// Particles that lost their last bond during the current step.
     newly_held: Vec<u32>,
-    /// Per-pair geometry of the current step (reused buffer).
-    geometry: Vec<PairGeometry>,
+    /// Per-pair geometry of the current step (reused buffer); `None` for a pair that neither
+    /// touches nor is bonded.
+    geometry: Vec<Option<PairGeometry>>,
 }
 
-/// Unit normal and centre distance of a pair in this step; `distance` < 0 marks a pair that
-/// neither touches nor is bonded.
+/// Unit normal and centre distance of a pair that touches or is bonded, in this step.
 #[derive(Clone, Copy, Debug)]
 struct PairGeometry {
-    normal: [f64; 3],
+    normal: Vector3<f64>,
     distance: f64,
     /// |shear force| after this step's increment.
     shear_norm: f64,
 }
 
-impl PairGeometry {
-    const APART: Self = Self {
-        normal: [0.0; 3],
-        distance: -1.0,
-        shear_norm: 0.0,
-    };
+/// Force statistics summed over one step's interactions (pairs, then walls).
+#[derive(Clone, Copy, Debug, Default)]
+struct ForceSums {
+    /// Sum of |F_ij| over the interactions that carry force (N).
+    contact: f64,
+    /// Their number.
+    loaded: usize,
+    /// max |F_n| / F_n,max over intact bonds.
+    max_utilisation: f64,
+    /// max |F_s| / F_s,max over intact bonds.
+    max_shear_utilisation: f64,
+}
+
+impl ForceSums {
+    /// The step's statistics, with the sum of |resultant| over the `moving` particles.
+    fn into_stats(self, resultant_sum: f64, moving: usize) -> StepStats {
+        let mean_resultant = resultant_sum / moving.max(1) as f64;
+        let mean_contact_force = if self.loaded > 0 {
+            self.contact / self.loaded as f64
+        } else {
+            0.0
+        };
+        let xi = if mean_contact_force > 0.0 {
+            mean_resultant / mean_contact_force
+        } else if mean_resultant > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        };
+        StepStats {
+            unbalanced_force_ratio: xi,
+            mean_resultant,
+            mean_contact_force,
+            loaded_interactions: self.loaded,
+            max_bond_utilisation: self.max_utilisation,
+            max_shear_utilisation: self.max_shear_utilisation,
+        }
+    }
 }
 
 /// Damps one force component against the velocity (Cundall): F - lambda |F| sign(v).
@@ -134,21 +176,23 @@ fn damped(f: f64, v: f64, lambda: f64) -> f64 {
 }
 
 impl Simulation {
-    /// A simulation of `particles` (masses already set) inside `walls`, with Verlet skin
-    /// `skin` (m) and time step `dt` (s).
+    /// A simulation of `particles` inside `walls`, with Cundall damping `damping` (-) and
+    /// Verlet skin `skin` (m); sets the masses and the stable time step from `inertia`.
     pub fn new(
-        particles: Particles,
+        mut particles: Particles,
         walls: Walls,
         material: Material,
+        inertia: Inertia,
         damping: f64,
-        dt: f64,
         skin: f64,
     ) -> Self {
+        let dt = particles.set_masses(&inertia, material.young_modulus);
         let mut sim = Self {
             particles,
             walls,
             pairs: Vec::new(),
             material,
+            inertia,
             damping,
             dt,
             breakages: Vec::new(),
@@ -162,6 +206,20 @@ impl Simulation {
         };
         sim.refresh_pairs();
         sim
+    }
+
+    /// [`Simulation::new`] with the stiffnesses, masses and damping of `[dem]` and friction
+    /// `friction_tan` = tan(phi).
+    pub fn from_config(
+        particles: Particles,
+        walls: Walls,
+        dem: &DemConfig,
+        friction_tan: f64,
+        skin: f64,
+    ) -> Self {
+        let material = Material::from_config(dem, friction_tan);
+        let inertia = Inertia::from_config(dem);
+        Self::new(particles, walls, material, inertia, dem.local_damping, skin)
     }
 
     /// Number of neighbour-list rebuilds so far.
@@ -195,8 +253,8 @@ impl Simulation {
     fn hold(&mut self, i: usize) {
         let p = &mut self.particles;
         p.held[i] = true;
-        p.vel[i] = [0.0; 3];
-        p.ang_vel[i] = [0.0; 3];
+        p.vel[i] = Vector3::zeros();
+        p.ang_vel[i] = Vector3::zeros();
     }
 
     /// Number of held particles.
@@ -240,13 +298,17 @@ impl Simulation {
         self.update_stiffnesses();
     }
 
-    /// Multiplies every radius by `factor` (packing growth) and updates the pair stiffnesses.
-    /// Radii must only change through here: the contact loop reads the cached k_n.
+    /// Multiplies every radius by `factor` (packing growth) and updates the pair stiffnesses,
+    /// the masses and the time step. Radii must only change through here: the contact loop
+    /// reads the cached k_n.
     pub fn scale_radii(&mut self, factor: f64) {
         for r in self.particles.radius.iter_mut() {
             *r *= factor;
         }
         self.update_stiffnesses();
+        self.dt = self
+            .particles
+            .set_masses(&self.inertia, self.material.young_modulus);
     }
 
     fn update_stiffnesses(&mut self) {
@@ -256,23 +318,48 @@ impl Simulation {
         }
     }
 
-    /// One explicit step. Returns the statistics of this step's forces when `stats` is true.
+    /// One explicit step: forces of the current positions and velocities, then one damped
+    /// integration. Returns the statistics of this step's forces when `stats` is true.
     pub fn step(&mut self, stats: bool) -> Option<StepStats> {
         if self.neighbours.needs_rebuild(&self.particles, &self.walls) {
             self.refresh_pairs();
         }
+        let mut sums = ForceSums::default();
+        self.compute_forces(stats, &mut sums);
+        let (resultant_sum, moving) = self.integrate(stats);
+        self.steps += 1;
+        stats.then(|| sums.into_stats(resultant_sum, moving))
+    }
+
+    /// Sets every particle's force and torque for the current state: external force (zero for
+    /// held particles), pair forces, wall forces. Holds particles whose last bond breaks in
+    /// this pass and records the breakages. Adds the force statistics to `sums` if `stats`.
+    fn compute_forces(&mut self, stats: bool, sums: &mut ForceSums) {
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            p.force[i] = if p.held[i] {
+                Vector3::zeros()
+            } else {
+                p.external[i]
+            };
+            p.torque[i] = Vector3::zeros();
+        }
+        self.pair_forces(stats, sums);
+        let p = &mut self.particles;
+        for k in self.newly_held.drain(..) {
+            let k = k as usize;
+            p.held[k] = true;
+            p.vel[k] = Vector3::zeros();
+            p.ang_vel[k] = Vector3::zeros();
+        }
+        self.wall_forces(stats, sums);
+    }
+
+    /// Adds the pair forces and torques (contact loop; see docs/dem.md "Speed").
+    fn pair_forces(&mut self, stats: bool, sums: &mut ForceSums) {
         let dt = self.dt;
         let mat = self.material;
         let p = &mut self.particles;
-        let n = p.len();
-        for i in 0..n {
-            p.force[i] = if p.held[i] { [0.0; 3] } else { p.external[i] };
-            p.torque[i] = [0.0; 3];
-        }
-        let mut contact_sum = 0.0;
-        let mut loaded = 0usize;
-        let mut max_util = 0.0f64;
-        let mut max_shear_util = 0.0f64;
         let pos = &p.pos;
         let vel = &p.vel;
         let ang = &p.ang_vel;
@@ -285,52 +372,52 @@ impl Simulation {
         geometry.clear();
         for pair in self.pairs.iter_mut() {
             let (i, j) = (pair.i as usize, pair.j as usize);
-            let d = sub(pos[j], pos[i]);
-            let dist2 = dot(d, d);
+            let d = pos[j] - pos[i];
+            let dist2 = d.norm_squared();
             if pair.state.bond.is_none() {
                 let reach = rad[i] + rad[j] - pair.state.reference_overlap;
                 if dist2 >= reach * reach {
-                    pair.state.shear = [0.0; 3];
-                    geometry.push(PairGeometry::APART);
+                    pair.state.shear = Vector3::zeros();
+                    geometry.push(None);
                     continue;
                 }
             }
             let dist = dist2.sqrt();
-            geometry.push(PairGeometry {
-                normal: scale(d, 1.0 / dist),
+            geometry.push(Some(PairGeometry {
+                normal: d * (1.0 / dist),
                 distance: dist,
                 shear_norm: 0.0,
-            });
+            }));
         }
         // Pass 2, shear kinematics (old shear force turned into the new tangent plane, then
         // the increment of this step): geometry and velocities only, independent per pair,
         // split in two short loops for the same reason as pass 1.
         for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
-            if g.distance >= 0.0 {
+            if let Some(g) = g {
                 pair.state.rotate_shear(g.normal);
             }
         }
         for (pair, g) in self.pairs.iter_mut().zip(geometry.iter_mut()) {
-            if g.distance < 0.0 {
+            let Some(g) = g else {
                 continue;
-            }
+            };
             let (i, j) = (pair.i as usize, pair.j as usize);
             let (ri, rj) = (rad[i], rad[j]);
             let nrm = g.normal;
             // Velocity of each surface at the contact point.
-            let vi = add(vel[i], cross(ang[i], scale(nrm, ri)));
-            let vj = sub(vel[j], cross(ang[j], scale(nrm, rj)));
-            let vrel = sub(vj, vi);
-            let vt = sub(vrel, scale(nrm, dot(vrel, nrm)));
+            let vi = vel[i] + ang[i].cross(&(nrm * ri));
+            let vj = vel[j] - ang[j].cross(&(nrm * rj));
+            let vrel = vj - vi;
+            let vt = vrel - nrm * vrel.dot(&nrm);
             let ks = mat.stiffness_ratio * pair.kn;
-            sub_assign(&mut pair.state.shear, scale(scale(vt, dt), ks));
-            g.shear_norm = norm(pair.state.shear);
+            pair.state.shear -= vt * dt * ks;
+            g.shear_norm = pair.state.shear.norm();
         }
         // Pass 3, the pair law and the force sums.
         for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
-            if g.distance < 0.0 {
+            let Some(g) = g else {
                 continue;
-            }
+            };
             let i = pair.i as usize;
             let j = pair.j as usize;
             let (ri, rj) = (rad[i], rad[j]);
@@ -351,85 +438,92 @@ impl Simulation {
                         }
                     }
                 }
-                self.breakages.push(BreakEvent {
+                self.breakages.push(BrokenBond {
                     bond: b.id,
                     particles: [pair.i, pair.j],
-                    mode: broken.mode,
-                    position: add(pos[i], scale(nrm, ri - 0.5 * overlap)),
-                    normal_force: broken.normal_force,
-                    shear_force: broken.shear_force,
+                    position: pos[i] + nrm * (ri - 0.5 * overlap),
                     step: self.steps,
+                    failure: broken,
                 });
             }
             if !out.active {
                 continue;
             }
-            let f = add(scale(nrm, out.normal_force), out.shear_force);
-            add_assign(&mut force[j], f);
-            sub_assign(&mut force[i], f);
-            let t = cross(nrm, out.shear_force);
-            sub_assign(&mut torque[i], scale(t, ri));
-            sub_assign(&mut torque[j], scale(t, rj));
+            let f = nrm * out.normal_force + out.shear_force;
+            force[j] += f;
+            force[i] -= f;
+            let t = nrm.cross(&out.shear_force);
+            torque[i] -= t * ri;
+            torque[j] -= t * rj;
             if stats {
-                let magnitude = norm(f);
+                let magnitude = f.norm();
                 if magnitude > 0.0 {
-                    contact_sum += magnitude;
-                    loaded += 1;
+                    sums.contact += magnitude;
+                    sums.loaded += 1;
                 }
                 if let Some(b) = pair.state.bond {
-                    max_util = max_util.max(out.normal_force.abs() / b.strength.tensile);
+                    sums.max_utilisation = sums
+                        .max_utilisation
+                        .max(out.normal_force.abs() / b.strength.tensile);
                     let limit = b.strength.shear_limit(out.normal_force, mat.friction_tan);
-                    max_shear_util = max_shear_util.max(norm(out.shear_force) / limit);
+                    sums.max_shear_utilisation = sums
+                        .max_shear_utilisation
+                        .max(out.shear_force.norm() / limit);
                 }
             }
         }
-        for k in self.newly_held.drain(..) {
-            let k = k as usize;
-            p.held[k] = true;
-            p.vel[k] = [0.0; 3];
-            p.ang_vel[k] = [0.0; 3];
-        }
-        // Frictionless walls; only particles near a wall can touch it.
+    }
+
+    /// Adds the forces of the frictionless walls; only particles near a wall can touch it.
+    fn wall_forces(&mut self, stats: bool, sums: &mut ForceSums) {
+        let young = self.material.young_modulus;
+        let p = &mut self.particles;
         for (w, candidates) in self.walls.list.iter_mut().zip(&self.wall_candidates) {
             w.force = 0.0;
             w.stiffness = 0.0;
             let k = w.axis;
             for &i in candidates {
                 let i = i as usize;
-                let r = rad[i];
-                let x = pos[i][k];
+                let r = p.radius[i];
+                let x = p.pos[i][k];
                 let overlap = if w.upper {
                     x + r - w.position
                 } else {
                     w.position - (x - r)
                 };
                 if overlap > 0.0 {
-                    let kw = wall_stiffness(mat.young_modulus, r);
+                    let kw = wall_stiffness(young, r);
                     let f = kw * overlap;
-                    force[i][k] += if w.upper { -f } else { f };
+                    p.force[i][k] += if w.upper { -f } else { f };
                     w.force += f;
                     w.stiffness += kw;
                     if stats {
-                        contact_sum += f;
-                        loaded += 1;
+                        sums.contact += f;
+                        sums.loaded += 1;
                     }
                 }
             }
         }
-        // Integrate with local damping; held particles stay.
-        let lambda = self.damping;
+    }
+
+    /// Advances velocities and positions by one step with Cundall local damping; held
+    /// particles stay. Returns the sum of |resultant| over the particles that move and their
+    /// number when `stats` is true (zeros otherwise).
+    fn integrate(&mut self, stats: bool) -> (f64, usize) {
+        let (dt, lambda) = (self.dt, self.damping);
+        let p = &mut self.particles;
         let mut resultant_sum = 0.0;
         let mut moving = 0usize;
-        for i in 0..n {
+        for i in 0..p.len() {
             if p.held[i] {
                 continue;
             }
-            let f = force[i];
+            let f = p.force[i];
             if stats {
-                resultant_sum += norm(f);
+                resultant_sum += f.norm();
                 moving += 1;
             }
-            let t = torque[i];
+            let t = p.torque[i];
             let (im, ii) = (p.inv_mass[i], p.inv_inertia[i]);
             for k in 0..3 {
                 let v = &mut p.vel[i][k];
@@ -438,33 +532,9 @@ impl Simulation {
                 *w += damped(t[k], *w, lambda) * ii * dt;
             }
             let v = p.vel[i];
-            add_assign(&mut p.pos[i], scale(v, dt));
+            p.pos[i] += v * dt;
         }
-        self.steps += 1;
-        if !stats {
-            return None;
-        }
-        let mean_resultant = resultant_sum / moving.max(1) as f64;
-        let mean_contact_force = if loaded > 0 {
-            contact_sum / loaded as f64
-        } else {
-            0.0
-        };
-        let xi = if mean_contact_force > 0.0 {
-            mean_resultant / mean_contact_force
-        } else if mean_resultant > 0.0 {
-            f64::INFINITY
-        } else {
-            0.0
-        };
-        Some(StepStats {
-            unbalanced_force_ratio: xi,
-            mean_resultant,
-            mean_contact_force,
-            loaded_interactions: loaded,
-            max_bond_utilisation: max_util,
-            max_shear_utilisation: max_shear_util,
-        })
+        (resultant_sum, moving)
     }
 
     /// Number of intact bonds.
@@ -480,7 +550,7 @@ impl Simulation {
         let mut out = Vec::new();
         for pair in &self.pairs {
             let (i, j) = (pair.i as usize, pair.j as usize);
-            let d = norm(sub(p.pos[j], p.pos[i]));
+            let d = (p.pos[j] - p.pos[i]).norm();
             let rsum = p.radius[i] + p.radius[j];
             if d <= factor * rsum {
                 out.push((pair.i, pair.j, rsum - d));

@@ -1,6 +1,6 @@
 //! Radii of the loose cloud: mono, bidisperse or polydisperse (thesis 4.1, model.md sec. 7).
 
-use super::GenerationError;
+use crate::error::GenerationError;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use run_config::PackingConfig;
@@ -15,17 +15,15 @@ pub struct InitialSizes {
     pub coarse: Option<usize>,
 }
 
-fn sphere_volume(r: f64) -> f64 {
+/// Volume of a sphere of radius `r`, 4/3 pi r^3 (m^3).
+pub(crate) fn sphere_volume(r: f64) -> f64 {
     4.0 / 3.0 * PI * r.powi(3)
 }
 
-fn count(volume: f64, r: f64, key: &str) -> Result<usize, GenerationError> {
+fn count(volume: f64, r: f64, key: &'static str) -> Result<usize, GenerationError> {
     let n = (volume / sphere_volume(r)).round();
     if n > u32::MAX as f64 {
-        return Err(GenerationError::TooManyParticles {
-            key: key.to_string(),
-            count: n,
-        });
+        return Err(GenerationError::TooManyParticles { key, count: n });
     }
     Ok(n as usize)
 }
@@ -58,11 +56,8 @@ pub fn initial_radii(
             rc,
             "packing.coarse_radius",
         )?;
-        let nf = count(
-            solid * cfg.fine_volume_fraction,
-            rf,
-            "packing.coarse_radius",
-        )?;
+        // The fine radius is coarse_radius / size_ratio.
+        let nf = count(solid * cfg.fine_volume_fraction, rf, "packing.size_ratio")?;
         if nc == 0 || nf == 0 {
             return Err(GenerationError::EmptyFraction {
                 coarse: nc,
