@@ -5,59 +5,65 @@ use crate::results_dir::{force_cov, StepPoint};
 use results::plot::{line_plot, PlotError, Series};
 use std::path::Path;
 
+/// The x axis of every plot here.
+const SATURATION: &str = "network saturation (-)";
+
+/// `(saturation, value(step))` for each of `steps`.
+fn against_saturation<'a>(
+    steps: impl IntoIterator<Item = &'a StepPoint>,
+    value: impl Fn(&StepPoint) -> f64,
+) -> Series {
+    steps
+        .into_iter()
+        .map(|h| (h.pnm.saturation, value(h)))
+        .collect()
+}
+
 /// `plots/forces.png`, `plots/force_cov.png`, `plots/damage.png`, `plots/bond_utilisation.png`.
 pub fn write_all(dir: &Path, history: &[StepPoint]) -> Result<(), PlotError> {
     let plots = dir.join("plots");
-    std::fs::create_dir_all(&plots).map_err(|e| PlotError {
-        path: plots.display().to_string(),
-        message: e.to_string(),
-    })?;
     // Steps without loaded particles carry no force statistics.
     let loaded: Vec<&StepPoint> = history
         .iter()
         .filter(|h| h.pnm.loaded_particles > 0)
         .collect();
-    let series = |f: &dyn Fn(&StepPoint) -> f64| -> Series {
-        loaded.iter().map(|h| (h.pnm.saturation, f(h))).collect()
-    };
+    let forces = |value: fn(&StepPoint) -> f64| against_saturation(loaded.iter().copied(), value);
     line_plot(
         &plots.join("forces.png"),
         "Capillary force per loaded particle",
-        "network saturation (-)",
+        SATURATION,
         "force magnitude (mN)",
         &[
-            ("mean".into(), series(&|h| h.pnm.force_mean * 1e3)),
-            ("max".into(), series(&|h| h.pnm.force_max * 1e3)),
-            ("min".into(), series(&|h| h.pnm.force_min * 1e3)),
-            ("SD".into(), series(&|h| h.pnm.force_sd * 1e3)),
+            ("mean".into(), forces(|h| h.pnm.force_mean * 1e3)),
+            ("max".into(), forces(|h| h.pnm.force_max * 1e3)),
+            ("min".into(), forces(|h| h.pnm.force_min * 1e3)),
+            ("SD".into(), forces(|h| h.pnm.force_sd * 1e3)),
         ],
     )?;
     line_plot(
         &plots.join("force_cov.png"),
         "Coefficient of variation of the capillary force",
-        "network saturation (-)",
+        SATURATION,
         "COV = SD / mean (-)",
-        &[("COV".into(), series(&|h| force_cov(&h.pnm)))],
+        &[("COV".into(), forces(|h| force_cov(&h.pnm)))],
     )?;
-    let all = |f: &dyn Fn(&StepPoint) -> f64| -> Series {
-        history.iter().map(|h| (h.pnm.saturation, f(h))).collect()
-    };
+    let damage = |value: fn(&StepPoint) -> f64| against_saturation(history, value);
     line_plot(
         &plots.join("damage.png"),
         "Broken bonds",
-        "network saturation (-)",
+        SATURATION,
         "damage (% of bonds initiated)",
         &[
-            ("all".into(), all(&|h| h.damage.damage_percent)),
-            ("tension".into(), all(&|h| h.damage.tension_percent)),
-            ("shear".into(), all(&|h| h.damage.shear_percent)),
+            ("all".into(), damage(|h| h.damage.damage_percent)),
+            ("tension".into(), damage(|h| h.damage.tension_percent)),
+            ("shear".into(), damage(|h| h.damage.shear_percent)),
         ],
     )?;
     line_plot(
         &plots.join("bond_utilisation.png"),
         "Largest bond utilisation per coupling step",
-        "network saturation (-)",
+        SATURATION,
         "max |F_n| / F_n,max (-)",
-        &[("utilisation".into(), all(&|h| h.damage.bond_utilisation))],
+        &[("utilisation".into(), damage(|h| h.damage.bond_utilisation))],
     )
 }

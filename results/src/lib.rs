@@ -8,6 +8,8 @@
 //!
 //! No physics here: callers hand over plain numbers.
 
+#![deny(missing_docs)]
+
 pub mod files;
 pub mod logging;
 pub mod plot;

@@ -1,4 +1,4 @@
-//! Line plots as PNG (feature `plots`), one style for every plot of a results directory.
+//! Line plots as PNG, one style for every plot of a results directory.
 
 use plotters::prelude::*;
 use std::path::Path;
@@ -6,18 +6,22 @@ use std::path::Path;
 /// `(x, y)` points of one line.
 pub type Series = Vec<(f64, f64)>;
 
-/// Why a plot could not be drawn (the plotting backend's message).
+/// The plotting backend's error, kept as the source of a [`PlotError`].
+pub type BackendError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Why a plot could not be drawn.
 #[derive(Debug, thiserror::Error)]
-#[error("plot {path}: {message}")]
+#[error("plot {path}: {source}")]
 pub struct PlotError {
     /// The file.
     pub path: String,
-    /// What went wrong.
-    pub message: String,
+    /// What went wrong: the backend's error, or the directory that could not be created.
+    #[source]
+    pub source: BackendError,
 }
 
-/// Draws named lines into a 900 x 600 PNG at `path`. Non-finite points are skipped when the
-/// axes are fitted; the y axis always includes 0.
+/// Draws named lines into a 900 x 600 PNG at `path` (creating its directory). Non-finite
+/// points are skipped when the axes are fitted; the y axis always includes 0.
 ///
 /// ```no_run
 /// use results::plot::line_plot;
@@ -31,9 +35,15 @@ pub fn line_plot(
     y_label: &str,
     series: &[(String, Series)],
 ) -> Result<(), PlotError> {
-    draw(path, title, x_label, y_label, series).map_err(|message| PlotError {
+    let plot = || -> Result<(), BackendError> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        draw(path, title, x_label, y_label, series)
+    };
+    plot().map_err(|source| PlotError {
         path: path.display().to_string(),
-        message,
+        source,
     })
 }
 
@@ -43,7 +53,7 @@ fn draw(
     x_label: &str,
     y_label: &str,
     series: &[(String, Series)],
-) -> Result<(), String> {
+) -> Result<(), BackendError> {
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
         f64::NEG_INFINITY,
@@ -70,22 +80,19 @@ fn draw(
     if y0.partial_cmp(&y1) != Some(std::cmp::Ordering::Less) {
         y1 = y0 + 1.0;
     }
-    let e = |e: &dyn std::fmt::Display| e.to_string();
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(&x))?;
+    root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 24))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1 * 1.05)
-        .map_err(|x| e(&x))?;
+        .build_cartesian_2d(x0..x1, y0..y1 * 1.05)?;
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(y_label)
-        .draw()
-        .map_err(|x| e(&x))?;
+        .draw()?;
     for (i, (name, s)) in series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
         chart
@@ -94,8 +101,7 @@ fn draw(
                     .copied()
                     .filter(|(x, y)| x.is_finite() && y.is_finite()),
                 color.stroke_width(2),
-            ))
-            .map_err(|x| e(&x))?
+            ))?
             .label(name.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
     }
@@ -104,9 +110,8 @@ fn draw(
             .configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
-            .draw()
-            .map_err(|x| e(&x))?;
+            .draw()?;
     }
-    root.present().map_err(|x| e(&x))?;
+    root.present()?;
     Ok(())
 }

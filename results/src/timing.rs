@@ -77,6 +77,13 @@ impl Counters {
     }
 }
 
+/// A JSON (or any serde) map `{"stage": seconds, ...}` in stage order, as [`Counters::to_json`].
+impl serde::Serialize for Counters {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_map(self.stages())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,5 +101,7 @@ mod tests {
         let json = c.to_json();
         assert_eq!(json, "{\n  \"a\": 0.5,\n  \"b\": 0.5,\n  \"late\": 1.0\n}");
         assert_eq!(Counters::default().to_json(), "{}");
+        // The serde form (run.json embeds it) is the same document.
+        assert_eq!(serde_json::to_string_pretty(&c).unwrap(), json);
     }
 }
