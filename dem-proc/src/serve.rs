@@ -184,7 +184,7 @@ fn serve_steps(
         let t = Instant::now();
         aggregate
             .set_external_forces(forces.values())
-            .map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
+            .map_err(|e| ProtocolError::refused("forces", forces.header().coupling_step, e))?;
         let (step, saturation) = (forces.header().coupling_step, forces.header().saturation);
         // Release the shared-memory sample before the (long) relaxation.
         drop(forces);
@@ -197,9 +197,7 @@ fn serve_steps(
         timings.output += t.elapsed().as_secs_f64();
         let t = Instant::now();
         if dem.two_way() {
-            let mut result = Ok(());
-            dem.send_positions(|out| result = aggregate.write_positions(out))?;
-            result.map_err(|e| ProtocolError::Unexpected(e.to_string()))?;
+            dem.send_positions(aggregate.positions().as_flattened())?;
         }
         let header = DemReportHeader {
             weakest_bond_strength_n: aggregate.min_tensile_strength(),

@@ -91,18 +91,7 @@ impl RunError {
             Self::PeerDied {
                 ending: Ending::Exited(code),
                 ..
-            } if [
-                exit_code::CONFIG,
-                exit_code::INPUT,
-                exit_code::PROTOCOL,
-                exit_code::TIMEOUT,
-                exit_code::NOT_IMPLEMENTED,
-            ]
-            .iter()
-            .any(|&c| i32::from(c) == *code) =>
-            {
-                *code as u8
-            }
+            } => exit_code::for_peer_exit(*code),
             Self::PeerDied { .. } => exit_code::PEER_FAILED,
             Self::Protocol { error, .. } => error.exit_code(),
             Self::Interrupted(_) => exit_code::INTERRUPTED,

@@ -137,10 +137,10 @@ impl Exchange {
                 Some(Role::Dem) => dem = Some(hello),
                 None => {
                     return Err(RunError::protocol(
-                        ProtocolError::Unexpected(format!(
-                            "hello with unknown role {}",
-                            hello.role
-                        )),
+                        ProtocolError::UnknownRole {
+                            channel: Channel::Hello.name(),
+                            role: hello.role,
+                        },
                         stage,
                     ))
                 }
@@ -149,17 +149,8 @@ impl Exchange {
         let (Some(pnm), Some(dem)) = (pnm, dem) else {
             unreachable!("loop ends only when both hellos are in")
         };
-        let accepted = handshake::check(&pnm, &dem, coupling_mode)
+        let accepted = handshake::check(&pnm, &dem, coupling_mode, packing_digest)
             .map_err(|e| RunError::protocol(e, stage))?;
-        if pnm.packing_digest != packing_digest {
-            return Err(RunError::protocol(
-                ProtocolError::Unexpected(format!(
-                    "pnm-proc and dem-proc loaded packing {:#018x}, the run's packing file is {packing_digest:#018x}",
-                    pnm.packing_digest
-                )),
-                stage,
-            ));
-        }
         let err = |e| RunError::protocol(e, stage);
         self.pnm_report = Some(
             self.transport
@@ -207,7 +198,7 @@ impl Exchange {
         let err = |e| RunError::protocol(e, stage);
         let accepted = self
             .accepted
-            .ok_or_else(|| err(ProtocolError::Unexpected("step before handshake".into())))?;
+            .ok_or_else(|| err(ProtocolError::OutOfTurn("step before the handshake")))?;
         let started = Instant::now();
         self.control
             .send(Control {
@@ -235,15 +226,8 @@ impl Exchange {
         })?;
         validate::step("dem-report", dem.coupling_step, step).map_err(err)?;
         for b in &broken {
-            let bad = b.mode().is_none()
-                || b.particles.iter().any(|&p| p >= accepted.particle_count)
-                || b.bond_id >= accepted.bond_count
-                || b.position.iter().any(|v| !v.is_finite());
-            if bad {
-                return Err(err(ProtocolError::Unexpected(format!(
-                    "dem-proc reported an invalid broken bond in coupling step {step}: {b:?}"
-                ))));
-            }
+            validate::bond_break(step, b, accepted.particle_count, accepted.bond_count)
+                .map_err(err)?;
         }
         let dem_done = Instant::now();
         Ok((

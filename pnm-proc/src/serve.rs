@@ -224,12 +224,8 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
         let t = Instant::now();
         let drying_step = dryer.steps() as u64;
         let (time_s, saturation) = (dryer.time(), dryer.saturation());
-        pnm.send_forces(drying_step, time_s, saturation, |values| {
-            // Same length by construction: 3 x particle count = 3 x main spheres (checked above).
-            for (v, f) in values.iter_mut().zip(&forces.main) {
-                *v = *f;
-            }
-        })?;
+        // Same length by construction: 3 x particle count = 3 x main spheres (checked above).
+        pnm.send_forces(drying_step, time_s, saturation, &forces.main)?;
         let finished = dryer.is_dry();
         pnm.send_report(PnmReport {
             coupling_step: k,

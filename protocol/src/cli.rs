@@ -3,7 +3,13 @@
 //! The orchestrator runs `<program> <args from [processes]> serve --run-id ID --config FILE
 //! --packing FILE --work-dir DIR`. A peer in another language parses the same four options.
 
+use crate::config::{CouplingConfig, PeerConfig};
+use crate::error::{InputError, ProtocolError};
+use crate::packing::Packing;
+use crate::peer::PeerSetup;
+use crate::services::RunId;
 use std::path::PathBuf;
+use std::time::Duration;
 
 /// Options of the `serve` subcommand of a peer.
 #[derive(clap::Args, Clone, Debug)]
@@ -22,26 +28,43 @@ pub struct ServeArgs {
     pub work_dir: PathBuf,
 }
 
+/// What a peer of your own loads before it connects: the protocol's sections of the config
+/// and the packing.
+#[derive(Clone, Debug)]
+pub struct PeerInputs {
+    /// `[run]`, `[coupling]`, `[processes]`, `[output]`; other sections are ignored.
+    pub config: PeerConfig,
+    /// The packing both peers start from.
+    pub packing: Packing,
+}
+
 impl ServeArgs {
+    /// Reads and checks the config (the protocol's sections, [`PeerConfig`]) and the packing.
+    pub fn load_peer_inputs(&self) -> Result<PeerInputs, InputError> {
+        Ok(PeerInputs {
+            config: PeerConfig::read(&self.config)?,
+            packing: Packing::read(&self.packing)?,
+        })
+    }
+
     /// The connection settings for a peer with `bond_count` bonds that loaded `packing` and
     /// the `[coupling]` section `coupling`.
     pub fn peer_setup(
         &self,
-        coupling: &crate::config::CouplingConfig,
-        packing: &crate::packing::Packing,
+        coupling: &CouplingConfig,
+        packing: &Packing,
         bond_count: u64,
-    ) -> Result<crate::peer::PeerSetup, crate::ProtocolError> {
-        Ok(crate::peer::PeerSetup {
-            run: crate::services::RunId::new(&self.run_id)?,
+    ) -> Result<PeerSetup, ProtocolError> {
+        Ok(PeerSetup {
+            run: RunId::new(&self.run_id)?,
             particle_count: packing.len() as u64,
             packing_digest: packing.digest(),
             bond_count,
             coupling_mode: coupling.mode,
-            startup_timeout: std::time::Duration::from_secs_f64(coupling.startup_timeout_s),
+            startup_timeout: Duration::from_secs_f64(coupling.startup_timeout_s),
             // The orchestrator enforces the step timeout; a peer only gives up when the whole
             // run has clearly stalled.
-            idle_timeout: std::time::Duration::from_secs_f64(coupling.step_timeout_s * IDLE_FACTOR),
-            protocol_version: crate::messages::PROTOCOL_VERSION,
+            idle_timeout: Duration::from_secs_f64(coupling.step_timeout_s * IDLE_FACTOR),
         })
     }
 }

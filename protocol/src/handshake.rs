@@ -9,7 +9,7 @@
 //!     protocol_version: PROTOCOL_VERSION, role: role as u32, process_id: 1, coupling_mode: 1,
 //!     particle_count: 100, packing_digest: 42, bond_count: bonds, units: UNITS_SI, reserved: 0,
 //! };
-//! let ok = check(&hello(Role::Pnm, 0), &hello(Role::Dem, 250), 1).unwrap();
+//! let ok = check(&hello(Role::Pnm, 0), &hello(Role::Dem, 250), 1, 42).unwrap();
 //! assert_eq!(ok, Accepted { particle_count: 100, bond_count: 250, coupling_mode: 1 });
 //! ```
 
@@ -66,9 +66,16 @@ fn check_one(hello: &Hello, role: Role, coupling_mode: u32) -> Result<(), Protoc
     Ok(())
 }
 
-/// Accepts the pair of hellos or names the first disagreement: protocol version, role, units,
-/// coupling mode, particle count, packing digest (in that order).
-pub fn check(pnm: &Hello, dem: &Hello, coupling_mode: u32) -> Result<Accepted, ProtocolError> {
+/// Accepts the pair of hellos for a run in `coupling_mode` (on the wire) whose packing file has
+/// `packing_digest`, or names the first disagreement: protocol version, role, units, coupling
+/// mode, particle count, packing digest of the peers, then against the file (in that order,
+/// PROTOCOL.md section 6).
+pub fn check(
+    pnm: &Hello,
+    dem: &Hello,
+    coupling_mode: u32,
+    packing_digest: u64,
+) -> Result<Accepted, ProtocolError> {
     check_one(pnm, Role::Pnm, coupling_mode)?;
     check_one(dem, Role::Dem, coupling_mode)?;
     if pnm.particle_count != dem.particle_count {
@@ -81,6 +88,12 @@ pub fn check(pnm: &Hello, dem: &Hello, coupling_mode: u32) -> Result<Accepted, P
         return Err(ProtocolError::DigestMismatch {
             pnm: pnm.packing_digest,
             dem: dem.packing_digest,
+        });
+    }
+    if pnm.packing_digest != packing_digest {
+        return Err(ProtocolError::PackingFileMismatch {
+            peers: pnm.packing_digest,
+            file: packing_digest,
         });
     }
     Ok(Accepted {
@@ -111,13 +124,13 @@ mod tests {
     #[test]
     fn each_mismatch_is_named() {
         let (p, d) = (hello(Role::Pnm), hello(Role::Dem));
-        assert!(check(&p, &d, 2).is_ok());
+        assert!(check(&p, &d, 2, 99).is_ok());
         let old = Hello {
             protocol_version: 0,
             ..d
         };
         assert!(matches!(
-            check(&p, &old, 2),
+            check(&p, &old, 2, 99),
             Err(ProtocolError::VersionMismatch { theirs: 0, .. })
         ));
         let fewer = Hello {
@@ -125,7 +138,7 @@ mod tests {
             ..d
         };
         assert!(matches!(
-            check(&p, &fewer, 2),
+            check(&p, &fewer, 2, 99),
             Err(ProtocolError::ParticleCountMismatch { pnm: 10, dem: 9 })
         ));
         let other = Hello {
@@ -133,24 +146,31 @@ mod tests {
             ..d
         };
         assert!(matches!(
-            check(&p, &other, 2),
+            check(&p, &other, 2, 99),
             Err(ProtocolError::DigestMismatch { .. })
         ));
         assert!(matches!(
-            check(&p, &d, 1),
+            check(&p, &d, 1, 99),
             Err(ProtocolError::HandshakeField {
                 field: "coupling_mode",
                 ..
             })
         ));
-        let swapped = check(&d, &p, 2);
+        let swapped = check(&d, &p, 2, 99);
         assert!(matches!(
             swapped,
             Err(ProtocolError::HandshakeField { field: "role", .. })
         ));
+        assert!(matches!(
+            check(&p, &d, 2, 98),
+            Err(ProtocolError::PackingFileMismatch {
+                peers: 99,
+                file: 98
+            })
+        ));
         let imperial = Hello { units: 0, ..d };
         assert!(matches!(
-            check(&p, &imperial, 2),
+            check(&p, &imperial, 2, 99),
             Err(ProtocolError::HandshakeField { field: "units", .. })
         ));
     }

@@ -6,6 +6,8 @@
 //! in another language needs only `PROTOCOL.md` beside this crate; Rust peers can use [`peer`]
 //! directly.
 
+#![deny(missing_docs)]
+
 pub mod cli;
 pub mod config;
 pub mod error;
@@ -19,4 +21,4 @@ pub mod services;
 pub mod transport;
 pub mod validate;
 
-pub use error::{exit_code, ProtocolError};
+pub use error::{exit_code, InputError, ProtocolError};

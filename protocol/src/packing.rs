@@ -35,15 +35,16 @@ pub struct Sphere {
 }
 
 /// Why a packing could not be read or built. Row numbers are 1-based file lines.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, thiserror::Error)]
 pub enum PackingError {
     /// The file could not be read.
-    #[error("cannot read packing file {path}: {reason}")]
+    #[error("cannot read packing file {path}: {source}")]
     Io {
         /// File path.
         path: String,
-        /// OS error text.
-        reason: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
     },
     /// The file has no rows at all.
     #[error("packing file is empty (expected header `{PACKING_CSV_HEADER}`)")]
@@ -240,9 +241,9 @@ impl Packing {
 
     /// Reads and validates a packing file.
     pub fn read(path: &Path) -> Result<Self, PackingError> {
-        let text = std::fs::read_to_string(path).map_err(|e| PackingError::Io {
+        let text = std::fs::read_to_string(path).map_err(|source| PackingError::Io {
             path: path.display().to_string(),
-            reason: e.to_string(),
+            source,
         })?;
         Self::from_csv(&text)
     }
@@ -287,7 +288,7 @@ mod tests {
 
     #[test]
     fn rejects_bad_rows_by_number() {
-        assert_eq!(Packing::from_csv(""), Err(PackingError::Empty));
+        assert!(matches!(Packing::from_csv(""), Err(PackingError::Empty)));
         assert!(matches!(
             Packing::from_csv("a,b\n"),
             Err(PackingError::WrongHeader { .. })
@@ -313,10 +314,10 @@ mod tests {
             err,
             Err(PackingError::IdOutOfOrder { row: 2, .. })
         ));
-        assert_eq!(
+        assert!(matches!(
             Packing::from_csv("id,x,y,z,radius\n"),
             Err(PackingError::NoSpheres)
-        );
+        ));
     }
 
     #[test]

@@ -47,8 +47,6 @@ pub struct PeerSetup {
     pub startup_timeout: Duration,
     /// How long to wait for any single message once running.
     pub idle_timeout: Duration,
-    /// Protocol version to announce: [`PROTOCOL_VERSION`] except in tests of the mismatch.
-    pub protocol_version: u32,
 }
 
 /// The part common to both peers: node, hello, control and ready.
@@ -74,7 +72,7 @@ impl Link {
         let control = transport.message_receiver::<Control>(Channel::Control)?;
         let hello = transport.message_sender::<Hello>(Channel::Hello, &[Process::Orchestrator])?;
         hello.send(Hello {
-            protocol_version: setup.protocol_version,
+            protocol_version: PROTOCOL_VERSION,
             role: role as u32,
             process_id: std::process::id(),
             coupling_mode: coupling_mode_to_wire(setup.coupling_mode),
@@ -96,16 +94,12 @@ impl Link {
         let start = link.next_control(link.setup.startup_timeout, "the orchestrator's Start")?;
         match start.command() {
             Some(Command::Start) => {}
-            Some(Command::Stop) => {
-                return Err(ProtocolError::Unexpected(
-                    "the orchestrator stopped the run during the handshake (see its log)".into(),
-                ))
-            }
+            Some(Command::Stop) => return Err(ProtocolError::StoppedDuringHandshake),
             _ => {
-                return Err(ProtocolError::Unexpected(format!(
-                    "expected Start, got command {}",
-                    start.command
-                )))
+                return Err(ProtocolError::UnexpectedCommand {
+                    expected: "Start",
+                    found: start.command,
+                })
             }
         }
         validate::field(
@@ -238,23 +232,26 @@ impl PnmPeer {
                 Ok(PnmCommand::Step(control.coupling_step))
             }
             Some(Command::Stop) => Ok(PnmCommand::Stop),
-            _ => Err(ProtocolError::Unexpected(format!(
-                "command {} while running",
-                control.command
-            ))),
+            _ => Err(ProtocolError::UnexpectedCommand {
+                expected: "Step or Stop",
+                found: control.command,
+            }),
         }
     }
 
     /// Two-way only: the DEM positions answering the previous coupling step.
     pub fn receive_positions(&mut self) -> Result<Vectors<PositionHeader>, ProtocolError> {
         let Some(receiver) = &self.positions else {
-            return Err(ProtocolError::Unexpected(
-                "positions requested in one-way coupling".into(),
+            return Err(ProtocolError::OutOfTurn(
+                "positions requested in one-way coupling",
             ));
         };
-        let expected = self.next_step.checked_sub(1).ok_or_else(|| {
-            ProtocolError::Unexpected("positions requested before the first step".into())
-        })?;
+        let expected = self
+            .next_step
+            .checked_sub(1)
+            .ok_or(ProtocolError::OutOfTurn(
+                "positions requested before the first step",
+            ))?;
         let n = self.link.particles();
         let sample = self.link.transport.wait_for(
             &|| format!("dem-proc positions of coupling step {expected}"),
@@ -275,40 +272,24 @@ impl PnmPeer {
         Ok(Vectors { sample })
     }
 
-    /// Sends the forces of the current step: `fill` writes all 3N values in place.
+    /// Sends the forces of the current step: `forces` = `[fx0, fy0, fz0, fx1, ...]` in newtons,
+    /// copied once into shared memory. The DEM refuses any length but 3N (PROTOCOL.md section
+    /// 6), so a wrong length is reported by the receiver, as any peer's would be.
     pub fn send_forces(
         &mut self,
         drying_step: u64,
         time_s: f64,
         saturation: f64,
-        fill: impl FnOnce(&mut [f64]),
+        forces: &[f64],
     ) -> Result<(), ProtocolError> {
-        let len = self.link.particles() as usize * 3;
-        self.send_forces_with_len(len, drying_step, time_s, saturation, fill)
-    }
-
-    /// As [`Self::send_forces`] but with `len` values whatever the particle count: only for
-    /// testing that receivers reject a payload of the wrong shape.
-    pub fn send_forces_with_len(
-        &mut self,
-        len: usize,
-        drying_step: u64,
-        time_s: f64,
-        saturation: f64,
-        fill: impl FnOnce(&mut [f64]),
-    ) -> Result<(), ProtocolError> {
-        let n = self.link.particles();
-        let step = self.next_step;
-        self.forces.send_with(len, |header, values| {
-            *header = ForceHeader {
-                coupling_step: step,
-                drying_step,
-                time_s,
-                saturation,
-                particle_count: n,
-            };
-            fill(values);
-        })
+        let header = ForceHeader {
+            coupling_step: self.next_step,
+            drying_step,
+            time_s,
+            saturation,
+            particle_count: self.link.particles(),
+        };
+        self.forces.send_slice(header, forces)
     }
 
     /// Sends the step report to the orchestrator and moves on to the next step.
@@ -419,22 +400,19 @@ impl DemPeer {
         Ok(event)
     }
 
-    /// Two-way only: sends the positions after relaxation; `fill` writes all 3N values.
-    pub fn send_positions(&mut self, fill: impl FnOnce(&mut [f64])) -> Result<(), ProtocolError> {
+    /// Two-way only: sends the positions after relaxation, `[x0, y0, z0, x1, ...]` in metres
+    /// (3N values), copied once into shared memory.
+    pub fn send_positions(&mut self, positions: &[f64]) -> Result<(), ProtocolError> {
         let Some(sender) = &self.positions else {
-            return Err(ProtocolError::Unexpected(
-                "positions sent in one-way coupling".into(),
+            return Err(ProtocolError::OutOfTurn(
+                "positions sent in one-way coupling",
             ));
         };
-        let n = self.link.particles();
-        let step = self.next_step;
-        sender.send_with(n as usize * 3, |header, values| {
-            *header = PositionHeader {
-                coupling_step: step,
-                particle_count: n,
-            };
-            fill(values);
-        })
+        let header = PositionHeader {
+            coupling_step: self.next_step,
+            particle_count: self.link.particles(),
+        };
+        sender.send_slice(header, positions)
     }
 
     /// Sends the step report with the bonds broken in this step, and moves on.
@@ -443,7 +421,7 @@ impl DemPeer {
         header: DemReportHeader,
         broken: &[BondBreak],
     ) -> Result<(), ProtocolError> {
-        self.report.send_copy(
+        self.report.send_slice(
             DemReportHeader {
                 coupling_step: self.next_step,
                 ..header

@@ -52,30 +52,23 @@ impl RunId {
     /// iceoryx2 configuration of this run: default settings with the run's prefix.
     pub fn iceoryx_config(&self) -> Result<Config, ProtocolError> {
         let mut config = Config::default();
-        config.global.prefix =
-            FileName::new(self.prefix().as_bytes()).map_err(|e| ProtocolError::Transport {
-                what: format!("prefix for run {}", self.0),
-                reason: format!("{e:?}"),
-            })?;
+        config.global.prefix = FileName::new(self.prefix().as_bytes())
+            .map_err(|e| ProtocolError::transport(format!("prefix for run {}", self.0), e))?;
         Ok(config)
     }
 
     /// Full service name of `channel` in this run.
     pub fn service_name(&self, channel: Channel) -> Result<ServiceName, ProtocolError> {
         let name = format!("drysim/{}/{}", self.0, channel.name());
-        ServiceName::new(&name).map_err(|e| ProtocolError::Transport {
-            what: format!("service name {name}"),
-            reason: format!("{e:?}"),
-        })
+        ServiceName::new(&name)
+            .map_err(|e| ProtocolError::transport(format!("service name {name}"), e))
     }
 
     /// Name of the wake-up event service of `role`'s process.
     pub fn wake_name(&self, process: Process) -> Result<ServiceName, ProtocolError> {
         let name = format!("drysim/{}/wake/{}", self.0, process.name());
-        ServiceName::new(&name).map_err(|e| ProtocolError::Transport {
-            what: format!("service name {name}"),
-            reason: format!("{e:?}"),
-        })
+        ServiceName::new(&name)
+            .map_err(|e| ProtocolError::transport(format!("service name {name}"), e))
     }
 }
 

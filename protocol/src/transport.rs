@@ -13,9 +13,12 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use std::cell::RefCell;
 use std::fmt::Debug;
+use std::mem::MaybeUninit;
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
@@ -97,9 +100,29 @@ impl Transport {
         &self.run
     }
 
-    /// The iceoryx2 node (for cleanup and node listing).
+    /// The iceoryx2 node (for node listing).
     pub fn node(&self) -> &Node<Ipc> {
         &self.node
+    }
+
+    /// Removes the ports and shared memory of nodes whose process died (best effort: a node
+    /// that cannot be cleaned up now is left to the next node creation).
+    pub fn cleanup_dead_nodes(&self) {
+        self.node.try_cleanup_dead_nodes();
+    }
+
+    /// The iceoryx2 version of this process, as iceoryx2 records it in every service it
+    /// creates (and checks when another process opens one), read back from this process's
+    /// wake-up service: the library's own number, never a second copy of it.
+    pub fn iceoryx2_version(&self) -> Result<String, ProtocolError> {
+        use iceoryx2::service::Service as _;
+        let what = "details of the wake-up service";
+        let config = self.run.iceoryx_config()?;
+        let name = self.run.wake_name(self.me)?;
+        Ipc::details(&name, &config, MessagingPattern::Event)
+            .map_err(|e| ProtocolError::transport(what, e))?
+            .map(|details| details.static_details.iceoryx2_version().to_string())
+            .ok_or_else(|| ProtocolError::transport(what, "the service does not exist"))
     }
 
     /// Blocks until another process notifies us or `timeout` passes. Returns whether a
@@ -352,7 +375,7 @@ impl<T: Debug + Copy + ZeroCopySend + 'static> MessageReceiver<T> {
     }
 }
 
-/// Publishes `[T]` slices with a header, written in place in shared memory.
+/// Publishes `[T]` slices with a header, written straight into shared memory.
 pub struct SliceSender<
     T: Debug + Copy + ZeroCopySend + 'static,
     H: Debug + Default + ZeroCopySend + 'static,
@@ -366,64 +389,40 @@ pub struct SliceSender<
 impl<T: Debug + Copy + ZeroCopySend + 'static, H: Debug + Default + ZeroCopySend + 'static>
     SliceSender<T, H>
 {
-    /// Loans `len` elements, lets `fill` write the header and every element in place, sends,
-    /// and wakes the receivers. `fill` must write all `len` elements: the loaned memory holds
-    /// whatever an earlier sample left there.
-    pub fn send_with<F: FnOnce(&mut H, &mut [T])>(
+    /// Loans `len` elements, writes element `i` as `value(i)` in place (no buffer in between),
+    /// sends, and wakes the receivers. Every element is written before the sample can be sent,
+    /// so no stale shared memory is ever published.
+    pub fn send_from_fn(
         &self,
         len: usize,
-        fill: F,
-    ) -> Result<(), ProtocolError>
-    where
-        T: PlainOldData,
-    {
-        let mut sample = self.publisher.loan_slice_uninit(len).map_err(|e| {
-            ProtocolError::transport(format!("loan {} values on {}", len, self.channel.name()), e)
-        })?;
-        let payload = sample.payload_mut();
-        // SAFETY: `T: PlainOldData` has no invalid bit patterns, and shared-memory pages are
-        // zero-filled by the kernel before first use and keep earlier samples' bytes afterwards,
-        // so every element already holds a valid `T`; `fill` overwrites all of them.
-        let values: &mut [T] =
-            unsafe { &mut *(payload as *mut [core::mem::MaybeUninit<T>] as *mut [T]) };
-        let mut header = H::default();
-        fill(&mut header, values);
+        header: H,
+        value: impl FnMut(usize) -> T,
+    ) -> Result<(), ProtocolError> {
+        let mut sample = self.loan(len)?;
         *sample.user_header_mut() = header;
-        // SAFETY: see above: every element is a valid `T`.
-        let sample = unsafe { sample.assume_init() };
-        sample
-            .send()
-            .map_err(|e| ProtocolError::transport(format!("send on {}", self.channel.name()), e))?;
-        notify_all(&self.wakers, self.channel)
+        self.publish(sample.write_from_fn(value))
     }
 
-    /// Copies `values` into a loaned sample and sends it (for small payloads).
-    pub fn send_copy(&self, header: H, values: &[T]) -> Result<(), ProtocolError> {
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(values.len())
-            .map_err(|e| {
-                ProtocolError::transport(
-                    format!("loan {} values on {}", values.len(), self.channel.name()),
-                    e,
-                )
-            })?;
+    /// Copies `values` into a loaned sample (one `memcpy`), sends it and wakes the receivers.
+    pub fn send_slice(&self, header: H, values: &[T]) -> Result<(), ProtocolError> {
+        let mut sample = self.loan(values.len())?;
         *sample.user_header_mut() = header;
-        let sample = sample.write_from_slice(values);
+        self.publish(sample.write_from_slice(values))
+    }
+
+    fn loan(&self, len: usize) -> Result<SampleMutUninit<Ipc, [MaybeUninit<T>], H>, ProtocolError> {
+        self.publisher.loan_slice_uninit(len).map_err(|e| {
+            ProtocolError::transport(format!("loan {len} values on {}", self.channel.name()), e)
+        })
+    }
+
+    fn publish(&self, sample: SampleMut<Ipc, [T], H>) -> Result<(), ProtocolError> {
         sample
             .send()
             .map_err(|e| ProtocolError::transport(format!("send on {}", self.channel.name()), e))?;
         notify_all(&self.wakers, self.channel)
     }
 }
-
-/// Types whose every bit pattern is a valid value (so stale shared memory is a valid value).
-///
-/// # Safety
-/// Implement only for types without padding-sensitive invariants, references or enums.
-pub unsafe trait PlainOldData: Copy {}
-// SAFETY: every bit pattern of f64 is a valid f64 (possibly NaN, which receivers reject).
-unsafe impl PlainOldData for f64 {}
 
 /// Receives `[T]` slices with a header; samples are read in place (zero copy).
 pub struct SliceReceiver<
@@ -446,5 +445,34 @@ impl<T: Debug + Copy + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static
         self.subscriber
             .receive()
             .map_err(|e| ProtocolError::transport(format!("receive on {}", self.channel.name()), e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The version of `name` that Cargo.lock resolved.
+    fn locked_version(name: &str) -> String {
+        let lock = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.lock"))
+            .expect("Cargo.lock of the workspace");
+        let entry = format!("name = \"{name}\"\nversion = \"");
+        let start = lock.find(&entry).expect("package in Cargo.lock") + entry.len();
+        lock[start..]
+            .split('"')
+            .next()
+            .expect("version")
+            .to_string()
+    }
+
+    #[test]
+    fn the_iceoryx2_version_comes_from_the_library_and_matches_cargo_lock() {
+        let run = RunId::new(&format!("version-{}", std::process::id())).expect("run id");
+        let transport = Transport::new(&run, Process::Orchestrator, false).expect("transport");
+        let version = transport.iceoryx2_version().expect("version");
+        drop(transport);
+        crate::resources::remove_leftovers(&run);
+        assert_eq!(version, locked_version("iceoryx2"));
+        assert!(crate::resources::leftovers(&run).is_empty());
     }
 }

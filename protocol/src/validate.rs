@@ -1,6 +1,7 @@
 //! Checks a receiver runs on every vector payload before using it.
 
 use crate::error::ProtocolError;
+use crate::messages::BondBreak;
 
 /// Checks that `values` holds exactly 3 x `particles` finite numbers.
 ///
@@ -76,5 +77,42 @@ pub fn step(channel: &'static str, found: u64, expected: u64) -> Result<(), Prot
             expected,
             found,
         })
+    }
+}
+
+/// Checks one broken bond of a DEM report of coupling `step` (PROTOCOL.md section 6): mode 1
+/// or 2, particle ids < `particles`, bond id < `bonds`, a finite position.
+///
+/// ```
+/// use protocol::messages::{BondBreak, BreakMode};
+/// use protocol::validate::bond_break;
+/// let ok = BondBreak::new(3, [0, 1], BreakMode::Tension, [0.0; 3]);
+/// assert!(bond_break(0, &ok, 2, 4).is_ok());
+/// assert!(bond_break(0, &ok, 2, 3).is_err()); // bond id 3 of 3 bonds
+/// ```
+pub fn bond_break(
+    step: u64,
+    bond: &BondBreak,
+    particles: u64,
+    bonds: u64,
+) -> Result<(), ProtocolError> {
+    let problem = if bond.mode().is_none() {
+        Some("mode is neither 1 (tension) nor 2 (shear)")
+    } else if bond.particles.iter().any(|&p| p >= particles) {
+        Some("particle id beyond the particle count")
+    } else if bond.bond_id >= bonds {
+        Some("bond id beyond the bond count")
+    } else if bond.position.iter().any(|v| !v.is_finite()) {
+        Some("position not finite")
+    } else {
+        None
+    };
+    match problem {
+        None => Ok(()),
+        Some(problem) => Err(ProtocolError::InvalidBondBreak {
+            step,
+            bond_id: bond.bond_id,
+            problem,
+        }),
     }
 }

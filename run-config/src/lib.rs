@@ -16,6 +16,8 @@
 //! assert!(RunConfig::from_toml_str("[run]\nsede = 7\n").is_err());
 //! ```
 
+#![deny(missing_docs)]
+
 mod dem;
 mod drying;
 mod network;
@@ -26,9 +28,10 @@ pub use drying::{DryingConfig, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN
 pub use network::NetworkConfig;
 pub use packing::{PackingConfig, SizeDistribution};
 pub use protocol::config::{
-    read_text, require_positive, ConfigError, CouplingConfig, CouplingMode, OutputConfig,
-    ProcessCommand, ProcessesConfig, RunSection,
+    require_positive, ConfigError, CouplingConfig, CouplingMode, OutputConfig, ProcessCommand,
+    ProcessesConfig, RunSection,
 };
+pub use protocol::error::InputError;
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -58,18 +61,12 @@ pub struct RunConfig {
 impl RunConfig {
     /// Parses TOML text; unknown keys, wrong types and out-of-range values are errors.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: None,
-            message: e.to_string(),
-        })?;
-        cfg.validate()?;
-        Ok(cfg)
+        protocol::config::parse_toml(text, Self::validate)
     }
 
     /// Reads and validates a config file.
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
-        let text = read_text(path)?;
-        Self::from_toml_str(&text).map_err(|e| e.in_file(path))
+        protocol::config::read_toml(path, Self::validate)
     }
 
     /// The configuration as TOML text (recorded in every results directory).
@@ -98,27 +95,6 @@ pub struct ServeInputs {
     pub config: RunConfig,
     /// The packing.
     pub packing: protocol::packing::Packing,
-}
-
-/// Why the inputs could not be loaded, with the exit code it maps to.
-#[derive(Debug, thiserror::Error)]
-pub enum InputError {
-    /// Config refused.
-    #[error(transparent)]
-    Config(#[from] ConfigError),
-    /// Packing refused.
-    #[error(transparent)]
-    Packing(#[from] protocol::packing::PackingError),
-}
-
-impl InputError {
-    /// [`protocol::exit_code::CONFIG`] or [`protocol::exit_code::INPUT`].
-    pub fn exit_code(&self) -> u8 {
-        match self {
-            Self::Config(_) => protocol::exit_code::CONFIG,
-            Self::Packing(_) => protocol::exit_code::INPUT,
-        }
-    }
 }
 
 /// Reads and validates the config and the packing named on a peer's `serve` command line.

@@ -6,7 +6,13 @@
 //! Flags make them fail on purpose (die, hang, send NaN or a short payload, lie in the
 //! handshake) so the orchestrator's supervision can be tested.
 
+use geometry::random::SplitMix64;
+use protocol::messages::{coupling_mode_to_wire, Command, Control, Hello, Role, UNITS_SI};
 use protocol::packing::{Packing, Sphere};
+use protocol::peer::PeerSetup;
+use protocol::services::{Channel, Process};
+use protocol::transport::Transport;
+use protocol::{InputError, ProtocolError};
 use std::path::{Path, PathBuf};
 
 /// Which payload a value belongs to.
@@ -19,15 +25,18 @@ pub enum Payload {
 }
 
 /// The value the sender writes (and the receiver expects) at `index` of the `payload` of
-/// coupling step `step`: a SplitMix64 hash mapped to [-1, 1), so any lost, repeated, reordered
-/// or misplaced value is caught.
+/// coupling step `step`: the first draw of a SplitMix64 seeded with (payload, step, index),
+/// uniform in [-1, 1), so any lost, repeated, reordered or misplaced value is caught.
 pub fn payload_value(payload: Payload, step: u64, index: usize) -> f64 {
-    let mut z = ((payload as u64) << 58) ^ (step << 32) ^ index as u64;
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^= z >> 31;
-    (z >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0
+    let seed = ((payload as u64) << 58) ^ (step << 32) ^ index as u64;
+    SplitMix64::new(seed).uniform(-1.0, 1.0)
+}
+
+/// The whole `payload` of coupling step `step` for `particles` particles, written into `buffer`
+/// (reused from step to step).
+pub fn fill_payload(buffer: &mut Vec<f64>, payload: Payload, step: u64, particles: u64) {
+    buffer.clear();
+    buffer.extend((0..particles as usize * 3).map(|i| payload_value(payload, step, i)));
 }
 
 /// Index of the first value that differs from the expected payload, if any.
@@ -256,7 +265,7 @@ pub struct FaultFlags {
     /// Stop answering at this step.
     #[arg(long)]
     pub hang_at_step: Option<u64>,
-    /// Announce this protocol version.
+    /// Say hello with this protocol version (and nothing else: the run must be refused).
     #[arg(long)]
     pub protocol_version: Option<u32>,
     /// Announce this many particles more than the packing has.
@@ -271,32 +280,70 @@ pub enum Serve {
     Serve(protocol::cli::ServeArgs),
 }
 
+/// Why a test peer stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum DoubleError {
+    /// Its config or packing was refused.
+    #[error(transparent)]
+    Input(#[from] InputError),
+    /// The exchange failed (a payload that differs from what the other side wrote included:
+    /// [`ProtocolError::Refused`]).
+    #[error(transparent)]
+    Protocol(#[from] ProtocolError),
+}
+
+impl DoubleError {
+    /// The exit code: that of the input or protocol error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Input(e) => e.exit_code(),
+            Self::Protocol(e) => e.exit_code(),
+        }
+    }
+}
+
+/// What a test peer does after loading its inputs.
+pub enum Start {
+    /// Connect with these settings and serve the run.
+    Connect(PeerSetup),
+    /// The hello with a wrong protocol version was sent and refused: nothing more to do.
+    Refused,
+}
+
 impl FaultFlags {
-    /// Loads the inputs and the connection settings, with the announced values the flags
-    /// falsify.
-    pub fn connect_setup(
+    /// Loads the inputs (the protocol's sections only, as a DEM of your own would) and the
+    /// connection settings with the announced values the flags falsify. With
+    /// `--protocol-version` the hello is sent here ([`hello_with_version`]) and the run ends.
+    pub fn start(
         &self,
         args: &protocol::cli::ServeArgs,
+        role: Role,
         bond_count: impl FnOnce(u64) -> u64,
-    ) -> Result<protocol::peer::PeerSetup, protocol::ProtocolError> {
-        // The test peers read only the protocol's sections, as a DEM of your own would.
-        let config = protocol::config::PeerConfig::read(&args.config)
-            .map_err(|e| protocol::ProtocolError::Unexpected(e.to_string()))?;
-        let packing = protocol::packing::Packing::read(&args.packing)
-            .map_err(|e| protocol::ProtocolError::Unexpected(e.to_string()))?;
-        let n = packing.len() as u64;
-        let mut setup = args.peer_setup(&config.coupling, &packing, bond_count(n))?;
-        setup.particle_count = (n as i64 + self.particle_offset) as u64;
-        setup.protocol_version = self.protocol_version.unwrap_or(setup.protocol_version);
-        Ok(setup)
+    ) -> Result<Start, DoubleError> {
+        let inputs = args.load_peer_inputs()?;
+        let n = inputs.packing.len() as u64;
+        let mut setup = args.peer_setup(&inputs.config.coupling, &inputs.packing, bond_count(n))?;
+        setup.particle_count = n.saturating_add_signed(self.particle_offset);
+        match self.protocol_version {
+            None => Ok(Start::Connect(setup)),
+            Some(version) => match hello_with_version(&setup, role, version) {
+                Err(ProtocolError::StoppedDuringHandshake) => Ok(Start::Refused),
+                Err(e) => Err(e.into()),
+                Ok(()) => Err(ProtocolError::UnexpectedCommand {
+                    expected: "Stop",
+                    found: Command::Start as u32,
+                }
+                .into()),
+            },
+        }
     }
 
     /// Dies (SIGKILL, after recording the time) or hangs if the flags say so for `step`.
     pub fn act_at(&self, step: u64, work_dir: &Path) {
         if self.die_at_step == Some(step) {
             record_kill_time(work_dir);
-            // SAFETY: sending a signal to ourselves has no memory-safety implications.
-            unsafe { libc::kill(libc::getpid(), libc::SIGKILL) };
+            let me = rustix::process::getpid();
+            let _ = rustix::process::kill_process(me, rustix::process::Signal::KILL);
         }
         if self.hang_at_step == Some(step) {
             loop {
@@ -306,8 +353,47 @@ impl FaultFlags {
     }
 }
 
+/// Says hello as `role` with protocol `version`, as a peer built against another protocol
+/// version would, and waits for the orchestrator's answer: `Ok` if it starts the run anyway,
+/// [`ProtocolError::StoppedDuringHandshake`] if it refuses (as it must for a wrong version).
+/// Uses the raw transport: [`protocol::peer`] always announces its own version.
+pub fn hello_with_version(
+    setup: &PeerSetup,
+    role: Role,
+    version: u32,
+) -> Result<(), ProtocolError> {
+    let process = match role {
+        Role::Pnm => Process::Pnm,
+        Role::Dem => Process::Dem,
+    };
+    let transport = Transport::new(&setup.run, process, true)?;
+    let control = transport.message_receiver::<Control>(Channel::Control)?;
+    let hello = transport.message_sender::<Hello>(Channel::Hello, &[Process::Orchestrator])?;
+    hello.send(Hello {
+        protocol_version: version,
+        role: role as u32,
+        process_id: std::process::id(),
+        coupling_mode: coupling_mode_to_wire(setup.coupling_mode),
+        particle_count: setup.particle_count,
+        packing_digest: setup.packing_digest,
+        bond_count: setup.bond_count,
+        units: UNITS_SI,
+        reserved: 0,
+    })?;
+    let answer = transport.wait_for(
+        &|| "the orchestrator's answer to the hello".to_string(),
+        setup.startup_timeout,
+        || control.try_receive(),
+        || Ok(()),
+    )?;
+    match answer.command() {
+        Some(Command::Stop) => Err(ProtocolError::StoppedDuringHandshake),
+        _ => Ok(()),
+    }
+}
+
 /// Logs the error and maps it to the peer's exit code.
-pub fn exit_with(result: Result<(), protocol::ProtocolError>) -> std::process::ExitCode {
+pub fn exit_with(result: Result<(), DoubleError>) -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

@@ -275,8 +275,8 @@ fn killing_the_real_dem_mid_run_is_named_and_keeps_the_results() {
         }
         std::thread::sleep(std::time::Duration::from_millis(20));
     };
-    // SAFETY: kill(2) on a pid we just read; a stale pid fails harmlessly.
-    assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
+    let pid = rustix::process::Pid::from_raw(pid).expect("a positive pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).expect("kill dem-proc");
     let output = child.wait_with_output().expect("orchestrator");
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(7), "{stderr}");

@@ -309,8 +309,11 @@ fn ctrl_c_stops_in_order_and_keeps_results() {
         assert!(std::time::Instant::now() < deadline, "run made no progress");
         std::thread::sleep(Duration::from_millis(20));
     }
-    // SAFETY: signalling a child process we own.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    rustix::process::kill_process(
+        rustix::process::Pid::from_child(&child),
+        rustix::process::Signal::INT,
+    )
+    .expect("interrupt the orchestrator");
     let output = child.wait_with_output().expect("orchestrator exit");
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(

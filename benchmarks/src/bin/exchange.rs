@@ -13,10 +13,16 @@ use std::time::{Duration, Instant};
 
 const TIMEOUT: Duration = Duration::from_secs(30);
 
-fn fill(values: &mut [f64], step: u64) {
+/// Value `i` of the payload of `step` (both sides write the same numbers).
+fn value(step: u64) -> impl Fn(usize) -> f64 {
     let offset = step as f64;
+    move |i| i as f64 + offset
+}
+
+fn fill(values: &mut [f64], step: u64) {
+    let value = value(step);
     for (i, v) in values.iter_mut().enumerate() {
-        *v = i as f64 + offset;
+        *v = value(i);
     }
 }
 
@@ -94,10 +100,11 @@ fn cross_process(n: usize, rounds: u64) -> Result<Duration, protocol::ProtocolEr
         if step == warmup {
             start = Instant::now();
         }
-        forces.send_with(3 * n, |header, values| {
-            header.coupling_step = step;
-            fill(values, step);
-        })?;
+        let header = ForceHeader {
+            coupling_step: step,
+            ..ForceHeader::default()
+        };
+        forces.send_from_fn(3 * n, header, value(step))?;
         let sample = transport.wait_for(&what, TIMEOUT, || positions.try_receive(), || Ok(()))?;
         black_box(read(sample.payload()));
     }
@@ -118,20 +125,18 @@ fn peer(run: &str, n: usize, rounds: u64) -> Result<(), protocol::ProtocolError>
         3 * n,
         &[Process::Pnm],
     )?;
-    positions.send_with(3 * n, |header, values| {
-        header.coupling_step = u64::MAX;
-        fill(values, 0);
-    })?;
+    let header = |coupling_step| PositionHeader {
+        coupling_step,
+        ..PositionHeader::default()
+    };
+    positions.send_from_fn(3 * n, header(u64::MAX), value(0))?;
     let what = || "forces".to_string();
     for _ in 0..rounds + 3 {
         let sample = transport.wait_for(&what, TIMEOUT, || forces.try_receive(), || Ok(()))?;
         let step = sample.user_header().coupling_step;
         black_box(read(sample.payload()));
         drop(sample);
-        positions.send_with(3 * n, |header, values| {
-            header.coupling_step = step;
-            fill(values, step);
-        })?;
+        positions.send_from_fn(3 * n, header(step), value(step))?;
     }
     // Keep the publisher alive until the last sample was read.
     std::thread::sleep(Duration::from_millis(200));

@@ -21,6 +21,7 @@ pub use coupling::{CouplingConfig, CouplingMode};
 pub use output::OutputConfig;
 pub use processes::{ProcessCommand, ProcessesConfig};
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -28,20 +29,22 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read config file {path}: {reason}")]
+    #[error("cannot read config file {path}: {source}")]
     Io {
         /// File path.
         path: String,
-        /// OS error text.
-        reason: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
     },
-    /// Not valid TOML, a wrong type, or an unknown key (the message names it).
-    #[error("invalid config{}: {message}", path.as_ref().map(|p| format!(" {p}")).unwrap_or_default())]
+    /// Not valid TOML, a wrong type, or an unknown key (the parser's message names it).
+    #[error("invalid config{}: {source}", path.as_ref().map(|p| format!(" {p}")).unwrap_or_default())]
     Parse {
         /// File path, when read from a file.
         path: Option<String>,
-        /// Parser message, naming the key and line.
-        message: String,
+        /// The parser's error, naming the key and line.
+        #[source]
+        source: toml::de::Error,
     },
     /// A value is out of its allowed range.
     #[error("invalid config value `{key}` = {value}: {reason}")]
@@ -117,18 +120,12 @@ pub struct PeerConfig {
 impl PeerConfig {
     /// Parses TOML text; the protocol's sections are checked, the others ignored.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: None,
-            message: e.to_string(),
-        })?;
-        cfg.validate()?;
-        Ok(cfg)
+        parse_toml(text, Self::validate)
     }
 
     /// Reads and checks a config file.
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
-        let text = read_text(path)?;
-        Self::from_toml_str(&text).map_err(|e| e.in_file(path))
+        read_toml(path, Self::validate)
     }
 
     /// Checks the ranges of the protocol's sections.
@@ -140,11 +137,32 @@ impl PeerConfig {
     }
 }
 
+/// Parses TOML `text` into `T` and checks it with `validate`: the one way every configuration
+/// type of a run ([`PeerConfig`] here, the whole file in `run-config`) is read.
+pub fn parse_toml<T: DeserializeOwned>(
+    text: &str,
+    validate: impl FnOnce(&T) -> Result<(), ConfigError>,
+) -> Result<T, ConfigError> {
+    let cfg: T =
+        toml::from_str(text).map_err(|source| ConfigError::Parse { path: None, source })?;
+    validate(&cfg)?;
+    Ok(cfg)
+}
+
+/// [`parse_toml`] on the text of the file at `path`; errors name the file.
+pub fn read_toml<T: DeserializeOwned>(
+    path: &Path,
+    validate: impl FnOnce(&T) -> Result<(), ConfigError>,
+) -> Result<T, ConfigError> {
+    let text = read_text(path)?;
+    parse_toml(&text, validate).map_err(|e| e.in_file(path))
+}
+
 /// The text of a config file, or [`ConfigError::Io`] naming it.
-pub fn read_text(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+fn read_text(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
         path: path.display().to_string(),
-        reason: e.to_string(),
+        source,
     })
 }
 
@@ -152,9 +170,9 @@ impl ConfigError {
     /// The same error, naming `path` when it is a parse error (which knows no file by itself).
     pub fn in_file(self, path: &Path) -> Self {
         match self {
-            ConfigError::Parse { message, .. } => ConfigError::Parse {
+            ConfigError::Parse { source, .. } => ConfigError::Parse {
                 path: Some(path.display().to_string()),
-                message,
+                source,
             },
             other => other,
         }

@@ -1,8 +1,8 @@
 //! Test double of `dem-proc serve`: verified forces, deterministic positions and bond reports.
 
 use clap::Parser;
-use integration_tests::{exit_with, first_mismatch, payload_value, FaultFlags, Payload, Serve};
-use protocol::messages::{BondBreak, BreakMode, DemReportHeader};
+use integration_tests::*;
+use protocol::messages::{BondBreak, BreakMode, DemReportHeader, Role};
 use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
 use std::process::ExitCode;
@@ -23,29 +23,34 @@ fn main() -> ExitCode {
     exit_with(run(&Cli::parse()))
 }
 
-fn run(cli: &Cli) -> Result<(), ProtocolError> {
+fn run(cli: &Cli) -> Result<(), DoubleError> {
     let Serve::Serve(args) = &cli.serve;
     // The double announces one bond per particle.
-    let setup = cli.faults.connect_setup(args, |n| n)?;
+    let setup = match cli.faults.start(args, Role::Dem, |n| n)? {
+        Start::Connect(setup) => setup,
+        Start::Refused => return Ok(()),
+    };
     let n = setup.particle_count.max(1);
     let mut dem = DemPeer::connect(setup)?;
     let (mut checked, mut steps) = (0u64, 0u64);
+    let mut positions = Vec::new();
     while let DemEvent::Forces(forces) = dem.next_forces()? {
         let step = forces.header().coupling_step;
         cli.faults.act_at(step, &args.work_dir);
         if let Some(i) = first_mismatch(Payload::Forces, step, forces.values()) {
-            return Err(ProtocolError::Unexpected(format!(
-                "forces of step {step} differ from what pnm-proc wrote at value {i}"
-            )));
+            let reason = format!("value {i} differs from what pnm-proc wrote");
+            return Err(ProtocolError::refused("forces", step, reason).into());
         }
         checked += forces.values().len() as u64;
         drop(forces);
         if dem.two_way() {
-            dem.send_positions(|values| {
-                for (i, v) in values.iter_mut().enumerate() {
-                    *v = payload_value(Payload::Positions, step, i);
-                }
-            })?;
+            fill_payload(
+                &mut positions,
+                Payload::Positions,
+                step,
+                dem.particle_count(),
+            );
+            dem.send_positions(&positions)?;
         }
         let broken: Vec<BondBreak> = if step % BREAK_EVERY == BREAK_EVERY - 1 {
             let bond = (step / BREAK_EVERY) % n;

@@ -1,8 +1,8 @@
 //! Test double of `pnm-proc serve`: deterministic forces, verified positions.
 
 use clap::Parser;
-use integration_tests::{exit_with, first_mismatch, payload_value, FaultFlags, Payload, Serve};
-use protocol::messages::PnmReport;
+use integration_tests::*;
+use protocol::messages::{PnmReport, Role};
 use protocol::peer::{PnmCommand, PnmPeer};
 use protocol::ProtocolError;
 use std::process::ExitCode;
@@ -26,11 +26,15 @@ fn main() -> ExitCode {
     exit_with(run(&Cli::parse()))
 }
 
-fn run(cli: &Cli) -> Result<(), ProtocolError> {
+fn run(cli: &Cli) -> Result<(), DoubleError> {
     let Serve::Serve(args) = &cli.serve;
-    let setup = cli.faults.connect_setup(args, |_| 0)?;
+    let setup = match cli.faults.start(args, Role::Pnm, |_| 0)? {
+        Start::Connect(setup) => setup,
+        Start::Refused => return Ok(()),
+    };
     let mut pnm = PnmPeer::connect(setup)?;
     let mut checked = 0u64;
+    let mut forces = Vec::new();
     loop {
         let step = match pnm.next_command()? {
             PnmCommand::Stop => break,
@@ -40,29 +44,23 @@ fn run(cli: &Cli) -> Result<(), ProtocolError> {
         if pnm.two_way() && step > 0 {
             let positions = pnm.receive_positions()?;
             if let Some(i) = first_mismatch(Payload::Positions, step - 1, positions.values()) {
-                return Err(ProtocolError::Unexpected(format!(
-                    "positions of step {} differ from what dem-proc wrote at value {i}",
-                    step - 1
-                )));
+                let reason = format!("value {i} differs from what dem-proc wrote");
+                return Err(ProtocolError::refused("positions", step - 1, reason).into());
             }
             checked += positions.values().len() as u64;
         }
-        let nan = cli.nan_at_step == Some(step);
-        let fill = |values: &mut [f64]| {
-            for (i, v) in values.iter_mut().enumerate() {
-                *v = payload_value(Payload::Forces, step, i);
-            }
-            if nan {
-                values[values.len() / 2] = f64::NAN;
-            }
+        fill_payload(&mut forces, Payload::Forces, step, pnm.particle_count());
+        if cli.nan_at_step == Some(step) {
+            let middle = forces.len() / 2;
+            forces[middle] = f64::NAN;
+        }
+        let sent = if cli.short_at_step == Some(step) {
+            &forces[..forces.len() - 1]
+        } else {
+            &forces[..]
         };
         let saturation = 1.0 / (1.0 + step as f64);
-        if cli.short_at_step == Some(step) {
-            let len = pnm.particle_count() as usize * 3 - 1;
-            pnm.send_forces_with_len(len, step, step as f64, saturation, fill)?;
-        } else {
-            pnm.send_forces(step, step as f64, saturation, fill)?;
-        }
+        pnm.send_forces(step, step as f64, saturation, sent)?;
         pnm.send_report(PnmReport {
             drying_step: step,
             time_s: step as f64,
