@@ -22,7 +22,7 @@ pub struct DamagePoint {
 
 /// Running totals, written as `damage.json`.
 #[derive(Clone, Debug, Serialize)]
-pub struct DamageSummary {
+pub struct DamageTotals {
     /// How the strengths relate to thesis Tab. 4.1 (`strength_scale` = 1 is Tab. 4.1).
     pub strengths: String,
     /// `[dem] strength_scale`.
@@ -61,7 +61,7 @@ pub struct DamageSummary {
     pub final_saturation: Option<f64>,
 }
 
-impl DamageSummary {
+impl DamageTotals {
     /// Empty totals for a run with `dem` settings.
     pub fn new(dem: &DemConfig) -> Self {
         let strengths = if dem.strength_scale == 1.0 {
@@ -150,7 +150,7 @@ mod tests {
 
     #[test]
     fn totals_by_mode_percentages_and_pi() {
-        let mut d = DamageSummary::new(&DemConfig {
+        let mut d = DamageTotals::new(&DemConfig {
             strength_scale: 1e-3,
             force_scale: 2.0,
             ..DemConfig::default()

@@ -2,7 +2,10 @@
 
 use crate::supervisor::Ending;
 use protocol::config::ConfigError;
+use protocol::packing::PackingError;
 use protocol::{exit_code, ProtocolError};
+use results::TableError;
+use std::path::PathBuf;
 
 /// Where in the run something happened, for messages.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -31,26 +34,59 @@ pub enum RunError {
     /// The configuration was refused.
     #[error(transparent)]
     Config(#[from] ConfigError),
-    /// The packing or another input file was refused.
-    #[error("{0}")]
-    Input(String),
-    /// The results directory could not be written.
-    #[error("cannot write {what}: {reason}")]
+    /// The built-in default configuration was refused (a bug in this build).
+    #[error("built-in default config: {0}")]
+    BuiltinConfig(#[source] ConfigError),
+    /// The run id of the command line cannot name shared-memory files.
+    #[error(transparent)]
+    RunId(ProtocolError),
+    /// The packing file was refused.
+    #[error(transparent)]
+    Packing(#[from] PackingError),
+    /// `[network] boundary_layer_packing` names no file.
+    #[error("[network] boundary_layer_packing = {value:?}: {}: {source}", path.display())]
+    BoundaryLayerPacking {
+        /// The value in the config.
+        value: String,
+        /// The path it resolves to.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The results directory already holds a run.
+    #[error("results directory {} already holds a run; choose another --out or move it away", .0.display())]
+    ResultsTaken(PathBuf),
+    /// `dem-proc generate` failed.
+    #[error("packing generation failed ({status}): {last_line}")]
+    Generate {
+        /// How the generator ended.
+        status: std::process::ExitStatus,
+        /// The last line of its log.
+        last_line: String,
+    },
+    /// A file or directory of the results could not be written.
+    #[error("cannot write {what}: {source}")]
     Io {
         /// File or directory.
         what: String,
-        /// OS error.
-        reason: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
     },
+    /// A table of the results could not be written.
+    #[error("cannot write {0}")]
+    Table(#[from] TableError),
     /// A peer program could not be started.
-    #[error("cannot start {process} ({program}): {reason}")]
+    #[error("cannot start {process} ({}): {source}", program.display())]
     Spawn {
         /// Role name.
         process: &'static str,
         /// Program path.
-        program: String,
-        /// OS error.
-        reason: String,
+        program: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
     },
     /// A peer exited or was killed while the run needed it.
     #[error("{process} (pid {pid}) {ending} during {stage}{}", last_line.as_ref().map(|l| format!("; its last message: {l}")).unwrap_or_default())]
@@ -70,6 +106,7 @@ pub enum RunError {
     #[error("{error} (during {stage})")]
     Protocol {
         /// What went wrong.
+        #[source]
         error: ProtocolError,
         /// When.
         stage: Stage,
@@ -83,9 +120,15 @@ impl RunError {
     /// The exit code of the orchestrator for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::Config(_) | Self::Spawn { .. } => exit_code::CONFIG,
-            Self::Input(_) => exit_code::INPUT,
-            Self::Io { .. } => exit_code::FAILURE,
+            Self::Config(e) => e.exit_code(),
+            Self::RunId(e) | Self::Protocol { error: e, .. } => e.exit_code(),
+            Self::Packing(e) => e.exit_code(),
+            // A program that cannot be started is a configuration refused (PROTOCOL.md).
+            Self::Spawn { .. } => exit_code::CONFIG,
+            Self::BoundaryLayerPacking { .. } | Self::ResultsTaken(_) | Self::Generate { .. } => {
+                exit_code::INPUT
+            }
+            Self::BuiltinConfig(_) | Self::Io { .. } | Self::Table(_) => exit_code::FAILURE,
             // A peer that refused its input or the exchange passes its reason on; a crash, a
             // kill or an internal error is a peer failure.
             Self::PeerDied {
@@ -93,7 +136,6 @@ impl RunError {
                 ..
             } => exit_code::for_peer_exit(*code),
             Self::PeerDied { .. } => exit_code::PEER_FAILED,
-            Self::Protocol { error, .. } => error.exit_code(),
             Self::Interrupted(_) => exit_code::INTERRUPTED,
         }
     }
@@ -106,11 +148,11 @@ impl RunError {
         }
     }
 
-    /// Shorthand for an I/O error.
-    pub fn io(what: impl std::fmt::Display, error: std::io::Error) -> Self {
+    /// Shorthand for [`RunError::Io`].
+    pub fn io(what: impl std::fmt::Display, source: std::io::Error) -> Self {
         Self::Io {
             what: what.to_string(),
-            reason: error.to_string(),
+            source,
         }
     }
 }

@@ -1,5 +1,8 @@
 //! The orchestrator's side of the exchange: hello, start, ready, step commands and the two
 //! step reports, with every wait supervised (a dead child ends the wait at once).
+//!
+//! [`Exchange`] is the control plane, open before any peer exists; a successful
+//! [`Exchange::handshake`] gives the [`Coupling`], the only thing that can run steps.
 
 use crate::error::{RunError, Stage};
 use crate::supervisor::Peer;
@@ -8,17 +11,23 @@ use protocol::messages::*;
 use protocol::services::{Channel, Process, RunId};
 use protocol::transport::{MessageReceiver, MessageSender, SliceReceiver, Transport};
 use protocol::{validate, ProtocolError};
+use results::Counters;
 use std::time::{Duration, Instant};
 
-/// The orchestrator's ports.
+/// The orchestrator's control-plane ports.
 pub struct Exchange {
     transport: Transport,
     hello: MessageReceiver<Hello>,
     ready: MessageReceiver<Ready>,
     control: MessageSender<Control>,
-    pnm_report: Option<MessageReceiver<PnmReport>>,
-    dem_report: Option<SliceReceiver<BondBreak, DemReportHeader>>,
-    accepted: Option<Accepted>,
+}
+
+/// The accepted handshake with the report ports: what the coupling loop runs on.
+pub struct Coupling<'a> {
+    exchange: &'a Exchange,
+    pnm_report: MessageReceiver<PnmReport>,
+    dem_report: SliceReceiver<BondBreak, DemReportHeader>,
+    accepted: Accepted,
 }
 
 /// One completed coupling step as the two peers reported it.
@@ -29,6 +38,15 @@ pub struct StepReports {
     pub dem: DemReportHeader,
     /// Bonds broken in this step.
     pub broken: Vec<BondBreak>,
+}
+
+/// What the run expects of both hellos besides agreeing with each other.
+#[derive(Clone, Copy, Debug)]
+pub struct Expected {
+    /// Coupling mode on the wire, from the config.
+    pub coupling_mode: u32,
+    /// Digest of the run's packing file.
+    pub packing_digest: u64,
 }
 
 /// Checks both children; the first one that ended becomes a [`RunError::PeerDied`].
@@ -66,15 +84,18 @@ impl Exchange {
             hello,
             ready,
             control,
-            pnm_report: None,
-            dem_report: None,
-            accepted: None,
         })
     }
 
-    /// The transport (for cleanup of dead nodes).
-    pub fn transport(&self) -> &Transport {
-        &self.transport
+    /// The iceoryx2 version of the run's services, from iceoryx2 itself (`None` if it cannot
+    /// be read, which only a broken shared-memory set-up would cause).
+    pub fn iceoryx2_version(&self) -> Option<String> {
+        self.transport.iceoryx2_version().ok()
+    }
+
+    /// Removes what iceoryx2 knows of nodes whose process died.
+    pub fn cleanup_dead_nodes(&self) {
+        self.transport.cleanup_dead_nodes();
     }
 
     /// Supervised wait: polls, checks the children, sleeps on the wake-up listener.
@@ -84,11 +105,11 @@ impl Exchange {
         stage: Stage,
         timeout: Duration,
         what: &dyn Fn() -> String,
-        mut poll: impl FnMut(&Self) -> Result<Option<R>, ProtocolError>,
+        mut poll: impl FnMut() -> Result<Option<R>, ProtocolError>,
     ) -> Result<R, RunError> {
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(value) = poll(self).map_err(|e| RunError::protocol(e, stage))? {
+            if let Some(value) = poll().map_err(|e| RunError::protocol(e, stage))? {
                 return Ok(value);
             }
             check_peers(peers, stage)?;
@@ -108,20 +129,23 @@ impl Exchange {
         }
     }
 
-    /// Waits for both hellos, checks them against each other, the run's packing and mode,
-    /// opens the report services and sends Start; then waits for both Ready messages.
+    /// Waits for both hellos, checks them against each other and against the run, opens the
+    /// report services and sends Start; then waits for both Ready messages.
     pub fn handshake(
-        &mut self,
+        &self,
         peers: &mut [Peer],
         timeout: Duration,
-        coupling_mode: u32,
-        packing_digest: u64,
-    ) -> Result<Accepted, RunError> {
+        expected: Expected,
+    ) -> Result<Coupling<'_>, RunError> {
         let stage = Stage::Startup;
+        let err = |e| RunError::protocol(e, stage);
         let mut pnm: Option<Hello> = None;
         let mut dem: Option<Hello> = None;
         let deadline = Instant::now() + timeout;
-        while pnm.is_none() || dem.is_none() {
+        let (pnm, dem) = loop {
+            if let (Some(pnm), Some(dem)) = (pnm, dem) {
+                break (pnm, dem);
+            }
             let missing = || {
                 let names: Vec<&str> = [(pnm.is_none(), "pnm-proc"), (dem.is_none(), "dem-proc")]
                     .iter()
@@ -131,120 +155,124 @@ impl Exchange {
                 format!("the hello of {}", names.join(" and "))
             };
             let remaining = deadline.saturating_duration_since(Instant::now());
-            let hello = self.wait(peers, stage, remaining, &missing, |x| x.hello.try_receive())?;
+            let hello = self.wait(peers, stage, remaining, &missing, || {
+                self.hello.try_receive()
+            })?;
             match Role::from_wire(hello.role) {
                 Some(Role::Pnm) => pnm = Some(hello),
                 Some(Role::Dem) => dem = Some(hello),
                 None => {
-                    return Err(RunError::protocol(
-                        ProtocolError::UnknownRole {
-                            channel: Channel::Hello.name(),
-                            role: hello.role,
-                        },
-                        stage,
-                    ))
+                    return Err(err(ProtocolError::UnknownRole {
+                        channel: Channel::Hello.name(),
+                        role: hello.role,
+                    }))
                 }
             }
-        }
-        let (Some(pnm), Some(dem)) = (pnm, dem) else {
-            unreachable!("loop ends only when both hellos are in")
         };
-        let accepted = handshake::check(&pnm, &dem, coupling_mode, packing_digest)
-            .map_err(|e| RunError::protocol(e, stage))?;
-        let err = |e| RunError::protocol(e, stage);
-        self.pnm_report = Some(
-            self.transport
-                .message_receiver::<PnmReport>(Channel::PnmReport)
-                .map_err(err)?,
-        );
-        self.dem_report = Some(
-            self.transport
-                .slice_receiver::<BondBreak, DemReportHeader>(Channel::DemReport)
-                .map_err(err)?,
-        );
-        self.control
-            .send(Control {
-                command: Command::Start as u32,
-                coupling_mode,
-                coupling_step: 0,
-                particle_count: accepted.particle_count,
-                bond_count: accepted.bond_count,
-            })
+        let accepted =
+            handshake::check(&pnm, &dem, expected.coupling_mode, expected.packing_digest)
+                .map_err(err)?;
+        let pnm_report = self
+            .transport
+            .message_receiver::<PnmReport>(Channel::PnmReport)
             .map_err(err)?;
+        let dem_report = self
+            .transport
+            .slice_receiver::<BondBreak, DemReportHeader>(Channel::DemReport)
+            .map_err(err)?;
+        self.send(Command::Start, 0, Some(&accepted)).map_err(err)?;
         let mut ready = [false; 2];
         while !(ready[0] && ready[1]) {
             let remaining = deadline.saturating_duration_since(Instant::now());
             let what = || "both peers to report ready".to_string();
-            let r = self.wait(peers, stage, remaining, &what, |x| x.ready.try_receive())?;
+            let r = self.wait(peers, stage, remaining, &what, || self.ready.try_receive())?;
             match Role::from_wire(r.role) {
                 Some(Role::Pnm) => ready[0] = true,
                 Some(Role::Dem) => ready[1] = true,
-                None => {}
+                None => {
+                    return Err(err(ProtocolError::UnknownRole {
+                        channel: Channel::Ready.name(),
+                        role: r.role,
+                    }))
+                }
             }
         }
-        self.accepted = Some(accepted);
-        Ok(accepted)
+        Ok(Coupling {
+            exchange: self,
+            pnm_report,
+            dem_report,
+            accepted,
+        })
     }
 
-    /// Runs coupling step `step`: sends Step, waits for the PNM report and the DEM report,
-    /// validates both. Returns the reports and the time spent waiting for each peer.
+    /// Tells both peers to stop after `steps_done` steps (best effort: a dead peer cannot hear
+    /// it).
+    pub fn stop(&self, steps_done: u64, accepted: Option<&Accepted>) {
+        let _ = self.send(Command::Stop, steps_done, accepted);
+    }
+
+    fn send(
+        &self,
+        command: Command,
+        coupling_step: u64,
+        accepted: Option<&Accepted>,
+    ) -> Result<(), ProtocolError> {
+        self.control.send(Control {
+            command: command as u32,
+            coupling_mode: accepted.map_or(0, |a| a.coupling_mode),
+            coupling_step,
+            particle_count: accepted.map_or(0, |a| a.particle_count),
+            bond_count: accepted.map_or(0, |a| a.bond_count),
+        })
+    }
+}
+
+impl Coupling<'_> {
+    /// What both peers agreed on.
+    pub fn accepted(&self) -> &Accepted {
+        &self.accepted
+    }
+
+    /// Runs coupling step `step`: sends Step, waits for the PNM report (stage `pnm` of
+    /// `timings`) and the DEM report (stage `dem`), validates both.
     pub fn step(
-        &mut self,
+        &self,
         peers: &mut [Peer],
         step: u64,
         timeout: Duration,
-    ) -> Result<(StepReports, Duration, Duration), RunError> {
+        timings: &mut Counters,
+    ) -> Result<StepReports, RunError> {
         let stage = Stage::Step(step);
         let err = |e| RunError::protocol(e, stage);
-        let accepted = self
-            .accepted
-            .ok_or_else(|| err(ProtocolError::OutOfTurn("step before the handshake")))?;
-        let started = Instant::now();
-        self.control
-            .send(Control {
-                command: Command::Step as u32,
-                coupling_mode: accepted.coupling_mode,
-                coupling_step: step,
-                particle_count: accepted.particle_count,
-                bond_count: accepted.bond_count,
-            })
-            .map_err(err)?;
-        let what = || format!("the pnm-proc report of coupling step {step}");
-        let pnm = self.wait(peers, stage, timeout, &what, |x| match &x.pnm_report {
-            Some(r) => r.try_receive(),
-            None => Ok(None),
-        })?;
-        validate::step("pnm-report", pnm.coupling_step, step).map_err(err)?;
-        let pnm_done = Instant::now();
-        let what = || format!("the dem-proc report of coupling step {step}");
-        let (dem, broken) = self.wait(peers, stage, timeout, &what, |x| {
-            let Some(r) = &x.dem_report else {
-                return Ok(None);
-            };
-            Ok(r.try_receive()?
-                .map(|s| (*s.user_header(), s.payload().to_vec())))
-        })?;
-        validate::step("dem-report", dem.coupling_step, step).map_err(err)?;
-        for b in &broken {
-            validate::bond_break(step, b, accepted.particle_count, accepted.bond_count)
+        let exchange = self.exchange;
+        let pnm = timings.time("pnm", || {
+            exchange
+                .send(Command::Step, step, Some(&self.accepted))
                 .map_err(err)?;
+            let what = || format!("the pnm-proc report of coupling step {step}");
+            exchange.wait(peers, stage, timeout, &what, || {
+                self.pnm_report.try_receive()
+            })
+        })?;
+        validate::step(Channel::PnmReport.name(), pnm.coupling_step, step).map_err(err)?;
+        let (dem, broken) = timings.time("dem", || {
+            let what = || format!("the dem-proc report of coupling step {step}");
+            exchange.wait(peers, stage, timeout, &what, || {
+                Ok(self
+                    .dem_report
+                    .try_receive()?
+                    .map(|s| (*s.user_header(), s.payload().to_vec())))
+            })
+        })?;
+        validate::step(Channel::DemReport.name(), dem.coupling_step, step).map_err(err)?;
+        let Accepted {
+            particle_count,
+            bond_count,
+            ..
+        } = self.accepted;
+        for b in &broken {
+            validate::bond_break(step, b, particle_count, bond_count).map_err(err)?;
         }
-        let dem_done = Instant::now();
-        Ok((
-            StepReports { pnm, dem, broken },
-            pnm_done - started,
-            dem_done - pnm_done,
-        ))
-    }
-
-    /// Tells both peers to stop (best effort: a dead peer cannot hear it).
-    pub fn stop(&self, steps_done: u64) {
-        let _ = self.control.send(Control {
-            command: Command::Stop as u32,
-            coupling_mode: self.accepted.map(|a| a.coupling_mode).unwrap_or(0),
-            coupling_step: steps_done,
-            particle_count: self.accepted.map(|a| a.particle_count).unwrap_or(0),
-            bond_count: self.accepted.map(|a| a.bond_count).unwrap_or(0),
-        });
+        Ok(StepReports { pnm, dem, broken })
     }
 }

@@ -16,8 +16,9 @@ mod run;
 mod supervisor;
 
 use clap::{Parser, Subcommand};
-use protocol::exit_code;
+use error::RunError;
 use protocol::services::{RunId, MAX_RUN_ID_LEN};
+use run::{RunOutcome, RunRequest};
 use run_config::RunConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -60,101 +61,89 @@ enum Command {
 
 fn main() -> ExitCode {
     results::logging::init();
-    let cli = Cli::parse();
-    match cli.command {
-        Command::Run {
-            config,
-            out,
-            run_id,
-        } => run_command(config, out, run_id),
-    }
-}
-
-fn run_command(config: Option<PathBuf>, out: Option<PathBuf>, run_id: Option<String>) -> ExitCode {
-    let builtin = config.is_none();
-    let (config, config_dir) = match &config {
-        Some(path) => match RunConfig::read(path) {
-            Ok(cfg) => {
-                let dir = path
-                    .parent()
-                    .map(|p| p.to_path_buf())
-                    .filter(|p| !p.as_os_str().is_empty())
-                    .unwrap_or_else(|| PathBuf::from("."));
-                (cfg, dir)
-            }
-            Err(e) => {
-                tracing::error!("{e}");
-                return ExitCode::from(exit_code::CONFIG);
-            }
-        },
-        None => match RunConfig::from_toml_str(DEFAULT_CONFIG) {
-            Ok(cfg) => (cfg, PathBuf::from(".")),
-            Err(e) => {
-                tracing::error!("built-in default config: {e}");
-                return ExitCode::from(exit_code::FAILURE);
-            }
-        },
-    };
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    let run_id = run_id.unwrap_or_else(|| {
-        let mut id = format!(
-            "{}-{}-{}",
-            config.run.name,
-            std::process::id(),
-            now % 1_000_000
-        );
-        id.retain(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-        id.chars()
-            .rev()
-            .take(MAX_RUN_ID_LEN)
-            .collect::<Vec<_>>()
-            .into_iter()
-            .rev()
-            .collect()
-    });
-    let run_id = match RunId::new(&run_id) {
-        Ok(id) => id,
-        Err(e) => {
-            tracing::error!("{e}");
-            return ExitCode::from(exit_code::USAGE);
-        }
-    };
-    let out = out.unwrap_or_else(|| {
-        PathBuf::from("results").join(format!("{}-{}", config.run.name, utc_stamp(now)))
-    });
-    // The built-in default's inputs are written under the results directory and resolved there.
-    let (config_dir, inputs) = if builtin {
-        (out.join("inputs"), DEFAULT_INPUTS.to_vec())
-    } else {
-        (config_dir, Vec::new())
-    };
-    let request = run::RunRequest {
+    let Command::Run {
         config,
-        config_dir,
-        inputs,
-        out: out.clone(),
+        out,
         run_id,
-    };
-    match run::run(request) {
+    } = Cli::parse().command;
+    let finished = request(config, out, run_id).and_then(|request| {
+        let out = request.out.clone();
+        run::run(request).map(|outcome| (outcome, out))
+    });
+    match finished {
         Err(e) => {
             tracing::error!("{e}");
             ExitCode::from(e.exit_code())
         }
-        Ok(outcome) => match outcome.error {
-            None => {
-                tracing::info!(steps = outcome.steps, results = %out.display(), "run completed");
-                ExitCode::SUCCESS
-            }
-            Some(e) => {
-                tracing::error!("{e}");
-                tracing::error!(steps = outcome.steps, results = %out.display(), "run stopped; results up to the last completed step are kept");
-                ExitCode::from(e.exit_code())
-            }
-        },
+        Ok((RunOutcome { steps, error: None }, out)) => {
+            tracing::info!(steps, results = %out.display(), "run completed");
+            ExitCode::SUCCESS
+        }
+        Ok((
+            RunOutcome {
+                steps,
+                error: Some(e),
+            },
+            out,
+        )) => {
+            tracing::error!("{e}");
+            tracing::error!(steps, results = %out.display(), "run stopped; results up to the last completed step are kept");
+            ExitCode::from(e.exit_code())
+        }
     }
+}
+
+/// What `orchestrator run` was asked: the config given (or the built-in default with its
+/// embedded inputs), the results directory and the run id, with their defaults.
+fn request(
+    config: Option<PathBuf>,
+    out: Option<PathBuf>,
+    run_id: Option<String>,
+) -> Result<RunRequest, RunError> {
+    let (config_file, config_dir) = match &config {
+        Some(path) => {
+            let dir = path
+                .parent()
+                .map(|p| p.to_path_buf())
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or_else(|| PathBuf::from("."));
+            (RunConfig::read(path)?, dir)
+        }
+        None => (
+            RunConfig::from_toml_str(DEFAULT_CONFIG).map_err(RunError::BuiltinConfig)?,
+            PathBuf::from("."),
+        ),
+    };
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let run_id = run_id.unwrap_or_else(|| default_run_id(&config_file.run.name, now));
+    let run_id = RunId::new(&run_id).map_err(RunError::RunId)?;
+    let out = out.unwrap_or_else(|| {
+        PathBuf::from("results").join(format!("{}-{}", config_file.run.name, utc_stamp(now)))
+    });
+    // The built-in default's inputs are written under the results directory and resolved there.
+    let (config_dir, inputs) = if config.is_none() {
+        (out.join("inputs"), DEFAULT_INPUTS.to_vec())
+    } else {
+        (config_dir, Vec::new())
+    };
+    Ok(RunRequest {
+        config: config_file,
+        config_dir,
+        inputs,
+        out,
+        run_id,
+    })
+}
+
+/// `<name>-<pid>-<time>`, reduced to the characters and the length a run id allows (its end
+/// is kept: the pid and time make it unique).
+fn default_run_id(name: &str, unix_s: u64) -> String {
+    let mut id = format!("{name}-{}-{}", std::process::id(), unix_s % 1_000_000);
+    id.retain(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    let skip = id.len().saturating_sub(MAX_RUN_ID_LEN);
+    id[skip..].to_string()
 }
 
 /// `YYYYmmdd-HHMMSS` in UTC (civil-from-days, so no date crate is needed).
@@ -185,5 +174,15 @@ mod tests {
         assert_eq!(super::utc_stamp(0), "19700101-000000");
         assert_eq!(super::utc_stamp(951_782_400), "20000229-000000");
         assert_eq!(super::utc_stamp(1_796_990_399), "20261211-115959");
+    }
+
+    #[test]
+    fn default_run_ids_are_valid_and_keep_their_unique_end() {
+        let id = super::default_run_id("mono 100 ☃ with a very long name indeed", 1_234_567);
+        assert!(
+            id.ends_with(&format!("-{}-234567", std::process::id())),
+            "{id}"
+        );
+        assert!(protocol::services::RunId::new(&id).is_ok(), "{id}");
     }
 }

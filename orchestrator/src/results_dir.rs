@@ -11,32 +11,150 @@
 //!   end of the run ([`crate::collect`]), with the orchestrator's own plots and `.pvd` series.
 //! - `logs/`: each peer's standard error.
 
-use crate::damage::{DamagePoint, DamageSummary};
-use protocol::messages::{BondBreak, BreakMode, DemReportHeader, PnmReport};
+use crate::damage::{DamagePoint, DamageTotals};
+use crate::exchange::StepReports;
+use protocol::messages::{BreakMode, PnmReport};
+use results::{Counters, CsvTable, TableError};
 use serde::Serialize;
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-/// Header of `steps.csv`.
-pub const STEPS_HEADER: &str = "coupling_step,drying_step,time_s,saturation,evaporation_rate_kg_s,loaded_particles,force_mean_n,force_sd_n,force_max_n,force_min_n,dem_iterations,dem_converged,unbalanced_force_ratio,max_bond_utilisation,bonds_broken,bonds_intact";
+/// A row of `steps.csv`: the PNM's and the DEM's report of one coupling step.
+#[derive(Debug, Default, Serialize)]
+pub struct StepRow {
+    /// Coupling step.
+    pub coupling_step: u64,
+    /// Pores emptied so far.
+    pub drying_step: u64,
+    /// Simulated drying time (s).
+    pub time_s: f64,
+    /// Network saturation (-).
+    pub saturation: f64,
+    /// Total evaporation rate (kg/s).
+    pub evaporation_rate_kg_s: f64,
+    /// Particles with a non-zero capillary force.
+    pub loaded_particles: u64,
+    /// Mean |F| over the loaded particles (N).
+    pub force_mean_n: f64,
+    /// SD of |F| (N).
+    pub force_sd_n: f64,
+    /// Largest |F| (N).
+    pub force_max_n: f64,
+    /// Smallest non-zero |F| (N).
+    pub force_min_n: f64,
+    /// Relaxation iterations of the DEM.
+    pub dem_iterations: u64,
+    /// 1 if the relaxation converged.
+    pub dem_converged: u32,
+    /// Unbalanced force ratio at the end of the relaxation (-).
+    pub unbalanced_force_ratio: f64,
+    /// Largest |F_n| / F_n,max over intact bonds (-).
+    pub max_bond_utilisation: f64,
+    /// Bonds broken in this step.
+    pub bonds_broken: usize,
+    /// Bonds intact after this step.
+    pub bonds_intact: u64,
+}
 
-/// Header of `forces.csv`: statistics of |F| over the particles with a non-zero capillary
-/// force (N, before the DEM's `force_scale`); COV = SD / mean.
-pub const FORCES_HEADER: &str = "coupling_step,drying_step,time_s,saturation,loaded_particles,force_mean_n,force_sd_n,force_cov,force_max_n,force_min_n";
+/// A row of `forces.csv`: statistics of |F| over the particles with a non-zero capillary force
+/// (N, before the DEM's `force_scale`); COV = SD / mean.
+#[derive(Debug, Default, Serialize)]
+pub struct ForceRow {
+    /// Coupling step.
+    pub coupling_step: u64,
+    /// Pores emptied so far.
+    pub drying_step: u64,
+    /// Simulated drying time (s).
+    pub time_s: f64,
+    /// Network saturation (-).
+    pub saturation: f64,
+    /// Particles with a non-zero capillary force.
+    pub loaded_particles: u64,
+    /// Mean |F| (N).
+    pub force_mean_n: f64,
+    /// SD of |F| (N).
+    pub force_sd_n: f64,
+    /// SD / mean (-), 0 without loaded particles.
+    pub force_cov: f64,
+    /// Largest |F| (N).
+    pub force_max_n: f64,
+    /// Smallest non-zero |F| (N).
+    pub force_min_n: f64,
+}
 
-/// Header of `bonds.csv`.
-pub const BONDS_HEADER: &str =
-    "coupling_step,saturation,time_s,bond_id,particle_a,particle_b,mode,x,y,z";
+/// A row of `bonds.csv`: one broken bond as the DEM reported it.
+#[derive(Debug, Default, Serialize)]
+pub struct BondRow {
+    /// Coupling step it broke in.
+    pub coupling_step: u64,
+    /// Network saturation of that step (-).
+    pub saturation: f64,
+    /// Drying time of that step (s).
+    pub time_s: f64,
+    /// Bond id (index in the DEM's bond list).
+    pub bond_id: u64,
+    /// Lower particle id.
+    pub particle_a: u64,
+    /// Higher particle id.
+    pub particle_b: u64,
+    /// `tension` or `shear`.
+    pub mode: &'static str,
+    /// Bond position x (m).
+    pub x: f64,
+    /// Bond position y (m).
+    pub y: f64,
+    /// Bond position z (m).
+    pub z: f64,
+}
+
+impl StepRow {
+    fn of(reports: &StepReports) -> Self {
+        let (pnm, dem) = (&reports.pnm, &reports.dem);
+        Self {
+            coupling_step: pnm.coupling_step,
+            drying_step: pnm.drying_step,
+            time_s: pnm.time_s,
+            saturation: pnm.saturation,
+            evaporation_rate_kg_s: pnm.evaporation_rate,
+            loaded_particles: pnm.loaded_particles,
+            force_mean_n: pnm.force_mean,
+            force_sd_n: pnm.force_sd,
+            force_max_n: pnm.force_max,
+            force_min_n: pnm.force_min,
+            dem_iterations: dem.iterations,
+            dem_converged: dem.converged,
+            unbalanced_force_ratio: dem.unbalanced_force_ratio,
+            max_bond_utilisation: dem.max_bond_utilisation,
+            bonds_broken: reports.broken.len(),
+            bonds_intact: dem.intact_bonds,
+        }
+    }
+}
+
+impl ForceRow {
+    fn of(pnm: &PnmReport) -> Self {
+        Self {
+            coupling_step: pnm.coupling_step,
+            drying_step: pnm.drying_step,
+            time_s: pnm.time_s,
+            saturation: pnm.saturation,
+            loaded_particles: pnm.loaded_particles,
+            force_mean_n: pnm.force_mean,
+            force_sd_n: pnm.force_sd,
+            force_cov: force_cov(pnm),
+            force_max_n: pnm.force_max,
+            force_min_n: pnm.force_min,
+        }
+    }
+}
 
 /// The open results directory.
 pub struct Results {
     dir: PathBuf,
-    steps: BufWriter<File>,
-    forces: BufWriter<File>,
-    bonds: BufWriter<File>,
+    steps: CsvTable<StepRow>,
+    forces: CsvTable<ForceRow>,
+    bonds: CsvTable<BondRow>,
     /// Running damage totals (`damage.json`).
-    pub damage: DamageSummary,
+    pub damage: DamageTotals,
     /// Per coupling step, for the plots and the `.pvd` times.
     pub history: Vec<StepPoint>,
 }
@@ -50,22 +168,16 @@ pub struct StepPoint {
     pub damage: DamagePoint,
 }
 
-fn csv_with_header(path: &Path, header: &str) -> std::io::Result<BufWriter<File>> {
-    let mut w = BufWriter::new(File::create(path)?);
-    writeln!(w, "{header}")?;
-    w.flush()?;
-    Ok(w)
-}
-
 impl Results {
     /// Creates the directory (and `logs/`) and the CSV files with their headers.
-    pub fn create(dir: &Path, damage: DamageSummary) -> std::io::Result<Self> {
-        std::fs::create_dir_all(dir.join("logs"))?;
+    pub fn create(dir: &Path, damage: DamageTotals) -> Result<Self, crate::error::RunError> {
+        std::fs::create_dir_all(dir.join("logs"))
+            .map_err(|e| crate::error::RunError::io(dir.display(), e))?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            steps: csv_with_header(&dir.join("steps.csv"), STEPS_HEADER)?,
-            forces: csv_with_header(&dir.join("forces.csv"), FORCES_HEADER)?,
-            bonds: csv_with_header(&dir.join("bonds.csv"), BONDS_HEADER)?,
+            steps: CsvTable::create(&dir.join("steps.csv"))?,
+            forces: CsvTable::create(&dir.join("forces.csv"))?,
+            bonds: CsvTable::create(&dir.join("bonds.csv"))?,
             damage,
             history: Vec::new(),
         })
@@ -76,72 +188,35 @@ impl Results {
         &self.dir
     }
 
-    /// Appends one completed step and flushes it to disk.
-    pub fn record_step(
-        &mut self,
-        pnm: &PnmReport,
-        dem: &DemReportHeader,
-        broken: &[BondBreak],
-    ) -> std::io::Result<()> {
-        for b in broken {
-            let mode = match b.mode() {
-                Some(BreakMode::Tension) => "tension",
-                Some(BreakMode::Shear) => "shear",
-                None => "unknown",
-            };
-            writeln!(
-                self.bonds,
-                "{},{:?},{:?},{},{},{},{},{:?},{:?},{:?}",
-                pnm.coupling_step,
-                pnm.saturation,
-                pnm.time_s,
-                b.bond_id,
-                b.particles[0],
-                b.particles[1],
-                mode,
-                b.position[0],
-                b.position[1],
-                b.position[2]
-            )?;
+    /// Coupling steps recorded so far.
+    pub fn steps_completed(&self) -> u64 {
+        self.history.len() as u64
+    }
+
+    /// Appends one completed step to the three tables (each row flushed to disk).
+    pub fn record_step(&mut self, reports: &StepReports) -> Result<(), TableError> {
+        let pnm = &reports.pnm;
+        for b in &reports.broken {
+            self.bonds.push(&BondRow {
+                coupling_step: pnm.coupling_step,
+                saturation: pnm.saturation,
+                time_s: pnm.time_s,
+                bond_id: b.bond_id,
+                particle_a: b.particles[0],
+                particle_b: b.particles[1],
+                mode: match b.mode() {
+                    Some(BreakMode::Tension) => "tension",
+                    Some(BreakMode::Shear) => "shear",
+                    None => "unknown",
+                },
+                x: b.position[0],
+                y: b.position[1],
+                z: b.position[2],
+            })?;
         }
-        self.bonds.flush()?;
-        writeln!(
-            self.steps,
-            "{},{},{:?},{:?},{:?},{},{:?},{:?},{:?},{:?},{},{},{:?},{:?},{},{}",
-            pnm.coupling_step,
-            pnm.drying_step,
-            pnm.time_s,
-            pnm.saturation,
-            pnm.evaporation_rate,
-            pnm.loaded_particles,
-            pnm.force_mean,
-            pnm.force_sd,
-            pnm.force_max,
-            pnm.force_min,
-            dem.iterations,
-            dem.converged,
-            dem.unbalanced_force_ratio,
-            dem.max_bond_utilisation,
-            broken.len(),
-            dem.intact_bonds
-        )?;
-        self.steps.flush()?;
-        writeln!(
-            self.forces,
-            "{},{},{:?},{:?},{},{:?},{:?},{:?},{:?},{:?}",
-            pnm.coupling_step,
-            pnm.drying_step,
-            pnm.time_s,
-            pnm.saturation,
-            pnm.loaded_particles,
-            pnm.force_mean,
-            pnm.force_sd,
-            force_cov(pnm),
-            pnm.force_max,
-            pnm.force_min
-        )?;
-        self.forces.flush()?;
-        let damage = self.damage.record(pnm, dem, broken);
+        self.steps.push(&StepRow::of(reports))?;
+        self.forces.push(&ForceRow::of(pnm))?;
+        let damage = self.damage.record(pnm, &reports.dem, &reports.broken);
         self.history.push(StepPoint { pnm: *pnm, damage });
         Ok(())
     }
@@ -179,33 +254,28 @@ pub struct Versions {
     pub drysim: &'static str,
     /// [`protocol::messages::PROTOCOL_VERSION`].
     pub protocol: u32,
-    /// iceoryx2 version the transport was built with.
-    pub iceoryx2: &'static str,
+    /// iceoryx2 version of the run's services, as iceoryx2 records it (absent if the
+    /// shared-memory transport could not be opened).
+    pub iceoryx2: Option<String>,
 }
 
-/// Wall-clock seconds per stage of the orchestrator's loop.
+/// Wall-clock seconds of the orchestrator's stages.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct Timings {
-    /// Generating the packing (0 when a packing file was given).
-    pub packing_s: f64,
-    /// Spawn, handshake and readiness of both peers.
-    pub startup_s: f64,
-    /// From Step sent to the PNM report (PNM computing and sending forces).
-    pub pnm_s: f64,
-    /// From the PNM report to the DEM report (DEM receiving, relaxing, answering).
-    pub dem_s: f64,
-    /// Writing the per-step results.
-    pub write_s: f64,
-    /// Stop, exit of the peers, resource cleanup.
-    pub shutdown_s: f64,
-    /// damage.json, gathering the peers' outputs, plots.
-    pub output_s: f64,
-    /// The coupling loop (pnm_s + dem_s) minus the peers' own busy time (pnm-proc drying
-    /// and forces; dem-proc relaxation and output, from their `timings.json`): moving
-    /// the data through shared memory and waking the processes. Absent without peer timings.
-    pub exchange_s: Option<f64>,
+    /// Seconds per stage, in the order they first ran: `packing` (generating it, absent when a
+    /// packing file was given), `startup` (spawn, handshake and readiness of both peers),
+    /// `pnm` (Step sent to PNM report: the PNM computing and sending forces), `dem` (PNM
+    /// report to DEM report: the DEM receiving, relaxing, answering), `write` (the per-step
+    /// tables), `shutdown` (stop, exit of the peers, cleanup), `output` (damage.json, the
+    /// peers' outputs, plots).
+    #[serde(flatten)]
+    pub stages: Counters,
+    /// The coupling loop (`pnm` + `dem`) minus the peers' own busy time (pnm-proc drying and
+    /// forces; dem-proc relaxation and output, from their `timings.json`): moving the data
+    /// through shared memory and waking the processes. Absent without peer timings.
+    pub exchange: Option<f64>,
     /// Whole run.
-    pub total_s: f64,
+    pub total: f64,
 }
 
 /// Contents of `run.json`.

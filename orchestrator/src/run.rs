@@ -1,16 +1,30 @@
-//! One coupled run, stage by stage: config -> results directory -> peers -> handshake ->
-//! coupling loop -> stop -> cleanup. Every way out goes through the same shutdown, so peers are
-//! stopped, iceoryx2 resources removed and `run.json` written whatever happened.
+//! One coupled run as a pipeline of stages, each a function below, in the order [`run`] calls
+//! them:
+//!
+//! 1. [`read_given_packing`]: a packing named in the config is checked before anything is
+//!    written;
+//! 2. [`open_results`]: the results directory, the built-in inputs, `config.toml`;
+//! 3. [`generate_packing`] (stage `packing`) when the config names no packing;
+//! 4. `run.json` says "running": from here on every ending is recorded in it;
+//! 5. [`couple`]: the control plane, [`start_peers`] and the handshake (stage `startup`), the
+//!    coupling loop [`drive`] (stages `pnm`, `dem`, `write`), [`shut_down`] (stage
+//!    `shutdown`), whatever ended the loop;
+//! 6. [`write_outputs`] (stage `output`): `damage.json`, the peers' files, the plots;
+//! 7. `run.json` again, with the status, the exit code and the [`Timings`].
+//!
+//! Every stage's wall time goes through one [`Counters`].
 
-use crate::damage::DamageSummary;
+use crate::damage::DamageTotals;
 use crate::error::{RunError, Stage};
-use crate::exchange::Exchange;
+use crate::exchange::{Coupling, Exchange, Expected};
 use crate::results_dir::{Results, RunSummary, Timings, Versions};
-use crate::supervisor::{default_program, Peer};
+use crate::supervisor::{default_program, Ending, Peer};
 use indicatif::{ProgressBar, ProgressStyle};
+use protocol::handshake::Accepted;
 use protocol::messages::{coupling_mode_to_wire, PROTOCOL_VERSION};
 use protocol::packing::Packing;
 use protocol::services::RunId;
+use results::Counters;
 use run_config::{ProcessCommand, RunConfig};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -38,6 +52,377 @@ pub struct RunOutcome {
     pub error: Option<RunError>,
 }
 
+/// What the coupled part of the run works with, once the results directory is open.
+struct Run<'a> {
+    id: &'a RunId,
+    /// The configuration as the peers read it (`config.toml`, paths absolute).
+    cfg: RunConfig,
+    /// Its text, as written to `config.toml` (serialised once, also for `run.json`).
+    config_text: String,
+    /// `config.toml` in the results directory.
+    config_path: PathBuf,
+    /// Where relative program paths of `[processes]` are taken from.
+    config_dir: &'a Path,
+}
+
+/// Runs the coupled simulation. Errors before `run.json` exists are returned as `Err`;
+/// everything after is recorded in `run.json` and returned in the outcome.
+pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
+    let started = Instant::now();
+    let mut timings = Counters::default();
+    let given = read_given_packing(&request)?;
+    let (mut results, run) = open_results(&request)?;
+    let (packing_path, packing) = match given {
+        Some(given) => given,
+        None => timings.time("packing", || {
+            generate_packing(&run.config_path, results.dir())
+        })?,
+    };
+    let mut summary = RunSummary {
+        status: "running".into(),
+        error: None,
+        exit_code: 0,
+        run_id: request.run_id.as_str().to_string(),
+        seed: run.cfg.run.seed,
+        steps_completed: 0,
+        versions: Versions {
+            drysim: env!("CARGO_PKG_VERSION"),
+            protocol: PROTOCOL_VERSION,
+            iceoryx2: None,
+        },
+        timings: Timings::default(),
+        commands: Vec::new(),
+        peer_timings: serde_json::Map::new(),
+        config: toml::from_str(&run.config_text).unwrap_or_default(),
+        started_unix_s: SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs()),
+    };
+    results
+        .write_summary(&summary)
+        .map_err(|e| RunError::io("run.json", e))?;
+
+    let mut peers = Vec::new();
+    let coupled = couple(
+        &run,
+        (&packing_path, &packing),
+        &mut peers,
+        &mut results,
+        &mut timings,
+        &mut summary,
+    );
+    drop(peers);
+    // iceoryx2 removed what it knew about; anything of this run still on disk goes now.
+    let removed = protocol::resources::remove_leftovers(run.id);
+    if !removed.is_empty() {
+        tracing::debug!(
+            files = removed.len(),
+            "removed leftover iceoryx2 files of the run"
+        );
+    }
+    let written = timings.time("output", || write_outputs(&run.cfg, &results));
+    // A results file that cannot be written fails a run that had succeeded; an earlier error
+    // stays the one reported.
+    let error = coupled.and(written).err();
+
+    summary.peer_timings = read_peer_timings(results.dir());
+    summary.timings = Timings {
+        exchange: exchange_overhead(&timings, &summary.peer_timings),
+        stages: timings,
+        total: started.elapsed().as_secs_f64(),
+    };
+    summary.steps_completed = results.steps_completed();
+    summary.status = match &error {
+        None => "completed",
+        Some(RunError::Interrupted(_)) => "interrupted",
+        Some(_) => "failed",
+    }
+    .into();
+    summary.error = error.as_ref().map(|e| e.to_string());
+    summary.exit_code = error.as_ref().map_or(0, |e| e.exit_code());
+    results
+        .write_summary(&summary)
+        .map_err(|e| RunError::io("run.json", e))?;
+    Ok(RunOutcome {
+        steps: results.steps_completed(),
+        error,
+    })
+}
+
+/// Stage 1: the packing the config names, read and checked; `None` if it names none (it is
+/// generated in stage 3). Also refuses a results directory that already holds a run.
+fn read_given_packing(request: &RunRequest) -> Result<Option<(PathBuf, Packing)>, RunError> {
+    let given = if request.config.run.packing.is_empty() {
+        None
+    } else {
+        let path = resolve(&request.config_dir, &request.config.run.packing);
+        let packing = Packing::read(&path)?;
+        Some((path, packing))
+    };
+    if request.out.join("run.json").exists() {
+        return Err(RunError::ResultsTaken(request.out.clone()));
+    }
+    Ok(given)
+}
+
+/// Stage 2: the results directory with its tables, the built-in inputs, and `config.toml` as
+/// the peers read it (paths relative to the original config's directory made absolute).
+fn open_results(request: &RunRequest) -> Result<(Results, Run<'_>), RunError> {
+    let results = Results::create(&request.out, DamageTotals::new(&request.config.dem))?;
+    for (name, text) in &request.inputs {
+        let path = request.config_dir.join(name);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir.display(), e))?;
+        }
+        std::fs::write(&path, text).map_err(|e| RunError::io(path.display(), e))?;
+    }
+    let cfg = with_absolute_paths(&request.config, &request.config_dir)?;
+    let config_path = request.out.join("config.toml");
+    let config_text = cfg.to_toml_string();
+    std::fs::write(&config_path, &config_text)
+        .map_err(|e| RunError::io(config_path.display(), e))?;
+    let run = Run {
+        id: &request.run_id,
+        cfg,
+        config_text,
+        config_path,
+        config_dir: &request.config_dir,
+    };
+    Ok((results, run))
+}
+
+/// Stage 3: `dem-proc generate` writes `packing/packing.csv` (and `packing.json`) into the
+/// results directory from the config's `[packing]` section.
+fn generate_packing(config: &Path, results: &Path) -> Result<(PathBuf, Packing), RunError> {
+    let out = results.join("packing");
+    let program = default_program("dem-proc");
+    let log_path = results.join("logs").join("generate.log");
+    let log = std::fs::File::create(&log_path).map_err(|e| RunError::io(log_path.display(), e))?;
+    tracing::info!("generating the packing ([packing] of the config)");
+    let status = std::process::Command::new(&program)
+        .arg("generate")
+        .arg(config)
+        .arg("--out")
+        .arg(&out)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(log)
+        .status()
+        .map_err(|source| RunError::Spawn {
+            process: "dem-proc",
+            program: program.clone(),
+            source,
+        })?;
+    if !status.success() {
+        let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+        return Err(RunError::Generate {
+            status,
+            last_line: text.lines().last().unwrap_or("no message").to_string(),
+        });
+    }
+    let path = out.join("packing.csv");
+    let packing = Packing::read(&path)?;
+    Ok((path, packing))
+}
+
+/// Stage 5: the coupled part. Whatever ends it, the peers are stopped (or killed) and
+/// iceoryx2 cleans up; the first error is returned.
+fn couple(
+    run: &Run,
+    (packing_path, packing): (&Path, &Packing),
+    peers: &mut Vec<Peer>,
+    results: &mut Results,
+    timings: &mut Counters,
+    summary: &mut RunSummary,
+) -> Result<(), RunError> {
+    let exchange = Exchange::open(run.id)?;
+    summary.versions.iceoryx2 = exchange.iceoryx2_version();
+    let expected = Expected {
+        coupling_mode: coupling_mode_to_wire(run.cfg.coupling.mode),
+        packing_digest: packing.digest(),
+    };
+    let startup_timeout = Duration::from_secs_f64(run.cfg.coupling.startup_timeout_s);
+    let mut accepted = None;
+    let coupled = timings
+        .time("startup", || {
+            start_peers(run, packing_path, results.dir(), peers)?;
+            summary.commands = peers.iter().map(|p| p.command_line.clone()).collect();
+            exchange.handshake(peers, startup_timeout, expected)
+        })
+        .and_then(|coupling| {
+            accepted = Some(*coupling.accepted());
+            drive(&coupling, peers, &run.cfg, results, timings)
+        });
+    let grace = Duration::from_secs_f64(run.cfg.coupling.shutdown_timeout_s);
+    let steps = results.steps_completed();
+    timings.time("shutdown", || {
+        shut_down(&exchange, peers, coupled, accepted.as_ref(), steps, grace)
+    })
+}
+
+/// Starts `pnm-proc` and `dem-proc` (or the programs of `[processes]`) with the protocol's
+/// command line (PROTOCOL.md section 1), each with its work directory and log.
+fn start_peers(
+    run: &Run,
+    packing: &Path,
+    results: &Path,
+    peers: &mut Vec<Peer>,
+) -> Result<(), RunError> {
+    let absolute = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let (packing, config, results_dir) = (
+        absolute(packing),
+        absolute(&run.config_path),
+        absolute(results),
+    );
+    for (name, cmd) in [
+        ("pnm-proc", &run.cfg.processes.pnm),
+        ("dem-proc", &run.cfg.processes.dem),
+    ] {
+        let program = program_of(cmd, name, run.config_dir);
+        let work_dir = results_dir.join(name);
+        std::fs::create_dir_all(&work_dir).map_err(|e| RunError::io(work_dir.display(), e))?;
+        let mut args = cmd.args.clone();
+        args.extend([
+            "serve".to_string(),
+            "--run-id".into(),
+            run.id.as_str().into(),
+            "--config".into(),
+            config.display().to_string(),
+            "--packing".into(),
+            packing.display().to_string(),
+            "--work-dir".into(),
+            work_dir.display().to_string(),
+        ]);
+        let log = results.join("logs").join(format!("{name}.log"));
+        let peer = Peer::spawn(name, &program, &args, &log).map_err(|source| RunError::Spawn {
+            process: name,
+            program,
+            source,
+        })?;
+        tracing::info!(process = name, pid = peer.pid(), "started");
+        peers.push(peer);
+    }
+    Ok(())
+}
+
+/// The coupling loop: Step after Step until `max_steps` or the PNM reports the network dry;
+/// every completed step goes into the tables at once.
+fn drive(
+    coupling: &Coupling,
+    peers: &mut [Peer],
+    cfg: &RunConfig,
+    results: &mut Results,
+    timings: &mut Counters,
+) -> Result<(), RunError> {
+    let accepted = coupling.accepted();
+    results.damage.bonds_initiated = accepted.bond_count;
+    tracing::info!(
+        particles = accepted.particle_count,
+        bonds = accepted.bond_count,
+        mode = ?cfg.coupling.mode,
+        "handshake accepted"
+    );
+    let bar = progress_bar(cfg.coupling.max_steps);
+    let step_timeout = Duration::from_secs_f64(cfg.coupling.step_timeout_s);
+    for step in 0..cfg.coupling.max_steps {
+        let reports = coupling.step(peers, step, step_timeout, timings)?;
+        timings.time("write", || results.record_step(&reports))?;
+        bar.inc(1);
+        bar.set_message(format!("S = {:.4}", reports.pnm.saturation));
+        if reports.pnm.finished != 0 {
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
+
+/// Stop for both peers after `steps` steps. After a clean run (or Ctrl-C, an orderly stop too)
+/// each peer gets `grace` to exit by itself and must exit 0; after an error both are killed at
+/// once. Returns `coupled`, or the failure of a peer at its exit if the run was clean.
+fn shut_down(
+    exchange: &Exchange,
+    peers: &mut [Peer],
+    coupled: Result<(), RunError>,
+    accepted: Option<&Accepted>,
+    steps: u64,
+    grace: Duration,
+) -> Result<(), RunError> {
+    let orderly = matches!(coupled, Ok(()) | Err(RunError::Interrupted(_)));
+    exchange.stop(steps, accepted);
+    let mut result = coupled;
+    for peer in peers.iter_mut() {
+        let ending = if orderly {
+            peer.finish(grace)
+        } else {
+            peer.kill()
+        };
+        if orderly && ending != Ending::Exited(0) && result.is_ok() {
+            result = Err(RunError::PeerDied {
+                process: peer.name,
+                pid: peer.pid(),
+                ending,
+                stage: Stage::Shutdown,
+                last_line: peer.last_error_line(),
+            });
+        }
+    }
+    exchange.cleanup_dead_nodes();
+    result
+}
+
+/// Stage 6, whatever ended the run: `damage.json`, the peers' outputs gathered, the plots.
+/// Every failure is logged; the first that loses a result is returned (a plot that cannot be
+/// drawn is only a warning).
+fn write_outputs(cfg: &RunConfig, results: &Results) -> Result<(), RunError> {
+    let mut first = Ok(());
+    let mut failed = |e: RunError| {
+        tracing::error!("{e}");
+        if first.is_ok() {
+            first = Err(e);
+        }
+    };
+    if let Err(e) = results.write_damage() {
+        failed(RunError::io("damage.json", e));
+    }
+    match crate::collect::gather(results.dir(), &results.history) {
+        Ok(c) => tracing::debug!(moved = c.moved, frames = ?c.frames, "peer outputs gathered"),
+        Err(e) => failed(RunError::io("the peers' outputs (drying.csv, vtk/)", e)),
+    }
+    if cfg.output.plots {
+        if let Err(e) = crate::plots::write_all(results.dir(), &results.history) {
+            tracing::warn!("plots not written: {e}");
+        }
+    }
+    first
+}
+
+/// Each peer's `timings.json` (PROTOCOL.md section 10), where it wrote one.
+fn read_peer_timings(results: &Path) -> serde_json::Map<String, serde_json::Value> {
+    ["pnm-proc", "dem-proc"]
+        .into_iter()
+        .filter_map(|name| {
+            let text = std::fs::read_to_string(results.join(name).join("timings.json")).ok()?;
+            Some((name.to_string(), serde_json::from_str(&text).ok()?))
+        })
+        .collect()
+}
+
+/// The loop time neither peer spent working (see [`Timings::exchange`]).
+fn exchange_overhead(
+    timings: &Counters,
+    peers: &serde_json::Map<String, serde_json::Value>,
+) -> Option<f64> {
+    let busy = |peer: &str, stages: &[&str]| -> Option<f64> {
+        let t = peers.get(peer)?;
+        stages.iter().map(|s| t.get(*s)?.as_f64()).sum()
+    };
+    // pnm-proc writes its frames after its report, while the DEM relaxes: not in the loop time.
+    let pnm = busy("pnm-proc", &["drying", "forces"])?;
+    let dem = busy("dem-proc", &["relax", "output"])?;
+    Some((timings.seconds("pnm") + timings.seconds("dem") - pnm - dem).max(0.0))
+}
+
 fn resolve(dir: &Path, path: &str) -> PathBuf {
     let p = Path::new(path);
     if p.is_absolute() {
@@ -58,265 +443,6 @@ fn program_of(cmd: &ProcessCommand, default_name: &str, config_dir: &Path) -> Pa
     }
 }
 
-/// Runs the coupled simulation. Errors before the results directory exists are returned as
-/// `Err`; everything after is recorded in `run.json` and returned in the outcome.
-pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
-    let t0 = Instant::now();
-    let cfg = &request.config;
-    // A given packing is checked before anything is written; a missing one is generated.
-    let given = if cfg.run.packing.is_empty() {
-        None
-    } else {
-        let path = resolve(&request.config_dir, &cfg.run.packing);
-        let packing = Packing::read(&path).map_err(|e| RunError::Input(e.to_string()))?;
-        Some((path, packing))
-    };
-    if request.out.join("run.json").exists() {
-        return Err(RunError::Input(format!(
-            "results directory {} already holds a run; choose another --out or move it away",
-            request.out.display()
-        )));
-    }
-    let mut results = Results::create(&request.out, DamageSummary::new(&cfg.dem))
-        .map_err(|e| RunError::io(request.out.display(), e))?;
-    for (name, text) in &request.inputs {
-        let path = request.config_dir.join(name);
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| RunError::io(dir.display(), e))?;
-        }
-        std::fs::write(&path, text).map_err(|e| RunError::io(path.display(), e))?;
-    }
-    // The peers read the copy in the results directory, so paths relative to the original
-    // config's directory are made absolute in it.
-    let cfg = &with_absolute_paths(cfg, &request.config_dir)?;
-    let config_path = request.out.join("config.toml");
-    let config_text = cfg.to_toml_string();
-    std::fs::write(&config_path, &config_text)
-        .map_err(|e| RunError::io(config_path.display(), e))?;
-    let generate_started = Instant::now();
-    let (packing_path, packing) = match given {
-        Some(given) => given,
-        None => generate_packing(&config_path, results.dir())?,
-    };
-    let generate_s = generate_started.elapsed().as_secs_f64();
-    let config_table: toml::Table = toml::from_str(&config_text).unwrap_or_default();
-    let started_unix_s = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    let mut summary = RunSummary {
-        status: "running".into(),
-        error: None,
-        exit_code: 0,
-        run_id: request.run_id.as_str().to_string(),
-        seed: cfg.run.seed,
-        steps_completed: 0,
-        versions: Versions {
-            drysim: env!("CARGO_PKG_VERSION"),
-            protocol: PROTOCOL_VERSION,
-            iceoryx2: "0.10.0",
-        },
-        timings: Timings::default(),
-        commands: Vec::new(),
-        peer_timings: serde_json::Map::new(),
-        config: config_table,
-        started_unix_s,
-    };
-    results
-        .write_summary(&summary)
-        .map_err(|e| RunError::io("run.json", e))?;
-
-    let mut timings = Timings {
-        packing_s: generate_s,
-        ..Timings::default()
-    };
-    let mut peers: Vec<Peer> = Vec::new();
-    let mut steps_done = 0u64;
-    let exchange = Exchange::open(&request.run_id);
-    let outcome = match exchange {
-        Err(e) => Err(e),
-        Ok(mut exchange) => {
-            let result = (|| {
-                let abs_packing =
-                    std::fs::canonicalize(&packing_path).unwrap_or(packing_path.clone());
-                let abs_config = std::fs::canonicalize(&config_path).unwrap_or(config_path.clone());
-                for (name, cmd) in [
-                    ("pnm-proc", &cfg.processes.pnm),
-                    ("dem-proc", &cfg.processes.dem),
-                ] {
-                    let program = program_of(cmd, name, &request.config_dir);
-                    let work_dir = std::fs::canonicalize(results.dir())
-                        .unwrap_or_else(|_| results.dir().to_path_buf())
-                        .join(name);
-                    std::fs::create_dir_all(&work_dir)
-                        .map_err(|e| RunError::io(work_dir.display(), e))?;
-                    let mut args = cmd.args.clone();
-                    args.extend([
-                        "serve".to_string(),
-                        "--run-id".into(),
-                        request.run_id.as_str().into(),
-                        "--config".into(),
-                        abs_config.display().to_string(),
-                        "--packing".into(),
-                        abs_packing.display().to_string(),
-                        "--work-dir".into(),
-                        work_dir.display().to_string(),
-                    ]);
-                    let log = results.dir().join("logs").join(format!("{name}.log"));
-                    let peer =
-                        Peer::spawn(name, &program, &args, &log).map_err(|e| RunError::Spawn {
-                            process: name,
-                            program: program.display().to_string(),
-                            reason: e.to_string(),
-                        })?;
-                    tracing::info!(process = name, pid = peer.pid(), "started");
-                    peers.push(peer);
-                }
-                summary.commands = peers.iter().map(|p| p.command_line.clone()).collect();
-                let accepted = exchange.handshake(
-                    &mut peers,
-                    Duration::from_secs_f64(cfg.coupling.startup_timeout_s),
-                    coupling_mode_to_wire(cfg.coupling.mode),
-                    packing.digest(),
-                )?;
-                timings.startup_s = t0.elapsed().as_secs_f64();
-                results.damage.bonds_initiated = accepted.bond_count;
-                tracing::info!(
-                    particles = accepted.particle_count,
-                    bonds = accepted.bond_count,
-                    mode = ?cfg.coupling.mode,
-                    "handshake accepted"
-                );
-                let bar = progress_bar(cfg.coupling.max_steps);
-                let step_timeout = Duration::from_secs_f64(cfg.coupling.step_timeout_s);
-                while steps_done < cfg.coupling.max_steps {
-                    let (reports, pnm_t, dem_t) =
-                        exchange.step(&mut peers, steps_done, step_timeout)?;
-                    timings.pnm_s += pnm_t.as_secs_f64();
-                    timings.dem_s += dem_t.as_secs_f64();
-                    let w = Instant::now();
-                    results
-                        .record_step(&reports.pnm, &reports.dem, &reports.broken)
-                        .map_err(|e| RunError::io("steps.csv", e))?;
-                    timings.write_s += w.elapsed().as_secs_f64();
-                    steps_done += 1;
-                    bar.inc(1);
-                    bar.set_message(format!("S = {:.4}", reports.pnm.saturation));
-                    if reports.pnm.finished != 0 {
-                        break;
-                    }
-                }
-                bar.finish_and_clear();
-                Ok(())
-            })();
-            let shutdown = Instant::now();
-            // Ctrl-C is an orderly stop too: the peers get the Stop command and the grace period.
-            let clean_exit = matches!(result, Ok(()) | Err(RunError::Interrupted(_)));
-            exchange.stop(steps_done);
-            let grace = Duration::from_secs_f64(cfg.coupling.shutdown_timeout_s);
-            let mut result = result;
-            for peer in peers.iter_mut() {
-                // After an error the other peer is stopped at once; after success it gets
-                // the grace period to exit by itself.
-                let ending = if clean_exit {
-                    peer.finish(grace)
-                } else {
-                    peer.kill()
-                };
-                if clean_exit && ending != crate::supervisor::Ending::Exited(0) && result.is_ok() {
-                    result = Err(RunError::PeerDied {
-                        process: peer.name,
-                        pid: peer.pid(),
-                        ending,
-                        stage: Stage::Shutdown,
-                        last_line: peer.last_error_line(),
-                    });
-                }
-            }
-            exchange.transport().node().try_cleanup_dead_nodes();
-            drop(exchange);
-            timings.shutdown_s = shutdown.elapsed().as_secs_f64();
-            result
-        }
-    };
-    drop(peers);
-    // iceoryx2 removed what it knew about; anything of this run still on disk goes now.
-    let removed = protocol::resources::remove_leftovers(&request.run_id);
-    if !removed.is_empty() {
-        tracing::debug!(
-            files = removed.len(),
-            "removed leftover iceoryx2 files of the run"
-        );
-    }
-    // Whatever ended the run: damage totals, the peers' outputs, the plots.
-    let finishing = Instant::now();
-    let mut outcome = outcome;
-    // A results file that cannot be written fails a run that had succeeded; an earlier error
-    // stays the one reported.
-    let mut note_failure = |e: RunError| {
-        tracing::error!("{e}");
-        if outcome.is_ok() {
-            outcome = Err(e);
-        }
-    };
-    if let Err(e) = results.write_damage() {
-        note_failure(RunError::io("damage.json", e));
-    }
-    match crate::collect::gather(results.dir(), &results.history) {
-        Ok(c) => tracing::debug!(moved = c.moved, frames = ?c.frames, "peer outputs gathered"),
-        Err(e) => note_failure(RunError::io("the peers' outputs (drying.csv, vtk/)", e)),
-    }
-    if cfg.output.plots {
-        if let Err(e) = crate::plots::write_all(results.dir(), &results.history) {
-            tracing::warn!("plots not written: {e}");
-        }
-    }
-    for name in ["pnm-proc", "dem-proc"] {
-        let path = results.dir().join(name).join("timings.json");
-        if let Some(value) = std::fs::read_to_string(path)
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-        {
-            summary.peer_timings.insert(name.into(), value);
-        }
-    }
-    timings.exchange_s = exchange_overhead(&timings, &summary.peer_timings);
-    timings.output_s = finishing.elapsed().as_secs_f64();
-    timings.total_s = t0.elapsed().as_secs_f64();
-    summary.timings = timings;
-    summary.steps_completed = steps_done;
-    let error = outcome.err();
-    match &error {
-        None => summary.status = "completed".into(),
-        Some(RunError::Interrupted(_)) => summary.status = "interrupted".into(),
-        Some(_) => summary.status = "failed".into(),
-    }
-    summary.error = error.as_ref().map(|e| e.to_string());
-    summary.exit_code = error.as_ref().map(|e| e.exit_code()).unwrap_or(0);
-    results
-        .write_summary(&summary)
-        .map_err(|e| RunError::io("run.json", e))?;
-    Ok(RunOutcome {
-        steps: steps_done,
-        error,
-    })
-}
-
-/// The loop time neither peer spent working (see [`Timings::exchange_s`]).
-fn exchange_overhead(
-    timings: &Timings,
-    peers: &serde_json::Map<String, serde_json::Value>,
-) -> Option<f64> {
-    let busy = |peer: &str, stages: &[&str]| -> Option<f64> {
-        let t = peers.get(peer)?;
-        stages.iter().map(|s| t.get(*s)?.as_f64()).sum()
-    };
-    // pnm-proc writes its frames after its report, while the DEM relaxes: not in the loop time.
-    let pnm = busy("pnm-proc", &["drying", "forces"])?;
-    let dem = busy("dem-proc", &["relax", "output"])?;
-    Some((timings.pnm_s + timings.dem_s - pnm - dem).max(0.0))
-}
-
 /// `cfg` with `[network] boundary_layer_packing` resolved against `config_dir` and made
 /// absolute; a missing file is an input error named by its key.
 fn with_absolute_paths(cfg: &RunConfig, config_dir: &Path) -> Result<RunConfig, RunError> {
@@ -325,49 +451,15 @@ fn with_absolute_paths(cfg: &RunConfig, config_dir: &Path) -> Result<RunConfig, 
     let bl = &mut cfg.network.boundary_layer_packing;
     if enabled && !bl.is_empty() {
         let path = resolve(config_dir, bl);
-        let absolute = std::fs::canonicalize(&path).map_err(|e| {
-            RunError::Input(format!(
-                "[network] boundary_layer_packing = {bl:?}: {}: {e}",
-                path.display()
-            ))
-        })?;
+        let absolute =
+            std::fs::canonicalize(&path).map_err(|source| RunError::BoundaryLayerPacking {
+                value: bl.clone(),
+                path,
+                source,
+            })?;
         *bl = absolute.display().to_string();
     }
     Ok(cfg)
-}
-
-/// Stage 0: `dem-proc generate` writes `packing/packing.csv` (and `packing.json`) into the
-/// results directory from the config's `[packing]` section.
-fn generate_packing(config: &Path, results: &Path) -> Result<(PathBuf, Packing), RunError> {
-    let out = results.join("packing");
-    let program = default_program("dem-proc");
-    let log_path = results.join("logs").join("generate.log");
-    let log = std::fs::File::create(&log_path).map_err(|e| RunError::io(log_path.display(), e))?;
-    tracing::info!("generating the packing ([packing] of the config)");
-    let status = std::process::Command::new(&program)
-        .arg("generate")
-        .arg(config)
-        .arg("--out")
-        .arg(&out)
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(log)
-        .status()
-        .map_err(|e| RunError::Spawn {
-            process: "dem-proc",
-            program: program.display().to_string(),
-            reason: e.to_string(),
-        })?;
-    if !status.success() {
-        let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-        return Err(RunError::Input(format!(
-            "packing generation failed ({status}): {}",
-            text.lines().last().unwrap_or("no message")
-        )));
-    }
-    let path = out.join("packing.csv");
-    let packing = Packing::read(&path).map_err(|e| RunError::Input(e.to_string()))?;
-    Ok((path, packing))
 }
 
 fn progress_bar(max_steps: u64) -> ProgressBar {

@@ -5,7 +5,7 @@
 //! `configs/mono1000.toml`) builds nothing itself: run `cargo build --release --workspace`
 //! first. Per config it prints the wall time, the orchestrator's stage timings, each peer's
 //! own stage timings and the exchange share = time in the coupling loop that neither peer spent
-//! working (`run.json` `timings.exchange_s`) / wall time.
+//! working (`run.json` `timings.exchange`) / wall time.
 
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -56,24 +56,21 @@ fn run(config: &Path) -> Result<()> {
     let run: serde_json::Value = serde_json::from_str(&text)?;
     let t = &run["timings"];
     let steps = run["steps_completed"].as_u64().unwrap_or(0);
-    let exchange = seconds(t, "exchange_s");
+    let exchange = seconds(t, "exchange");
     println!("## {}", config.display());
     println!(
         "wall {wall:.1} s, {steps} coupling steps, {:.2} ms per step",
         1e3 * wall / steps.max(1) as f64
     );
     println!("| stage | s |\n|---|---:|");
-    for k in [
-        "packing_s",
-        "startup_s",
-        "pnm_s",
-        "dem_s",
-        "write_s",
-        "shutdown_s",
-        "output_s",
-        "total_s",
-    ] {
-        println!("| orchestrator {k} | {:.3} |", seconds(t, k));
+    // The orchestrator's stages and the whole run (`total`); the exchange share follows.
+    if let Some(stages) = t.as_object() {
+        for (k, v) in stages.iter().filter(|(k, _)| *k != "exchange") {
+            println!(
+                "| orchestrator {k} | {:.3} |",
+                v.as_f64().unwrap_or(f64::NAN)
+            );
+        }
     }
     if let Some(peers) = run["peer_timings"].as_object() {
         for (peer, stages) in peers {
