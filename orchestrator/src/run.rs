@@ -438,8 +438,14 @@ fn program_of(cmd: &ProcessCommand, default_name: &str, config_dir: &Path) -> Pa
     } else if cmd.program.contains('/') {
         resolve(config_dir, &cmd.program)
     } else {
-        // A bare name is looked up on PATH, like a shell would.
-        PathBuf::from(&cmd.program)
+        // A bare name: a binary of that name beside the orchestrator's own (the workspace's
+        // peers and examples), else looked up on PATH like a shell would.
+        let beside = default_program(&cmd.program);
+        if beside.is_file() {
+            beside
+        } else {
+            PathBuf::from(&cmd.program)
+        }
     }
 }
 

@@ -312,3 +312,59 @@ fn killing_the_real_dem_mid_run_is_named_and_keeps_the_results() {
         protocol::resources::leftovers(&protocol::services::RunId::new(&run_id).expect("id"));
     assert!(left.is_empty(), "left behind: {left:?}");
 }
+
+/// The example DEM peer (examples/rust_dem) in place of dem-proc, with its shipped config
+/// (Mono 100, two-way): every relaxation converges, nothing is bonded, and the positions it
+/// sends back are the rest positions plus F / k, as the real pnm-proc measures them.
+#[test]
+fn the_rust_dem_example_couples_with_the_real_pnm_and_returns_rest_plus_force_over_k() {
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono100-rust-dem.toml");
+    let table: toml::Table = toml::from_str(&read(&config)).expect("config");
+    let dem = &table["processes"]["dem"];
+    assert_eq!(dem["program"].as_str(), Some("rust-dem"));
+    let args: Vec<&str> = dem["args"]
+        .as_array()
+        .expect("args")
+        .iter()
+        .map(|a| a.as_str().expect("text"))
+        .collect();
+    let stiffness: f64 = args[args.iter().position(|&a| a == "--stiffness").expect("k") + 1]
+        .parse()
+        .expect("stiffness");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("run");
+    let finished = run_orchestrator(&config, &out, &unique_run_id("rust-dem"));
+    assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+
+    let steps = rows(&out.join("steps.csv"), "coupling_step");
+    assert!(steps.len() > 100, "{} coupling steps", steps.len());
+    assert_eq!(field(steps.last().expect("rows"), 3), 0.0, "ends dry");
+    for s in &steps {
+        assert_eq!(s[11], "1", "converged: {s:?}");
+        assert!(field(s, 12) < 1e-10, "unbalanced force ratio: {s:?}");
+        assert_eq!(
+            (s[13].as_str(), s[14].as_str(), s[15].as_str()),
+            ("0.0", "0", "0")
+        );
+    }
+    // The PNM reads the positions answering steps 0 .. K-2 (the last step's are never read)
+    // and logs the largest distance of any particle from its packing position: max |F| / k.
+    let answered = &steps[..steps.len() - 1];
+    let expected = answered.iter().map(|s| field(s, 8)).fold(0.0, f64::max) / stiffness;
+    let log = peer_log(&out, "pnm-proc");
+    let measured: f64 = log
+        .split("largest_displacement_m=")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .unwrap_or_else(|| panic!("pnm-proc logged no displacement:\n{log}"))
+        .parse()
+        .expect("displacement");
+    assert!(expected > 0.0);
+    assert!(
+        (measured - expected).abs() <= 1e-6 * expected,
+        "largest displacement {measured} m, max |F| / k = {expected} m"
+    );
+    let run: serde_json::Value =
+        serde_json::from_str(&read(&out.join("run.json"))).expect("run.json");
+    assert_eq!(run["status"], "completed");
+}

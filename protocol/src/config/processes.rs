@@ -17,7 +17,9 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields, default)]
 pub struct ProcessCommand {
     /// Program to run. Empty means the default binary beside the orchestrator
-    /// (`pnm-proc` or `dem-proc`).
+    /// (`pnm-proc` or `dem-proc`). A path with a `/` is taken from the config file's
+    /// directory; a bare name is the binary of that name beside the orchestrator if there is
+    /// one (e.g. `rust-dem`, the example DEM), else looked up on `PATH` (e.g. `python3`).
     pub program: String,
     /// Arguments placed before the ones the orchestrator appends (see PROTOCOL.md).
     pub args: Vec<String>,
