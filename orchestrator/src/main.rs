@@ -50,10 +50,10 @@ enum Command {
     Run {
         /// Run configuration (TOML); without it the built-in default runs.
         config: Option<PathBuf>,
-        /// Results directory (default: results/<name>-<UTC time>).
+        /// Results directory (default: `results/<name>-<UTC time>`).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Run id naming the shared-memory resources (default: <name>-<pid>-<time>).
+        /// Run id naming the shared-memory resources (default: `<name>-<pid>-<time>`).
         #[arg(long)]
         run_id: Option<String>,
     },

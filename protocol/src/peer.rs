@@ -49,6 +49,24 @@ pub struct PeerSetup {
     pub idle_timeout: Duration,
 }
 
+impl PeerSetup {
+    /// The [`Hello`] a peer of `role` with this setup announces (this process's pid,
+    /// [`PROTOCOL_VERSION`], SI units).
+    pub fn hello(&self, role: Role) -> Hello {
+        Hello {
+            protocol_version: PROTOCOL_VERSION,
+            role: role as u32,
+            process_id: std::process::id(),
+            coupling_mode: coupling_mode_to_wire(self.coupling_mode),
+            particle_count: self.particle_count,
+            packing_digest: self.packing_digest,
+            bond_count: self.bond_count,
+            units: UNITS_SI,
+            reserved: 0,
+        }
+    }
+}
+
 /// The part common to both peers: node, hello, control and ready.
 struct Link {
     transport: Transport,
@@ -71,17 +89,7 @@ impl Link {
         let parent = std::os::unix::process::parent_id();
         let control = transport.message_receiver::<Control>(Channel::Control)?;
         let hello = transport.message_sender::<Hello>(Channel::Hello, &[Process::Orchestrator])?;
-        hello.send(Hello {
-            protocol_version: PROTOCOL_VERSION,
-            role: role as u32,
-            process_id: std::process::id(),
-            coupling_mode: coupling_mode_to_wire(setup.coupling_mode),
-            particle_count: setup.particle_count,
-            packing_digest: setup.packing_digest,
-            bond_count: setup.bond_count,
-            units: UNITS_SI,
-            reserved: 0,
-        })?;
+        hello.send(setup.hello(role))?;
         let mut link = Self {
             transport,
             control,
@@ -260,15 +268,8 @@ impl PnmPeer {
             || self.link.alive(),
         )?;
         let header = *sample.user_header();
-        validate::step("positions", header.coupling_step, expected)?;
-        validate::field(
-            "positions",
-            expected,
-            "particle_count",
-            header.particle_count,
-            n,
-        )?;
-        validate::vectors("positions", expected, n, sample.payload())?;
+        let wire = (header.coupling_step, header.particle_count);
+        validate::vector_message("positions", expected, n, wire, sample.payload())?;
         Ok(Vectors { sample })
     }
 
@@ -387,15 +388,8 @@ impl DemPeer {
         )?;
         if let DemEvent::Forces(forces) = &event {
             let header = *forces.header();
-            validate::step("forces", header.coupling_step, expected)?;
-            validate::field(
-                "forces",
-                expected,
-                "particle_count",
-                header.particle_count,
-                n,
-            )?;
-            validate::vectors("forces", expected, n, forces.values())?;
+            let wire = (header.coupling_step, header.particle_count);
+            validate::vector_message("forces", expected, n, wire, forces.values())?;
         }
         Ok(event)
     }

@@ -46,6 +46,27 @@ pub fn vectors(
     })
 }
 
+/// Checks a vector message (forces or positions) that should belong to coupling step
+/// `expected_step`: the step and the particle count its header carries, then its values
+/// ([`vectors`]).
+pub fn vector_message(
+    channel: &'static str,
+    expected_step: u64,
+    particles: u64,
+    (header_step, header_particles): (u64, u64),
+    values: &[f64],
+) -> Result<(), ProtocolError> {
+    step(channel, header_step, expected_step)?;
+    field(
+        channel,
+        expected_step,
+        "particle_count",
+        header_particles,
+        particles,
+    )?;
+    vectors(channel, expected_step, particles, values)
+}
+
 /// Checks a header field against its expected value.
 pub fn field(
     channel: &'static str,

@@ -7,7 +7,7 @@
 //! handshake) so the orchestrator's supervision can be tested.
 
 use geometry::random::SplitMix64;
-use protocol::messages::{coupling_mode_to_wire, Command, Control, Hello, Role, UNITS_SI};
+use protocol::messages::{Command, Control, Hello, Role};
 use protocol::packing::{Packing, Sphere};
 use protocol::peer::PeerSetup;
 use protocol::services::{Channel, Process};
@@ -168,7 +168,7 @@ impl Fixture {
         path
     }
 
-    /// The results directory used by [`Fixture::run`].
+    /// The results directory the tests pass to [`run_orchestrator`].
     pub fn out(&self) -> PathBuf {
         self.dir.path().join("out")
     }
@@ -371,14 +371,7 @@ pub fn hello_with_version(
     let hello = transport.message_sender::<Hello>(Channel::Hello, &[Process::Orchestrator])?;
     hello.send(Hello {
         protocol_version: version,
-        role: role as u32,
-        process_id: std::process::id(),
-        coupling_mode: coupling_mode_to_wire(setup.coupling_mode),
-        particle_count: setup.particle_count,
-        packing_digest: setup.packing_digest,
-        bond_count: setup.bond_count,
-        units: UNITS_SI,
-        reserved: 0,
+        ..setup.hello(role)
     })?;
     let answer = transport.wait_for(
         &|| "the orchestrator's answer to the hello".to_string(),
