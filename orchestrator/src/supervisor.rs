@@ -23,6 +23,8 @@ pub enum Ending {
     Exited(i32),
     /// Killed by this signal.
     Signalled(i32),
+    /// Neither (a stopped child; not reported by `wait`): the raw wait status.
+    Other(i32),
 }
 
 impl Ending {
@@ -30,7 +32,7 @@ impl Ending {
         match (status.code(), status.signal()) {
             (Some(code), _) => Self::Exited(code),
             (None, Some(signal)) => Self::Signalled(signal),
-            (None, None) => Self::Exited(-1),
+            (None, None) => Self::Other(status.into_raw()),
         }
     }
 }
@@ -44,6 +46,7 @@ impl std::fmt::Display for Ending {
                 "was killed by signal {signal} ({})",
                 signal_name(*signal)
             ),
+            Self::Other(status) => write!(f, "ended with wait status {status:#x}"),
         }
     }
 }

@@ -42,10 +42,7 @@ impl Role {
 
     /// The executable name used in messages to the user.
     pub fn process_name(self) -> &'static str {
-        match self {
-            Self::Pnm => "pnm-proc",
-            Self::Dem => "dem-proc",
-        }
+        crate::services::Process::from(self).name()
     }
 }
 

@@ -81,11 +81,7 @@ struct Link {
 
 impl Link {
     fn connect(setup: PeerSetup, role: Role) -> Result<Self, ProtocolError> {
-        let me = match role {
-            Role::Pnm => Process::Pnm,
-            Role::Dem => Process::Dem,
-        };
-        let transport = Transport::new(&setup.run, me, true)?;
+        let transport = Transport::new(&setup.run, Process::from(role), true)?;
         let parent = std::os::unix::process::parent_id();
         let control = transport.message_receiver::<Control>(Channel::Control)?;
         let hello = transport.message_sender::<Hello>(Channel::Hello, &[Process::Orchestrator])?;

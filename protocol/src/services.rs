@@ -84,6 +84,16 @@ pub enum Process {
     Dem,
 }
 
+impl From<crate::messages::Role> for Process {
+    /// The process that plays `role`.
+    fn from(role: crate::messages::Role) -> Self {
+        match role {
+            crate::messages::Role::Pnm => Self::Pnm,
+            crate::messages::Role::Dem => Self::Dem,
+        }
+    }
+}
+
 impl Process {
     /// Name used in service names and messages.
     pub fn name(self) -> &'static str {

@@ -362,11 +362,7 @@ pub fn hello_with_version(
     role: Role,
     version: u32,
 ) -> Result<(), ProtocolError> {
-    let process = match role {
-        Role::Pnm => Process::Pnm,
-        Role::Dem => Process::Dem,
-    };
-    let transport = Transport::new(&setup.run, process, true)?;
+    let transport = Transport::new(&setup.run, Process::from(role), true)?;
     let control = transport.message_receiver::<Control>(Channel::Control)?;
     let hello = transport.message_sender::<Hello>(Channel::Hello, &[Process::Orchestrator])?;
     hello.send(Hello {

@@ -129,7 +129,7 @@ fn peer(run: &str, n: usize, rounds: u64) -> Result<(), protocol::ProtocolError>
         coupling_step,
         ..PositionHeader::default()
     };
-    positions.send_from_fn(3 * n, header(u64::MAX), value(0))?;
+    positions.send_from_fn(3 * n, header(0), value(0))?;
     let what = || "forces".to_string();
     for _ in 0..rounds + 3 {
         let sample = transport.wait_for(&what, TIMEOUT, || forces.try_receive(), || Ok(()))?;

@@ -152,17 +152,30 @@ fn thesis_damage_half(case: &str) -> Option<(u64, u64, f64)> {
     })
 }
 
-/// One row of `steps.csv`.
-#[derive(Clone, Debug)]
+/// The columns of `steps.csv` these tables use (the others are ignored), read by header name.
+#[derive(Clone, Debug, serde::Deserialize)]
 struct Step {
     saturation: f64,
+    #[serde(rename = "loaded_particles")]
     loaded: u64,
+    #[serde(rename = "force_mean_n")]
     mean: f64,
+    #[serde(rename = "force_sd_n")]
     sd: f64,
+    #[serde(rename = "force_max_n")]
     max: f64,
+    #[serde(rename = "force_min_n")]
     min: f64,
+    #[serde(rename = "dem_iterations")]
     iterations: u64,
-    converged: bool,
+    /// 1 converged, 0 not.
+    dem_converged: u8,
+}
+
+impl Step {
+    fn converged(&self) -> bool {
+        self.dem_converged != 0
+    }
 }
 
 /// One results directory.
@@ -174,51 +187,13 @@ struct Run {
 }
 
 fn read_steps(path: &Path) -> Result<Vec<Step>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .context("empty steps.csv")?
-        .split(',')
-        .collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("{}: no column {name}", path.display()))
-    };
-    let (s, l, m, sd, mx, mn, it, cv) = (
-        col("saturation")?,
-        col("loaded_particles")?,
-        col("force_mean_n")?,
-        col("force_sd_n")?,
-        col("force_max_n")?,
-        col("force_min_n")?,
-        col("dem_iterations")?,
-        col("dem_converged")?,
-    );
-    let mut out = Vec::new();
-    for (k, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |c: usize| -> Result<f64> {
-            f.get(c)
-                .with_context(|| format!("{} row {}: too few fields", path.display(), k + 2))?
-                .parse::<f64>()
-                .with_context(|| format!("{} row {} column {}", path.display(), k + 2, header[c]))
-        };
-        out.push(Step {
-            saturation: num(s)?,
-            loaded: num(l)? as u64,
-            mean: num(m)?,
-            sd: num(sd)?,
-            max: num(mx)?,
-            min: num(mn)?,
-            iterations: num(it)? as u64,
-            converged: num(cv)? != 0.0,
-        });
-    }
-    Ok(out)
+    let mut reader =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    reader
+        .deserialize()
+        .enumerate()
+        .map(|(k, row)| row.with_context(|| format!("{} row {}", path.display(), k + 2)))
+        .collect()
 }
 
 fn mean_radius(dir: &Path) -> Option<f64> {
@@ -365,7 +340,7 @@ fn main() -> Result<()> {
             let Some(run) = runs.get(&(case.to_string(), scale.clone())) else {
                 continue;
             };
-            let unconverged = run.steps.iter().filter(|s| !s.converged).count();
+            let unconverged = run.steps.iter().filter(|s| !s.converged()).count();
             let iterations: u64 = run.steps.iter().map(|s| s.iterations).sum();
             let d = run.damage.as_ref();
             let g = |k: &str| d.and_then(|d| d.get(k)).and_then(|v| v.as_f64());
