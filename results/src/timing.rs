@@ -77,6 +77,25 @@ impl Counters {
     }
 }
 
+/// CPU seconds this process has used so far (user + system, all threads): on a shared machine
+/// a fairer cost than wall time, which counts the time other jobs held the cores.
+pub fn process_cpu_seconds() -> f64 {
+    seconds_of(rustix::time::clock_gettime(
+        rustix::time::ClockId::ProcessCPUTime,
+    ))
+}
+
+/// CPU seconds the calling thread has used so far.
+pub fn thread_cpu_seconds() -> f64 {
+    seconds_of(rustix::time::clock_gettime(
+        rustix::time::ClockId::ThreadCPUTime,
+    ))
+}
+
+fn seconds_of(t: rustix::time::Timespec) -> f64 {
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+}
+
 /// A JSON (or any serde) map `{"stage": seconds, ...}` in stage order, as [`Counters::to_json`].
 impl serde::Serialize for Counters {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
@@ -87,6 +106,7 @@ impl serde::Serialize for Counters {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Instant;
 
     #[test]
     fn stages_accumulate_in_their_order_and_parse_as_json() {
@@ -103,5 +123,32 @@ mod tests {
         assert_eq!(Counters::default().to_json(), "{}");
         // The serde form (run.json embeds it) is the same document.
         assert_eq!(serde_json::to_string_pretty(&c).unwrap(), json);
+    }
+
+    #[test]
+    fn cpu_clocks_count_work_and_not_sleep() {
+        let (p0, t0) = (process_cpu_seconds(), thread_cpu_seconds());
+        std::thread::sleep(Duration::from_millis(50));
+        let (p1, t1) = (process_cpu_seconds(), thread_cpu_seconds());
+        // Sleeping costs (almost) no CPU.
+        assert!(t1 - t0 < 0.025, "thread CPU {t0} -> {t1} while asleep");
+        // Work until the thread clock moved by 20 ms (however loaded the machine is): the
+        // process clock, which counts this thread too, moved at least as much.
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut x = 1u64;
+        while thread_cpu_seconds() - t1 < 0.02 {
+            assert!(
+                Instant::now() < deadline,
+                "the thread CPU clock does not advance"
+            );
+            for _ in 0..10_000 {
+                x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1));
+            }
+        }
+        let p2 = process_cpu_seconds();
+        assert!(
+            p1 >= p0 && p2 - p1 >= 0.02 - 1e-3,
+            "process CPU {p1} -> {p2}"
+        );
     }
 }
