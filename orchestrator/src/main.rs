@@ -1,10 +1,11 @@
 //! `orchestrator`: runs a coupled drying simulation (pnm-proc + dem-proc) from one command.
 //!
-//! Stages, in the order a run goes through them: read config ([`protocol::config`]) ->
-//! results directory ([`results_dir`]) -> spawn and supervise the peers ([`supervisor`]) ->
-//! handshake and coupling loop ([`exchange`], driven by [`run`]; damage totals in [`damage`]) ->
-//! stop and remove the run's shared memory ([`protocol::resources`]) -> gather the peers'
-//! outputs ([`collect`]), `damage.json` and the plots ([`plots`]).
+//! Start reading at [`run`]: a run is the list of its stages there, one function each. This
+//! file only turns the command line into a [`run::RunRequest`] (the config given, or the
+//! built-in default, read with [`run_config`]) and the outcome into an exit code. The stages
+//! use: [`results_dir`] (the tables and `run.json`), [`supervisor`] (spawning and watching the
+//! peers), [`exchange`] (handshake and steps over the protocol), [`damage`] (`damage.json`),
+//! [`collect`] (the peers' outputs and `.pvd` series) and [`plots`].
 
 mod collect;
 mod damage;

@@ -12,6 +12,7 @@
 //! - `logs/`: each peer's standard error.
 
 use crate::damage::{DamagePoint, DamageTotals};
+use crate::error::RunError;
 use crate::exchange::StepReports;
 use protocol::messages::{BreakMode, PnmReport};
 use results::{Counters, CsvTable, TableError};
@@ -170,9 +171,8 @@ pub struct StepPoint {
 
 impl Results {
     /// Creates the directory (and `logs/`) and the CSV files with their headers.
-    pub fn create(dir: &Path, damage: DamageTotals) -> Result<Self, crate::error::RunError> {
-        std::fs::create_dir_all(dir.join("logs"))
-            .map_err(|e| crate::error::RunError::io(dir.display(), e))?;
+    pub fn create(dir: &Path, damage: DamageTotals) -> Result<Self, RunError> {
+        std::fs::create_dir_all(dir.join("logs")).map_err(|e| RunError::io(dir.display(), e))?;
         Ok(Self {
             dir: dir.to_path_buf(),
             steps: CsvTable::create(&dir.join("steps.csv"))?,
