@@ -392,18 +392,18 @@ mod tests {
             .collect();
         let order = super::super::ordering::nested_dissection(&positions, &col_ptr, &row_idx);
         for order in [None, Some(order.as_slice())] {
-            check_ordering(n, (&col_ptr, &row_idx, &values), order, seed, (nx, ny, nz));
+            let label = format!("{nx}x{ny}x{nz}");
+            check_ordering(n, (&col_ptr, &row_idx, &values), order, seed, &label);
         }
     }
 
-    fn check_ordering(
+    /// The numeric supernodal factor of the pattern for the given order (AMD for `None`), by
+    /// the analysis the bordered solver runs at a restart.
+    fn factorize(
         n: usize,
         (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
         order: Option<&[usize]>,
-        seed: u64,
-        (nx, ny, nz): (usize, usize, usize),
-    ) {
-        // The analysis the bordered solver runs at a restart (AMD for `None`).
+    ) -> (SymbolicCholesky<usize>, Vec<f64>) {
         let symbolic = symbolic_cholesky_with(
             n,
             col_ptr,
@@ -428,11 +428,22 @@ mod tests {
                 Default::default(),
             )
             .unwrap();
+        (symbolic, factor)
+    }
+
+    fn check_ordering(
+        n: usize,
+        matrix: (&[usize], &[usize], &[f64]),
+        order: Option<&[usize]>,
+        seed: u64,
+        label: &str,
+    ) {
+        let (symbolic, factor) = factorize(n, matrix, order);
         let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
         // All rows, then a random fifth of them (a backward sweep over part of the factor).
         let some: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.2)).collect();
         for wanted in [(0..n).collect::<Vec<_>>(), some] {
-            check_rows(&symbolic, &factor, wanted, &mut rng, (nx, ny, nz));
+            check_rows(&symbolic, &factor, wanted, &mut rng, label);
         }
     }
 
@@ -441,11 +452,11 @@ mod tests {
         factor: &[f64],
         wanted: Vec<usize>,
         rng: &mut ChaCha8Rng,
-        (nx, ny, nz): (usize, usize, usize),
+        label: &str,
     ) {
         let n = symbolic.nrows();
         let Some(mut solver) = SparseRhsSolver::new(symbolic, wanted.clone()) else {
-            panic!("{nx}x{ny}x{nz}: not supernodal");
+            panic!("{label}: not supernodal");
         };
         if wanted.len() == n {
             // Every row wanted: the backward sweep is the whole factor.
@@ -476,7 +487,7 @@ mod tests {
                 let b = dense[i];
                 assert!(
                     (a - b).abs() <= 1e-12 * scale,
-                    "{nx}x{ny}x{nz} trial {trial} row {i}: sparse {a} vs faer {b}"
+                    "{label} trial {trial} row {i}: sparse {a} vs faer {b}"
                 );
             }
             // A batch with other columns gives this column bit for bit.
@@ -492,7 +503,7 @@ mod tests {
             assert_eq!(
                 bits(&outs[trial % MAX_BATCH]),
                 bits(&out),
-                "batched column {trial}"
+                "{label}: batched column {trial}"
             );
             for (o, c) in outs.iter().zip(&columns) {
                 let mut single = vec![0.0; wanted.len()];
@@ -512,5 +523,169 @@ mod tests {
         check(2, 1, 1, 1);
         check(6, 5, 4, 3);
         check(14, 13, 12, 4);
+    }
+
+    /// An SPD matrix (full symmetric storage, sorted columns) on `n` rows joined by `edges`
+    /// (distinct pairs) with random conductances, every row slightly absorbing.
+    fn graph_matrix(
+        n: usize,
+        edges: &[(usize, usize)],
+        seed: u64,
+    ) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+        let mut diag = vec![0.0; n];
+        for &(a, b) in edges {
+            let g = rng.random_range(0.1..2.0);
+            cols[a].push((b, -g));
+            cols[b].push((a, -g));
+            diag[a] += g;
+            diag[b] += g;
+        }
+        let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
+        for (c, col) in cols.iter_mut().enumerate() {
+            col.push((c, diag[c] + 0.05));
+            col.sort_by_key(|e| e.0);
+            for &(r, v) in col.iter() {
+                row_idx.push(r);
+                values.push(v);
+            }
+            col_ptr.push(row_idx.len());
+        }
+        (col_ptr, row_idx, values)
+    }
+
+    /// Factor shapes with different supernode structures: one row, no off-diagonal entries
+    /// (a forest of single rows), one edge, a path (a chain of thin supernodes), a dense block (one wide
+    /// supernode), a star (every row updates the hub), a forest of two lattices and isolated
+    /// rows (several roots), and a random sparse graph.
+    fn factor_shapes() -> Vec<(&'static str, usize, Vec<(usize, usize)>)> {
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let lattice_edges = |nx: usize, ny: usize, nz: usize, offset: usize| {
+            let id = |x: usize, y: usize, z: usize| offset + x + nx * (y + ny * z);
+            let mut e = Vec::new();
+            for z in 0..nz {
+                for y in 0..ny {
+                    for x in 0..nx {
+                        if x + 1 < nx {
+                            e.push((id(x, y, z), id(x + 1, y, z)));
+                        }
+                        if y + 1 < ny {
+                            e.push((id(x, y, z), id(x, y + 1, z)));
+                        }
+                        if z + 1 < nz {
+                            e.push((id(x, y, z), id(x, y, z + 1)));
+                        }
+                    }
+                }
+            }
+            e
+        };
+        let dense: Vec<(usize, usize)> = (0..40)
+            .flat_map(|a| (a + 1..40).map(move |b| (a, b)))
+            .collect();
+        let mut forest = lattice_edges(4, 4, 3, 0);
+        forest.extend(lattice_edges(5, 3, 2, 48));
+        let mut random: Vec<(usize, usize)> = (0..900)
+            .map(|_| (rng.random_range(0..300), rng.random_range(0..300)))
+            .filter(|(a, b)| a != b)
+            .map(|(a, b): (usize, usize)| (a.min(b), a.max(b)))
+            .collect();
+        random.sort_unstable();
+        random.dedup();
+        vec![
+            ("one row", 1, vec![]),
+            ("diagonal", 20, vec![]),
+            ("one edge", 2, vec![(0, 1)]),
+            ("path", 60, (1..60).map(|i| (i - 1, i)).collect()),
+            ("dense", 40, dense),
+            ("star", 50, (1..50).map(|i| (0, i)).collect()),
+            ("forest", 48 + 30 + 7, forest),
+            ("random", 300, random),
+            ("lattice", 9 * 8 * 7, lattice_edges(9, 8, 7, 0)),
+        ]
+    }
+
+    /// Guard of the faer version pin (pnm/Cargo.toml): on factors of several shapes, under
+    /// AMD and under the nested-dissection order, the layout the sparse solve reads
+    /// ([`supernode`], the parent of a supernode from its first off-diagonal row, the inverse
+    /// permutation from `arrays().1`) is the one faer's public per-supernode view reports, the
+    /// supernodes form an elimination forest in ascending order (each off-diagonal row lies in
+    /// an ancestor), and the solve agrees with faer's own solve. Fails if a faer release moves
+    /// any of these.
+    #[test]
+    fn faer_supernodal_layout_is_what_the_sparse_solve_reads() {
+        use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
+        for (seed, (name, n, edges)) in factor_shapes().into_iter().enumerate() {
+            let (col_ptr, row_idx, values) = graph_matrix(n, &edges, seed as u64);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed as u64 + 100);
+            let positions: Vec<[f64; 3]> = (0..n)
+                .map(|_| [rng.random(), rng.random(), rng.random()])
+                .collect();
+            let nd = super::super::ordering::nested_dissection(&positions, &col_ptr, &row_idx);
+            for (order_name, order) in [("AMD", None), ("dissection", Some(nd.as_slice()))] {
+                let label = format!("{name}, {order_name}");
+                let (symbolic, factor) = factorize(n, (&col_ptr, &row_idx, &values), order);
+                let SymbolicCholeskyRaw::Supernodal(s) = symbolic.raw() else {
+                    // faer keeps a factor without off-diagonal entries simplicial even when
+                    // asked for supernodal storage; the bordered solver then takes the
+                    // general solve (SparseRhsSolver::new gives None).
+                    assert!(
+                        edges.is_empty(),
+                        "{label}: simplicial despite FORCE_SUPERNODAL"
+                    );
+                    assert!(SparseRhsSolver::new(&symbolic, (0..n).collect()).is_none());
+                    continue;
+                };
+                let solver = SparseRhsSolver::new(&symbolic, (0..n).collect()).unwrap();
+                // The permutation: `position` inverts the forward array.
+                if let Some(p) = symbolic.perm() {
+                    let (forward, inverse) = p.arrays();
+                    for r in 0..n {
+                        assert_eq!(forward[inverse[r]], r, "{label}: permutation arrays");
+                        assert_eq!(solver.position[r], inverse[r], "{label}");
+                    }
+                }
+                let public = SupernodalLltRef::new(s, &factor);
+                let ns = s.n_supernodes();
+                assert_eq!(s.supernode_begin()[0], 0, "{label}");
+                assert_eq!(s.supernode_end()[ns - 1], n, "{label}");
+                for k in 0..ns {
+                    let (start, width, rows, block) = supernode(s, &factor, k);
+                    let view = public.supernode(k);
+                    assert_eq!(start, view.start(), "{label}: supernode {k} start");
+                    assert_eq!(rows, view.pattern(), "{label}: supernode {k} rows");
+                    let m = view.val();
+                    let height = width + rows.len();
+                    assert_eq!((m.nrows(), m.ncols()), (height, width), "{label}: {k}");
+                    assert_eq!(block.len(), height * width, "{label}: supernode {k} block");
+                    for j in 0..width {
+                        for i in j..height {
+                            assert_eq!(
+                                block[j * height + i].to_bits(),
+                                m[(i, j)].to_bits(),
+                                "{label}: supernode {k} entry ({i}, {j})"
+                            );
+                        }
+                    }
+                    // Ascending off-diagonal rows below the supernode, each in an ancestor.
+                    assert!(rows.windows(2).all(|w| w[0] < w[1]), "{label}: {k}");
+                    assert!(rows.iter().all(|&r| r >= start + width), "{label}: {k}");
+                    for &r in rows {
+                        let target = solver.supernode_of[r];
+                        let mut a = solver.parent[k];
+                        while a != target && a != ROOT {
+                            assert!(a > k as u32, "{label}: parent before child");
+                            a = solver.parent[a as usize];
+                        }
+                        assert_eq!(a, target, "{label}: row {r} of {k} not in an ancestor");
+                    }
+                }
+                let some: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.3)).collect();
+                for wanted in [(0..n).collect::<Vec<_>>(), some] {
+                    check_rows(&symbolic, &factor, wanted, &mut rng, &label);
+                }
+            }
+        }
     }
 }
