@@ -30,8 +30,7 @@ pub enum MassExchangeArea {
     Void,
 }
 
-/// How the vapour diffusion system is solved at each step (`direct` and `bordered` are exact up
-/// to rounding, `pcg` to its tolerance).
+/// How the vapour diffusion system is solved at each step (both exact up to rounding).
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum LinearSolver {
@@ -40,10 +39,8 @@ pub enum LinearSolver {
     /// factor is refreshed when its cost model says so or `border_size` pores have accumulated.
     #[default]
     Bordered,
-    /// Conjugate gradients warm-started from the previous step's solution and preconditioned by
-    /// a sparse Cholesky factor that is refreshed only when the iteration count grows.
-    Pcg,
-    /// Sparse Cholesky refactorisation (symbolic part reused) and a direct solve every step.
+    /// Sparse Cholesky refactorisation (symbolic part reused) and a direct solve every step: the
+    /// reference the tests compare `bordered` against, 50-100 times slower.
     Direct,
 }
 
@@ -82,7 +79,7 @@ pub struct DryingConfig {
     pub aggregate_height_m: Option<f64>,
     /// Number of saturation-profile slices (thesis Ch. 4 uses six). Default 6.
     pub profile_slices: usize,
-    /// Solver of the vapour diffusion system: `bordered` (default), `pcg` or `direct`.
+    /// Solver of the vapour diffusion system: `bordered` (default) or `direct`.
     pub linear_solver: LinearSolver,
     /// `bordered`: most emptied pores bordered onto a factor before it is refreshed. The
     /// solver also refreshes earlier when its cost model says a new factor is cheaper than
@@ -90,15 +87,6 @@ pub struct DryingConfig {
     /// would pass 128 MiB, so this is only a cap. Default 1 000 000 (the cost model decides:
     /// Mono 1600 dries in 5.6 s CPU instead of 7.4 s with a cap of 64).
     pub border_size: usize,
-    /// `pcg`: stop when the residual 2-norm is below this fraction of the right-hand side's.
-    /// Default 1e-12.
-    pub pcg_relative_tolerance: f64,
-    /// `pcg`: refresh the Cholesky preconditioner after a solve that needed at least this many
-    /// iterations. Default 6.
-    pub pcg_refactor_iterations: usize,
-    /// `pcg`: iteration cap of one solve; reaching it falls back to a fresh factorisation and a
-    /// direct solve. Default 200.
-    pub pcg_max_iterations: usize,
 }
 
 impl Default for DryingConfig {
@@ -119,9 +107,6 @@ impl Default for DryingConfig {
             profile_slices: 6,
             linear_solver: LinearSolver::Bordered,
             border_size: 1_000_000,
-            pcg_relative_tolerance: 1.0e-12,
-            pcg_refactor_iterations: 6,
-            pcg_max_iterations: 200,
         }
     }
 }
@@ -191,28 +176,6 @@ impl DryingConfig {
                 "drying.border_size",
                 self.border_size,
                 "must be at least 1",
-            ));
-        }
-        let tol = self.pcg_relative_tolerance;
-        if !(tol.is_finite() && tol > 0.0 && tol < 1.0) {
-            return Err(ConfigError::invalid(
-                "drying.pcg_relative_tolerance",
-                tol,
-                "must be in (0, 1)",
-            ));
-        }
-        if self.pcg_refactor_iterations == 0 {
-            return Err(ConfigError::invalid(
-                "drying.pcg_refactor_iterations",
-                self.pcg_refactor_iterations,
-                "must be at least 1",
-            ));
-        }
-        if self.pcg_max_iterations < self.pcg_refactor_iterations {
-            return Err(ConfigError::invalid(
-                "drying.pcg_max_iterations",
-                self.pcg_max_iterations,
-                "must be at least drying.pcg_refactor_iterations",
             ));
         }
         Ok(())

@@ -2,8 +2,7 @@
 //! with a boundary-layer slab, and cost per step vs network size, for both linear solvers.
 //!
 //! `cargo run --release -p benchmarks --bin drying -- [--sizes 10,21,30,40 | none]
-//! [--network DIR]... [--max-steps N] [--solvers bordered,pcg,direct] [--border-size M]
-//! [--refactor-iterations K]`
+//! [--network DIR]... [--max-steps N] [--solvers bordered,direct] [--border-size M]`
 //!
 //! `--network DIR` (repeatable) adds a real network: `DIR/network.bin` as written by
 //! `pnm-proc network`, adapted with `DryingNetwork::from_pore_network`. `--border-size 1000000`
@@ -31,7 +30,6 @@ struct Args {
     sizes: Vec<usize>,
     max_steps: Option<usize>,
     solvers: Vec<LinearSolver>,
-    refactor_iterations: Option<usize>,
     border_size: Option<usize>,
     networks: Vec<String>,
 }
@@ -40,12 +38,7 @@ fn parse_args() -> Result<Args> {
     let mut args = Args {
         sizes: vec![10, 15, 21],
         max_steps: None,
-        solvers: vec![
-            LinearSolver::Bordered,
-            LinearSolver::Pcg,
-            LinearSolver::Direct,
-        ],
-        refactor_iterations: None,
+        solvers: vec![LinearSolver::Bordered, LinearSolver::Direct],
         border_size: None,
         networks: Vec::new(),
     };
@@ -60,9 +53,6 @@ fn parse_args() -> Result<Args> {
                     .map(|s| s.trim().parse().context("--sizes: integers"))
                     .collect::<Result<_>>()?
             }
-            "--refactor-iterations" => {
-                args.refactor_iterations = Some(value()?.parse().context("--refactor-iterations")?)
-            }
             "--border-size" => args.border_size = Some(value()?.parse().context("--border-size")?),
             "--network" => args.networks.push(value()?),
             "--max-steps" => args.max_steps = Some(value()?.parse().context("--max-steps")?),
@@ -70,10 +60,9 @@ fn parse_args() -> Result<Args> {
                 args.solvers = value()?
                     .split(',')
                     .map(|s| match s.trim() {
-                        "pcg" => Ok(LinearSolver::Pcg),
                         "bordered" => Ok(LinearSolver::Bordered),
                         "direct" => Ok(LinearSolver::Direct),
-                        other => bail!("--solvers: unknown {other:?} (bordered, pcg, direct)"),
+                        other => bail!("--solvers: unknown {other:?} (bordered, direct)"),
                     })
                     .collect::<Result<_>>()?
             }
@@ -86,7 +75,7 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "n",
         "pores",
         "main",
@@ -101,7 +90,6 @@ fn main() -> Result<()> {
         "us/last10%",
         "factors",
         "nd",
-        "pcg_it/st",
         "solves/st",
         "cols/st",
         "prefetch%",
@@ -138,10 +126,6 @@ fn main() -> Result<()> {
             if let Some(m) = args.border_size {
                 cfg.border_size = m;
             }
-            if let Some(k) = args.refactor_iterations {
-                cfg.pcg_refactor_iterations = k;
-                cfg.pcg_max_iterations = cfg.pcg_max_iterations.max(4 * k);
-            }
             let t0 = Instant::now();
             let mut dryer = Dryer::new(net.clone(), &cfg)?;
             let setup = t0.elapsed().as_secs_f64();
@@ -169,14 +153,13 @@ fn main() -> Result<()> {
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>8.2} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9}",
+                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9}",
                 n,
                 pores,
                 main,
                 stats.factor_nnz,
                 steps,
                 match solver {
-                    LinearSolver::Pcg => "pcg",
                     LinearSolver::Direct => "direct",
                     LinearSolver::Bordered => "border",
                 },
@@ -188,7 +171,6 @@ fn main() -> Result<()> {
                 mean(&step_times[steps.saturating_sub(tenth)..]),
                 stats.factorizations,
                 stats.dissection_orderings,
-                stats.pcg_iterations as f64 / steps.max(1) as f64,
                 stats.factor_solves as f64 / steps.max(1) as f64,
                 stats.batch_columns as f64 / steps.max(1) as f64,
                 100.0 * stats.prefetched_columns as f64 / steps.max(1) as f64,

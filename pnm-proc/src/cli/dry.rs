@@ -323,7 +323,6 @@ fn run_inner(args: &DryArgs) -> Result<()> {
         drying_time_h = dryer.time() / 3600.0,
         wall_s = started.elapsed().as_secs_f64(),
         factorizations = stats.factorizations,
-        pcg_iterations = stats.pcg_iterations,
         "dry"
     );
     let profiles_csv = args.out.join("profiles.csv");

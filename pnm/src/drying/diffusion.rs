@@ -8,9 +8,6 @@
 //!
 //! When a pore empties its row and column change (a rank-2 update). Two solvers:
 //! - `Direct`: numeric refactorisation with the stored symbolic part, then a direct solve;
-//! - `Pcg`: conjugate gradients warm-started from the previous solution, preconditioned by the
-//!   last numeric factor (which differs from the current matrix by a low-rank term, so few
-//!   iterations are needed); the factor is refreshed when a solve needs many iterations;
 //! - `Bordered` (exact, the default): keep the factor F of the matrix A0 of the last
 //!   refactorisation. The pores that became gas since then (set K, m of them) had identity rows in
 //!   A0, so A0 = diag(A_RR, I_K) and the current matrix is A_RR bordered by their rows and columns.
@@ -73,10 +70,6 @@ pub struct SolverStats {
     pub solves: u64,
     /// Numeric Cholesky factorisations done.
     pub factorizations: u64,
-    /// Conjugate-gradient iterations done (all solves).
-    pub pcg_iterations: u64,
-    /// PCG solves that hit the iteration cap and fell back to a direct solve.
-    pub pcg_fallbacks: u64,
     /// Solves with the stored factor (triangular solve pairs; a batch of border columns counts
     /// once), all solvers.
     pub factor_solves: u64,
@@ -99,9 +92,6 @@ pub struct SolverStats {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct SolverOptions {
     pub(crate) kind: LinearSolver,
-    pub(crate) tolerance: f64,
-    pub(crate) refactor_iterations: usize,
-    pub(crate) max_iterations: usize,
     pub(crate) border_size: usize,
 }
 
@@ -134,10 +124,6 @@ pub(crate) struct VapourSystem {
     solve_stack: MemBuffer,
     /// Current solution (per row).
     x: Vec<f64>,
-    r: Vec<f64>,
-    z: Vec<f64>,
-    p: Vec<f64>,
-    ap: Vec<f64>,
     options: SolverOptions,
     stats: SolverStats,
     border: Border,
@@ -297,10 +283,6 @@ impl VapourSystem {
             factor_stack,
             solve_stack,
             x: vec![0.0; n],
-            r: vec![0.0; n],
-            z: vec![0.0; n],
-            p: vec![0.0; n],
-            ap: vec![0.0; n],
             options,
             stats: SolverStats {
                 rows: n,
@@ -322,25 +304,20 @@ impl VapourSystem {
         let r = r as usize;
         let mut diag = 0.0;
         let mut rhs = 0.0;
-        let mut guess = 0.0;
         for &(t, q) in adj.neighbours(k) {
             let gt = g[t as usize];
             diag += gt;
             let rq = self.row_of[q as usize];
             if rq == NO_ROW {
                 rhs += gt * self.psi_ambient;
-                guess += gt * self.psi_ambient;
             } else if self.gas[q as usize] {
                 let [s1, s2] = self.throat_slots[t as usize];
                 self.values[s1] -= gt;
                 self.values[s2] -= gt;
-                guess += gt * self.x[rq as usize];
             }
         }
         self.values[self.diag[r]] = diag;
         self.rhs[r] = rhs;
-        // Warm start of the new unknown: the conductance-weighted mean of its neighbours.
-        self.x[r] = if diag > 0.0 { guess / diag } else { 0.0 };
         self.gas[k] = true;
         if self.options.kind == LinearSolver::Bordered && self.has_factor {
             self.border.index[r] = self.border.rows.len() as u32;
@@ -492,32 +469,17 @@ impl VapourSystem {
         Ok(())
     }
 
-    /// Applies the inverse of the stored factor to `v` in place.
-    fn apply_factor(&mut self, which: Buf) {
-        self.stats.factor_solves += 1;
-        let v = match which {
-            Buf::X => &mut self.x,
-            Buf::Z => &mut self.z,
-        };
-        llt_solve(&self.symbolic, &self.factor, v, &mut self.solve_stack);
-    }
-
     fn direct_solve(&mut self) -> Result<(), DiffusionError> {
         self.factorize()?;
         self.x.copy_from_slice(&self.rhs);
-        self.apply_factor(Buf::X);
+        self.stats.factor_solves += 1;
+        llt_solve(
+            &self.symbolic,
+            &self.factor,
+            &mut self.x,
+            &mut self.solve_stack,
+        );
         Ok(())
-    }
-
-    /// y = A v (full symmetric storage).
-    fn mul(col_ptr: &[usize], row_idx: &[usize], values: &[f64], v: &[f64], y: &mut [f64]) {
-        y.fill(0.0);
-        for c in 0..v.len() {
-            let vc = v[c];
-            for s in col_ptr[c]..col_ptr[c + 1] {
-                y[row_idx[s]] += values[s] * vc;
-            }
-        }
     }
 
     /// Solves the current system; the solution is read with [`VapourSystem::psi`].
@@ -527,78 +489,9 @@ impl VapourSystem {
             return Ok(());
         }
         match self.options.kind {
-            LinearSolver::Direct => return self.direct_solve(),
-            LinearSolver::Bordered => return self.bordered_solve(),
-            LinearSolver::Pcg if !self.has_factor => return self.direct_solve(),
-            LinearSolver::Pcg => {}
+            LinearSolver::Direct => self.direct_solve(),
+            LinearSolver::Bordered => self.bordered_solve(),
         }
-        let bnorm = dot(&self.rhs, &self.rhs).sqrt();
-        if bnorm == 0.0 {
-            self.x.fill(0.0);
-            return Ok(());
-        }
-        let target = self.options.tolerance * bnorm;
-        Self::mul(
-            &self.col_ptr,
-            &self.row_idx,
-            &self.values,
-            &self.x,
-            &mut self.r,
-        );
-        for (r, b) in self.r.iter_mut().zip(&self.rhs) {
-            *r = b - *r;
-        }
-        if dot(&self.r, &self.r).sqrt() <= target {
-            return Ok(());
-        }
-        self.z.copy_from_slice(&self.r);
-        self.apply_factor(Buf::Z);
-        self.p.copy_from_slice(&self.z);
-        let mut rz = dot(&self.r, &self.z);
-        let mut iterations = 0usize;
-        let converged = loop {
-            iterations += 1;
-            Self::mul(
-                &self.col_ptr,
-                &self.row_idx,
-                &self.values,
-                &self.p,
-                &mut self.ap,
-            );
-            let pap = dot(&self.p, &self.ap);
-            if pap.is_nan() || pap <= 0.0 {
-                break false;
-            }
-            let alpha = rz / pap;
-            for i in 0..self.x.len() {
-                self.x[i] += alpha * self.p[i];
-                self.r[i] -= alpha * self.ap[i];
-            }
-            if dot(&self.r, &self.r).sqrt() <= target {
-                break true;
-            }
-            if iterations >= self.options.max_iterations {
-                break false;
-            }
-            self.z.copy_from_slice(&self.r);
-            self.apply_factor(Buf::Z);
-            let rz_new = dot(&self.r, &self.z);
-            let beta = rz_new / rz;
-            rz = rz_new;
-            for i in 0..self.p.len() {
-                self.p[i] = self.z[i] + beta * self.p[i];
-            }
-        };
-        self.stats.pcg_iterations += iterations as u64;
-        if !converged {
-            self.stats.pcg_fallbacks += 1;
-            return self.direct_solve();
-        }
-        if iterations >= self.options.refactor_iterations {
-            // The preconditioner has drifted: refresh it for the next steps.
-            self.factorize()?;
-        }
-        Ok(())
     }
 }
 
@@ -941,12 +834,6 @@ impl VapourSystem {
         self.border.u = u;
         Ok(())
     }
-}
-
-#[derive(Clone, Copy)]
-enum Buf {
-    X,
-    Z,
 }
 
 /// v = F^-1 v for the numeric Cholesky factor `factor` of `symbolic` (one right-hand side;

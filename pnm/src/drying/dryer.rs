@@ -197,9 +197,6 @@ impl Dryer {
         let throat_pores: Vec<[u32; 2]> = network.throats.iter().map(|t| t.pores).collect();
         let options = SolverOptions {
             kind: cfg.linear_solver,
-            tolerance: cfg.pcg_relative_tolerance,
-            refactor_iterations: cfg.pcg_refactor_iterations,
-            max_iterations: cfg.pcg_max_iterations,
             border_size: cfg.border_size,
         };
         let mut system = VapourSystem::new(

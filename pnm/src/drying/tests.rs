@@ -225,14 +225,10 @@ fn cfg(solver: LinearSolver) -> DryingConfig {
 
 /// Every solver, and the bordered one with a small border so it refactorises often.
 fn all_solvers() -> Vec<DryingConfig> {
-    let mut v: Vec<DryingConfig> = [
-        LinearSolver::Direct,
-        LinearSolver::Pcg,
-        LinearSolver::Bordered,
-    ]
-    .into_iter()
-    .map(cfg)
-    .collect();
+    let mut v: Vec<DryingConfig> = [LinearSolver::Direct, LinearSolver::Bordered]
+        .into_iter()
+        .map(cfg)
+        .collect();
     v.push(DryingConfig {
         border_size: 5,
         ..cfg(LinearSolver::Bordered)
