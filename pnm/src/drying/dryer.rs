@@ -1,10 +1,10 @@
 //! The stepping drying algorithm (model.md section 5, thesis 3.3): one pore empties per step.
 
 use super::clusters::{Clusters, NO_CLUSTER};
-use super::diffusion::{DiffusionError, SolverOptions, SolverStats, VapourSystem};
+use super::diffusion::{
+    new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
+};
 use super::network::{Adjacency, DryingNetwork, NetworkError, Region};
-use super::rates::{full_rates, MeniscusRates};
-use super::sparse_solve::MAX_BATCH;
 use run_config::{DryingConfig, MassExchangeArea};
 
 /// Liquid content of a pore.
@@ -110,17 +110,16 @@ pub fn throat_conductances(net: &DryingNetwork, cfg: &DryingConfig) -> Vec<f64> 
 ///   becomes partial.
 pub struct Dryer {
     net: DryingNetwork,
-    adj: Adjacency,
-    g: Vec<f64>,
+    /// Adjacency, conductances, throat ends and ambient flags: what the solver reads.
+    links: VapourNetwork,
     constants: DryingConstants,
     state: Vec<PoreState>,
     liquid: Vec<f64>,
     rep: Vec<f64>,
     clusters: Clusters,
-    system: VapourSystem,
-    ambient: Vec<bool>,
-    throat_pores: Vec<[u32; 2]>,
-    tracker: MeniscusRates,
+    /// The vapour solver chosen by `[drying] linear_solver`; the dryer only uses its trait.
+    solver: Box<dyn VapourSolver>,
+    /// E_c per cluster id.
     rates: Vec<f64>,
     total_rate: f64,
     time: f64,
@@ -192,40 +191,34 @@ impl Dryer {
             }
         }
         let clusters = Clusters::build(&adj, &main, &rep, &liquid);
-        let ambient: Vec<bool> = network.pores.iter().map(|p| p.ambient).collect();
+        let links = VapourNetwork {
+            adjacency: adj,
+            conductance: g,
+            throats: network.throats.iter().map(|t| t.pores).collect(),
+            ambient: network.pores.iter().map(|p| p.ambient).collect(),
+            psi_ambient: constants.psi_ambient,
+        };
         let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
-        let throat_pores: Vec<[u32; 2]> = network.throats.iter().map(|t| t.pores).collect();
         let options = SolverOptions {
             kind: cfg.linear_solver,
             border_size: cfg.border_size,
         };
-        let mut system = VapourSystem::new(
-            &adj,
-            &throat_pores,
-            &ambient,
-            &positions,
-            constants.psi_ambient,
-            options,
-        )?;
-        for p in 0..n {
-            if !main[p] && !ambient[p] {
-                system.set_gas(p, &adj, &g);
+        let mut solver = new_solver(&links, &positions, options)?;
+        for (p, (&m, &a)) in main.iter().zip(&links.ambient).enumerate() {
+            if !m && !a {
+                solver.set_gas(p, &links);
             }
         }
-        system.solve()?;
+        solver.solve()?;
         let mut this = Self {
             net: network,
-            adj,
-            g,
+            links,
             constants,
             state,
             liquid,
             rep,
             clusters,
-            system,
-            ambient,
-            throat_pores,
-            tracker: MeniscusRates::new(constants.psi_ambient),
+            solver,
             rates: Vec::new(),
             total_rate: 0.0,
             time: 0.0,
@@ -239,28 +232,10 @@ impl Dryer {
     }
 
     /// E_c of every cluster from the current vapour field: sum over meniscus throats (liquid pore
-    /// of c, gas neighbour j) of g (psi_j - 0). The bordered solver's rates are kept up to date
-    /// incrementally (module `rates`), the other solvers' by a pass over every throat.
+    /// of c, gas neighbour j) of g (psi_j - 0), as the solver keeps it.
     fn compute_rates(&mut self) {
-        if self.system.is_bordered() {
-            self.tracker.rates(
-                &self.system,
-                &self.clusters,
-                &self.adj,
-                &self.throat_pores,
-                &self.g,
-                &self.ambient,
-                &mut self.rates,
-            );
-        } else {
-            full_rates(
-                &self.system,
-                &self.clusters,
-                &self.throat_pores,
-                &self.g,
-                &mut self.rates,
-            );
-        }
+        self.solver
+            .cluster_rates(&self.clusters, &self.links, &mut self.rates);
         self.total_rate = self.clusters.ids().map(|c| self.rates[c as usize]).sum();
     }
 
@@ -268,9 +243,11 @@ impl Dryer {
     /// neighbours by entry radius (it reaches them), the next pores of its cluster in draining
     /// order, then the draining pores of the clusters that empty next (`next`, by time).
     fn likely_next_pores(&self, winner: u32, next: &[(f64, u32)]) -> Vec<u32> {
+        let wanted = self.solver.lookahead();
         let mut likely = vec![winner];
         let mut neighbours: Vec<(f64, u32)> = self
-            .adj
+            .links
+            .adjacency
             .neighbours(winner as usize)
             .iter()
             .filter(|&&(_, q)| self.clusters.label(q as usize) != NO_CLUSTER)
@@ -281,7 +258,7 @@ impl Dryer {
         let own = self.clusters.reached_in_order(c).skip(1).take(3);
         let others = next.iter().map(|e| e.1);
         for p in neighbours.iter().map(|n| n.1).chain(own).chain(others) {
-            if likely.len() == MAX_BATCH {
+            if likely.len() >= wanted {
                 break;
             }
             if !likely.contains(&p) {
@@ -301,7 +278,7 @@ impl Dryer {
         // The cluster whose draining pore empties first (ties: lowest pore id), and the few that
         // follow it (the bordered solver prepares their columns together).
         let mut best: Option<(f64, u32)> = None;
-        let mut next = NextPores::default();
+        let mut next = NextPores::new(self.solver.lookahead());
         for c in self.clusters.ids() {
             let e_c = self.rates[c as usize];
             let Some((pore, _)) = self.clusters.draining(c) else {
@@ -321,9 +298,9 @@ impl Dryer {
             }
         }
         let (dt, winner) = best?;
-        if self.system.may_prefetch_for(winner) {
+        if self.solver.may_prefetch_for(winner) {
             let likely = self.likely_next_pores(winner, &next.entries);
-            self.system.prefetch_columns(&likely, &self.adj, &self.g);
+            self.solver.prefetch(&likely, &self.links);
         }
         let rate = self.total_rate;
         let ids: Vec<u32> = self.clusters.ids().collect();
@@ -351,7 +328,7 @@ impl Dryer {
         self.time += dt;
         self.steps += 1;
         self.empty_pore(winner as usize);
-        if let Err(e) = self.system.solve() {
+        if let Err(e) = self.solver.solve() {
             return Some(Err(e.into()));
         }
         self.compute_rates();
@@ -371,20 +348,10 @@ impl Dryer {
     /// shared throats, its cluster is relabelled, and its row enters the vapour system.
     fn empty_pore(&mut self, k: usize) {
         let c = self.clusters.label(k);
-        if self.system.is_bordered() {
-            self.tracker.pore_emptying(
-                &self.system,
-                &self.adj,
-                &self.g,
-                &self.ambient,
-                &self.clusters,
-                k,
-                c,
-            );
-        }
+        self.solver.pore_emptying(&self.clusters, &self.links, k, c);
         self.state[k] = PoreState::Empty;
         self.liquid[k] = 0.0;
-        for &(t, q) in self.adj.neighbours(k) {
+        for &(t, q) in self.links.adjacency.neighbours(k) {
             let q = q as usize;
             if self.clusters.label(q) != NO_CLUSTER {
                 let r = self.net.throats[t as usize].entry_radius;
@@ -395,28 +362,18 @@ impl Dryer {
             }
         }
         let rep_k = self.rep[k];
-        let parts = self
-            .clusters
-            .remove_pore(k, rep_k, &self.adj, &self.rep, &self.liquid);
-        if self.system.is_bordered() {
-            for (to, part) in &parts {
-                self.tracker.part_moved(
-                    &self.system,
-                    &self.adj,
-                    &self.g,
-                    &self.ambient,
-                    &self.clusters,
-                    part,
-                    c,
-                    *to,
-                );
-            }
+        let parts =
+            self.clusters
+                .remove_pore(k, rep_k, &self.links.adjacency, &self.rep, &self.liquid);
+        for (to, part) in &parts {
+            self.solver
+                .part_moved(&self.clusters, &self.links, part, c, *to);
         }
         if self.clusters.count() == 0 {
             // Dry: drop the rounding residue of the running total.
             self.liquid_total = 0.0;
         }
-        self.system.set_gas(k, &self.adj, &self.g);
+        self.solver.set_gas(k, &self.links);
     }
 
     /// The network being dried.
@@ -559,7 +516,7 @@ impl Dryer {
 
     /// psi = phi - phi* of pore `p` in the current vapour field (0 for liquid pores).
     pub fn psi(&self, p: usize) -> f64 {
-        self.system.psi(p)
+        self.solver.psi(p)
     }
 
     /// (incrementally kept E_c, E_c from a pass over every throat) of every live cluster, by
@@ -567,11 +524,10 @@ impl Dryer {
     #[cfg(test)]
     pub(crate) fn rates_against_reference(&self) -> Vec<(f64, f64)> {
         let mut reference = Vec::new();
-        full_rates(
-            &self.system,
+        super::diffusion::rates_by_throat_pass(
+            |p| self.solver.psi(p),
             &self.clusters,
-            &self.throat_pores,
-            &self.g,
+            &self.links,
             &mut reference,
         );
         self.clusters
@@ -582,24 +538,31 @@ impl Dryer {
 
     /// Counters of the linear solver.
     pub fn solver_stats(&self) -> SolverStats {
-        self.system.stats()
+        self.solver.stats()
     }
 }
 
 /// The pores with the smallest times to empty, in order (ties: lowest pore id), at most
-/// [`MAX_BATCH`] of them: the likely next invaded pores.
-#[derive(Default)]
+/// `capacity` of them (the solver's lookahead): the likely next invaded pores.
 struct NextPores {
     entries: Vec<(f64, u32)>,
+    capacity: usize,
 }
 
 impl NextPores {
+    fn new(capacity: usize) -> Self {
+        Self {
+            entries: Vec::with_capacity(capacity + 1),
+            capacity,
+        }
+    }
+
     fn offer(&mut self, t: f64, pore: u32) {
         let before = |a: &(f64, u32)| a.0 < t || (a.0 == t && a.1 < pore);
         let at = self.entries.partition_point(before);
-        if at < MAX_BATCH {
+        if at < self.capacity {
             self.entries.insert(at, (t, pore));
-            self.entries.truncate(MAX_BATCH);
+            self.entries.truncate(self.capacity);
         }
     }
 }

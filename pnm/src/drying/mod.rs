@@ -27,10 +27,7 @@ mod diffusion;
 mod dryer;
 pub mod from_network;
 pub mod network;
-mod ordering;
 pub mod profiles;
-mod rates;
-mod sparse_solve;
 pub mod synthetic;
 
 pub use diffusion::{DiffusionError, SolverStats};

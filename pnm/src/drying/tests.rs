@@ -435,7 +435,7 @@ fn drying_uses_prefetched_border_columns() {
     // Every column used came from a batch; the batches solved at most MAX_BATCH each.
     assert!(stats.batch_columns >= stats.prefetched_columns, "{stats:?}");
     assert!(
-        stats.batch_columns <= super::sparse_solve::MAX_BATCH as u64 * stats.factor_solves,
+        stats.batch_columns <= super::diffusion::MAX_BATCH as u64 * stats.factor_solves,
         "{stats:?}"
     );
 }

@@ -320,8 +320,8 @@ fn supernode<'a>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::diffusion::symbolic_cholesky_with;
     use super::*;
+    use crate::drying::diffusion::symbolic_cholesky_with;
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::linalg::cholesky::llt::factor::LltRegularization;
     use faer::sparse::linalg::cholesky::LltRef;
@@ -555,11 +555,14 @@ mod tests {
         (col_ptr, row_idx, values)
     }
 
+    /// A test factor: name, rows, edges.
+    type Shape = (&'static str, usize, Vec<(usize, usize)>);
+
     /// Factor shapes with different supernode structures: one row, no off-diagonal entries
     /// (a forest of single rows), one edge, a path (a chain of thin supernodes), a dense block (one wide
     /// supernode), a star (every row updates the hub), a forest of two lattices and isolated
     /// rows (several roots), and a random sparse graph.
-    fn factor_shapes() -> Vec<(&'static str, usize, Vec<(usize, usize)>)> {
+    fn factor_shapes() -> Vec<Shape> {
         let mut rng = ChaCha8Rng::seed_from_u64(17);
         let lattice_edges = |nx: usize, ny: usize, nz: usize, offset: usize| {
             let id = |x: usize, y: usize, z: usize| offset + x + nx * (y + ny * z);

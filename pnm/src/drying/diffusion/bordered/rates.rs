@@ -1,4 +1,4 @@
-//! Cluster evaporation rates E_c under the bordered solver, kept up to date per step in time
+//! Cluster evaporation rates E_c under the bordered strategy, kept up to date per step in time
 //! proportional to what changed instead of a pass over every throat and every pore.
 //!
 //! E_c = sum over the menisci of c (throat from a liquid pore of c to a gas pore j) of g psi_j.
@@ -15,12 +15,13 @@
 //! Cost per step: one pass over the menisci of the last restart for the new border column,
 //! O(clusters x border) for the dot products, the emptied pore's throats, and the pores of the
 //! part that leaves a cluster at a split. The plain pass over every throat
-//! ([`full_rates`]) stays for the other solvers and is the reference this is tested against.
+//! (`diffusion::rates_by_throat_pass`, the direct strategy's) is the reference this is tested
+//! against.
 
-use super::clusters::{Clusters, NO_CLUSTER};
-use super::diffusion::VapourSystem;
-use super::network::Adjacency;
 use super::sparse_solve::dot;
+use super::Field;
+use crate::drying::clusters::{Clusters, NO_CLUSTER};
+use crate::drying::diffusion::VapourNetwork;
 
 /// Gas side of a tracked meniscus: an index into z, or the ambient value.
 const AMBIENT: u32 = u32::MAX;
@@ -36,7 +37,7 @@ struct Meniscus {
 
 /// Incrementally maintained per-cluster rate parts (see the module docs).
 #[derive(Debug, Default)]
-pub(crate) struct MeniscusRates {
+pub(super) struct MeniscusRates {
     /// Restart of the bordered solver the sums refer to (`None` before the first).
     generation: Option<u64>,
     menisci: Vec<Meniscus>,
@@ -49,7 +50,7 @@ pub(crate) struct MeniscusRates {
 
 impl MeniscusRates {
     /// Empty tracker; `psi_ambient` is psi at the ambient pores.
-    pub(crate) fn new(psi_ambient: f64) -> Self {
+    pub(super) fn new(psi_ambient: f64) -> Self {
         Self {
             psi_ambient,
             ..Self::default()
@@ -65,33 +66,33 @@ impl MeniscusRates {
 
     /// Value of the restart-time field at a meniscus' gas side.
     #[inline]
-    fn base(&self, system: &VapourSystem, gas: u32) -> f64 {
+    fn base(&self, field: &Field, gas: u32) -> f64 {
         if gas == AMBIENT {
             self.psi_ambient
         } else {
-            system.z()[gas as usize]
+            field.z()[gas as usize]
         }
     }
 
     /// Gas side of pore `q` if it is tracked here (factor row or ambient), else `None` (liquid
     /// or border pore).
     #[inline]
-    fn gas_side(system: &VapourSystem, q: usize, ambient: &[bool]) -> Option<u32> {
+    fn gas_side(field: &Field, q: usize, ambient: &[bool]) -> Option<u32> {
         if ambient[q] {
             Some(AMBIENT)
         } else {
-            system.factor_index(q).map(|j| j as u32)
+            field.factor_index(q).map(|j| j as u32)
         }
     }
 
     /// Front index (row of W) of a tracked gas side. The gas side of a meniscus is next to
     /// liquid, and was so at the restart (liquid never returns), so it is a front row.
     #[inline]
-    fn front_side(system: &VapourSystem, gas: u32) -> u32 {
+    fn front_side(field: &Field, gas: u32) -> u32 {
         if gas == AMBIENT {
             return AMBIENT;
         }
-        let front = system.front_index(gas as usize);
+        let front = field.front_index(gas as usize);
         debug_assert!(
             front.is_some(),
             "meniscus gas side {gas} is not a front row"
@@ -100,34 +101,28 @@ impl MeniscusRates {
     }
 
     /// Rebuilds every sum from scratch (after a restart of the bordered solver).
-    fn rebuild(
-        &mut self,
-        system: &VapourSystem,
-        clusters: &Clusters,
-        throats: &[[u32; 2]],
-        g: &[f64],
-        ambient: &[bool],
-    ) {
-        self.generation = Some(system.generation());
+    fn rebuild(&mut self, field: &Field, clusters: &Clusters, net: &VapourNetwork) {
+        let (g, ambient) = (&net.conductance, &net.ambient);
+        self.generation = Some(field.generation());
         self.columns = 0;
         self.menisci.clear();
         self.a.clear();
         self.h.clear();
         self.ensure(clusters.capacity());
-        for (t, &[p, q]) in throats.iter().enumerate() {
+        for (t, &[p, q]) in net.throats.iter().enumerate() {
             for (l, j) in [(p as usize, q as usize), (q as usize, p as usize)] {
                 let c = clusters.label(l);
                 if c == NO_CLUSTER || clusters.label(j) != NO_CLUSTER {
                     continue;
                 }
-                if let Some(gas) = Self::gas_side(system, j, ambient) {
+                if let Some(gas) = Self::gas_side(field, j, ambient) {
                     self.menisci.push(Meniscus {
                         liquid: l as u32,
                         gas,
-                        front: Self::front_side(system, gas),
+                        front: Self::front_side(field, gas),
                         g: g[t],
                     });
-                    self.a[c as usize] += g[t] * self.base(system, gas);
+                    self.a[c as usize] += g[t] * self.base(field, gas);
                 }
             }
         }
@@ -135,38 +130,36 @@ impl MeniscusRates {
 
     /// Subtracts the tracked menisci of `pores` (liquid, currently labelled `from`) from cluster
     /// `from`; with `to`, adds them to cluster `to` (a part leaving in a split).
-    #[allow(clippy::too_many_arguments)]
     fn move_menisci(
         &mut self,
-        system: &VapourSystem,
-        adj: &Adjacency,
-        g: &[f64],
-        ambient: &[bool],
+        field: &Field,
         labels: &Clusters,
+        net: &VapourNetwork,
         pores: &[usize],
         from: u32,
         to: Option<u32>,
     ) {
-        if self.generation != Some(system.generation()) {
+        if self.generation != Some(field.generation()) {
             return;
         }
-        let w = system.border_columns();
+        let (g, ambient) = (&net.conductance, &net.ambient);
+        let w = field.border_columns();
         let cols = self.columns;
         let mut da = 0.0;
         let mut dh = vec![0.0; cols];
         for &p in pores {
-            for &(t, q) in adj.neighbours(p) {
+            for &(t, q) in net.adjacency.neighbours(p) {
                 let q = q as usize;
                 if labels.label(q) != NO_CLUSTER {
                     continue;
                 }
-                let Some(gas) = Self::gas_side(system, q, ambient) else {
+                let Some(gas) = Self::gas_side(field, q, ambient) else {
                     continue;
                 };
                 let gt = g[t as usize];
-                da += gt * self.base(system, gas);
+                da += gt * self.base(field, gas);
                 if gas != AMBIENT {
-                    let f = Self::front_side(system, gas) as usize;
+                    let f = Self::front_side(field, gas) as usize;
                     for (d, wi) in dh.iter_mut().zip(w) {
                         *d += gt * wi[f];
                     }
@@ -187,54 +180,44 @@ impl MeniscusRates {
 
     /// Pore `k` of cluster `c` is about to empty (called before the clusters are relabelled):
     /// its tracked menisci disappear.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn pore_emptying(
+    pub(super) fn pore_emptying(
         &mut self,
-        system: &VapourSystem,
-        adj: &Adjacency,
-        g: &[f64],
-        ambient: &[bool],
+        field: &Field,
         clusters: &Clusters,
+        net: &VapourNetwork,
         k: usize,
         c: u32,
     ) {
-        self.move_menisci(system, adj, g, ambient, clusters, &[k], c, None);
+        self.move_menisci(field, clusters, net, &[k], c, None);
     }
 
     /// After a split: `part` (now labelled `to`) left cluster `from`.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn part_moved(
+    pub(super) fn part_moved(
         &mut self,
-        system: &VapourSystem,
-        adj: &Adjacency,
-        g: &[f64],
-        ambient: &[bool],
+        field: &Field,
         clusters: &Clusters,
+        net: &VapourNetwork,
         part: &[usize],
         from: u32,
         to: u32,
     ) {
-        self.move_menisci(system, adj, g, ambient, clusters, part, from, Some(to));
+        self.move_menisci(field, clusters, net, part, from, Some(to));
     }
 
     /// E_c of every cluster into `rates` (indexed by cluster id) after a solve.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn rates(
+    pub(super) fn rates(
         &mut self,
-        system: &VapourSystem,
+        field: &Field,
         clusters: &Clusters,
-        adj: &Adjacency,
-        throats: &[[u32; 2]],
-        g: &[f64],
-        ambient: &[bool],
+        net: &VapourNetwork,
         rates: &mut Vec<f64>,
     ) {
-        if self.generation != Some(system.generation()) {
-            self.rebuild(system, clusters, throats, g, ambient);
+        if self.generation != Some(field.generation()) {
+            self.rebuild(field, clusters, net);
         }
         self.ensure(clusters.capacity());
         // Fold the new border columns into h: one pass over the restart's menisci.
-        let w = system.border_columns();
+        let w = field.border_columns();
         let m = w.len();
         if self.columns < m {
             for c in clusters.ids() {
@@ -254,40 +237,20 @@ impl MeniscusRates {
         }
         rates.clear();
         rates.resize(clusters.capacity(), 0.0);
-        let u = system.border_solution();
+        let u = field.border_solution();
         for c in clusters.ids() {
             let c = c as usize;
             let hu = dot(&self.h[c], u);
             rates[c] = self.a[c] - hu;
         }
-        for (&k, &uk) in system.border_pores().iter().zip(u) {
-            for &(t, q) in adj.neighbours(k as usize) {
+        let g = &net.conductance;
+        for (&k, &uk) in field.border_pores().iter().zip(u) {
+            for &(t, q) in net.adjacency.neighbours(k as usize) {
                 let c = clusters.label(q as usize);
                 if c != NO_CLUSTER {
                     rates[c as usize] += g[t as usize] * uk;
                 }
             }
-        }
-    }
-}
-
-/// E_c of every cluster by one pass over all throats, reading psi from the solver: the plain
-/// definition, used by the non-bordered solvers.
-pub(crate) fn full_rates(
-    system: &VapourSystem,
-    clusters: &Clusters,
-    throats: &[[u32; 2]],
-    g: &[f64],
-    rates: &mut Vec<f64>,
-) {
-    rates.clear();
-    rates.resize(clusters.capacity(), 0.0);
-    for (t, &[a, b]) in throats.iter().enumerate() {
-        let (la, lb) = (clusters.label(a as usize), clusters.label(b as usize));
-        if la != NO_CLUSTER && lb == NO_CLUSTER {
-            rates[la as usize] += g[t] * system.psi(b as usize);
-        } else if lb != NO_CLUSTER && la == NO_CLUSTER {
-            rates[lb as usize] += g[t] * system.psi(a as usize);
         }
     }
 }

@@ -1,0 +1,396 @@
+//! Vapour diffusion in the gas pores, linear in psi = phi - phi* with phi = ln(p - p_v), and the
+//! two ways of solving it step after step, behind one trait: [`VapourSolver`].
+//!
+//! The system ([`VapourSystem`]) has one row per non-ambient pore, fixed for the whole run so the
+//! sparsity pattern (and a symbolic Cholesky factorisation with its fill-reducing ordering) is
+//! computed once:
+//! - a gas pore i has A_ii = sum_j g_ij over all its throats, A_ij = -g_ij for each gas
+//!   non-ambient neighbour j, and b_i = sum over ambient neighbours of g_ij psi_inf;
+//! - a liquid pore (full or partial, Dirichlet psi = 0) has an identity row and b_i = 0.
+//!
+//! When a pore empties its row and column change (a rank-2 update). The strategies
+//! (`[drying] linear_solver`), one file each:
+//! - `direct.rs`, [`LinearSolver::Direct`]: numeric refactorisation and a full solve every step.
+//!   Simple and exact: the oracle the tests hold the fast path to.
+//! - `bordered/`, [`LinearSolver::Bordered`] (default, production): keeps the factor of an
+//!   earlier matrix, borders it with the pores emptied since (Schur complement), solves only the
+//!   few rows the cluster rates read and keeps those rates up to date incrementally; bit for bit
+//!   the same results whatever its restart points and column batches.
+//!
+//! Free of I/O and logging.
+
+mod bordered;
+mod direct;
+
+use super::clusters::Clusters;
+use super::network::Adjacency;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymmetricOrdering,
+};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+use run_config::LinearSolver;
+
+#[cfg(test)]
+pub(super) use bordered::MAX_BATCH;
+
+/// Marks an ambient pore (not a row of the system).
+const NO_ROW: u32 = u32::MAX;
+
+/// Counters of the linear solver, for benchmarks and reports.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SolverStats {
+    /// Solves done.
+    pub solves: u64,
+    /// Numeric Cholesky factorisations done.
+    pub factorizations: u64,
+    /// Solves with the stored factor (triangular solve pairs; a batch of border columns counts
+    /// once), all solvers.
+    pub factor_solves: u64,
+    /// Bordered solver: border columns W_i that were solved ahead, in a batch, before their pore
+    /// emptied.
+    pub prefetched_columns: u64,
+    /// Bordered solver: border columns solved in batches, the guesses that did not come true
+    /// included (the sweeps' arithmetic grows with it).
+    pub batch_columns: u64,
+    /// Bordered solver: restarts whose factor took the nested-dissection order (fewer entries
+    /// on the front rows' paths than AMD's); the others took AMD.
+    pub dissection_orderings: u64,
+    /// Size of the system (non-ambient pores).
+    pub rows: usize,
+    /// Stored entries of the (last) Cholesky factor.
+    pub factor_nnz: usize,
+}
+
+/// Settings of the solver.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SolverOptions {
+    pub(crate) kind: LinearSolver,
+    pub(crate) border_size: usize,
+}
+
+/// Why the diffusion system could not be solved.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum DiffusionError {
+    /// faer refused the symbolic or numeric factorisation.
+    #[error("vapour diffusion factorisation failed: {0}")]
+    Factorization(String),
+}
+
+/// What the vapour solvers read of the network, fixed for a run.
+pub(crate) struct VapourNetwork {
+    /// Pore -> (throat, neighbour) lists.
+    pub(crate) adjacency: Adjacency,
+    /// Vapour conductance g of each throat, kg/s per unit psi.
+    pub(crate) conductance: Vec<f64>,
+    /// The two pores of each throat.
+    pub(crate) throats: Vec<[u32; 2]>,
+    /// Ambient (Dirichlet psi_inf) flag of each pore.
+    pub(crate) ambient: Vec<bool>,
+    /// psi at the ambient pores.
+    pub(crate) psi_ambient: f64,
+}
+
+/// A strategy that solves the vapour system after each emptied pore and gives the cluster
+/// evaporation rates. The dryer talks to this trait only.
+///
+/// Call order per step: the optional [`VapourSolver::prefetch`], then
+/// [`VapourSolver::pore_emptying`] and [`VapourSolver::part_moved`] around the relabel,
+/// [`VapourSolver::set_gas`], [`VapourSolver::solve`], [`VapourSolver::cluster_rates`].
+pub(crate) trait VapourSolver {
+    /// Non-ambient pore `pore`, liquid so far, is gas from now on (its row enters the system).
+    fn set_gas(&mut self, pore: usize, net: &VapourNetwork);
+
+    /// Solves the current system.
+    fn solve(&mut self) -> Result<(), DiffusionError>;
+
+    /// psi of `pore` in the last solution: psi_inf at ambient pores, 0 at liquid ones (and at a
+    /// pore that was liquid at the last solve).
+    fn psi(&self, pore: usize) -> f64;
+
+    /// E_c of every live cluster into `rates`, indexed by cluster id, from the last solution.
+    fn cluster_rates(&mut self, clusters: &Clusters, net: &VapourNetwork, rates: &mut Vec<f64>);
+
+    /// Pore `pore` of cluster `cluster` is about to empty (called before the relabel).
+    fn pore_emptying(
+        &mut self,
+        _clusters: &Clusters,
+        _net: &VapourNetwork,
+        _pore: usize,
+        _cluster: u32,
+    ) {
+    }
+
+    /// After a split: the pores `part`, now labelled `to`, left cluster `from`.
+    fn part_moved(
+        &mut self,
+        _clusters: &Clusters,
+        _net: &VapourNetwork,
+        _part: &[usize],
+        _from: u32,
+        _to: u32,
+    ) {
+    }
+
+    /// Most pores [`VapourSolver::prefetch`] takes; 0 when it takes none.
+    fn lookahead(&self) -> usize {
+        0
+    }
+
+    /// False when [`VapourSolver::prefetch`] with `winner` (the pore emptying now) first would
+    /// do nothing, whatever the other pores: lets the dryer skip building its list.
+    fn may_prefetch_for(&self, _winner: u32) -> bool {
+        false
+    }
+
+    /// `likely` are the pores expected to empty next, the one emptying now first: the solver may
+    /// prepare their work ahead. Never changes a result, only when work is done.
+    fn prefetch(&mut self, _likely: &[u32], _net: &VapourNetwork) {}
+
+    /// Counters.
+    fn stats(&self) -> SolverStats;
+}
+
+/// The strategy `options.kind` for `net`, every pore liquid (identity rows).
+pub(crate) fn new_solver(
+    net: &VapourNetwork,
+    positions: &[[f64; 3]],
+    options: SolverOptions,
+) -> Result<Box<dyn VapourSolver>, DiffusionError> {
+    let system = VapourSystem::new(net);
+    Ok(match options.kind {
+        LinearSolver::Direct => Box::new(direct::Direct::new(system)?),
+        LinearSolver::Bordered => Box::new(bordered::Bordered::new(system, positions, options)),
+    })
+}
+
+/// E_c of every live cluster by one pass over all throats, with psi read from `psi`: the plain
+/// definition (sum over throats from a liquid pore of c to a gas pore j of g psi_j).
+pub(crate) fn rates_by_throat_pass(
+    psi: impl Fn(usize) -> f64,
+    clusters: &Clusters,
+    net: &VapourNetwork,
+    rates: &mut Vec<f64>,
+) {
+    use super::clusters::NO_CLUSTER;
+    rates.clear();
+    rates.resize(clusters.capacity(), 0.0);
+    let g = &net.conductance;
+    for (t, &[a, b]) in net.throats.iter().enumerate() {
+        let (la, lb) = (clusters.label(a as usize), clusters.label(b as usize));
+        if la != NO_CLUSTER && lb == NO_CLUSTER {
+            rates[la as usize] += g[t] * psi(b as usize);
+        } else if lb != NO_CLUSTER && la == NO_CLUSTER {
+            rates[lb as usize] += g[t] * psi(a as usize);
+        }
+    }
+}
+
+/// The matrix and right-hand side of the vapour system, updated as pores empty.
+pub(crate) struct VapourSystem {
+    /// Row of each pore, or NO_ROW (ambient).
+    row_of: Vec<u32>,
+    gas: Vec<bool>,
+    /// Full symmetric storage, sorted columns.
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+    /// Slot of each row's diagonal entry.
+    diag: Vec<usize>,
+    /// Per throat: slots of (a, b) and (b, a), or usize::MAX when an end is ambient.
+    throat_slots: Vec<[usize; 2]>,
+    rhs: Vec<f64>,
+    psi_ambient: f64,
+}
+
+impl VapourSystem {
+    /// The pattern for all non-ambient pores, every pore liquid (identity rows).
+    fn new(net: &VapourNetwork) -> Self {
+        let adj = &net.adjacency;
+        let n_pores = net.ambient.len();
+        let mut row_of = vec![NO_ROW; n_pores];
+        let mut n = 0usize;
+        for (row, &ambient) in row_of.iter_mut().zip(&net.ambient) {
+            if !ambient {
+                *row = n as u32;
+                n += 1;
+            }
+        }
+        // Column r holds the diagonal and every non-ambient neighbour (sorted, unique); the
+        // matrix is symmetric, so rows and columns share the pattern.
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        col_ptr.push(0usize);
+        let mut row_idx = Vec::new();
+        let mut diag = vec![0usize; n];
+        let mut col = Vec::new();
+        for p in 0..n_pores {
+            let r = row_of[p];
+            if r == NO_ROW {
+                continue;
+            }
+            col.clear();
+            col.push(r as usize);
+            for &(_, q) in adj.neighbours(p) {
+                let rq = row_of[q as usize];
+                if rq != NO_ROW {
+                    col.push(rq as usize);
+                }
+            }
+            col.sort_unstable();
+            col.dedup();
+            let start = row_idx.len();
+            for (k, &i) in col.iter().enumerate() {
+                if i == r as usize {
+                    diag[r as usize] = start + k;
+                }
+            }
+            row_idx.extend_from_slice(&col);
+            col_ptr.push(row_idx.len());
+        }
+        let slot = |col_ptr: &[usize], row_idx: &[usize], c: usize, r: usize| -> usize {
+            let s = &row_idx[col_ptr[c]..col_ptr[c + 1]];
+            col_ptr[c] + s.binary_search(&r).unwrap_or_else(|_| unreachable!())
+        };
+        let throat_slots = net
+            .throats
+            .iter()
+            .map(|&[a, b]| {
+                let (ra, rb) = (row_of[a as usize], row_of[b as usize]);
+                if ra == NO_ROW || rb == NO_ROW {
+                    [usize::MAX; 2]
+                } else {
+                    [
+                        slot(&col_ptr, &row_idx, rb as usize, ra as usize),
+                        slot(&col_ptr, &row_idx, ra as usize, rb as usize),
+                    ]
+                }
+            })
+            .collect();
+        let mut values = vec![0.0; row_idx.len()];
+        for &d in &diag {
+            values[d] = 1.0;
+        }
+        Self {
+            row_of,
+            gas: vec![false; n_pores],
+            col_ptr,
+            row_idx,
+            values,
+            diag,
+            throat_slots,
+            rhs: vec![0.0; n],
+            psi_ambient: net.psi_ambient,
+        }
+    }
+
+    /// Number of rows (non-ambient pores).
+    fn rows(&self) -> usize {
+        self.rhs.len()
+    }
+
+    /// Makes non-ambient pore `k` a gas pore (unknown psi); returns its row.
+    fn set_gas(&mut self, k: usize, net: &VapourNetwork) -> usize {
+        let r = self.row_of[k];
+        debug_assert!(r != NO_ROW && !self.gas[k]);
+        let r = r as usize;
+        let g = &net.conductance;
+        let mut diag = 0.0;
+        let mut rhs = 0.0;
+        for &(t, q) in net.adjacency.neighbours(k) {
+            let gt = g[t as usize];
+            diag += gt;
+            let rq = self.row_of[q as usize];
+            if rq == NO_ROW {
+                rhs += gt * self.psi_ambient;
+            } else if self.gas[q as usize] {
+                let [s1, s2] = self.throat_slots[t as usize];
+                self.values[s1] -= gt;
+                self.values[s2] -= gt;
+            }
+        }
+        self.values[self.diag[r]] = diag;
+        self.rhs[r] = rhs;
+        self.gas[k] = true;
+        r
+    }
+}
+
+/// v = F^-1 v for the numeric Cholesky factor `factor` of `symbolic` (one right-hand side;
+/// `stack` sized by `solve_in_place_scratch(1, ..)`).
+fn llt_solve(
+    symbolic: &SymbolicCholesky<usize>,
+    factor: &[f64],
+    v: &mut [f64],
+    stack: &mut MemBuffer,
+) {
+    let n = v.len();
+    LltRef::new(symbolic, factor).solve_in_place_with_conj(
+        Conj::No,
+        MatMut::from_column_major_slice_mut(v, n, 1),
+        Par::Seq,
+        MemStack::new(stack),
+    );
+}
+
+/// Numeric Cholesky factorisation of the n x n matrix (`col_ptr`, `row_idx`, `values`: full
+/// symmetric storage, lower triangle read) into `factor`, with the analysis `symbolic`.
+fn factorize_llt(
+    symbolic: &SymbolicCholesky<usize>,
+    (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
+    factor: &mut [f64],
+    stack: &mut MemBuffer,
+) -> Result<(), DiffusionError> {
+    let n = col_ptr.len() - 1;
+    let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    symbolic
+        .factorize_numeric_llt(
+            factor,
+            SparseColMatRef::new(pattern, values),
+            Side::Lower,
+            LltRegularization::default(),
+            Par::Seq,
+            MemStack::new(stack),
+            Default::default(),
+        )
+        .map_err(|e: LltError| DiffusionError::Factorization(format!("{e:?}")))?;
+    Ok(())
+}
+
+/// Symbolic Cholesky (lower triangle) of the n x n pattern given column-wise, with a given
+/// elimination order (`order[k]` = row eliminated k-th; `None` for AMD) and the choice between
+/// simplicial and supernodal storage.
+fn symbolic_cholesky_with(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    order: Option<&[usize]>,
+    storage: SupernodalThreshold,
+) -> Result<SymbolicCholesky<usize>, DiffusionError> {
+    let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    let mut inverse = Vec::new();
+    let ordering = match order {
+        Some(order) => {
+            inverse.resize(n, 0);
+            for (k, &r) in order.iter().enumerate() {
+                inverse[r] = k;
+            }
+            SymmetricOrdering::Custom(PermRef::new_checked(order, &inverse, n))
+        }
+        None => SymmetricOrdering::Amd,
+    };
+    factorize_symbolic_cholesky(
+        pattern,
+        Side::Lower,
+        ordering,
+        CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: storage,
+            ..Default::default()
+        },
+    )
+    .map_err(|e: FaerError| DiffusionError::Factorization(format!("{e:?}")))
+}
