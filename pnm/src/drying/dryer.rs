@@ -133,6 +133,16 @@ impl Dryer {
     /// Validates `network` and `cfg`, fills every main pore with liquid and solves the initial
     /// vapour field.
     pub fn new(network: DryingNetwork, cfg: &DryingConfig) -> Result<Self, DryingError> {
+        Self::with_options(network, cfg, SolverOptions::from_config(cfg))
+    }
+
+    /// [`Dryer::new`] with the solver settings `options` instead of those of `cfg` (tests set
+    /// the rules production does not expose).
+    pub(crate) fn with_options(
+        network: DryingNetwork,
+        cfg: &DryingConfig,
+        options: SolverOptions,
+    ) -> Result<Self, DryingError> {
         cfg.validate()?;
         network.validate()?;
         for (t, th) in network.throats.iter().enumerate() {
@@ -199,10 +209,6 @@ impl Dryer {
             psi_ambient: constants.psi_ambient,
         };
         let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
-        let options = SolverOptions {
-            kind: cfg.linear_solver,
-            border_size: cfg.border_size,
-        };
         let mut solver = new_solver(&links, &positions, options)?;
         for (p, (&m, &a)) in main.iter().zip(&links.ambient).enumerate() {
             if !m && !a {

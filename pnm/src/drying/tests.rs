@@ -1,6 +1,7 @@
 //! Tests of the drying algorithm: conservation, an analytic limit, agreement with a brute-force
 //! re-implementation, tie rules, the area switch, and determinism.
 
+use super::diffusion::SolverOptions;
 use super::synthetic::{lattice, random_graph, LatticeSpec};
 use super::*;
 use run_config::{DryingConfig, LinearSolver, MassExchangeArea};
@@ -223,22 +224,51 @@ fn cfg(solver: LinearSolver) -> DryingConfig {
     }
 }
 
-/// Every solver, and the bordered one with a small border so it refactorises often.
-fn all_solvers() -> Vec<DryingConfig> {
-    let mut v: Vec<DryingConfig> = [LinearSolver::Direct, LinearSolver::Bordered]
-        .into_iter()
-        .map(cfg)
-        .collect();
-    v.push(DryingConfig {
-        border_size: 5,
-        ..cfg(LinearSolver::Bordered)
-    });
-    // No cap: the border grows until the cost model restarts it.
-    v.push(DryingConfig {
-        border_size: usize::MAX,
-        ..cfg(LinearSolver::Bordered)
-    });
-    v
+/// A config and the solver options a dryer runs with.
+#[derive(Clone, Debug)]
+struct Setting {
+    cfg: DryingConfig,
+    options: SolverOptions,
+}
+
+impl Setting {
+    /// `cfg` with the options production derives from it.
+    fn new(cfg: DryingConfig) -> Self {
+        Self {
+            options: SolverOptions::from_config(&cfg),
+            cfg,
+        }
+    }
+
+    /// The bordered solver also tries the nested-dissection order at every restart, whatever
+    /// the size (production: gas regions of 20 000 rows and more), and keeps the better one.
+    fn dissecting(mut self) -> Self {
+        self.options.dissection_min_rows = 1;
+        self
+    }
+
+    fn dryer(&self, net: DryingNetwork) -> Dryer {
+        Dryer::with_options(net, &self.cfg, self.options).unwrap()
+    }
+}
+
+/// Every solver as production runs it, and the bordered one comparing both orders at every
+/// restart: with the default cap, with a small border so it refactorises often, and uncapped
+/// (the border grows until the cost model restarts it).
+fn all_solvers() -> Vec<Setting> {
+    let bordered = |border_size| {
+        Setting::new(DryingConfig {
+            border_size,
+            ..cfg(LinearSolver::Bordered)
+        })
+    };
+    vec![
+        Setting::new(cfg(LinearSolver::Direct)),
+        Setting::new(cfg(LinearSolver::Bordered)),
+        Setting::new(cfg(LinearSolver::Bordered)).dissecting(),
+        bordered(5).dissecting(),
+        bordered(usize::MAX).dissecting(),
+    ]
 }
 
 /// The bordered solver's incrementally kept cluster rates (module `rates`: per-cluster sums
@@ -255,11 +285,12 @@ fn drying_incremental_cluster_rates_match_a_full_pass() {
     let mut max_clusters = 0;
     for net in nets {
         for border_size in [3, 64, usize::MAX] {
-            let c = DryingConfig {
+            let setting = Setting::new(DryingConfig {
                 border_size,
                 ..cfg(LinearSolver::Bordered)
-            };
-            let mut d = Dryer::new(net.clone(), &c).unwrap();
+            })
+            .dissecting();
+            let mut d = setting.dryer(net.clone());
             let mut step = 0;
             loop {
                 let pairs = d.rates_against_reference();
@@ -313,9 +344,9 @@ fn assert_labels_match_components(d: &Dryer, step: usize) {
     }
 }
 
-fn compare_with_brute(net: DryingNetwork, cfg: &DryingConfig) -> usize {
-    let mut fast = Dryer::new(net.clone(), cfg).unwrap();
-    let mut slow = brute::BruteDryer::new(net, cfg);
+fn compare_with_brute(net: DryingNetwork, setting: &Setting) -> usize {
+    let mut fast = setting.dryer(net.clone());
+    let mut slow = brute::BruteDryer::new(net, &setting.cfg);
     let mut steps = 0;
     loop {
         let a = fast.step().map(|r| r.unwrap());
@@ -366,8 +397,8 @@ fn compare_with_brute(net: DryingNetwork, cfg: &DryingConfig) -> usize {
 fn drying_matches_brute_force_on_random_graphs() {
     for seed in 0..6u64 {
         let net = random_graph(60, 4, 30, 5, seed);
-        for c in all_solvers() {
-            let steps = compare_with_brute(net.clone(), &c);
+        for setting in all_solvers() {
+            let steps = compare_with_brute(net.clone(), &setting);
             assert_eq!(steps, 60);
         }
     }
@@ -376,30 +407,31 @@ fn drying_matches_brute_force_on_random_graphs() {
 #[test]
 fn drying_matches_brute_force_on_lattice_with_bl_slab() {
     let net = lattice(&LatticeSpec::cube(4, 5, 3, 11));
-    for c in all_solvers() {
-        let steps = compare_with_brute(net.clone(), &c);
+    for setting in all_solvers() {
+        let steps = compare_with_brute(net.clone(), &setting);
         assert_eq!(steps, 4 * 4 * 5);
     }
     // Tree-like graphs split often: many clusters.
     let tree = random_graph(80, 2, 0, 3, 99);
-    for c in all_solvers() {
-        compare_with_brute(tree.clone(), &c);
+    for setting in all_solvers() {
+        compare_with_brute(tree.clone(), &setting);
     }
 }
 
 /// At each restart the bordered solver keeps AMD's or the nested-dissection factor, whichever
-/// has fewer entries on the front rows' paths (unit-test builds compare the two at every size).
-/// On this tree-like graph both are taken, and the run still matches the brute force at every
-/// step.
+/// has fewer entries on the front rows' paths (here compared at every size). On this tree-like
+/// graph both are taken, and the run still matches the brute force at every step; under the
+/// production rule (dissection from 20 000 rows on) this small network takes AMD only.
 #[test]
 fn drying_matches_brute_force_with_either_ordering() {
     let tree = random_graph(80, 2, 0, 3, 99);
-    let cfg = DryingConfig {
+    let production = Setting::new(DryingConfig {
         border_size: usize::MAX,
         ..cfg(LinearSolver::Bordered)
-    };
-    compare_with_brute(tree.clone(), &cfg);
-    let mut dryer = Dryer::new(tree, &cfg).unwrap();
+    });
+    let setting = production.clone().dissecting();
+    compare_with_brute(tree.clone(), &setting);
+    let mut dryer = setting.dryer(tree.clone());
     while let Some(r) = dryer.step() {
         r.unwrap();
     }
@@ -408,6 +440,11 @@ fn drying_matches_brute_force_with_either_ordering() {
         stats.dissection_orderings > 0 && stats.dissection_orderings < stats.factorizations,
         "{stats:?}"
     );
+    let mut dryer = production.dryer(tree);
+    while let Some(r) = dryer.step() {
+        r.unwrap();
+    }
+    assert_eq!(dryer.solver_stats().dissection_orderings, 0);
 }
 
 /// The bordered solver solves some border columns ahead, in batches, for the pores expected to
@@ -417,11 +454,12 @@ fn drying_matches_brute_force_with_either_ordering() {
 #[test]
 fn drying_uses_prefetched_border_columns() {
     let net = lattice(&LatticeSpec::cube(8, 8, 6, 7));
-    let cfg = DryingConfig {
+    let setting = Setting::new(DryingConfig {
         border_size: usize::MAX,
         ..cfg(LinearSolver::Bordered)
-    };
-    let mut dryer = Dryer::new(net, &cfg).unwrap();
+    })
+    .dissecting();
+    let mut dryer = setting.dryer(net);
     while let Some(r) = dryer.step() {
         r.unwrap();
     }
@@ -523,7 +561,8 @@ fn chain_network(k: usize, n_chain: usize, area: f64, length: f64) -> DryingNetw
 #[test]
 fn drying_chain_reproduces_stefan_flux_and_constant_rate() {
     let (k, n_chain, area, length) = (5, 7, 4.0e-8, 2.5e-4);
-    for c in all_solvers() {
+    for setting in all_solvers() {
+        let c = &setting.cfg;
         let net = chain_network(k, n_chain, area, length);
         let total_volume: f64 = net
             .pores
@@ -539,7 +578,7 @@ fn drying_chain_reproduces_stefan_flux_and_constant_rate() {
             * ((c.pressure_pa - c.ambient_vapour_pressure_pa)
                 / (c.pressure_pa - c.saturation_vapour_pressure_pa))
                 .ln();
-        let mut d = Dryer::new(net, &c).unwrap();
+        let mut d = setting.dryer(net);
         assert!(rel(d.evaporation_rate(), stefan) < 1e-9);
         let mut order = Vec::new();
         while let Some(r) = d.step() {
@@ -627,8 +666,8 @@ fn drying_void_area_switch_scales_conductances() {
 #[test]
 fn drying_is_bit_identical_between_runs_and_solvers_agree() {
     let net = lattice(&LatticeSpec::cube(5, 5, 3, 21));
-    let run = |c: &DryingConfig| {
-        let mut d = Dryer::new(net.clone(), c).unwrap();
+    let run = |setting: &Setting| {
+        let mut d = setting.dryer(net.clone());
         let mut out = Vec::new();
         while let Some(r) = d.step() {
             let r = r.unwrap();
@@ -650,8 +689,8 @@ fn drying_is_bit_identical_between_runs_and_solvers_agree() {
         assert_eq!(a, b);
         assert_eq!(ta.to_bits(), tb.to_bits());
     }
-    let (a, ta) = run(&DryingConfig::default());
-    let (c, tc) = run(&cfg(LinearSolver::Direct));
+    let (a, ta) = run(&Setting::new(DryingConfig::default()));
+    let (c, tc) = run(&Setting::new(cfg(LinearSolver::Direct)));
     let order =
         |v: &Vec<(u32, u64, u64, u64, u64, usize)>| v.iter().map(|x| x.0).collect::<Vec<_>>();
     assert_eq!(order(&a), order(&c));

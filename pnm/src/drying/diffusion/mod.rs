@@ -34,7 +34,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
-use run_config::LinearSolver;
+use run_config::{DryingConfig, LinearSolver};
 
 #[cfg(test)]
 pub(super) use bordered::MAX_BATCH;
@@ -67,11 +67,27 @@ pub struct SolverStats {
     pub factor_nnz: usize,
 }
 
-/// Settings of the solver.
-#[derive(Clone, Copy, Debug)]
+/// Settings of the solver: the `[drying]` solver keys and the rules the config does not expose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct SolverOptions {
+    /// The strategy (`linear_solver`).
     pub(crate) kind: LinearSolver,
+    /// Bordered: most pores on the border before a restart (`border_size`).
     pub(crate) border_size: usize,
+    /// Bordered: gas regions of at least this many rows get the nested-dissection order as a
+    /// second candidate at a restart (production: 20 000, see `bordered`).
+    pub(crate) dissection_min_rows: usize,
+}
+
+impl SolverOptions {
+    /// The options production runs with for `cfg`.
+    pub(crate) fn from_config(cfg: &DryingConfig) -> Self {
+        Self {
+            kind: cfg.linear_solver,
+            border_size: cfg.border_size,
+            dissection_min_rows: bordered::DISSECTION_MIN_ROWS,
+        }
+    }
 }
 
 /// Why the diffusion system could not be solved.

@@ -48,15 +48,13 @@ pub(crate) use sparse_solve::MAX_BATCH;
 /// (docs/drying.md); only the restart points depend on it, never the accuracy.
 const REFACTOR_WORK_PER_FACTOR_ENTRY: f64 = 16.0;
 
-/// Gas regions of at least this many rows also get a nested-dissection order, kept when its
-/// front paths hold fewer factor entries than AMD's. Below, the two fill alike (Mono 1600, 14 k
-/// rows: 1.45 M vs 1.52 M entries all gas) and the second analysis would cost more than it
-/// saves (a third more restart time there, perf); from 45 k rows on dissection wins by up to
-/// 1.7x (docs/drying.md). Unit tests compare both orders on small networks.
-#[cfg(not(test))]
-const DISSECTION_MIN_ROWS: usize = 20_000;
-#[cfg(test)]
-const DISSECTION_MIN_ROWS: usize = 1;
+/// Default of [`SolverOptions::dissection_min_rows`]: gas regions of at least this many rows
+/// also get a nested-dissection order, kept when its front paths hold fewer factor entries than
+/// AMD's. Below, the two fill alike (Mono 1600, 14 k rows: 1.45 M vs 1.52 M entries all gas)
+/// and the second analysis would cost more than it saves (a third more restart time there,
+/// perf); from 45 k rows on dissection wins by up to 1.7x (docs/drying.md). Tests that want
+/// both orders compared on small networks set the option to 1.
+pub(super) const DISSECTION_MIN_ROWS: usize = 20_000;
 
 /// At most this many stored entries of W (m columns of the front's size), 128 MiB.
 const MAX_BORDER_ENTRIES: usize = 1 << 24;
@@ -75,6 +73,7 @@ struct Field {
     /// False until the first restart.
     has_factor: bool,
     border_size: usize,
+    dissection_min_rows: usize,
     stats: SolverStats,
     border: Border,
     /// Counts the restarts (fresh factor, empty border).
@@ -150,6 +149,7 @@ impl Bordered {
                 row_positions,
                 has_factor: false,
                 border_size: options.border_size,
+                dissection_min_rows: options.dissection_min_rows,
                 stats: SolverStats {
                     rows: n,
                     ..SolverStats::default()
@@ -417,7 +417,7 @@ impl Field {
         let storage = SupernodalThreshold::FORCE_SUPERNODAL;
         let amd = symbolic_cholesky_with(nc, &b.col_ptr, &b.row_idx, None, storage)?;
         let amd_solver = SparseRhsSolver::new(&amd, b.front_rows.clone());
-        let (symbolic, solver) = if nc >= DISSECTION_MIN_ROWS {
+        let (symbolic, solver) = if nc >= self.dissection_min_rows {
             let positions: Vec<[f64; 3]> =
                 b.gas_rows.iter().map(|&r| self.row_positions[r]).collect();
             let order = nested_dissection(&positions, &b.col_ptr, &b.row_idx);
