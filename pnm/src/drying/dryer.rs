@@ -4,7 +4,7 @@ use super::clusters::{Clusters, NO_CLUSTER};
 use super::diffusion::{
     new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
 };
-use super::network::{Adjacency, DryingNetwork, NetworkError, Region};
+use super::network::{Adjacency, DryingNetwork, InvalidNetwork, Region};
 use run_config::{DryingConfig, MassExchangeArea};
 
 /// Liquid content of a pore.
@@ -44,7 +44,7 @@ pub struct StepRecord {
 pub enum DryingError {
     /// The network is invalid.
     #[error(transparent)]
-    Network(#[from] NetworkError),
+    Network(#[from] InvalidNetwork),
     /// The config is invalid.
     #[error(transparent)]
     Config(#[from] protocol::config::ConfigError),
@@ -151,12 +151,10 @@ impl Dryer {
                 MassExchangeArea::Void => th.void_area,
             };
             if area <= 0.0 {
-                return Err(NetworkError::Throat {
+                return Err(InvalidNetwork::MassExchangeArea {
                     throat: t,
-                    reason: format!(
-                        "mass-exchange area ({:?}) must be > 0, got {area}",
-                        cfg.mass_exchange_area
-                    ),
+                    area: cfg.mass_exchange_area,
+                    value: area,
                 }
                 .into());
             }
@@ -187,9 +185,7 @@ impl Dryer {
             .collect();
         let main_volume: f64 = liquid.iter().sum();
         if main_volume <= 0.0 {
-            return Err(
-                NetworkError::Network("main pores hold no void volume to dry".into()).into(),
-            );
+            return Err(InvalidNetwork::NoMainVolume.into());
         }
         let mut rep = vec![0.0; n];
         for th in &network.throats {

@@ -9,8 +9,8 @@
 //! (docs/network.md); a pore cannot hold negative liquid, so such pores get volume 0 (they empty
 //! in a zero-length step). [`negative_void_pores`] counts them so callers can report it.
 
-use super::network::{DryingNetwork, DryingPore, DryingThroat, Region};
-use crate::network::{PoreNetwork, Region as NetworkRegion};
+use super::network::{DryingNetwork, DryingPore, DryingThroat};
+use crate::network::PoreNetwork;
 
 /// The drying view of `net` (see the module docs).
 pub fn from_pore_network(net: &PoreNetwork) -> DryingNetwork {
@@ -20,10 +20,7 @@ pub fn from_pore_network(net: &PoreNetwork) -> DryingNetwork {
         .map(|p| DryingPore {
             volume: p.void_volume.max(0.0),
             position: p.position,
-            region: match p.region {
-                NetworkRegion::Main => Region::Main,
-                NetworkRegion::BoundaryLayer => Region::BoundaryLayer,
-            },
+            region: p.region,
             ambient: p.ambient,
         })
         .collect();
@@ -62,6 +59,7 @@ mod tests {
     use super::*;
     use crate::drying::{Dryer, PoreState};
     use crate::network::fixtures::relaxed_random_packing;
+    use crate::network::Region;
     use run_config::{DryingConfig, NetworkConfig};
 
     #[test]
@@ -78,7 +76,7 @@ mod tests {
             assert_eq!(a.volume, b.void_volume.max(0.0));
             assert_eq!(a.position, b.position);
             assert_eq!(a.ambient, b.ambient);
-            assert_eq!(a.region == Region::Main, b.region == NetworkRegion::Main);
+            assert_eq!(a.region, b.region);
         }
         for (a, b) in d.throats.iter().zip(&net.throats) {
             assert_eq!(a.pores, b.pores);

@@ -33,7 +33,9 @@ pub mod synthetic;
 pub use diffusion::{DiffusionError, SolverStats};
 pub use dryer::{throat_conductances, Dryer, DryingConstants, DryingError, PoreState, StepRecord};
 pub use from_network::{from_pore_network, negative_void_pores};
-pub use network::{DryingNetwork, DryingPore, DryingThroat, NetworkError, Region};
+pub use network::{
+    DryingNetwork, DryingPore, DryingThroat, InvalidNetwork, Region, ThroatQuantity,
+};
 pub use profiles::{Profile, ProfileRecorder, Slices};
 
 #[cfg(test)]

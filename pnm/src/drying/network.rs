@@ -2,16 +2,12 @@
 //! ambient flag; throats with their two pores, entry radius, areas and length.
 //!
 //! It is deliberately independent of the network builder's types so the drying algorithm can be
-//! built and tested on synthetic networks; an adapter maps a built network onto it.
+//! built and tested on synthetic networks; an adapter (`from_network`) maps a built network onto
+//! it. The pore's [`Region`] is the network's own type.
 
-/// Which part of the domain a pore belongs to (model.md section 5).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Region {
-    /// A pore of the main aggregate: initially full of liquid.
-    Main,
-    /// A pore of the boundary layer above the aggregate: gas forever.
-    BoundaryLayer,
-}
+pub use crate::network::Region;
+use run_config::MassExchangeArea;
+use std::fmt;
 
 /// One pore (a cell of the triangulation).
 #[derive(Clone, Debug, PartialEq)]
@@ -21,7 +17,7 @@ pub struct DryingPore {
     /// The pore's power centre, m: its height z = `position[2]` sets the saturation-profile
     /// slices, all three coordinates the vapour solver's elimination order.
     pub position: [f64; 3],
-    /// Main aggregate or boundary layer.
+    /// Main aggregate (initially full of liquid) or boundary layer (gas forever).
     pub region: Region,
     /// Boundary-layer cell touching the top wall: holds the ambient vapour pressure (Dirichlet).
     pub ambient: bool,
@@ -53,90 +49,191 @@ pub struct DryingNetwork {
     pub height: f64,
 }
 
-/// Why a network cannot be dried.
+/// Why a network cannot be dried: the first problem found, naming the pore or throat.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum NetworkError {
-    /// A pore field is out of range.
-    #[error("pore {pore}: {reason}")]
-    Pore {
+pub enum InvalidNetwork {
+    /// More pores than 32-bit pore ids can number.
+    #[error("network: too many pores ({count})")]
+    TooManyPores {
+        /// Number of pores.
+        count: usize,
+    },
+    /// No pore belongs to the main aggregate.
+    #[error("network: no main pore to dry")]
+    NoMainPore,
+    /// The main pores' void volumes add up to zero.
+    #[error("network: main pores hold no void volume to dry")]
+    NoMainVolume,
+    /// The aggregate height is not a positive number.
+    #[error("network: aggregate height must be finite and > 0, got {height}")]
+    Height {
+        /// The height given, m.
+        height: f64,
+    },
+    /// A pore's void volume is negative or not finite.
+    #[error("pore {pore}: void volume must be finite and >= 0, got {volume}")]
+    PoreVolume {
         /// Pore id.
         pore: usize,
-        /// What is wrong.
-        reason: String,
+        /// The volume given, m3.
+        volume: f64,
     },
-    /// A throat field is out of range.
-    #[error("throat {throat}: {reason}")]
-    Throat {
+    /// A pore's power centre has a coordinate that is not finite.
+    #[error("pore {pore}: position must be finite, got {position:?}")]
+    PorePosition {
+        /// Pore id.
+        pore: usize,
+        /// The position given, m.
+        position: [f64; 3],
+    },
+    /// A main pore is flagged ambient.
+    #[error("pore {pore}: only boundary-layer pores can be ambient")]
+    AmbientMainPore {
+        /// Pore id.
+        pore: usize,
+    },
+    /// A connected part of the network has no ambient pore: its liquid could never evaporate
+    /// and its gas would have no fixed vapour pressure.
+    #[error("pore {pore}: its connected part of the network holds no ambient pore")]
+    NoAmbientPore {
+        /// The lowest pore id of that part.
+        pore: usize,
+    },
+    /// A throat names a pore that does not exist.
+    #[error("throat {throat}: pores {}, {}: only {pore_count} pores exist", pores[0], pores[1])]
+    UnknownPore {
         /// Throat index.
         throat: usize,
-        /// What is wrong.
-        reason: String,
+        /// Its two pores.
+        pores: [u32; 2],
+        /// Number of pores in the network.
+        pore_count: usize,
     },
-    /// The network as a whole is unusable.
-    #[error("network: {0}")]
-    Network(String),
+    /// A throat joins a pore to itself.
+    #[error("throat {throat}: joins pore {pore} to itself")]
+    SelfThroat {
+        /// Throat index.
+        throat: usize,
+        /// The pore.
+        pore: u32,
+    },
+    /// A throat value is out of range.
+    #[error("throat {throat}: {quantity} must be finite and {}, got {value}", quantity.range())]
+    ThroatValue {
+        /// Throat index.
+        throat: usize,
+        /// Which value.
+        quantity: ThroatQuantity,
+        /// The value given (SI).
+        value: f64,
+    },
+    /// The throat area chosen as mass-exchange area is zero: no vapour could pass.
+    #[error("throat {throat}: mass-exchange area ({area:?}) must be > 0, got {value}")]
+    MassExchangeArea {
+        /// Throat index.
+        throat: usize,
+        /// The area chosen by `[drying] mass_exchange_area`.
+        area: MassExchangeArea,
+        /// Its value, m2.
+        value: f64,
+    },
+}
+
+/// A checked value of a [`DryingThroat`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ThroatQuantity {
+    /// [`DryingThroat::entry_radius`] (must be > 0).
+    EntryRadius,
+    /// [`DryingThroat::facet_area`] (must be >= 0).
+    FacetArea,
+    /// [`DryingThroat::void_area`] (must be >= 0).
+    VoidArea,
+    /// [`DryingThroat::length`] (must be >= 0).
+    Length,
+}
+
+impl ThroatQuantity {
+    /// The allowed range, as the error message states it.
+    fn range(self) -> &'static str {
+        match self {
+            Self::EntryRadius => "> 0",
+            _ => ">= 0",
+        }
+    }
+}
+
+impl fmt::Display for ThroatQuantity {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::EntryRadius => "entry radius",
+            Self::FacetArea => "facet area",
+            Self::VoidArea => "void area",
+            Self::Length => "length",
+        })
+    }
 }
 
 impl DryingNetwork {
     /// Checks every field and the connectivity the algorithm relies on: every connected part of
     /// the network must contain an ambient pore (otherwise its liquid could never evaporate and
     /// its gas would have no fixed vapour pressure).
-    pub fn validate(&self) -> Result<(), NetworkError> {
+    pub fn validate(&self) -> Result<(), InvalidNetwork> {
         let n = self.pores.len();
         if n >= u32::MAX as usize {
-            return Err(NetworkError::Network(format!("too many pores ({n})")));
+            return Err(InvalidNetwork::TooManyPores { count: n });
         }
         if !self.pores.iter().any(|p| p.region == Region::Main) {
-            return Err(NetworkError::Network("no main pore to dry".into()));
+            return Err(InvalidNetwork::NoMainPore);
         }
         if !(self.height.is_finite() && self.height > 0.0) {
-            return Err(NetworkError::Network(format!(
-                "aggregate height must be finite and > 0, got {}",
-                self.height
-            )));
+            return Err(InvalidNetwork::Height {
+                height: self.height,
+            });
         }
-        for (i, p) in self.pores.iter().enumerate() {
+        for (pore, p) in self.pores.iter().enumerate() {
             if !(p.volume.is_finite() && p.volume >= 0.0) {
-                return Err(NetworkError::Pore {
-                    pore: i,
-                    reason: format!("void volume must be finite and >= 0, got {}", p.volume),
+                return Err(InvalidNetwork::PoreVolume {
+                    pore,
+                    volume: p.volume,
                 });
             }
             if !p.position.iter().all(|c| c.is_finite()) {
-                return Err(NetworkError::Pore {
-                    pore: i,
-                    reason: format!("position must be finite, got {:?}", p.position),
+                return Err(InvalidNetwork::PorePosition {
+                    pore,
+                    position: p.position,
                 });
             }
             if p.ambient && p.region != Region::BoundaryLayer {
-                return Err(NetworkError::Pore {
-                    pore: i,
-                    reason: "only boundary-layer pores can be ambient".into(),
-                });
+                return Err(InvalidNetwork::AmbientMainPore { pore });
             }
         }
-        for (t, th) in self.throats.iter().enumerate() {
+        for (throat, th) in self.throats.iter().enumerate() {
             let [a, b] = th.pores;
-            let bad = |reason: String| NetworkError::Throat { throat: t, reason };
             if a as usize >= n || b as usize >= n {
-                return Err(bad(format!("pores {a}, {b}: only {n} pores exist")));
+                return Err(InvalidNetwork::UnknownPore {
+                    throat,
+                    pores: th.pores,
+                    pore_count: n,
+                });
             }
             if a == b {
-                return Err(bad(format!("joins pore {a} to itself")));
+                return Err(InvalidNetwork::SelfThroat { throat, pore: a });
             }
+            let bad = |quantity, value| InvalidNetwork::ThroatValue {
+                throat,
+                quantity,
+                value,
+            };
             if !(th.entry_radius.is_finite() && th.entry_radius > 0.0) {
-                return Err(bad(format!(
-                    "entry radius must be finite and > 0, got {}",
-                    th.entry_radius
-                )));
+                return Err(bad(ThroatQuantity::EntryRadius, th.entry_radius));
             }
-            for (name, v) in [
-                ("facet area", th.facet_area),
-                ("void area", th.void_area),
-                ("length", th.length),
+            for (quantity, v) in [
+                (ThroatQuantity::FacetArea, th.facet_area),
+                (ThroatQuantity::VoidArea, th.void_area),
+                (ThroatQuantity::Length, th.length),
             ] {
                 if !(v.is_finite() && v >= 0.0) {
-                    return Err(bad(format!("{name} must be finite and >= 0, got {v}")));
+                    return Err(bad(quantity, v));
                 }
             }
         }
@@ -162,10 +259,7 @@ impl DryingNetwork {
                 }
             }
             if !has_ambient {
-                return Err(NetworkError::Pore {
-                    pore: start,
-                    reason: "its connected part of the network holds no ambient pore".into(),
-                });
+                return Err(InvalidNetwork::NoAmbientPore { pore: start });
             }
         }
         Ok(())

@@ -748,20 +748,42 @@ fn drying_pressures_mlc_and_profiles_are_consistent() {
 
 #[test]
 fn drying_rejects_bad_networks_by_name() {
+    let reject = |net: DryingNetwork, cfg: &DryingConfig| match Dryer::new(net, cfg) {
+        Err(DryingError::Network(e)) => e,
+        Err(e) => panic!("not a network error: {e}"),
+        Ok(_) => panic!("accepted"),
+    };
     let mut net = lattice(&LatticeSpec::cube(2, 2, 1, 1));
     net.throats[3].entry_radius = -1.0;
-    let err = Dryer::new(net, &DryingConfig::default())
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("throat 3"), "{err}");
+    let err = reject(net, &DryingConfig::default());
+    assert_eq!(
+        err,
+        InvalidNetwork::ThroatValue {
+            throat: 3,
+            quantity: ThroatQuantity::EntryRadius,
+            value: -1.0
+        }
+    );
+    assert_eq!(
+        err.to_string(),
+        "throat 3: entry radius must be finite and > 0, got -1"
+    );
     let mut net = lattice(&LatticeSpec::cube(2, 2, 1, 1));
     for p in &mut net.pores {
         p.ambient = false;
     }
-    let err = Dryer::new(net, &DryingConfig::default())
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("ambient"), "{err}");
+    let err = reject(net, &DryingConfig::default());
+    assert_eq!(err, InvalidNetwork::NoAmbientPore { pore: 0 });
+    assert!(err.to_string().contains("ambient"), "{err}");
+    let mut net = lattice(&LatticeSpec::cube(2, 2, 1, 1));
+    net.throats[1].void_area = 0.0;
+    let void = DryingConfig {
+        mass_exchange_area: MassExchangeArea::Void,
+        ..DryingConfig::default()
+    };
+    let err = reject(net, &void);
+    assert!(
+        matches!(err, InvalidNetwork::MassExchangeArea { throat: 1, .. }),
+        "{err}"
+    );
 }

@@ -93,9 +93,26 @@ impl SolverOptions {
 /// Why the diffusion system could not be solved.
 #[derive(Debug, Clone, thiserror::Error)]
 pub enum DiffusionError {
-    /// faer refused the symbolic or numeric factorisation.
-    #[error("vapour diffusion factorisation failed: {0}")]
-    Factorization(String),
+    /// The symbolic analysis (ordering and factor structure) failed: out of memory or an index
+    /// overflow.
+    #[error("vapour diffusion: symbolic Cholesky analysis of {rows} rows failed")]
+    Analysis {
+        /// Rows of the system analysed.
+        rows: usize,
+        /// faer's error.
+        #[source]
+        source: FaerError,
+    },
+    /// The numeric Cholesky factorisation failed (a non-positive pivot: the system is not
+    /// positive definite, which a valid network rules out).
+    #[error("vapour diffusion: Cholesky factorisation of {rows} rows failed")]
+    Factorization {
+        /// Rows of the system factorised.
+        rows: usize,
+        /// faer's error.
+        #[source]
+        source: LltError,
+    },
 }
 
 /// What the vapour solvers read of the network, fixed for a run.
@@ -373,7 +390,7 @@ fn factorize_llt(
             MemStack::new(stack),
             Default::default(),
         )
-        .map_err(|e: LltError| DiffusionError::Factorization(format!("{e:?}")))?;
+        .map_err(|source| DiffusionError::Factorization { rows: n, source })?;
     Ok(())
 }
 
@@ -408,5 +425,5 @@ fn symbolic_cholesky_with(
             ..Default::default()
         },
     )
-    .map_err(|e: FaerError| DiffusionError::Factorization(format!("{e:?}")))
+    .map_err(|source| DiffusionError::Analysis { rows: n, source })
 }
