@@ -11,12 +11,16 @@
 //! being walked to the end. The cost is therefore proportional to (number of neighbours) x (size of
 //! the smaller parts), not to the size of the cluster.
 
+use super::ids::dense_id;
 use super::network::Adjacency;
 use std::cmp::Reverse;
 use std::collections::{BTreeSet, VecDeque};
 
-/// Label of a pore that holds no liquid (gas: empty main pore or boundary-layer pore).
-pub(crate) const NO_CLUSTER: u32 = u32::MAX;
+dense_id!(
+    /// Label of a live cluster; also its index into per-cluster arrays (below
+    /// [`Clusters::capacity`]). Labels are reused after a cluster disappears.
+    ClusterId
+);
 
 /// Order key of a reached pore: largest radius first, then lowest id. Radii are positive and
 /// finite, so their IEEE bit patterns order like the values.
@@ -38,14 +42,15 @@ struct Cluster {
 /// All clusters of a drying network.
 #[derive(Clone, Debug)]
 pub(crate) struct Clusters {
-    label: Vec<u32>,
+    /// Cluster of each pore; `None` for gas (an empty main pore or a boundary-layer pore).
+    label: Vec<Option<ClusterId>>,
     slots: Vec<Option<Cluster>>,
-    free: Vec<u32>,
+    free: Vec<ClusterId>,
     alive: usize,
     // Scratch of the interleaved search: a pore is visited by the current search when
     // `stamp[p] == epoch`; `owner[p]` says which of the seeds reached it first.
     stamp: Vec<u32>,
-    owner: Vec<u8>,
+    owner: Vec<u32>,
     epoch: u32,
 }
 
@@ -55,7 +60,7 @@ impl Clusters {
     pub(crate) fn build(adj: &Adjacency, liquid: &[bool], rep: &[f64], volume: &[f64]) -> Self {
         let n = liquid.len();
         let mut this = Self {
-            label: vec![NO_CLUSTER; n],
+            label: vec![None; n],
             slots: Vec::new(),
             free: Vec::new(),
             alive: 0,
@@ -65,12 +70,12 @@ impl Clusters {
         };
         let mut stack = Vec::new();
         for start in 0..n {
-            if !liquid[start] || this.label[start] != NO_CLUSTER {
+            if !liquid[start] || this.label[start].is_some() {
                 continue;
             }
             let c = this.new_cluster();
             let mut cl = Cluster::default();
-            this.label[start] = c;
+            this.label[start] = Some(c);
             stack.push(start);
             while let Some(p) = stack.pop() {
                 cl.size += 1;
@@ -80,48 +85,48 @@ impl Clusters {
                 }
                 for &(_, q) in adj.neighbours(p) {
                     let q = q as usize;
-                    if liquid[q] && this.label[q] == NO_CLUSTER {
-                        this.label[q] = c;
+                    if liquid[q] && this.label[q].is_none() {
+                        this.label[q] = Some(c);
                         stack.push(q);
                     }
                 }
             }
-            this.slots[c as usize] = Some(cl);
+            this.slots[c.index()] = Some(cl);
         }
         this
     }
 
-    fn new_cluster(&mut self) -> u32 {
+    fn new_cluster(&mut self) -> ClusterId {
         self.alive += 1;
         if let Some(c) = self.free.pop() {
-            self.slots[c as usize] = Some(Cluster::default());
+            self.slots[c.index()] = Some(Cluster::default());
             c
         } else {
             self.slots.push(Some(Cluster::default()));
-            (self.slots.len() - 1) as u32
+            ClusterId::new(self.slots.len() - 1)
         }
     }
 
-    fn get(&self, c: u32) -> &Cluster {
-        self.slots[c as usize]
+    fn get(&self, c: ClusterId) -> &Cluster {
+        self.slots[c.index()]
             .as_ref()
             .expect("cluster label refers to a live cluster")
     }
 
-    fn get_mut(&mut self, c: u32) -> &mut Cluster {
-        self.slots[c as usize]
+    fn get_mut(&mut self, c: ClusterId) -> &mut Cluster {
+        self.slots[c.index()]
             .as_mut()
             .expect("cluster label refers to a live cluster")
     }
 
-    /// Cluster of pore `p`, or [`NO_CLUSTER`].
+    /// Cluster of pore `p`; `None` for gas.
     #[inline]
-    pub(crate) fn label(&self, p: usize) -> u32 {
+    pub(crate) fn label(&self, p: usize) -> Option<ClusterId> {
         self.label[p]
     }
 
     /// All labels, per pore.
-    pub(crate) fn labels(&self) -> &[u32] {
+    pub(crate) fn labels(&self) -> &[Option<ClusterId>] {
         &self.label
     }
 
@@ -136,16 +141,16 @@ impl Clusters {
     }
 
     /// Live cluster ids in increasing order.
-    pub(crate) fn ids(&self) -> impl Iterator<Item = u32> + '_ {
+    pub(crate) fn ids(&self) -> impl Iterator<Item = ClusterId> + '_ {
         self.slots
             .iter()
             .enumerate()
             .filter(|(_, s)| s.is_some())
-            .map(|(c, _)| c as u32)
+            .map(|(c, _)| ClusterId::new(c))
     }
 
     /// Draining pore of cluster `c` and its representative radius.
-    pub(crate) fn draining(&self, c: u32) -> Option<(u32, f64)> {
+    pub(crate) fn draining(&self, c: ClusterId) -> Option<(u32, f64)> {
         self.get(c)
             .reached
             .first()
@@ -153,28 +158,28 @@ impl Clusters {
     }
 
     /// The reached pores of cluster `c` in draining order (the draining pore first).
-    pub(crate) fn reached_in_order(&self, c: u32) -> impl Iterator<Item = u32> + '_ {
+    pub(crate) fn reached_in_order(&self, c: ClusterId) -> impl Iterator<Item = u32> + '_ {
         self.get(c).reached.iter().map(|&(_, p)| p)
     }
 
     /// Liquid volume of cluster `c`, m3.
-    pub(crate) fn volume(&self, c: u32) -> f64 {
+    pub(crate) fn volume(&self, c: ClusterId) -> f64 {
         self.get(c).volume
     }
 
     /// Number of pores of cluster `c`.
-    pub(crate) fn size(&self, c: u32) -> usize {
+    pub(crate) fn size(&self, c: ClusterId) -> usize {
         self.get(c).size
     }
 
     /// Records that `dv` m3 of liquid left cluster `c`.
-    pub(crate) fn remove_volume(&mut self, c: u32, dv: f64) {
+    pub(crate) fn remove_volume(&mut self, c: ClusterId, dv: f64) {
         self.get_mut(c).volume -= dv;
     }
 
-    /// Pore `p` of cluster `c` got representative radius `new` (was `old`, 0 = not reached).
+    /// Liquid pore `p` got representative radius `new` (was `old`, 0 = not reached).
     pub(crate) fn update_reach(&mut self, p: u32, old: f64, new: f64) {
-        let c = self.label[p as usize];
+        let c = self.label[p as usize].expect("only a liquid pore is reached");
         let cl = self.get_mut(c);
         if old > 0.0 {
             cl.reached.remove(&key(old, p));
@@ -182,9 +187,9 @@ impl Clusters {
         cl.reached.insert(key(new, p));
     }
 
-    /// Pore `k` (radius `rep_k`, already drained to zero liquid) leaves its cluster; the cluster
-    /// is split into its connected parts. Returns the newly created clusters with their pores
-    /// (the parts that left the old label; their size is bounded by the smaller parts).
+    /// Liquid pore `k` (radius `rep_k`, already drained to zero liquid) leaves its cluster; the
+    /// cluster is split into its connected parts. Returns the newly created clusters with their
+    /// pores (the parts that left the old label; their size is bounded by the smaller parts).
     pub(crate) fn remove_pore(
         &mut self,
         k: usize,
@@ -192,9 +197,9 @@ impl Clusters {
         adj: &Adjacency,
         rep: &[f64],
         volume: &[f64],
-    ) -> Vec<(u32, Vec<usize>)> {
-        let c = self.label[k];
-        self.label[k] = NO_CLUSTER;
+    ) -> Vec<(ClusterId, Vec<usize>)> {
+        let c = self.label[k].expect("only a liquid pore empties");
+        self.label[k] = None;
         {
             let cl = self.get_mut(c);
             cl.reached.remove(&key(rep_k, k as u32));
@@ -204,13 +209,13 @@ impl Clusters {
         let mut seeds: Vec<usize> = Vec::new();
         for &(_, q) in adj.neighbours(k) {
             let q = q as usize;
-            if self.label[q] == c && !seeds.contains(&q) {
+            if self.label[q] == Some(c) && !seeds.contains(&q) {
                 seeds.push(q);
             }
         }
         if seeds.is_empty() {
             // The cluster was this pore alone.
-            self.slots[c as usize] = None;
+            self.slots[c.index()] = None;
             self.free.push(c);
             self.alive -= 1;
             return Vec::new();
@@ -225,12 +230,12 @@ impl Clusters {
     #[allow(clippy::needless_range_loop)]
     fn split(
         &mut self,
-        c: u32,
+        c: ClusterId,
         seeds: &[usize],
         adj: &Adjacency,
         rep: &[f64],
         volume: &[f64],
-    ) -> Vec<(u32, Vec<usize>)> {
+    ) -> Vec<(ClusterId, Vec<usize>)> {
         let d = seeds.len();
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
@@ -250,7 +255,7 @@ impl Clusters {
         }
         for (i, &s) in seeds.iter().enumerate() {
             self.stamp[s] = epoch;
-            self.owner[s] = i as u8;
+            self.owner[s] = i as u32;
             queues[i].push_back(s);
             visited[i].push(s);
         }
@@ -282,12 +287,12 @@ impl Clusters {
                 };
                 for &(_, q) in adj.neighbours(p) {
                     let q = q as usize;
-                    if self.label[q] != c {
+                    if self.label[q] != Some(c) {
                         continue;
                     }
                     if self.stamp[q] != epoch {
                         self.stamp[q] = epoch;
-                        self.owner[q] = i as u8;
+                        self.owner[q] = i as u32;
                         queues[i].push_back(q);
                         visited[i].push(q);
                     } else {
@@ -344,7 +349,7 @@ impl Clusters {
             for &i in &members[r] {
                 moved.extend_from_slice(&visited[i]);
                 for &p in &visited[i] {
-                    self.label[p] = nc;
+                    self.label[p] = Some(nc);
                     cl.size += 1;
                     cl.volume += volume[p];
                     if rep[p] > 0.0 {
@@ -360,7 +365,7 @@ impl Clusters {
             for k in &moved_keys {
                 old.reached.remove(k);
             }
-            self.slots[nc as usize] = Some(cl);
+            self.slots[nc.index()] = Some(cl);
             created.push((nc, moved));
         }
         created

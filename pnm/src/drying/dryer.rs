@@ -1,6 +1,6 @@
 //! The stepping drying algorithm (model.md section 5, thesis 3.3): one pore empties per step.
 
-use super::clusters::{Clusters, NO_CLUSTER};
+use super::clusters::Clusters;
 use super::diffusion::{
     new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
 };
@@ -238,7 +238,7 @@ impl Dryer {
     fn compute_rates(&mut self) {
         self.solver
             .cluster_rates(&self.clusters, &self.links, &mut self.rates);
-        self.total_rate = self.clusters.ids().map(|c| self.rates[c as usize]).sum();
+        self.total_rate = self.clusters.ids().map(|c| self.rates[c.index()]).sum();
     }
 
     /// The pores likely to empty in the next steps, `winner` (emptying now) first: its liquid
@@ -252,12 +252,15 @@ impl Dryer {
             .adjacency
             .neighbours(winner as usize)
             .iter()
-            .filter(|&&(_, q)| self.clusters.label(q as usize) != NO_CLUSTER)
+            .filter(|&&(_, q)| self.clusters.label(q as usize).is_some())
             .map(|&(t, q)| (self.net.throats[t as usize].entry_radius, q))
             .collect();
         neighbours.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let c = self.clusters.label(winner as usize);
-        let own = self.clusters.reached_in_order(c).skip(1).take(3);
+        let own = self
+            .clusters
+            .label(winner as usize)
+            .into_iter()
+            .flat_map(|c| self.clusters.reached_in_order(c).skip(1).take(3));
         let others = next.iter().map(|e| e.1);
         for p in neighbours.iter().map(|n| n.1).chain(own).chain(others) {
             if likely.len() >= wanted {
@@ -282,7 +285,7 @@ impl Dryer {
         let mut best: Option<(f64, u32)> = None;
         let mut next = NextPores::new(self.solver.lookahead());
         for c in self.clusters.ids() {
-            let e_c = self.rates[c as usize];
+            let e_c = self.rates[c.index()];
             let Some((pore, _)) = self.clusters.draining(c) else {
                 continue;
             };
@@ -305,9 +308,9 @@ impl Dryer {
             self.solver.prefetch(&likely, &self.links);
         }
         let rate = self.total_rate;
-        let ids: Vec<u32> = self.clusters.ids().collect();
+        let ids: Vec<_> = self.clusters.ids().collect();
         for c in ids {
-            let e_c = self.rates[c as usize];
+            let e_c = self.rates[c.index()];
             let Some((pore, _)) = self.clusters.draining(c) else {
                 continue;
             };
@@ -349,13 +352,16 @@ impl Dryer {
     /// Pore `k` (drained to zero) becomes gas: its liquid neighbours are reached through the
     /// shared throats, its cluster is relabelled, and its row enters the vapour system.
     fn empty_pore(&mut self, k: usize) {
-        let c = self.clusters.label(k);
+        let c = self
+            .clusters
+            .label(k)
+            .expect("the pore that empties holds liquid");
         self.solver.pore_emptying(&self.clusters, &self.links, k, c);
         self.state[k] = PoreState::Empty;
         self.liquid[k] = 0.0;
         for &(t, q) in self.links.adjacency.neighbours(k) {
             let q = q as usize;
-            if self.clusters.label(q) != NO_CLUSTER {
+            if self.clusters.label(q).is_some() {
                 let r = self.net.throats[t as usize].entry_radius;
                 if r > self.rep[q] {
                     self.clusters.update_reach(q as u32, self.rep[q], r);
@@ -441,10 +447,7 @@ impl Dryer {
     /// Cluster label of pore `p`, `None` for gas. Labels are small integers reused after a
     /// cluster disappears; they identify clusters only within one state.
     pub fn cluster_of(&self, p: usize) -> Option<u32> {
-        match self.clusters.label(p) {
-            NO_CLUSTER => None,
-            c => Some(c),
-        }
+        self.clusters.label(p).map(|c| c.index() as u32)
     }
 
     /// Number of liquid clusters.
@@ -454,7 +457,8 @@ impl Dryer {
 
     /// Draining pore of the cluster containing `p` (the moving meniscus), if `p` holds liquid.
     pub fn draining_pore_of(&self, p: usize) -> Option<u32> {
-        self.cluster_of(p)
+        self.clusters
+            .label(p)
             .and_then(|c| self.clusters.draining(c))
             .map(|(q, _)| q)
     }
@@ -471,32 +475,27 @@ impl Dryer {
         let mut per_cluster = vec![0.0; self.clusters.capacity()];
         for c in self.clusters.ids() {
             if let Some((_, r)) = self.clusters.draining(c) {
-                per_cluster[c as usize] = -sigma / r;
+                per_cluster[c.index()] = -sigma / r;
             }
         }
         self.clusters
             .labels()
             .iter()
-            .map(|&c| {
-                if c == NO_CLUSTER {
-                    0.0
-                } else {
-                    per_cluster[c as usize]
-                }
-            })
+            .map(|&c| c.map_or(0.0, |c| per_cluster[c.index()]))
             .collect()
     }
 
     /// Evaporation rate E_c of the cluster containing `p`, kg/s (0 for gas pores).
     pub fn cluster_rate_of(&self, p: usize) -> f64 {
-        self.cluster_of(p)
-            .map(|c| self.rates[c as usize])
-            .unwrap_or(0.0)
+        self.clusters
+            .label(p)
+            .map_or(0.0, |c| self.rates[c.index()])
     }
 
     /// Liquid volume of the cluster containing `p`, m3, and its number of pores.
     pub fn cluster_volume_of(&self, p: usize) -> Option<(f64, usize)> {
-        self.cluster_of(p)
+        self.clusters
+            .label(p)
             .map(|c| (self.clusters.volume(c), self.clusters.size(c)))
     }
 
@@ -534,7 +533,7 @@ impl Dryer {
         );
         self.clusters
             .ids()
-            .map(|c| (self.rates[c as usize], reference[c as usize]))
+            .map(|c| (self.rates[c.index()], reference[c.index()]))
             .collect()
     }
 

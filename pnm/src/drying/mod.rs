@@ -26,6 +26,7 @@ mod clusters;
 mod diffusion;
 mod dryer;
 pub mod from_network;
+mod ids;
 pub mod network;
 pub mod profiles;
 pub mod synthetic;

@@ -110,9 +110,9 @@ mod brute {
             let unknown: Vec<usize> = (0..n)
                 .filter(|&p| self.gas[p] && !self.net.pores[p].ambient)
                 .collect();
-            let mut index = vec![usize::MAX; n];
+            let mut index = vec![None; n];
             for (i, &p) in unknown.iter().enumerate() {
-                index[p] = i;
+                index[p] = Some(i);
             }
             let m = unknown.len();
             let mut a = nalgebra::DMatrix::<f64>::zeros(m, m);
@@ -120,14 +120,14 @@ mod brute {
             for (t, th) in self.net.throats.iter().enumerate() {
                 let [p, q] = th.pores;
                 for (i, j) in [(p as usize, q as usize), (q as usize, p as usize)] {
-                    if index[i] == usize::MAX {
+                    let Some(ii) = index[i] else {
                         continue;
-                    }
-                    a[(index[i], index[i])] += self.g[t];
-                    if index[j] != usize::MAX {
-                        a[(index[i], index[j])] -= self.g[t];
+                    };
+                    a[(ii, ii)] += self.g[t];
+                    if let Some(jj) = index[j] {
+                        a[(ii, jj)] -= self.g[t];
                     } else if self.net.pores[j].ambient {
-                        b[index[i]] += self.g[t] * self.psi_inf;
+                        b[ii] += self.g[t] * self.psi_inf;
                     }
                 }
             }
@@ -136,10 +136,8 @@ mod brute {
                 .map(|p| {
                     if self.net.pores[p].ambient {
                         self.psi_inf
-                    } else if index[p] != usize::MAX {
-                        x[index[p]]
                     } else {
-                        0.0
+                        index[p].map_or(0.0, |i| x[i])
                     }
                 })
                 .collect()

@@ -8,7 +8,7 @@
 
 use super::{
     factorize_llt, llt_solve, rates_by_throat_pass, symbolic_cholesky_with, DiffusionError,
-    SolverStats, VapourNetwork, VapourSolver, VapourSystem, NO_ROW,
+    SolverStats, VapourNetwork, VapourSolver, VapourSystem,
 };
 use crate::drying::clusters::Clusters;
 use faer::dyn_stack::MemBuffer;
@@ -90,13 +90,10 @@ impl VapourSolver for Direct {
 
     #[inline]
     fn psi(&self, pore: usize) -> f64 {
-        let r = self.system.row_of[pore];
-        if r == NO_ROW {
-            self.system.psi_ambient
-        } else if !self.system.gas[pore] {
-            0.0
-        } else {
-            self.x[r as usize]
+        match self.system.row_of[pore] {
+            None => self.system.psi_ambient,
+            Some(r) if self.system.gas[pore] => self.x[r.index()],
+            Some(_) => 0.0,
         }
     }
 

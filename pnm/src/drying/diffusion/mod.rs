@@ -22,7 +22,8 @@
 mod bordered;
 mod direct;
 
-use super::clusters::Clusters;
+use super::clusters::{ClusterId, Clusters};
+use super::ids::dense_id;
 use super::network::Adjacency;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
@@ -39,8 +40,10 @@ use run_config::{DryingConfig, LinearSolver};
 #[cfg(test)]
 pub(super) use bordered::MAX_BATCH;
 
-/// Marks an ambient pore (not a row of the system).
-const NO_ROW: u32 = u32::MAX;
+dense_id!(
+    /// A row of the vapour system: a non-ambient pore.
+    Row
+);
 
 /// Counters of the linear solver, for benchmarks and reports.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -155,7 +158,7 @@ pub(crate) trait VapourSolver {
         _clusters: &Clusters,
         _net: &VapourNetwork,
         _pore: usize,
-        _cluster: u32,
+        _cluster: ClusterId,
     ) {
     }
 
@@ -165,8 +168,8 @@ pub(crate) trait VapourSolver {
         _clusters: &Clusters,
         _net: &VapourNetwork,
         _part: &[usize],
-        _from: u32,
-        _to: u32,
+        _from: ClusterId,
+        _to: ClusterId,
     ) {
     }
 
@@ -210,24 +213,22 @@ pub(crate) fn rates_by_throat_pass(
     net: &VapourNetwork,
     rates: &mut Vec<f64>,
 ) {
-    use super::clusters::NO_CLUSTER;
     rates.clear();
     rates.resize(clusters.capacity(), 0.0);
     let g = &net.conductance;
     for (t, &[a, b]) in net.throats.iter().enumerate() {
-        let (la, lb) = (clusters.label(a as usize), clusters.label(b as usize));
-        if la != NO_CLUSTER && lb == NO_CLUSTER {
-            rates[la as usize] += g[t] * psi(b as usize);
-        } else if lb != NO_CLUSTER && la == NO_CLUSTER {
-            rates[lb as usize] += g[t] * psi(a as usize);
+        match (clusters.label(a as usize), clusters.label(b as usize)) {
+            (Some(c), None) => rates[c.index()] += g[t] * psi(b as usize),
+            (None, Some(c)) => rates[c.index()] += g[t] * psi(a as usize),
+            _ => {}
         }
     }
 }
 
 /// The matrix and right-hand side of the vapour system, updated as pores empty.
 pub(crate) struct VapourSystem {
-    /// Row of each pore, or NO_ROW (ambient).
-    row_of: Vec<u32>,
+    /// Row of each pore; `None` for ambient pores (Dirichlet psi_inf, not unknowns).
+    row_of: Vec<Option<Row>>,
     gas: Vec<bool>,
     /// Full symmetric storage, sorted columns.
     col_ptr: Vec<usize>,
@@ -235,8 +236,8 @@ pub(crate) struct VapourSystem {
     values: Vec<f64>,
     /// Slot of each row's diagonal entry.
     diag: Vec<usize>,
-    /// Per throat: slots of (a, b) and (b, a), or usize::MAX when an end is ambient.
-    throat_slots: Vec<[usize; 2]>,
+    /// Per throat: slots of (a, b) and (b, a); `None` when an end is ambient.
+    throat_slots: Vec<Option<[usize; 2]>>,
     rhs: Vec<f64>,
     psi_ambient: f64,
 }
@@ -246,11 +247,11 @@ impl VapourSystem {
     fn new(net: &VapourNetwork) -> Self {
         let adj = &net.adjacency;
         let n_pores = net.ambient.len();
-        let mut row_of = vec![NO_ROW; n_pores];
+        let mut row_of = vec![None; n_pores];
         let mut n = 0usize;
         for (row, &ambient) in row_of.iter_mut().zip(&net.ambient) {
             if !ambient {
-                *row = n as u32;
+                *row = Some(Row::new(n));
                 n += 1;
             }
         }
@@ -261,25 +262,23 @@ impl VapourSystem {
         let mut row_idx = Vec::new();
         let mut diag = vec![0usize; n];
         let mut col = Vec::new();
-        for p in 0..n_pores {
-            let r = row_of[p];
-            if r == NO_ROW {
+        for (p, r) in row_of.iter().enumerate() {
+            let Some(r) = r.map(Row::index) else {
                 continue;
-            }
+            };
             col.clear();
-            col.push(r as usize);
-            for &(_, q) in adj.neighbours(p) {
-                let rq = row_of[q as usize];
-                if rq != NO_ROW {
-                    col.push(rq as usize);
-                }
-            }
+            col.push(r);
+            col.extend(
+                adj.neighbours(p)
+                    .iter()
+                    .filter_map(|&(_, q)| row_of[q as usize].map(Row::index)),
+            );
             col.sort_unstable();
             col.dedup();
             let start = row_idx.len();
             for (k, &i) in col.iter().enumerate() {
-                if i == r as usize {
-                    diag[r as usize] = start + k;
+                if i == r {
+                    diag[r] = start + k;
                 }
             }
             row_idx.extend_from_slice(&col);
@@ -292,16 +291,12 @@ impl VapourSystem {
         let throat_slots = net
             .throats
             .iter()
-            .map(|&[a, b]| {
-                let (ra, rb) = (row_of[a as usize], row_of[b as usize]);
-                if ra == NO_ROW || rb == NO_ROW {
-                    [usize::MAX; 2]
-                } else {
-                    [
-                        slot(&col_ptr, &row_idx, rb as usize, ra as usize),
-                        slot(&col_ptr, &row_idx, ra as usize, rb as usize),
-                    ]
-                }
+            .map(|&[a, b]| match (row_of[a as usize], row_of[b as usize]) {
+                (Some(ra), Some(rb)) => Some([
+                    slot(&col_ptr, &row_idx, rb.index(), ra.index()),
+                    slot(&col_ptr, &row_idx, ra.index(), rb.index()),
+                ]),
+                _ => None,
             })
             .collect();
         let mut values = vec![0.0; row_idx.len()];
@@ -328,22 +323,22 @@ impl VapourSystem {
 
     /// Makes non-ambient pore `k` a gas pore (unknown psi); returns its row.
     fn set_gas(&mut self, k: usize, net: &VapourNetwork) -> usize {
-        let r = self.row_of[k];
-        debug_assert!(r != NO_ROW && !self.gas[k]);
-        let r = r as usize;
+        debug_assert!(!self.gas[k]);
+        let r = self.row_of[k].expect("an ambient pore has no row").index();
         let g = &net.conductance;
         let mut diag = 0.0;
         let mut rhs = 0.0;
         for &(t, q) in net.adjacency.neighbours(k) {
             let gt = g[t as usize];
             diag += gt;
-            let rq = self.row_of[q as usize];
-            if rq == NO_ROW {
-                rhs += gt * self.psi_ambient;
-            } else if self.gas[q as usize] {
-                let [s1, s2] = self.throat_slots[t as usize];
-                self.values[s1] -= gt;
-                self.values[s2] -= gt;
+            // k has a row, so the throat has slots exactly when q has one too.
+            match self.throat_slots[t as usize] {
+                None => rhs += gt * self.psi_ambient,
+                Some([s1, s2]) if self.gas[q as usize] => {
+                    self.values[s1] -= gt;
+                    self.values[s2] -= gt;
+                }
+                Some(_) => {}
             }
         }
         self.values[self.diag[r]] = diag;

@@ -30,9 +30,10 @@ mod sparse_solve;
 
 use super::{
     factorize_llt, llt_solve, symbolic_cholesky_with, DiffusionError, SolverOptions, SolverStats,
-    VapourNetwork, VapourSolver, VapourSystem, NO_ROW,
+    VapourNetwork, VapourSolver, VapourSystem,
 };
-use crate::drying::clusters::Clusters;
+use crate::drying::clusters::{ClusterId, Clusters};
+use crate::drying::ids::dense_id;
 use faer::dyn_stack::MemBuffer;
 use faer::sparse::linalg::cholesky::SymbolicCholesky;
 use faer::sparse::linalg::SupernodalThreshold;
@@ -42,6 +43,23 @@ use rates::MeniscusRates;
 use sparse_solve::{dot, SparseRhsSolver};
 
 pub(crate) use sparse_solve::MAX_BATCH;
+
+dense_id!(
+    /// A row of the restart's factor F: a pore that was gas at the restart ("compact" index,
+    /// into z and F).
+    FactorRow
+);
+
+dense_id!(
+    /// A front row: a factor row next to liquid at the restart, the only rows W is kept on
+    /// (index into a W column).
+    FrontRow
+);
+
+dense_id!(
+    /// A border row: a pore emptied since the restart, in order (index into u, W, C, L_S).
+    BorderRow
+);
 
 /// Cost model: a fresh factorisation (ordering, symbolic and numeric) costs about this many
 /// O(m^2) border operations per entry of the factor L. Measured on the Mono 1600 network
@@ -84,8 +102,8 @@ struct Field {
 /// factor covers only the rows that were gas at the factorisation ("compact" indices).
 #[derive(Default)]
 struct Border {
-    /// Compact index of each full row, or NO_ROW (liquid at the factorisation).
-    of_row: Vec<u32>,
+    /// Factor row of each system row; `None` when it was liquid at the restart.
+    of_row: Vec<Option<FactorRow>>,
     /// Full row of each compact index.
     gas_rows: Vec<usize>,
     /// Compact matrix (full symmetric storage).
@@ -97,19 +115,19 @@ struct Border {
     solve_stack: Option<MemBuffer>,
     /// Solves for the sparse border columns c_i (forward sweep over their reach only).
     column_solver: Option<SparseRhsSolver>,
-    /// Front index of each compact row, or NO_ROW: the front is the rows next to a liquid pore
+    /// Front row of each factor row, if it is one: the front is the rows next to a liquid pore
     /// at the restart. Only these rows of W are ever read (by the rates and the Schur rows: a
     /// border pore was liquid at the restart, so its factor neighbours are front rows), so W is
     /// computed and stored on them only.
-    front_of: Vec<u32>,
+    front_of: Vec<Option<FrontRow>>,
     /// Compact row of each front index.
     front_rows: Vec<usize>,
     /// W columns solved ahead for pores that are still liquid, with their pore: a pore's
     /// column c = A_R,k is fixed from the restart on (its factor neighbours are gas and stay
     /// so), so its W can be computed before it empties, several in one sweep.
     prefetched: Vec<(u32, Vec<f64>)>,
-    /// Border index of each row, or NO_ROW for rows of A_RR.
-    index: Vec<u32>,
+    /// Border row of each system row; `None` for the rows of A_RR (and liquid ones).
+    index: Vec<Option<BorderRow>>,
     /// Rows that joined the border, in order.
     rows: Vec<usize>,
     /// Sparse columns c_i = A_R,k_i (compact indices).
@@ -140,7 +158,7 @@ impl Bordered {
     ) -> Self {
         let n = system.rows();
         let row_positions = (0..positions.len())
-            .filter(|&p| system.row_of[p] != NO_ROW)
+            .filter(|&p| system.row_of[p].is_some())
             .map(|p| positions[p])
             .collect();
         Self {
@@ -155,7 +173,7 @@ impl Bordered {
                     ..SolverStats::default()
                 },
                 border: Border {
-                    index: vec![NO_ROW; n],
+                    index: vec![None; n],
                     ..Border::default()
                 },
                 generation: 0,
@@ -170,7 +188,7 @@ impl VapourSolver for Bordered {
         let f = &mut self.field;
         let r = f.system.set_gas(pore, net);
         if f.has_factor {
-            f.border.index[r] = f.border.rows.len() as u32;
+            f.border.index[r] = Some(BorderRow::new(f.border.rows.len()));
             f.border.rows.push(r);
             f.border.pores.push(pore as u32);
         }
@@ -197,7 +215,7 @@ impl VapourSolver for Bordered {
         clusters: &Clusters,
         net: &VapourNetwork,
         pore: usize,
-        cluster: u32,
+        cluster: ClusterId,
     ) {
         self.rates
             .pore_emptying(&self.field, clusters, net, pore, cluster);
@@ -208,8 +226,8 @@ impl VapourSolver for Bordered {
         clusters: &Clusters,
         net: &VapourNetwork,
         part: &[usize],
-        from: u32,
-        to: u32,
+        from: ClusterId,
+        to: ClusterId,
     ) {
         self.rates
             .part_moved(&self.field, clusters, net, part, from, to);
@@ -235,13 +253,10 @@ impl VapourSolver for Bordered {
 impl Field {
     /// psi of pore `p` in the last solution (ambient pores psi_inf, liquid pores 0).
     fn psi(&self, p: usize) -> f64 {
-        let r = self.system.row_of[p];
-        if r == NO_ROW {
-            self.system.psi_ambient
-        } else if !self.system.gas[p] {
-            0.0
-        } else {
-            self.gas_psi(r as usize)
+        match self.system.row_of[p] {
+            None => self.system.psi_ambient,
+            Some(r) if self.system.gas[p] => self.gas_psi(r.index()),
+            Some(_) => 0.0,
         }
     }
 
@@ -250,22 +265,18 @@ impl Field {
     /// value (liquid) in that solution.
     fn gas_psi(&self, r: usize) -> f64 {
         let b = &self.border;
-        let i = b.index[r];
-        if i != NO_ROW {
-            return b.u.get(i as usize).copied().unwrap_or(0.0);
+        if let Some(i) = b.index[r] {
+            return b.u.get(i.index()).copied().unwrap_or(0.0);
         }
-        let c = b.of_row[r];
-        if c == NO_ROW {
+        let Some(c) = b.of_row[r] else {
             return 0.0;
-        }
-        let c = c as usize;
-        let f = b.front_of[c];
-        if f == NO_ROW {
-            return self.interior_psi(c);
-        }
-        let mut v = b.z[c];
+        };
+        let Some(f) = b.front_of[c.index()] else {
+            return self.interior_psi(c.index());
+        };
+        let mut v = b.z[c.index()];
         for (ui, w) in b.u.iter().zip(&b.w) {
-            v -= ui * w[f as usize];
+            v -= ui * w[f.index()];
         }
         v
     }
@@ -298,25 +309,19 @@ impl Field {
     /// Index into [`Field::z`] of gas pore `p` when its row belongs to the current factor (it
     /// was gas at the last restart); `None` for ambient, liquid and border pores.
     #[inline]
-    fn factor_index(&self, p: usize) -> Option<usize> {
-        let r = self.system.row_of[p];
-        if r == NO_ROW || !self.system.gas[p] {
+    fn factor_index(&self, p: usize) -> Option<FactorRow> {
+        let r = self.system.row_of[p]?;
+        if !self.system.gas[p] {
             return None;
         }
-        match self.border.of_row.get(r as usize) {
-            Some(&c) if c != NO_ROW => Some(c as usize),
-            _ => None,
-        }
+        self.border.of_row.get(r.index()).copied().flatten()
     }
 
     /// Index into the [`Field::border_columns`] of factor row `c` (a [`Field::factor_index`])
     /// when it is a front row (next to liquid at the last restart; the only rows W is kept on).
     #[inline]
-    fn front_index(&self, c: usize) -> Option<usize> {
-        match self.border.front_of.get(c) {
-            Some(&f) if f != NO_ROW => Some(f as usize),
-            _ => None,
-        }
+    fn front_index(&self, c: FactorRow) -> Option<FrontRow> {
+        self.border.front_of.get(c.index()).copied().flatten()
     }
 
     /// z = F^-1 b0 on the factor rows (the field at the last restart).
@@ -349,7 +354,7 @@ impl Field {
         self.generation += 1;
         let b = &mut self.border;
         for &r in &b.rows {
-            b.index[r] = NO_ROW;
+            b.index[r] = None;
         }
         b.rows.clear();
         b.pores.clear();
@@ -362,16 +367,18 @@ impl Field {
         b.work = 0.0;
         // Compact pattern over the gas rows (ascending, so row indices stay sorted).
         b.of_row.clear();
-        b.of_row.resize(self.system.rows(), NO_ROW);
+        b.of_row.resize(self.system.rows(), None);
         b.gas_rows.clear();
-        for (p, &r) in self.system.row_of.iter().enumerate() {
-            if r != NO_ROW && self.system.gas[p] {
-                b.gas_rows.push(r as usize);
-            }
-        }
+        let s = &self.system;
+        b.gas_rows.extend(
+            s.row_of
+                .iter()
+                .zip(&s.gas)
+                .filter_map(|(r, &gas)| r.filter(|_| gas).map(|r| r.index())),
+        );
         b.gas_rows.sort_unstable();
         for (i, &r) in b.gas_rows.iter().enumerate() {
-            b.of_row[r] = i as u32;
+            b.of_row[r] = Some(FactorRow::new(i));
         }
         let nc = b.gas_rows.len();
         b.front_of.clear();
@@ -380,12 +387,12 @@ impl Field {
             let s = &self.system;
             let next_to_liquid = s.row_idx[s.col_ptr[r]..s.col_ptr[r + 1]]
                 .iter()
-                .any(|&q| b.of_row[q] == NO_ROW);
+                .any(|&q| b.of_row[q].is_none());
             if next_to_liquid {
-                b.front_of.push(b.front_rows.len() as u32);
+                b.front_of.push(Some(FrontRow::new(b.front_rows.len())));
                 b.front_rows.push(i);
             } else {
-                b.front_of.push(NO_ROW);
+                b.front_of.push(None);
             }
         }
         b.col_ptr.clear();
@@ -395,9 +402,8 @@ impl Field {
         for &r in &b.gas_rows {
             let s = &self.system;
             for slot in s.col_ptr[r]..s.col_ptr[r + 1] {
-                let q = b.of_row[s.row_idx[slot]];
-                if q != NO_ROW {
-                    b.row_idx.push(q as usize);
+                if let Some(q) = b.of_row[s.row_idx[slot]] {
+                    b.row_idx.push(q.index());
                     b.values.push(s.values[slot]);
                 }
             }
@@ -490,20 +496,20 @@ impl Field {
                 break;
             }
             let pu = p as usize;
-            if self.system.row_of[pu] == NO_ROW || self.system.gas[pu] || cached(&self.border, p) {
+            if self.system.row_of[pu].is_none() || self.system.gas[pu] || cached(&self.border, p) {
                 continue;
             }
             // c = A_R,p as set_gas will make it: -g to every neighbour that is a factor row,
             // in adjacency order (repeated throats add up in the same order).
             let mut c: Vec<(usize, f64)> = Vec::new();
             for &(t, q) in net.adjacency.neighbours(pu) {
-                let rq = self.system.row_of[q as usize];
-                if rq == NO_ROW {
+                let Some(rq) = self.system.row_of[q as usize] else {
                     continue;
-                }
-                let qc = self.border.of_row[rq as usize];
-                if qc != NO_ROW && g[t as usize] != 0.0 {
-                    c.push((qc as usize, -g[t as usize]));
+                };
+                if let Some(qc) = self.border.of_row[rq.index()] {
+                    if g[t as usize] != 0.0 {
+                        c.push((qc.index(), -g[t as usize]));
+                    }
                 }
             }
             if !c.is_empty() {
@@ -590,14 +596,10 @@ impl Field {
             for slot in s.col_ptr[r]..s.col_ptr[r + 1] {
                 let q = s.row_idx[slot];
                 let v = s.values[slot];
-                let j = self.border.index[q];
-                if j != NO_ROW {
-                    akk[j as usize] += v;
-                } else {
-                    let qc = self.border.of_row[q];
-                    if qc != NO_ROW && v != 0.0 {
-                        c.push((qc as usize, v));
-                    }
+                match (self.border.index[q], self.border.of_row[q]) {
+                    (Some(j), _) => akk[j.index()] += v,
+                    (None, Some(qc)) if v != 0.0 => c.push((qc.index(), v)),
+                    _ => {}
                 }
             }
             // c_i sits on front rows only; keep its front indices for the dot products with W.
@@ -621,11 +623,14 @@ impl Field {
             } else {
                 self.column_solve(&c)
             };
+            // A border pore was liquid at the restart, so its factor neighbours are front rows.
             let cf: Vec<(usize, f64)> = c
                 .iter()
-                .map(|&(q, v)| (self.border.front_of[q] as usize, v))
+                .map(|&(q, v)| {
+                    let f = self.border.front_of[q].expect("a border column sits on the front");
+                    (f.index(), v)
+                })
                 .collect();
-            debug_assert!(cf.iter().all(|&(f, _)| f != NO_ROW as usize));
             // Row i of S: S_ij = A_kikj - c_i . w_j (j <= i).
             let mut srow = Vec::with_capacity(i + 1);
             for j in 0..i {

@@ -19,19 +19,29 @@
 //! against.
 
 use super::sparse_solve::dot;
-use super::Field;
-use crate::drying::clusters::{Clusters, NO_CLUSTER};
+use super::{FactorRow, Field, FrontRow};
+use crate::drying::clusters::{ClusterId, Clusters};
 use crate::drying::diffusion::VapourNetwork;
 
-/// Gas side of a tracked meniscus: an index into z, or the ambient value.
-const AMBIENT: u32 = u32::MAX;
+/// Gas side of a tracked meniscus.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum GasSide {
+    /// An ambient pore: psi_inf.
+    Ambient,
+    /// A factor row (gas at the restart), which is also a front row: the gas side of a meniscus
+    /// is next to liquid, and was so at the restart (liquid never returns).
+    Factor {
+        /// Index into z.
+        row: FactorRow,
+        /// Index into the W columns.
+        front: FrontRow,
+    },
+}
 
 #[derive(Clone, Copy, Debug)]
 struct Meniscus {
     liquid: u32,
-    gas: u32,
-    /// Row of W (front index) of the gas side; unused for an ambient side.
-    front: u32,
+    gas: GasSide,
     g: f64,
 }
 
@@ -66,38 +76,25 @@ impl MeniscusRates {
 
     /// Value of the restart-time field at a meniscus' gas side.
     #[inline]
-    fn base(&self, field: &Field, gas: u32) -> f64 {
-        if gas == AMBIENT {
-            self.psi_ambient
-        } else {
-            field.z()[gas as usize]
+    fn base(&self, field: &Field, gas: GasSide) -> f64 {
+        match gas {
+            GasSide::Ambient => self.psi_ambient,
+            GasSide::Factor { row, .. } => field.z()[row.index()],
         }
     }
 
-    /// Gas side of pore `q` if it is tracked here (factor row or ambient), else `None` (liquid
-    /// or border pore).
+    /// Gas side of pore `q`, the gas end of a meniscus, if it is tracked here (factor row or
+    /// ambient), else `None` (a border pore).
     #[inline]
-    fn gas_side(field: &Field, q: usize, ambient: &[bool]) -> Option<u32> {
+    fn gas_side(field: &Field, q: usize, ambient: &[bool]) -> Option<GasSide> {
         if ambient[q] {
-            Some(AMBIENT)
-        } else {
-            field.factor_index(q).map(|j| j as u32)
+            return Some(GasSide::Ambient);
         }
-    }
-
-    /// Front index (row of W) of a tracked gas side. The gas side of a meniscus is next to
-    /// liquid, and was so at the restart (liquid never returns), so it is a front row.
-    #[inline]
-    fn front_side(field: &Field, gas: u32) -> u32 {
-        if gas == AMBIENT {
-            return AMBIENT;
-        }
-        let front = field.front_index(gas as usize);
-        debug_assert!(
-            front.is_some(),
-            "meniscus gas side {gas} is not a front row"
-        );
-        front.map_or(AMBIENT, |f| f as u32)
+        let row = field.factor_index(q)?;
+        let front = field
+            .front_index(row)
+            .expect("the gas side of a meniscus is a front row");
+        Some(GasSide::Factor { row, front })
     }
 
     /// Rebuilds every sum from scratch (after a restart of the bordered solver).
@@ -111,18 +108,16 @@ impl MeniscusRates {
         self.ensure(clusters.capacity());
         for (t, &[p, q]) in net.throats.iter().enumerate() {
             for (l, j) in [(p as usize, q as usize), (q as usize, p as usize)] {
-                let c = clusters.label(l);
-                if c == NO_CLUSTER || clusters.label(j) != NO_CLUSTER {
+                let (Some(c), None) = (clusters.label(l), clusters.label(j)) else {
                     continue;
-                }
+                };
                 if let Some(gas) = Self::gas_side(field, j, ambient) {
                     self.menisci.push(Meniscus {
                         liquid: l as u32,
                         gas,
-                        front: Self::front_side(field, gas),
                         g: g[t],
                     });
-                    self.a[c as usize] += g[t] * self.base(field, gas);
+                    self.a[c.index()] += g[t] * self.base(field, gas);
                 }
             }
         }
@@ -136,8 +131,8 @@ impl MeniscusRates {
         labels: &Clusters,
         net: &VapourNetwork,
         pores: &[usize],
-        from: u32,
-        to: Option<u32>,
+        from: ClusterId,
+        to: Option<ClusterId>,
     ) {
         if self.generation != Some(field.generation()) {
             return;
@@ -150,7 +145,7 @@ impl MeniscusRates {
         for &p in pores {
             for &(t, q) in net.adjacency.neighbours(p) {
                 let q = q as usize;
-                if labels.label(q) != NO_CLUSTER {
+                if labels.label(q).is_some() {
                     continue;
                 }
                 let Some(gas) = Self::gas_side(field, q, ambient) else {
@@ -158,23 +153,23 @@ impl MeniscusRates {
                 };
                 let gt = g[t as usize];
                 da += gt * self.base(field, gas);
-                if gas != AMBIENT {
-                    let f = Self::front_side(field, gas) as usize;
+                if let GasSide::Factor { front, .. } = gas {
+                    let f = front.index();
                     for (d, wi) in dh.iter_mut().zip(w) {
                         *d += gt * wi[f];
                     }
                 }
             }
         }
-        let f = from as usize;
+        let f = from.index();
         self.a[f] -= da;
         for (h, d) in self.h[f].iter_mut().zip(&dh) {
             *h -= d;
         }
         if let Some(to) = to {
-            self.ensure(to as usize + 1);
-            self.a[to as usize] = da;
-            self.h[to as usize] = dh;
+            self.ensure(to.index() + 1);
+            self.a[to.index()] = da;
+            self.h[to.index()] = dh;
         }
     }
 
@@ -186,7 +181,7 @@ impl MeniscusRates {
         clusters: &Clusters,
         net: &VapourNetwork,
         k: usize,
-        c: u32,
+        c: ClusterId,
     ) {
         self.move_menisci(field, clusters, net, &[k], c, None);
     }
@@ -198,8 +193,8 @@ impl MeniscusRates {
         clusters: &Clusters,
         net: &VapourNetwork,
         part: &[usize],
-        from: u32,
-        to: u32,
+        from: ClusterId,
+        to: ClusterId,
     ) {
         self.move_menisci(field, clusters, net, part, from, Some(to));
     }
@@ -221,16 +216,18 @@ impl MeniscusRates {
         let m = w.len();
         if self.columns < m {
             for c in clusters.ids() {
-                self.h[c as usize].resize(m, 0.0);
+                self.h[c.index()].resize(m, 0.0);
             }
             for mn in &self.menisci {
-                let c = clusters.label(mn.liquid as usize);
-                if c == NO_CLUSTER || mn.gas == AMBIENT {
+                let (Some(c), GasSide::Factor { front, .. }) =
+                    (clusters.label(mn.liquid as usize), mn.gas)
+                else {
                     continue;
-                }
-                let h = &mut self.h[c as usize];
+                };
+                let h = &mut self.h[c.index()];
+                let f = front.index();
                 for i in self.columns..m {
-                    h[i] += mn.g * w[i][mn.front as usize];
+                    h[i] += mn.g * w[i][f];
                 }
             }
             self.columns = m;
@@ -239,16 +236,15 @@ impl MeniscusRates {
         rates.resize(clusters.capacity(), 0.0);
         let u = field.border_solution();
         for c in clusters.ids() {
-            let c = c as usize;
+            let c = c.index();
             let hu = dot(&self.h[c], u);
             rates[c] = self.a[c] - hu;
         }
         let g = &net.conductance;
         for (&k, &uk) in field.border_pores().iter().zip(u) {
             for &(t, q) in net.adjacency.neighbours(k as usize) {
-                let c = clusters.label(q as usize);
-                if c != NO_CLUSTER {
-                    rates[c as usize] += g[t as usize] * uk;
+                if let Some(c) = clusters.label(q as usize) {
+                    rates[c.index()] += g[t as usize] * uk;
                 }
             }
         }

@@ -14,11 +14,14 @@
 //!
 //! Free of I/O and logging.
 
+use crate::drying::ids::dense_id;
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
 
-/// No parent: a root of the elimination forest.
-const ROOT: u32 = u32::MAX;
+dense_id!(
+    /// A supernode of the factor, as a parent link (`None`: a root of the elimination forest).
+    Supernode
+);
 
 /// Most right-hand sides [`SparseRhsSolver::solve_batch`] takes in one sweep: enough to read
 /// each factor entry once for several columns, few enough that a column of a supernode block
@@ -31,8 +34,8 @@ pub(crate) struct SparseRhsSolver {
     position: Vec<usize>,
     /// Supernode holding each permuted row.
     supernode_of: Vec<u32>,
-    /// Parent supernode (the one holding the first off-diagonal row), or [`ROOT`].
-    parent: Vec<u32>,
+    /// Parent supernode (the one holding the first off-diagonal row); `None` for a root.
+    parent: Vec<Option<Supernode>>,
     /// Dense work vector in permuted order; all zero between solves.
     work: Vec<f64>,
     /// Values on one supernode's off-diagonal rows, gathered or to be scattered.
@@ -65,18 +68,22 @@ impl SparseRhsSolver {
         for k in 0..ns {
             supernode_of[s.supernode_begin()[k]..s.supernode_end()[k]].fill(k as u32);
         }
-        let parent: Vec<u32> = (0..ns)
-            .map(|k| match pattern(s, k).first() {
-                Some(&r) => supernode_of[r],
-                None => ROOT,
+        let parent: Vec<Option<Supernode>> = (0..ns)
+            .map(|k| {
+                pattern(s, k)
+                    .first()
+                    .map(|&r| Supernode::new(supernode_of[r] as usize))
             })
             .collect();
         let mut on_path = vec![false; ns];
         for &row in &wanted {
-            let mut k = supernode_of[position[row]];
-            while k != ROOT && !on_path[k as usize] {
-                on_path[k as usize] = true;
-                k = parent[k as usize];
+            let mut next = Some(supernode_of[position[row]] as usize);
+            while let Some(k) = next {
+                if on_path[k] {
+                    break;
+                }
+                on_path[k] = true;
+                next = parent[k].map(Supernode::index);
             }
         }
         let backward = (0..ns as u32)
@@ -161,11 +168,14 @@ impl SparseRhsSolver {
             for &(row, v) in column.iter() {
                 let p = self.position[row];
                 self.work[b * n + p] += v;
-                let mut k = self.supernode_of[p];
-                while k != ROOT && self.stamp[k as usize] != self.current {
-                    self.stamp[k as usize] = self.current;
-                    self.reach.push(k);
-                    k = self.parent[k as usize];
+                let mut next = Some(self.supernode_of[p] as usize);
+                while let Some(k) = next {
+                    if self.stamp[k] == self.current {
+                        break;
+                    }
+                    self.stamp[k] = self.current;
+                    self.reach.push(k as u32);
+                    next = self.parent[k].map(Supernode::index);
                 }
             }
         }
@@ -675,13 +685,20 @@ mod tests {
                     assert!(rows.windows(2).all(|w| w[0] < w[1]), "{label}: {k}");
                     assert!(rows.iter().all(|&r| r >= start + width), "{label}: {k}");
                     for &r in rows {
-                        let target = solver.supernode_of[r];
-                        let mut a = solver.parent[k];
-                        while a != target && a != ROOT {
-                            assert!(a > k as u32, "{label}: parent before child");
-                            a = solver.parent[a as usize];
+                        let target = solver.supernode_of[r] as usize;
+                        let mut a = solver.parent[k].map(Supernode::index);
+                        while let Some(x) = a {
+                            assert!(x > k, "{label}: parent before child");
+                            if x == target {
+                                break;
+                            }
+                            a = solver.parent[x].map(Supernode::index);
                         }
-                        assert_eq!(a, target, "{label}: row {r} of {k} not in an ancestor");
+                        assert_eq!(
+                            a,
+                            Some(target),
+                            "{label}: row {r} of {k} not in an ancestor"
+                        );
                     }
                 }
                 let some: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.3)).collect();
