@@ -19,7 +19,10 @@
 //!    E_c dt / rho_l (partial pores appear), the minimising one becomes empty, and only its
 //!    cluster is relabelled.
 //!
-//! [`synthetic`] builds test networks; [`profiles`] computes bottom-up slice saturations.
+//! The input is a [`DryingNetwork`] (from a built network by [`from_pore_network`]); [`Slices`]
+//! and [`ProfileRecorder`] give bottom-up saturation profiles; `synthetic` (feature
+//! `synthetic`) builds test networks. Where to read on: `dryer.rs` (the step), `clusters.rs`,
+//! `diffusion/` (the vapour solve: `direct.rs` the oracle, `bordered/` production).
 //! No I/O and no logging here: the `pnm-proc dry` subcommand does that.
 
 mod clusters;
@@ -27,8 +30,9 @@ mod diffusion;
 mod dryer;
 pub mod from_network;
 mod ids;
-pub mod network;
-pub mod profiles;
+mod network;
+mod profiles;
+#[cfg(any(test, feature = "synthetic"))]
 pub mod synthetic;
 
 pub use diffusion::{DiffusionError, SolverStats};

@@ -38,7 +38,12 @@ pub struct DryingThroat {
     pub length: f64,
 }
 
-/// A pore network as the drying algorithm needs it.
+/// A pore network as the drying algorithm needs it: pores with void volume, position, region
+/// and the ambient flag; throats with their two pores, entry radius, areas and length.
+///
+/// Independent of the network builder's types, so the drying algorithm can be built and tested
+/// on synthetic networks; [`from_pore_network`](super::from_pore_network) maps a built network
+/// onto it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DryingNetwork {
     /// Pores; a pore's id is its index (ties are broken by the lowest id).

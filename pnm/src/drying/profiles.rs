@@ -6,7 +6,11 @@
 
 use super::network::{DryingNetwork, Region};
 
-/// The slices of a network.
+/// The slices of a network, built bottom-up as in thesis 3.4: slice k (1..n) takes the main
+/// pores not yet assigned whose power-centre height above the aggregate bottom is below
+/// k H / n; the top slice also takes any pore left above H. A slice's height is the mean z of
+/// its pores and its saturation is its liquid volume over its void volume. Slices that receive
+/// no pore are dropped.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Slices {
     /// Main pore ids of each slice, bottom first.

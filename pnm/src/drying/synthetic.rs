@@ -2,11 +2,11 @@
 //! pore volumes, entry radii, areas and lengths, a boundary-layer slab on top, and random graphs.
 //!
 //! These are not triangulation networks (a cubic lattice has coordination 6, a triangulation 4);
-//! they exercise the algorithm with controlled size and randomness.
+//! they exercise the algorithm with controlled size and randomness. Built with the `synthetic`
+//! feature (benchmarks, other crates' tests) and in pnm's own tests.
 
 use super::network::{DryingNetwork, DryingPore, DryingThroat, Region};
-
-pub use geometry::random::SplitMix64;
+use geometry::random::SplitMix64;
 
 /// Shape of a synthetic lattice network.
 #[derive(Clone, Copy, Debug)]

@@ -3,12 +3,12 @@
 //!
 //! E_c = sum over the menisci of c (throat from a liquid pore of c to a gas pore j) of g psi_j.
 //! Between two restarts of the bordered solver (see `diffusion`) every gas pore is either a
-//! factor row (gas at the restart: psi_j = z_j - sum_i u_i W_i[j]), a border pore (emptied since:
+//! factor row (gas at the restart: psi_j = z_j - sum_i u_i W_i\[j\]), a border pore (emptied since:
 //! psi = u_i) or ambient (psi_inf). Liquid never returns, so a meniscus whose gas side is a factor
 //! row or ambient already existed at the restart; such menisci only disappear (their liquid pore
 //! empties) or move to another cluster (a split). Per cluster this module therefore keeps
 //! - a_c = sum of g z_j (g psi_inf for an ambient side) over those menisci,
-//! - h_c[i] = sum of g W_i[j] over those menisci, one entry per border column,
+//! - h_c\[i\] = sum of g W_i\[j\] over those menisci, one entry per border column,
 //!
 //! and E_c = a_c - h_c . u + sum over the border pores' throats into c of g u_i.
 //!
