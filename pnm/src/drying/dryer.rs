@@ -5,7 +5,7 @@ use super::diffusion::{
     new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
 };
 use super::network::{Adjacency, DryingNetwork, InvalidNetwork, Region};
-use run_config::{DryingConfig, MassExchangeArea};
+use run_config::DryingConfig;
 
 /// Liquid content of a pore.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -89,11 +89,7 @@ pub fn throat_conductances(net: &DryingNetwork, cfg: &DryingConfig) -> Vec<f64> 
     net.throats
         .iter()
         .map(|t| {
-            let area = match cfg.mass_exchange_area {
-                MassExchangeArea::Facet => t.facet_area,
-                MassExchangeArea::Void => t.void_area,
-            };
-            k * area / t.length.max(cfg.min_throat_length_m)
+            k * t.exchange_area(cfg.mass_exchange_area) / t.length.max(cfg.min_throat_length_m)
         })
         .collect()
 }
@@ -146,10 +142,7 @@ impl Dryer {
         cfg.validate()?;
         network.validate()?;
         for (t, th) in network.throats.iter().enumerate() {
-            let area = match cfg.mass_exchange_area {
-                MassExchangeArea::Facet => th.facet_area,
-                MassExchangeArea::Void => th.void_area,
-            };
+            let area = th.exchange_area(cfg.mass_exchange_area);
             if area <= 0.0 {
                 return Err(InvalidNetwork::MassExchangeArea {
                     throat: t,

@@ -38,6 +38,17 @@ pub struct DryingThroat {
     pub length: f64,
 }
 
+impl DryingThroat {
+    /// The area that carries the vapour, m2: the facet area or the void area, as
+    /// `[drying] mass_exchange_area` chooses.
+    pub fn exchange_area(&self, choice: MassExchangeArea) -> f64 {
+        match choice {
+            MassExchangeArea::Facet => self.facet_area,
+            MassExchangeArea::Void => self.void_area,
+        }
+    }
+}
+
 /// A pore network as the drying algorithm needs it: pores with void volume, position, region
 /// and the ambient flag; throats with their two pores, entry radius, areas and length.
 ///

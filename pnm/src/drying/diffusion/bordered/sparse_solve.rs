@@ -341,42 +341,45 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// A diffusion-like SPD matrix on an nx x ny x nz lattice with random conductances and a
-    /// few absorbing rows (full symmetric storage, sorted columns).
-    fn lattice(nx: usize, ny: usize, nz: usize, seed: u64) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+    /// The +x, +y, +z neighbour pairs of an nx x ny x nz lattice (row x + nx (y + ny z)),
+    /// shifted by `offset`: the throats of the synthetic lattice network.
+    fn lattice_edges(nx: usize, ny: usize, nz: usize, offset: usize) -> Vec<(usize, usize)> {
+        let spec = crate::drying::synthetic::LatticeSpec {
+            nx,
+            ny,
+            nz_main: nz - 1,
+            nz_bl: 1,
+            spacing: 1.0,
+            seed: 0,
+        };
+        crate::drying::synthetic::lattice(&spec)
+            .throats
+            .iter()
+            .map(|t| (offset + t.pores[0] as usize, offset + t.pores[1] as usize))
+            .collect()
+    }
+
+    /// An SPD matrix (full symmetric storage, sorted columns) on `n` rows joined by `edges`
+    /// (distinct pairs) with random conductances, `extra(row)` added to each diagonal.
+    fn spd_matrix(
+        n: usize,
+        edges: &[(usize, usize)],
+        extra: impl Fn(usize) -> f64,
+        seed: u64,
+    ) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = nx * ny * nz;
-        let id = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
         let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
         let mut diag = vec![0.0; n];
-        for z in 0..nz {
-            for y in 0..ny {
-                for x in 0..nx {
-                    let a = id(x, y, z);
-                    let mut link = |b: usize, rng: &mut ChaCha8Rng| {
-                        let g = rng.random_range(0.1..2.0);
-                        cols[a].push((b, -g));
-                        cols[b].push((a, -g));
-                        diag[a] += g;
-                        diag[b] += g;
-                    };
-                    if x + 1 < nx {
-                        link(id(x + 1, y, z), &mut rng);
-                    }
-                    if y + 1 < ny {
-                        link(id(x, y + 1, z), &mut rng);
-                    }
-                    if z + 1 < nz {
-                        link(id(x, y, z + 1), &mut rng);
-                    }
-                }
-            }
+        for &(a, b) in edges {
+            let g = rng.random_range(0.1..2.0);
+            cols[a].push((b, -g));
+            cols[b].push((a, -g));
+            diag[a] += g;
+            diag[b] += g;
         }
         let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
         for (c, col) in cols.iter_mut().enumerate() {
-            // The top layer is absorbing (a Dirichlet neighbour), which makes the matrix SPD.
-            let absorb = if c / (nx * ny) == nz - 1 { 1.0 } else { 0.0 };
-            col.push((c, diag[c] + absorb + 1e-3));
+            col.push((c, diag[c] + extra(c)));
             col.sort_by_key(|e| e.0);
             for &(r, v) in col.iter() {
                 row_idx.push(r);
@@ -385,6 +388,14 @@ mod tests {
             col_ptr.push(row_idx.len());
         }
         (col_ptr, row_idx, values)
+    }
+
+    /// A diffusion-like SPD matrix on an nx x ny x nz lattice with random conductances whose
+    /// top layer is absorbing (a Dirichlet neighbour).
+    fn lattice(nx: usize, ny: usize, nz: usize, seed: u64) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+        let top = |c: usize| c / (nx * ny) == nz - 1;
+        let extra = |c: usize| if top(c) { 1.0 + 1e-3 } else { 1e-3 };
+        spd_matrix(nx * ny * nz, &lattice_edges(nx, ny, nz, 0), extra, seed)
     }
 
     fn check(nx: usize, ny: usize, nz: usize, seed: u64) {
@@ -535,36 +546,6 @@ mod tests {
         check(14, 13, 12, 4);
     }
 
-    /// An SPD matrix (full symmetric storage, sorted columns) on `n` rows joined by `edges`
-    /// (distinct pairs) with random conductances, every row slightly absorbing.
-    fn graph_matrix(
-        n: usize,
-        edges: &[(usize, usize)],
-        seed: u64,
-    ) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
-        let mut diag = vec![0.0; n];
-        for &(a, b) in edges {
-            let g = rng.random_range(0.1..2.0);
-            cols[a].push((b, -g));
-            cols[b].push((a, -g));
-            diag[a] += g;
-            diag[b] += g;
-        }
-        let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
-        for (c, col) in cols.iter_mut().enumerate() {
-            col.push((c, diag[c] + 0.05));
-            col.sort_by_key(|e| e.0);
-            for &(r, v) in col.iter() {
-                row_idx.push(r);
-                values.push(v);
-            }
-            col_ptr.push(row_idx.len());
-        }
-        (col_ptr, row_idx, values)
-    }
-
     /// A test factor: name, rows, edges.
     type Shape = (&'static str, usize, Vec<(usize, usize)>);
 
@@ -574,26 +555,6 @@ mod tests {
     /// rows (several roots), and a random sparse graph.
     fn factor_shapes() -> Vec<Shape> {
         let mut rng = ChaCha8Rng::seed_from_u64(17);
-        let lattice_edges = |nx: usize, ny: usize, nz: usize, offset: usize| {
-            let id = |x: usize, y: usize, z: usize| offset + x + nx * (y + ny * z);
-            let mut e = Vec::new();
-            for z in 0..nz {
-                for y in 0..ny {
-                    for x in 0..nx {
-                        if x + 1 < nx {
-                            e.push((id(x, y, z), id(x + 1, y, z)));
-                        }
-                        if y + 1 < ny {
-                            e.push((id(x, y, z), id(x, y + 1, z)));
-                        }
-                        if z + 1 < nz {
-                            e.push((id(x, y, z), id(x, y, z + 1)));
-                        }
-                    }
-                }
-            }
-            e
-        };
         let dense: Vec<(usize, usize)> = (0..40)
             .flat_map(|a| (a + 1..40).map(move |b| (a, b)))
             .collect();
@@ -630,7 +591,7 @@ mod tests {
     fn faer_supernodal_layout_is_what_the_sparse_solve_reads() {
         use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
         for (seed, (name, n, edges)) in factor_shapes().into_iter().enumerate() {
-            let (col_ptr, row_idx, values) = graph_matrix(n, &edges, seed as u64);
+            let (col_ptr, row_idx, values) = spd_matrix(n, &edges, |_| 0.05, seed as u64);
             let mut rng = ChaCha8Rng::seed_from_u64(seed as u64 + 100);
             let positions: Vec<[f64; 3]> = (0..n)
                 .map(|_| [rng.random(), rng.random(), rng.random()])
