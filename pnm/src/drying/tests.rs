@@ -1,6 +1,7 @@
 //! Tests of the drying algorithm: conservation, an analytic limit, agreement with a brute-force
 //! re-implementation, tie rules, the area switch, and determinism.
 
+use super::diffusion::SolverOptions;
 use super::synthetic::{lattice, random_graph, LatticeSpec};
 use super::*;
 use run_config::{DryingConfig, LinearSolver, MassExchangeArea};
@@ -109,9 +110,9 @@ mod brute {
             let unknown: Vec<usize> = (0..n)
                 .filter(|&p| self.gas[p] && !self.net.pores[p].ambient)
                 .collect();
-            let mut index = vec![usize::MAX; n];
+            let mut index = vec![None; n];
             for (i, &p) in unknown.iter().enumerate() {
-                index[p] = i;
+                index[p] = Some(i);
             }
             let m = unknown.len();
             let mut a = nalgebra::DMatrix::<f64>::zeros(m, m);
@@ -119,14 +120,14 @@ mod brute {
             for (t, th) in self.net.throats.iter().enumerate() {
                 let [p, q] = th.pores;
                 for (i, j) in [(p as usize, q as usize), (q as usize, p as usize)] {
-                    if index[i] == usize::MAX {
+                    let Some(ii) = index[i] else {
                         continue;
-                    }
-                    a[(index[i], index[i])] += self.g[t];
-                    if index[j] != usize::MAX {
-                        a[(index[i], index[j])] -= self.g[t];
+                    };
+                    a[(ii, ii)] += self.g[t];
+                    if let Some(jj) = index[j] {
+                        a[(ii, jj)] -= self.g[t];
                     } else if self.net.pores[j].ambient {
-                        b[index[i]] += self.g[t] * self.psi_inf;
+                        b[ii] += self.g[t] * self.psi_inf;
                     }
                 }
             }
@@ -135,10 +136,8 @@ mod brute {
                 .map(|p| {
                     if self.net.pores[p].ambient {
                         self.psi_inf
-                    } else if index[p] != usize::MAX {
-                        x[index[p]]
                     } else {
-                        0.0
+                        index[p].map_or(0.0, |i| x[i])
                     }
                 })
                 .collect()
@@ -223,26 +222,51 @@ fn cfg(solver: LinearSolver) -> DryingConfig {
     }
 }
 
-/// Every solver, and the bordered one with a small border so it refactorises often.
-fn all_solvers() -> Vec<DryingConfig> {
-    let mut v: Vec<DryingConfig> = [
-        LinearSolver::Direct,
-        LinearSolver::Pcg,
-        LinearSolver::Bordered,
+/// A config and the solver options a dryer runs with.
+#[derive(Clone, Debug)]
+struct Setting {
+    cfg: DryingConfig,
+    options: SolverOptions,
+}
+
+impl Setting {
+    /// `cfg` with the options production derives from it.
+    fn new(cfg: DryingConfig) -> Self {
+        Self {
+            options: SolverOptions::from_config(&cfg),
+            cfg,
+        }
+    }
+
+    /// The bordered solver also tries the nested-dissection order at every restart, whatever
+    /// the size (production: gas regions of 20 000 rows and more), and keeps the better one.
+    fn dissecting(mut self) -> Self {
+        self.options.dissection_min_rows = 1;
+        self
+    }
+
+    fn dryer(&self, net: DryingNetwork) -> Dryer {
+        Dryer::with_options(net, &self.cfg, self.options).unwrap()
+    }
+}
+
+/// Every solver as production runs it, and the bordered one comparing both orders at every
+/// restart: with the default cap, with a small border so it refactorises often, and uncapped
+/// (the border grows until the cost model restarts it).
+fn all_solvers() -> Vec<Setting> {
+    let bordered = |border_size| {
+        Setting::new(DryingConfig {
+            border_size,
+            ..cfg(LinearSolver::Bordered)
+        })
+    };
+    vec![
+        Setting::new(cfg(LinearSolver::Direct)),
+        Setting::new(cfg(LinearSolver::Bordered)),
+        Setting::new(cfg(LinearSolver::Bordered)).dissecting(),
+        bordered(5).dissecting(),
+        bordered(usize::MAX).dissecting(),
     ]
-    .into_iter()
-    .map(cfg)
-    .collect();
-    v.push(DryingConfig {
-        border_size: 5,
-        ..cfg(LinearSolver::Bordered)
-    });
-    // No cap: the border grows until the cost model restarts it.
-    v.push(DryingConfig {
-        border_size: usize::MAX,
-        ..cfg(LinearSolver::Bordered)
-    });
-    v
 }
 
 /// The bordered solver's incrementally kept cluster rates (module `rates`: per-cluster sums
@@ -259,11 +283,12 @@ fn drying_incremental_cluster_rates_match_a_full_pass() {
     let mut max_clusters = 0;
     for net in nets {
         for border_size in [3, 64, usize::MAX] {
-            let c = DryingConfig {
+            let setting = Setting::new(DryingConfig {
                 border_size,
                 ..cfg(LinearSolver::Bordered)
-            };
-            let mut d = Dryer::new(net.clone(), &c).unwrap();
+            })
+            .dissecting();
+            let mut d = setting.dryer(net.clone());
             let mut step = 0;
             loop {
                 let pairs = d.rates_against_reference();
@@ -317,9 +342,9 @@ fn assert_labels_match_components(d: &Dryer, step: usize) {
     }
 }
 
-fn compare_with_brute(net: DryingNetwork, cfg: &DryingConfig) -> usize {
-    let mut fast = Dryer::new(net.clone(), cfg).unwrap();
-    let mut slow = brute::BruteDryer::new(net, cfg);
+fn compare_with_brute(net: DryingNetwork, setting: &Setting) -> usize {
+    let mut fast = setting.dryer(net.clone());
+    let mut slow = brute::BruteDryer::new(net, &setting.cfg);
     let mut steps = 0;
     loop {
         let a = fast.step().map(|r| r.unwrap());
@@ -370,8 +395,8 @@ fn compare_with_brute(net: DryingNetwork, cfg: &DryingConfig) -> usize {
 fn drying_matches_brute_force_on_random_graphs() {
     for seed in 0..6u64 {
         let net = random_graph(60, 4, 30, 5, seed);
-        for c in all_solvers() {
-            let steps = compare_with_brute(net.clone(), &c);
+        for setting in all_solvers() {
+            let steps = compare_with_brute(net.clone(), &setting);
             assert_eq!(steps, 60);
         }
     }
@@ -380,30 +405,31 @@ fn drying_matches_brute_force_on_random_graphs() {
 #[test]
 fn drying_matches_brute_force_on_lattice_with_bl_slab() {
     let net = lattice(&LatticeSpec::cube(4, 5, 3, 11));
-    for c in all_solvers() {
-        let steps = compare_with_brute(net.clone(), &c);
+    for setting in all_solvers() {
+        let steps = compare_with_brute(net.clone(), &setting);
         assert_eq!(steps, 4 * 4 * 5);
     }
     // Tree-like graphs split often: many clusters.
     let tree = random_graph(80, 2, 0, 3, 99);
-    for c in all_solvers() {
-        compare_with_brute(tree.clone(), &c);
+    for setting in all_solvers() {
+        compare_with_brute(tree.clone(), &setting);
     }
 }
 
 /// At each restart the bordered solver keeps AMD's or the nested-dissection factor, whichever
-/// has fewer entries on the front rows' paths (unit-test builds compare the two at every size).
-/// On this tree-like graph both are taken, and the run still matches the brute force at every
-/// step.
+/// has fewer entries on the front rows' paths (here compared at every size). On this tree-like
+/// graph both are taken, and the run still matches the brute force at every step; under the
+/// production rule (dissection from 20 000 rows on) this small network takes AMD only.
 #[test]
 fn drying_matches_brute_force_with_either_ordering() {
     let tree = random_graph(80, 2, 0, 3, 99);
-    let cfg = DryingConfig {
+    let production = Setting::new(DryingConfig {
         border_size: usize::MAX,
         ..cfg(LinearSolver::Bordered)
-    };
-    compare_with_brute(tree.clone(), &cfg);
-    let mut dryer = Dryer::new(tree, &cfg).unwrap();
+    });
+    let setting = production.clone().dissecting();
+    compare_with_brute(tree.clone(), &setting);
+    let mut dryer = setting.dryer(tree.clone());
     while let Some(r) = dryer.step() {
         r.unwrap();
     }
@@ -412,6 +438,11 @@ fn drying_matches_brute_force_with_either_ordering() {
         stats.dissection_orderings > 0 && stats.dissection_orderings < stats.factorizations,
         "{stats:?}"
     );
+    let mut dryer = production.dryer(tree);
+    while let Some(r) = dryer.step() {
+        r.unwrap();
+    }
+    assert_eq!(dryer.solver_stats().dissection_orderings, 0);
 }
 
 /// The bordered solver solves some border columns ahead, in batches, for the pores expected to
@@ -421,11 +452,12 @@ fn drying_matches_brute_force_with_either_ordering() {
 #[test]
 fn drying_uses_prefetched_border_columns() {
     let net = lattice(&LatticeSpec::cube(8, 8, 6, 7));
-    let cfg = DryingConfig {
+    let setting = Setting::new(DryingConfig {
         border_size: usize::MAX,
         ..cfg(LinearSolver::Bordered)
-    };
-    let mut dryer = Dryer::new(net, &cfg).unwrap();
+    })
+    .dissecting();
+    let mut dryer = setting.dryer(net);
     while let Some(r) = dryer.step() {
         r.unwrap();
     }
@@ -439,7 +471,7 @@ fn drying_uses_prefetched_border_columns() {
     // Every column used came from a batch; the batches solved at most MAX_BATCH each.
     assert!(stats.batch_columns >= stats.prefetched_columns, "{stats:?}");
     assert!(
-        stats.batch_columns <= super::sparse_solve::MAX_BATCH as u64 * stats.factor_solves,
+        stats.batch_columns <= super::diffusion::MAX_BATCH as u64 * stats.factor_solves,
         "{stats:?}"
     );
 }
@@ -527,7 +559,8 @@ fn chain_network(k: usize, n_chain: usize, area: f64, length: f64) -> DryingNetw
 #[test]
 fn drying_chain_reproduces_stefan_flux_and_constant_rate() {
     let (k, n_chain, area, length) = (5, 7, 4.0e-8, 2.5e-4);
-    for c in all_solvers() {
+    for setting in all_solvers() {
+        let c = &setting.cfg;
         let net = chain_network(k, n_chain, area, length);
         let total_volume: f64 = net
             .pores
@@ -543,7 +576,7 @@ fn drying_chain_reproduces_stefan_flux_and_constant_rate() {
             * ((c.pressure_pa - c.ambient_vapour_pressure_pa)
                 / (c.pressure_pa - c.saturation_vapour_pressure_pa))
                 .ln();
-        let mut d = Dryer::new(net, &c).unwrap();
+        let mut d = setting.dryer(net);
         assert!(rel(d.evaporation_rate(), stefan) < 1e-9);
         let mut order = Vec::new();
         while let Some(r) = d.step() {
@@ -631,8 +664,8 @@ fn drying_void_area_switch_scales_conductances() {
 #[test]
 fn drying_is_bit_identical_between_runs_and_solvers_agree() {
     let net = lattice(&LatticeSpec::cube(5, 5, 3, 21));
-    let run = |c: &DryingConfig| {
-        let mut d = Dryer::new(net.clone(), c).unwrap();
+    let run = |setting: &Setting| {
+        let mut d = setting.dryer(net.clone());
         let mut out = Vec::new();
         while let Some(r) = d.step() {
             let r = r.unwrap();
@@ -654,8 +687,8 @@ fn drying_is_bit_identical_between_runs_and_solvers_agree() {
         assert_eq!(a, b);
         assert_eq!(ta.to_bits(), tb.to_bits());
     }
-    let (a, ta) = run(&DryingConfig::default());
-    let (c, tc) = run(&cfg(LinearSolver::Direct));
+    let (a, ta) = run(&Setting::new(DryingConfig::default()));
+    let (c, tc) = run(&Setting::new(cfg(LinearSolver::Direct)));
     let order =
         |v: &Vec<(u32, u64, u64, u64, u64, usize)>| v.iter().map(|x| x.0).collect::<Vec<_>>();
     assert_eq!(order(&a), order(&c));
@@ -713,20 +746,42 @@ fn drying_pressures_mlc_and_profiles_are_consistent() {
 
 #[test]
 fn drying_rejects_bad_networks_by_name() {
+    let reject = |net: DryingNetwork, cfg: &DryingConfig| match Dryer::new(net, cfg) {
+        Err(DryingError::Network(e)) => e,
+        Err(e) => panic!("not a network error: {e}"),
+        Ok(_) => panic!("accepted"),
+    };
     let mut net = lattice(&LatticeSpec::cube(2, 2, 1, 1));
     net.throats[3].entry_radius = -1.0;
-    let err = Dryer::new(net, &DryingConfig::default())
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("throat 3"), "{err}");
+    let err = reject(net, &DryingConfig::default());
+    assert_eq!(
+        err,
+        InvalidNetwork::ThroatValue {
+            throat: 3,
+            quantity: ThroatQuantity::EntryRadius,
+            value: -1.0
+        }
+    );
+    assert_eq!(
+        err.to_string(),
+        "throat 3: entry radius must be finite and > 0, got -1"
+    );
     let mut net = lattice(&LatticeSpec::cube(2, 2, 1, 1));
     for p in &mut net.pores {
         p.ambient = false;
     }
-    let err = Dryer::new(net, &DryingConfig::default())
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("ambient"), "{err}");
+    let err = reject(net, &DryingConfig::default());
+    assert_eq!(err, InvalidNetwork::NoAmbientPore { pore: 0 });
+    assert!(err.to_string().contains("ambient"), "{err}");
+    let mut net = lattice(&LatticeSpec::cube(2, 2, 1, 1));
+    net.throats[1].void_area = 0.0;
+    let void = DryingConfig {
+        mass_exchange_area: MassExchangeArea::Void,
+        ..DryingConfig::default()
+    };
+    let err = reject(net, &void);
+    assert!(
+        matches!(err, InvalidNetwork::MassExchangeArea { throat: 1, .. }),
+        "{err}"
+    );
 }

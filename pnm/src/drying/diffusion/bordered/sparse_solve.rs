@@ -14,11 +14,14 @@
 //!
 //! Free of I/O and logging.
 
+use crate::drying::ids::dense_id;
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
 
-/// No parent: a root of the elimination forest.
-const ROOT: u32 = u32::MAX;
+dense_id!(
+    /// A supernode of the factor, as a parent link (`None`: a root of the elimination forest).
+    Supernode
+);
 
 /// Most right-hand sides [`SparseRhsSolver::solve_batch`] takes in one sweep: enough to read
 /// each factor entry once for several columns, few enough that a column of a supernode block
@@ -31,8 +34,8 @@ pub(crate) struct SparseRhsSolver {
     position: Vec<usize>,
     /// Supernode holding each permuted row.
     supernode_of: Vec<u32>,
-    /// Parent supernode (the one holding the first off-diagonal row), or [`ROOT`].
-    parent: Vec<u32>,
+    /// Parent supernode (the one holding the first off-diagonal row); `None` for a root.
+    parent: Vec<Option<Supernode>>,
     /// Dense work vector in permuted order; all zero between solves.
     work: Vec<f64>,
     /// Values on one supernode's off-diagonal rows, gathered or to be scattered.
@@ -65,18 +68,22 @@ impl SparseRhsSolver {
         for k in 0..ns {
             supernode_of[s.supernode_begin()[k]..s.supernode_end()[k]].fill(k as u32);
         }
-        let parent: Vec<u32> = (0..ns)
-            .map(|k| match pattern(s, k).first() {
-                Some(&r) => supernode_of[r],
-                None => ROOT,
+        let parent: Vec<Option<Supernode>> = (0..ns)
+            .map(|k| {
+                pattern(s, k)
+                    .first()
+                    .map(|&r| Supernode::new(supernode_of[r] as usize))
             })
             .collect();
         let mut on_path = vec![false; ns];
         for &row in &wanted {
-            let mut k = supernode_of[position[row]];
-            while k != ROOT && !on_path[k as usize] {
-                on_path[k as usize] = true;
-                k = parent[k as usize];
+            let mut next = Some(supernode_of[position[row]] as usize);
+            while let Some(k) = next {
+                if on_path[k] {
+                    break;
+                }
+                on_path[k] = true;
+                next = parent[k].map(Supernode::index);
             }
         }
         let backward = (0..ns as u32)
@@ -161,11 +168,14 @@ impl SparseRhsSolver {
             for &(row, v) in column.iter() {
                 let p = self.position[row];
                 self.work[b * n + p] += v;
-                let mut k = self.supernode_of[p];
-                while k != ROOT && self.stamp[k as usize] != self.current {
-                    self.stamp[k as usize] = self.current;
-                    self.reach.push(k);
-                    k = self.parent[k as usize];
+                let mut next = Some(self.supernode_of[p] as usize);
+                while let Some(k) = next {
+                    if self.stamp[k] == self.current {
+                        break;
+                    }
+                    self.stamp[k] = self.current;
+                    self.reach.push(k as u32);
+                    next = self.parent[k].map(Supernode::index);
                 }
             }
         }
@@ -320,8 +330,8 @@ fn supernode<'a>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::diffusion::symbolic_cholesky_with;
     use super::*;
+    use crate::drying::diffusion::symbolic_cholesky_with;
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::linalg::cholesky::llt::factor::LltRegularization;
     use faer::sparse::linalg::cholesky::LltRef;
@@ -331,42 +341,45 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// A diffusion-like SPD matrix on an nx x ny x nz lattice with random conductances and a
-    /// few absorbing rows (full symmetric storage, sorted columns).
-    fn lattice(nx: usize, ny: usize, nz: usize, seed: u64) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+    /// The +x, +y, +z neighbour pairs of an nx x ny x nz lattice (row x + nx (y + ny z)),
+    /// shifted by `offset`: the throats of the synthetic lattice network.
+    fn lattice_edges(nx: usize, ny: usize, nz: usize, offset: usize) -> Vec<(usize, usize)> {
+        let spec = crate::drying::synthetic::LatticeSpec {
+            nx,
+            ny,
+            nz_main: nz - 1,
+            nz_bl: 1,
+            spacing: 1.0,
+            seed: 0,
+        };
+        crate::drying::synthetic::lattice(&spec)
+            .throats
+            .iter()
+            .map(|t| (offset + t.pores[0] as usize, offset + t.pores[1] as usize))
+            .collect()
+    }
+
+    /// An SPD matrix (full symmetric storage, sorted columns) on `n` rows joined by `edges`
+    /// (distinct pairs) with random conductances, `extra(row)` added to each diagonal.
+    fn spd_matrix(
+        n: usize,
+        edges: &[(usize, usize)],
+        extra: impl Fn(usize) -> f64,
+        seed: u64,
+    ) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = nx * ny * nz;
-        let id = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
         let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
         let mut diag = vec![0.0; n];
-        for z in 0..nz {
-            for y in 0..ny {
-                for x in 0..nx {
-                    let a = id(x, y, z);
-                    let mut link = |b: usize, rng: &mut ChaCha8Rng| {
-                        let g = rng.random_range(0.1..2.0);
-                        cols[a].push((b, -g));
-                        cols[b].push((a, -g));
-                        diag[a] += g;
-                        diag[b] += g;
-                    };
-                    if x + 1 < nx {
-                        link(id(x + 1, y, z), &mut rng);
-                    }
-                    if y + 1 < ny {
-                        link(id(x, y + 1, z), &mut rng);
-                    }
-                    if z + 1 < nz {
-                        link(id(x, y, z + 1), &mut rng);
-                    }
-                }
-            }
+        for &(a, b) in edges {
+            let g = rng.random_range(0.1..2.0);
+            cols[a].push((b, -g));
+            cols[b].push((a, -g));
+            diag[a] += g;
+            diag[b] += g;
         }
         let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
         for (c, col) in cols.iter_mut().enumerate() {
-            // The top layer is absorbing (a Dirichlet neighbour), which makes the matrix SPD.
-            let absorb = if c / (nx * ny) == nz - 1 { 1.0 } else { 0.0 };
-            col.push((c, diag[c] + absorb + 1e-3));
+            col.push((c, diag[c] + extra(c)));
             col.sort_by_key(|e| e.0);
             for &(r, v) in col.iter() {
                 row_idx.push(r);
@@ -375,6 +388,14 @@ mod tests {
             col_ptr.push(row_idx.len());
         }
         (col_ptr, row_idx, values)
+    }
+
+    /// A diffusion-like SPD matrix on an nx x ny x nz lattice with random conductances whose
+    /// top layer is absorbing (a Dirichlet neighbour).
+    fn lattice(nx: usize, ny: usize, nz: usize, seed: u64) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+        let top = |c: usize| c / (nx * ny) == nz - 1;
+        let extra = |c: usize| if top(c) { 1.0 + 1e-3 } else { 1e-3 };
+        spd_matrix(nx * ny * nz, &lattice_edges(nx, ny, nz, 0), extra, seed)
     }
 
     fn check(nx: usize, ny: usize, nz: usize, seed: u64) {
@@ -392,18 +413,18 @@ mod tests {
             .collect();
         let order = super::super::ordering::nested_dissection(&positions, &col_ptr, &row_idx);
         for order in [None, Some(order.as_slice())] {
-            check_ordering(n, (&col_ptr, &row_idx, &values), order, seed, (nx, ny, nz));
+            let label = format!("{nx}x{ny}x{nz}");
+            check_ordering(n, (&col_ptr, &row_idx, &values), order, seed, &label);
         }
     }
 
-    fn check_ordering(
+    /// The numeric supernodal factor of the pattern for the given order (AMD for `None`), by
+    /// the analysis the bordered solver runs at a restart.
+    fn factorize(
         n: usize,
         (col_ptr, row_idx, values): (&[usize], &[usize], &[f64]),
         order: Option<&[usize]>,
-        seed: u64,
-        (nx, ny, nz): (usize, usize, usize),
-    ) {
-        // The analysis the bordered solver runs at a restart (AMD for `None`).
+    ) -> (SymbolicCholesky<usize>, Vec<f64>) {
         let symbolic = symbolic_cholesky_with(
             n,
             col_ptr,
@@ -428,11 +449,22 @@ mod tests {
                 Default::default(),
             )
             .unwrap();
+        (symbolic, factor)
+    }
+
+    fn check_ordering(
+        n: usize,
+        matrix: (&[usize], &[usize], &[f64]),
+        order: Option<&[usize]>,
+        seed: u64,
+        label: &str,
+    ) {
+        let (symbolic, factor) = factorize(n, matrix, order);
         let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
         // All rows, then a random fifth of them (a backward sweep over part of the factor).
         let some: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.2)).collect();
         for wanted in [(0..n).collect::<Vec<_>>(), some] {
-            check_rows(&symbolic, &factor, wanted, &mut rng, (nx, ny, nz));
+            check_rows(&symbolic, &factor, wanted, &mut rng, label);
         }
     }
 
@@ -441,11 +473,11 @@ mod tests {
         factor: &[f64],
         wanted: Vec<usize>,
         rng: &mut ChaCha8Rng,
-        (nx, ny, nz): (usize, usize, usize),
+        label: &str,
     ) {
         let n = symbolic.nrows();
         let Some(mut solver) = SparseRhsSolver::new(symbolic, wanted.clone()) else {
-            panic!("{nx}x{ny}x{nz}: not supernodal");
+            panic!("{label}: not supernodal");
         };
         if wanted.len() == n {
             // Every row wanted: the backward sweep is the whole factor.
@@ -476,7 +508,7 @@ mod tests {
                 let b = dense[i];
                 assert!(
                     (a - b).abs() <= 1e-12 * scale,
-                    "{nx}x{ny}x{nz} trial {trial} row {i}: sparse {a} vs faer {b}"
+                    "{label} trial {trial} row {i}: sparse {a} vs faer {b}"
                 );
             }
             // A batch with other columns gives this column bit for bit.
@@ -492,7 +524,7 @@ mod tests {
             assert_eq!(
                 bits(&outs[trial % MAX_BATCH]),
                 bits(&out),
-                "batched column {trial}"
+                "{label}: batched column {trial}"
             );
             for (o, c) in outs.iter().zip(&columns) {
                 let mut single = vec![0.0; wanted.len()];
@@ -512,5 +544,129 @@ mod tests {
         check(2, 1, 1, 1);
         check(6, 5, 4, 3);
         check(14, 13, 12, 4);
+    }
+
+    /// A test factor: name, rows, edges.
+    type Shape = (&'static str, usize, Vec<(usize, usize)>);
+
+    /// Factor shapes with different supernode structures: one row, no off-diagonal entries
+    /// (a forest of single rows), one edge, a path (a chain of thin supernodes), a dense block (one wide
+    /// supernode), a star (every row updates the hub), a forest of two lattices and isolated
+    /// rows (several roots), and a random sparse graph.
+    fn factor_shapes() -> Vec<Shape> {
+        let mut rng = ChaCha8Rng::seed_from_u64(17);
+        let dense: Vec<(usize, usize)> = (0..40)
+            .flat_map(|a| (a + 1..40).map(move |b| (a, b)))
+            .collect();
+        let mut forest = lattice_edges(4, 4, 3, 0);
+        forest.extend(lattice_edges(5, 3, 2, 48));
+        let mut random: Vec<(usize, usize)> = (0..900)
+            .map(|_| (rng.random_range(0..300), rng.random_range(0..300)))
+            .filter(|(a, b)| a != b)
+            .map(|(a, b): (usize, usize)| (a.min(b), a.max(b)))
+            .collect();
+        random.sort_unstable();
+        random.dedup();
+        vec![
+            ("one row", 1, vec![]),
+            ("diagonal", 20, vec![]),
+            ("one edge", 2, vec![(0, 1)]),
+            ("path", 60, (1..60).map(|i| (i - 1, i)).collect()),
+            ("dense", 40, dense),
+            ("star", 50, (1..50).map(|i| (0, i)).collect()),
+            ("forest", 48 + 30 + 7, forest),
+            ("random", 300, random),
+            ("lattice", 9 * 8 * 7, lattice_edges(9, 8, 7, 0)),
+        ]
+    }
+
+    /// Guard of the faer version pin (pnm/Cargo.toml): on factors of several shapes, under
+    /// AMD and under the nested-dissection order, the layout the sparse solve reads
+    /// ([`supernode`], the parent of a supernode from its first off-diagonal row, the inverse
+    /// permutation from `arrays().1`) is the one faer's public per-supernode view reports, the
+    /// supernodes form an elimination forest in ascending order (each off-diagonal row lies in
+    /// an ancestor), and the solve agrees with faer's own solve. Fails if a faer release moves
+    /// any of these.
+    #[test]
+    fn faer_supernodal_layout_is_what_the_sparse_solve_reads() {
+        use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
+        for (seed, (name, n, edges)) in factor_shapes().into_iter().enumerate() {
+            let (col_ptr, row_idx, values) = spd_matrix(n, &edges, |_| 0.05, seed as u64);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed as u64 + 100);
+            let positions: Vec<[f64; 3]> = (0..n)
+                .map(|_| [rng.random(), rng.random(), rng.random()])
+                .collect();
+            let nd = super::super::ordering::nested_dissection(&positions, &col_ptr, &row_idx);
+            for (order_name, order) in [("AMD", None), ("dissection", Some(nd.as_slice()))] {
+                let label = format!("{name}, {order_name}");
+                let (symbolic, factor) = factorize(n, (&col_ptr, &row_idx, &values), order);
+                let SymbolicCholeskyRaw::Supernodal(s) = symbolic.raw() else {
+                    // faer keeps a factor without off-diagonal entries simplicial even when
+                    // asked for supernodal storage; the bordered solver then takes the
+                    // general solve (SparseRhsSolver::new gives None).
+                    assert!(
+                        edges.is_empty(),
+                        "{label}: simplicial despite FORCE_SUPERNODAL"
+                    );
+                    assert!(SparseRhsSolver::new(&symbolic, (0..n).collect()).is_none());
+                    continue;
+                };
+                let solver = SparseRhsSolver::new(&symbolic, (0..n).collect()).unwrap();
+                // The permutation: `position` inverts the forward array.
+                if let Some(p) = symbolic.perm() {
+                    let (forward, inverse) = p.arrays();
+                    for r in 0..n {
+                        assert_eq!(forward[inverse[r]], r, "{label}: permutation arrays");
+                        assert_eq!(solver.position[r], inverse[r], "{label}");
+                    }
+                }
+                let public = SupernodalLltRef::new(s, &factor);
+                let ns = s.n_supernodes();
+                assert_eq!(s.supernode_begin()[0], 0, "{label}");
+                assert_eq!(s.supernode_end()[ns - 1], n, "{label}");
+                for k in 0..ns {
+                    let (start, width, rows, block) = supernode(s, &factor, k);
+                    let view = public.supernode(k);
+                    assert_eq!(start, view.start(), "{label}: supernode {k} start");
+                    assert_eq!(rows, view.pattern(), "{label}: supernode {k} rows");
+                    let m = view.val();
+                    let height = width + rows.len();
+                    assert_eq!((m.nrows(), m.ncols()), (height, width), "{label}: {k}");
+                    assert_eq!(block.len(), height * width, "{label}: supernode {k} block");
+                    for j in 0..width {
+                        for i in j..height {
+                            assert_eq!(
+                                block[j * height + i].to_bits(),
+                                m[(i, j)].to_bits(),
+                                "{label}: supernode {k} entry ({i}, {j})"
+                            );
+                        }
+                    }
+                    // Ascending off-diagonal rows below the supernode, each in an ancestor.
+                    assert!(rows.windows(2).all(|w| w[0] < w[1]), "{label}: {k}");
+                    assert!(rows.iter().all(|&r| r >= start + width), "{label}: {k}");
+                    for &r in rows {
+                        let target = solver.supernode_of[r] as usize;
+                        let mut a = solver.parent[k].map(Supernode::index);
+                        while let Some(x) = a {
+                            assert!(x > k, "{label}: parent before child");
+                            if x == target {
+                                break;
+                            }
+                            a = solver.parent[x].map(Supernode::index);
+                        }
+                        assert_eq!(
+                            a,
+                            Some(target),
+                            "{label}: row {r} of {k} not in an ancestor"
+                        );
+                    }
+                }
+                let some: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.3)).collect();
+                for wanted in [(0..n).collect::<Vec<_>>(), some] {
+                    check_rows(&symbolic, &factor, wanted, &mut rng, &label);
+                }
+            }
+        }
     }
 }
