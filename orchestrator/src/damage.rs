@@ -37,6 +37,9 @@ pub struct DamageSummary {
     pub broken_tension: u64,
     /// Broken in shear (mode 2).
     pub broken_shear: u64,
+    /// Broken with the mode unknown (a DEM whose break rule does not tell the modes apart,
+    /// protocol version 3).
+    pub broken_mode_unknown: u64,
     /// bonds_broken / bonds_initiated, %.
     pub damage_percent: f64,
     /// broken_tension / bonds_initiated, %.
@@ -80,6 +83,7 @@ impl DamageSummary {
             bonds_broken: 0,
             broken_tension: 0,
             broken_shear: 0,
+            broken_mode_unknown: 0,
             damage_percent: 0.0,
             damage_tension_percent: 0.0,
             damage_shear_percent: 0.0,
@@ -105,7 +109,7 @@ impl DamageSummary {
             match b.mode() {
                 Some(BreakMode::Tension) => self.broken_tension += 1,
                 Some(BreakMode::Shear) => self.broken_shear += 1,
-                None => {}
+                Some(BreakMode::Unknown) | None => self.broken_mode_unknown += 1,
             }
             self.bonds_broken += 1;
         }
@@ -171,13 +175,19 @@ mod tests {
             BondBreak::new(0, [0, 1], BreakMode::Tension, [0.0; 3]),
             BondBreak::new(3, [2, 5], BreakMode::Shear, [0.0; 3]),
             BondBreak::new(4, [2, 6], BreakMode::Tension, [0.0; 3]),
+            BondBreak::new(5, [3, 6], BreakMode::Unknown, [0.0; 3]),
         ];
         let p = d.record(&pnm, &dem, &breaks);
         assert_eq!(
-            (d.broken_tension, d.broken_shear, d.bonds_broken),
-            (2, 1, 3)
+            (
+                d.broken_tension,
+                d.broken_shear,
+                d.broken_mode_unknown,
+                d.bonds_broken
+            ),
+            (2, 1, 1, 4)
         );
-        assert_eq!(p.damage_percent, 37.5);
+        assert_eq!(p.damage_percent, 50.0);
         assert_eq!(d.damage_tension_percent, 25.0);
         assert_eq!(d.pi, Some(2.0 * 3e-4 / 4e-4));
         assert_eq!(d.first_break_saturation, Some(0.5));

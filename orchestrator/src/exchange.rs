@@ -235,6 +235,7 @@ impl Exchange {
         })?;
         validate::step("dem-report", dem.coupling_step, step).map_err(err)?;
         for b in &broken {
+            // Modes 1, 2 and 3 (unknown, for a DEM whose break rule cannot tell) are valid.
             let bad = b.mode().is_none()
                 || b.particles.iter().any(|&p| p >= accepted.particle_count)
                 || b.bond_id >= accepted.bond_count

@@ -87,7 +87,8 @@ impl Results {
             let mode = match b.mode() {
                 Some(BreakMode::Tension) => "tension",
                 Some(BreakMode::Shear) => "shear",
-                None => "unknown",
+                // Validated by the exchange: only a DEM that cannot tell the mode sends it.
+                Some(BreakMode::Unknown) | None => "unknown",
             };
             writeln!(
                 self.bonds,

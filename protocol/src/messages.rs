@@ -14,8 +14,9 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Version of the message layouts and exchange order described in PROTOCOL.md.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// Version of the message layouts, value sets and exchange order described in PROTOCOL.md.
+/// Version 3 added [`BreakMode::Unknown`] (a value-set change; no layout changed).
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Unit system tag carried in [`Hello::units`]: metres, kilograms, seconds, newtons.
 pub const UNITS_SI: u32 = 0x0000_5349; // "SI"
@@ -230,6 +231,9 @@ pub enum BreakMode {
     Tension = 1,
     /// Mode 2: shear force beyond the Mohr-Coulomb limit.
     Shear = 2,
+    /// The DEM cannot tell how the bond failed (its break rule does not separate the modes).
+    /// Added in protocol version 3.
+    Unknown = 3,
 }
 
 /// One broken bond (element of the `dem-report` payload).
@@ -241,7 +245,7 @@ pub struct BondBreak {
     pub bond_id: u64,
     /// Particle ids of the bond, lower first.
     pub particles: [u64; 2],
-    /// [`BreakMode`] as `u32`.
+    /// [`BreakMode`] as `u32`: 1 tension, 2 shear, 3 unknown.
     pub mode: u32,
     /// Zero.
     pub reserved: u32,
@@ -267,6 +271,7 @@ impl BondBreak {
         match self.mode {
             1 => Some(BreakMode::Tension),
             2 => Some(BreakMode::Shear),
+            3 => Some(BreakMode::Unknown),
             _ => None,
         }
     }
@@ -289,5 +294,23 @@ mod tests {
         assert_eq!(size_of::<PnmReport>(), 88);
         assert_eq!(size_of::<DemReportHeader>(), 56);
         assert_eq!(size_of::<BondBreak>(), 56);
+    }
+
+    /// Every mode value round-trips; 0 (zeroed memory) and anything above 3 are refused.
+    #[test]
+    fn break_modes_decode_from_the_wire() {
+        for mode in [BreakMode::Tension, BreakMode::Shear, BreakMode::Unknown] {
+            let b = BondBreak::new(0, [1, 0], mode, [0.0; 3]);
+            assert_eq!(b.mode(), Some(mode));
+            assert_eq!(b.particles, [0, 1]);
+        }
+        for wire in [0, 4, u32::MAX] {
+            let b = BondBreak {
+                mode: wire,
+                ..BondBreak::default()
+            };
+            assert_eq!(b.mode(), None, "mode {wire}");
+        }
+        assert_eq!(BreakMode::Unknown as u32, 3);
     }
 }
