@@ -46,6 +46,7 @@ from drysim_peer import (  # noqa: E402
     read_config,
     read_packing,
     serve_arguments,
+    write_positions,
 )
 
 # Commands rank 0 broadcasts to the other ranks (with the step and an exit code).
@@ -432,9 +433,12 @@ def serve(args, comm) -> int:
     finally:
         if peer is not None:
             peer.close()
+    final = engine.positions()  # collective
     if rank == 0:
         import json
 
+        # Final centres, for comparing engines and rank counts (not part of the protocol).
+        write_positions(os.path.join(args.work_dir, "positions.csv"), final)
         with open(os.path.join(args.work_dir, "timings.json"), "w") as f:
             json.dump(timings, f, indent=2)
         log(f"run finished: {steps} steps, {engine.steps} LAMMPS steps, "

@@ -42,6 +42,7 @@ from drysim_peer import (
     read_config,
     read_packing,
     serve_arguments,
+    write_positions,
 )
 
 
@@ -352,6 +353,8 @@ def serve(args) -> int:
             )
             timings["exchange"] += time.perf_counter() - t
             steps += 1
+    # Final centres, for comparing engines (not part of the protocol).
+    write_positions(os.path.join(args.work_dir, "positions.csv"), aggregate.pos)
     with open(os.path.join(args.work_dir, "timings.json"), "w") as f:
         json.dump(timings, f, indent=2)
     print(f"INFO run finished: {steps} steps", file=sys.stderr, flush=True)

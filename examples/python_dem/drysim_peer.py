@@ -618,6 +618,17 @@ class DemPeer:
         return False
 
 
+def write_positions(path: str, centres: np.ndarray) -> None:
+    """`id,x,y,z` (m) with the shortest text that reads back as the same doubles; written to a
+    temporary name and renamed."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write("id,x,y,z\n")
+        for i, (x, y, z) in enumerate(centres.tolist()):
+            f.write(f"{i},{x!r},{y!r},{z!r}\n")
+    os.replace(tmp, path)
+
+
 def fail(message: str, code: int) -> int:
     """One line on standard error (the orchestrator quotes it) and the exit code."""
     print(f"ERROR {message}", file=sys.stderr, flush=True)

@@ -1,0 +1,446 @@
+//! External DEM engines in real coupled runs: the Python peer of `examples/python_dem` and
+//! LAMMPS over MPI (`adapters/lammps`), each installed by its own setup script into a pinned
+//! virtual environment under `target/` (cached: a second call does nothing).
+//!
+//! One-way coupling: the forces do not depend on the DEM, so `forces.csv` must equal dem-proc's
+//! byte for byte whatever plays the DEM role. LAMMPS is also checked against dem-proc under the
+//! same load (bond normal forces at equilibrium), for repeatability at a fixed rank count, for
+//! settings it refuses, and for clean ends when a rank or mpirun dies.
+
+use integration_tests::*;
+use protocol::exit_code;
+use protocol::services::RunId;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .canonicalize()
+        .expect("repository root")
+}
+
+/// Runs a setup script once per test process; panics with its output if it fails.
+fn setup(script: &str, done: &'static OnceLock<()>) {
+    done.get_or_init(|| {
+        let out = Command::new(repo().join(script))
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run {script}: {e}"));
+        assert!(
+            out.status.success(),
+            "{script} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    });
+}
+
+fn python_peer() -> PathBuf {
+    static DONE: OnceLock<()> = OnceLock::new();
+    setup("examples/python_dem/setup.sh", &DONE);
+    repo().join("examples/python_dem/run-dem.sh")
+}
+
+fn lammps() -> PathBuf {
+    static DONE: OnceLock<()> = OnceLock::new();
+    setup("adapters/lammps/setup.sh", &DONE);
+    repo().join("adapters/lammps/drysim-lammps")
+}
+
+/// A Mono 100 config (the committed packing) in `dir`: `extra` TOML lines are appended, and the
+/// DEM is `program args` when given.
+fn mono100(dir: &Path, name: &str, extra: &str, dem: Option<(&Path, &[&str])>) -> PathBuf {
+    let packings = repo().join("configs/packings/mono100.csv");
+    let mut text = format!(
+        "[run]\nname = \"{name}\"\nseed = 100\npacking = {p:?}\n\n[network]\nboundary_layer_packing = {p:?}\nboundary_layer_thickness = 2.4e-3\n\n",
+        p = packings.display().to_string()
+    );
+    text.push_str(extra);
+    if let Some((program, args)) = dem {
+        let args: Vec<String> = args.iter().map(|a| format!("{a:?}")).collect();
+        text.push_str(&format!(
+            "\n[processes.dem]\nprogram = {:?}\nargs = [{}]\n",
+            program.display().to_string(),
+            args.join(", ")
+        ));
+    }
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).expect("write config");
+    path
+}
+
+/// The calibration preset, coupling every 0.05 of saturation (21 steps to dry).
+const CALIBRATION: &str =
+    "[coupling]\nsaturation_interval = 0.05\n{mode}\n[dem]\nstrength_scale = 1e-3\n";
+
+fn calibration(mode: &str, max_steps: Option<u64>) -> String {
+    let mut lines = format!("mode = \"{mode}\"\n");
+    if let Some(m) = max_steps {
+        lines.push_str(&format!("max_steps = {m}\n"));
+    }
+    CALIBRATION.replace("{mode}\n", &lines)
+}
+
+fn run_ok(config: &Path, out: &Path, tag: &str) -> String {
+    let run_id = unique_run_id(tag);
+    let finished = run_orchestrator(config, out, &run_id);
+    assert_eq!(finished.code, Some(0), "{tag}: {}", finished.stderr);
+    let left = protocol::resources::leftovers(&RunId::new(&run_id).expect("run id"));
+    assert!(left.is_empty(), "{tag} left {left:?}");
+    run_id
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn damage(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&read(&out.join("damage.json"))).expect("damage.json")
+}
+
+/// Centres of `positions.csv` (`id,x,y,z`, written by both external engines at the end).
+fn positions(path: &Path) -> Vec<[f64; 3]> {
+    read(path)
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l
+                .split(',')
+                .skip(1)
+                .map(|x| x.parse().expect("x"))
+                .collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
+#[test]
+fn python_peer_runs_one_way_and_two_way_and_leaves_the_forces_untouched() {
+    let program = python_peer();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let reference = mono100(dir.path(), "ref", &calibration("one-way", Some(8)), None);
+    let one_way = mono100(
+        dir.path(),
+        "py1",
+        &calibration("one-way", Some(8)),
+        Some((&program, &[])),
+    );
+    let two_way = mono100(
+        dir.path(),
+        "py2",
+        &calibration("two-way", Some(4)),
+        Some((&program, &[])),
+    );
+    let (r, a, b) = (
+        dir.path().join("r"),
+        dir.path().join("a"),
+        dir.path().join("b"),
+    );
+    run_ok(&reference, &r, "ref");
+    run_ok(&one_way, &a, "py-one-way");
+    run_ok(&two_way, &b, "py-two-way");
+    assert_eq!(
+        std::fs::read(a.join("forces.csv")).expect("forces"),
+        std::fs::read(r.join("forces.csv")).expect("forces"),
+        "one-way forces depend only on the PNM"
+    );
+    let (d_ref, d_py) = (damage(&r), damage(&a));
+    assert_eq!(d_py["bonds_initiated"], d_ref["bonds_initiated"]);
+    assert_eq!(d_py["coupling_steps"], 8);
+    // The peer is a DEM: the calibration load breaks bonds, as in dem-proc, and the relaxation
+    // converges at every step.
+    assert!(d_py["bonds_broken"].as_u64().expect("broken") > 0);
+    assert!(d_ref["bonds_broken"].as_u64().expect("broken") > 0);
+    let steps = read(&a.join("steps.csv"));
+    for row in steps.lines().skip(1) {
+        let f: Vec<&str> = row.split(',').collect();
+        assert_eq!(f[11], "1", "converged: {row}");
+    }
+    // Two-way: positions went back every step and the particles moved under the forces.
+    assert_eq!(damage(&b)["coupling_steps"], 4);
+    // The packing's columns are id,x,y,z,radius: the first three after the id are the centre.
+    let x0 = positions(&repo().join("configs/packings/mono100.csv"));
+    let x1 = positions(&b.join("dem-proc/positions.csv"));
+    let moved = x0
+        .iter()
+        .zip(&x1)
+        .map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
+    assert!(
+        moved > 0.0 && moved < 1e-4,
+        "largest displacement {moved} m"
+    );
+}
+
+#[test]
+fn lammps_one_way_forces_equal_dem_proc_for_one_and_two_ranks_and_repeat_at_a_rank_count() {
+    let program = lammps();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let extra = calibration("one-way", None);
+    let reference = mono100(dir.path(), "ref", &extra, None);
+    let np1 = mono100(dir.path(), "np1", &extra, Some((&program, &["--np", "1"])));
+    let np2 = mono100(dir.path(), "np2", &extra, Some((&program, &["--np", "2"])));
+    let outs: Vec<PathBuf> = ["r", "n1", "n2", "n2b"]
+        .iter()
+        .map(|n| dir.path().join(n))
+        .collect();
+    for (config, out) in [&reference, &np1, &np2, &np2].iter().zip(&outs) {
+        run_ok(config, out, "lammps-one-way");
+    }
+    let forces = std::fs::read(outs[0].join("forces.csv")).expect("forces");
+    for out in &outs[1..] {
+        assert_eq!(
+            std::fs::read(out.join("forces.csv")).expect("forces"),
+            forces
+        );
+        assert_eq!(
+            damage(out)["bonds_initiated"],
+            damage(&outs[0])["bonds_initiated"]
+        );
+        assert!(damage(out)["bonds_broken"].as_u64().expect("broken") > 0);
+    }
+    // The same rank count gives the same bits (MPI reductions in a fixed order).
+    for name in ["steps.csv", "bonds.csv", "dem-proc/positions.csv"] {
+        assert_eq!(
+            read(&outs[2].join(name)),
+            read(&outs[3].join(name)),
+            "{name} differs between two runs with 2 ranks"
+        );
+    }
+}
+
+/// Bond normal forces k_n (d0 - d) at the centres `x` of one equilibrium.
+fn bond_normal_forces(x: &[[f64; 3]]) -> Vec<f64> {
+    let packing = protocol::packing::Packing::read(&repo().join("configs/packings/mono100.csv"))
+        .expect("packing");
+    let s = packing.spheres();
+    let e = protocol::config::DemConfig::default().young_modulus;
+    let mut out = Vec::new();
+    let dist = |a: [f64; 3], b: [f64; 3]| {
+        let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    };
+    for i in 0..s.len() {
+        for j in i + 1..s.len() {
+            let d0 = dist(s[i].centre, s[j].centre);
+            if d0 <= s[i].radius + s[j].radius {
+                let kn = 2.0 * e * s[i].radius * s[j].radius / (s[i].radius + s[j].radius);
+                out.push(kn * (d0 - dist(x[i], x[j])));
+            }
+        }
+    }
+    out
+}
+
+/// The points of a `vtk/bonds_*.vtp` frame (dem-proc writes shortest round-trip doubles).
+fn frame_points(path: &Path) -> Vec<[f64; 3]> {
+    let text = read(path);
+    let start = text.find("<Points>").expect("<Points>");
+    let body = &text[start..];
+    let open = body.find('>').expect(">") + 1;
+    let values = &body[open..];
+    let values = &values[values.find('>').expect("DataArray") + 1..];
+    let values = &values[..values.find('<').expect("</DataArray>")];
+    let v: Vec<f64> = values
+        .split_whitespace()
+        .map(|x| x.parse().expect("number"))
+        .collect();
+    v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+#[test]
+fn lammps_and_dem_proc_agree_on_the_bond_forces_of_one_equilibrium() {
+    let program = lammps();
+    let dir = tempfile::tempdir().expect("tempdir");
+    // Tab. 4.1 strengths (no bond breaks), the first coupling step's load.
+    let extra = "[coupling]\nmax_steps = 1\n";
+    let reference = mono100(dir.path(), "ref", extra, None);
+    let engine = mono100(dir.path(), "lmp", extra, Some((&program, &["--np", "1"])));
+    let (r, l) = (dir.path().join("r"), dir.path().join("l"));
+    run_ok(&reference, &r, "eq-ref");
+    run_ok(&engine, &l, "eq-lammps");
+    let a = bond_normal_forces(&frame_points(&r.join("vtk/bonds_000000.vtp")));
+    let b = bond_normal_forces(&positions(&l.join("dem-proc/positions.csv")));
+    assert_eq!(a.len(), b.len());
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let diff: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x - y).collect();
+    let relative = norm(&diff) / norm(&a);
+    let max_a = a.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let max_b = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    eprintln!("bond normal forces: relative L2 difference {relative:.4}, max {max_a:.4e} vs {max_b:.4e} N");
+    // Stated tolerance (docs/external-engines.md): 5 % in L2 over all bonds, 2 % on the
+    // largest bond force; measured 3.4 % and 0.5 %.
+    assert!(relative < 0.05, "relative L2 difference {relative}");
+    assert!((max_a - max_b).abs() < 0.02 * max_a, "{max_a} vs {max_b}");
+}
+
+#[test]
+fn lammps_adapter_refuses_settings_it_cannot_honour() {
+    let program = lammps();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = mono100(
+        dir.path(),
+        "refused",
+        "[dem]\ntime_step_safety = 0.9\n",
+        Some((&program, &["--np", "2"])),
+    );
+    let out = dir.path().join("out");
+    let run_id = unique_run_id("refuse");
+    let finished = run_orchestrator(&config, &out, &run_id);
+    assert_eq!(
+        finished.code,
+        Some(i32::from(exit_code::CONFIG)),
+        "{}",
+        finished.stderr
+    );
+    assert!(
+        finished.stderr.contains("time_step_safety"),
+        "{}",
+        finished.stderr
+    );
+    assert!(protocol::resources::leftovers(&RunId::new(&run_id).expect("id")).is_empty());
+}
+
+/// Pids of the processes whose command line contains `needle` and the run id.
+fn pids_with(needle: &str, run_id: &str) -> Vec<i32> {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|e| {
+            let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+            let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+            let text = String::from_utf8_lossy(&cmd).replace('\0', " ");
+            (text.contains(needle) && text.contains(run_id)).then_some(pid)
+        })
+        .collect()
+}
+
+/// The MPI rank of a process, from its environment (hydra sets PMI_RANK).
+fn rank_of(pid: i32) -> Option<u32> {
+    let env = std::fs::read(format!("/proc/{pid}/environ")).ok()?;
+    env.split(|&b| b == 0)
+        .find_map(|kv| kv.strip_prefix(b"PMI_RANK="))
+        .and_then(|v| std::str::from_utf8(v).ok()?.parse().ok())
+}
+
+/// Starts a long two-rank run, kills the process `victim` picks once 3 steps are on disk, and
+/// checks the clean end: exit 7 naming dem-proc, complete steps kept, no shared memory and no
+/// process of the run left.
+fn kill_during_run(tag: &str, victim: impl Fn(&str) -> Option<i32>) {
+    let program = lammps();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = mono100(
+        dir.path(),
+        tag,
+        "[dem]\nstrength_scale = 1e-3\n",
+        Some((&program, &["--np", "2"])),
+    );
+    let out = dir.path().join("out");
+    let run_id = unique_run_id(tag);
+    let child = Command::new(workspace_binary("orchestrator"))
+        .args(["run", &config.display().to_string(), "--out"])
+        .arg(&out)
+        .args(["--run-id", &run_id])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("orchestrator");
+    let started = Instant::now();
+    let pid = loop {
+        assert!(
+            started.elapsed() < Duration::from_secs(180),
+            "{tag}: no 3 steps"
+        );
+        let lines = std::fs::read_to_string(out.join("steps.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if lines > 3 {
+            if let Some(pid) = victim(&run_id) {
+                break pid;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // SAFETY: kill(2) on a pid just read from /proc; a stale pid fails harmlessly.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
+    let output = child.wait_with_output().expect("orchestrator");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(i32::from(exit_code::PEER_FAILED)),
+        "{tag}: {stderr}"
+    );
+    assert!(stderr.contains("dem-proc (pid"), "{tag}: {stderr}");
+    let steps = completed_steps(&out);
+    assert!(steps.len() >= 3, "{tag}: {} steps kept", steps.len());
+    assert_eq!(steps, (0..steps.len() as u64).collect::<Vec<_>>());
+    let run: serde_json::Value = serde_json::from_str(&read(&out.join("run.json"))).expect("json");
+    assert_eq!(run["status"], "failed");
+    let left = protocol::resources::leftovers(&RunId::new(&run_id).expect("id"));
+    assert!(left.is_empty(), "{tag} left {left:?}");
+    // Every rank is gone (hydra ends the others; rank 0 also watches the orchestrator).
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !pids_with("drysim_lammps.py", &run_id).is_empty() {
+        assert!(Instant::now() < deadline, "{tag}: ranks still running");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn killing_a_rank_or_mpirun_stops_the_run_cleanly() {
+    let rank = |k: u32| {
+        move |run_id: &str| {
+            pids_with("drysim_lammps.py", run_id)
+                .into_iter()
+                .find(|&p| rank_of(p) == Some(k) && !is_mpirun(p))
+        }
+    };
+    kill_during_run("kill-rank1", rank(1));
+    kill_during_run("kill-rank0", rank(0));
+    kill_during_run("kill-mpirun", |run_id| {
+        pids_with("drysim_lammps.py", run_id)
+            .into_iter()
+            .find(|&p| is_mpirun(p))
+    });
+}
+
+fn is_mpirun(pid: i32) -> bool {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .map(|c| {
+            c.split(|&b| b == 0)
+                .next()
+                .is_some_and(|a| a.ends_with(b"mpirun"))
+        })
+        .unwrap_or(false)
+}
+
+#[test]
+fn a_results_directory_that_holds_a_run_is_refused_with_its_own_exit_code() {
+    let fixture = Fixture::new(10);
+    let config = fixture.config(&Setup {
+        max_steps: 2,
+        ..Setup::default()
+    });
+    let first = run_orchestrator(&config, &fixture.out(), &unique_run_id("exists"));
+    assert_eq!(first.code, Some(0), "{}", first.stderr);
+    let before = read(&fixture.out().join("run.json"));
+    let second = run_orchestrator(&config, &fixture.out(), &unique_run_id("exists"));
+    assert_eq!(
+        second.code,
+        Some(i32::from(exit_code::RESULTS_EXIST)),
+        "{}",
+        second.stderr
+    );
+    assert!(
+        second.stderr.contains("already holds a run"),
+        "{}",
+        second.stderr
+    );
+    assert_eq!(
+        read(&fixture.out().join("run.json")),
+        before,
+        "nothing rewritten"
+    );
+}
