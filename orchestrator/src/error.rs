@@ -34,6 +34,9 @@ pub enum RunError {
     /// The packing or another input file was refused.
     #[error("{0}")]
     Input(String),
+    /// The results directory already holds a run; it is left untouched.
+    #[error("{0}")]
+    ResultsExist(String),
     /// The results directory could not be written.
     #[error("cannot write {what}: {reason}")]
     Io {
@@ -85,6 +88,7 @@ impl RunError {
         match self {
             Self::Config(_) | Self::Spawn { .. } => exit_code::CONFIG,
             Self::Input(_) => exit_code::INPUT,
+            Self::ResultsExist(_) => exit_code::RESULTS_EXIST,
             Self::Io { .. } => exit_code::FAILURE,
             // A peer that refused its input or the exchange passes its reason on; a crash, a
             // kill or an internal error is a peer failure.

@@ -72,7 +72,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         Some((path, packing))
     };
     if request.out.join("run.json").exists() {
-        return Err(RunError::Input(format!(
+        return Err(RunError::ResultsExist(format!(
             "results directory {} already holds a run; choose another --out or move it away",
             request.out.display()
         )));

@@ -23,6 +23,9 @@ pub mod exit_code {
     pub const PEER_FAILED: u8 = 7;
     /// The requested feature is not implemented yet.
     pub const NOT_IMPLEMENTED: u8 = 8;
+    /// The results directory already holds a run (`run.json` exists); nothing was written
+    /// (orchestrator only).
+    pub const RESULTS_EXIST: u8 = 9;
     /// Stopped by SIGINT/SIGTERM (Ctrl-C) after an orderly shutdown.
     pub const INTERRUPTED: u8 = 130;
 }
