@@ -555,8 +555,28 @@ def log(message: str) -> None:
     print(f"INFO {message}", file=sys.stderr, flush=True)
 
 
+def unlink_mpi_shared_memory(comm) -> None:
+    """Removes the names of MPICH's shared-memory segments from /dev/shm once every rank has
+    mapped them (the mappings stay valid). MPICH unlinks them only in MPI_Finalize, so a killed
+    rank would otherwise leave them behind. Each rank removes those it has mapped itself: the
+    segments of this job, never another job's."""
+    comm.Barrier()
+    try:
+        with open("/proc/self/maps") as maps:
+            names = {line.split()[-1] for line in maps if "/dev/shm/mpich" in line}
+    except OSError:
+        names = set()
+    comm.Barrier()  # nobody unlinks before every rank has read its own maps
+    for name in sorted(names):
+        try:
+            os.unlink(name)
+        except FileNotFoundError:
+            pass
+
+
 def main(argv) -> int:
     comm = MPI.COMM_WORLD
+    unlink_mpi_shared_memory(comm)
     try:
         args = serve_arguments(argv, "LAMMPS adapter for drysim (run under mpirun)")
     except SystemExit as e:
