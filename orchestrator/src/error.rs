@@ -125,9 +125,8 @@ impl RunError {
             Self::Packing(e) => e.exit_code(),
             // A program that cannot be started is a configuration refused (PROTOCOL.md).
             Self::Spawn { .. } => exit_code::CONFIG,
-            Self::BoundaryLayerPacking { .. } | Self::ResultsTaken(_) | Self::Generate { .. } => {
-                exit_code::INPUT
-            }
+            Self::BoundaryLayerPacking { .. } | Self::Generate { .. } => exit_code::INPUT,
+            Self::ResultsTaken(_) => exit_code::RESULTS_EXIST,
             Self::BuiltinConfig(_) | Self::Io { .. } | Self::Table(_) => exit_code::FAILURE,
             // A peer that refused its input or the exchange passes its reason on; a crash, a
             // kill or an internal error is a peer failure.

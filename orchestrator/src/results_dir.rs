@@ -207,7 +207,8 @@ impl Results {
                 mode: match b.mode() {
                     Some(BreakMode::Tension) => "tension",
                     Some(BreakMode::Shear) => "shear",
-                    None => "unknown",
+                    // The exchange refuses any other wire value, so `None` cannot reach here.
+                    Some(BreakMode::Unknown) | None => "unknown",
                 },
                 x: b.position[0],
                 y: b.position[1],

@@ -31,6 +31,9 @@ pub mod exit_code {
     /// The requested feature is not implemented (for peers of your own: e.g. a DEM that
     /// supports only one-way coupling). No drysim process uses it today.
     pub const NOT_IMPLEMENTED: u8 = 8;
+    /// The results directory already holds a run (`run.json` exists); nothing was written
+    /// (orchestrator only).
+    pub const RESULTS_EXIST: u8 = 9;
     /// Stopped by SIGINT/SIGTERM (Ctrl-C) after an orderly shutdown.
     pub const INTERRUPTED: u8 = 130;
 
