@@ -11,12 +11,26 @@ use super::order::SplitMix;
 use super::predicates::{orient2d, orient3d, power_test_2d_perturbed, power_test_perturbed, Site};
 use super::WeightedPoint;
 
-/// The infinite vertex.
-pub(crate) const INF: u32 = u32::MAX;
-/// Marks a free cell slot (in `v[0]`).
-const DEAD: u32 = u32::MAX - 1;
-/// A neighbour not yet linked.
-const UNSET: u32 = u32::MAX;
+// Sentinels. Vertex ids and cell ids live in different arrays; each sentinel has a value of its
+// own, so one mistaken for another never matches.
+
+/// The infinite vertex (a vertex id: no point has it, input indices stay below 2^32 - 2).
+const INF: u32 = u32::MAX;
+/// Marks a free cell slot, in `v[0]` (a vertex id no point has).
+const FREE_SLOT: u32 = u32::MAX - 1;
+/// A neighbour not linked yet (a cell id no cell has: [`Builder::alloc`] stays below it).
+const UNLINKED: u32 = u32::MAX - 2;
+/// Most cell slots the working triangulation may hold (their ids stay below [`UNLINKED`]).
+pub(crate) const MAX_CELLS: usize = UNLINKED as usize;
+
+/// Why a point could not be inserted; both carry the point's input index.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum InsertError {
+    /// The structure became inconsistent (a guard: exact predicates exclude it).
+    Inconsistent(usize),
+    /// The insertion needs more than [`MAX_CELLS`] cell slots.
+    TooManyCells(usize),
+}
 
 /// A cell of the working triangulation. Finite cells are positively oriented; an infinite cell
 /// is oriented so that replacing `INF` by a point strictly outside its hull facet gives a
@@ -25,6 +39,13 @@ const UNSET: u32 = u32::MAX;
 pub(crate) struct TCell {
     pub v: [u32; 4],
     pub n: [u32; 4],
+}
+
+impl TCell {
+    /// A live cell without the infinite vertex.
+    pub fn is_finite(&self) -> bool {
+        self.v[0] != FREE_SLOT && !self.v.contains(&INF)
+    }
 }
 
 /// The working triangulation and the scratch buffers of insertion.
@@ -86,14 +107,17 @@ impl<'a> Builder<'a> {
         if b.orient(v) < 0 {
             v.swap(0, 1);
         }
-        b.cells.push(TCell { v, n: [UNSET; 4] });
+        b.cells.push(TCell {
+            v,
+            n: [UNLINKED; 4],
+        });
         for j in 0..4 {
             let mut w = v;
             w[j] = INF;
             w.swap((j + 1) % 4, (j + 2) % 4);
             b.cells.push(TCell {
                 v: w,
-                n: [UNSET; 4],
+                n: [UNLINKED; 4],
             });
         }
         // Link the five cells by matching facets (brute force).
@@ -182,18 +206,18 @@ impl<'a> Builder<'a> {
                 .unwrap_or(0);
             c = self.cells[c as usize].n[j];
         }
-        let mut prev = UNSET;
+        let mut prev = None;
         for _ in 0..=self.cells.len() {
             let cell = self.cells[c as usize];
             if cell.v.contains(&INF) {
                 return Some(c);
             }
             let start = (self.rng.next_u64() & 3) as usize;
-            let mut next = UNSET;
+            let mut next = None;
             for t in 0..4 {
                 let j = (start + t) & 3;
                 let nb = cell.n[j];
-                if nb == prev {
+                if Some(nb) == prev {
                     continue;
                 }
                 let mut p = [
@@ -204,35 +228,38 @@ impl<'a> Builder<'a> {
                 ];
                 p[j] = qp;
                 if orient3d(p[0], p[1], p[2], p[3]) < 0 {
-                    next = nb;
+                    next = Some(nb);
                     break;
                 }
             }
-            if next == UNSET {
+            let Some(next) = next else {
                 return Some(c);
-            }
-            prev = c;
+            };
+            prev = Some(c);
             c = next;
         }
         None
     }
 
-    fn alloc(&mut self, cell: TCell) -> u32 {
+    /// Stores `cell` in a free slot or a new one; `None` when a new slot would reach
+    /// [`MAX_CELLS`].
+    fn alloc(&mut self, cell: TCell) -> Option<u32> {
         if let Some(id) = self.free.pop() {
             self.cells[id as usize] = cell;
-            id
-        } else {
+            Some(id)
+        } else if self.cells.len() < MAX_CELLS {
             self.cells.push(cell);
             self.stamp.push(0);
-            (self.cells.len() - 1) as u32
+            Some((self.cells.len() - 1) as u32)
+        } else {
+            None
         }
     }
 
-    /// Inserts vertex `q`. Returns `Ok(false)` if `q` is hidden, `Err(input index of q)` if
-    /// the structure became inconsistent (a guard: exact predicates exclude it).
-    pub fn insert(&mut self, q: u32) -> Result<bool, usize> {
+    /// Inserts vertex `q`. Returns `Ok(false)` if `q` is hidden.
+    pub fn insert(&mut self, q: u32) -> Result<bool, InsertError> {
         let input = self.rank[q as usize] as usize;
-        let c0 = self.locate(q).ok_or(input)?;
+        let c0 = self.locate(q).ok_or(InsertError::Inconsistent(input))?;
         if !self.in_conflict(c0, q) {
             self.hidden.push(q);
             return Ok(false);
@@ -302,7 +329,7 @@ impl<'a> Builder<'a> {
         }
         for i in 0..self.conflict.len() {
             let c = self.conflict[i];
-            self.cells[c as usize].v[0] = DEAD;
+            self.cells[c as usize].v[0] = FREE_SLOT;
             self.free.push(c);
         }
         self.new_cells.clear();
@@ -319,9 +346,11 @@ impl<'a> Builder<'a> {
         let mask = size - 1;
         for i in 0..self.pending.len() {
             let (v, out, j, k) = self.pending[i];
-            let mut n = [UNSET; 4];
+            let mut n = [UNLINKED; 4];
             n[j as usize] = out;
-            let id = self.alloc(TCell { v, n });
+            let id = self
+                .alloc(TCell { v, n })
+                .ok_or(InsertError::TooManyCells(input))?;
             self.cells[out as usize].n[k] = id;
             self.new_cells.push(id);
             for f in 0..4u8 {
@@ -361,9 +390,9 @@ impl<'a> Builder<'a> {
         if self
             .new_cells
             .iter()
-            .any(|&c| self.cells[c as usize].n.contains(&UNSET))
+            .any(|&c| self.cells[c as usize].n.contains(&UNLINKED))
         {
-            return Err(input);
+            return Err(InsertError::Inconsistent(input));
         }
         self.last = *self
             .new_cells

@@ -10,6 +10,8 @@
 //! counts as infinitesimally heavier), so lattices full of ties triangulate consistently and the
 //! result depends only on the input. The design is described in `docs/triangulation.md`.
 
+#![deny(missing_docs)]
+
 mod build;
 mod expansion;
 mod order;
@@ -21,6 +23,8 @@ mod wide;
 
 pub use predicates::{orient3d, power_test};
 
+use std::num::NonZeroU32;
+
 /// One input point: centre and weight (weight = radius^2 for spheres).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WeightedPoint {
@@ -30,18 +34,48 @@ pub struct WeightedPoint {
     pub weight: f64,
 }
 
-/// Marks "no cell across this facet" (a facet on the convex hull).
-pub const NO_NEIGHBOUR: u32 = u32::MAX;
+/// The index of a cell in [`Triangulation::cells`].
+///
+/// Stored as the bitwise complement of the index in a [`NonZeroU32`], so `Option<CellId>` takes
+/// four bytes like the index itself (a [`Cell`] stays 32 bytes; the network of 1e6 spheres has
+/// about 6.5e6 cells) and every index below `u32::MAX` is representable.
+///
+/// ```
+/// use geometry::CellId;
+/// let id = CellId::new(7).unwrap();
+/// assert_eq!(id.index(), 7);
+/// assert_eq!(std::mem::size_of::<Option<CellId>>(), 4);
+/// assert!(CellId::new(u32::MAX).is_none());
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct CellId(NonZeroU32);
+
+impl CellId {
+    /// The id of cell `index`; `None` for `u32::MAX` (no triangulation has that many cells).
+    #[inline]
+    pub const fn new(index: u32) -> Option<Self> {
+        match NonZeroU32::new(!index) {
+            Some(bits) => Some(Self(bits)),
+            None => None,
+        }
+    }
+
+    /// The index into [`Triangulation::cells`].
+    #[inline]
+    pub const fn index(self) -> usize {
+        !self.0.get() as usize
+    }
+}
 
 /// A finite tetrahedron: input indices of its four vertices, positively oriented
-/// (`orient3d(v0, v1, v2, v3) > 0`), and `neighbours[j]` = index in `cells` of the cell across the
-/// facet opposite `vertices[j]` (or [`NO_NEIGHBOUR`]).
+/// (`orient3d(v0, v1, v2, v3) > 0`), and `neighbours[j]` = the cell across the facet opposite
+/// `vertices[j]` (`None` for a facet on the convex hull).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Cell {
     /// Input indices of the four vertices.
     pub vertices: [u32; 4],
-    /// Cell across the facet opposite each vertex, or [`NO_NEIGHBOUR`].
-    pub neighbours: [u32; 4],
+    /// Cell across the facet opposite each vertex; `None` on the convex hull.
+    pub neighbours: [Option<CellId>; 4],
 }
 
 /// The regular triangulation of a set of weighted points.
@@ -83,6 +117,10 @@ pub enum TriangulationError {
     /// More points than vertex indices (`u32`) can name.
     #[error("{0} points exceed the supported maximum of 2^32 - 2")]
     TooManyPoints(usize),
+    /// The working triangulation needs more cells than cell indices (`u32`) can name (at
+    /// about 6.5 cells per point that takes some 6e8 points).
+    #[error("more than {max} cells while inserting point {0}", max = build::MAX_CELLS)]
+    TooManyCells(usize),
 }
 
 /// Largest accepted coordinate magnitude: the power determinant has degree 5 in the
@@ -178,7 +216,10 @@ fn build_in_order(
     let mut b = build::Builder::new(&sorted, order, seed);
     for q in ids {
         if !seed.contains(&q) {
-            b.insert(q).map_err(TriangulationError::Internal)?;
+            b.insert(q).map_err(|e| match e {
+                build::InsertError::Inconsistent(input) => TriangulationError::Internal(input),
+                build::InsertError::TooManyCells(input) => TriangulationError::TooManyCells(input),
+            })?;
         }
     }
     Ok(Some(finish(b, order)))
@@ -200,22 +241,26 @@ fn seed_tetrahedron(pos: &[[f64; 3]], order: &[u32]) -> Option<[u32; 4]> {
     Some([a, b, c, d])
 }
 
-/// Compacts the finite cells into the public form, with input indices (`input[v]`).
+/// Compacts the finite cells into the public form, with input indices (`input[v]`): a working
+/// cell's id is its rank among the finite cells, in slot order; infinite and free slots get none.
 fn finish(b: build::Builder, input: &[u32]) -> Triangulation {
-    let mut index = vec![NO_NEIGHBOUR; b.cells.len()];
+    let mut id: Vec<Option<CellId>> = Vec::with_capacity(b.cells.len());
     let mut count = 0u32;
-    for (i, c) in b.cells.iter().enumerate() {
-        if c.v[0] < build::INF - 1 && !c.v.contains(&build::INF) {
-            index[i] = count;
+    for c in &b.cells {
+        if c.is_finite() {
+            // Fewer finite cells than working slots, and those stay below MAX_CELLS.
+            id.push(CellId::new(count));
             count += 1;
+        } else {
+            id.push(None);
         }
     }
     let mut cells = Vec::with_capacity(count as usize);
-    for (i, c) in b.cells.iter().enumerate() {
-        if index[i] != NO_NEIGHBOUR {
+    for (c, own) in b.cells.iter().zip(&id) {
+        if own.is_some() {
             cells.push(Cell {
                 vertices: c.v.map(|v| input[v as usize]),
-                neighbours: c.n.map(|x| index[x as usize]),
+                neighbours: c.n.map(|x| id[x as usize]),
             });
         }
     }

@@ -198,8 +198,7 @@ fn check_regular(points: &[WeightedPoint], t: &Triangulation) {
         // Neighbours: symmetric, sharing the facet; hull facets have all points inside.
         for j in 0..4 {
             let facet: BTreeSet<u32> = (0..4).filter(|&k| k != j).map(|k| c.vertices[k]).collect();
-            let nb = c.neighbours[j];
-            if nb == NO_NEIGHBOUR {
+            let Some(nb) = c.neighbours[j] else {
                 for q in &ips {
                     let mut w = p;
                     w[j] = *q;
@@ -208,19 +207,19 @@ fn check_regular(points: &[WeightedPoint], t: &Triangulation) {
                         "hull facet of cell {ci} has a point outside"
                     );
                 }
-            } else {
-                let d = &t.cells[nb as usize];
-                let back = d
-                    .neighbours
-                    .iter()
-                    .position(|&x| x == ci as u32)
-                    .expect("neighbour relation not symmetric");
-                let f2: BTreeSet<u32> = (0..4)
-                    .filter(|&k| k != back)
-                    .map(|k| d.vertices[k])
-                    .collect();
-                assert_eq!(facet, f2, "neighbours do not share the facet");
-            }
+                continue;
+            };
+            let d = &t.cells[nb.index()];
+            let back = d
+                .neighbours
+                .iter()
+                .position(|&x| x.map(CellId::index) == Some(ci))
+                .expect("neighbour relation not symmetric");
+            let f2: BTreeSet<u32> = (0..4)
+                .filter(|&k| k != back)
+                .map(|k| d.vertices[k])
+                .collect();
+            assert_eq!(facet, f2, "neighbours do not share the facet");
         }
     }
     // Each facet appears in at most two cells.
@@ -539,6 +538,67 @@ fn output_is_deterministic() {
     let a = triangulate(&pts).expect("spans 3D");
     let b = triangulate(&pts).expect("spans 3D");
     assert_eq!(a, b);
+}
+
+/// The cells, their order and their neighbours are pinned: pore ids (and so every drying result)
+/// follow the cell order, so a change of the construction that reorders cells must show here.
+/// The digests were taken with the construction of commit 29aebaa (the results baseline).
+#[test]
+fn cell_order_is_pinned() {
+    let mut rng = ChaCha8Rng::seed_from_u64(19);
+    let mut spheres = Vec::new();
+    for x in 0..12 {
+        for y in 0..12 {
+            for z in 0..12 {
+                let r: f64 = rng.random_range(0.5..1.0);
+                let slack = 1.0 - r;
+                let c =
+                    [x, y, z].map(|i| 2.0 * f64::from(i) + 1.0 + rng.random_range(-slack..=slack));
+                spheres.push(WeightedPoint {
+                    position: c,
+                    weight: r * r,
+                });
+                // A small sphere inside every third big one: hidden points.
+                if x % 3 == 0 {
+                    spheres.push(WeightedPoint {
+                        position: [c[0] + 0.1 * r, c[1], c[2]],
+                        weight: 0.09 * r * r,
+                    });
+                }
+            }
+        }
+    }
+    let random = with_walls(spheres, 0.0, 24.0);
+    // Touching spheres: full of exact ties.
+    let lattice = with_walls(fcc_lattice(7, 2.0), -1.5, 13.5);
+    for (name, pts, cells, hidden, expected) in [
+        ("random", random, 10877, 576, 0xef9c_642d_6c87_e9b7_u64),
+        ("fcc", lattice, 908, 0, 0xb300_e4a2_6bcc_b6be),
+    ] {
+        let t = triangulate(&pts).expect("spans 3D");
+        // FNV-1a over vertices, neighbours (u32::MAX for none, as the baseline stored them) and
+        // hidden points.
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |x: u32| h = (h ^ u64::from(x)).wrapping_mul(0x100_0000_01b3);
+        for c in &t.cells {
+            c.vertices.iter().for_each(|&v| eat(v));
+            c.neighbours
+                .iter()
+                .for_each(|n| eat(n.map_or(u32::MAX, |n| n.index() as u32)));
+        }
+        t.hidden.iter().for_each(|&x| eat(x));
+        assert_eq!(
+            (t.cells.len(), t.hidden.len(), h),
+            (cells, hidden, expected),
+            "{name}: the triangulation changed"
+        );
+    }
+}
+
+#[test]
+fn typed_cell_ids_cost_no_memory() {
+    assert_eq!(std::mem::size_of::<Option<CellId>>(), 4);
+    assert_eq!(std::mem::size_of::<Cell>(), 32);
 }
 
 #[test]

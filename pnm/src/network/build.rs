@@ -12,6 +12,7 @@ use super::{
     EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, FIRST_WALL_ID, NO_THROAT,
     TOP_WALL,
 };
+use geometry::CellId;
 use protocol::packing::Packing;
 use run_config::NetworkConfig;
 use serde::Serialize;
@@ -42,15 +43,15 @@ pub trait CellLike {
     /// Vertex indices into the point list (spheres then the six walls); an index past the
     /// point list is the infinite vertex.
     fn vertex_ids(&self) -> [u32; 4];
-    /// Neighbour cell across the facet opposite each vertex (an index past the cells = none).
-    fn neighbour_ids(&self) -> [u32; 4];
+    /// Neighbour cell across the facet opposite each vertex (`None` on the hull).
+    fn neighbour_ids(&self) -> [Option<CellId>; 4];
 }
 
-impl CellLike for ([u32; 4], [u32; 4]) {
+impl CellLike for ([u32; 4], [Option<CellId>; 4]) {
     fn vertex_ids(&self) -> [u32; 4] {
         self.0
     }
-    fn neighbour_ids(&self) -> [u32; 4] {
+    fn neighbour_ids(&self) -> [Option<CellId>; 4] {
         self.1
     }
 }
@@ -59,7 +60,7 @@ impl CellLike for geometry::Cell {
     fn vertex_ids(&self) -> [u32; 4] {
         self.vertices
     }
-    fn neighbour_ids(&self) -> [u32; 4] {
+    fn neighbour_ids(&self) -> [Option<CellId>; 4] {
         self.neighbours
     }
 }
@@ -451,15 +452,15 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     // Throats: the plan, in the order of the cells (ids as in a single loop over the cells).
     let t = Instant::now();
     let mut plan: Vec<PlannedThroat> = Vec::with_capacity(2 * pores.len());
-    let mut owned: Vec<(u32, u32, u32)> = Vec::with_capacity(4 * BLOCK);
+    let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
     for (b, block) in cells.chunks(BLOCK).enumerate() {
         let first = b * BLOCK;
         // Gather the neighbours' pores (independent loads: the misses overlap).
         let mut neighbour_pore = [[u32::MAX; 4]; BLOCK];
         for (k, cell) in block.iter().enumerate() {
-            for (j, &n) in cell.neighbour_ids().iter().enumerate() {
-                if (n as usize) < cells.len() {
-                    neighbour_pore[k][j] = pore_of[n as usize];
+            for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
+                if let Some(n) = n {
+                    neighbour_pore[k][j] = pore_of[n.index()];
                 }
             }
         }
@@ -475,6 +476,9 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
             let neighbours = cell.neighbour_ids();
             for j in 0..4 {
                 let pb = neighbour_pore[k][j];
+                let Some(n) = neighbours[j] else {
+                    continue;
+                };
                 if pb == u32::MAX || pb <= pa {
                     continue;
                 }
@@ -484,7 +488,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
                 }
                 let id = plan.len() as u32;
                 pores[pa as usize].throats[j] = id;
-                owned.push((neighbours[j], c as u32, id));
+                owned.push((n, c as u32, id));
                 plan.push(PlannedThroat {
                     cell: c as u32,
                     facet: j as u8,
@@ -493,13 +497,13 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
             }
         }
         // The other pore's side: which of the neighbour's facets faces this cell.
-        let mut back = [[0u32; 4]; 4 * BLOCK];
+        let mut back = [[None; 4]; 4 * BLOCK];
         for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
-            *slot = cells[n as usize].neighbour_ids();
+            *slot = cells[n.index()].neighbour_ids();
         }
         for (nb, &(n, c, id)) in back.iter().zip(&owned) {
-            if let Some(k) = nb.iter().position(|&x| x == c) {
-                let pb = pore_of[n as usize];
+            if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
+                let pb = pore_of[n.index()];
                 pores[pb as usize].throats[k] = id;
             }
         }

@@ -109,10 +109,9 @@ pub(crate) fn reference_assemble<C: CellLike>(
         let ids = cell.vertex_ids();
         let neighbours = cell.neighbour_ids();
         for j in 0..4 {
-            let n = neighbours[j] as usize;
-            if n >= cells.len() {
+            let Some(n) = neighbours[j].map(geometry::CellId::index) else {
                 continue;
-            }
+            };
             let pb = pore_of[n];
             if pb == u32::MAX || pb <= pa {
                 continue;
@@ -159,7 +158,10 @@ pub(crate) fn reference_assemble<C: CellLike>(
             let id = throats.len() as u32;
             pores[pa as usize].throats[j] = id;
             let back = cells[n].neighbour_ids();
-            if let Some(k) = back.iter().position(|&x| x as usize == c) {
+            if let Some(k) = back
+                .iter()
+                .position(|&x| x.map(geometry::CellId::index) == Some(c))
+            {
                 pores[pb as usize].throats[k] = id;
             }
             throats.push(Throat {

@@ -38,11 +38,11 @@ fn network_of_one_sphere_by_hand() {
         let verts = [0, 1 + b[0], 3 + b[1], 5 + b[2]];
         // Facet opposite wall k is shared with the corner that flips bit k; facet opposite the
         // sphere borders the outside.
-        let mut nb = [u32::MAX; 4];
+        let mut nb = [None; 4];
         for k in 0..3 {
             let mut f = b;
             f[k] ^= 1;
-            nb[k + 1] = corner(f) as u32;
+            nb[k + 1] = ::geometry::CellId::new(corner(f) as u32);
         }
         cells.push((verts, nb));
     }
@@ -79,7 +79,7 @@ fn network_binary_round_trip_and_bad_magic() {
     }])
     .unwrap();
     let lay = layout(&packing, None, &no_bl()).unwrap();
-    let cells = vec![([0u32, 1, 3, 5], [u32::MAX; 4])];
+    let cells = vec![([0u32, 1, 3, 5], [None; 4])];
     let net = assemble(&lay, &cells, &[], &no_bl(), &mut StageTimings::default()).unwrap();
     let bytes = binary::to_bytes(&net).unwrap();
     assert_eq!(binary::from_bytes(&bytes).unwrap(), net);

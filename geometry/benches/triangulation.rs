@@ -2,14 +2,16 @@
 //! prints the ratio to CGAL 5.5 `Regular_triangulation_3` (Epick) measured on this machine
 //! class. Each case includes the six wall spheres (R_w = 5e4 x the y-extent).
 //!
-//! `cargo run --release -p benchmarks --bin triangulation [-- --quick] [-- random|fcc|cubic|1m]`
+//! `cargo bench -p geometry --bench triangulation [-- --quick] [-- random|fcc|cubic|1m]`
 //! (`--quick` skips 1M; a case name runs only the cases containing it; `--check` also certifies
 //! each result: orientation, neighbour symmetry, local regularity, hidden/vertex partition).
 //! Reports wall time and the thread's CPU time (the machine is shared: CPU time is steadier).
+//! Run by `cargo test --benches` (without cargo bench's `--bench` flag) it only certifies one
+//! small case, so the target stays exercised without the minutes of the full cases.
 
 use geometry::{
     orient3d, power_test, triangulate, wall_spheres, Triangulation, WeightedPoint,
-    DEFAULT_WALL_RADIUS_FACTOR, NO_NEIGHBOUR,
+    DEFAULT_WALL_RADIUS_FACTOR,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -101,7 +103,8 @@ fn run(
     repeats: usize,
     cgal: f64,
     goal: f64,
-) -> anyhow::Result<()> {
+    check: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
     let mut best = f64::INFINITY;
     let mut best_cpu = f64::INFINITY;
     let mut cells = 0;
@@ -114,11 +117,11 @@ fn run(
         best_cpu = best_cpu.min(thread_cpu_seconds() - cpu0);
         cells = t.cells.len();
         hidden = t.hidden.len();
-        if std::env::args().any(|a| a == "--check") {
+        if check {
             let bad = certify(points, &t);
             println!("{name}: certificate violations: {bad}");
             if bad > 0 {
-                anyhow::bail!("{name}: the triangulation failed its certificate");
+                return Err(format!("{name}: the triangulation failed its certificate").into());
             }
         }
     }
@@ -156,12 +159,15 @@ fn certify(points: &[WeightedPoint], t: &Triangulation) -> usize {
             is_vertex[v as usize] = true;
         }
         for j in 0..4 {
-            let nb = c.neighbours[j];
-            if nb == NO_NEIGHBOUR {
+            let Some(nb) = c.neighbours[j] else {
                 continue;
-            }
-            let d = &t.cells[nb as usize];
-            let Some(back) = d.neighbours.iter().position(|&x| x as usize == ci) else {
+            };
+            let d = &t.cells[nb.index()];
+            let Some(back) = d
+                .neighbours
+                .iter()
+                .position(|x| x.map(|x| x.index()) == Some(ci))
+            else {
                 bad += 1;
                 continue;
             };
@@ -200,13 +206,18 @@ fn thread_cpu_seconds() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-fn main() -> anyhow::Result<()> {
-    results::logging::init();
-    let quick = std::env::args().any(|a| a == "--quick");
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!(
         "{:<22} {:>8} {:>9} {:>6} {:>8} {:>8} {:>6} {:>6} {:>6}",
         "case (+ 6 walls)", "points", "cells", "hidden", "wall s", "cpu s", "CGAL", "ratio", "goal"
     );
+    // `cargo bench` passes `--bench`; `cargo test --benches` does not: one small certified case.
+    if !std::env::args().any(|a| a == "--bench") {
+        let pts = with_walls(random_packing(10, 1));
+        return run("random packing 1k", &pts, 1, f64::NAN, f64::INFINITY, true);
+    }
+    let check = std::env::args().any(|a| a == "--check");
+    let quick = std::env::args().any(|a| a == "--quick");
     let only: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with("--"))
@@ -220,6 +231,7 @@ fn main() -> anyhow::Result<()> {
             3,
             CGAL_RANDOM_100K,
             GOAL_FACTOR * CGAL_RANDOM_100K,
+            check,
         )?;
     }
     if wanted("random + inner 100k") {
@@ -244,6 +256,7 @@ fn main() -> anyhow::Result<()> {
             3,
             CGAL_RANDOM_100K,
             GOAL_FACTOR * CGAL_RANDOM_100K,
+            check,
         )?;
     }
     if wanted("fcc lattice 100k") {
@@ -254,6 +267,7 @@ fn main() -> anyhow::Result<()> {
             2,
             CGAL_LATTICE_100K,
             GOAL_LATTICE_100K,
+            check,
         )?;
     }
     if wanted("cubic lattice 100k") {
@@ -264,6 +278,7 @@ fn main() -> anyhow::Result<()> {
             2,
             CGAL_LATTICE_100K,
             GOAL_LATTICE_100K,
+            check,
         )?;
     }
     if !quick && wanted("random packing 1m") {
@@ -274,6 +289,7 @@ fn main() -> anyhow::Result<()> {
             1,
             CGAL_RANDOM_1M,
             GOAL_FACTOR * CGAL_RANDOM_1M,
+            check,
         )?;
     }
     Ok(())
