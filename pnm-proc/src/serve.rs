@@ -94,7 +94,7 @@ fn serve(args: &ServeArgs) -> Result<(), Failure> {
     let (net, build) = build_timed(&inputs.packing, &inputs.config.network, bl_source.as_ref())
         .map_err(|e| {
             let code = match e {
-                NetworkError::SphereOutsideBox { .. } | NetworkError::InvalidBox(_) => {
+                NetworkError::SphereOutsideBox { .. } | NetworkError::EmptyBox { .. } => {
                     exit_code::INPUT
                 }
                 _ => exit_code::FAILURE,

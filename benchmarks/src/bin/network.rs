@@ -294,7 +294,10 @@ fn compare(reference: &PoreNetwork, net: &PoreNetwork) -> anyhow::Result<()> {
         })
     {
         if a.entry_radius != b.entry_radius {
-            let s = |id: u32| net.spheres.get(id as usize).map(|s| (s.centre, s.radius));
+            let s = |v: pnm::network::VertexId| {
+                let s = net.spheres.get(v.sphere_id()? as usize)?;
+                Some((s.centre, s.radius))
+            };
             println!(
                 "  largest entry-radius change: throat {i}, {} -> {}, spheres {:?}",
                 a.entry_radius,

@@ -91,7 +91,7 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
     let (net, timings) = build_timed(&packing, &cfg, bl_source.as_ref()).map_err(|e| {
         use pnm::network::NetworkError as E;
         let code = match e {
-            E::SphereOutsideBox { .. } | E::InvalidBox(_) => EXIT_INPUT,
+            E::SphereOutsideBox { .. } | E::EmptyBox { .. } => EXIT_INPUT,
             _ => EXIT_BUILD,
         };
         (code, e.to_string())
@@ -99,7 +99,7 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
     tracing::info!(
         triangulate_s = timings.triangulate,
         pores_s = timings.pores,
-        // Includes the entry radii (one pass since the merge; `entry_radii` is 0).
+        // Includes the entry radii (computed in the throat pass).
         throats_s = timings.throats,
         "built {} pores, {} throats",
         net.pores.len(),

@@ -22,7 +22,7 @@
 //!
 //! No I/O and no logging here.
 
-use crate::network::{is_wall_id, PoreNetwork, Throat, FIRST_WALL_ID};
+use crate::network::{PoreNetwork, Throat, Wall};
 
 /// Which direction the force of a pore on a facet's spheres takes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -110,10 +110,10 @@ pub fn capillary_forces(
             Some((na, nb)) => [0, 1, 2].map(|i| -(pa * na[i] + pb * nb[i])),
         };
         let total_line: f64 = throat.contact_lines.iter().sum();
-        for (k, &id) in throat.spheres.iter().enumerate() {
-            if is_wall_id(id) {
+        for (k, vertex) in throat.spheres.iter().enumerate() {
+            let Some(id) = vertex.sphere_id() else {
                 continue;
-            }
+            };
             let s = spheres
                 .get_mut(id as usize)
                 .ok_or(ForceError::UnknownSphere {
@@ -197,23 +197,17 @@ fn wall_forces(net: &PoreNetwork, pressures: &[f64]) -> [[f64; 3]; 6] {
         if pore.walls == 0 || p == 0.0 {
             continue;
         }
-        let wall_ids: Vec<usize> = pore
-            .vertices
-            .iter()
-            .filter(|&&v| is_wall_id(v))
-            .map(|&v| (v - FIRST_WALL_ID) as usize)
-            .collect();
+        let cell_walls: Vec<Wall> = pore.vertices.iter().filter_map(|v| v.as_wall()).collect();
         let real: Vec<[f64; 3]> = pore
             .vertices
             .iter()
-            .filter(|&&v| !is_wall_id(v))
-            .filter_map(|&v| net.spheres.get(v as usize).map(|s| s.centre))
+            .filter_map(|v| v.sphere_id())
+            .filter_map(|id| net.spheres.get(id as usize).map(|s| s.centre))
             .collect();
-        for &w in &wall_ids {
-            let area = wall_face_area(net, w, &wall_ids, &real);
-            let axis = w / 2;
-            let outward = if w.is_multiple_of(2) { -1.0 } else { 1.0 };
-            walls[w][axis] += p * area * outward;
+        for &w in &cell_walls {
+            let area = wall_face_area(net, w, &cell_walls, &real);
+            let outward = if w.is_upper() { 1.0 } else { -1.0 };
+            walls[w.index()][w.axis()] += p * area * outward;
         }
     }
     walls
@@ -221,16 +215,16 @@ fn wall_forces(net: &PoreNetwork, pressures: &[f64]) -> [[f64; 3]; 6] {
 
 /// Area of a cell's face on wall `w`: the projection onto the wall of the cell's real vertices,
 /// extended to the cell's other walls (model.md section 3: prism, two-prism, box corner).
-fn wall_face_area(net: &PoreNetwork, w: usize, walls: &[usize], real: &[[f64; 3]]) -> f64 {
-    let axis = w / 2;
-    let plane = |wall: usize| {
-        if wall.is_multiple_of(2) {
-            net.box_min[wall / 2]
+fn wall_face_area(net: &PoreNetwork, w: Wall, walls: &[Wall], real: &[[f64; 3]]) -> f64 {
+    let axis = w.axis();
+    let plane = |wall: Wall| {
+        if wall.is_upper() {
+            net.box_max[wall.axis()]
         } else {
-            net.box_max[wall / 2]
+            net.box_min[wall.axis()]
         }
     };
-    let others: Vec<usize> = walls.iter().copied().filter(|&o| o != w).collect();
+    let others: Vec<Wall> = walls.iter().copied().filter(|&o| o != w).collect();
     match (real, others.as_slice()) {
         // Prism: the triangle of the three centres projected along the wall normal.
         ([a, b, c], []) => {
@@ -245,13 +239,13 @@ fn wall_face_area(net: &PoreNetwork, w: usize, walls: &[usize], real: &[[f64; 3]
         }
         // Two walls: trapezoid between A, B and their projections on the other wall.
         ([a, b], [o]) => {
-            let oa = o / 2;
+            let oa = o.axis();
             let t = 3 - axis - oa;
             let wo = plane(*o);
             0.5 * ((a[oa] - wo).abs() + (b[oa] - wo).abs()) * (a[t] - b[t]).abs()
         }
         // Box corner: rectangle between A and the two other walls.
-        ([a], [o1, o2]) => (a[o1 / 2] - plane(*o1)).abs() * (a[o2 / 2] - plane(*o2)).abs(),
+        ([a], [o1, o2]) => (a[o1.axis()] - plane(*o1)).abs() * (a[o2.axis()] - plane(*o2)).abs(),
         _ => 0.0,
     }
 }

@@ -1,6 +1,6 @@
 use super::*;
 use crate::network::fixtures::relaxed_random_packing;
-use crate::network::{NetworkSphere, Pore, Region, NO_THROAT};
+use crate::network::{NetworkSphere, Pore, Region, ThroatId, VertexId};
 use protocol::packing::{Packing, Sphere};
 use run_config::NetworkConfig;
 
@@ -23,18 +23,14 @@ fn mean_radius(net: &PoreNetwork) -> f64 {
 fn reference_forces(net: &PoreNetwork, pressures: &[f64]) -> Vec<[f64; 3]> {
     let mut f = vec![[0.0; 3]; net.spheres.len()];
     for (i, pore) in net.pores.iter().enumerate() {
-        for &t in &pore.throats {
-            if t == NO_THROAT {
-                continue;
-            }
-            let th = &net.throats[t as usize];
+        for t in pore.throats.iter().flatten() {
+            let th = &net.throats[t.index()];
             let sign = if th.pores[0] as usize == i { -1.0 } else { 1.0 };
             let lines: f64 = th.contact_lines.iter().sum();
             for k in 0..3 {
-                let id = th.spheres[k];
-                if is_wall_id(id) {
+                let Some(id) = th.spheres[k].sphere_id() else {
                     continue;
-                }
+                };
                 let area = th.cross_sections[k]
                     + if lines > 0.0 {
                         th.void_area * th.contact_lines[k] / lines
@@ -141,10 +137,8 @@ fn forces_vanish_on_interior_spheres_and_pull_the_top_layer_into_the_liquid() {
         .iter()
         .filter(|q| q.region == Region::BoundaryLayer)
     {
-        for &v in &q.vertices {
-            if !is_wall_id(v) {
-                touches_bl[v as usize] = true;
-            }
+        for id in q.vertices.iter().filter_map(|v| v.sphere_id()) {
+            touches_bl[id as usize] = true;
         }
     }
     let got = capillary_forces(&net, &pressures, &ForceOptions::default()).unwrap();
@@ -171,7 +165,7 @@ fn forces_on_spheres_and_walls_sum_to_zero() {
     let net = network_of(&small_packing(11));
     let r = mean_radius(&net);
     // Random pressures on every pore, BL included: every cell is closed.
-    let mut rng = crate::network::fixtures::SplitMix64::new(42);
+    let mut rng = geometry::random::SplitMix64::new(42);
     let pressures: Vec<f64> = net.pores.iter().map(|_| -2000.0 * rng.next_f64()).collect();
     let f = capillary_forces(&net, &pressures, &ForceOptions::default()).unwrap();
     let mut total = [0.0; 3];
@@ -213,8 +207,8 @@ fn forces_single_facet_has_the_closed_form_answer() {
         walls: 0,
         region: Region::Main,
         ambient: false,
-        vertices: [0, 1, 2, 3],
-        throats: [throat, NO_THROAT, NO_THROAT, NO_THROAT],
+        vertices: [0, 1, 2, 3].map(VertexId::sphere),
+        throats: [ThroatId::new(throat), None, None, None],
     };
     let normal = [0.0, 0.6, 0.8];
     let net = PoreNetwork {
@@ -227,7 +221,7 @@ fn forces_single_facet_has_the_closed_form_answer() {
             void_area: s - 3.0 * cs,
             length: 2.0 * h,
             normal,
-            spheres: [0, 1, 2],
+            spheres: [0, 1, 2].map(VertexId::sphere),
             cross_sections: [cs; 3],
             contact_lines: [PI * r / 3.0; 3],
         }],

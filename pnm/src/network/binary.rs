@@ -10,49 +10,71 @@ use std::path::Path;
 pub const MAGIC: &[u8; 8] = b"DRYSNET\0";
 /// Format version; bump when [`PoreNetwork`] changes.
 pub const FORMAT_VERSION: u32 = 1;
+/// Bytes before the payload: the magic and the version.
+const HEADER_LEN: usize = MAGIC.len() + 4;
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> NetworkError {
-    NetworkError::Io {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    }
+/// Why bytes are not a network of this format.
+#[derive(Debug, thiserror::Error)]
+pub enum FormatError {
+    /// The file does not start with [`MAGIC`].
+    #[error("missing magic")]
+    MissingMagic,
+    /// Another format version.
+    #[error("format version {found}")]
+    Version {
+        /// The version in the file.
+        found: u32,
+    },
+    /// The payload does not decode as a network.
+    #[error("undecodable payload")]
+    Decode(#[source] bincode::error::DecodeError),
+    /// Bytes after the network.
+    #[error("{0} trailing bytes")]
+    TrailingBytes(usize),
 }
 
 /// Encodes the network into bytes (magic, version, payload).
-pub fn to_bytes(net: &PoreNetwork) -> Result<Vec<u8>, String> {
+pub fn to_bytes(net: &PoreNetwork) -> Result<Vec<u8>, bincode::error::EncodeError> {
     let mut out = Vec::with_capacity(16 + net.pores.len() * 120 + net.throats.len() * 180);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    bincode::serde::encode_into_std_write(net, &mut out, bincode::config::standard())
-        .map_err(|e| e.to_string())?;
+    bincode::serde::encode_into_std_write(net, &mut out, bincode::config::standard())?;
     Ok(out)
 }
 
 /// Decodes bytes written by [`to_bytes`].
-pub fn from_bytes(bytes: &[u8]) -> Result<PoreNetwork, String> {
-    if bytes.len() < 12 || &bytes[..8] != MAGIC {
-        return Err("missing magic".to_string());
+pub fn from_bytes(bytes: &[u8]) -> Result<PoreNetwork, FormatError> {
+    let Some((header, payload)) = bytes.split_at_checked(HEADER_LEN) else {
+        return Err(FormatError::MissingMagic);
+    };
+    let (magic, version) = header.split_at(MAGIC.len());
+    if magic != MAGIC {
+        return Err(FormatError::MissingMagic);
     }
     let mut v = [0u8; 4];
-    v.copy_from_slice(&bytes[8..12]);
-    let version = u32::from_le_bytes(v);
-    if version != FORMAT_VERSION {
-        return Err(format!("format version {version}"));
+    v.copy_from_slice(version);
+    let found = u32::from_le_bytes(v);
+    if found != FORMAT_VERSION {
+        return Err(FormatError::Version { found });
     }
-    let (net, used) = bincode::serde::decode_from_slice(&bytes[12..], bincode::config::standard())
-        .map_err(|e| e.to_string())?;
-    if used != bytes.len() - 12 {
-        return Err(format!("{} trailing bytes", bytes.len() - 12 - used));
+    let (net, used) = bincode::serde::decode_from_slice(payload, bincode::config::standard())
+        .map_err(FormatError::Decode)?;
+    if used != payload.len() {
+        return Err(FormatError::TrailingBytes(payload.len() - used));
     }
     Ok(net)
 }
 
 /// Writes the network file.
 pub fn write(net: &PoreNetwork, path: &Path) -> Result<(), NetworkError> {
-    let bytes = to_bytes(net).map_err(|e| io_err(path, e))?;
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(|e| io_err(path, e))?);
-    f.write_all(&bytes).map_err(|e| io_err(path, e))?;
-    f.flush().map_err(|e| io_err(path, e))
+    let bytes = to_bytes(net).map_err(NetworkError::Encode)?;
+    let io = |source| NetworkError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+    f.write_all(&bytes).map_err(io)?;
+    f.flush().map_err(io)
 }
 
 /// Reads a network file, refusing other formats and versions.
@@ -60,10 +82,12 @@ pub fn read(path: &Path) -> Result<PoreNetwork, NetworkError> {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
         .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|e| io_err(path, e))?;
-    from_bytes(&bytes).map_err(|reason| NetworkError::Format {
-        path: path.display().to_string(),
-        expected: format!("{:?} v{FORMAT_VERSION}", String::from_utf8_lossy(MAGIC)),
-        reason,
+        .map_err(|source| NetworkError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    from_bytes(&bytes).map_err(|source| NetworkError::Format {
+        path: path.to_path_buf(),
+        source,
     })
 }

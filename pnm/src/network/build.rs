@@ -9,8 +9,7 @@ use super::geometry::{
 };
 use super::layout::{layout, Layout};
 use super::{
-    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, FIRST_WALL_ID, NO_THROAT,
-    TOP_WALL,
+    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, ThroatId, VertexId, Wall,
 };
 use geometry::CellId;
 use protocol::packing::Packing;
@@ -28,12 +27,9 @@ pub struct StageTimings {
     pub triangulate: f64,
     /// Pores: power centres, cell and void volumes.
     pub pores: f64,
-    /// Throats: facet geometry, cross-sections, lengths and, since both are computed in one pass
-    /// over the facets, the entry radii.
+    /// Throats: facet geometry, cross-sections, lengths and entry radii (one pass over the
+    /// facets: the MS-P solve reuses the facet's edges and angles).
     pub throats: f64,
-    /// Entry radii alone: zero since they are computed in the throat pass (kept for the
-    /// `network.json` schema).
-    pub entry_radii: f64,
     /// Everything.
     pub total: f64,
 }
@@ -116,7 +112,7 @@ pub fn triangulate_layout(
         lay.box_max,
         cfg.wall_radius_factor,
     ));
-    geometry::triangulate(&points).map_err(|e| NetworkError::Triangulation(format!("{e:?}")))
+    Ok(geometry::triangulate(&points)?)
 }
 
 /// Threads the build uses by default: at most two (the machine class of the project), fewer if
@@ -158,12 +154,9 @@ impl Ctx<'_> {
         }
     }
 
-    fn network_id(&self, id: u32) -> u32 {
-        if id < self.n_spheres {
-            id
-        } else {
-            FIRST_WALL_ID + (id - self.n_spheres)
-        }
+    /// The network's id of point `id` of the triangulation input (spheres, then the walls).
+    fn network_id(&self, id: u32) -> VertexId {
+        network_vertex(id, self.n_spheres)
     }
 
     /// The pore of a cell, `None` for a cell with the infinite vertex or without a real sphere.
@@ -192,7 +185,7 @@ impl Ctx<'_> {
         } else {
             Region::Main
         };
-        let ambient = bl && ids.contains(&(n_spheres + TOP_WALL));
+        let ambient = bl && ids.contains(&(n_spheres + Wall::TOP.index() as u32));
         Some((
             Pore {
                 position,
@@ -202,7 +195,7 @@ impl Ctx<'_> {
                 region,
                 ambient,
                 vertices: ids.map(|id| self.network_id(id)),
-                throats: [NO_THROAT; 4],
+                throats: [None; 4],
             },
             degenerate,
         ))
@@ -302,6 +295,17 @@ impl Ctx<'_> {
     }
 }
 
+/// The network's id of point `id` of the triangulation input: spheres `0..n_spheres`, then the
+/// six walls in [`Wall::ALL`] order.
+pub(crate) fn network_vertex(id: u32, n_spheres: u32) -> VertexId {
+    if id < n_spheres {
+        VertexId::sphere(id)
+    } else {
+        // Cells with the infinite vertex (`id >= n_spheres + 6`) never become pores.
+        VertexId::wall(Wall::ALL[(id - n_spheres) as usize])
+    }
+}
+
 /// Whether the facet with these vertex ids is a throat: not three walls, and not two walls of one
 /// axis (a box one sphere thick, no area in the wall limit) - exactly where [`facet_geometry`]
 /// gives `None`.
@@ -370,7 +374,7 @@ fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T + Sync) -> V
 /// throats, their ids, the pores' throat lists: memory access only, so the random accesses to
 /// neighbour cells overlap), then one pass over the plan computing facet geometry, normal,
 /// length and entry radius together (the MS-P solve reuses the facet's edges and angles).
-/// `timings.throats` covers both passes, `timings.entry_radii` is zero (merged into throats).
+/// `timings.throats` covers both passes.
 pub fn assemble_with_threads<C: CellLike + Sync>(
     lay: &Layout,
     cells: &[C],
@@ -487,7 +491,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
                     continue;
                 }
                 let id = plan.len() as u32;
-                pores[pa as usize].throats[j] = id;
+                pores[pa as usize].throats[j] = ThroatId::new(id);
                 owned.push((n, c as u32, id));
                 plan.push(PlannedThroat {
                     cell: c as u32,
@@ -504,17 +508,12 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         for (nb, &(n, c, id)) in back.iter().zip(&owned) {
             if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
                 let pb = pore_of[n.index()];
-                pores[pb as usize].throats[k] = id;
+                pores[pb as usize].throats[k] = ThroatId::new(id);
             }
         }
     }
     let positions: Vec<[f64; 3]> = pores.iter().map(|p| p.position).collect();
-    let mean_radius = lay.spheres[..lay.main_count]
-        .iter()
-        .map(|s| s.radius)
-        .sum::<f64>()
-        / lay.main_count.max(1) as f64;
-    let min_length = cfg.min_throat_length_factor * mean_radius;
+    let min_length = min_throat_length(lay, cfg);
     let parts = map_parallel(split_ranges(plan.len(), threads), |range| {
         let mut throats = Vec::with_capacity(range.len());
         let mut counts = EntryRadiusCounts::default();
@@ -539,12 +538,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
                     throat.length = min_length;
                     floored += 1;
                 }
-                match source {
-                    EntryRadiusSource::Root => counts.root += 1,
-                    EntryRadiusSource::LowerBound => counts.lower_bound += 1,
-                    EntryRadiusSource::UpperBound => counts.upper_bound += 1,
-                    EntryRadiusSource::Inscribed => counts.inscribed += 1,
-                }
+                counts.count(source);
                 throats.push(throat);
             }
         }
@@ -559,20 +553,73 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         } else {
             throats.extend(part);
         }
-        counts.root += c.root;
-        counts.lower_bound += c.lower_bound;
-        counts.upper_bound += c.upper_bound;
-        counts.inscribed += c.inscribed;
+        counts.add(&c);
         floored_lengths += floored;
     }
     timings.throats = t.elapsed().as_secs_f64();
-    timings.entry_radii = 0.0;
+    Ok(finish(
+        lay,
+        Parts {
+            pores,
+            throats,
+            hidden,
+            min_length,
+            floored_lengths,
+            degenerate_cells,
+            counts,
+        },
+    ))
+}
 
-    let mut hidden_spheres = hidden.to_vec();
+/// The throat-length floor: `min_throat_length_factor` x the mean radius of the main spheres.
+pub(crate) fn min_throat_length(lay: &Layout, cfg: &NetworkConfig) -> f64 {
+    let mean_radius = lay.spheres[..lay.main_count]
+        .iter()
+        .map(|s| s.radius)
+        .sum::<f64>()
+        / lay.main_count.max(1) as f64;
+    cfg.min_throat_length_factor * mean_radius
+}
+
+impl EntryRadiusCounts {
+    /// Counts one entry radius obtained by `source`.
+    pub(crate) fn count(&mut self, source: EntryRadiusSource) {
+        match source {
+            EntryRadiusSource::Root => self.root += 1,
+            EntryRadiusSource::LowerBound => self.lower_bound += 1,
+            EntryRadiusSource::UpperBound => self.upper_bound += 1,
+            EntryRadiusSource::Inscribed => self.inscribed += 1,
+        }
+    }
+
+    /// Adds the counts of another part of the network.
+    fn add(&mut self, other: &EntryRadiusCounts) {
+        self.root += other.root;
+        self.lower_bound += other.lower_bound;
+        self.upper_bound += other.upper_bound;
+        self.inscribed += other.inscribed;
+    }
+}
+
+/// What an assembly computed, besides the layout.
+pub(crate) struct Parts<'a> {
+    pub pores: Vec<Pore>,
+    pub throats: Vec<Throat>,
+    /// Triangulation input indices without a power cell (any order).
+    pub hidden: &'a [u32],
+    pub min_length: f64,
+    pub floored_lengths: u64,
+    pub degenerate_cells: u64,
+    pub counts: EntryRadiusCounts,
+}
+
+/// The network of the layout and the assembled parts.
+pub(crate) fn finish(lay: &Layout, parts: Parts) -> PoreNetwork {
+    let mut hidden_spheres = parts.hidden.to_vec();
     hidden_spheres.sort_unstable();
-    Ok(PoreNetwork {
-        pores,
-        throats,
+    PoreNetwork {
+        pores: parts.pores,
+        throats: parts.throats,
         spheres: lay.spheres.clone(),
         main_sphere_count: lay.main_count as u32,
         box_min: lay.box_min,
@@ -581,15 +628,15 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         aggregate_height: lay.aggregate_height,
         boundary_layer_thickness: lay.bl_thickness,
         hidden_spheres,
-        min_throat_length: min_length,
-        floored_lengths,
-        degenerate_cells,
-        entry_radius_counts: counts,
-    })
+        min_throat_length: parts.min_length,
+        floored_lengths: parts.floored_lengths,
+        degenerate_cells: parts.degenerate_cells,
+        entry_radius_counts: parts.counts,
+    }
 }
 
 /// Centroid of the real vertices projected onto the cell's wall planes (fallback position).
-fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
+pub(crate) fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
     let mut c = [0.0; 3];
     let mut n: f64 = 0.0;
     for x in v {

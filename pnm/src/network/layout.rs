@@ -97,9 +97,10 @@ pub fn layout(
         cfg.box_max.unwrap_or(main_hi),
     );
     if (0..3).any(|k| lo[k] >= hi[k]) {
-        return Err(NetworkError::InvalidBox(format!(
-            "box {lo:?}..{hi:?} is empty on some axis"
-        )));
+        return Err(NetworkError::EmptyBox {
+            box_min: lo,
+            box_max: hi,
+        });
     }
     check_inside(&main, "main", lo, hi)?;
     let mut spheres = main;

@@ -3,6 +3,7 @@
 //! Every finite cell of the regular triangulation of the spheres and the six box walls is a pore;
 //! every facet shared by two pores is a throat. Modules, in the order a reader needs them:
 //!
+//! - [`VertexId`], [`Wall`], [`ThroatId`]: the typed ids pores and throats refer to.
 //! - [`geometry`]: power centres, cell and solid volumes, facet areas, cross-sections.
 //! - [`entry_radius`]: MS-P entry capillary radius and the inscribed radius of wall facets.
 //! - [`layout`]: the points handed to the triangulation (main, boundary-layer, wall spheres).
@@ -16,28 +17,18 @@ pub mod build;
 pub mod entry_radius;
 pub mod fixtures;
 pub mod geometry;
+mod ids;
 pub mod layout;
 #[cfg(test)]
 mod reference;
 pub mod statistics;
 
 pub use build::StageTimings;
+pub use ids::{ThroatId, VertexId, Wall};
 pub use statistics::{NetworkStatistics, Summary};
 
 use serde::{Deserialize, Serialize};
-
-/// First id of the six wall markers in [`Throat::spheres`] and [`Pore::vertices`]: wall `w`
-/// (0 = x low, 1 = x high, 2 = y low, 3 = y high, 4 = z low, 5 = z high) is `FIRST_WALL_ID + w`.
-pub const FIRST_WALL_ID: u32 = u32::MAX - 6;
-/// Index of the top wall (z high): boundary-layer pores touching it are ambient.
-pub const TOP_WALL: u32 = 5;
-/// Marker for "no throat" in [`Pore::throats`] (the facet borders no pore).
-pub const NO_THROAT: u32 = u32::MAX;
-
-/// True when a vertex/sphere id in the network is a wall marker.
-pub fn is_wall_id(id: u32) -> bool {
-    (FIRST_WALL_ID..FIRST_WALL_ID + 6).contains(&id)
-}
+use std::path::PathBuf;
 
 /// Which part of the network a pore belongs to (model.md sec. 5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -88,10 +79,12 @@ pub struct Pore {
     pub region: Region,
     /// Boundary-layer pore touching the top wall: holds the ambient vapour pressure.
     pub ambient: bool,
-    /// Vertex ids: sphere ids or wall markers (`FIRST_WALL_ID + w`).
-    pub vertices: [u32; 4],
-    /// Throat across the facet opposite `vertices[j]`, or [`NO_THROAT`].
-    pub throats: [u32; 4],
+    /// The cell's vertices: spheres or walls.
+    pub vertices: [VertexId; 4],
+    /// Throat across the facet opposite `vertices[j]`; `None` where the facet borders no pore
+    /// (the outside, or a facet without area).
+    #[serde(with = "ids::throat_slots")]
+    pub throats: [Option<ThroatId>; 4],
 }
 
 /// A throat: the facet shared by two pores.
@@ -112,8 +105,8 @@ pub struct Throat {
     pub length: f64,
     /// Unit facet normal, oriented from `pores[0]` to `pores[1]`.
     pub normal: [f64; 3],
-    /// Sphere ids of the facet's vertices (wall markers for walls).
-    pub spheres: [u32; 3],
+    /// The facet's vertices: spheres or walls.
+    pub spheres: [VertexId; 3],
     /// Cross-section cs_k of each sphere in the facet (m^2; zero for walls).
     pub cross_sections: [f64; 3],
     /// Contact-line length l_k = r_k theta_k (m; zero for walls).
@@ -189,32 +182,45 @@ pub enum NetworkError {
         /// Box upper corner.
         box_max: [f64; 3],
     },
-    /// The box from the config is invalid for this packing.
-    #[error("invalid box: {0}")]
-    InvalidBox(String),
-    /// The triangulation failed.
-    #[error("triangulation failed: {0}")]
-    Triangulation(String),
+    /// The box (from the config or the sphere extents) is empty on some axis.
+    #[error("the box {box_min:?}..{box_max:?} is empty on some axis")]
+    EmptyBox {
+        /// Box lower corner.
+        box_min: [f64; 3],
+        /// Box upper corner.
+        box_max: [f64; 3],
+    },
+    /// The regular triangulation of the spheres and walls failed.
+    #[error("regular triangulation failed")]
+    Triangulation(#[from] ::geometry::TriangulationError),
     /// The network has no pore (should not happen for a valid packing).
     #[error("the network has no pore")]
     Empty,
-    /// File I/O.
-    #[error("{path}: {reason}")]
+    /// A network file could not be read or written.
+    #[error("{}: cannot read or write the network file", path.display())]
     Io {
         /// File path.
-        path: String,
-        /// OS error text.
-        reason: String,
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
     },
-    /// The binary file is not a network file of this format version.
-    #[error("{path}: not a pore network file of format {expected}: {reason}")]
+    /// The network could not be encoded (a programming error: every field is plain data).
+    #[error("cannot encode the network")]
+    Encode(#[source] bincode::error::EncodeError),
+    /// The file is not a network file of this format version.
+    #[error(
+        "{}: not a pore network file of format {:?} version {}",
+        path.display(),
+        String::from_utf8_lossy(binary::MAGIC),
+        binary::FORMAT_VERSION
+    )]
     Format {
         /// File path.
-        path: String,
-        /// Expected magic and version.
-        expected: String,
+        path: PathBuf,
         /// What was wrong.
-        reason: String,
+        #[source]
+        source: binary::FormatError,
     },
 }
 

@@ -1,15 +1,15 @@
 //! The first, straightforward network assembly (one pass per stage, every quantity from its
 //! own formula), kept for the tests as the reference for the fast path in [`super::build`].
 
-use super::build::{entry_radius_of_facet, CellLike, StageTimings};
-use super::entry_radius::EntryRadiusSource;
+use super::build::{
+    centroid, entry_radius_of_facet, finish, min_throat_length, CellLike, Parts, StageTimings,
+};
 use super::geometry::{
     cell_solid_volume, cell_volume, dot, facet_geometry, norm, power_centre, scale, sub, Vertex,
 };
 use super::layout::Layout;
 use super::{
-    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, FIRST_WALL_ID, NO_THROAT,
-    TOP_WALL,
+    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, ThroatId, VertexId, Wall,
 };
 use run_config::NetworkConfig;
 use std::time::Instant;
@@ -36,13 +36,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
             lay.walls[(id - n_spheres) as usize]
         }
     };
-    let network_id = |id: u32| -> u32 {
-        if id < n_spheres {
-            id
-        } else {
-            FIRST_WALL_ID + (id - n_spheres)
-        }
-    };
+    let network_id = |id: u32| super::build::network_vertex(id, n_spheres);
 
     // Pores.
     let t = Instant::now();
@@ -73,7 +67,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
         } else {
             Region::Main
         };
-        let ambient = bl && ids.contains(&(n_spheres + TOP_WALL));
+        let ambient = bl && ids.contains(&(n_spheres + Wall::TOP.index() as u32));
         pore_of[c] = pores.len() as u32;
         pores.push(Pore {
             position,
@@ -83,7 +77,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
             region,
             ambient,
             vertices: ids.map(network_id),
-            throats: [NO_THROAT; 4],
+            throats: [None; 4],
         });
     }
     if pores.is_empty() {
@@ -93,12 +87,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
 
     // Throats.
     let t = Instant::now();
-    let mean_radius = lay.spheres[..lay.main_count]
-        .iter()
-        .map(|s| s.radius)
-        .sum::<f64>()
-        / lay.main_count.max(1) as f64;
-    let min_length = cfg.min_throat_length_factor * mean_radius;
+    let min_length = min_throat_length(lay, cfg);
     let mut floored_lengths = 0u64;
     let mut throats = Vec::with_capacity(2 * pores.len());
     for (c, cell) in cells.iter().enumerate() {
@@ -156,13 +145,13 @@ pub(crate) fn reference_assemble<C: CellLike>(
                 raw_length
             };
             let id = throats.len() as u32;
-            pores[pa as usize].throats[j] = id;
+            pores[pa as usize].throats[j] = ThroatId::new(id);
             let back = cells[n].neighbour_ids();
             if let Some(k) = back
                 .iter()
                 .position(|&x| x.map(geometry::CellId::index) == Some(c))
             {
-                pores[pb as usize].throats[k] = id;
+                pores[pb as usize].throats[k] = ThroatId::new(id);
             }
             throats.push(Throat {
                 pores: [pa, pb],
@@ -180,64 +169,34 @@ pub(crate) fn reference_assemble<C: CellLike>(
     }
     timings.throats = t.elapsed().as_secs_f64();
 
-    // Entry radii.
+    // Entry radii (a pass of their own, counted with the throats).
     let t = Instant::now();
     let mut counts = EntryRadiusCounts::default();
-    let to_local = |id: u32| -> u32 {
-        if id >= FIRST_WALL_ID {
-            n_spheres + (id - FIRST_WALL_ID)
-        } else {
-            id
+    let to_local = |id: VertexId| -> u32 {
+        match (id.sphere_id(), id.as_wall()) {
+            (Some(sphere), _) => sphere,
+            (None, Some(wall)) => n_spheres + wall.index() as u32,
+            (None, None) => unreachable!("a throat vertex is a sphere or a wall"),
         }
     };
     for throat in &mut throats {
         let fv = throat.spheres.map(|id| vertex(to_local(id)));
         let (r, source) = entry_radius_of_facet(&fv, cfg.entry_radius_tolerance);
         throat.entry_radius = r;
-        match source {
-            EntryRadiusSource::Root => counts.root += 1,
-            EntryRadiusSource::LowerBound => counts.lower_bound += 1,
-            EntryRadiusSource::UpperBound => counts.upper_bound += 1,
-            EntryRadiusSource::Inscribed => counts.inscribed += 1,
-        }
+        counts.count(source);
     }
-    timings.entry_radii = t.elapsed().as_secs_f64();
+    timings.throats += t.elapsed().as_secs_f64();
 
-    let mut hidden_spheres = hidden.to_vec();
-    hidden_spheres.sort_unstable();
-    Ok(PoreNetwork {
-        pores,
-        throats,
-        spheres: lay.spheres.clone(),
-        main_sphere_count: lay.main_count as u32,
-        box_min: lay.box_min,
-        box_max: lay.box_max,
-        aggregate_bottom: lay.aggregate_bottom,
-        aggregate_height: lay.aggregate_height,
-        boundary_layer_thickness: lay.bl_thickness,
-        hidden_spheres,
-        min_throat_length: min_length,
-        floored_lengths,
-        degenerate_cells,
-        entry_radius_counts: counts,
-    })
-}
-
-/// Centroid of the real vertices projected onto the cell's wall planes (fallback position).
-fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
-    let mut c = [0.0; 3];
-    let mut n: f64 = 0.0;
-    for x in v {
-        if let Vertex::Sphere { centre, .. } = *x {
-            c = super::geometry::add(c, centre);
-            n += 1.0;
-        }
-    }
-    let mut c = scale(c, 1.0 / n.max(1.0));
-    for x in v {
-        if let Vertex::Wall { axis, plane, .. } = *x {
-            c[axis] = plane;
-        }
-    }
-    c
+    Ok(finish(
+        lay,
+        Parts {
+            pores,
+            throats,
+            hidden,
+            min_length,
+            floored_lengths,
+            degenerate_cells,
+            counts,
+        },
+    ))
 }

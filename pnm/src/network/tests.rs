@@ -67,7 +67,7 @@ fn network_of_one_sphere_by_hand() {
     }
     for p in &net.pores {
         assert_eq!(p.walls, 3);
-        assert_eq!(p.throats.iter().filter(|&&t| t != NO_THROAT).count(), 3);
+        assert_eq!(p.throats.iter().flatten().count(), 3);
     }
 }
 
@@ -85,10 +85,30 @@ fn network_binary_round_trip_and_bad_magic() {
     assert_eq!(binary::from_bytes(&bytes).unwrap(), net);
     let mut bad = bytes.clone();
     bad[0] = b'X';
-    assert!(binary::from_bytes(&bad).is_err());
-    let mut bad = bytes;
+    assert!(matches!(
+        binary::from_bytes(&bad),
+        Err(binary::FormatError::MissingMagic)
+    ));
+    let mut bad = bytes.clone();
     bad[8] = 99;
-    assert!(binary::from_bytes(&bad).unwrap_err().contains("version"));
+    assert!(matches!(
+        binary::from_bytes(&bad),
+        Err(binary::FormatError::Version { found: 99 })
+    ));
+    let mut long = bytes.clone();
+    long.push(0);
+    assert!(matches!(
+        binary::from_bytes(&long),
+        Err(binary::FormatError::TrailingBytes(1))
+    ));
+    assert!(matches!(
+        binary::from_bytes(&bytes[..bytes.len() - 1]),
+        Err(binary::FormatError::Decode(_))
+    ));
+    assert!(matches!(
+        binary::from_bytes(&bytes[..5]),
+        Err(binary::FormatError::MissingMagic)
+    ));
 }
 
 #[test]
@@ -199,11 +219,14 @@ fn network_with_boundary_layer_regions_and_ambient() {
     assert!((cells - bv).abs() <= 1e-9 * bv);
     let n_main = net.main_sphere_count;
     for p in &net.pores {
-        let has_bl = p.vertices.iter().any(|&v| !is_wall_id(v) && v >= n_main);
+        let has_bl = p
+            .vertices
+            .iter()
+            .any(|v| v.sphere_id().is_some_and(|id| id >= n_main));
         assert_eq!(p.region == Region::BoundaryLayer, has_bl);
         assert_eq!(
             p.ambient,
-            has_bl && p.vertices.contains(&(FIRST_WALL_ID + TOP_WALL))
+            has_bl && p.vertices.contains(&VertexId::wall(Wall::TOP))
         );
     }
     let stats = net.statistics();
@@ -226,18 +249,17 @@ fn network_adjacency_is_consistent_and_deterministic() {
     for (id, t) in net.throats.iter().enumerate() {
         assert!(t.pores[0] < t.pores[1]);
         for p in t.pores {
-            assert!(net.pores[p as usize].throats.contains(&(id as u32)));
+            assert!(net.pores[p as usize]
+                .throats
+                .contains(&ThroatId::new(id as u32)));
         }
         assert!(t.length >= net.min_throat_length);
         assert!((geometry::norm(t.normal) - 1.0).abs() < 1e-12);
         assert!(
             t.entry_radius > 0.0 && t.entry_radius.is_finite(),
             "{t:?} {:?}",
-            t.spheres.map(|s| if is_wall_id(s) {
-                None
-            } else {
-                Some(net.spheres[s as usize])
-            })
+            t.spheres
+                .map(|s| s.sphere_id().map(|id| net.spheres[id as usize]))
         );
         assert!(t.void_area <= t.facet_area);
         // The facet's vertices are shared by both pores.
