@@ -337,11 +337,10 @@ mod tests {
 
     #[test]
     fn network_cli_writes_all_files() {
-        let packing =
-            pnm::network::fixtures::relaxed_random_packing(30, [2e-3, 2e-3, 3e-3], 0.45, 3, 2000)
-                .packing;
+        // The Mono 100 packing dem-proc generates (committed with the configs).
+        let packing = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/packings/mono100.csv");
         let (res, dir) = run_with(
-            &packing.to_csv(),
+            &std::fs::read_to_string(packing).unwrap(),
             Some("[network]\nboundary_layer_thickness = 1e-3\n"),
         );
         res.unwrap();
@@ -358,7 +357,7 @@ mod tests {
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("network.json")).unwrap())
                 .unwrap();
-        assert_eq!(json["statistics"]["particles"], 30);
+        assert_eq!(json["statistics"]["particles"], 100);
         assert!(json["timings_s"]["triangulate"].as_f64().unwrap() >= 0.0);
         let vtk = std::fs::read_to_string(out.join("network.vtk")).unwrap();
         assert!(vtk.contains(&format!("POINTS {} double", net.pores.len())));

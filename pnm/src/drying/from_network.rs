@@ -66,7 +66,7 @@ mod tests {
 
     #[test]
     fn adapter_maps_every_pore_and_throat_field() {
-        let packing = relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000).packing;
+        let packing = relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000);
         let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
         let d = from_pore_network(&net);
         assert_eq!(d.pores.len(), net.pores.len());
@@ -96,7 +96,7 @@ mod tests {
     /// mass equals the initial liquid mass.
     #[test]
     fn adapted_mono100_fixture_dries_to_zero_with_mass_balance() {
-        let packing = relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000).packing;
+        let packing = relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000);
         let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
         let cfg = DryingConfig::default();
         let mut dryer = Dryer::new(from_pore_network(&net), &cfg).unwrap();

@@ -6,7 +6,7 @@ use run_config::NetworkConfig;
 
 /// A small non-overlapping random packing with its boundary layer.
 fn small_packing(seed: u64) -> Packing {
-    relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, seed, 2000).packing
+    relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, seed, 2000)
 }
 
 fn network_of(p: &Packing) -> PoreNetwork {

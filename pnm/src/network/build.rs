@@ -310,7 +310,8 @@ pub(crate) fn network_vertex(id: u32, n_spheres: u32) -> VertexId {
 /// axis (a box one sphere thick, no area in the wall limit) - exactly where [`facet_geometry`]
 /// gives `None`.
 fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
-    let mut axes = [u32::MAX; 3];
+    // The axes of the facet's wall vertices, the first `n` entries.
+    let mut axes = [0; 3];
     let mut n = 0;
     for &id in &facet_ids {
         if id >= n_spheres {
@@ -327,6 +328,11 @@ fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
 
 /// Cells or throats per gather block: the loads of a block are issued before its arithmetic.
 const BLOCK: usize = 32;
+
+/// `pore_of` a cell that is no pore (a cell with the infinite vertex or only walls). A named
+/// sentinel rather than an `Option`: the table has one entry per cell (6.5e6 at 1e6 spheres)
+/// and `Option<u32>` would double it; pore ids stay below it (`u32` throat and pore ids).
+const NO_PORE: u32 = u32::MAX;
 
 /// One throat to build: the cell it is seen from (its lower pore), the facet, the two pores.
 #[derive(Clone, Copy)]
@@ -399,7 +405,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
 
     // Pores, per range of cells; `pore_of` holds range-local ids until the offsets are known.
     let t = Instant::now();
-    let mut pore_of = vec![u32::MAX; cells.len()];
+    let mut pore_of = vec![NO_PORE; cells.len()];
     let cell_ranges = split_ranges(cells.len(), threads);
     let mut items = Vec::with_capacity(threads);
     let mut rest = pore_of.as_mut_slice();
@@ -440,7 +446,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         let offset = pores.len() as u32;
         if offset > 0 {
             for p in &mut pore_of[r.clone()] {
-                if *p != u32::MAX {
+                if *p != NO_PORE {
                     *p += offset;
                 }
             }
@@ -460,7 +466,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     for (b, block) in cells.chunks(BLOCK).enumerate() {
         let first = b * BLOCK;
         // Gather the neighbours' pores (independent loads: the misses overlap).
-        let mut neighbour_pore = [[u32::MAX; 4]; BLOCK];
+        let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
         for (k, cell) in block.iter().enumerate() {
             for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
                 if let Some(n) = n {
@@ -473,7 +479,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         for (k, cell) in block.iter().enumerate() {
             let c = first + k;
             let pa = pore_of[c];
-            if pa == u32::MAX {
+            if pa == NO_PORE {
                 continue;
             }
             let ids = cell.vertex_ids();
@@ -483,7 +489,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
                 let Some(n) = neighbours[j] else {
                     continue;
                 };
-                if pb == u32::MAX || pb <= pa {
+                if pb == NO_PORE || pb <= pa {
                     continue;
                 }
                 let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];

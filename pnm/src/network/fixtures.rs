@@ -1,6 +1,6 @@
-//! Deterministic test packings for the network's tests and benchmarks. They stand in for the DEM
-//! packings (`dem-proc generate`, thesis 4.1) until those exist; they are NOT the thesis'
-//! packings.
+//! Deterministic packings for the unit tests of this crate: small, fast to build, with a known
+//! solid fraction. They are NOT the thesis' packings (those come from `dem-proc generate`,
+//! thesis 4.1, and are what the integration tests use).
 //!
 //! [`relaxed_random_packing`]: N equal spheres at uniform random positions (seeded splitmix64) in
 //! a box, then Gauss-Seidel overlap removal (each overlapping pair pushed apart symmetrically,
@@ -9,20 +9,9 @@
 //! spheres overlap. The result is a jammed-looking random packing whose solid fraction is set by
 //! the requested one (minus the final shrink).
 
+use geometry::random::SplitMix64;
 use protocol::packing::{Packing, Sphere};
 use std::f64::consts::PI;
-
-pub use geometry::random::SplitMix64;
-
-/// Result of [`relaxed_random_packing`].
-pub struct RelaxedPacking {
-    /// The spheres (all inside `[0, size]`, none overlapping).
-    pub packing: Packing,
-    /// Sweeps used.
-    pub sweeps: usize,
-    /// Solid fraction N (4/3) pi r^3 / box volume after the final shrink.
-    pub solid_fraction: f64,
-}
 
 /// N equal spheres filling `solid_fraction` of the box `[0, size]`, relaxed (see module docs).
 pub fn relaxed_random_packing(
@@ -31,7 +20,7 @@ pub fn relaxed_random_packing(
     solid_fraction: f64,
     seed: u64,
     max_sweeps: usize,
-) -> RelaxedPacking {
+) -> Packing {
     let volume = size[0] * size[1] * size[2];
     let r = (solid_fraction * volume / (n as f64 * 4.0 / 3.0 * PI)).cbrt();
     let mut rng = SplitMix64::new(seed);
@@ -130,10 +119,6 @@ pub fn relaxed_random_packing(
         .into_iter()
         .map(|c| Sphere { centre: c, radius })
         .collect();
-    RelaxedPacking {
-        // Every value is finite and the radius positive by construction.
-        packing: Packing::new(spheres).expect("relaxed packing is valid"),
-        sweeps,
-        solid_fraction: n as f64 * 4.0 / 3.0 * PI * radius.powi(3) / volume,
-    }
+    // Every value is finite and the radius positive by construction.
+    Packing::new(spheres).expect("relaxed packing is valid")
 }

@@ -10,12 +10,15 @@
 //! - [`build`]: assembling pores and throats from the triangulation.
 //! - [`statistics`]: the numbers of thesis Tab. 4.5 and 4.9.
 //! - [`binary`]: the versioned binary network file.
-//! - [`fixtures`]: deterministic test packings (a seeded relaxed random packing).
+//!
+//! The unit tests build their packings with `fixtures` (a seeded relaxed random packing; not
+//! part of the API: outside this crate the tests use real packings, `configs/packings/`).
 
 pub mod binary;
 pub mod build;
 pub mod entry_radius;
-pub mod fixtures;
+#[cfg(test)]
+pub(crate) mod fixtures;
 pub mod geometry;
 mod ids;
 pub mod layout;

@@ -40,7 +40,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
 
     // Pores.
     let t = Instant::now();
-    let mut pore_of = vec![u32::MAX; cells.len()];
+    let mut pore_of: Vec<Option<u32>> = vec![None; cells.len()];
     let mut pores = Vec::with_capacity(cells.len());
     let mut degenerate_cells = 0u64;
     for (c, cell) in cells.iter().enumerate() {
@@ -68,7 +68,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
             Region::Main
         };
         let ambient = bl && ids.contains(&(n_spheres + Wall::TOP.index() as u32));
-        pore_of[c] = pores.len() as u32;
+        pore_of[c] = Some(pores.len() as u32);
         pores.push(Pore {
             position,
             cell_volume,
@@ -91,20 +91,18 @@ pub(crate) fn reference_assemble<C: CellLike>(
     let mut floored_lengths = 0u64;
     let mut throats = Vec::with_capacity(2 * pores.len());
     for (c, cell) in cells.iter().enumerate() {
-        let pa = pore_of[c];
-        if pa == u32::MAX {
+        let Some(pa) = pore_of[c] else {
             continue;
-        }
+        };
         let ids = cell.vertex_ids();
         let neighbours = cell.neighbour_ids();
         for j in 0..4 {
             let Some(n) = neighbours[j].map(geometry::CellId::index) else {
                 continue;
             };
-            let pb = pore_of[n];
-            if pb == u32::MAX || pb <= pa {
+            let Some(pb) = pore_of[n].filter(|&pb| pb > pa) else {
                 continue;
-            }
+            };
             let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
             let fv = facet_ids.map(vertex);
             let Some(geom) = facet_geometry(&fv) else {

@@ -137,7 +137,7 @@ fn network_sphere_outside_box_names_the_row() {
 fn network_boundary_layer_layout() {
     let fx = relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.55, 7, 400);
     let cfg = NetworkConfig::default();
-    let lay = layout(&fx.packing, None, &cfg).unwrap();
+    let lay = layout(&fx, None, &cfg).unwrap();
     let h = lay.aggregate_height;
     let bottom = lay.aggregate_bottom;
     let bl: Vec<_> = lay
@@ -147,13 +147,12 @@ fn network_boundary_layer_layout() {
         .collect();
     assert!(!bl.is_empty());
     for s in &bl {
-        let src = fx.packing.spheres()[s.source_id as usize];
+        let src = fx.spheres()[s.source_id as usize];
         assert!((s.centre[2] - (src.centre[2] + h)).abs() < 1e-15);
         assert!(s.centre[2] < bottom + h + cfg.boundary_layer_thickness);
     }
     // Every main sphere whose shifted centre is below the BL top is copied.
     let expected = fx
-        .packing
         .spheres()
         .iter()
         .filter(|s| s.centre[2] + h < bottom + h + cfg.boundary_layer_thickness)
@@ -164,13 +163,13 @@ fn network_boundary_layer_layout() {
 /// Mono 100-like test fixture: 100 equal spheres in 3 x 3 x 4.5 mm at the thesis' mean radius
 /// (0.364 mm, solid fraction 0.50).
 pub(crate) fn mono100() -> Packing {
-    relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000).packing
+    relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000)
 }
 
 /// Mono 1000-like test fixture: 1000 equal spheres in 3 x 3 x 4.5 mm aimed at the thesis' mean
 /// radius 0.178 mm (solid fraction 0.583); the relaxation budget ends near 0.175 mm.
 pub(crate) fn mono1000() -> Packing {
-    relaxed_random_packing(1000, [3e-3, 3e-3, 4.5e-3], 0.583, 1000, 1500).packing
+    relaxed_random_packing(1000, [3e-3, 3e-3, 4.5e-3], 0.583, 1000, 1500)
 }
 
 fn sphere_volume(p: &Packing) -> f64 {
@@ -378,7 +377,7 @@ fn network_reports_hidden_spheres() {
 /// The BL may come from another packing (thesis 4.2: Mono 100 on top of every small aggregate).
 #[test]
 fn network_boundary_layer_from_another_packing() {
-    let main = relaxed_random_packing(60, [3e-3, 3e-3, 4.5e-3], 0.40, 11, 2000).packing;
+    let main = relaxed_random_packing(60, [3e-3, 3e-3, 4.5e-3], 0.40, 11, 2000);
     let source = mono100();
     let net = PoreNetwork::build(&main, &NetworkConfig::default(), Some(&source)).unwrap();
     assert_eq!(net.main_sphere_count, 60);
