@@ -22,6 +22,7 @@
 //!
 //! No I/O and no logging here.
 
+use crate::network::geometry::Vec3;
 use crate::network::{PoreNetwork, Throat, Wall};
 
 /// Which direction the force of a pore on a facet's spheres takes.
@@ -106,8 +107,8 @@ pub fn capillary_forces(
         }
         // load = -(p_a n_a + p_b n_b), per unit area.
         let load = match facet_directions(net, throat, options.direction) {
-            None => scale(throat.normal, pa - pb),
-            Some((na, nb)) => [0, 1, 2].map(|i| -(pa * na[i] + pb * nb[i])),
+            None => Vec3::from(throat.normal) * (pa - pb),
+            Some((na, nb)) => -(na * pa + nb * pb),
         };
         let total_line: f64 = throat.contact_lines.iter().sum();
         for (k, vertex) in throat.spheres.iter().enumerate() {
@@ -122,8 +123,8 @@ pub fn capillary_forces(
                     count: net.spheres.len(),
                 })?;
             let area = weighted_area(throat, k, total_line);
-            for i in 0..3 {
-                s[i] += load[i] * area;
+            for (f, l) in s.iter_mut().zip(load.iter()) {
+                *f += l * area;
             }
         }
     }
@@ -157,18 +158,18 @@ fn facet_directions(
     net: &PoreNetwork,
     throat: &Throat,
     direction: Direction,
-) -> Option<([f64; 3], [f64; 3])> {
+) -> Option<(Vec3, Vec3)> {
     match direction {
         Direction::FacetNormal => None,
         Direction::PowerCentres => {
-            let xa = net.pores[throat.pores[0] as usize].position;
-            let xb = net.pores[throat.pores[1] as usize].position;
-            let ab = [0, 1, 2].map(|i| xb[i] - xa[i]);
-            let d = (ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]).sqrt();
+            let xa = Vec3::from(net.pores[throat.pores[0] as usize].position);
+            let xb = Vec3::from(net.pores[throat.pores[1] as usize].position);
+            let ab = xb - xa;
+            let d = ab.norm();
             if d.is_finite() && d > net.min_throat_length {
-                let n = scale(ab, 1.0 / d);
+                let n = ab * (1.0 / d);
                 // Into a is from b to a; into b is from a to b.
-                Some((scale(n, -1.0), n))
+                Some((-n, n))
             } else {
                 None
             }
@@ -228,14 +229,8 @@ fn wall_face_area(net: &PoreNetwork, w: Wall, walls: &[Wall], real: &[[f64; 3]])
     match (real, others.as_slice()) {
         // Prism: the triangle of the three centres projected along the wall normal.
         ([a, b, c], []) => {
-            let u = [0, 1, 2].map(|i| b[i] - a[i]);
-            let v = [0, 1, 2].map(|i| c[i] - a[i]);
-            let cross = [
-                u[1] * v[2] - u[2] * v[1],
-                u[2] * v[0] - u[0] * v[2],
-                u[0] * v[1] - u[1] * v[0],
-            ];
-            0.5 * cross[axis].abs()
+            let (a, b, c) = (Vec3::from(*a), Vec3::from(*b), Vec3::from(*c));
+            0.5 * (b - a).cross(&(c - a))[axis].abs()
         }
         // Two walls: trapezoid between A, B and their projections on the other wall.
         ([a, b], [o]) => {
@@ -248,10 +243,6 @@ fn wall_face_area(net: &PoreNetwork, w: Wall, walls: &[Wall], real: &[[f64; 3]])
         ([a], [o1, o2]) => (a[o1.axis()] - plane(*o1)).abs() * (a[o2.axis()] - plane(*o2)).abs(),
         _ => 0.0,
     }
-}
-
-fn scale(v: [f64; 3], s: f64) -> [f64; 3] {
-    v.map(|x| x * s)
 }
 
 /// Statistics of the force magnitudes over the particles with a non-zero force (thesis Fig. 5.4,

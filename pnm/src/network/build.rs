@@ -4,8 +4,8 @@ use super::entry_radius::{
     inscribed_radius_one_wall, inscribed_radius_two_walls, EntryRadiusSource, TriangleThroat,
 };
 use super::geometry::{
-    cell_solid_volume, cell_volume, dot, facet_geometry, interior_facet_geometry, norm,
-    power_centre, scale, sub, tetrahedron_volumes, FacetGeometry, Vertex,
+    cell_solid_volume, cell_volume, facet_geometry, interior_facet_geometry, power_centre,
+    tetrahedron_volumes, FacetGeometry, Vec3, Vertex,
 };
 use super::layout::{layout, Layout};
 use super::{
@@ -137,7 +137,7 @@ pub fn assemble<C: CellLike + Sync>(
 struct Ctx<'a> {
     lay: &'a Layout,
     /// Centre and radius of each sphere (compact copy of `lay.spheres`).
-    balls: Vec<([f64; 3], f64)>,
+    balls: Vec<(Vec3, f64)>,
     /// Whether each sphere is in the boundary layer (one byte each: stays in cache).
     boundary_layer: Vec<bool>,
     n_spheres: u32,
@@ -161,7 +161,7 @@ impl Ctx<'_> {
 
     /// The pore of a cell, `None` for a cell with the infinite vertex or without a real sphere.
     /// The flag tells whether the power centre was degenerate (centroid used).
-    fn pore(&self, ids: [u32; 4], balls: &[([f64; 3], f64); 4]) -> Option<(Pore, bool)> {
+    fn pore(&self, ids: [u32; 4], balls: &[(Vec3, f64); 4]) -> Option<(Pore, bool)> {
         let (n_spheres, n_points) = (self.n_spheres, self.n_points);
         if ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres) {
             return None;
@@ -188,7 +188,7 @@ impl Ctx<'_> {
         let ambient = bl && ids.contains(&(n_spheres + Wall::TOP.index() as u32));
         Some((
             Pore {
-                position,
+                position: position.into(),
                 cell_volume,
                 void_volume: cell_volume - solid_volume,
                 walls,
@@ -202,12 +202,12 @@ impl Ctx<'_> {
     }
 
     /// The cell's vertex balls (centre, radius; zero for walls).
-    fn balls_of(&self, ids: [u32; 4]) -> [([f64; 3], f64); 4] {
+    fn balls_of(&self, ids: [u32; 4]) -> [(Vec3, f64); 4] {
         ids.map(|id| {
             if id < self.n_spheres {
                 self.balls[id as usize]
             } else {
-                ([0.0; 3], 0.0)
+                (Vec3::zeros(), 0.0)
             }
         })
     }
@@ -218,10 +218,10 @@ impl Ctx<'_> {
     fn throat(
         &self,
         ids: [u32; 4],
-        balls: &[([f64; 3], f64); 4],
+        balls: &[(Vec3, f64); 4],
         j: usize,
         (pa, pb): (u32, u32),
-        (pos_a, pos_b): ([f64; 3], [f64; 3]),
+        (pos_a, pos_b): (Vec3, Vec3),
         cfg: &NetworkConfig,
     ) -> (Throat, EntryRadiusSource) {
         let facet = [(j + 1) % 4, (j + 2) % 4, (j + 3) % 4];
@@ -241,7 +241,7 @@ impl Ctx<'_> {
             let fv = facet_ids.map(|id| self.vertex(id));
             // Callers pass throat facets only (see `is_throat_facet`).
             let geom = facet_geometry(&fv).unwrap_or(FacetGeometry {
-                area_vector: [0.0; 3],
+                area_vector: Vec3::zeros(),
                 area: 0.0,
                 angles: [0.0; 3],
                 cross_sections: [0.0; 3],
@@ -255,28 +255,28 @@ impl Ctx<'_> {
                     Vertex::Sphere { centre, .. } => Some(centre),
                     Vertex::Wall { .. } => None,
                 })
-                .unwrap_or([0.0; 3]);
+                .unwrap_or_else(Vec3::zeros);
             let entry = entry_radius_of_facet(&fv, cfg.entry_radius_tolerance);
             (geom, anchor, entry)
         };
         // Orient the normal out of the cell (away from its vertex opposite the facet).
         let mut normal = if geom.area > 0.0 {
-            scale(geom.area_vector, 1.0 / geom.area)
+            geom.area_vector * (1.0 / geom.area)
         } else {
-            [0.0; 3]
+            Vec3::zeros()
         };
         let toward_opposite = match self.vertex(ids[j]) {
-            Vertex::Sphere { centre, .. } => sub(centre, anchor),
+            Vertex::Sphere { centre, .. } => centre - anchor,
             Vertex::Wall { axis, side, .. } => {
-                let mut e = [0.0; 3];
+                let mut e = Vec3::zeros();
                 e[axis] = side;
                 e
             }
         };
-        if dot(normal, toward_opposite) > 0.0 {
-            normal = scale(normal, -1.0);
+        if normal.dot(&toward_opposite) > 0.0 {
+            normal = -normal;
         }
-        let length = norm(sub(pos_b, pos_a));
+        let length = (pos_b - pos_a).norm();
         (
             Throat {
                 pores: [pa, pb],
@@ -285,7 +285,7 @@ impl Ctx<'_> {
                 facet_area: geom.area,
                 void_area: geom.void_area,
                 length,
-                normal,
+                normal: normal.into(),
                 spheres: facet_ids.map(|id| self.network_id(id)),
                 cross_sections: geom.cross_sections,
                 contact_lines: geom.contact_lines,
@@ -392,7 +392,11 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     let n_spheres = lay.spheres.len() as u32;
     let ctx = Ctx {
         lay,
-        balls: lay.spheres.iter().map(|s| (s.centre, s.radius)).collect(),
+        balls: lay
+            .spheres
+            .iter()
+            .map(|s| (Vec3::from(s.centre), s.radius))
+            .collect(),
         boundary_layer: lay
             .spheres
             .iter()
@@ -422,7 +426,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
             for (b, block) in cells[range].chunks(BLOCK).enumerate() {
                 // Gather first: independent loads, so the cache misses overlap.
                 let mut ids = [[0u32; 4]; BLOCK];
-                let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+                let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
                 for (k, cell) in block.iter().enumerate() {
                     ids[k] = cell.vertex_ids();
                 }
@@ -518,7 +522,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
             }
         }
     }
-    let positions: Vec<[f64; 3]> = pores.iter().map(|p| p.position).collect();
+    let positions: Vec<Vec3> = pores.iter().map(|p| Vec3::from(p.position)).collect();
     let min_length = min_throat_length(lay, cfg);
     let parts = map_parallel(split_ranges(plan.len(), threads), |range| {
         let mut throats = Vec::with_capacity(range.len());
@@ -527,12 +531,12 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         for block in plan[range].chunks(BLOCK) {
             // Gather first: independent loads, so the cache misses overlap.
             let mut ids = [[0u32; 4]; BLOCK];
-            let mut pos = [([0.0; 3], [0.0; 3]); BLOCK];
+            let mut pos = [(Vec3::zeros(), Vec3::zeros()); BLOCK];
             for (k, p) in block.iter().enumerate() {
                 ids[k] = cells[p.cell as usize].vertex_ids();
                 pos[k] = (positions[p.pores.0 as usize], positions[p.pores.1 as usize]);
             }
-            let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+            let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
             for k in 0..block.len() {
                 balls[k] = ctx.balls_of(ids[k]);
             }
@@ -642,16 +646,16 @@ pub(crate) fn finish(lay: &Layout, parts: Parts) -> PoreNetwork {
 }
 
 /// Centroid of the real vertices projected onto the cell's wall planes (fallback position).
-pub(crate) fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
-    let mut c = [0.0; 3];
+pub(crate) fn centroid(v: &[Vertex; 4]) -> Vec3 {
+    let mut c = Vec3::zeros();
     let mut n: f64 = 0.0;
     for x in v {
         if let Vertex::Sphere { centre, .. } = *x {
-            c = super::geometry::add(c, centre);
+            c += centre;
             n += 1.0;
         }
     }
-    let mut c = scale(c, 1.0 / n.max(1.0));
+    let mut c = c * (1.0 / n.max(1.0));
     for x in v {
         if let Vertex::Wall { axis, plane, .. } = *x {
             c[axis] = plane;
@@ -662,7 +666,7 @@ pub(crate) fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
 
 /// Entry radius of a facet: MS-P for three real spheres, inscribed radius with walls.
 pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSource) {
-    let mut spheres = [([0.0; 3], 0.0); 3];
+    let mut spheres = [(Vec3::zeros(), 0.0); 3];
     let mut walls = [(0usize, 0.0, 0.0); 3];
     let (mut ns, mut nw) = (0, 0);
     for x in fv {
@@ -677,21 +681,24 @@ pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSou
             }
         }
     }
-    let dist = |p: [f64; 3], (axis, plane, side): (usize, f64, f64)| side * (plane - p[axis]);
+    let dist = |p: Vec3, (axis, plane, side): (usize, f64, f64)| side * (plane - p[axis]);
     match nw {
         0 => TriangleThroat::from_centres(
-            [spheres[0].0, spheres[1].0, spheres[2].0],
+            [
+                spheres[0].0.into(),
+                spheres[1].0.into(),
+                spheres[2].0.into(),
+            ],
             [spheres[0].1, spheres[1].1, spheres[2].1],
         )
         .entry_radius(tol),
         1 => {
             let w = walls[0];
             let (a, b) = (spheres[0], spheres[1]);
-            let ab = sub(b.0, a.0);
-            let mut along = ab;
+            let mut along = b.0 - a.0;
             along[w.0] = 0.0;
             let r =
-                inscribed_radius_one_wall([a.1, b.1], [dist(a.0, w), dist(b.0, w)], norm(along));
+                inscribed_radius_one_wall([a.1, b.1], [dist(a.0, w), dist(b.0, w)], along.norm());
             (r, EntryRadiusSource::Inscribed)
         }
         _ => {

@@ -3,11 +3,17 @@
 //!
 //! A wall vertex is the limit of a huge tangent sphere: it acts as the wall plane for positions
 //! (power centre, projections) and as the direction normal to the wall for angles.
+//!
+//! Vectors are nalgebra's (the project's vector type). Its `Vector3` operations evaluate exactly
+//! the expressions the former hand-written array helpers did (`dot` as `(a0 b0 + a1 b1) + a2 b2`,
+//! `norm` as the square root of that sum), so the network is bit-identical to theirs (checked on
+//! the 1e5 random and FCC benchmark networks and by the results comparison of the default and
+//! Mono 1000 runs) and as fast (network bench, CPU time within noise).
 
 use std::f64::consts::PI;
 
 /// A 3-vector in metres.
-pub type Vec3 = [f64; 3];
+pub type Vec3 = nalgebra::Vector3<f64>;
 
 /// One vertex of a cell: a real sphere or one of the six box walls.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -38,36 +44,9 @@ impl Vertex {
     }
 }
 
-/// a - b
-pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-/// a + b
-pub fn add(a: Vec3, b: Vec3) -> Vec3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-/// a * s
-pub fn scale(a: Vec3, s: f64) -> Vec3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-/// Dot product.
-pub fn dot(a: Vec3, b: Vec3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-/// Cross product.
-pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-/// Euclidean length.
-pub fn norm(a: Vec3) -> f64 {
-    dot(a, a).sqrt()
-}
+/// `s` times the unit vector of `axis`.
 fn unit_axis(axis: usize, s: f64) -> Vec3 {
-    let mut e = [0.0; 3];
+    let mut e = Vec3::zeros();
     e[axis] = s;
     e
 }
@@ -79,28 +58,28 @@ fn wall_distance(p: Vec3, axis: usize, plane: f64, side: f64) -> f64 {
 
 /// Solves the 3x3 system `m x = b` by Cramer's rule; `None` if (nearly) singular.
 fn solve3(m: [Vec3; 3], b: Vec3) -> Option<Vec3> {
-    let det = dot(m[0], cross(m[1], m[2]));
-    let scale_ = norm(m[0]) * norm(m[1]) * norm(m[2]);
+    let det = m[0].dot(&m[1].cross(&m[2]));
+    let scale_ = m[0].norm() * m[1].norm() * m[2].norm();
     // Also refuses NaN.
     if det.is_nan() || det.abs() <= 1e-14 * scale_ {
         return None;
     }
     // Rows m[i]; x_k = det(m with column k replaced by b) / det.
-    let col = |k: usize| [m[0][k], m[1][k], m[2][k]];
+    let col = |k: usize| Vec3::new(m[0][k], m[1][k], m[2][k]);
     let (c0, c1, c2) = (col(0), col(1), col(2));
-    let d = |a: Vec3, bb: Vec3, c: Vec3| dot(a, cross(bb, c));
-    Some([
+    let d = |a: Vec3, bb: Vec3, c: Vec3| a.dot(&bb.cross(&c));
+    Some(Vec3::new(
         d(b, c1, c2) / d(c0, c1, c2),
         d(c0, b, c2) / d(c0, c1, c2),
         d(c0, c1, b) / d(c0, c1, c2),
-    ])
+    ))
 }
 
 /// Power centre (weighted circumcentre) of a cell: equal power distance to its real vertices
 /// and on every wall plane of its wall vertices (the limit of the huge wall spheres). `None` for
 /// a flat cell of four real spheres or a cell without a real sphere.
 pub fn power_centre(v: &[Vertex; 4]) -> Option<Vec3> {
-    let mut rows = [[0.0; 3]; 4];
+    let mut rows = [Vec3::zeros(); 4];
     let mut rhs = [0.0; 4];
     let mut n = 0;
     let mut reference: Option<(Vec3, f64)> = None;
@@ -115,8 +94,8 @@ pub fn power_centre(v: &[Vertex; 4]) -> Option<Vec3> {
                 None => reference = Some((centre, radius)),
                 Some((c0, r0)) => {
                     // |x-c|^2 - r^2 = |x-c0|^2 - r0^2  <=>  2 (c - c0).x = |c|^2 - r^2 - |c0|^2 + r0^2
-                    rows[n] = scale(sub(centre, c0), 2.0);
-                    rhs[n] = dot(centre, centre) - radius * radius - dot(c0, c0) + r0 * r0;
+                    rows[n] = (centre - c0) * 2.0;
+                    rhs[n] = centre.dot(&centre) - radius * radius - c0.dot(&c0) + r0 * r0;
                     n += 1;
                 }
             },
@@ -126,14 +105,17 @@ pub fn power_centre(v: &[Vertex; 4]) -> Option<Vec3> {
     if n != 3 {
         return None;
     }
-    solve3([rows[0], rows[1], rows[2]], [rhs[0], rhs[1], rhs[2]])
+    solve3(
+        [rows[0], rows[1], rows[2]],
+        Vec3::new(rhs[0], rhs[1], rhs[2]),
+    )
 }
 
 /// Total volume of a cell (model.md sec. 3): tetrahedron (0 walls), prism between the triangle of
 /// the three centres and its projection on the wall (1 wall), the ruled two-wall volume (2 walls),
 /// box corner (3 walls). These cells tile the box exactly.
 pub fn cell_volume(v: &[Vertex; 4]) -> f64 {
-    let mut centres = [[0.0; 3]; 4];
+    let mut centres = [Vec3::zeros(); 4];
     let mut walls = [(0usize, 0.0, 0.0); 4];
     let (mut nc, mut nw) = (0, 0);
     for vert in v {
@@ -153,7 +135,7 @@ pub fn cell_volume(v: &[Vertex; 4]) -> f64 {
     match nw {
         0 => {
             let (a, b, c, d) = (centres[0], centres[1], centres[2], centres[3]);
-            dot(sub(b, a), cross(sub(c, a), sub(d, a))).abs() / 6.0
+            (b - a).dot(&(c - a).cross(&(d - a))).abs() / 6.0
         }
         1 => {
             let (axis, plane, side) = walls[0];
@@ -196,9 +178,9 @@ pub fn cell_volume(v: &[Vertex; 4]) -> f64 {
 /// Solid angle at the apex subtended by the triangle of directions `a`, `b`, `c` (vectors from
 /// the apex), by Van Oosterom-Strackee with atan2 so angles above pi stay right.
 pub fn solid_angle(a: Vec3, b: Vec3, c: Vec3) -> f64 {
-    let (la, lb, lc) = (norm(a), norm(b), norm(c));
-    let numerator = dot(a, cross(b, c)).abs();
-    let denominator = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la;
+    let (la, lb, lc) = (a.norm(), b.norm(), c.norm());
+    let numerator = a.dot(&b.cross(&c)).abs();
+    let denominator = la * lb * lc + a.dot(&b) * lc + a.dot(&c) * lb + b.dot(&c) * la;
     let half = numerator.atan2(denominator);
     // atan2 returns (-pi, pi]; a negative denominator with positive numerator gives > pi/2.
     2.0 * if half < 0.0 { half + PI } else { half }
@@ -207,7 +189,7 @@ pub fn solid_angle(a: Vec3, b: Vec3, c: Vec3) -> f64 {
 /// Direction from `from` toward vertex `v` (wall: its normal pointing out of the box).
 fn direction(from: Vec3, v: &Vertex) -> Vec3 {
     match *v {
-        Vertex::Sphere { centre, .. } => sub(centre, from),
+        Vertex::Sphere { centre, .. } => centre - from,
         Vertex::Wall { axis, side, .. } => unit_axis(axis, side),
     }
 }
@@ -274,7 +256,7 @@ pub struct FacetGeometry {
 
 /// Angle between two vectors in [0, pi].
 fn angle_between(a: Vec3, b: Vec3) -> f64 {
-    norm(cross(a, b)).atan2(dot(a, b))
+    a.cross(&b).norm().atan2(a.dot(&b))
 }
 
 /// Geometry of the facet with these three vertices (model.md sec. 4): an interior facet is the
@@ -288,7 +270,7 @@ pub fn facet_geometry(v: &[Vertex; 3]) -> Option<FacetGeometry> {
     // Distance from each real vertex to the far edge its circle could cross.
     let mut opposite_edge = [f64::INFINITY; 3];
     let mut radii = [0.0; 3];
-    let mut centres = [[0.0; 3]; 3];
+    let mut centres = [Vec3::zeros(); 3];
     for k in 0..3 {
         if let Vertex::Sphere { centre, radius } = v[k] {
             radii[k] = radius;
@@ -298,15 +280,15 @@ pub fn facet_geometry(v: &[Vertex; 3]) -> Option<FacetGeometry> {
     match walls {
         0 => {
             let (a, b, c) = (centres[0], centres[1], centres[2]);
-            area_vector = scale(cross(sub(b, a), sub(c, a)), 0.5);
+            area_vector = (b - a).cross(&(c - a)) * 0.5;
             for k in 0..3 {
                 let (i, j) = ((k + 1) % 3, (k + 2) % 3);
-                let (p, q) = (sub(centres[i], centres[k]), sub(centres[j], centres[k]));
+                let (p, q) = (centres[i] - centres[k], centres[j] - centres[k]);
                 angles[k] = angle_between(p, q);
-                let edge = sub(centres[j], centres[i]);
-                let le = norm(edge);
+                let edge = centres[j] - centres[i];
+                let le = edge.norm();
                 if le > 0.0 {
-                    opposite_edge[k] = norm(cross(sub(centres[k], centres[i]), edge)) / le;
+                    opposite_edge[k] = (centres[k] - centres[i]).cross(&edge).norm() / le;
                 }
             }
         }
@@ -318,24 +300,24 @@ pub fn facet_geometry(v: &[Vertex; 3]) -> Option<FacetGeometry> {
             };
             let n = unit_axis(axis, side);
             let (a, b) = (centres[i], centres[j]);
-            let ab = sub(b, a);
+            let ab = b - a;
             // Component of AB parallel to the wall: the trapezoid's width.
-            let along = sub(ab, scale(n, dot(ab, n)));
-            let width = norm(along);
+            let along = ab - n * ab.dot(&n);
+            let width = along.norm();
             let (ha, hb) = (
                 wall_distance(a, axis, plane, side),
                 wall_distance(b, axis, plane, side),
             );
             let area = 0.5 * (ha + hb) * width;
-            let dir = cross(along, n);
-            let ld = norm(dir);
+            let dir = along.cross(&n);
+            let ld = dir.norm();
             area_vector = if ld > 0.0 {
-                scale(dir, area / ld)
+                dir * (area / ld)
             } else {
-                [0.0; 3]
+                Vec3::zeros()
             };
             angles[i] = angle_between(ab, n);
-            angles[j] = angle_between(scale(ab, -1.0), n);
+            angles[j] = angle_between(-ab, n);
             // The far edge of each centre is the other centre's segment normal to the wall.
             opposite_edge[i] = width;
             opposite_edge[j] = width;
@@ -359,14 +341,14 @@ pub fn facet_geometry(v: &[Vertex; 3]) -> Option<FacetGeometry> {
         }
         _ => return None,
     }
-    let area = norm(area_vector);
+    let area = area_vector.norm();
     let real = [0, 1, 2].map(|k| !v[k].is_wall());
     let (cross_sections, contact_lines) = sphere_sections(radii, angles, opposite_edge, real);
     let mut overlap = 0.0;
     if walls == 0 {
         for k in 0..3 {
             let (i, j) = ((k + 1) % 3, (k + 2) % 3);
-            let e = norm(sub(centres[i], centres[j]));
+            let e = (centres[i] - centres[j]).norm();
             // Half the lens lies inside the triangle; both sectors removed it.
             overlap += 0.5 * lens_area(radii[i], radii[j], e);
         }
@@ -420,17 +402,17 @@ fn sphere_sections(
 /// is computed once (4 square roots instead of 10). Equal to [`facet_geometry`] up to rounding.
 pub fn interior_facet_geometry(centres: &[Vec3; 3], radii: [f64; 3]) -> (FacetGeometry, [f64; 3]) {
     let (a, b, c) = (centres[0], centres[1], centres[2]);
-    let area_vector = scale(cross(sub(b, a), sub(c, a)), 0.5);
-    let area = norm(area_vector);
+    let area_vector = (b - a).cross(&(c - a)) * 0.5;
+    let area = area_vector.norm();
     let twice_area = 2.0 * area;
     let mut angles = [0.0; 3];
     let mut edges = [0.0; 3];
     let mut opposite_edge = [f64::INFINITY; 3];
     for k in 0..3 {
         let (i, j) = ((k + 1) % 3, (k + 2) % 3);
-        let (p, q) = (sub(centres[i], centres[k]), sub(centres[j], centres[k]));
-        angles[k] = twice_area.atan2(dot(p, q));
-        edges[k] = norm(sub(centres[j], centres[i]));
+        let (p, q) = (centres[i] - centres[k], centres[j] - centres[k]);
+        angles[k] = twice_area.atan2(p.dot(&q));
+        edges[k] = (centres[j] - centres[i]).norm();
         if edges[k] > 0.0 {
             opposite_edge[k] = twice_area / edges[k];
         }
@@ -462,13 +444,13 @@ pub fn interior_facet_geometry(centres: &[Vec3; 3], radii: [f64; 3]) -> (FacetGe
 /// the three edges at a vertex is +-6 V at every vertex, so it is computed once, and each of the
 /// six edge lengths once (6 square roots instead of 12). Equal to them up to rounding.
 pub fn tetrahedron_volumes(p: &[Vec3; 4], r: &[f64; 4]) -> (f64, f64) {
-    let six_volume = dot(sub(p[1], p[0]), cross(sub(p[2], p[0]), sub(p[3], p[0])));
+    let six_volume = (p[1] - p[0]).dot(&(p[2] - p[0]).cross(&(p[3] - p[0])));
     let cell = six_volume.abs() / 6.0;
     let numerator = six_volume.abs();
     let mut len = [[0.0; 4]; 4];
     for i in 0..4 {
         for j in i + 1..4 {
-            let l = norm(sub(p[j], p[i]));
+            let l = (p[j] - p[i]).norm();
             len[i][j] = l;
             len[j][i] = l;
         }
@@ -476,10 +458,10 @@ pub fn tetrahedron_volumes(p: &[Vec3; 4], r: &[f64; 4]) -> (f64, f64) {
     let mut solid = 0.0;
     for k in 0..4 {
         let o = [(k + 1) % 4, (k + 2) % 4, (k + 3) % 4];
-        let (a, b, c) = (sub(p[o[0]], p[k]), sub(p[o[1]], p[k]), sub(p[o[2]], p[k]));
+        let (a, b, c) = (p[o[0]] - p[k], p[o[1]] - p[k], p[o[2]] - p[k]);
         let (la, lb, lc) = (len[k][o[0]], len[k][o[1]], len[k][o[2]]);
         // Van Oosterom-Strackee, as in `solid_angle`.
-        let denominator = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la;
+        let denominator = la * lb * lc + a.dot(&b) * lc + a.dot(&c) * lb + b.dot(&c) * la;
         let half = numerator.atan2(denominator);
         let omega = 2.0 * if half < 0.0 { half + PI } else { half };
         solid += r[k].powi(3) / 3.0 * omega;
@@ -492,33 +474,37 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    fn sphere(c: Vec3, r: f64) -> Vertex {
+    fn sphere(c: [f64; 3], r: f64) -> Vertex {
         Vertex::Sphere {
-            centre: c,
+            centre: c.into(),
             radius: r,
         }
     }
 
+    fn v3(x: f64, y: f64, z: f64) -> Vec3 {
+        Vec3::new(x, y, z)
+    }
+
     #[test]
     fn solid_angles_of_octant_and_beyond_pi() {
-        let o = solid_angle([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
+        let o = solid_angle(v3(1.0, 0.0, 0.0), v3(0.0, 1.0, 0.0), v3(0.0, 0.0, 1.0));
         assert!((o - PI / 2.0).abs() < 1e-14);
         // From a point inside a tetrahedron, close to one face, the four faces subtend 4 pi in
         // total and the near face more than pi.
         let t = [
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [0.0, 0.0, 1.0],
+            v3(0.0, 0.0, 0.0),
+            v3(1.0, 0.0, 0.0),
+            v3(0.0, 1.0, 0.0),
+            v3(0.0, 0.0, 1.0),
         ];
-        let p = [0.3, 0.3, 1e-3];
+        let p = v3(0.3, 0.3, 1e-3);
         let faces = [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]];
         let total: f64 = faces
             .iter()
-            .map(|f| solid_angle(sub(t[f[0]], p), sub(t[f[1]], p), sub(t[f[2]], p)))
+            .map(|f| solid_angle(t[f[0]] - p, t[f[1]] - p, t[f[2]] - p))
             .sum();
         assert!((total - 4.0 * PI).abs() < 1e-12, "{total}");
-        let near = solid_angle(sub(t[0], p), sub(t[1], p), sub(t[2], p));
+        let near = solid_angle(t[0] - p, t[1] - p, t[2] - p);
         assert!(near > PI && near < 2.0 * PI, "{near}");
     }
 
@@ -532,7 +518,7 @@ mod tests {
         ];
         let v = p.map(|c| sphere(c, 0.5));
         let pc = power_centre(&v).unwrap();
-        assert!(norm(pc) < 1e-14);
+        assert!(pc.norm() < 1e-14);
         // Solid angle at a vertex of a regular tetrahedron: acos(23/27) = 0.5513 sr.
         let omega = (23.0f64 / 27.0).acos();
         let expected = 4.0 * 0.125 / 3.0 * omega;
@@ -558,7 +544,7 @@ mod tests {
             let Vertex::Sphere { centre, radius } = v[i] else {
                 unreachable!()
             };
-            dot(sub(pc, centre), sub(pc, centre)) - radius * radius
+            (pc - centre).norm_squared() - radius * radius
         };
         assert!((pw(0) - pw(1)).abs() < 1e-12 && (pw(0) - pw(2)).abs() < 1e-12);
         let corner = [
@@ -567,7 +553,7 @@ mod tests {
             wall(1, 1.0, 1.0),
             wall(2, 0.0, -1.0),
         ];
-        assert_eq!(power_centre(&corner).unwrap(), [0.0, 1.0, 0.0]);
+        assert_eq!(power_centre(&corner).unwrap(), v3(0.0, 1.0, 0.0));
         assert!((cell_volume(&corner) - 0.3 * 0.8 * 0.1).abs() < 1e-15);
     }
 
@@ -675,12 +661,12 @@ mod tests {
         ) {
             // Cells: tetrahedron_volumes against cell_volume + cell_solid_volume.
             let v: [Vertex; 4] = std::array::from_fn(|k| sphere(pts[k], radii[k]));
-            let (cell, solid) = tetrahedron_volumes(&pts, &radii);
+            let (cell, solid) = tetrahedron_volumes(&pts.map(Vec3::from), &radii);
             prop_assert!((cell - cell_volume(&v)).abs() <= 1e-14 * cell.max(1e-300) + 1e-300);
             let scale_ = radii.iter().map(|r| r.powi(3)).sum::<f64>() * 4.0 * PI;
             prop_assert!((solid - cell_solid_volume(&v)).abs() <= 1e-13 * scale_);
             // Facets: interior_facet_geometry against facet_geometry (overlapping spheres too).
-            let c = [pts[0], pts[1], pts[2]];
+            let c = [pts[0], pts[1], pts[2]].map(Vec3::from);
             let r = [radii[0], radii[1], radii[2]];
             let general = facet_geometry(&[v[0], v[1], v[2]]).unwrap();
             let (fast, edges) = interior_facet_geometry(&c, r);
@@ -691,7 +677,7 @@ mod tests {
                 prop_assert!((fast.cross_sections[k] - general.cross_sections[k]).abs() <= 1e-12 * size);
                 prop_assert!((fast.contact_lines[k] - general.contact_lines[k]).abs() <= 1e-12);
                 let (i, j) = ((k + 1) % 3, (k + 2) % 3);
-                prop_assert_eq!(e, norm(sub(c[j], c[i])));
+                prop_assert_eq!(e, (c[j] - c[i]).norm());
             }
             prop_assert!((fast.void_area - general.void_area).abs() <= 1e-12 * size);
         }
@@ -708,7 +694,8 @@ mod tests {
             let w = [v[2], v[0], v[3], v[1]];
             prop_assert!((cell_volume(&w) - vol).abs() < 1e-12);
             prop_assert!((cell_solid_volume(&w) - cell_solid_volume(&v)).abs() < 1e-12);
-            let (a, b, c) = (sub(pts[1], pts[0]), sub(pts[2], pts[0]), sub(pts[3], pts[0]));
+            let p = pts.map(Vec3::from);
+            let (a, b, c) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
             let o = solid_angle(a, b, c);
             prop_assert!((o - solid_angle(b, a, c)).abs() < 1e-12);
             prop_assert!(o > 0.0 && o < 2.0 * PI);
@@ -723,7 +710,7 @@ mod tests {
             let v = [v[0], v[1], v[2], v[3]];
             prop_assume!(cell_volume(&v) > 1e-3);
             let pc = power_centre(&v).unwrap();
-            let pw: Vec<f64> = pts.iter().zip(radii).map(|(c, r)| dot(sub(pc, *c), sub(pc, *c)) - r * r).collect();
+            let pw: Vec<f64> = pts.iter().zip(radii).map(|(c, r)| (pc - Vec3::from(*c)).norm_squared() - r * r).collect();
             let s = pw.iter().map(|x| x.abs()).fold(1.0, f64::max);
             for k in 1..4 {
                 prop_assert!((pw[k] - pw[0]).abs() < 1e-9 * s);

@@ -4,9 +4,7 @@
 use super::build::{
     centroid, entry_radius_of_facet, finish, min_throat_length, CellLike, Parts, StageTimings,
 };
-use super::geometry::{
-    cell_solid_volume, cell_volume, dot, facet_geometry, norm, power_centre, scale, sub, Vertex,
-};
+use super::geometry::{cell_solid_volume, cell_volume, facet_geometry, power_centre, Vec3, Vertex};
 use super::layout::Layout;
 use super::{
     EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, ThroatId, VertexId, Wall,
@@ -29,7 +27,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
         if id < n_spheres {
             let s = &lay.spheres[id as usize];
             Vertex::Sphere {
-                centre: s.centre,
+                centre: s.centre.into(),
                 radius: s.radius,
             }
         } else {
@@ -70,7 +68,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
         let ambient = bl && ids.contains(&(n_spheres + Wall::TOP.index() as u32));
         pore_of[c] = Some(pores.len() as u32);
         pores.push(Pore {
-            position,
+            position: position.into(),
             cell_volume,
             void_volume,
             walls,
@@ -110,9 +108,9 @@ pub(crate) fn reference_assemble<C: CellLike>(
             };
             // Orient the normal out of cell c (away from its vertex opposite the facet).
             let mut normal = if geom.area > 0.0 {
-                scale(geom.area_vector, 1.0 / geom.area)
+                geom.area_vector * (1.0 / geom.area)
             } else {
-                [0.0; 3]
+                Vec3::zeros()
             };
             let anchor = fv
                 .iter()
@@ -120,22 +118,21 @@ pub(crate) fn reference_assemble<C: CellLike>(
                     Vertex::Sphere { centre, .. } => Some(centre),
                     Vertex::Wall { .. } => None,
                 })
-                .unwrap_or([0.0; 3]);
+                .unwrap_or_else(Vec3::zeros);
             let toward_opposite = match vertex(ids[j]) {
-                Vertex::Sphere { centre, .. } => sub(centre, anchor),
+                Vertex::Sphere { centre, .. } => centre - anchor,
                 Vertex::Wall { axis, side, .. } => {
-                    let mut e = [0.0; 3];
+                    let mut e = Vec3::zeros();
                     e[axis] = side;
                     e
                 }
             };
-            if dot(normal, toward_opposite) > 0.0 {
-                normal = scale(normal, -1.0);
+            if normal.dot(&toward_opposite) > 0.0 {
+                normal = -normal;
             }
-            let raw_length = norm(sub(
-                pores[pb as usize].position,
-                pores[pa as usize].position,
-            ));
+            let raw_length = (Vec3::from(pores[pb as usize].position)
+                - Vec3::from(pores[pa as usize].position))
+            .norm();
             let length = if raw_length < min_length {
                 floored_lengths += 1;
                 min_length
@@ -158,7 +155,7 @@ pub(crate) fn reference_assemble<C: CellLike>(
                 facet_area: geom.area,
                 void_area: geom.void_area,
                 length,
-                normal,
+                normal: normal.into(),
                 spheres: facet_ids.map(network_id),
                 cross_sections: geom.cross_sections,
                 contact_lines: geom.contact_lines,

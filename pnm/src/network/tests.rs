@@ -57,11 +57,9 @@ fn network_of_one_sphere_by_hand() {
         assert_eq!(t.walls, 2);
         assert!(t.entry_radius > 0.0);
         // The normal points from pores[0] to pores[1].
-        let d = geometry::sub(
-            net.pores[t.pores[1] as usize].position,
-            net.pores[t.pores[0] as usize].position,
-        );
-        assert!(geometry::dot(d, t.normal) > 0.0);
+        let d = geometry::Vec3::from(net.pores[t.pores[1] as usize].position)
+            - geometry::Vec3::from(net.pores[t.pores[0] as usize].position);
+        assert!(d.dot(&geometry::Vec3::from(t.normal)) > 0.0);
         // Each throat's quarter-disc cross-section.
         assert!((t.cross_sections.iter().sum::<f64>() - PI * 0.25 / 4.0).abs() < 1e-12);
     }
@@ -253,7 +251,7 @@ fn network_adjacency_is_consistent_and_deterministic() {
                 .contains(&ThroatId::new(id as u32)));
         }
         assert!(t.length >= net.min_throat_length);
-        assert!((geometry::norm(t.normal) - 1.0).abs() < 1e-12);
+        assert!((geometry::Vec3::from(t.normal).norm() - 1.0).abs() < 1e-12);
         assert!(
             t.entry_radius > 0.0 && t.entry_radius.is_finite(),
             "{t:?} {:?}",
