@@ -1,0 +1,279 @@
+//! The PNM side of a coupled run, one coupling step at a time (PROTOCOL.md; model.md section 9):
+//! a pore network, its dryer with the saturation profiles, and the capillary forces of the
+//! current liquid distribution. No I/O and no messaging here: `pnm-proc serve` exchanges the
+//! messages and writes the files, `pnm-proc dry` uses the same drain without a peer.
+//!
+//! Per coupling step `k` the caller runs, in this order:
+//! 1. two-way, `k > 0`: [`PnmSide::set_positions`] with the DEM's positions of step `k - 1`;
+//! 2. `k > 0`: [`PnmSide::drain`] with `[coupling] saturation_interval`: one pore, or pores until
+//!    the saturation fell by the interval;
+//! 3. [`PnmSide::forces`]: the forces to send and their statistics;
+//! 4. [`PnmSide::report`]: the step's report.
+//!
+//! Positions do not change the network geometry yet: they are kept (for the frames) and their
+//! largest displacement from the packing is tracked. Feeding them back into the geometry
+//! (two-way coupling, model.md section 9) builds on this type.
+//!
+//! ```
+//! use pnm::coupling::PnmSide;
+//! use pnm::forces::ForceOptions;
+//! use pnm::network::PoreNetwork;
+//! use protocol::packing::{Packing, Sphere};
+//! use run_config::{DryingConfig, NetworkConfig};
+//! // Eight touching spheres on a 2 x 2 x 2 lattice, with the boundary layer on top.
+//! let spheres = (0..8)
+//!     .map(|i| Sphere {
+//!         centre: [(i % 2) as f64 * 1e-3, (i / 2 % 2) as f64 * 1e-3, (i / 4) as f64 * 1e-3],
+//!         radius: 0.5e-3,
+//!     })
+//!     .collect();
+//! let packing = Packing::new(spheres).unwrap();
+//! let network = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
+//! let mut side = PnmSide::new(network, &DryingConfig::default(), ForceOptions::default()).unwrap();
+//! let forces = side.forces().unwrap(); // coupling step 0: nothing drained yet
+//! assert_eq!(side.report(0, &forces).drying_step, 0);
+//! let drained = side.drain(0.0).unwrap(); // step 1: one pore
+//! assert_eq!(drained.len(), 1);
+//! assert!(side.dryer().saturation() < 1.0);
+//! ```
+
+use crate::drying::{from_pore_network, Dryer, DryingError, ProfileRecorder, Slices, StepRecord};
+use crate::forces::{capillary_forces, CapillaryForces, ForceError, ForceOptions, ForceStatistics};
+use crate::network::PoreNetwork;
+use protocol::messages::PnmReport;
+use run_config::DryingConfig;
+
+/// Why a coupling step failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CouplingError {
+    /// A drying step failed.
+    #[error("drying step {step}")]
+    Drying {
+        /// The drying step (1 for the first emptied pore).
+        step: usize,
+        /// What failed.
+        #[source]
+        source: DryingError,
+    },
+    /// The forces could not be computed.
+    #[error("capillary forces")]
+    Forces(#[from] ForceError),
+    /// The DEM's positions do not have three values per particle.
+    #[error("{got} position values for {particles} particles (expected 3 per particle)")]
+    PositionCount {
+        /// Values received.
+        got: usize,
+        /// Main spheres of the network.
+        particles: usize,
+    },
+}
+
+/// The forces of one coupling step and their statistics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepForces {
+    /// The forces on the spheres and walls.
+    pub forces: CapillaryForces,
+    /// Statistics of the main spheres' force magnitudes.
+    pub statistics: ForceStatistics,
+}
+
+/// The PNM side of a coupled run (see the module documentation).
+pub struct PnmSide {
+    network: PoreNetwork,
+    dryer: Dryer,
+    slices: Slices,
+    profiles: ProfileRecorder,
+    options: ForceOptions,
+    positions: Vec<[f64; 3]>,
+    largest_displacement: f64,
+}
+
+impl PnmSide {
+    /// Adapts `network` for drying (every main pore full), records the initial profile, and
+    /// starts from the packing's positions.
+    pub fn new(
+        network: PoreNetwork,
+        drying: &DryingConfig,
+        options: ForceOptions,
+    ) -> Result<Self, DryingError> {
+        let dryer = Dryer::new(from_pore_network(&network), drying)?;
+        let slices = Slices::bottom_up(dryer.network(), drying.profile_slices);
+        let mut profiles = ProfileRecorder::deciles();
+        profiles.observe(dryer.saturation(), 0.0, &slices, dryer.liquid_volumes());
+        let main = network.main_sphere_count as usize;
+        let positions = network.spheres[..main].iter().map(|s| s.centre).collect();
+        Ok(Self {
+            network,
+            dryer,
+            slices,
+            profiles,
+            options,
+            positions,
+            largest_displacement: 0.0,
+        })
+    }
+
+    /// Takes the DEM's positions `[x0, y0, z0, x1, ...]` (m) of the main spheres.
+    pub fn set_positions(&mut self, values: &[f64]) -> Result<(), CouplingError> {
+        if values.len() != 3 * self.positions.len() {
+            return Err(CouplingError::PositionCount {
+                got: values.len(),
+                particles: self.positions.len(),
+            });
+        }
+        for ((p, x), sphere) in self
+            .positions
+            .iter_mut()
+            .zip(values.chunks_exact(3))
+            .zip(&self.network.spheres)
+        {
+            *p = [x[0], x[1], x[2]];
+            let d = [0, 1, 2].map(|i| x[i] - sphere.centre[i]);
+            let distance = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            self.largest_displacement = self.largest_displacement.max(distance);
+        }
+        Ok(())
+    }
+
+    /// Empties pores until the saturation fell by `saturation_interval` since the call began, at
+    /// least one pore (none once dry), observing the profiles after every step. Returns the
+    /// drying steps in order.
+    pub fn drain(&mut self, saturation_interval: f64) -> Result<Vec<StepRecord>, CouplingError> {
+        let start = self.dryer.saturation();
+        let mut done = Vec::new();
+        while let Some(step) = self.dryer.step() {
+            let record = step.map_err(|source| CouplingError::Drying {
+                step: self.dryer.steps() + 1,
+                source,
+            })?;
+            self.profiles.observe(
+                record.saturation,
+                record.time,
+                &self.slices,
+                self.dryer.liquid_volumes(),
+            );
+            done.push(record);
+            if start - record.saturation >= saturation_interval {
+                break;
+            }
+        }
+        Ok(done)
+    }
+
+    /// The capillary forces of the dryer's current pressures.
+    pub fn forces(&self) -> Result<StepForces, CouplingError> {
+        let forces =
+            capillary_forces(&self.network, &self.dryer.liquid_pressures(), &self.options)?;
+        let statistics = ForceStatistics::of(&forces.main);
+        Ok(StepForces { forces, statistics })
+    }
+
+    /// The report of coupling step `coupling_step` with its `forces`; `finished` once dry.
+    pub fn report(&self, coupling_step: u64, forces: &StepForces) -> PnmReport {
+        let stats = &forces.statistics;
+        PnmReport {
+            coupling_step,
+            drying_step: self.dryer.steps() as u64,
+            time_s: self.dryer.time(),
+            saturation: self.dryer.saturation(),
+            evaporation_rate: self.dryer.evaporation_rate(),
+            loaded_particles: stats.count,
+            force_mean: stats.mean,
+            force_sd: stats.sd,
+            force_max: stats.max,
+            force_min: stats.min,
+            finished: u32::from(self.dryer.is_dry()),
+            reserved: 0,
+        }
+    }
+
+    /// The pore network.
+    pub fn network(&self) -> &PoreNetwork {
+        &self.network
+    }
+
+    /// The dryer (liquid volumes, pressures, clusters, time).
+    pub fn dryer(&self) -> &Dryer {
+        &self.dryer
+    }
+
+    /// The saturation profiles recorded so far.
+    pub fn profiles(&self) -> &ProfileRecorder {
+        &self.profiles
+    }
+
+    /// The bottom-up slices the profiles use.
+    pub fn slices(&self) -> &Slices {
+        &self.slices
+    }
+
+    /// The current particle positions (the packing's until [`PnmSide::set_positions`]).
+    pub fn positions(&self) -> &[[f64; 3]] {
+        &self.positions
+    }
+
+    /// The largest distance of any position handed in from the particle's packing centre, m.
+    pub fn largest_displacement(&self) -> f64 {
+        self.largest_displacement
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::fixtures::relaxed_random_packing;
+    use run_config::NetworkConfig;
+
+    fn side() -> PnmSide {
+        let packing = relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000);
+        let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
+        PnmSide::new(net, &DryingConfig::default(), ForceOptions::default()).unwrap()
+    }
+
+    /// Draining by intervals gives the same drying steps, profiles and final forces as draining
+    /// one pore per call: the interval only groups steps.
+    #[test]
+    fn the_interval_only_groups_the_drying_steps() {
+        let (mut single, mut grouped) = (side(), side());
+        let mut one_by_one = Vec::new();
+        while !single.dryer().is_dry() {
+            let steps = single.drain(0.0).unwrap();
+            assert_eq!(steps.len(), 1);
+            one_by_one.extend(steps);
+        }
+        let mut batches = Vec::new();
+        while !grouped.dryer().is_dry() {
+            let before = grouped.dryer().saturation();
+            let steps = grouped.drain(0.25).unwrap();
+            let after = steps.last().unwrap().saturation;
+            assert!(
+                before - after >= 0.25 || after == 0.0,
+                "{before} -> {after}"
+            );
+            batches.extend(steps);
+        }
+        assert_eq!(batches, one_by_one);
+        assert_eq!(grouped.profiles().profiles, single.profiles().profiles);
+        assert!(
+            grouped.drain(0.0).unwrap().is_empty(),
+            "nothing left to drain"
+        );
+        assert_eq!(grouped.forces().unwrap(), single.forces().unwrap());
+        let report = grouped.report(7, &grouped.forces().unwrap());
+        assert_eq!((report.coupling_step, report.finished), (7, 1));
+        assert_eq!(report.drying_step as usize, one_by_one.len());
+    }
+
+    #[test]
+    fn positions_are_checked_and_their_displacement_tracked() {
+        let mut s = side();
+        let n = s.positions().len();
+        let err = s.set_positions(&vec![0.0; 3 * n - 1]).unwrap_err();
+        assert!(matches!(err, CouplingError::PositionCount { particles, .. } if particles == n));
+        let mut moved: Vec<f64> = s.positions().iter().flatten().copied().collect();
+        moved[3 * 4 + 2] += 2e-6;
+        s.set_positions(&moved).unwrap();
+        assert_eq!(s.positions()[4][2], moved[3 * 4 + 2]);
+        assert!((s.largest_displacement() - 2e-6).abs() < 1e-18);
+    }
+}
