@@ -1,6 +1,11 @@
 //! `pnm-proc`: builds pore networks, dries them, and serves the PNM side of a coupled run.
+//!
+//! Each subcommand is a list of stages over the `pnm` library (`cli::network`, `cli::dry`,
+//! `serve`) returning one [`error::Error`]; `main` logs it with its sources and exits with
+//! its `exit_code()`.
 
 mod cli;
+mod error;
 mod serve;
 
 use clap::{Parser, Subcommand};
@@ -30,9 +35,16 @@ enum Command {
 fn main() -> ExitCode {
     results::logging::init();
     let cli = Cli::parse();
-    match cli.command {
-        Command::Network(args) => cli::network::run(args),
-        Command::Dry(args) => cli::dry::run(args),
-        Command::Serve(args) => serve::run(args),
+    let (name, result) = match &cli.command {
+        Command::Network(args) => ("network", cli::network::run(args)),
+        Command::Dry(args) => ("dry", cli::dry::run(args)),
+        Command::Serve(args) => ("serve", serve::run(args)),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("pnm-proc {name}: {}", e.report());
+            ExitCode::from(e.exit_code())
+        }
     }
 }

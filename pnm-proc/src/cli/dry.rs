@@ -1,14 +1,11 @@
 //! `pnm-proc dry --network DIR --config CONFIG --out DIR`: dries a pore network with the TPNM and
 //! writes its kinetics, saturation profiles and plots.
 //!
-//! Input (a network directory, read through [`NetworkSource`] so the reader can be pointed at the
-//! network stage's binary file later):
-//! - `pores.csv`: `id,x,y,z,cell_volume,void_volume,walls,region,ambient` (region `main` or `bl`,
-//!   ambient 0/1; ids must be 0, 1, 2, ... in row order);
-//! - `throats.csv`: `id,pore_a,pore_b,walls,entry_radius,facet_area,void_area,length`;
-//! - `network.json` (optional): key `aggregate_height` (m) is the main aggregate height H. Without
-//!   it, `[drying] aggregate_height_m` of the config is used, else the extent (max - min) of the
-//!   main pores' z.
+//! Input: the network directory `pnm-proc network` wrote; its `network.bin` is read and adapted
+//! for drying exactly as `pnm-proc serve` and the tests do it (`PoreNetwork::read_binary`,
+//! then `pnm::coupling::PnmSide`, which uses `pnm::drying::from_pore_network`), so the drying of
+//! a network and of the coupled run that builds the same network are the same, byte for byte.
+//! The aggregate height H is the network's. The CSV files of the directory are exports only.
 //!
 //! Output in `--out`:
 //! - `drying.csv`: `step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore`;
@@ -18,24 +15,24 @@
 //! - `drying_rate.png`, `saturation_time.png`, `profiles.png`, `mlc_ratio.png`;
 //! - `config.toml`: the configuration used.
 //!
-//! Exit codes: 0 done; 2 invalid config or network (the message names the file, row or key);
-//! 1 I/O or solver failure.
+//! Exit codes (`Error::exit_code`): 0 done; 3 config refused; 4 network file or network refused
+//! (the message names the file, pore or throat); 1 solver failure or a file not written.
 
-use super::drying_output::{initial_record, plot_all, write_profiles_csv, DryingTable};
-use anyhow::{bail, Context, Result};
-use pnm::drying::{
-    Dryer, DryingNetwork, DryingPore, DryingThroat, ProfileRecorder, Region, Slices,
-};
-use run_config::{DryingConfig, RunConfig};
-use std::collections::HashMap;
-use std::path::{Path, PathBuf};
-use std::process::ExitCode;
+use super::drying_output::{plot_all, write_profiles_csv, DryingTable};
+use super::network::NETWORK_FILE;
+use crate::error::Error;
+use pnm::coupling::PnmSide;
+use pnm::drying::negative_void_pores;
+use pnm::forces::ForceOptions;
+use pnm::network::PoreNetwork;
+use run_config::RunConfig;
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `pnm-proc dry`.
 #[derive(clap::Args)]
 pub struct DryArgs {
-    /// Network directory (pores.csv, throats.csv, optional network.json).
+    /// Network directory written by `pnm-proc network` (its network.bin is read).
     #[arg(long)]
     pub network: PathBuf,
     /// Run configuration (TOML); its `[drying]` section is used.
@@ -46,264 +43,42 @@ pub struct DryArgs {
     pub out: PathBuf,
 }
 
-/// Input refused (exit code 4, `protocol::exit_code::INPUT`), as opposed to I/O or solver failures (1).
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-struct InputError(String);
+/// Saturation drop between two progress lines of the log.
+const LOG_INTERVAL: f64 = 0.1;
 
-/// Where a drying network comes from.
-pub trait NetworkSource {
-    /// Loads the network; `cfg` supplies fallbacks such as the aggregate height.
-    fn load(&self, cfg: &DryingConfig) -> Result<DryingNetwork>;
-}
-
-/// The CSV files the network stage writes.
-pub struct CsvNetworkDir {
-    /// The directory.
-    pub dir: PathBuf,
-}
-
-struct Table {
-    file: String,
-    columns: HashMap<String, usize>,
-    rows: Vec<(usize, Vec<String>)>,
-}
-
-impl Table {
-    fn read(path: &Path, required: &[&str]) -> Result<Self> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {file}"))?;
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
-        let (_, header) = lines
-            .next()
-            .ok_or_else(|| InputError(format!("{file}: empty file, expected a header")))?;
-        let columns: HashMap<String, usize> = header
-            .split(',')
-            .enumerate()
-            .map(|(i, h)| (h.trim().to_string(), i))
-            .collect();
-        for r in required {
-            if !columns.contains_key(*r) {
-                return Err(InputError(format!("{file}: header lacks column `{r}`")).into());
-            }
-        }
-        let rows = lines
-            .map(|(i, l)| (i + 1, l.split(',').map(|s| s.trim().to_string()).collect()))
-            .collect();
-        Ok(Self {
-            file,
-            columns,
-            rows,
-        })
-    }
-
-    fn field<'a>(&self, line: usize, row: &'a [String], col: &str) -> Result<&'a str> {
-        let i = self.columns[col];
-        row.get(i).map(|s| s.as_str()).ok_or_else(|| {
-            InputError(format!("{} line {line}: missing column `{col}`", self.file)).into()
-        })
-    }
-
-    fn num<T: std::str::FromStr>(&self, line: usize, row: &[String], col: &str) -> Result<T> {
-        let s = self.field(line, row, col)?;
-        s.parse().map_err(|_| {
-            InputError(format!(
-                "{} line {line}: column `{col}`: cannot parse {s:?}",
-                self.file
-            ))
-            .into()
-        })
-    }
-}
-
-impl NetworkSource for CsvNetworkDir {
-    fn load(&self, cfg: &DryingConfig) -> Result<DryingNetwork> {
-        let pores_t = Table::read(
-            &self.dir.join("pores.csv"),
-            &["id", "x", "y", "z", "void_volume", "region", "ambient"],
-        )?;
-        let mut pores = Vec::with_capacity(pores_t.rows.len());
-        let mut clamped = 0usize;
-        for (line, row) in &pores_t.rows {
-            let id: usize = pores_t.num(*line, row, "id")?;
-            if id != pores.len() {
-                bail!(InputError(format!(
-                    "{} line {line}: pore id {id}, expected {} (ids must count up from 0)",
-                    pores_t.file,
-                    pores.len()
-                )));
-            }
-            let region = match pores_t.field(*line, row, "region")? {
-                "main" => Region::Main,
-                "bl" => Region::BoundaryLayer,
-                other => bail!(InputError(format!(
-                    "{} line {line}: column `region`: {other:?}, expected `main` or `bl`",
-                    pores_t.file
-                ))),
-            };
-            let ambient = match pores_t.field(*line, row, "ambient")? {
-                "0" => false,
-                "1" => true,
-                other => bail!(InputError(format!(
-                    "{} line {line}: column `ambient`: {other:?}, expected 0 or 1",
-                    pores_t.file
-                ))),
-            };
-            let void: f64 = pores_t.num(*line, row, "void_volume")?;
-            if !void.is_finite() {
-                bail!(InputError(format!(
-                    "{} line {line}: column `void_volume`: {void}, expected a finite volume",
-                    pores_t.file
-                )));
-            }
-            if void < 0.0 {
-                clamped += 1;
-            }
-            pores.push(DryingPore {
-                // As the in-memory adapter does (drying/from_network.rs): strongly overlapping
-                // spheres give cell - solid < 0; such a pore holds no liquid.
-                volume: void.max(0.0),
-                position: [
-                    pores_t.num(*line, row, "x")?,
-                    pores_t.num(*line, row, "y")?,
-                    pores_t.num(*line, row, "z")?,
-                ],
-                region,
-                ambient,
-            });
-        }
-        if clamped > 0 {
-            tracing::info!(
-                pores = clamped,
-                "negative void volumes (overlapping spheres) set to zero"
-            );
-        }
-        let throats_t = Table::read(
-            &self.dir.join("throats.csv"),
-            &[
-                "pore_a",
-                "pore_b",
-                "entry_radius",
-                "facet_area",
-                "void_area",
-                "length",
-            ],
-        )?;
-        let mut throats = Vec::with_capacity(throats_t.rows.len());
-        for (line, row) in &throats_t.rows {
-            throats.push(DryingThroat {
-                pores: [
-                    throats_t.num(*line, row, "pore_a")?,
-                    throats_t.num(*line, row, "pore_b")?,
-                ],
-                entry_radius: throats_t.num(*line, row, "entry_radius")?,
-                facet_area: throats_t.num(*line, row, "facet_area")?,
-                void_area: throats_t.num(*line, row, "void_area")?,
-                length: throats_t.num(*line, row, "length")?,
-            });
-        }
-        let json_path = self.dir.join("network.json");
-        let from_json = if json_path.exists() {
-            let text = std::fs::read_to_string(&json_path)
-                .with_context(|| format!("cannot read {}", json_path.display()))?;
-            let v: serde_json::Value = serde_json::from_str(&text)
-                .map_err(|e| InputError(format!("{}: invalid JSON: {e}", json_path.display())))?;
-            match v.get("aggregate_height") {
-                None => None,
-                Some(h) => Some(h.as_f64().ok_or_else(|| {
-                    InputError(format!(
-                        "{}: key `aggregate_height` must be a number",
-                        json_path.display()
-                    ))
-                })?),
-            }
-        } else {
-            None
-        };
-        let height = match from_json.or(cfg.aggregate_height_m) {
-            Some(h) => h,
-            None => {
-                let zs = pores
-                    .iter()
-                    .filter(|p| p.region == Region::Main)
-                    .map(|p| p.position[2]);
-                let (lo, hi) = zs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| {
-                    (a.min(z), b.max(z))
-                });
-                hi - lo
-            }
-        };
-        Ok(DryingNetwork {
-            pores,
-            throats,
-            height,
-        })
-    }
-}
-
-/// Runs the subcommand.
-pub fn run(args: DryArgs) -> ExitCode {
-    match run_inner(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            use pnm::drying::DryingError;
-            let config = e.downcast_ref::<protocol::config::ConfigError>().is_some()
-                || matches!(
-                    e.downcast_ref::<DryingError>(),
-                    Some(DryingError::Config(_))
-                );
-            let input = e.downcast_ref::<InputError>().is_some()
-                || matches!(
-                    e.downcast_ref::<DryingError>(),
-                    Some(DryingError::Network(_))
-                );
-            tracing::error!("pnm-proc dry: {e:#}");
-            let code = if config {
-                protocol::exit_code::CONFIG
-            } else if input {
-                protocol::exit_code::INPUT
-            } else {
-                protocol::exit_code::FAILURE
-            };
-            ExitCode::from(code)
-        }
-    }
-}
-
-fn run_inner(args: &DryArgs) -> Result<()> {
+/// Runs the subcommand: inputs, drying, files.
+pub fn run(args: &DryArgs) -> Result<(), Error> {
     let run_cfg = RunConfig::read(&args.config)?;
     let cfg = &run_cfg.drying;
-    let source = CsvNetworkDir {
-        dir: args.network.clone(),
-    };
-    let net = source.load(cfg)?;
+    if let Some(h) = cfg.aggregate_height_m {
+        tracing::warn!(
+            aggregate_height_m = h,
+            "[drying] aggregate_height_m is ignored: the aggregate height comes from {NETWORK_FILE}"
+        );
+    }
+    let net =
+        PoreNetwork::read_binary(&args.network.join(NETWORK_FILE)).map_err(Error::ReadNetwork)?;
     tracing::info!(
         pores = net.pores.len(),
+        main_pores = net.main_pore_count(),
         throats = net.throats.len(),
-        height_m = net.height,
+        height_m = net.aggregate_height,
+        negative_void_pores_set_to_zero = negative_void_pores(&net),
         "network read"
     );
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    std::fs::write(args.out.join("config.toml"), run_cfg.to_toml_string())
-        .context("cannot write config.toml")?;
-    let slices = Slices::bottom_up(&net, cfg.profile_slices);
+    std::fs::create_dir_all(&args.out).map_err(Error::write(&args.out))?;
+    let config_copy = args.out.join("config.toml");
+    results::write_atomic(&config_copy, run_cfg.to_toml_string().as_bytes())
+        .map_err(Error::write(config_copy))?;
     let started = Instant::now();
-    let mut dryer = Dryer::new(net, cfg)?;
-    let drying_csv = args.out.join("drying.csv");
-    let mut table = DryingTable::create(&drying_csv)
-        .with_context(|| format!("cannot write {}", drying_csv.display()))?;
-    table.push(&initial_record(&dryer))?;
-    let mut profiles = ProfileRecorder::deciles();
-    profiles.observe(dryer.saturation(), 0.0, &slices, dryer.liquid_volumes());
-    let mut next_log = 0.9;
-    while let Some(r) = dryer.step() {
-        let r = r?;
-        profiles.observe(r.saturation, r.time, &slices, dryer.liquid_volumes());
-        if r.saturation <= next_log {
+    let mut side = PnmSide::new(net, cfg, ForceOptions::default())?;
+    let mut table = DryingTable::create(&args.out.join("drying.csv"), side.dryer())?;
+    while !side.dryer().is_dry() {
+        let steps = side.drain(LOG_INTERVAL)?;
+        for r in &steps {
+            table.push(r)?;
+        }
+        if let Some(r) = steps.last() {
             tracing::info!(
                 step = r.step,
                 saturation = r.saturation,
@@ -311,12 +86,9 @@ fn run_inner(args: &DryArgs) -> Result<()> {
                 clusters = r.clusters,
                 "drying"
             );
-            next_log -= 0.1;
         }
-        table
-            .push(&r)
-            .with_context(|| format!("cannot write {}", drying_csv.display()))?;
     }
+    let dryer = side.dryer();
     let stats = dryer.solver_stats();
     tracing::info!(
         steps = dryer.steps(),
@@ -326,14 +98,17 @@ fn run_inner(args: &DryArgs) -> Result<()> {
         pcg_iterations = stats.pcg_iterations,
         "dry"
     );
-    let profiles_csv = args.out.join("profiles.csv");
-    write_profiles_csv(&profiles_csv, &profiles, &slices, dryer.network())
-        .with_context(|| format!("cannot write {}", profiles_csv.display()))?;
+    write_profiles_csv(
+        &args.out.join("profiles.csv"),
+        side.profiles(),
+        side.slices(),
+        dryer.network(),
+    )?;
     if let Err(e) = plot_all(
         &args.out,
-        table.records(),
-        &profiles,
-        &slices,
+        table.rows(),
+        side.profiles(),
+        side.slices(),
         dryer.network(),
     ) {
         tracing::warn!("plots not written: {e}");
@@ -343,81 +118,60 @@ fn run_inner(args: &DryArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    use super::super::network::{self, NetworkArgs};
     use super::*;
-    use pnm::drying::synthetic::{lattice, LatticeSpec};
-    use std::fmt::Write as _;
+    use std::path::Path;
 
-    fn write_network(dir: &Path, net: &DryingNetwork, height: Option<f64>) {
-        std::fs::create_dir_all(dir).unwrap();
-        let mut p = String::from("id,x,y,z,cell_volume,void_volume,walls,region,ambient\n");
-        for (i, q) in net.pores.iter().enumerate() {
-            let region = if q.region == Region::Main {
-                "main"
-            } else {
-                "bl"
-            };
-            let _ = writeln!(
-                p,
-                "{i},{:e},{:e},{:e},{:e},{:e},0,{region},{}",
-                q.position[0],
-                q.position[1],
-                q.position[2],
-                2.0 * q.volume,
-                q.volume,
-                u8::from(q.ambient)
-            );
-        }
-        std::fs::write(dir.join("pores.csv"), p).unwrap();
-        let mut t =
-            String::from("id,pore_a,pore_b,walls,entry_radius,facet_area,void_area,length\n");
-        for (i, th) in net.throats.iter().enumerate() {
-            let _ = writeln!(
-                t,
-                "{i},{},{},0,{:e},{:e},{:e},{:e}",
-                th.pores[0], th.pores[1], th.entry_radius, th.facet_area, th.void_area, th.length
-            );
-        }
-        std::fs::write(dir.join("throats.csv"), t).unwrap();
-        if let Some(h) = height {
-            std::fs::write(
-                dir.join("network.json"),
-                format!("{{\"aggregate_height\": {h:e}}}"),
-            )
-            .unwrap();
-        }
+    fn tempdir(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("drysim-dry-cli-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
     }
 
+    /// `network` then `dry` on the committed Mono 100 packing: every main pore dries, the files
+    /// are there, and the profiles are normalised by the network's aggregate height.
     #[test]
-    fn drying_cli_reads_csv_and_writes_results() {
-        let root = std::env::temp_dir().join(format!("drysim-dry-cli-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
-        let net = lattice(&LatticeSpec::cube(4, 6, 3, 8));
-        write_network(&root.join("net"), &net, Some(net.height));
+    fn drying_cli_reads_the_network_file_and_writes_results() {
+        let root = tempdir("ok");
+        let packing = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/packings/mono100.csv");
         let config = root.join("run.toml");
         std::fs::write(&config, "[drying]\nprofile_slices = 6\n").unwrap();
+        network::run(&NetworkArgs {
+            packing,
+            config: Some(config.clone()),
+            out: root.join("net"),
+            no_boundary_layer: false,
+        })
+        .unwrap();
         let args = DryArgs {
             network: root.join("net"),
             config: config.clone(),
             out: root.join("out"),
         };
-        run_inner(&args).unwrap();
-        // The CSV round trip gives the same network as the one written.
-        let read = CsvNetworkDir {
-            dir: root.join("net"),
-        }
-        .load(&DryingConfig::default())
-        .unwrap();
-        assert_eq!(read, net);
+        run(&args).unwrap();
+        let net = PoreNetwork::read_binary(&root.join("net").join(NETWORK_FILE)).unwrap();
         let drying = std::fs::read_to_string(root.join("out/drying.csv")).unwrap();
         let lines: Vec<&str> = drying.lines().collect();
         assert_eq!(
             lines[0],
             "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore"
         );
-        assert_eq!(lines.len(), 1 + 1 + 4 * 4 * 6);
+        assert_eq!(lines.len(), 2 + net.main_pore_count());
         assert!(lines[1].starts_with("0,0e0,1e0,") && lines[1].ends_with(",-1"));
+        assert!(lines.last().unwrap().contains(",0e0,"), "ends dry");
+        // 9 targets x 6 slices; slice k's normalised height is (h_k - bottom) / H of the network.
         let profiles = std::fs::read_to_string(root.join("out/profiles.csv")).unwrap();
-        assert!(profiles.lines().count() > 9);
+        let rows: Vec<Vec<f64>> = profiles
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|f| f.parse().unwrap()).collect())
+            .collect();
+        assert_eq!(rows.len(), 9 * 6);
+        for r in &rows {
+            let expected = (r[4] - net.aggregate_bottom) / net.aggregate_height;
+            assert!((r[5] - expected).abs() <= 1e-12, "{r:?}");
+        }
         for png in [
             "drying_rate.png",
             "saturation_time.png",
@@ -427,42 +181,33 @@ mod tests {
             let meta = std::fs::metadata(root.join("out").join(png)).unwrap();
             assert!(meta.len() > 1000, "{png}");
         }
-        // A slightly negative void volume (overlapping spheres) is read as an empty pore, as
-        // the in-memory adapter does; a NaN one is refused with its line and column.
-        let pores = std::fs::read_to_string(root.join("net/pores.csv")).unwrap();
-        let mut rows: Vec<String> = pores.lines().map(str::to_string).collect();
-        let mut fields: Vec<String> = rows[1].split(',').map(str::to_string).collect();
-        fields[5] = "-2.2e-12".into();
-        rows[1] = fields.join(",");
-        std::fs::write(root.join("net/pores.csv"), rows.join("\n") + "\n").unwrap();
-        let read = CsvNetworkDir {
-            dir: root.join("net"),
-        }
-        .load(&DryingConfig::default())
-        .unwrap();
-        assert_eq!(read.pores[0].volume, 0.0);
-        fields[5] = "NaN".into();
-        rows[1] = fields.join(",");
-        std::fs::write(root.join("net/pores.csv"), rows.join("\n") + "\n").unwrap();
-        let msg = format!("{:#}", run_inner(&args).unwrap_err());
+        assert!(root.join("out/config.toml").is_file());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn drying_cli_refuses_a_missing_or_foreign_network_file() {
+        let root = tempdir("bad");
+        let config = root.join("run.toml");
+        std::fs::write(&config, "").unwrap();
+        let args = DryArgs {
+            network: root.join("net"),
+            config,
+            out: root.join("out"),
+        };
+        let e = run(&args).unwrap_err();
+        assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
+        assert!(e.report().contains("network.bin"), "{}", e.report());
+        std::fs::create_dir_all(root.join("net")).unwrap();
+        std::fs::write(root.join("net").join(NETWORK_FILE), "id,x,y,z\n").unwrap();
+        let e = run(&args).unwrap_err();
+        assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
         assert!(
-            msg.contains("line 2") && msg.contains("void_volume"),
-            "{msg}"
+            e.report().contains("not a pore network file") && e.report().contains("magic"),
+            "{}",
+            e.report()
         );
-        std::fs::write(root.join("net/pores.csv"), &pores).unwrap();
-        // A bad row is refused with its file, line and column.
-        std::fs::write(
-            root.join("net/pores.csv"),
-            pores.replacen(",main,", ",liquid,", 1),
-        )
-        .unwrap();
-        let err = run_inner(&args).unwrap_err();
-        assert!(err.downcast_ref::<InputError>().is_some());
-        let msg = format!("{err:#}");
-        assert!(
-            msg.contains("pores.csv line 2") && msg.contains("region"),
-            "{msg}"
-        );
+        assert!(!root.join("out/drying.csv").exists());
         let _ = std::fs::remove_dir_all(&root);
     }
 }

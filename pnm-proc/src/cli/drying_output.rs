@@ -1,70 +1,142 @@
 //! The drying results both `pnm-proc dry` and the coupled `pnm-proc serve` write: `drying.csv`
 //! (streamed, one flushed row per drying step, so a run that dies keeps its rows),
-//! `profiles.csv` and the PNG plots.
+//! `profiles.csv` and the PNG plots. Both tables are [`results::CsvTable`]s of the row types
+//! here; their numbers keep the `{:e}` form the files have always had.
 
+use crate::error::Error;
 use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
 use results::plot::{line_plot, PlotError, Series};
-use std::fmt::Write as _;
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use results::CsvTable;
+use serde::{Serialize, Serializer};
 use std::path::Path;
 
-/// Header of `drying.csv`.
-pub const DRYING_HEADER: &str =
-    "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore";
+/// Writes a number as `{:e}` (`0e0`, `2.5e-5`), the form of the drying tables.
+fn scientific<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.collect_str(&format_args!("{v:e}"))
+}
 
-/// Row 0 of `drying.csv`: the initial state, no pore invaded yet, the initial rate.
-pub fn initial_record(dryer: &Dryer) -> StepRecord {
-    StepRecord {
-        step: 0,
-        time: 0.0,
-        dt: 0.0,
-        invaded_pore: u32::MAX,
-        evaporation_rate: dryer.evaporation_rate(),
-        saturation: dryer.saturation(),
-        clusters: dryer.cluster_count(),
-        mlc_ratio: dryer.mlc_ratio(),
+/// Writes a number as `{}` (`0.9`).
+fn plain<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.collect_str(v)
+}
+
+/// Writes a pore id, `-1` for none.
+fn pore_or_minus_one<S: Serializer>(v: &Option<u32>, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_i64(v.map_or(-1, i64::from))
+}
+
+/// One row of `drying.csv`: row 0 is the initial state, row k the state right after the k-th
+/// pore emptied, with the total evaporation rate during the interval that ended there.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct DryingRow {
+    /// Drying step (0 for the initial state).
+    pub step: usize,
+    /// Time, s.
+    #[serde(serialize_with = "scientific")]
+    pub time_s: f64,
+    /// Network saturation.
+    #[serde(serialize_with = "scientific")]
+    pub saturation: f64,
+    /// Total evaporation rate, kg/s (the initial rate in row 0).
+    #[serde(serialize_with = "scientific")]
+    pub evaporation_rate_kg_s: f64,
+    /// Liquid clusters.
+    pub clusters: usize,
+    /// Main liquid cluster volume / liquid volume.
+    #[serde(serialize_with = "scientific")]
+    pub mlc_ratio: f64,
+    /// The pore that emptied; none (written `-1`) in row 0.
+    #[serde(serialize_with = "pore_or_minus_one")]
+    pub invaded_pore: Option<u32>,
+}
+
+impl DryingRow {
+    /// Row 0: the dryer's initial state, no pore invaded yet, the initial rate.
+    pub fn initial(dryer: &Dryer) -> Self {
+        Self {
+            step: 0,
+            time_s: 0.0,
+            saturation: dryer.saturation(),
+            evaporation_rate_kg_s: dryer.evaporation_rate(),
+            clusters: dryer.cluster_count(),
+            mlc_ratio: dryer.mlc_ratio(),
+            invaded_pore: None,
+        }
+    }
+}
+
+impl From<&StepRecord> for DryingRow {
+    fn from(r: &StepRecord) -> Self {
+        Self {
+            step: r.step,
+            time_s: r.time,
+            saturation: r.saturation,
+            evaporation_rate_kg_s: r.evaporation_rate,
+            clusters: r.clusters,
+            mlc_ratio: r.mlc_ratio,
+            invaded_pore: Some(r.invaded_pore),
+        }
     }
 }
 
 /// `drying.csv`, written row by row; the rows are also kept for the plots.
 pub struct DryingTable {
-    out: BufWriter<File>,
-    records: Vec<StepRecord>,
+    table: CsvTable<DryingRow>,
+    rows: Vec<DryingRow>,
 }
 
 impl DryingTable {
-    /// Creates the file with its header.
-    pub fn create(path: &Path) -> std::io::Result<Self> {
-        let mut out = BufWriter::new(File::create(path)?);
-        writeln!(out, "{DRYING_HEADER}")?;
-        out.flush()?;
-        Ok(Self {
-            out,
-            records: Vec::new(),
-        })
+    /// Creates the file with its header and row 0, the initial state of `dryer`.
+    pub fn create(path: &Path, dryer: &Dryer) -> Result<Self, Error> {
+        let mut table = Self {
+            table: CsvTable::create(path)?,
+            rows: Vec::new(),
+        };
+        table.push_row(DryingRow::initial(dryer))?;
+        Ok(table)
     }
 
     /// The rows written so far.
-    pub fn records(&self) -> &[StepRecord] {
-        &self.records
+    pub fn rows(&self) -> &[DryingRow] {
+        &self.rows
     }
 
-    /// Appends one row (invaded pore -1 for the initial state) and flushes it.
-    pub fn push(&mut self, r: &StepRecord) -> std::io::Result<()> {
-        self.records.push(*r);
-        let invaded = if r.invaded_pore == u32::MAX {
-            -1
-        } else {
-            i64::from(r.invaded_pore)
-        };
-        writeln!(
-            self.out,
-            "{},{:e},{:e},{:e},{},{:e},{}",
-            r.step, r.time, r.saturation, r.evaporation_rate, r.clusters, r.mlc_ratio, invaded
-        )?;
-        self.out.flush()
+    /// Appends the row of one drying step and flushes it.
+    pub fn push(&mut self, r: &StepRecord) -> Result<(), Error> {
+        self.push_row(r.into())
     }
+
+    fn push_row(&mut self, row: DryingRow) -> Result<(), Error> {
+        self.table.push(&row)?;
+        self.rows.push(row);
+        Ok(())
+    }
+}
+
+/// One row of `profiles.csv`: the saturation of one slice when the network saturation first
+/// fell to a target.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct ProfileRow {
+    /// The target saturation (0.9, 0.8, ...).
+    #[serde(serialize_with = "plain")]
+    pub target_saturation: f64,
+    /// The network saturation of the recorded state.
+    #[serde(serialize_with = "scientific")]
+    pub saturation: f64,
+    /// Its time, s.
+    #[serde(serialize_with = "scientific")]
+    pub time_s: f64,
+    /// Slice number, 1 at the bottom.
+    pub slice: usize,
+    /// Height of the slice, m.
+    #[serde(serialize_with = "scientific")]
+    pub slice_height_m: f64,
+    /// Height above the aggregate's bottom over the aggregate height.
+    #[serde(serialize_with = "scientific")]
+    pub normalized_height: f64,
+    /// Saturation of the slice.
+    #[serde(serialize_with = "scientific")]
+    pub slice_saturation: f64,
 }
 
 /// Writes `profiles.csv`: the slice saturations when S first fell to each target.
@@ -73,41 +145,37 @@ pub fn write_profiles_csv(
     profiles: &ProfileRecorder,
     slices: &Slices,
     net: &DryingNetwork,
-) -> std::io::Result<()> {
-    let mut s = String::from(
-        "target_saturation,saturation,time_s,slice,slice_height_m,normalized_height,slice_saturation\n",
-    );
+) -> Result<(), Error> {
+    let mut table = CsvTable::<ProfileRow>::create(path)?;
     for p in &profiles.profiles {
-        for (k, sat) in p.slices.iter().enumerate() {
+        for (k, &sat) in p.slices.iter().enumerate() {
             let h = slices.height[k];
-            let _ = writeln!(
-                s,
-                "{},{:e},{:e},{},{:e},{:e},{:e}",
-                p.target,
-                p.saturation,
-                p.time,
-                k + 1,
-                h,
-                (h - slices.bottom) / net.height,
-                sat
-            );
+            table.push(&ProfileRow {
+                target_saturation: p.target,
+                saturation: p.saturation,
+                time_s: p.time,
+                slice: k + 1,
+                slice_height_m: h,
+                normalized_height: (h - slices.bottom) / net.height,
+                slice_saturation: sat,
+            })?;
         }
     }
-    std::fs::write(path, s)
+    Ok(())
 }
 
 /// `drying_rate.png`, `saturation_time.png`, `mlc_ratio.png` and `profiles.png` in `out`.
 pub fn plot_all(
     out: &Path,
-    records: &[StepRecord],
+    rows: &[DryingRow],
     profiles: &ProfileRecorder,
     slices: &Slices,
     net: &DryingNetwork,
 ) -> Result<(), PlotError> {
     // Rate vs saturation: each interval's rate drawn at the saturation it started from.
-    let rate: Series = records
+    let rate: Series = rows
         .windows(2)
-        .map(|w| (w[0].saturation, w[1].evaporation_rate * 1e6 * 3600.0))
+        .map(|w| (w[0].saturation, w[1].evaporation_rate_kg_s * 1e6 * 3600.0))
         .collect();
     line_plot(
         &out.join("drying_rate.png"),
@@ -116,9 +184,9 @@ pub fn plot_all(
         "evaporation rate (mg/h)",
         &[("rate".into(), rate)],
     )?;
-    let sat: Series = records
+    let sat: Series = rows
         .iter()
-        .map(|r| (r.time / 3600.0, r.saturation))
+        .map(|r| (r.time_s / 3600.0, r.saturation))
         .collect();
     line_plot(
         &out.join("saturation_time.png"),
@@ -127,9 +195,9 @@ pub fn plot_all(
         "network saturation (-)",
         &[("S".into(), sat)],
     )?;
-    let mlc: Series = records
+    let mlc: Series = rows
         .iter()
-        .map(|r| (r.time / 3600.0, r.mlc_ratio))
+        .map(|r| (r.time_s / 3600.0, r.mlc_ratio))
         .collect();
     line_plot(
         &out.join("mlc_ratio.png"),
@@ -158,4 +226,67 @@ pub fn plot_all(
         "normalized height (-)",
         &prof,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rows are written exactly as the former hand-formatted lines
+    /// (`{},{:e},{:e},{:e},{},{:e},{}` and `{},{:e},{:e},{},{:e},{:e},{:e}`).
+    #[test]
+    fn rows_keep_the_former_text() {
+        let row = DryingRow {
+            step: 12,
+            time_s: 3601.25,
+            saturation: 0.1 + 0.2,
+            evaporation_rate_kg_s: 2.5e-11,
+            clusters: 3,
+            mlc_ratio: 1.0,
+            invaded_pore: Some(41),
+        };
+        let fields = results::table::fields_of(&row).unwrap();
+        let line = format!(
+            "{},{:e},{:e},{:e},{},{:e},{}",
+            12,
+            3601.25,
+            0.1 + 0.2,
+            2.5e-11,
+            3,
+            1.0,
+            41
+        );
+        assert_eq!(fields.join(","), line);
+        let initial = DryingRow {
+            invaded_pore: None,
+            time_s: 0.0,
+            ..row
+        };
+        assert!(results::table::fields_of(&initial)
+            .unwrap()
+            .join(",")
+            .ends_with(",-1"));
+        assert_eq!(
+            results::table::header_of(&row).unwrap().join(","),
+            "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore"
+        );
+        let profile = ProfileRow {
+            target_saturation: 0.7000000000000001,
+            saturation: 0.69,
+            time_s: 100.0,
+            slice: 2,
+            slice_height_m: 1e-3,
+            normalized_height: 0.25,
+            slice_saturation: 0.0,
+        };
+        let line = format!(
+            "{},{:e},{:e},{},{:e},{:e},{:e}",
+            0.7000000000000001, 0.69, 100.0, 2, 1e-3, 0.25, 0.0
+        );
+        assert_eq!(results::table::fields_of(&profile).unwrap().join(","), line);
+        assert_eq!(
+            results::table::header_of(&profile).unwrap().join(","),
+            "target_saturation,saturation,time_s,slice,slice_height_m,normalized_height,slice_saturation"
+        );
+    }
 }

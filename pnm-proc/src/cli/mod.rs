@@ -3,4 +3,5 @@
 
 pub mod dry;
 pub mod drying_output;
+pub mod inputs;
 pub mod network;

@@ -1,15 +1,22 @@
-//! `pnm-proc network`: builds the pore network of a packing and writes
-//! `pores.csv`, `throats.csv`, `network.bin`, `network.json` and `network.vtk` into `--out`.
+//! `pnm-proc network --packing FILE [--config FILE] --out DIR`: builds the pore network of a
+//! packing and writes into `--out`:
+//! - `network.bin`: the network itself, what `pnm-proc dry` reads (always written);
+//! - `network.json`: the box, the statistics of thesis Tab. 4.5 and 4.9, the stage timings;
+//! - exports for a researcher: `pores.csv`, `throats.csv` and `network.vtp` (pores as points,
+//!   throats as lines, for ParaView).
 //!
-//! Exit codes: 0 success, 2 bad input (packing, config, box), 3 the network could not be built,
-//! 4 an output file could not be written.
+//! Exit codes (`Error::exit_code`): 0 done; 3 config refused (also a missing boundary-layer
+//! packing); 4 packing or box refused (the message names the file and row); 1 the build failed
+//! or a file could not be written.
 
+use super::inputs::boundary_layer_packing;
+use crate::error::Error;
 use pnm::network::{build::build_timed, PoreNetwork, Region, StageTimings};
 use protocol::packing::Packing;
+use results::{CsvTable, DataArray, PolyData};
 use run_config::{NetworkConfig, RunConfig};
-use std::fmt::Write as _;
+use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 /// Arguments of `pnm-proc network`.
 #[derive(clap::Args)]
@@ -28,78 +35,31 @@ pub struct NetworkArgs {
     pub no_boundary_layer: bool,
 }
 
-/// Packing or geometry refused.
-const EXIT_INPUT: u8 = protocol::exit_code::INPUT;
-/// Config refused.
-const EXIT_CONFIG: u8 = protocol::exit_code::CONFIG;
-/// The build failed for another reason.
-const EXIT_BUILD: u8 = protocol::exit_code::FAILURE;
-/// Results could not be written.
-const EXIT_OUTPUT: u8 = protocol::exit_code::FAILURE;
+/// The file `pnm-proc dry` reads from a network directory.
+pub const NETWORK_FILE: &str = "network.bin";
 
-/// Runs the subcommand.
-pub fn run(args: NetworkArgs) -> ExitCode {
-    match run_inner(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err((code, message)) => {
-            tracing::error!("{message}");
-            ExitCode::from(code)
-        }
-    }
-}
-
-fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
-    let input = |e: String| (EXIT_INPUT, e);
-    let output = |e: String| (EXIT_OUTPUT, e);
+/// Runs the subcommand: inputs, build, files.
+pub fn run(args: &NetworkArgs) -> Result<(), Error> {
     let mut cfg: NetworkConfig = match &args.config {
-        Some(path) => {
-            RunConfig::read(path)
-                .map_err(|e| (EXIT_CONFIG, e.to_string()))?
-                .network
-        }
+        Some(path) => RunConfig::read(path)?.network,
         None => NetworkConfig::default(),
     };
     if args.no_boundary_layer {
         cfg.boundary_layer = false;
     }
     let packing = Packing::read(&args.packing)
-        .map_err(|e| input(format!("{}: {}", args.packing.display(), with_row(&e))))?;
-    let bl_source = if cfg.boundary_layer && !cfg.boundary_layer_packing.is_empty() {
-        // Relative BL packing paths are relative to the config file's directory.
-        let base = args
-            .config
-            .as_ref()
-            .and_then(|c| c.parent().map(Path::to_path_buf))
-            .unwrap_or_default();
-        let path = base.join(&cfg.boundary_layer_packing);
-        Some(Packing::read(&path).map_err(|e| {
-            input(format!(
-                "boundary-layer packing {}: {}",
-                path.display(),
-                with_row(&e)
-            ))
-        })?)
-    } else {
-        None
-    };
+        .map_err(|e| Error::packing("packing", args.packing.clone(), e))?;
+    let bl_source = boundary_layer_packing(args.config.as_deref(), &cfg)?;
     tracing::info!(
         particles = packing.len(),
         boundary_layer = cfg.boundary_layer,
         "building pore network of {}",
         args.packing.display()
     );
-    let (net, timings) = build_timed(&packing, &cfg, bl_source.as_ref()).map_err(|e| {
-        use pnm::network::NetworkError as E;
-        let code = match e {
-            E::SphereOutsideBox { .. } | E::EmptyBox { .. } => EXIT_INPUT,
-            _ => EXIT_BUILD,
-        };
-        (code, e.to_string())
-    })?;
+    let (net, timings) = build_timed(&packing, &cfg, bl_source.as_ref()).map_err(Error::Network)?;
     tracing::info!(
         triangulate_s = timings.triangulate,
         pores_s = timings.pores,
-        // Includes the entry radii (computed in the throat pass).
         throats_s = timings.throats,
         "built {} pores, {} throats",
         net.pores.len(),
@@ -112,18 +72,16 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
             &net.hidden_spheres[..net.hidden_spheres.len().min(20)]
         );
     }
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| output(format!("{}: {e}", args.out.display())))?;
-    let write = |name: &str, text: String| -> Result<(), (u8, String)> {
-        let path = args.out.join(name);
-        std::fs::write(&path, text).map_err(|e| output(format!("{}: {e}", path.display())))
-    };
-    write("pores.csv", pores_csv(&net))?;
-    write("throats.csv", throats_csv(&net))?;
-    net.write_binary(&args.out.join("network.bin"))
-        .map_err(|e| output(e.to_string()))?;
-    write("network.json", network_json(&net, &timings, &cfg, args))?;
-    write("network.vtk", vtk(&net))?;
+    std::fs::create_dir_all(&args.out).map_err(Error::write(&args.out))?;
+    net.write_binary(&args.out.join(NETWORK_FILE))
+        .map_err(Error::WriteNetwork)?;
+    let json = args.out.join("network.json");
+    results::write_atomic(&json, network_json(&net, &timings, &cfg, args)?.as_bytes())
+        .map_err(Error::write(json))?;
+    write_pores_csv(&args.out.join("pores.csv"), &net)?;
+    write_throats_csv(&args.out.join("throats.csv"), &net)?;
+    let vtp = args.out.join("network.vtp");
+    network_vtp(&net).write(&vtp).map_err(Error::write(vtp))?;
     let stats = net.statistics();
     tracing::info!(
         main_pores = stats.main_pores,
@@ -135,51 +93,68 @@ fn run_inner(args: &NetworkArgs) -> Result<(), (u8, String)> {
     Ok(())
 }
 
-/// The packing error, with the file row added where the error names only the particle (ids
-/// run 0, 1, ... from row 2, so the row is id + 2).
-fn with_row(e: &protocol::packing::PackingError) -> String {
-    use protocol::packing::PackingError as E;
-    match e {
-        E::NotFinite { id, .. } | E::NonPositiveRadius { id, .. } => {
-            format!("row {}: {e}", id + 2)
-        }
-        _ => e.to_string(),
-    }
+/// One row of `pores.csv`.
+#[derive(Default, Serialize)]
+struct PoreRow {
+    id: usize,
+    x: f64,
+    y: f64,
+    z: f64,
+    cell_volume: f64,
+    void_volume: f64,
+    walls: u8,
+    /// `main` or `bl`.
+    region: &'static str,
+    /// 1 for an ambient boundary-layer pore.
+    ambient: u8,
 }
 
-/// `pores.csv`: `id,x,y,z,cell_volume,void_volume,walls,region,ambient`.
-pub fn pores_csv(net: &PoreNetwork) -> String {
-    let mut s = String::with_capacity(net.pores.len() * 120);
-    s.push_str("id,x,y,z,cell_volume,void_volume,walls,region,ambient\n");
+fn write_pores_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
+    let mut table = CsvTable::<PoreRow>::create(path)?;
     for (id, p) in net.pores.iter().enumerate() {
-        let _ = writeln!(
-            s,
-            "{id},{:?},{:?},{:?},{:?},{:?},{},{},{}",
-            p.position[0],
-            p.position[1],
-            p.position[2],
-            p.cell_volume,
-            p.void_volume,
-            p.walls,
-            p.region.name(),
-            u8::from(p.ambient)
-        );
+        table.push(&PoreRow {
+            id,
+            x: p.position[0],
+            y: p.position[1],
+            z: p.position[2],
+            cell_volume: p.cell_volume,
+            void_volume: p.void_volume,
+            walls: p.walls,
+            region: p.region.name(),
+            ambient: u8::from(p.ambient),
+        })?;
     }
-    s
+    Ok(())
 }
 
-/// `throats.csv`: `id,pore_a,pore_b,walls,entry_radius,facet_area,void_area,length`.
-pub fn throats_csv(net: &PoreNetwork) -> String {
-    let mut s = String::with_capacity(net.throats.len() * 110);
-    s.push_str("id,pore_a,pore_b,walls,entry_radius,facet_area,void_area,length\n");
+/// One row of `throats.csv`.
+#[derive(Default, Serialize)]
+struct ThroatRow {
+    id: usize,
+    pore_a: u32,
+    pore_b: u32,
+    walls: u8,
+    entry_radius: f64,
+    facet_area: f64,
+    void_area: f64,
+    length: f64,
+}
+
+fn write_throats_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
+    let mut table = CsvTable::<ThroatRow>::create(path)?;
     for (id, t) in net.throats.iter().enumerate() {
-        let _ = writeln!(
-            s,
-            "{id},{},{},{},{:?},{:?},{:?},{:?}",
-            t.pores[0], t.pores[1], t.walls, t.entry_radius, t.facet_area, t.void_area, t.length
-        );
+        table.push(&ThroatRow {
+            id,
+            pore_a: t.pores[0],
+            pore_b: t.pores[1],
+            walls: t.walls,
+            entry_radius: t.entry_radius,
+            facet_area: t.facet_area,
+            void_area: t.void_area,
+            length: t.length,
+        })?;
     }
-    s
+    Ok(())
 }
 
 fn network_json(
@@ -187,7 +162,7 @@ fn network_json(
     timings: &StageTimings,
     cfg: &NetworkConfig,
     args: &NetworkArgs,
-) -> String {
+) -> Result<String, Error> {
     let value = serde_json::json!({
         "packing": args.packing.display().to_string(),
         "config": cfg,
@@ -202,83 +177,48 @@ fn network_json(
         "units": "SI (m, m^2, m^3, s)",
         "sd_definition": "population standard deviation (divides by n)",
     });
-    serde_json::to_string_pretty(&value).unwrap_or_default()
+    Ok(serde_json::to_string_pretty(&value)?)
 }
 
-/// Legacy VTK (ASCII POLYDATA): pores as points with data, throats as lines with data.
-pub fn vtk(net: &PoreNetwork) -> String {
-    let np = net.pores.len();
-    let nt = net.throats.len();
-    let mut s = String::with_capacity(np * 80 + nt * 60);
-    s.push_str("# vtk DataFile Version 3.0\ndrysim pore network\nASCII\nDATASET POLYDATA\n");
-    let _ = writeln!(s, "POINTS {np} double");
-    for p in &net.pores {
-        let _ = writeln!(
-            s,
-            "{:e} {:e} {:e}",
-            p.position[0], p.position[1], p.position[2]
-        );
-    }
-    let _ = writeln!(s, "VERTICES {np} {}", 2 * np);
-    for i in 0..np {
-        let _ = writeln!(s, "1 {i}");
-    }
-    let _ = writeln!(s, "LINES {nt} {}", 3 * nt);
-    for t in &net.throats {
-        let _ = writeln!(s, "2 {} {}", t.pores[0], t.pores[1]);
-    }
-    let _ = writeln!(s, "POINT_DATA {np}");
-    let scalar_p = |s: &mut String, name: &str, f: &dyn Fn(&pnm::network::Pore) -> f64| {
-        let _ = writeln!(s, "SCALARS {name} double 1\nLOOKUP_TABLE default");
-        for p in &net.pores {
-            let _ = writeln!(s, "{:e}", f(p));
-        }
+/// Pores as points (vertex cells) with their data, throats as lines with theirs; the vertex
+/// cells carry zeros in the throat arrays (VTK orders cells vertices first, then lines).
+fn network_vtp(net: &PoreNetwork) -> PolyData {
+    let mut vtp = PolyData::new(net.pores.iter().map(|p| p.position).collect());
+    vtp.vertices = true;
+    vtp.lines = net.throats.iter().map(|t| t.pores.map(u64::from)).collect();
+    let pores = |name: &str, f: &dyn Fn(&pnm::network::Pore) -> f64| {
+        DataArray::scalars(name, net.pores.iter().map(f).collect())
     };
-    scalar_p(&mut s, "void_volume", &|p| p.void_volume);
-    scalar_p(&mut s, "cell_volume", &|p| p.cell_volume);
-    scalar_p(&mut s, "walls", &|p| f64::from(p.walls));
-    scalar_p(&mut s, "boundary_layer", &|p| {
-        f64::from(u8::from(p.region == Region::BoundaryLayer))
-    });
-    scalar_p(&mut s, "ambient", &|p| f64::from(u8::from(p.ambient)));
-    // Cells are the vertices first, then the lines.
-    let _ = writeln!(s, "CELL_DATA {}", np + nt);
-    let scalar_t = |s: &mut String, name: &str, f: &dyn Fn(&pnm::network::Throat) -> f64| {
-        let _ = writeln!(s, "SCALARS {name} double 1\nLOOKUP_TABLE default");
-        for _ in 0..np {
-            s.push_str("0\n");
-        }
-        for t in &net.throats {
-            let _ = writeln!(s, "{:e}", f(t));
-        }
+    vtp.point_data = vec![
+        pores("void_volume", &|p| p.void_volume),
+        pores("cell_volume", &|p| p.cell_volume),
+        pores("walls", &|p| f64::from(p.walls)),
+        pores("boundary_layer", &|p| {
+            f64::from(u8::from(p.region == Region::BoundaryLayer))
+        }),
+        pores("ambient", &|p| f64::from(u8::from(p.ambient))),
+    ];
+    let throats = |name: &str, f: &dyn Fn(&pnm::network::Throat) -> f64| {
+        let values = std::iter::repeat_n(0.0, net.pores.len())
+            .chain(net.throats.iter().map(f))
+            .collect();
+        DataArray::scalars(name, values)
     };
-    scalar_t(&mut s, "entry_radius", &|t| t.entry_radius);
-    scalar_t(&mut s, "facet_area", &|t| t.facet_area);
-    scalar_t(&mut s, "void_area", &|t| t.void_area);
-    scalar_t(&mut s, "length", &|t| t.length);
-    s
+    vtp.cell_data = vec![
+        throats("entry_radius", &|t| t.entry_radius),
+        throats("facet_area", &|t| t.facet_area),
+        throats("void_area", &|t| t.void_area),
+        throats("length", &|t| t.length),
+    ];
+    vtp
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::atomic::{AtomicUsize, Ordering};
 
-    static COUNTER: AtomicUsize = AtomicUsize::new(0);
-
-    fn temp_dir() -> PathBuf {
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir =
-            std::env::temp_dir().join(format!("drysim-network-cli-{}-{n}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
-    fn run_with(
-        packing_text: &str,
-        config_text: Option<&str>,
-    ) -> (Result<(), (u8, String)>, PathBuf) {
-        let dir = temp_dir();
+    fn run_with(packing_text: &str, config_text: Option<&str>) -> (Result<(), Error>, PathBuf) {
+        let dir = tempdir();
         let packing = dir.join("packing.csv");
         std::fs::write(&packing, packing_text).unwrap();
         let config = config_text.map(|t| {
@@ -292,13 +232,24 @@ mod tests {
             out: dir.join("out"),
             no_boundary_layer: false,
         };
-        (run_inner(&args), dir)
+        (run(&args), dir)
+    }
+
+    fn tempdir() -> PathBuf {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        static COUNTER: AtomicUsize = AtomicUsize::new(0);
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let dir =
+            std::env::temp_dir().join(format!("drysim-network-cli-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
     }
 
     const GOOD: &str = "id,x,y,z,radius\n0,0.001,0.001,0.001,0.0005\n1,0.002,0.001,0.001,0.0005\n";
 
     #[test]
-    fn network_cli_bad_inputs_name_the_row_and_exit_2() {
+    fn network_cli_bad_inputs_name_the_row_and_exit_4() {
         let cases = [
             (
                 "id,x,y,z,radius\n0,0.001,0.001,0.001,0.0005\n1,NaN,0.001,0.001,0.0005\n",
@@ -315,24 +266,40 @@ mod tests {
         ];
         for (text, needle) in cases {
             let (res, _) = run_with(text, None);
-            let (code, msg) = res.unwrap_err();
-            assert_eq!(code, EXIT_INPUT, "{msg}");
-            assert!(msg.contains(needle), "{needle}: {msg}");
+            let e = res.unwrap_err();
+            let msg = e.report();
+            assert_eq!(e.exit_code(), protocol::exit_code::INPUT, "{msg}");
+            assert!(
+                msg.contains(needle) && msg.contains("packing.csv"),
+                "{needle}: {msg}"
+            );
         }
         let (res, _) = run_with(
             GOOD,
             Some("[network]\nboundary_layer = false\nbox_min = [0.0, 0.0, 0.0]\nbox_max = [0.0024, 0.003, 0.003]\n"),
         );
-        let (code, msg) = res.unwrap_err();
-        assert_eq!(code, EXIT_INPUT);
+        let e = res.unwrap_err();
+        assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
+        let msg = e.report();
         assert!(
             msg.contains("row 3") && msg.contains("outside the box"),
             "{msg}"
         );
         let (res, _) = run_with(GOOD, Some("[network]\nboundary_layer_thicknes = 1.0\n"));
-        let (code, msg) = res.unwrap_err();
-        assert_eq!(code, EXIT_CONFIG);
-        assert!(msg.contains("boundary_layer_thicknes"), "{msg}");
+        let e = res.unwrap_err();
+        assert_eq!(e.exit_code(), protocol::exit_code::CONFIG);
+        assert!(
+            e.report().contains("boundary_layer_thicknes"),
+            "{}",
+            e.report()
+        );
+        let (res, _) = run_with(
+            GOOD,
+            Some("[network]\nboundary_layer_packing = \"missing.csv\"\n"),
+        );
+        let e = res.unwrap_err();
+        assert_eq!(e.exit_code(), protocol::exit_code::CONFIG);
+        assert!(e.report().contains("missing.csv"), "{}", e.report());
     }
 
     #[test]
@@ -345,23 +312,71 @@ mod tests {
         );
         res.unwrap();
         let out = dir.join("out");
+        let net = PoreNetwork::read_binary(&out.join(NETWORK_FILE)).unwrap();
+        // The CSV exports hold every pore and throat, each value as `{:?}` writes it (the
+        // shortest text that reads back to the same number).
         let pores = std::fs::read_to_string(out.join("pores.csv")).unwrap();
-        assert!(pores.starts_with("id,x,y,z,cell_volume,void_volume,walls,region,ambient\n"));
+        let mut lines = pores.lines();
+        assert_eq!(
+            lines.next(),
+            Some("id,x,y,z,cell_volume,void_volume,walls,region,ambient")
+        );
+        let rows: Vec<&str> = lines.collect();
+        assert_eq!(rows.len(), net.pores.len());
+        for (id, (row, p)) in rows.iter().zip(&net.pores).enumerate() {
+            let region = if p.region == Region::Main {
+                "main"
+            } else {
+                "bl"
+            };
+            let expected = format!(
+                "{id},{:?},{:?},{:?},{:?},{:?},{},{region},{}",
+                p.position[0],
+                p.position[1],
+                p.position[2],
+                p.cell_volume,
+                p.void_volume,
+                p.walls,
+                u8::from(p.ambient)
+            );
+            assert_eq!(*row, expected);
+        }
         assert!(pores.contains(",bl,1\n") && pores.contains(",main,0\n"));
         let throats = std::fs::read_to_string(out.join("throats.csv")).unwrap();
         assert!(throats
             .starts_with("id,pore_a,pore_b,walls,entry_radius,facet_area,void_area,length\n"));
-        let net = PoreNetwork::read_binary(&out.join("network.bin")).unwrap();
-        assert_eq!(pores.lines().count(), net.pores.len() + 1);
         assert_eq!(throats.lines().count(), net.throats.len() + 1);
+        let t = &net.throats[7];
+        assert_eq!(
+            throats.lines().nth(8).unwrap(),
+            format!(
+                "7,{},{},{},{:?},{:?},{:?},{:?}",
+                t.pores[0],
+                t.pores[1],
+                t.walls,
+                t.entry_radius,
+                t.facet_area,
+                t.void_area,
+                t.length
+            )
+        );
         let json: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("network.json")).unwrap())
                 .unwrap();
         assert_eq!(json["statistics"]["particles"], 100);
+        assert_eq!(
+            json["statistics"]["aggregate_height"].as_f64(),
+            Some(net.aggregate_height)
+        );
         assert!(json["timings_s"]["triangulate"].as_f64().unwrap() >= 0.0);
-        let vtk = std::fs::read_to_string(out.join("network.vtk")).unwrap();
-        assert!(vtk.contains(&format!("POINTS {} double", net.pores.len())));
-        assert!(vtk.contains(&format!("LINES {} ", net.throats.len())));
+        let vtp = std::fs::read_to_string(out.join("network.vtp")).unwrap();
+        assert!(vtp.contains(&format!(
+            "NumberOfPoints=\"{}\" NumberOfVerts=\"{}\" NumberOfLines=\"{}\"",
+            net.pores.len(),
+            net.pores.len(),
+            net.throats.len()
+        )));
+        assert!(vtp.contains("Name=\"entry_radius\""));
         let _ = std::fs::remove_dir_all(dir);
     }
 }
