@@ -10,17 +10,17 @@ use std::num::NonZeroU32;
 /// One of the six box walls, in the order of [`geometry::wall_spheres`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Wall {
-    /// x = box_min[0].
+    /// `x = box_min[0]`.
     XLow,
-    /// x = box_max[0].
+    /// `x = box_max[0]`.
     XHigh,
-    /// y = box_min[1].
+    /// `y = box_min[1]`.
     YLow,
-    /// y = box_max[1].
+    /// `y = box_max[1]`.
     YHigh,
-    /// z = box_min[2] (the bottom).
+    /// `z = box_min[2]` (the bottom).
     ZLow,
-    /// z = box_max[2] (the top: boundary-layer pores touching it are ambient).
+    /// `z = box_max[2]` (the top: boundary-layer pores touching it are ambient).
     ZHigh,
 }
 
