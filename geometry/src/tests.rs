@@ -820,6 +820,15 @@ fn orient3d_matches_big_integers() {
     assert!(zeros > 900, "degenerate cases were tested: {zeros}");
 }
 
+/// `power_test` of the five weighted points, checked against the big-integer evaluation.
+fn power_test_against_big(p: &[[f64; 3]], w: &[f64], case: usize) -> i32 {
+    let site = |k: usize| (&p[k], w[k]);
+    let s = power_test(site(0), site(1), site(2), site(3), site(4));
+    let e = power_big([site(0), site(1), site(2), site(3), site(4)]);
+    assert_eq!(s, e, "case {case}: {p:?} {w:?}");
+    s
+}
+
 #[test]
 fn power_test_matches_big_integers() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
@@ -898,21 +907,7 @@ fn power_test_matches_big_integers() {
             }
             _ => {}
         }
-        let s = power_test(
-            (&p[0], w[0]),
-            (&p[1], w[1]),
-            (&p[2], w[2]),
-            (&p[3], w[3]),
-            (&p[4], w[4]),
-        );
-        let e = power_big([
-            (&p[0], w[0]),
-            (&p[1], w[1]),
-            (&p[2], w[2]),
-            (&p[3], w[3]),
-            (&p[4], w[4]),
-        ]);
-        assert_eq!(s, e, "case {case}: {p:?} {w:?}");
+        let s = power_test_against_big(&p, &w, case);
         zeros += i32::from(s == 0);
     }
     assert!(zeros > 100, "degenerate cases were tested: {zeros}");
@@ -954,21 +949,7 @@ fn integer_stage_matches_big_integers_on_a_rounded_lattice() {
                 }
             })
             .collect();
-        let s = power_test(
-            (&p[0], w[0]),
-            (&p[1], w[1]),
-            (&p[2], w[2]),
-            (&p[3], w[3]),
-            (&p[4], w[4]),
-        );
-        let e = power_big([
-            (&p[0], w[0]),
-            (&p[1], w[1]),
-            (&p[2], w[2]),
-            (&p[3], w[3]),
-            (&p[4], w[4]),
-        ]);
-        assert_eq!(s, e, "case {case}: {p:?} {w:?}");
+        let e = power_test_against_big(&p, &w, case);
         let Some(g) = super::predicates::dyadic_grain_for_tests(&p, &w) else {
             continue;
         };
