@@ -38,11 +38,11 @@ fn network_of_one_sphere_by_hand() {
         let verts = [0, 1 + b[0], 3 + b[1], 5 + b[2]];
         // Facet opposite wall k is shared with the corner that flips bit k; facet opposite the
         // sphere borders the outside.
-        let mut nb = [u32::MAX; 4];
+        let mut nb = [None; 4];
         for k in 0..3 {
             let mut f = b;
             f[k] ^= 1;
-            nb[k + 1] = corner(f) as u32;
+            nb[k + 1] = ::geometry::CellId::new(corner(f) as u32);
         }
         cells.push((verts, nb));
     }
@@ -57,17 +57,15 @@ fn network_of_one_sphere_by_hand() {
         assert_eq!(t.walls, 2);
         assert!(t.entry_radius > 0.0);
         // The normal points from pores[0] to pores[1].
-        let d = geometry::sub(
-            net.pores[t.pores[1] as usize].position,
-            net.pores[t.pores[0] as usize].position,
-        );
-        assert!(geometry::dot(d, t.normal) > 0.0);
+        let d = geometry::Vec3::from(net.pores[t.pores[1] as usize].position)
+            - geometry::Vec3::from(net.pores[t.pores[0] as usize].position);
+        assert!(d.dot(&geometry::Vec3::from(t.normal)) > 0.0);
         // Each throat's quarter-disc cross-section.
         assert!((t.cross_sections.iter().sum::<f64>() - PI * 0.25 / 4.0).abs() < 1e-12);
     }
     for p in &net.pores {
         assert_eq!(p.walls, 3);
-        assert_eq!(p.throats.iter().filter(|&&t| t != NO_THROAT).count(), 3);
+        assert_eq!(p.throats.iter().flatten().count(), 3);
     }
 }
 
@@ -79,16 +77,36 @@ fn network_binary_round_trip_and_bad_magic() {
     }])
     .unwrap();
     let lay = layout(&packing, None, &no_bl()).unwrap();
-    let cells = vec![([0u32, 1, 3, 5], [u32::MAX; 4])];
+    let cells = vec![([0u32, 1, 3, 5], [None; 4])];
     let net = assemble(&lay, &cells, &[], &no_bl(), &mut StageTimings::default()).unwrap();
     let bytes = binary::to_bytes(&net).unwrap();
     assert_eq!(binary::from_bytes(&bytes).unwrap(), net);
     let mut bad = bytes.clone();
     bad[0] = b'X';
-    assert!(binary::from_bytes(&bad).is_err());
-    let mut bad = bytes;
+    assert!(matches!(
+        binary::from_bytes(&bad),
+        Err(binary::FormatError::MissingMagic)
+    ));
+    let mut bad = bytes.clone();
     bad[8] = 99;
-    assert!(binary::from_bytes(&bad).unwrap_err().contains("version"));
+    assert!(matches!(
+        binary::from_bytes(&bad),
+        Err(binary::FormatError::Version { found: 99 })
+    ));
+    let mut long = bytes.clone();
+    long.push(0);
+    assert!(matches!(
+        binary::from_bytes(&long),
+        Err(binary::FormatError::TrailingBytes(1))
+    ));
+    assert!(matches!(
+        binary::from_bytes(&bytes[..bytes.len() - 1]),
+        Err(binary::FormatError::Decode(_))
+    ));
+    assert!(matches!(
+        binary::from_bytes(&bytes[..5]),
+        Err(binary::FormatError::MissingMagic)
+    ));
 }
 
 #[test]
@@ -117,7 +135,7 @@ fn network_sphere_outside_box_names_the_row() {
 fn network_boundary_layer_layout() {
     let fx = relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.55, 7, 400);
     let cfg = NetworkConfig::default();
-    let lay = layout(&fx.packing, None, &cfg).unwrap();
+    let lay = layout(&fx, None, &cfg).unwrap();
     let h = lay.aggregate_height;
     let bottom = lay.aggregate_bottom;
     let bl: Vec<_> = lay
@@ -127,13 +145,12 @@ fn network_boundary_layer_layout() {
         .collect();
     assert!(!bl.is_empty());
     for s in &bl {
-        let src = fx.packing.spheres()[s.source_id as usize];
+        let src = fx.spheres()[s.source_id as usize];
         assert!((s.centre[2] - (src.centre[2] + h)).abs() < 1e-15);
         assert!(s.centre[2] < bottom + h + cfg.boundary_layer_thickness);
     }
     // Every main sphere whose shifted centre is below the BL top is copied.
     let expected = fx
-        .packing
         .spheres()
         .iter()
         .filter(|s| s.centre[2] + h < bottom + h + cfg.boundary_layer_thickness)
@@ -144,13 +161,13 @@ fn network_boundary_layer_layout() {
 /// Mono 100-like test fixture: 100 equal spheres in 3 x 3 x 4.5 mm at the thesis' mean radius
 /// (0.364 mm, solid fraction 0.50).
 pub(crate) fn mono100() -> Packing {
-    relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000).packing
+    relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000)
 }
 
 /// Mono 1000-like test fixture: 1000 equal spheres in 3 x 3 x 4.5 mm aimed at the thesis' mean
 /// radius 0.178 mm (solid fraction 0.583); the relaxation budget ends near 0.175 mm.
 pub(crate) fn mono1000() -> Packing {
-    relaxed_random_packing(1000, [3e-3, 3e-3, 4.5e-3], 0.583, 1000, 1500).packing
+    relaxed_random_packing(1000, [3e-3, 3e-3, 4.5e-3], 0.583, 1000, 1500)
 }
 
 fn sphere_volume(p: &Packing) -> f64 {
@@ -199,11 +216,14 @@ fn network_with_boundary_layer_regions_and_ambient() {
     assert!((cells - bv).abs() <= 1e-9 * bv);
     let n_main = net.main_sphere_count;
     for p in &net.pores {
-        let has_bl = p.vertices.iter().any(|&v| !is_wall_id(v) && v >= n_main);
+        let has_bl = p
+            .vertices
+            .iter()
+            .any(|v| v.sphere_id().is_some_and(|id| id >= n_main));
         assert_eq!(p.region == Region::BoundaryLayer, has_bl);
         assert_eq!(
             p.ambient,
-            has_bl && p.vertices.contains(&(FIRST_WALL_ID + TOP_WALL))
+            has_bl && p.vertices.contains(&VertexId::wall(Wall::TOP))
         );
     }
     let stats = net.statistics();
@@ -226,18 +246,17 @@ fn network_adjacency_is_consistent_and_deterministic() {
     for (id, t) in net.throats.iter().enumerate() {
         assert!(t.pores[0] < t.pores[1]);
         for p in t.pores {
-            assert!(net.pores[p as usize].throats.contains(&(id as u32)));
+            assert!(net.pores[p as usize]
+                .throats
+                .contains(&ThroatId::new(id as u32)));
         }
         assert!(t.length >= net.min_throat_length);
-        assert!((geometry::norm(t.normal) - 1.0).abs() < 1e-12);
+        assert!((geometry::Vec3::from(t.normal).norm() - 1.0).abs() < 1e-12);
         assert!(
             t.entry_radius > 0.0 && t.entry_radius.is_finite(),
             "{t:?} {:?}",
-            t.spheres.map(|s| if is_wall_id(s) {
-                None
-            } else {
-                Some(net.spheres[s as usize])
-            })
+            t.spheres
+                .map(|s| s.sphere_id().map(|id| net.spheres[id as usize]))
         );
         assert!(t.void_area <= t.facet_area);
         // The facet's vertices are shared by both pores.
@@ -356,7 +375,7 @@ fn network_reports_hidden_spheres() {
 /// The BL may come from another packing (thesis 4.2: Mono 100 on top of every small aggregate).
 #[test]
 fn network_boundary_layer_from_another_packing() {
-    let main = relaxed_random_packing(60, [3e-3, 3e-3, 4.5e-3], 0.40, 11, 2000).packing;
+    let main = relaxed_random_packing(60, [3e-3, 3e-3, 4.5e-3], 0.40, 11, 2000);
     let source = mono100();
     let net = PoreNetwork::build(&main, &NetworkConfig::default(), Some(&source)).unwrap();
     assert_eq!(net.main_sphere_count, 60);
