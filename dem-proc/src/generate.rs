@@ -49,11 +49,11 @@ fn write(out: &Path, g: &dem::Generated) -> Result<(), Error> {
         move |source| Error::Write { path, source }
     };
     let csv = out.join("packing.csv");
-    results::write_atomic(&csv, g.packing.to_csv().as_bytes()).map_err(failed(&csv))?;
+    output::write_atomic(&csv, g.packing.to_csv().as_bytes()).map_err(failed(&csv))?;
     let json = out.join("packing.json");
     let text = serde_json::to_string_pretty(&g.report)
         .map_err(std::io::Error::from)
         .map_err(failed(&json))?;
-    results::write_atomic(&json, (text + "\n").as_bytes()).map_err(failed(&json))?;
+    output::write_atomic(&json, (text + "\n").as_bytes()).map_err(failed(&json))?;
     Ok(())
 }

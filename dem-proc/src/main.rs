@@ -27,7 +27,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    results::logging::init();
+    output::logging::init();
     let result = match Cli::parse().command {
         Command::Generate(args) => generate::run(&args),
         Command::Serve(args) => serve::run(&args),

@@ -11,7 +11,7 @@
 
 use crate::results_dir::StepPoint;
 use protocol::frames::{parse_frame_file_name, FRAME_KINDS};
-use results::{write_atomic, PolyData};
+use output::{write_atomic, PolyData};
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -4,7 +4,7 @@ use crate::supervisor::Ending;
 use protocol::config::ConfigError;
 use protocol::packing::PackingError;
 use protocol::{exit_code, ProtocolError};
-use results::TableError;
+use output::TableError;
 use std::path::PathBuf;
 
 /// Where in the run something happened, for messages.

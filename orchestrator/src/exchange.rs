@@ -11,7 +11,7 @@ use protocol::messages::*;
 use protocol::services::{Channel, Process, RunId};
 use protocol::transport::{MessageReceiver, MessageSender, SliceReceiver, Transport};
 use protocol::{validate, ProtocolError};
-use results::Counters;
+use output::Counters;
 use std::time::{Duration, Instant};
 
 /// The orchestrator's control-plane ports.

@@ -61,7 +61,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    results::logging::init();
+    output::logging::init();
     let Command::Run {
         config,
         out,

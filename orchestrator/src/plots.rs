@@ -2,7 +2,7 @@
 //! network saturation. The drying plots come from pnm-proc.
 
 use crate::results_dir::{force_cov, StepPoint};
-use results::plot::{line_plot, PlotError, Series};
+use output::plot::{line_plot, PlotError, Series};
 use std::path::Path;
 
 /// The x axis of every plot here.

@@ -15,7 +15,7 @@ use crate::damage::{DamagePoint, DamageTotals};
 use crate::error::RunError;
 use crate::exchange::StepReports;
 use protocol::messages::{BreakMode, PnmReport};
-use results::{Counters, CsvTable, TableError};
+use output::{Counters, CsvTable, TableError};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -245,7 +245,7 @@ pub fn force_cov(pnm: &PnmReport) -> f64 {
 /// Writes `value` as pretty JSON to `path` via a temporary file and a rename.
 pub fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> std::io::Result<()> {
     let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
-    results::write_atomic(path, (text + "\n").as_bytes())
+    output::write_atomic(path, (text + "\n").as_bytes())
 }
 
 /// Versions recorded with every run.

@@ -24,7 +24,7 @@ use protocol::handshake::Accepted;
 use protocol::messages::{coupling_mode_to_wire, PROTOCOL_VERSION};
 use protocol::packing::Packing;
 use protocol::services::RunId;
-use results::Counters;
+use output::Counters;
 use run_config::{ProcessCommand, RunConfig};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};

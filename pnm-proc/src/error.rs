@@ -68,7 +68,7 @@ pub enum Error {
     Protocol(#[from] protocol::ProtocolError),
     /// A results table could not be written.
     #[error(transparent)]
-    Table(#[from] results::TableError),
+    Table(#[from] output::TableError),
     /// A results file could not be written.
     #[error("cannot write {}", path.display())]
     Write {
@@ -175,7 +175,7 @@ mod tests {
             "input network: run/network.bin: cannot read or write the network file: no such file"
         );
         assert_eq!(e.exit_code(), exit_code::INPUT);
-        let table = results::TableError::Io {
+        let table = output::TableError::Io {
             path: "out/drying.csv".into(),
             source: std::io::Error::other("disk full"),
         };

@@ -33,7 +33,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    results::logging::init();
+    output::logging::init();
     let cli = Cli::parse();
     let (name, result) = match &cli.command {
         Command::Network(args) => ("network", cli::network::run(args)),

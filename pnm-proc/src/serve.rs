@@ -30,7 +30,7 @@ use pnm::network::build::build_timed;
 use protocol::cli::ServeArgs;
 use protocol::frames::{frame_file_name, FrameSchedule};
 use protocol::peer::{PnmCommand, PnmPeer};
-use results::{Counters, DataArray, PolyData};
+use output::{Counters, DataArray, PolyData};
 use std::path::Path;
 
 /// The stages of `timings.json`, in its order.

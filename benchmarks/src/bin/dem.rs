@@ -24,7 +24,7 @@ use dem::BondedAggregate;
 use protocol::packing::Packing;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use results::CsvTable;
+use output::CsvTable;
 use run_config::{DemConfig, RunConfig};
 use std::path::Path;
 use std::time::Instant;

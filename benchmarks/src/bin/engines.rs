@@ -34,11 +34,11 @@ fn main() -> anyhow::Result<()> {
     let mut aggregate = BondedAggregate::new(&packing, &cfg)?;
     aggregate.set_external_forces(&forces)?;
     let bonds = aggregate.bond_count();
-    let (t, c) = (Instant::now(), results::timing::process_cpu_seconds());
+    let (t, c) = (Instant::now(), output::timing::process_cpu_seconds());
     let outcome = aggregate.relax();
     let (wall, cpu) = (
         t.elapsed().as_secs_f64(),
-        results::timing::process_cpu_seconds() - c,
+        output::timing::process_cpu_seconds() - c,
     );
     let done = outcome.iterations as f64;
     println!(

@@ -114,7 +114,7 @@ fn process_cpu_seconds() -> f64 {
 }
 
 fn main() -> anyhow::Result<()> {
-    results::logging::init();
+    output::logging::init();
     let args = Args::parse();
     let cfg = NetworkConfig {
         boundary_layer: false,

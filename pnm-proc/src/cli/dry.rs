@@ -68,7 +68,7 @@ pub fn run(args: &DryArgs) -> Result<(), Error> {
     );
     std::fs::create_dir_all(&args.out).map_err(Error::write(&args.out))?;
     let config_copy = args.out.join("config.toml");
-    results::write_atomic(&config_copy, run_cfg.to_toml_string().as_bytes())
+    output::write_atomic(&config_copy, run_cfg.to_toml_string().as_bytes())
         .map_err(Error::write(config_copy))?;
     let started = Instant::now();
     let mut side = PnmSide::new(net, cfg, ForceOptions::default())?;

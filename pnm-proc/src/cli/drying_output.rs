@@ -1,12 +1,12 @@
 //! The drying results both `pnm-proc dry` and the coupled `pnm-proc serve` write: `drying.csv`
 //! (streamed, one flushed row per drying step, so a run that dies keeps its rows),
-//! `profiles.csv` and the PNG plots. Both tables are [`results::CsvTable`]s of the row types
+//! `profiles.csv` and the PNG plots. Both tables are [`output::CsvTable`]s of the row types
 //! here; their numbers keep the `{:e}` form the files have always had.
 
 use crate::error::Error;
 use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
-use results::plot::{line_plot, PlotError, Series};
-use results::CsvTable;
+use output::plot::{line_plot, PlotError, Series};
+use output::CsvTable;
 use serde::{Serialize, Serializer};
 use std::path::Path;
 
@@ -245,7 +245,7 @@ mod tests {
             mlc_ratio: 1.0,
             invaded_pore: Some(41),
         };
-        let fields = results::table::fields_of(&row).unwrap();
+        let fields = output::table::fields_of(&row).unwrap();
         let line = format!(
             "{},{:e},{:e},{:e},{},{:e},{}",
             12,
@@ -262,12 +262,12 @@ mod tests {
             time_s: 0.0,
             ..row
         };
-        assert!(results::table::fields_of(&initial)
+        assert!(output::table::fields_of(&initial)
             .unwrap()
             .join(",")
             .ends_with(",-1"));
         assert_eq!(
-            results::table::header_of(&row).unwrap().join(","),
+            output::table::header_of(&row).unwrap().join(","),
             "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore"
         );
         let profile = ProfileRow {
@@ -283,9 +283,9 @@ mod tests {
             "{},{:e},{:e},{},{:e},{:e},{:e}",
             0.7000000000000001, 0.69, 100.0, 2, 1e-3, 0.25, 0.0
         );
-        assert_eq!(results::table::fields_of(&profile).unwrap().join(","), line);
+        assert_eq!(output::table::fields_of(&profile).unwrap().join(","), line);
         assert_eq!(
-            results::table::header_of(&profile).unwrap().join(","),
+            output::table::header_of(&profile).unwrap().join(","),
             "target_saturation,saturation,time_s,slice,slice_height_m,normalized_height,slice_saturation"
         );
     }

@@ -13,7 +13,7 @@ use super::inputs::boundary_layer_packing;
 use crate::error::Error;
 use pnm::network::{build::build_timed, PoreNetwork, Region, StageTimings};
 use protocol::packing::Packing;
-use results::{CsvTable, DataArray, PolyData};
+use output::{CsvTable, DataArray, PolyData};
 use run_config::{NetworkConfig, RunConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -76,7 +76,7 @@ pub fn run(args: &NetworkArgs) -> Result<(), Error> {
     net.write_binary(&args.out.join(NETWORK_FILE))
         .map_err(Error::WriteNetwork)?;
     let json = args.out.join("network.json");
-    results::write_atomic(&json, network_json(&net, &timings, &cfg, args)?.as_bytes())
+    output::write_atomic(&json, network_json(&net, &timings, &cfg, args)?.as_bytes())
         .map_err(Error::write(json))?;
     write_pores_csv(&args.out.join("pores.csv"), &net)?;
     write_throats_csv(&args.out.join("throats.csv"), &net)?;

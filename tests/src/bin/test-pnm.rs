@@ -22,7 +22,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    results::logging::init();
+    output::logging::init();
     exit_with(run(&Cli::parse()))
 }
 

@@ -2,7 +2,7 @@
 //! [`Counters`] per process, stages named once, time added by running the stage through it.
 //!
 //! ```
-//! let mut counters = results::timing::Counters::new(&["drying", "forces"]);
+//! let mut counters = output::timing::Counters::new(&["drying", "forces"]);
 //! let sum: u64 = counters.time("drying", || (1..=10).sum());
 //! assert_eq!(sum, 55);
 //! counters.time("forces", || ());

@@ -11,7 +11,7 @@
 //! struct Step { step: u64, time_s: f64, pore: Option<u32> }
 //! let dir = std::env::temp_dir().join(format!("table-doc-{}", std::process::id()));
 //! let path = dir.join("steps.csv");
-//! let mut table = results::table::CsvTable::<Step>::create(&path).unwrap();
+//! let mut table = output::table::CsvTable::<Step>::create(&path).unwrap();
 //! table.push(&Step { step: 1, time_s: 2.5e-5, pore: None }).unwrap();
 //! table.push(&Step { step: 2, time_s: 0.1, pore: Some(7) }).unwrap();
 //! let text = std::fs::read_to_string(&path).unwrap();

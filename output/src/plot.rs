@@ -24,7 +24,7 @@ pub struct PlotError {
 /// points are skipped when the axes are fitted; the y axis always includes 0.
 ///
 /// ```no_run
-/// use results::plot::line_plot;
+/// use output::plot::line_plot;
 /// line_plot(std::path::Path::new("rate.png"), "Drying rate", "S (-)", "rate (mg/h)",
 ///           &[("rate".into(), vec![(1.0, 2.0), (0.5, 2.0)])]).unwrap();
 /// ```

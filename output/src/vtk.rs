@@ -39,7 +39,7 @@ impl DataArray {
 /// Cells are the vertices (if any) followed by the lines, as VTK orders them.
 ///
 /// ```
-/// use results::{DataArray, PolyData};
+/// use output::{DataArray, PolyData};
 /// let mut bonds = PolyData::new(vec![[0.0; 3], [1.0, 0.0, 0.0]]);
 /// bonds.lines.push([0, 1]);
 /// bonds.cell_data.push(DataArray::scalars("intact", vec![1.0]));
@@ -178,7 +178,7 @@ impl PolyData {
 /// Writes a `.pvd` collection: one `(time, file relative to the .pvd)` per frame.
 ///
 /// ```
-/// let xml = results::PolyData::pvd(&[(0.0, "a.vtp".into()), (1.5, "b.vtp".into())]);
+/// let xml = output::PolyData::pvd(&[(0.0, "a.vtp".into()), (1.5, "b.vtp".into())]);
 /// assert!(xml.contains("timestep=\"1.5\""));
 /// ```
 impl PolyData {

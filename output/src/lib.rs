@@ -1,4 +1,4 @@
-//! # results
+//! # output
 //!
 //! Everything drysim's processes write for a researcher to open, one module per format:
 //! [`vtk`] (VTK XML PolyData frames and `.pvd` series for ParaView), [`plot`] (PNG line plots),
