@@ -72,11 +72,6 @@ pub struct DryingConfig {
     /// cospherical cells coincide, so L = 0 occurs. Default 1e-9 m (about 1e-5 of a particle
     /// radius, so it only touches degenerate throats).
     pub min_throat_length_m: f64,
-    /// Height H of the main aggregate (m) used for the saturation-profile slices when the network
-    /// does not record it (`network.json` key `aggregate_height`). Unset by default, in which case
-    /// the extent of the main pores' power-centre heights is used.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub aggregate_height_m: Option<f64>,
     /// Number of saturation-profile slices (thesis Ch. 4 uses six). Default 6.
     pub profile_slices: usize,
     /// Solver of the vapour diffusion system: `bordered` (default) or `direct`.
@@ -103,7 +98,6 @@ impl Default for DryingConfig {
             liquid_density_kg_m3: 997.0,
             mass_exchange_area: MassExchangeArea::Facet,
             min_throat_length_m: 1.0e-9,
-            aggregate_height_m: None,
             profile_slices: 6,
             linear_solver: LinearSolver::Bordered,
             border_size: 1_000_000,
@@ -161,9 +155,6 @@ impl DryingConfig {
         require_positive("drying.surface_tension_n_m", self.surface_tension_n_m)?;
         require_positive("drying.liquid_density_kg_m3", self.liquid_density_kg_m3)?;
         require_positive("drying.min_throat_length_m", self.min_throat_length_m)?;
-        if let Some(h) = self.aggregate_height_m {
-            require_positive("drying.aggregate_height_m", h)?;
-        }
         if self.profile_slices == 0 {
             return Err(ConfigError::invalid(
                 "drying.profile_slices",
@@ -199,12 +190,11 @@ mod tests {
     #[test]
     fn drying_keys_parse_and_bad_values_are_named() {
         let cfg = RunConfig::from_toml_str(
-            "[drying]\nmass_exchange_area = \"void\"\nlinear_solver = \"direct\"\naggregate_height_m = 0.0045\n",
+            "[drying]\nmass_exchange_area = \"void\"\nlinear_solver = \"direct\"\n",
         )
         .unwrap();
         assert_eq!(cfg.drying.mass_exchange_area, MassExchangeArea::Void);
         assert_eq!(cfg.drying.linear_solver, LinearSolver::Direct);
-        assert_eq!(cfg.drying.aggregate_height_m, Some(0.0045));
         let err = RunConfig::from_toml_str("[drying]\nsaturation_vapour_pressure_pa = 2e5\n")
             .unwrap_err()
             .to_string();

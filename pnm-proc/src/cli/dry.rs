@@ -50,12 +50,6 @@ const LOG_INTERVAL: f64 = 0.1;
 pub fn run(args: &DryArgs) -> Result<(), Error> {
     let run_cfg = RunConfig::read(&args.config)?;
     let cfg = &run_cfg.drying;
-    if let Some(h) = cfg.aggregate_height_m {
-        tracing::warn!(
-            aggregate_height_m = h,
-            "[drying] aggregate_height_m is ignored: the aggregate height comes from {NETWORK_FILE}"
-        );
-    }
     let net =
         PoreNetwork::read_binary(&args.network.join(NETWORK_FILE)).map_err(Error::ReadNetwork)?;
     tracing::info!(
