@@ -23,6 +23,7 @@
 use crate::cli::drying_output::{plot_all, write_profiles_csv, DryingTable};
 use crate::cli::inputs::boundary_layer_packing;
 use crate::error::Error;
+use output::{Counters, DataArray, PolyData};
 use pnm::coupling::PnmSide;
 use pnm::drying::negative_void_pores;
 use pnm::forces::{CapillaryForces, ForceOptions};
@@ -30,7 +31,6 @@ use pnm::network::build::build_timed;
 use protocol::cli::ServeArgs;
 use protocol::frames::{frame_file_name, FrameSchedule};
 use protocol::peer::{PnmCommand, PnmPeer};
-use output::{Counters, DataArray, PolyData};
 use std::path::Path;
 
 /// The stages of `timings.json`, in its order.

@@ -4,9 +4,9 @@
 //! here; their numbers keep the `{:e}` form the files have always had.
 
 use crate::error::Error;
-use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
 use output::plot::{line_plot, PlotError, Series};
 use output::CsvTable;
+use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
 use serde::{Serialize, Serializer};
 use std::path::Path;
 
