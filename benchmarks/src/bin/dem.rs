@@ -39,14 +39,7 @@ const TEST_FORCE: f64 = 1e-4;
 /// CPU time of this process (user + system, s). The machine is shared, so wall time alone
 /// overstates the cost when other jobs run.
 fn cpu_seconds() -> f64 {
-    // SAFETY: getrusage only writes into the zeroed struct we pass.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
-    if rc != 0 {
-        return f64::NAN;
-    }
-    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    tv(usage.ru_utime) + tv(usage.ru_stime)
+    output::timing::process_cpu_seconds()
 }
 
 /// Wall and CPU seconds of `f`.

@@ -100,17 +100,7 @@ fn fcc_packing(target: usize) -> anyhow::Result<Packing> {
 /// CPU seconds used by this process so far (the machine is shared: wall time overstates the cost
 /// when other jobs compete for the cores).
 fn process_cpu_seconds() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    if rc == 0 {
-        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-    } else {
-        f64::NAN
-    }
+    output::timing::process_cpu_seconds()
 }
 
 fn main() -> anyhow::Result<()> {
