@@ -63,19 +63,16 @@ def run(args):
     forces = np.fromfile(os.path.join(args.dir, "forces.bin"), dtype="<f8").reshape(-1, 3)
     dem = dict(DEM_DEFAULTS)
     bonds, dist = A.touching_pairs(x, r, dem["bond_detection_factor"])
-    engine = A.Lammps(comm, args.dir, x, r, dem, bonds, dist)
-    area = math.pi * np.minimum(r[bonds[:, 0]], r[bonds[:, 1]]) ** 2
-    engine.strength = (dem["tensile_strength"] * area, dem["cohesion"] * area)
-    engine.set_forces(forces)
+    engine = A.Lammps(comm, args.dir, x, r, dem, bonds, dist, A.bond_strengths(r, bonds, dem))
+    # The adapter's relaxation with a tolerance nothing reaches: exactly N iterations (checks
+    # after the first and every check_interval, as in a coupled run).
+    dem["unbalanced_force_tolerance"] = 0.0
+    dem["max_iterations"] = args.iterations
     comm.Barrier()
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
-    done = 0
-    while done < args.iterations:
-        chunk = 1 if done == 0 else min(dem["check_interval"], args.iterations - done)
-        engine.run(chunk)
-        done += chunk
-        engine.check()
+    engine.set_forces(forces)
+    done = A.relax(engine, dem, 0.0)[0]
     comm.Barrier()
     wall = time.perf_counter() - t0
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)

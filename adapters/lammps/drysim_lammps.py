@@ -1,27 +1,33 @@
-"""LAMMPS (BPM + GRANULAR packages, pip wheel) in the DEM role of a drysim coupled run.
+"""LAMMPS (GRANULAR package, pip wheel) in the DEM role of a drysim coupled run.
 
 One program started as `mpirun -np K python drysim_lammps.py [options] serve ...` (the launcher
 `drysim-lammps` does this). Every rank runs LAMMPS on its part of the box; rank 0 alone speaks
 the protocol (examples/python_dem/drysim_peer.py) and broadcasts each step's forces.
 
-The model (docs/external-engines.md says what differs from dem-proc and why):
+The model is dem-proc's (model.md section 7), step for step; docs/external-engines.md says
+where it still differs and why:
 
-- bonds at the touching pairs of the packing, in dem-proc's bond-id order, as
-  `bond_style bpm/rotational` with k_r = k_n = 2 E R1 R2 / (R1 + R2), k_s = psi k_n and no
-  bending or twisting stiffness; its own break rule is off (`break no`): the adapter applies
-  model.md's (tension at F_n,max, Mohr-Coulomb shear c A + F_n tan phi) to LAMMPS's bond forces
-  at every check, so the mode is known;
-- contacts that were never bonded: `pair_style granular`, hooke k_n, linear_history k_s,
-  friction tan phi; a broken bond's pair stays excluded from the pair force (see the doc);
-- frictionless walls, k = 2 E R, at the packing extents (bottom and four sides);
-- `fix damping/cundall` (the local damping of dem-proc), `fix nve/bpm/sphere`;
-- capillary forces through `fix external pf/array` on every rank for its own atoms;
-- held particles (no intact bond): `fix freeze`, velocities zeroed, as dem-proc.
+- bonds at the touching pairs of the packing, in dem-proc's bond-id order, with dem-proc's pair
+  law (examples/python_dem/pair_law.py: linear normal spring with tension, incremental shear,
+  tension cut-off and Mohr-Coulomb failure checked every step, a broken bond a frictional contact
+  from its bonding distance), applied by bond_kernel.c in `fix external`'s callback on every rank
+  for its own atoms, with forces and torques; `bond_style zero` keeps the topology in LAMMPS;
+- contacts of pairs that were never bonded: `pair_style granular`, hooke k_n, linear_history
+  k_s, friction tan phi (the same law, other roundings);
+- frictionless walls, k = 2 E R, at the packing extents (bottom and four sides), the capillary
+  forces, Cundall local damping and dem-proc's symplectic Euler kick (v += F_damped dt / m, with
+  dem-proc's density-scaled masses) in the same callback; `fix nve/sphere` only moves;
+- held particles (no intact bond): no force, velocities zeroed, as dem-proc.
+
+Every sum over a particle's forces is taken in dem-proc's order and the statistics of xi with
+math.fsum, so 1 and K ranks give the same bits while no particle touches more than two pairs
+that were never bonded (docs/external-engines.md, "Rank counts").
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import math
 import os
 import sys
@@ -60,278 +66,320 @@ BOX_MARGIN_RADII = 20.0
 MAX_TIME_STEP_SAFETY = 0.5
 # Sleep between tests of the step broadcast on ranks > 0 (MPICH would spin a core otherwise).
 IDLE_POLL_S = 0.001
+# The bond kernel compiled by setup.sh into the venv's lib directory.
+KERNEL_LIBRARY = "drysim_bond_kernel.so"
+# Per atom and bond slot in LAMMPS's d2_bond array: shear force x, y, z, then 1.0 if intact.
+BOND_STATE = 4
+INTACT = 3
 
 
 class Lammps:
-    """The LAMMPS instance on this rank and what the adapter reads from it."""
+    """The LAMMPS instance on this rank, and the bond law the adapter applies inside it.
 
-    def __init__(self, comm, work_dir, centres, radii, dem, bonds, ref_dist):
+    LAMMPS moves the spheres (`fix nve/sphere`, whose half kicks add nothing: the callback has
+    already kicked and zeroed the forces), finds and computes the contacts of pairs that were
+    never bonded (`pair_style granular`), decomposes the box over the ranks and moves atoms and
+    ghosts between them. Bonds, walls, capillary forces, damping and the kick follow model.md
+    section 7 through bond_kernel.c, evaluated as `fix external`'s callback on every rank for
+    its own atoms (bond_style zero keeps the bond topology, so bonded pairs stay out of the pair
+    force). docs/external-engines.md says why `bond_style bpm/rotational` is not used."""
+
+    def __init__(self, comm, work_dir, centres, radii, dem, bonds, ref_dist, strength):
         from lammps import lammps  # after mpi4py: the wheel finds libmpi through it
 
         self.comm = comm
         self.rank = comm.Get_rank()
         self.n = len(radii)
         self.dem = dem
-        self.bonds = bonds  # (B, 2) particle ids, i < j, index = bond id
-        self.ref_dist = ref_dist  # (B,) centre distance at bonding
         self.radii = radii
+        self.bonds = bonds  # (B, 2) particle ids, i < j, index = bond id
         E = dem["young_modulus"]
+        psi = dem["stiffness_ratio"]
+        self.friction = math.tan(math.radians(dem["friction_angle_deg"]))
         classes = np.unique(radii)
-        self.atom_type = np.searchsorted(classes, radii) + 1
-        pair_class = [(int(a), int(b)) for a, b in zip(self.atom_type[bonds[:, 0]], self.atom_type[bonds[:, 1]])]
-        type_pairs = sorted(set((min(a, b), max(a, b)) for a, b in pair_class))
-        self.bond_type = np.array(
-            [type_pairs.index((min(a, b), max(a, b))) + 1 for a, b in pair_class], dtype=np.int64
-        )
-        # Masses as dem-proc (density scaling: every particle gets the largest one's time step).
-        mass = dem["density"] * 4.0 / 3.0 * math.pi * radii**3
+        atom_type = np.searchsorted(classes, radii) + 1
+        # Masses, inertias and time step as dem-proc's Particles::set_masses, operation for
+        # operation (density scaling: every particle gets the largest one's time step).
+        mass = dem["density"] * 4.0 / 3.0 * math.pi * (radii * radii * radii)
         t_crit = np.sqrt(mass / (2.0 * E * radii))
         if dem["density_scaling"]:
-            t = t_crit.max()
-            mass = np.maximum(mass, t * t * 2.0 * E * radii)
+            t = float(t_crit.max())
+            mass = np.maximum(mass, t * t * (2.0 * E * radii))
         else:
-            t = t_crit.min()
+            t = float(t_crit.min())
+        self.inv_mass = 1.0 / mass
+        self.inv_inertia = 1.0 / (0.4 * mass * radii * radii)
         density = mass / (4.0 / 3.0 * math.pi * radii**3)
         self.dt = dem["time_step_safety"] * t
         self.lo = (centres - radii[:, None]).min(axis=0)
         self.hi = (centres + radii[:, None]).max(axis=0)
+        # Per bond: stiffnesses, overlap at bonding, strengths (F_n,max, c A).
+        ri, rj = radii[bonds[:, 0]], radii[bonds[:, 1]]
+        self.kn = 2.0 * E * ri * rj / (ri + rj)
+        self.ks = psi * self.kn
+        self.reference = ri + rj - ref_dist
+        self.tensile, self.cohesion = strength
+        self.intact = np.ones(len(bonds), dtype=bool)  # all ranks' breaks, reduced at each check
+        # Each particle's bonds in bond-id order, one slot each: slot_bond[p, s] is the bond id
+        # (-1 for none), slot_other[p, s] the particle at its other end.
+        count = np.bincount(bonds.reshape(-1), minlength=self.n) if len(bonds) else np.zeros(self.n, int)
+        self.slots = max(1, int(count.max()) if self.n else 1)
+        self.slot_bond = np.full((self.n, self.slots), -1, dtype=np.int64)
+        self.slot_other = np.zeros((self.n, self.slots), dtype=np.int64)
+        fill = np.zeros(self.n, dtype=np.int64)
+        for b, (i, j) in enumerate(bonds.tolist()):
+            for p, q in ((i, j), (j, i)):
+                self.slot_bond[p, fill[p]] = b
+                self.slot_other[p, fill[p]] = q
+                fill[p] += 1
         margin = BOX_MARGIN_RADII * radii.mean()
         data = os.path.join(work_dir, "lammps.data")
         if self.rank == 0:
-            write_data(data, centres, radii, density, self.atom_type, len(classes), bonds,
-                       self.bond_type, len(type_pairs), self.lo - margin, self.hi + margin)
+            write_data(data, centres, radii, density, atom_type, len(classes), bonds,
+                       self.lo - margin, self.hi + margin)
         comm.Barrier()
         log = os.path.join(work_dir, "lammps.log") if self.rank == 0 else "none"
         self.lmp = lammps(cmdargs=["-log", log, "-screen", "none", "-nocite"], comm=comm)
-        kn = lambda ra, rb: 2.0 * E * ra * rb / (ra + rb)
-        psi = dem["stiffness_ratio"]
-        mu = math.tan(math.radians(dem["friction_angle_deg"]))
         cmds = [
             "units si",
             "atom_style bpm/sphere",
             "boundary f f f",
             "newton on off",
-            # Ghosts must reach every bonded partner; granular needs their velocities.
+            # Ghosts must reach every bonded partner, with velocities and angular velocities
+            # (the shear increment of a bond and of a granular contact needs them).
             f"comm_modify vel yes cutoff {num(4.0 * radii.max())}",
             f"read_data {data}",
             f"neighbor {num(dem['neighbour_skin'] * radii.mean())} bin",
+            # Bonded pairs (intact or broken) stay out of the pair force: the bond law has them.
             "special_bonds lj 0 1 1 coul 1 1 1",
             "pair_style granular",
         ]
         for a in range(1, len(classes) + 1):
             for b in range(a, len(classes) + 1):
-                k = kn(classes[a - 1], classes[b - 1])
+                k = 2.0 * E * classes[a - 1] * classes[b - 1] / (classes[a - 1] + classes[b - 1])
                 cmds.append(
                     f"pair_coeff {a} {b} hooke {num(k)} 0 tangential linear_history "
-                    f"{num(psi * k)} 0 {num(mu)} damping viscoelastic"
+                    f"{num(psi * k)} 0 {num(self.friction)} damping viscoelastic"
                 )
-        cmds.append("bond_style bpm/rotational break no smooth no")
-        for t_id, (a, b) in enumerate(type_pairs, start=1):
-            k = kn(classes[a - 1], classes[b - 1])
-            # k_r k_s k_t k_b, criticals (unused with break no), no bond damping.
-            cmds.append(f"bond_coeff {t_id} {num(k)} {num(psi * k)} 0 0 1 1 1 1 0 0 0 0")
+        cmds += ["bond_style zero", "bond_coeff *"]
         cmds += [
-            "compute nb all nbond/atom",
-            "variable unbonded atom c_nb==0",
-            "group held empty",
-            # Capillary forces plus the contact of broken bonds, set by on_force every step.
+            # Per atom and slot: the bond's shear force (3) and whether it is intact (1).
+            # LAMMPS carries these with the atom when it moves to another rank.
+            f"fix bondstate all property/atom d2_bond {BOND_STATE * self.slots}",
+            # Its callback sees the forces of the pairs never bonded, adds bonds, capillary
+            # forces and walls, damps and kicks (bond_kernel.c); no fix may follow it that
+            # changes forces or velocities. nve/sphere then only moves.
             "fix ext all external pf/callback 1 1",
-        ]
-        # Walls: one fix per radius class and axis (granular hooke has one stiffness).
-        for c, radius in enumerate(classes, start=1):
-            cmds.append(f"group class{c} type {c}")
-            kw = 2.0 * E * radius
-            for axis, (lo, hi) in zip("xyz", zip(self.lo, self.hi)):
-                upper = "NULL" if axis == "z" else repr(float(hi))
-                cmds.append(
-                    f"fix wall{axis}{c} class{c} wall/gran granular hooke {num(kw)} 0 "
-                    f"tangential linear_nohistory 0 0 {axis}plane {num(float(lo))} {upper}"
-                )
-        cmds += [
-            "fix hold held freeze",
-            # The resultant before damping, for xi (damping/cundall changes f after this).
-            "fix resultant all store/force",
-            f"fix damp all damping/cundall {num(dem['local_damping'])} {num(dem['local_damping'])}",
-            "fix move all nve/bpm/sphere",
-            "compute bf all bond/local dx dy dz b5 b6 b7",
-            "compute bp all property/local batom1 batom2",
+            "fix move all nve/sphere",
             "compute pf all pair/local force",
             f"timestep {num(self.dt)}",
             "thermo 0",
         ]
         self.lmp.commands_list(cmds)
-        self.capillary = np.zeros((self.n, 3))
-        self.kn_bond = kn(radii[bonds[:, 0]], radii[bonds[:, 1]]) if len(bonds) else np.zeros(0)
-        self.loose = np.zeros((0, 2), dtype=np.int64)  # broken bonds (particle ids)
-        self.lookup = np.full(self.n + 1, -1, dtype=np.int64)
-        self.lmp.set_fix_external_callback("ext", Lammps.on_force, self)
+        self._init_state()
+        self.kernel = Kernel(self, bonds, dem)
         self.steps = 0
-        self.setup_needed = True
-        self.bond_index = {(int(a), int(b)): k for k, (a, b) in enumerate(bonds)}
-        self.intact = np.ones(len(bonds), dtype=bool)
-        self.class_radius = classes
-        self.run(0)  # sets up every fix and compute
-        self.refresh_held()
+        self.lmp.command("run 0 pre yes post no")  # sets up every fix and compute
+        self.kernel.raise_if_missing()
 
-    def refresh_held(self) -> None:
-        """Held = no intact bond (rattlers from the start, later every particle whose last bond
-        broke): frozen, velocities zeroed, as dem-proc's held particles."""
-        self.lmp.commands_list(
-            ["group held clear", "group held variable unbonded", "velocity held set 0 0 0",
-             "set group held omega 0 0 0"]
-        )
+    def _init_state(self) -> None:
+        """Every bond intact, no shear force, on the atoms of this rank."""
+        L = self.lmp
+        nlocal = L.extract_setting("nlocal")
+        ids = L.numpy.extract_atom("id")[:nlocal] - 1
+        state = L.numpy.extract_atom("d2_bond").reshape(nlocal, self.slots, BOND_STATE)
+        state[:] = 0.0
+        state[:, :, INTACT] = (self.slot_bond[ids] >= 0).astype(np.float64)
 
     def set_forces(self, forces: np.ndarray) -> None:
-        """Sets (replaces) the external force of every particle; forces (N, 3) by id."""
-        self.capillary = np.ascontiguousarray(forces, dtype=np.float64)
+        """Sets (replaces) the external force of every particle, forces (N, 3) by id, from the
+        next move on, and records the resultants of the current positions under it (the first
+        check of a relaxation, as dem-proc's first iteration evaluates the current positions)."""
+        self.kernel.capillary[:] = forces
+        self.kernel.reload(stats=True)
 
-    @staticmethod
-    def on_force(self, _timestep, nlocal, tags, x, fext) -> None:
-        """fix external's callback, every step on every rank for its own atoms: the capillary
-        force, plus, for broken bonds, the contact dem-proc keeps: k_n max(0, overlap -
-        overlap at bonding) along the line of centres (pair granular has no reference overlap
-        and excludes bonded pairs; without this a broken pair would interpenetrate)."""
-        fext[:] = self.capillary[tags - 1]
-        if not len(self.loose):
-            return
-        L = self.lmp
-        total = nlocal + L.extract_global("nghost")
-        all_tags = L.numpy.extract_atom("id", nelem=total)
-        pos = L.numpy.extract_atom("x", nelem=total, dim=3)
-        self.lookup[:] = -1
-        self.lookup[all_tags] = np.arange(total)
-        for side, other in ((0, 1), (1, 0)):
-            a = self.lookup[self.loose[:, side] + 1]
-            b = self.lookup[self.loose[:, other] + 1]
-            mine = (a >= 0) & (a < nlocal) & (b >= 0)
-            if not mine.any():
-                continue
-            a, b, k = a[mine], b[mine], np.nonzero(mine)[0]
-            d = pos[b] - pos[a]
-            dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-            overlap = self.radii[self.loose[k, 0]] + self.radii[self.loose[k, 1]] - dist
-            push = self.kn_loose[k] * np.maximum(overlap - self.overlap_loose[k], 0.0)
-            np.add.at(fext, a, -d * (push / dist)[:, None])
-
-    def run(self, n: int) -> None:
-        """n steps; a full setup (neighbour and bond lists) only when something changed."""
-        if self.setup_needed:
-            self.lmp.command(f"run {n} pre yes post no")
-            self.setup_needed = False
-        else:
-            self.lmp.command(f"run {n} pre no post no")
+    def run(self, n: int, check: bool = False) -> None:
+        """n steps (each: move, then evaluate the forces of the new positions); with `check`,
+        the last evaluation records the statistics of xi."""
+        self.kernel.struct.check_at = self.steps + n if check else -1
+        self.lmp.command(f"run {n} pre no post no")
         self.steps += n
+        self.kernel.raise_if_missing()
 
     def check(self):
-        """Statistics of the current step on every rank, reduced: xi, mean resultant, mean
-        interaction force, max utilisation; and the bonds that fail model.md's rule now,
-        which are switched off (bond type 0) here."""
-        L = self.lmp
-        comm = self.comm
-        nlocal = L.extract_setting("nlocal")
-        tags = L.numpy.extract_atom("id")[:nlocal]
-        x = L.numpy.extract_atom("x")[:nlocal]
-        radius = L.numpy.extract_atom("radius")[:nlocal]
-        held = (L.numpy.extract_atom("mask")[:nlocal] & self._held_bit()) != 0
-        f = L.numpy.extract_fix("resultant", 1, 2)[:nlocal]
-        fmag = np.sqrt(np.einsum("ij,ij->i", f, f))
-        resultant_sum = float(fmag[~held].sum())
-        moving = int((~held).sum())
-        contact_sum, loaded = 0.0, 0
-        # Bonds (each listed once, on the rank owning its first atom).
-        bf = self._local("bf", 6)
-        bp = self._local("bp", 2).astype(np.int64)
-        max_util, failed = 0.0, []
-        if len(bf):
-            d, fi = bf[:, :3], bf[:, 3:6]
-            dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-            # Force on atom I; d = x_I - x_J. Compression positive, as dem-proc.
-            fn = np.einsum("ij,ij->i", fi, d) / dist
-            fs_vec = fi - d * (fn / dist)[:, None]
-            fs = np.sqrt(np.einsum("ij,ij->i", fs_vec, fs_vec))
-            mag = np.sqrt(np.einsum("ij,ij->i", fi, fi))
-            contact_sum += float(mag[mag > 0].sum())
-            loaded += int((mag > 0).sum())
-            ids = np.array(
-                [self.bond_index[(min(a, b) - 1, max(a, b) - 1)] for a, b in bp], dtype=np.int64
-            )
-            tensile, cohesion = self.strength
-            util = np.abs(fn) / tensile[ids]
-            max_util = float(util.max())
-            friction = math.tan(math.radians(self.dem["friction_angle_deg"]))
-            tension = -fn >= tensile[ids]
-            shear = ~tension & (fs >= cohesion[ids] + fn * friction)
-            for k in np.nonzero(tension | shear)[0]:
-                failed.append((int(ids[k]), BREAK_TENSION if tension[k] else BREAK_SHEAR))
-        pf = self._local("pf", 1).reshape(-1)
-        contact_sum += float(pf[pf > 0].sum())
-        loaded += int((pf > 0).sum())
-        # Walls (frictionless, k = 2 E R): recomputed from the positions for the statistics.
-        kw = 2.0 * self.dem["young_modulus"] * radius
-        for axis, upper in ((0, False), (0, True), (1, False), (1, True), (2, False)):
-            overlap = (x[:, axis] + radius - self.hi[axis]) if upper else (self.lo[axis] - (x[:, axis] - radius))
-            touch = overlap > 0
-            contact_sum += float((kw * overlap)[touch].sum())
-            loaded += int(touch.sum())
-        sums = comm.allreduce(np.array([resultant_sum, moving, contact_sum, loaded]), op=MPI.SUM)
-        max_util = comm.allreduce(max_util, op=MPI.MAX)
-        failed = sorted(sum(comm.allgather(failed), []))
-        mean_resultant = sums[0] / max(sums[1], 1)
-        mean_contact = sums[2] / sums[3] if sums[3] > 0 else 0.0
+        """After `run(n, check=True)`: xi, mean resultant, mean interaction force and max
+        utilisation of the last step, and the bonds broken since the last check (every
+        rank's, in the order they failed: step, then bond id), on every rank. The sums are
+        math.fsum over all ranks' terms, so they do not depend on the rank count."""
+        k = self.kernel
+        pf = self._pair_forces()
+        mine = (k.resultants(), np.concatenate([k.interactions(), pf[pf > 0]]),
+                k.struct.max_utilisation, k.take_breaks())
+        parts = self.comm.allgather(mine)
+        resultant = math.fsum(np.concatenate([p[0] for p in parts]))
+        moving = sum(len(p[0]) for p in parts)
+        forces = np.concatenate([p[1] for p in parts])
+        contact = math.fsum(forces)
+        max_util = max(p[2] for p in parts)
+        failed = sorted(b for p in parts for b in p[3])
+        for _, bond, _, _ in failed:
+            self.intact[bond] = False
+        mean_resultant = resultant / max(moving, 1)
+        mean_contact = contact / len(forces) if len(forces) else 0.0
         if mean_contact > 0:
             xi = mean_resultant / mean_contact
         else:
             xi = math.inf if mean_resultant > 0 else 0.0
-        if failed:
-            self._switch_off([k for k, _ in failed])
-        return xi, mean_resultant, mean_contact, max_util, failed
+        broken = [(bond, mode, at) for _, bond, mode, at in failed]
+        return xi, mean_resultant, mean_contact, max_util, broken
 
-    def _held_bit(self) -> int:
-        if not hasattr(self, "held_bit"):
-            groups = self.lmp.available_ids("group")
-            self.held_bit = 1 << groups.index("held")
-        return self.held_bit
+    def _pair_forces(self) -> np.ndarray:
+        """|F| of this rank's granular contacts now (compute pair/local)."""
+        from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_VECTOR
 
-    def _local(self, compute: str, columns: int) -> np.ndarray:
-        from lammps import LMP_STYLE_LOCAL, LMP_TYPE_ARRAY, LMP_TYPE_VECTOR, LMP_SIZE_ROWS
-
-        rows = self.lmp.extract_compute(compute, LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
+        rows = self.lmp.extract_compute("pf", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
         if not rows:
-            return np.zeros((0, columns))
-        kind = LMP_TYPE_VECTOR if columns == 1 else LMP_TYPE_ARRAY
-        a = self.lmp.numpy.extract_compute(compute, LMP_STYLE_LOCAL, kind)
-        return np.array(a, dtype=np.float64).reshape(rows, columns)
-
-    def _switch_off(self, bond_ids: list[int]) -> None:
-        """Sets the LAMMPS bond type of these bonds to 0 on every rank holding them (newton
-        bond off: both atoms' copies), re-derives the held group and zeroes the new held
-        particles' velocities."""
-        L = self.lmp
-        nlocal = L.extract_setting("nlocal")
-        tags = L.numpy.extract_atom("id")[:nlocal]
-        # 2D per-atom integer arrays come as ctypes pointers (the numpy wrapper returns None).
-        num_bond = L.extract_atom("num_bond")
-        bond_atom = L.extract_atom("bond_atom")
-        bond_type = L.extract_atom("bond_type")
-        want = {(int(self.bonds[k, 0]) + 1, int(self.bonds[k, 1]) + 1) for k in bond_ids}
-        for a in range(nlocal):
-            for m in range(num_bond[a]):
-                pair = tuple(sorted((int(tags[a]), int(bond_atom[a][m]))))
-                if pair in want:
-                    bond_type[a][m] = 0
-        self.intact[bond_ids] = False
-        loose = np.nonzero(~self.intact)[0]
-        self.loose = self.bonds[loose]
-        self.kn_loose = self.kn_bond[loose]
-        self.overlap_loose = self.radii[self.loose[:, 0]] + self.radii[self.loose[:, 1]] - self.ref_dist[loose]
-        self.setup_needed = True
-        self.run(0)  # rebuilds the bond list; nbond/atom then counts intact bonds only
-        self.refresh_held()
+            return np.zeros(0)
+        a = self.lmp.numpy.extract_compute("pf", LMP_STYLE_LOCAL, LMP_TYPE_VECTOR)
+        return np.array(a, dtype=np.float64).reshape(rows)
 
     def positions(self) -> np.ndarray:
         """Every centre (N, 3) by id, on every rank."""
         x = self.lmp.gather_atoms("x", 1, 3)
         return np.ctypeslib.as_array(x).reshape(self.n, 3).copy()
+
+class KernelStruct(ctypes.Structure):
+    """`struct kernel` of bond_kernel.c, field for field."""
+
+    _fields_ = [
+        ("lammps", ctypes.c_void_p),
+        ("extract_atom", ctypes.c_void_p),
+        ("extract_global", ctypes.c_void_p),
+        ("particles", ctypes.c_int64),
+        ("bonds", ctypes.c_int64),
+        ("slots", ctypes.c_int64),
+    ] + [(name, ctypes.c_void_p) for name in (
+        "bond_i", "bond_j", "kn", "ks", "reference", "tensile", "cohesion", "radius",
+        "inv_mass", "inv_inertia", "slot_bond", "slot_other")] + [
+        ("friction_tan", ctypes.c_double),
+        ("dt", ctypes.c_double),
+        ("young_modulus", ctypes.c_double),
+        ("damping", ctypes.c_double),
+        ("lo", ctypes.c_double * 3),
+        ("hi", ctypes.c_double * 3),
+    ] + [(name, ctypes.c_void_p) for name in (
+        "capillary", "lookup", "bond_force", "bond_torque", "velocity", "spin", "base_force",
+        "base_torque", "held")] + [
+        ("last_step", ctypes.c_int64),
+        ("check_at", ctypes.c_int64),
+        ("missing", ctypes.c_int64),
+        ("repeated", ctypes.c_int64),
+        ("breaks", ctypes.c_int64),
+        ("break_capacity", ctypes.c_int64),
+    ] + [(name, ctypes.c_void_p) for name in (
+        "break_step", "break_bond", "break_mode", "break_at")] + [
+        ("n_resultant", ctypes.c_int64),
+        ("n_interaction", ctypes.c_int64),
+        ("resultant", ctypes.c_void_p),
+        ("interaction", ctypes.c_void_p),
+        ("max_utilisation", ctypes.c_double),
+    ]
+
+
+def load_kernel() -> ctypes.CDLL:
+    """The compiled bond kernel of this venv (setup.sh builds it from bond_kernel.c)."""
+    path = os.path.join(sys.prefix, "lib", KERNEL_LIBRARY)
+    try:
+        return ctypes.CDLL(path)
+    except OSError as e:
+        raise PeerError(f"cannot load {path} ({e}): run adapters/lammps/setup.sh", EXIT_CONFIG) from e
+
+
+class Kernel:
+    """The bond kernel of one rank: its struct, the arrays it points to (kept alive here) and
+    its registration as fix external's callback."""
+
+    def __init__(self, engine: "Lammps", bonds: np.ndarray, dem: dict):
+        L = engine.lmp
+        if L.extract_setting("tagint") != 4 or L.extract_setting("bigint") != 8:
+            raise PeerError("the LAMMPS library is not built with 32-bit tagint and 64-bit "
+                            "bigint (LAMMPS_SMALLBIG), which bond_kernel.c assumes", EXIT_CONFIG)
+        self.lib = load_kernel()
+        n, b = engine.n, len(bonds)
+        keep = lambda a, dtype: np.ascontiguousarray(a, dtype=dtype)
+        self.arrays = {
+            "bond_i": keep(bonds[:, 0], np.int64), "bond_j": keep(bonds[:, 1], np.int64),
+            "kn": keep(engine.kn, np.float64), "ks": keep(engine.ks, np.float64),
+            "reference": keep(engine.reference, np.float64),
+            "tensile": keep(engine.tensile, np.float64),
+            "cohesion": keep(engine.cohesion, np.float64),
+            "radius": keep(engine.radii, np.float64),
+            "inv_mass": keep(engine.inv_mass, np.float64),
+            "inv_inertia": keep(engine.inv_inertia, np.float64),
+            "slot_bond": keep(engine.slot_bond, np.int64),
+            "slot_other": keep(engine.slot_other, np.int64),
+            "capillary": np.zeros((n, 3)),
+            "lookup": np.full(n, -1, dtype=np.int64),
+            "bond_force": np.zeros((n, engine.slots, 3)), "bond_torque": np.zeros((n, 3)),
+            "velocity": np.zeros((n, 3)), "spin": np.zeros((n, 3)),
+            "base_force": np.zeros((n, 3)), "base_torque": np.zeros((n, 3)),
+            "held": keep(engine.slot_bond[:, 0] < 0, np.uint8),
+            "break_step": np.zeros(max(b, 1), dtype=np.int64),
+            "break_bond": np.zeros(max(b, 1), dtype=np.int64),
+            "break_mode": np.zeros(max(b, 1), dtype=np.int64),
+            "break_at": np.zeros((max(b, 1), 3)),
+            "resultant": np.zeros(max(n, 1)),
+            "interaction": np.zeros(max(2 * b + 5 * n, 1)),
+        }
+        self.capillary = self.arrays["capillary"]
+        s = KernelStruct()
+        s.lammps = L.lmp
+        s.extract_atom = ctypes.cast(L.lib.lammps_extract_atom, ctypes.c_void_p).value
+        s.extract_global = ctypes.cast(L.lib.lammps_extract_global, ctypes.c_void_p).value
+        s.particles, s.bonds, s.slots = n, b, engine.slots
+        for name, array in self.arrays.items():
+            setattr(s, name, array.ctypes.data)
+        s.friction_tan = engine.friction
+        s.dt = engine.dt
+        s.young_modulus = dem["young_modulus"]
+        s.damping = dem["local_damping"]
+        s.lo[:] = [float(v) for v in engine.lo]
+        s.hi[:] = [float(v) for v in engine.hi]
+        # The evaluation of `run 0` (the packing at rest) is the first check's.
+        s.last_step, s.check_at, s.break_capacity = -1, 0, b
+        self.struct = s
+        register = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_void_p,
+                                    ctypes.c_void_p)(("lammps_set_fix_external_callback", L.lib))
+        callback = ctypes.cast(self.lib.drysim_on_force, ctypes.c_void_p).value
+        register(L.lmp, b"ext", callback, ctypes.addressof(s))
+        self.lib.drysim_reload.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        self.lib.drysim_reload.restype = None
+
+    def reload(self, stats: bool) -> None:
+        """The new capillary forces into the forces of the last evaluation (bond_kernel.c)."""
+        self.lib.drysim_reload(ctypes.addressof(self.struct), 1 if stats else 0)
+
+    def raise_if_missing(self) -> None:
+        if self.struct.missing:
+            raise PeerError(f"{self.struct.missing} bond evaluations found their partner atom "
+                            "on no rank's ghost shell (comm cutoff too short)", EXIT_FAILURE)
+        if self.struct.repeated:
+            raise PeerError("LAMMPS evaluated the forces of a step twice (a `run` with setup); "
+                            "the bond law would count its shear increment twice", EXIT_FAILURE)
+
+    def resultants(self) -> np.ndarray:
+        return self.arrays["resultant"][: self.struct.n_resultant].copy()
+
+    def interactions(self) -> np.ndarray:
+        return self.arrays["interaction"][: self.struct.n_interaction].copy()
+
+    def take_breaks(self) -> list:
+        """(step, bond id, mode, contact point) of the breaks since the last call."""
+        a, count = self.arrays, self.struct.breaks
+        out = [(int(a["break_step"][e]), int(a["break_bond"][e]), int(a["break_mode"][e]),
+                tuple(float(c) for c in a["break_at"][e])) for e in range(count)]
+        self.struct.breaks = 0
+        return out
 
 
 def num(value) -> str:
@@ -339,12 +387,13 @@ def num(value) -> str:
     return repr(float(value))
 
 
-def write_data(path, centres, radii, density, atom_type, ntypes, bonds, bond_type, nbtypes, lo, hi):
-    """A LAMMPS data file (atom style bpm/sphere) with the packing's exact doubles."""
+def write_data(path, centres, radii, density, atom_type, ntypes, bonds, lo, hi):
+    """A LAMMPS data file (atom style bpm/sphere, one bond type) with the packing's exact
+    doubles."""
     r = num
     with open(path, "w") as f:
         f.write("drysim packing for LAMMPS\n\n")
-        f.write(f"{len(radii)} atoms\n{len(bonds)} bonds\n{ntypes} atom types\n{nbtypes} bond types\n")
+        f.write(f"{len(radii)} atoms\n{len(bonds)} bonds\n{ntypes} atom types\n1 bond types\n")
         f.write(f"{max(2, int(np.bincount(bonds.reshape(-1)).max()) if len(bonds) else 2)} extra bond per atom\n")
         for k, axis in enumerate("xyz"):
             f.write(f"{r(lo[k])} {r(hi[k])} {axis}lo {axis}hi\n")
@@ -355,7 +404,7 @@ def write_data(path, centres, radii, density, atom_type, ntypes, bonds, bond_typ
         if len(bonds):
             f.write("\nBonds\n\n")
             for k, (i, j) in enumerate(bonds):
-                f.write(f"{k + 1} {bond_type[k]} {i + 1} {j + 1}\n")
+                f.write(f"{k + 1} 1 {i + 1} {j + 1}\n")
 
 
 def touching_pairs(centres, radii, factor):
@@ -400,7 +449,7 @@ def refuse_unsupported(cfg: dict, radii: np.ndarray) -> None:
     if cfg["dem"]["time_step_safety"] > MAX_TIME_STEP_SAFETY:
         raise PeerError(
             f"[dem] time_step_safety = {cfg['dem']['time_step_safety']}: at most "
-            f"{MAX_TIME_STEP_SAFETY} is stable with bpm/rotational bonds and granular contacts",
+            f"{MAX_TIME_STEP_SAFETY} is tested with bonds and granular contacts",
             EXIT_CONFIG,
         )
 
@@ -413,13 +462,9 @@ def serve(args, comm) -> int:
     refuse_unsupported(cfg, radii)
     t0 = time.perf_counter()
     bonds, dist = touching_pairs(centres, radii, dem["bond_detection_factor"])
-    engine = Lammps(comm, args.work_dir, centres, radii, dem, bonds, dist)
-    area = math.pi * np.minimum(radii[bonds[:, 0]], radii[bonds[:, 1]]) ** 2
-    engine.strength = (
-        dem["tensile_strength"] * dem["strength_scale"] * area,
-        dem["cohesion"] * dem["strength_scale"] * area,
-    )
-    weakest = float(engine.strength[0].min()) if len(bonds) else math.inf
+    strength = bond_strengths(radii, bonds, dem)
+    engine = Lammps(comm, args.work_dir, centres, radii, dem, bonds, dist, strength)
+    weakest = float(strength[0].min()) if len(bonds) else math.inf
     timings = {"bonding": time.perf_counter() - t0, "relax": 0.0, "exchange": 0.0, "output": 0.0}
     peer = None
     if rank == 0:
@@ -476,11 +521,49 @@ def broadcast_step(comm, peer, n):
     return got, forces
 
 
+def bond_strengths(radii, bonds, dem):
+    """F_n,max = sigma_t A and c A per bond, A = pi min(R)^2, times strength_scale."""
+    area = math.pi * np.minimum(radii[bonds[:, 0]], radii[bonds[:, 1]]) ** 2
+    scale = dem["strength_scale"]
+    return dem["tensile_strength"] * scale * area, dem["cohesion"] * scale * area
+
+
+def relax(engine, dem, force_scale_reached: float):
+    """dem-proc's relaxation: iterations until, at a check (after the first iteration and every
+    check_interval), xi < tol or the mean unbalanced force < tol x the force scale of the last
+    equilibrium, or max_iterations. Collective. Returns (iterations, converged, xi, max
+    utilisation, broken [(bond id, mode, contact point)], force scale).
+
+    An iteration of dem-proc evaluates the forces of the current positions, then moves; a LAMMPS
+    step moves, then evaluates. So iteration m's check reads the evaluation of LAMMPS step
+    (start + m - 1), the first one that of the last step before this call (with the new load
+    put in by set_forces), and the relaxation ends with one more step: the last move, whose
+    evaluation (and the breaks in it) belongs to the next call, as in dem-proc."""
+    tol = dem["unbalanced_force_tolerance"]
+    interval = dem["check_interval"]
+    limit = dem["max_iterations"]
+    iterations, converged, xi, util, broken = 0, False, math.inf, 0.0, []
+    evaluated = 1  # the evaluation of the current positions
+    while iterations < limit:
+        target = 1 if iterations == 0 else min(limit, (iterations // interval + 1) * interval)
+        if target > evaluated:
+            engine.run(target - evaluated, check=True)
+            evaluated = target
+        iterations = target
+        xi, mean_resultant, mean_contact, max_util, failed = engine.check()
+        util = max(util, max_util)
+        broken += failed
+        if xi < tol or mean_resultant < tol * force_scale_reached:
+            converged = True
+            force_scale_reached = mean_contact
+            break
+    engine.run(1, check=True)
+    return iterations, converged, xi, util, broken, force_scale_reached
+
+
 def relax_loop(comm, engine, peer, dem, centres, weakest, timings) -> int:
     rank = comm.Get_rank()
     n = len(centres)
-    tol = dem["unbalanced_force_tolerance"]
-    interval = dem["check_interval"]
     force_scale_reached = 0.0
     steps = 0
     while True:
@@ -491,22 +574,8 @@ def relax_loop(comm, engine, peer, dem, centres, weakest, timings) -> int:
             return steps
         t = time.perf_counter()
         engine.set_forces(forces * dem["force_scale"])
-        iterations, converged, xi, util, broken = 0, False, math.inf, 0.0, []
-        while iterations < dem["max_iterations"]:
-            # Checks after the first iteration and every check_interval, as dem-proc.
-            chunk = 1 if iterations == 0 else interval - (iterations % interval)
-            chunk = min(chunk, dem["max_iterations"] - iterations)
-            engine.run(chunk)
-            iterations += chunk
-            xi, mean_resultant, mean_contact, max_util, failed = engine.check()
-            util = max(util, max_util)
-            if failed:
-                # Contact points at failure, as dem-proc reports them (collective on all ranks).
-                broken += contact_points(engine, failed)
-            if xi < tol or mean_resultant < tol * force_scale_reached:
-                converged = True
-                force_scale_reached = mean_contact
-                break
+        iterations, converged, xi, util, broken, force_scale_reached = relax(
+            engine, dem, force_scale_reached)
         timings["relax"] += time.perf_counter() - t
         t = time.perf_counter()
         x = engine.positions() if peer_two_way(comm, peer) else None
@@ -535,20 +604,6 @@ def peer_two_way(comm, peer) -> bool:
     if not hasattr(peer_two_way, "value"):
         peer_two_way.value = comm.bcast(peer.two_way if peer is not None else None, root=0)
     return peer_two_way.value
-
-
-def contact_points(engine, failed):
-    """(bond id, mode, contact point) of failed bonds, from the current positions."""
-    x = engine.positions()
-    out = []
-    for k, mode in failed:
-        i, j = (int(v) for v in engine.bonds[k])
-        d = x[j] - x[i]
-        dist = float(np.sqrt(d @ d))
-        overlap = float(engine.radii[i] + engine.radii[j]) - dist
-        at = x[i] + d / dist * (float(engine.radii[i]) - 0.5 * overlap)
-        out.append((k, mode, tuple(float(v) for v in at)))
-    return out
 
 
 def log(message: str) -> None:

@@ -4,8 +4,9 @@
 //!
 //! One-way coupling: the forces do not depend on the DEM, so `forces.csv` must equal dem-proc's
 //! byte for byte whatever plays the DEM role. LAMMPS is also checked against dem-proc under the
-//! same load (bond normal forces at equilibrium), for repeatability at a fixed rank count, for
-//! settings it refuses, and for clean ends when a rank or mpirun dies.
+//! same load (the same trajectory bit for bit, then bond normal forces at equilibrium), for
+//! equal results with 1 and 2 ranks, for settings it refuses, and for clean ends when a rank or
+//! mpirun dies; its bond kernel against pair_law.py and dem-proc's pair law.
 
 use integration_tests::*;
 use protocol::exit_code;
@@ -174,18 +175,18 @@ fn python_peer_runs_one_way_and_two_way_and_leaves_the_forces_untouched() {
 }
 
 #[test]
-fn lammps_one_way_forces_equal_dem_proc_for_one_and_two_ranks_and_repeat_at_a_rank_count() {
+fn lammps_one_way_forces_equal_dem_proc_and_one_and_two_ranks_agree() {
     let program = lammps();
     let dir = tempfile::tempdir().expect("tempdir");
     let extra = calibration("one-way", None);
     let reference = mono100(dir.path(), "ref", &extra, None);
     let np1 = mono100(dir.path(), "np1", &extra, Some((&program, &["--np", "1"])));
     let np2 = mono100(dir.path(), "np2", &extra, Some((&program, &["--np", "2"])));
-    let outs: Vec<PathBuf> = ["r", "n1", "n2", "n2b"]
+    let outs: Vec<PathBuf> = ["r", "n1", "n2"]
         .iter()
         .map(|n| dir.path().join(n))
         .collect();
-    for (config, out) in [&reference, &np1, &np2, &np2].iter().zip(&outs) {
+    for (config, out) in [&reference, &np1, &np2].iter().zip(&outs) {
         run_ok(config, out, "lammps-one-way");
     }
     let forces = std::fs::read(outs[0].join("forces.csv")).expect("forces");
@@ -200,14 +201,35 @@ fn lammps_one_way_forces_equal_dem_proc_for_one_and_two_ranks_and_repeat_at_a_ra
         );
         assert!(damage(out)["bonds_broken"].as_u64().expect("broken") > 0);
     }
-    // The same rank count gives the same bits (MPI reductions in a fixed order).
-    for name in ["steps.csv", "bonds.csv", "dem-proc/positions.csv"] {
+    // 1 and 2 ranks: the same broken bonds (ids, steps, modes, contact points), the same
+    // iterations, xi and utilisations per step, and the same final centres within 1e-9 of the
+    // largest displacement (the adapter's sums do not depend on the rank count:
+    // docs/external-engines.md, "Rank counts").
+    for name in ["bonds.csv", "steps.csv"] {
         assert_eq!(
+            read(&outs[1].join(name)),
             read(&outs[2].join(name)),
-            read(&outs[3].join(name)),
-            "{name} differs between two runs with 2 ranks"
+            "{name} differs between 1 and 2 ranks"
         );
     }
+    let x0 = positions(&repo().join("configs/packings/mono100.csv"));
+    let (x1, x2) = (
+        positions(&outs[1].join("dem-proc/positions.csv")),
+        positions(&outs[2].join("dem-proc/positions.csv")),
+    );
+    let largest = |a: &[[f64; 3]], b: &[[f64; 3]]| {
+        a.iter()
+            .zip(b)
+            .flat_map(|(p, q)| (0..3).map(move |k| (p[k] - q[k]).abs()))
+            .fold(0.0, f64::max)
+    };
+    let moved = largest(&x0, &x1);
+    assert!(moved > 0.0);
+    let apart = largest(&x1, &x2);
+    assert!(
+        apart <= 1e-9 * moved,
+        "1 and 2 ranks {apart} m apart, moved {moved} m"
+    );
 }
 
 /// Bond normal forces k_n (d0 - d) at the centres `x` of one equilibrium.
@@ -250,10 +272,30 @@ fn frame_points(path: &Path) -> Vec<[f64; 3]> {
 }
 
 #[test]
-fn lammps_and_dem_proc_agree_on_the_bond_forces_of_one_equilibrium() {
+fn lammps_follows_dem_procs_trajectory_bit_for_bit_and_agrees_on_an_equilibrium() {
     let program = lammps();
     let dir = tempfile::tempdir().expect("tempdir");
-    // Tab. 4.1 strengths (no bond breaks), the first coupling step's load.
+    // The same model, step for step: 100 iterations of the calibration load (bonds, walls,
+    // damping, integration; before any pair that was never bonded touches, which LAMMPS's
+    // pair granular computes with other roundings: docs/external-engines.md).
+    let extra = "[coupling]\nmax_steps = 1\n[dem]\nstrength_scale = 1e-3\nmax_iterations = 100\n";
+    let reference = mono100(dir.path(), "tref", extra, None);
+    let engine = mono100(dir.path(), "tlmp", extra, Some((&program, &["--np", "1"])));
+    let (r, l) = (dir.path().join("tr"), dir.path().join("tl"));
+    run_ok(&reference, &r, "traj-ref");
+    run_ok(&engine, &l, "traj-lammps");
+    let a = frame_points(&r.join("vtk/bonds_000000.vtp"));
+    let b = positions(&l.join("dem-proc/positions.csv"));
+    let x0 = positions(&repo().join("configs/packings/mono100.csv"));
+    assert!(
+        a.iter().zip(&x0).any(|(p, q)| p != q),
+        "the particles moved"
+    );
+    for (k, (p, q)) in a.iter().zip(&b).enumerate() {
+        let same = (0..3).all(|c| p[c].to_bits() == q[c].to_bits());
+        assert!(same, "particle {k}: dem-proc {p:?}, LAMMPS {q:?}");
+    }
+    // Tab. 4.1 strengths (no bond breaks), the first coupling step's load, relaxed to xi < tol.
     let extra = "[coupling]\nmax_steps = 1\n";
     let reference = mono100(dir.path(), "ref", extra, None);
     let engine = mono100(dir.path(), "lmp", extra, Some((&program, &["--np", "1"])));
@@ -269,10 +311,12 @@ fn lammps_and_dem_proc_agree_on_the_bond_forces_of_one_equilibrium() {
     let max_a = a.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let max_b = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     eprintln!("bond normal forces: relative L2 difference {relative:.4}, max {max_a:.4e} vs {max_b:.4e} N");
-    // Stated tolerance (docs/external-engines.md): 5 % in L2 over all bonds, 2 % on the
-    // largest bond force; measured 3.4 % and 0.5 %.
-    assert!(relative < 0.05, "relative L2 difference {relative}");
-    assert!((max_a - max_b).abs() < 0.02 * max_a, "{max_a} vs {max_b}");
+    // Stated tolerance (docs/external-engines.md): 3 % in L2 over all bonds, 0.5 % on the
+    // largest bond force; measured 1.6 % and 0.01 %. Two equilibria, not one: both engines
+    // stop at the first check with xi < tol, and the mechanisms of the aggregate make where
+    // they stop depend on roundings.
+    assert!(relative < 0.03, "relative L2 difference {relative}");
+    assert!((max_a - max_b).abs() < 0.005 * max_a, "{max_a} vs {max_b}");
 }
 
 #[test]
@@ -444,4 +488,178 @@ fn a_results_directory_that_holds_a_run_is_refused_with_its_own_exit_code() {
         before,
         "nothing rewritten"
     );
+}
+
+/// One row of `adapters/lammps/check_kernel.py pairs`: a pair's kinematics, stiffnesses, state
+/// and strengths (see its docstring for the columns).
+struct LawCase {
+    row: Vec<f64>,
+}
+
+impl LawCase {
+    fn v(&self, at: usize) -> dem::nalgebra::Vector3<f64> {
+        dem::nalgebra::Vector3::new(self.row[at], self.row[at + 1], self.row[at + 2])
+    }
+
+    /// dem-proc's result for this pair: the kinematics of its contact loop
+    /// (dem/src/engine/simulation.rs), then its pair law (dem::contact::PairState::update), as
+    /// check_kernel.py's output columns.
+    fn dem_proc(&self, friction_tan: f64, dt: f64) -> Vec<f64> {
+        use dem::contact::{Bond, BondId, BondStrength, PairInput, PairState};
+        use dem::nalgebra::Vector3;
+        use protocol::messages::BreakMode;
+        let (xi, xj, vi, vj, wi, wj) = (
+            self.v(0),
+            self.v(3),
+            self.v(6),
+            self.v(9),
+            self.v(12),
+            self.v(15),
+        );
+        let r = &self.row;
+        let (ri, rj, kn, ks, reference) = (r[18], r[19], r[20], r[21], r[22]);
+        let bond = (r[26] > 0.5).then_some(Bond {
+            id: BondId(0),
+            strength: BondStrength {
+                tensile: r[27],
+                cohesion: r[28],
+            },
+        });
+        let mut state = PairState {
+            shear: self.v(23),
+            reference_overlap: reference,
+            bond,
+        };
+        let d = xj - xi;
+        let dist2 = d.norm_squared();
+        let reach = ri + rj - reference;
+        let mut out = vec![0.0; 8];
+        let mut mode = 0.0;
+        if bond.is_some() || dist2 < reach * reach {
+            let dist = dist2.sqrt();
+            let n = d * (1.0 / dist);
+            let ci = vi + wi.cross(&(n * ri));
+            let cj = vj - wj.cross(&(n * rj));
+            let vrel = cj - ci;
+            let vt = vrel - n * vrel.dot(&n);
+            let input = PairInput {
+                normal: n,
+                overlap: (ri + rj) - dist,
+                shear_increment: vt * dt,
+            };
+            let res = state.update(&input, kn, ks, friction_tan);
+            if res.active {
+                let f = n * res.normal_force + res.shear_force;
+                let arm = n.cross(&res.shear_force);
+                out = vec![f.x, f.y, f.z, arm.x, arm.y, arm.z, res.normal_force, 1.0];
+            }
+            mode = match res.broken.map(|b| b.mode) {
+                Some(BreakMode::Tension) => 1.0,
+                Some(BreakMode::Shear) => 2.0,
+                _ => 0.0,
+            };
+        } else {
+            state.shear = Vector3::zeros();
+        }
+        out.push(mode);
+        out.extend([state.shear.x, state.shear.y, state.shear.z]);
+        out.push(if state.bond.is_some() { 1.0 } else { 0.0 });
+        out
+    }
+}
+
+/// Random pairs around contact: both sides of the bonding distance, intact and broken, small
+/// and large shear forces and strengths, so that every branch of the law is taken.
+fn random_law_cases(n: usize, seed: u64) -> Vec<LawCase> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let young = 30e9;
+    (0..n)
+        .map(|_| {
+            let mut g = |lo: f64, hi: f64| rng.random_range(lo..hi);
+            let (ri, rj) = (g(0.1e-3, 0.3e-3), g(0.1e-3, 0.3e-3));
+            let xi = [g(-1e-3, 1e-3), g(-1e-3, 1e-3), g(-1e-3, 1e-3)];
+            let mut dir = [g(-1.0, 1.0), g(-1.0, 1.0), g(-1.0, 1.0)];
+            let len = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+            dir.iter_mut().for_each(|c| *c /= len.max(1e-3));
+            let reference = if g(0.0, 1.0) < 0.5 { 0.0 } else { g(0.0, 2e-9) };
+            let dist = ri + rj - reference + g(-1e-8, 1e-8);
+            let kn = 2.0 * young * ri * rj / (ri + rj);
+            let shear_scale = kn * 10f64.powf(g(-12.0, -8.0));
+            let area = std::f64::consts::PI * ri.min(rj).powi(2);
+            let strength = 10f64.powf(g(-3.0, 1.0));
+            let mut row = Vec::with_capacity(29);
+            row.extend(xi);
+            row.extend((0..3).map(|k| xi[k] + dir[k] * dist));
+            for scale in [1e-3, 1e-3, 10.0, 10.0] {
+                row.extend((0..3).map(|_| g(-scale, scale)));
+            }
+            row.extend([ri, rj, kn, 0.2 * kn, reference]);
+            row.extend((0..3).map(|_| g(-shear_scale, shear_scale)));
+            row.push(if g(0.0, 1.0) < 0.7 { 1.0 } else { 0.0 });
+            row.extend([4e6 * area * strength, 40e6 * area * strength]);
+            LawCase { row }
+        })
+        .collect()
+}
+
+#[test]
+fn the_lammps_bond_kernel_and_pair_law_py_equal_dem_procs_pair_law_bit_for_bit() {
+    lammps();
+    let python = repo().join("target/lammps-venv/bin/python");
+    let check = repo().join("adapters/lammps/check_kernel.py");
+    // The C kernel against pair_law.py on many random pairs (all branches, or it fails).
+    let out = Command::new(&python)
+        .arg(&check)
+        .args(["random", "20000", "14"])
+        .output()
+        .expect("check_kernel.py");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // pair_law.py (and the kernel again) against dem-proc's law on pairs drawn here.
+    let cases = random_law_cases(2000, 7);
+    let (friction_tan, dt) = (30f64.to_radians().tan(), 7.6e-8);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (input, output) = (dir.path().join("pairs.csv"), dir.path().join("out.csv"));
+    let text: Vec<String> = cases
+        .iter()
+        .map(|c| {
+            let cells: Vec<String> = c.row.iter().map(|x| format!("{x:?}")).collect();
+            cells.join(",")
+        })
+        .collect();
+    std::fs::write(&input, text.join("\n") + "\n").expect("write pairs");
+    let out = Command::new(&python)
+        .arg(&check)
+        .arg("pairs")
+        .args([&input, &output])
+        .args([format!("{friction_tan:?}"), format!("{dt:?}")])
+        .output()
+        .expect("check_kernel.py");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<Vec<f64>> = read(&output)
+        .lines()
+        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+        .collect();
+    assert_eq!(rows.len(), cases.len());
+    let mut modes = [0usize; 3];
+    for (k, (case, python)) in cases.iter().zip(&rows).enumerate() {
+        let rust = case.dem_proc(friction_tan, dt);
+        modes[rust[8] as usize] += 1;
+        for (c, (a, b)) in rust.iter().zip(python).enumerate() {
+            // Bits, except the sign of a zero (-0.0 == 0.0 adds the same to any sum).
+            assert!(
+                a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0),
+                "pair {k}, column {c}: dem-proc {a:?}, pair_law.py {b:?}"
+            );
+        }
+    }
+    assert!(modes.iter().all(|&m| m > 0), "modes taken: {modes:?}");
 }
