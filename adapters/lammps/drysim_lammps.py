@@ -171,7 +171,7 @@ class Lammps:
             # changes forces or velocities. nve/sphere then only moves.
             "fix ext all external pf/callback 1 1",
             "fix move all nve/sphere",
-            "compute pf all pair/local force",
+            "compute pf all pair/local force p4",
             f"timestep {num(self.dt)}",
             "thermo 0",
         ]
@@ -234,14 +234,16 @@ class Lammps:
         return xi, mean_resultant, mean_contact, max_util, broken
 
     def _pair_forces(self) -> np.ndarray:
-        """|F| of this rank's granular contacts now (compute pair/local)."""
-        from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_VECTOR
+        """|F| of this rank's granular contacts now: sqrt(F_n^2 + |F_s|^2) from compute
+        pair/local (its `force` is the normal force alone, p4 the shear force magnitude)."""
+        from lammps import LMP_SIZE_ROWS, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY
 
         rows = self.lmp.extract_compute("pf", LMP_STYLE_LOCAL, LMP_SIZE_ROWS)
         if not rows:
             return np.zeros(0)
-        a = self.lmp.numpy.extract_compute("pf", LMP_STYLE_LOCAL, LMP_TYPE_VECTOR)
-        return np.array(a, dtype=np.float64).reshape(rows)
+        a = np.array(self.lmp.numpy.extract_compute("pf", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY),
+                     dtype=np.float64).reshape(rows, 2)
+        return np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1])
 
     def positions(self) -> np.ndarray:
         """Every centre (N, 3) by id, on every rank."""

@@ -11,15 +11,18 @@ venv="$root/target/lammps-venv"
 python="${1:-python3}"
 stamp="$venv/.drysim-requirements"
 kernel="$venv/lib/drysim_bond_kernel.so"
+# -ffp-contract=off: no fused multiply-add, so every operation rounds as in
+# examples/python_dem/pair_law.py (the kernel is tested against it bit for bit).
+cflags=(-std=c99 -O2 -fPIC -shared -ffp-contract=off -Wall -Wextra -Werror)
+kernel_stamp="$venv/.drysim-kernel"
+kernel_id() { { sha256sum "$here/bond_kernel.c"; echo "${CC:-cc} ${cflags[*]}"; } | sha256sum; }
 compile_kernel() {
-    # -ffp-contract=off: no fused multiply-add, so every operation rounds as in
-    # examples/python_dem/pair_law.py (the kernel is tested against it bit for bit).
-    "${CC:-cc}" -std=c99 -O2 -fPIC -shared -ffp-contract=off -Wall -Wextra -Werror \
-        -o "$kernel.tmp" "$here/bond_kernel.c" -lm
+    "${CC:-cc}" "${cflags[@]}" -o "$kernel.tmp" "$here/bond_kernel.c" -lm
     mv "$kernel.tmp" "$kernel"
+    kernel_id > "$kernel_stamp"
 }
 if [[ -f "$stamp" ]] && cmp -s "$stamp" "$here/requirements.txt"; then
-    if [[ ! -f "$kernel" || "$here/bond_kernel.c" -nt "$kernel" ]]; then
+    if [[ ! -f "$kernel" ]] || ! kernel_id | cmp -s - "$kernel_stamp"; then
         compile_kernel
     fi
     exit 0

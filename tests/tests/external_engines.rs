@@ -71,9 +71,11 @@ fn mono100(dir: &Path, name: &str, extra: &str, dem: Option<(&Path, &[&str])>) -
     path
 }
 
-/// The calibration preset, coupling every 0.05 of saturation (21 steps to dry).
-const CALIBRATION: &str =
-    "[coupling]\nsaturation_interval = 0.05\n{mode}\n[dem]\nstrength_scale = 1e-3\n";
+/// The calibration preset, coupling every 0.05 of saturation (21 steps to dry). The step
+/// timeout is 10 minutes, not 60 s: MPI ranks poll while they wait for each other, and on a
+/// loaded machine (CI, other jobs) two ranks on two busy cores have taken longer than a minute
+/// for one relaxation.
+const CALIBRATION: &str = "[coupling]\nsaturation_interval = 0.05\nstep_timeout_s = 600\n{mode}\n[dem]\nstrength_scale = 1e-3\n";
 
 fn calibration(mode: &str, max_steps: Option<u64>) -> String {
     let mut lines = format!("mode = \"{mode}\"\n");
@@ -278,7 +280,7 @@ fn lammps_follows_dem_procs_trajectory_bit_for_bit_and_agrees_on_an_equilibrium(
     // The same model, step for step: 100 iterations of the calibration load (bonds, walls,
     // damping, integration; before any pair that was never bonded touches, which LAMMPS's
     // pair granular computes with other roundings: docs/external-engines.md).
-    let extra = "[coupling]\nmax_steps = 1\n[dem]\nstrength_scale = 1e-3\nmax_iterations = 100\n";
+    let extra = "[coupling]\nmax_steps = 1\nstep_timeout_s = 600\n[dem]\nstrength_scale = 1e-3\nmax_iterations = 100\n";
     let reference = mono100(dir.path(), "tref", extra, None);
     let engine = mono100(dir.path(), "tlmp", extra, Some((&program, &["--np", "1"])));
     let (r, l) = (dir.path().join("tr"), dir.path().join("tl"));
@@ -296,7 +298,7 @@ fn lammps_follows_dem_procs_trajectory_bit_for_bit_and_agrees_on_an_equilibrium(
         assert!(same, "particle {k}: dem-proc {p:?}, LAMMPS {q:?}");
     }
     // Tab. 4.1 strengths (no bond breaks), the first coupling step's load, relaxed to xi < tol.
-    let extra = "[coupling]\nmax_steps = 1\n";
+    let extra = "[coupling]\nmax_steps = 1\nstep_timeout_s = 600\n";
     let reference = mono100(dir.path(), "ref", extra, None);
     let engine = mono100(dir.path(), "lmp", extra, Some((&program, &["--np", "1"])));
     let (r, l) = (dir.path().join("r"), dir.path().join("l"));
