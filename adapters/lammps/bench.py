@@ -6,8 +6,9 @@
         particle, the order of the thesis' capillary forces)
     mpirun -np K python bench.py run DIR --iterations N
         relaxes that aggregate under those forces for exactly N iterations with the adapter's
-        loop (chunks of check_interval, a check after each) and prints one JSON line: wall and
-        CPU seconds (CPU summed over the ranks), per iteration and per bond-iteration
+        relaxation (drysim_lammps.relax with a tolerance nothing reaches: checks after the
+        first iteration and every check_interval) and prints one JSON line: wall and CPU
+        seconds (CPU summed over the ranks), per iteration and per bond-iteration
 
 `cargo run --release -p benchmarks --bin engines DIR N` does the same with dem-proc. The numbers
 go to docs/performance.md; nothing here asserts a speed.
@@ -15,7 +16,6 @@ go to docs/performance.md; nothing here asserts a speed.
 
 import argparse
 import json
-import math
 import os
 import resource
 import sys

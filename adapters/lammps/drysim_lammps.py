@@ -26,7 +26,6 @@ that were never bonded (docs/external-engines.md, "Rank counts").
 
 from __future__ import annotations
 
-import argparse
 import ctypes
 import math
 import os
@@ -40,8 +39,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "..", "examples", "python_dem"))
 
 from drysim_peer import (  # noqa: E402
-    BREAK_SHEAR,
-    BREAK_TENSION,
     EXIT_CONFIG,
     EXIT_FAILURE,
     Broken,
