@@ -6,6 +6,22 @@
 use protocol::config::{require_positive, ConfigError};
 use serde::{Deserialize, Serialize};
 
+/// How `BondedAggregate::relax` reaches each quasi-static equilibrium (docs/dem.md,
+/// "Relaxation").
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Relaxation {
+    /// Default. Newton iterations on the static equilibrium: the tangent stiffness of the
+    /// bonded network (bonds, contacts, walls; sparse Cholesky, kept while it still converges
+    /// and refreshed when the contacts change or convergence slows), steps limited to
+    /// `implicit_step_limit`; bonds break only at equilibrium states, the first to reach its
+    /// strength along the load path first.
+    #[default]
+    Implicit,
+    /// Explicit time steps with Cundall local damping (thesis 6.1, Yade), until xi is met.
+    Explicit,
+}
+
 /// `[dem]` settings. SI units; defaults are thesis Tab. 4.1 and model.md sec. 8.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -49,6 +65,22 @@ pub struct DemConfig {
     pub time_step_safety: f64,
     /// Verlet skin of the neighbour list as a fraction of the mean radius (-). Default 0.2.
     pub neighbour_skin: f64,
+    /// How each equilibrium is reached: `implicit` (default) or `explicit`.
+    pub relaxation: Relaxation,
+    /// `implicit`: largest displacement of a particle in one Newton iteration, as a fraction
+    /// of the mean radius (-). Keeps the linearised steps of a sphere rolling about its
+    /// neighbours short enough that the distance error of a straight step, ~ step^2 / (2 d),
+    /// stays far below a bond's breaking stretch. Default 1e-3.
+    pub implicit_step_limit: f64,
+    /// `implicit`: the stiffness factor is refreshed when one iteration reduces the mean
+    /// unbalanced force by less than this factor (-). Default 0.1.
+    pub implicit_refresh_ratio: f64,
+    /// Threads of the contact loop and the integration (>= 1). Results are bit-identical for
+    /// any count. Default 1 (a coupled run already has two processes on a 2-core machine).
+    pub threads: usize,
+    /// The threads are used only for aggregates of at least this many particles; below, the
+    /// cost of handing out the work exceeds the gain. Default 4000 (docs/dem.md, "Threads").
+    pub parallel_min_particles: usize,
 }
 
 impl Default for DemConfig {
@@ -70,6 +102,11 @@ impl Default for DemConfig {
             density_scaling: true,
             time_step_safety: 0.5,
             neighbour_skin: 0.2,
+            relaxation: Relaxation::Implicit,
+            implicit_step_limit: 1e-3,
+            implicit_refresh_ratio: 0.1,
+            threads: 1,
+            parallel_min_particles: 4000,
         }
     }
 }
@@ -129,6 +166,21 @@ impl DemConfig {
             ));
         }
         require_positive("dem.neighbour_skin", self.neighbour_skin)?;
+        require_positive("dem.implicit_step_limit", self.implicit_step_limit)?;
+        if !(self.implicit_refresh_ratio > 0.0 && self.implicit_refresh_ratio < 1.0) {
+            return Err(ConfigError::invalid(
+                "dem.implicit_refresh_ratio",
+                self.implicit_refresh_ratio,
+                "must be in (0, 1)",
+            ));
+        }
+        if self.threads == 0 {
+            return Err(ConfigError::invalid(
+                "dem.threads",
+                self.threads,
+                "must be >= 1",
+            ));
+        }
         Ok(())
     }
 

@@ -134,6 +134,8 @@ fn record(dir: &Path, out: &Path) -> anyhow::Result<()> {
 struct ReplayStep {
     step: u64,
     iterations: u64,
+    /// Stiffness factorisations (implicit relaxation).
+    factorizations: u64,
     converged: bool,
     /// Converged by the absolute criterion while xi was not met.
     converged_absolute: bool,
@@ -164,6 +166,21 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         let value = it.next().with_context(|| format!("{a} needs a value"))?;
         match a.as_str() {
             "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
+            "--tolerance" => {
+                dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
+            }
+            "--max-iterations" => dem.max_iterations = value.parse().context("--max-iterations")?,
+            "--threads" => dem.threads = value.parse().context("--threads")?,
+            "--parallel-min-particles" => {
+                dem.parallel_min_particles = value.parse().context("--parallel-min-particles")?
+            }
+            "--relaxation" => {
+                dem.relaxation = match value.as_str() {
+                    "implicit" => run_config::Relaxation::Implicit,
+                    "explicit" => run_config::Relaxation::Explicit,
+                    other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
+                }
+            }
             "--steps" => max_steps = value.parse().context("--steps")?,
             "--csv" => csv = Some(CsvTable::create(Path::new(value))?),
             other => anyhow::bail!("unknown option {other:?}"),
@@ -202,6 +219,7 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
             table.push(&ReplayStep {
                 step: steps,
                 iterations: out.iterations,
+                factorizations: out.factorizations,
                 converged: out.converged,
                 converged_absolute: out.converged_absolute,
                 held_loaded: out.held_loaded,
@@ -380,3 +398,4 @@ fn generation_and_relaxation() -> anyhow::Result<()> {
     );
     Ok(())
 }
+
