@@ -11,11 +11,11 @@
 
 use crate::error::Error;
 use dem::{BondedAggregate, RelaxOutcome};
+use output::{Counters, DataArray, PolyData};
 use protocol::cli::ServeArgs;
 use protocol::frames::{frame_file_name, FrameSchedule};
 use protocol::messages::{BondBreak, DemReportHeader, ForceHeader};
 use protocol::peer::{DemEvent, DemPeer};
-use results::{Counters, DataArray, PolyData};
 use std::path::PathBuf;
 
 /// The stages of `timings.json`. `exchange` includes waiting for the PNM's forces; `relax`
@@ -55,9 +55,7 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         let step = timings.time("relax", || set_forces(&mut aggregate, forces))?;
         let outcome = timings.time("relax", || aggregate.relax());
         timings.time("output", || frames.write_if_due(&step, &aggregate));
-        timings.time("exchange", || {
-            send_results(&mut peer, &aggregate, &outcome, step.coupling_step)
-        })?;
+        timings.time("exchange", || send_results(&mut peer, &aggregate, &outcome))?;
         steps += 1;
     }
     let path = args.work_dir.join("timings.json");
@@ -102,12 +100,16 @@ fn send_results(
     peer: &mut DemPeer,
     aggregate: &BondedAggregate,
     outcome: &RelaxOutcome,
-    step: u64,
 ) -> Result<(), Error> {
     if peer.two_way() {
-        let mut written = Ok(());
-        peer.send_positions(|out| written = aggregate.write_positions(out))?;
-        written.map_err(|source| Error::Exchange { step, source })?;
+        // One copy into the [x0, y0, z0, x1, ...] layout of the protocol (3N values, cheap
+        // against the relaxation).
+        let flat: Vec<f64> = aggregate
+            .positions()
+            .iter()
+            .flat_map(|p| p.iter().copied())
+            .collect();
+        peer.send_positions(&flat)?;
     }
     let header = DemReportHeader {
         coupling_step: 0, // DemPeer::send_report sets it

@@ -1,11 +1,11 @@
 //! The stepping drying algorithm (model.md section 5, thesis 3.3): one pore empties per step.
 
-use super::clusters::{Clusters, NO_CLUSTER};
-use super::diffusion::{DiffusionError, SolverOptions, SolverStats, VapourSystem};
-use super::network::{Adjacency, DryingNetwork, NetworkError, Region};
-use super::rates::{full_rates, MeniscusRates};
-use super::sparse_solve::MAX_BATCH;
-use run_config::{DryingConfig, MassExchangeArea};
+use super::clusters::Clusters;
+use super::diffusion::{
+    new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
+};
+use super::network::{Adjacency, DryingNetwork, InvalidNetwork, Region};
+use run_config::DryingConfig;
 
 /// Liquid content of a pore.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,7 +44,7 @@ pub struct StepRecord {
 pub enum DryingError {
     /// The network is invalid.
     #[error(transparent)]
-    Network(#[from] NetworkError),
+    Network(#[from] InvalidNetwork),
     /// The config is invalid.
     #[error(transparent)]
     Config(#[from] protocol::config::ConfigError),
@@ -89,11 +89,7 @@ pub fn throat_conductances(net: &DryingNetwork, cfg: &DryingConfig) -> Vec<f64> 
     net.throats
         .iter()
         .map(|t| {
-            let area = match cfg.mass_exchange_area {
-                MassExchangeArea::Facet => t.facet_area,
-                MassExchangeArea::Void => t.void_area,
-            };
-            k * area / t.length.max(cfg.min_throat_length_m)
+            k * t.exchange_area(cfg.mass_exchange_area) / t.length.max(cfg.min_throat_length_m)
         })
         .collect()
 }
@@ -110,17 +106,16 @@ pub fn throat_conductances(net: &DryingNetwork, cfg: &DryingConfig) -> Vec<f64> 
 ///   becomes partial.
 pub struct Dryer {
     net: DryingNetwork,
-    adj: Adjacency,
-    g: Vec<f64>,
+    /// Adjacency, conductances, throat ends and ambient flags: what the solver reads.
+    links: VapourNetwork,
     constants: DryingConstants,
     state: Vec<PoreState>,
     liquid: Vec<f64>,
     rep: Vec<f64>,
     clusters: Clusters,
-    system: VapourSystem,
-    ambient: Vec<bool>,
-    throat_pores: Vec<[u32; 2]>,
-    tracker: MeniscusRates,
+    /// The vapour solver chosen by `[drying] linear_solver`; the dryer only uses its trait.
+    solver: Box<dyn VapourSolver>,
+    /// E_c per cluster id.
     rates: Vec<f64>,
     total_rate: f64,
     time: f64,
@@ -134,20 +129,25 @@ impl Dryer {
     /// Validates `network` and `cfg`, fills every main pore with liquid and solves the initial
     /// vapour field.
     pub fn new(network: DryingNetwork, cfg: &DryingConfig) -> Result<Self, DryingError> {
+        Self::with_options(network, cfg, SolverOptions::from_config(cfg))
+    }
+
+    /// [`Dryer::new`] with the solver settings `options` instead of those of `cfg` (tests set
+    /// the rules production does not expose).
+    pub(crate) fn with_options(
+        network: DryingNetwork,
+        cfg: &DryingConfig,
+        options: SolverOptions,
+    ) -> Result<Self, DryingError> {
         cfg.validate()?;
         network.validate()?;
         for (t, th) in network.throats.iter().enumerate() {
-            let area = match cfg.mass_exchange_area {
-                MassExchangeArea::Facet => th.facet_area,
-                MassExchangeArea::Void => th.void_area,
-            };
+            let area = th.exchange_area(cfg.mass_exchange_area);
             if area <= 0.0 {
-                return Err(NetworkError::Throat {
+                return Err(InvalidNetwork::MassExchangeArea {
                     throat: t,
-                    reason: format!(
-                        "mass-exchange area ({:?}) must be > 0, got {area}",
-                        cfg.mass_exchange_area
-                    ),
+                    area: cfg.mass_exchange_area,
+                    value: area,
                 }
                 .into());
             }
@@ -178,9 +178,7 @@ impl Dryer {
             .collect();
         let main_volume: f64 = liquid.iter().sum();
         if main_volume <= 0.0 {
-            return Err(
-                NetworkError::Network("main pores hold no void volume to dry".into()).into(),
-            );
+            return Err(InvalidNetwork::NoMainVolume.into());
         }
         let mut rep = vec![0.0; n];
         for th in &network.throats {
@@ -192,43 +190,30 @@ impl Dryer {
             }
         }
         let clusters = Clusters::build(&adj, &main, &rep, &liquid);
-        let ambient: Vec<bool> = network.pores.iter().map(|p| p.ambient).collect();
-        let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
-        let throat_pores: Vec<[u32; 2]> = network.throats.iter().map(|t| t.pores).collect();
-        let options = SolverOptions {
-            kind: cfg.linear_solver,
-            tolerance: cfg.pcg_relative_tolerance,
-            refactor_iterations: cfg.pcg_refactor_iterations,
-            max_iterations: cfg.pcg_max_iterations,
-            border_size: cfg.border_size,
+        let links = VapourNetwork {
+            adjacency: adj,
+            conductance: g,
+            throats: network.throats.iter().map(|t| t.pores).collect(),
+            ambient: network.pores.iter().map(|p| p.ambient).collect(),
+            psi_ambient: constants.psi_ambient,
         };
-        let mut system = VapourSystem::new(
-            &adj,
-            &throat_pores,
-            &ambient,
-            &positions,
-            constants.psi_ambient,
-            options,
-        )?;
-        for p in 0..n {
-            if !main[p] && !ambient[p] {
-                system.set_gas(p, &adj, &g);
+        let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
+        let mut solver = new_solver(&links, &positions, options)?;
+        for (p, (&m, &a)) in main.iter().zip(&links.ambient).enumerate() {
+            if !m && !a {
+                solver.set_gas(p, &links);
             }
         }
-        system.solve()?;
+        solver.solve()?;
         let mut this = Self {
             net: network,
-            adj,
-            g,
+            links,
             constants,
             state,
             liquid,
             rep,
             clusters,
-            system,
-            ambient,
-            throat_pores,
-            tracker: MeniscusRates::new(constants.psi_ambient),
+            solver,
             rates: Vec::new(),
             total_rate: 0.0,
             time: 0.0,
@@ -242,49 +227,36 @@ impl Dryer {
     }
 
     /// E_c of every cluster from the current vapour field: sum over meniscus throats (liquid pore
-    /// of c, gas neighbour j) of g (psi_j - 0). The bordered solver's rates are kept up to date
-    /// incrementally (module `rates`), the other solvers' by a pass over every throat.
+    /// of c, gas neighbour j) of g (psi_j - 0), as the solver keeps it.
     fn compute_rates(&mut self) {
-        if self.system.is_bordered() {
-            self.tracker.rates(
-                &self.system,
-                &self.clusters,
-                &self.adj,
-                &self.throat_pores,
-                &self.g,
-                &self.ambient,
-                &mut self.rates,
-            );
-        } else {
-            full_rates(
-                &self.system,
-                &self.clusters,
-                &self.throat_pores,
-                &self.g,
-                &mut self.rates,
-            );
-        }
-        self.total_rate = self.clusters.ids().map(|c| self.rates[c as usize]).sum();
+        self.solver
+            .cluster_rates(&self.clusters, &self.links, &mut self.rates);
+        self.total_rate = self.clusters.ids().map(|c| self.rates[c.index()]).sum();
     }
 
     /// The pores likely to empty in the next steps, `winner` (emptying now) first: its liquid
     /// neighbours by entry radius (it reaches them), the next pores of its cluster in draining
     /// order, then the draining pores of the clusters that empty next (`next`, by time).
     fn likely_next_pores(&self, winner: u32, next: &[(f64, u32)]) -> Vec<u32> {
+        let wanted = self.solver.lookahead();
         let mut likely = vec![winner];
         let mut neighbours: Vec<(f64, u32)> = self
-            .adj
+            .links
+            .adjacency
             .neighbours(winner as usize)
             .iter()
-            .filter(|&&(_, q)| self.clusters.label(q as usize) != NO_CLUSTER)
+            .filter(|&&(_, q)| self.clusters.label(q as usize).is_some())
             .map(|&(t, q)| (self.net.throats[t as usize].entry_radius, q))
             .collect();
         neighbours.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let c = self.clusters.label(winner as usize);
-        let own = self.clusters.reached_in_order(c).skip(1).take(3);
+        let own = self
+            .clusters
+            .label(winner as usize)
+            .into_iter()
+            .flat_map(|c| self.clusters.reached_in_order(c).skip(1).take(3));
         let others = next.iter().map(|e| e.1);
         for p in neighbours.iter().map(|n| n.1).chain(own).chain(others) {
-            if likely.len() == MAX_BATCH {
+            if likely.len() >= wanted {
                 break;
             }
             if !likely.contains(&p) {
@@ -304,9 +276,9 @@ impl Dryer {
         // The cluster whose draining pore empties first (ties: lowest pore id), and the few that
         // follow it (the bordered solver prepares their columns together).
         let mut best: Option<(f64, u32)> = None;
-        let mut next = NextPores::default();
+        let mut next = NextPores::new(self.solver.lookahead());
         for c in self.clusters.ids() {
-            let e_c = self.rates[c as usize];
+            let e_c = self.rates[c.index()];
             let Some((pore, _)) = self.clusters.draining(c) else {
                 continue;
             };
@@ -324,14 +296,14 @@ impl Dryer {
             }
         }
         let (dt, winner) = best?;
-        if self.system.may_prefetch_for(winner) {
+        if self.solver.may_prefetch_for(winner) {
             let likely = self.likely_next_pores(winner, &next.entries);
-            self.system.prefetch_columns(&likely, &self.adj, &self.g);
+            self.solver.prefetch(&likely, &self.links);
         }
         let rate = self.total_rate;
-        let ids: Vec<u32> = self.clusters.ids().collect();
+        let ids: Vec<_> = self.clusters.ids().collect();
         for c in ids {
-            let e_c = self.rates[c as usize];
+            let e_c = self.rates[c.index()];
             let Some((pore, _)) = self.clusters.draining(c) else {
                 continue;
             };
@@ -354,7 +326,7 @@ impl Dryer {
         self.time += dt;
         self.steps += 1;
         self.empty_pore(winner as usize);
-        if let Err(e) = self.system.solve() {
+        if let Err(e) = self.solver.solve() {
             return Some(Err(e.into()));
         }
         self.compute_rates();
@@ -373,23 +345,16 @@ impl Dryer {
     /// Pore `k` (drained to zero) becomes gas: its liquid neighbours are reached through the
     /// shared throats, its cluster is relabelled, and its row enters the vapour system.
     fn empty_pore(&mut self, k: usize) {
-        let c = self.clusters.label(k);
-        if self.system.is_bordered() {
-            self.tracker.pore_emptying(
-                &self.system,
-                &self.adj,
-                &self.g,
-                &self.ambient,
-                &self.clusters,
-                k,
-                c,
-            );
-        }
+        let c = self
+            .clusters
+            .label(k)
+            .expect("the pore that empties holds liquid");
+        self.solver.pore_emptying(&self.clusters, &self.links, k, c);
         self.state[k] = PoreState::Empty;
         self.liquid[k] = 0.0;
-        for &(t, q) in self.adj.neighbours(k) {
+        for &(t, q) in self.links.adjacency.neighbours(k) {
             let q = q as usize;
-            if self.clusters.label(q) != NO_CLUSTER {
+            if self.clusters.label(q).is_some() {
                 let r = self.net.throats[t as usize].entry_radius;
                 if r > self.rep[q] {
                     self.clusters.update_reach(q as u32, self.rep[q], r);
@@ -398,28 +363,18 @@ impl Dryer {
             }
         }
         let rep_k = self.rep[k];
-        let parts = self
-            .clusters
-            .remove_pore(k, rep_k, &self.adj, &self.rep, &self.liquid);
-        if self.system.is_bordered() {
-            for (to, part) in &parts {
-                self.tracker.part_moved(
-                    &self.system,
-                    &self.adj,
-                    &self.g,
-                    &self.ambient,
-                    &self.clusters,
-                    part,
-                    c,
-                    *to,
-                );
-            }
+        let parts =
+            self.clusters
+                .remove_pore(k, rep_k, &self.links.adjacency, &self.rep, &self.liquid);
+        for (to, part) in &parts {
+            self.solver
+                .part_moved(&self.clusters, &self.links, part, c, *to);
         }
         if self.clusters.count() == 0 {
             // Dry: drop the rounding residue of the running total.
             self.liquid_total = 0.0;
         }
-        self.system.set_gas(k, &self.adj, &self.g);
+        self.solver.set_gas(k, &self.links);
     }
 
     /// The network being dried.
@@ -485,10 +440,7 @@ impl Dryer {
     /// Cluster label of pore `p`, `None` for gas. Labels are small integers reused after a
     /// cluster disappears; they identify clusters only within one state.
     pub fn cluster_of(&self, p: usize) -> Option<u32> {
-        match self.clusters.label(p) {
-            NO_CLUSTER => None,
-            c => Some(c),
-        }
+        self.clusters.label(p).map(|c| c.index() as u32)
     }
 
     /// Number of liquid clusters.
@@ -498,7 +450,8 @@ impl Dryer {
 
     /// Draining pore of the cluster containing `p` (the moving meniscus), if `p` holds liquid.
     pub fn draining_pore_of(&self, p: usize) -> Option<u32> {
-        self.cluster_of(p)
+        self.clusters
+            .label(p)
             .and_then(|c| self.clusters.draining(c))
             .map(|(q, _)| q)
     }
@@ -515,32 +468,27 @@ impl Dryer {
         let mut per_cluster = vec![0.0; self.clusters.capacity()];
         for c in self.clusters.ids() {
             if let Some((_, r)) = self.clusters.draining(c) {
-                per_cluster[c as usize] = -sigma / r;
+                per_cluster[c.index()] = -sigma / r;
             }
         }
         self.clusters
             .labels()
             .iter()
-            .map(|&c| {
-                if c == NO_CLUSTER {
-                    0.0
-                } else {
-                    per_cluster[c as usize]
-                }
-            })
+            .map(|&c| c.map_or(0.0, |c| per_cluster[c.index()]))
             .collect()
     }
 
     /// Evaporation rate E_c of the cluster containing `p`, kg/s (0 for gas pores).
     pub fn cluster_rate_of(&self, p: usize) -> f64 {
-        self.cluster_of(p)
-            .map(|c| self.rates[c as usize])
-            .unwrap_or(0.0)
+        self.clusters
+            .label(p)
+            .map_or(0.0, |c| self.rates[c.index()])
     }
 
     /// Liquid volume of the cluster containing `p`, m3, and its number of pores.
     pub fn cluster_volume_of(&self, p: usize) -> Option<(f64, usize)> {
-        self.cluster_of(p)
+        self.clusters
+            .label(p)
             .map(|c| (self.clusters.volume(c), self.clusters.size(c)))
     }
 
@@ -562,7 +510,7 @@ impl Dryer {
 
     /// psi = phi - phi* of pore `p` in the current vapour field (0 for liquid pores).
     pub fn psi(&self, p: usize) -> f64 {
-        self.system.psi(p)
+        self.solver.psi(p)
     }
 
     /// (incrementally kept E_c, E_c from a pass over every throat) of every live cluster, by
@@ -570,39 +518,45 @@ impl Dryer {
     #[cfg(test)]
     pub(crate) fn rates_against_reference(&self) -> Vec<(f64, f64)> {
         let mut reference = Vec::new();
-        full_rates(
-            &self.system,
+        super::diffusion::rates_by_throat_pass(
+            |p| self.solver.psi(p),
             &self.clusters,
-            &self.throat_pores,
-            &self.g,
+            &self.links,
             &mut reference,
         );
         self.clusters
             .ids()
-            .map(|c| (self.rates[c as usize], reference[c as usize]))
+            .map(|c| (self.rates[c.index()], reference[c.index()]))
             .collect()
     }
 
     /// Counters of the linear solver.
     pub fn solver_stats(&self) -> SolverStats {
-        self.system.stats()
+        self.solver.stats()
     }
 }
 
 /// The pores with the smallest times to empty, in order (ties: lowest pore id), at most
-/// [`MAX_BATCH`] of them: the likely next invaded pores.
-#[derive(Default)]
+/// `capacity` of them (the solver's lookahead): the likely next invaded pores.
 struct NextPores {
     entries: Vec<(f64, u32)>,
+    capacity: usize,
 }
 
 impl NextPores {
+    fn new(capacity: usize) -> Self {
+        Self {
+            entries: Vec::with_capacity(capacity + 1),
+            capacity,
+        }
+    }
+
     fn offer(&mut self, t: f64, pore: u32) {
         let before = |a: &(f64, u32)| a.0 < t || (a.0 == t && a.1 < pore);
         let at = self.entries.partition_point(before);
-        if at < MAX_BATCH {
+        if at < self.capacity {
             self.entries.insert(at, (t, pore));
-            self.entries.truncate(MAX_BATCH);
+            self.entries.truncate(self.capacity);
         }
     }
 }

@@ -9,8 +9,8 @@
 //! (docs/network.md); a pore cannot hold negative liquid, so such pores get volume 0 (they empty
 //! in a zero-length step). [`negative_void_pores`] counts them so callers can report it.
 
-use super::network::{DryingNetwork, DryingPore, DryingThroat, Region};
-use crate::network::{PoreNetwork, Region as NetworkRegion};
+use super::network::{DryingNetwork, DryingPore, DryingThroat};
+use crate::network::PoreNetwork;
 
 /// The drying view of `net` (see the module docs).
 pub fn from_pore_network(net: &PoreNetwork) -> DryingNetwork {
@@ -20,10 +20,7 @@ pub fn from_pore_network(net: &PoreNetwork) -> DryingNetwork {
         .map(|p| DryingPore {
             volume: p.void_volume.max(0.0),
             position: p.position,
-            region: match p.region {
-                NetworkRegion::Main => Region::Main,
-                NetworkRegion::BoundaryLayer => Region::BoundaryLayer,
-            },
+            region: p.region,
             ambient: p.ambient,
         })
         .collect();
@@ -62,11 +59,12 @@ mod tests {
     use super::*;
     use crate::drying::{Dryer, PoreState};
     use crate::network::fixtures::relaxed_random_packing;
+    use crate::network::Region;
     use run_config::{DryingConfig, NetworkConfig};
 
     #[test]
     fn adapter_maps_every_pore_and_throat_field() {
-        let packing = relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000).packing;
+        let packing = relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000);
         let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
         let d = from_pore_network(&net);
         assert_eq!(d.pores.len(), net.pores.len());
@@ -78,7 +76,7 @@ mod tests {
             assert_eq!(a.volume, b.void_volume.max(0.0));
             assert_eq!(a.position, b.position);
             assert_eq!(a.ambient, b.ambient);
-            assert_eq!(a.region == Region::Main, b.region == NetworkRegion::Main);
+            assert_eq!(a.region, b.region);
         }
         for (a, b) in d.throats.iter().zip(&net.throats) {
             assert_eq!(a.pores, b.pores);
@@ -96,7 +94,7 @@ mod tests {
     /// mass equals the initial liquid mass.
     #[test]
     fn adapted_mono100_fixture_dries_to_zero_with_mass_balance() {
-        let packing = relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000).packing;
+        let packing = relaxed_random_packing(100, [3e-3, 3e-3, 4.5e-3], 0.50, 100, 3000);
         let net = PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
         let cfg = DryingConfig::default();
         let mut dryer = Dryer::new(from_pore_network(&net), &cfg).unwrap();

@@ -19,24 +19,28 @@
 //!    E_c dt / rho_l (partial pores appear), the minimising one becomes empty, and only its
 //!    cluster is relabelled.
 //!
-//! [`synthetic`] builds test networks; [`profiles`] computes bottom-up slice saturations.
+//! The input is a [`DryingNetwork`] (from a built network by [`from_pore_network`]); [`Slices`]
+//! and [`ProfileRecorder`] give bottom-up saturation profiles; `synthetic` (feature
+//! `synthetic`) builds test networks. Where to read on: `dryer.rs` (the step), `clusters.rs`,
+//! `diffusion/` (the vapour solve: `direct.rs` the oracle, `bordered/` production).
 //! No I/O and no logging here: the `pnm-proc dry` subcommand does that.
 
 mod clusters;
 mod diffusion;
 mod dryer;
 pub mod from_network;
-pub mod network;
-mod ordering;
-pub mod profiles;
-mod rates;
-mod sparse_solve;
+mod ids;
+mod network;
+mod profiles;
+#[cfg(any(test, feature = "synthetic"))]
 pub mod synthetic;
 
 pub use diffusion::{DiffusionError, SolverStats};
 pub use dryer::{throat_conductances, Dryer, DryingConstants, DryingError, PoreState, StepRecord};
 pub use from_network::{from_pore_network, negative_void_pores};
-pub use network::{DryingNetwork, DryingPore, DryingThroat, NetworkError, Region};
+pub use network::{
+    DryingNetwork, DryingPore, DryingThroat, InvalidNetwork, Region, ThroatQuantity,
+};
 pub use profiles::{Profile, ProfileRecorder, Slices};
 
 #[cfg(test)]

@@ -22,7 +22,8 @@
 //!
 //! No I/O and no logging here.
 
-use crate::network::{is_wall_id, PoreNetwork, Throat, FIRST_WALL_ID};
+use crate::network::geometry::Vec3;
+use crate::network::{PoreNetwork, Throat, Wall};
 
 /// Which direction the force of a pore on a facet's spheres takes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -106,14 +107,14 @@ pub fn capillary_forces(
         }
         // load = -(p_a n_a + p_b n_b), per unit area.
         let load = match facet_directions(net, throat, options.direction) {
-            None => scale(throat.normal, pa - pb),
-            Some((na, nb)) => [0, 1, 2].map(|i| -(pa * na[i] + pb * nb[i])),
+            None => Vec3::from(throat.normal) * (pa - pb),
+            Some((na, nb)) => -(na * pa + nb * pb),
         };
         let total_line: f64 = throat.contact_lines.iter().sum();
-        for (k, &id) in throat.spheres.iter().enumerate() {
-            if is_wall_id(id) {
+        for (k, vertex) in throat.spheres.iter().enumerate() {
+            let Some(id) = vertex.sphere_id() else {
                 continue;
-            }
+            };
             let s = spheres
                 .get_mut(id as usize)
                 .ok_or(ForceError::UnknownSphere {
@@ -122,8 +123,8 @@ pub fn capillary_forces(
                     count: net.spheres.len(),
                 })?;
             let area = weighted_area(throat, k, total_line);
-            for i in 0..3 {
-                s[i] += load[i] * area;
+            for (f, l) in s.iter_mut().zip(load.iter()) {
+                *f += l * area;
             }
         }
     }
@@ -157,18 +158,18 @@ fn facet_directions(
     net: &PoreNetwork,
     throat: &Throat,
     direction: Direction,
-) -> Option<([f64; 3], [f64; 3])> {
+) -> Option<(Vec3, Vec3)> {
     match direction {
         Direction::FacetNormal => None,
         Direction::PowerCentres => {
-            let xa = net.pores[throat.pores[0] as usize].position;
-            let xb = net.pores[throat.pores[1] as usize].position;
-            let ab = [0, 1, 2].map(|i| xb[i] - xa[i]);
-            let d = (ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]).sqrt();
+            let xa = Vec3::from(net.pores[throat.pores[0] as usize].position);
+            let xb = Vec3::from(net.pores[throat.pores[1] as usize].position);
+            let ab = xb - xa;
+            let d = ab.norm();
             if d.is_finite() && d > net.min_throat_length {
-                let n = scale(ab, 1.0 / d);
+                let n = ab * (1.0 / d);
                 // Into a is from b to a; into b is from a to b.
-                Some((scale(n, -1.0), n))
+                Some((-n, n))
             } else {
                 None
             }
@@ -197,23 +198,17 @@ fn wall_forces(net: &PoreNetwork, pressures: &[f64]) -> [[f64; 3]; 6] {
         if pore.walls == 0 || p == 0.0 {
             continue;
         }
-        let wall_ids: Vec<usize> = pore
-            .vertices
-            .iter()
-            .filter(|&&v| is_wall_id(v))
-            .map(|&v| (v - FIRST_WALL_ID) as usize)
-            .collect();
+        let cell_walls: Vec<Wall> = pore.vertices.iter().filter_map(|v| v.as_wall()).collect();
         let real: Vec<[f64; 3]> = pore
             .vertices
             .iter()
-            .filter(|&&v| !is_wall_id(v))
-            .filter_map(|&v| net.spheres.get(v as usize).map(|s| s.centre))
+            .filter_map(|v| v.sphere_id())
+            .filter_map(|id| net.spheres.get(id as usize).map(|s| s.centre))
             .collect();
-        for &w in &wall_ids {
-            let area = wall_face_area(net, w, &wall_ids, &real);
-            let axis = w / 2;
-            let outward = if w.is_multiple_of(2) { -1.0 } else { 1.0 };
-            walls[w][axis] += p * area * outward;
+        for &w in &cell_walls {
+            let area = wall_face_area(net, w, &cell_walls, &real);
+            let outward = if w.is_upper() { 1.0 } else { -1.0 };
+            walls[w.index()][w.axis()] += p * area * outward;
         }
     }
     walls
@@ -221,43 +216,33 @@ fn wall_forces(net: &PoreNetwork, pressures: &[f64]) -> [[f64; 3]; 6] {
 
 /// Area of a cell's face on wall `w`: the projection onto the wall of the cell's real vertices,
 /// extended to the cell's other walls (model.md section 3: prism, two-prism, box corner).
-fn wall_face_area(net: &PoreNetwork, w: usize, walls: &[usize], real: &[[f64; 3]]) -> f64 {
-    let axis = w / 2;
-    let plane = |wall: usize| {
-        if wall.is_multiple_of(2) {
-            net.box_min[wall / 2]
+fn wall_face_area(net: &PoreNetwork, w: Wall, walls: &[Wall], real: &[[f64; 3]]) -> f64 {
+    let axis = w.axis();
+    let plane = |wall: Wall| {
+        if wall.is_upper() {
+            net.box_max[wall.axis()]
         } else {
-            net.box_max[wall / 2]
+            net.box_min[wall.axis()]
         }
     };
-    let others: Vec<usize> = walls.iter().copied().filter(|&o| o != w).collect();
+    let others: Vec<Wall> = walls.iter().copied().filter(|&o| o != w).collect();
     match (real, others.as_slice()) {
         // Prism: the triangle of the three centres projected along the wall normal.
         ([a, b, c], []) => {
-            let u = [0, 1, 2].map(|i| b[i] - a[i]);
-            let v = [0, 1, 2].map(|i| c[i] - a[i]);
-            let cross = [
-                u[1] * v[2] - u[2] * v[1],
-                u[2] * v[0] - u[0] * v[2],
-                u[0] * v[1] - u[1] * v[0],
-            ];
-            0.5 * cross[axis].abs()
+            let (a, b, c) = (Vec3::from(*a), Vec3::from(*b), Vec3::from(*c));
+            0.5 * (b - a).cross(&(c - a))[axis].abs()
         }
         // Two walls: trapezoid between A, B and their projections on the other wall.
         ([a, b], [o]) => {
-            let oa = o / 2;
+            let oa = o.axis();
             let t = 3 - axis - oa;
             let wo = plane(*o);
             0.5 * ((a[oa] - wo).abs() + (b[oa] - wo).abs()) * (a[t] - b[t]).abs()
         }
         // Box corner: rectangle between A and the two other walls.
-        ([a], [o1, o2]) => (a[o1 / 2] - plane(*o1)).abs() * (a[o2 / 2] - plane(*o2)).abs(),
+        ([a], [o1, o2]) => (a[o1.axis()] - plane(*o1)).abs() * (a[o2.axis()] - plane(*o2)).abs(),
         _ => 0.0,
     }
-}
-
-fn scale(v: [f64; 3], s: f64) -> [f64; 3] {
-    v.map(|x| x * s)
 }
 
 /// Statistics of the force magnitudes over the particles with a non-zero force (thesis Fig. 5.4,
