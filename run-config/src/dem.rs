@@ -11,11 +11,12 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Relaxation {
-    /// Default. Newton iterations on the static equilibrium: the tangent stiffness of the
-    /// bonded network (bonds, contacts, walls; sparse Cholesky, kept while it still converges
-    /// and refreshed when the contacts change or convergence slows), steps limited to
-    /// `implicit_step_limit`; bonds break only at equilibrium states, the first to reach its
-    /// strength along the load path first.
+    /// Default. Up to `implicit_iterations` Newton iterations on the static equilibrium with
+    /// the tangent stiffness of the bonded network (bonds, contacts, walls; sparse Cholesky,
+    /// kept from call to call while it still reduces the residual), steps limited to
+    /// `implicit_step_limit`, bonds breaking only at equilibrium states; a Newton step that
+    /// does not reduce the unbalanced force is undone, and explicit steps (as `explicit`)
+    /// finish the relaxation from there. Same criterion as `explicit`.
     #[default]
     Implicit,
     /// Explicit time steps with Cundall local damping (thesis 6.1, Yade), until xi is met.
@@ -72,8 +73,13 @@ pub struct DemConfig {
     /// neighbours short enough that the distance error of a straight step, ~ step^2 / (2 d),
     /// stays far below a bond's breaking stretch. Default 1e-3.
     pub implicit_step_limit: f64,
-    /// `implicit`: the stiffness factor is refreshed when one iteration reduces the mean
-    /// unbalanced force by less than this factor (-). Default 0.1.
+    /// `implicit`: Newton iterations per relaxation; when they have not met the criterion,
+    /// explicit steps finish from their state (-). Default 8.
+    pub implicit_iterations: u64,
+    /// `implicit`: the stiffness factor is refreshed when one iteration leaves more than this
+    /// fraction of the mean unbalanced force (-). Default 0.95: a kept factor that still
+    /// reduces the residual is cheaper than a new one (Mono 1000 replay: 0.1 gives 314
+    /// factorisations in 1000 steps, 0.95 gives 43, at 2/3 of the CPU time).
     pub implicit_refresh_ratio: f64,
     /// Threads of the contact loop and the integration (>= 1). Results are bit-identical for
     /// any count. Default 1 (a coupled run already has two processes on a 2-core machine).
@@ -104,7 +110,8 @@ impl Default for DemConfig {
             neighbour_skin: 0.2,
             relaxation: Relaxation::Implicit,
             implicit_step_limit: 1e-3,
-            implicit_refresh_ratio: 0.1,
+            implicit_iterations: 8,
+            implicit_refresh_ratio: 0.95,
             threads: 1,
             parallel_min_particles: 4000,
         }

@@ -23,8 +23,8 @@ pub struct RelaxOutcome {
     pub iterations: u64,
     /// Numeric factorisations of the stiffness matrix (implicit relaxation; 0 otherwise).
     pub factorizations: u64,
-    /// True when the implicit relaxation could not factor the stiffness matrix and this call
-    /// relaxed by explicit steps instead.
+    /// True when the Newton iterations of the implicit relaxation stopped short of the
+    /// criterion and explicit steps finished this call.
     pub explicit_fallback: bool,
     /// xi (Eq. 6.10) at the last check.
     pub unbalanced_force_ratio: f64,
@@ -84,7 +84,7 @@ pub struct RelaxationSummary {
     pub iterations: u64,
     /// Stiffness factorisations of all of them (implicit relaxation).
     pub factorizations: u64,
-    /// Calls of the implicit relaxation that fell back to explicit steps.
+    /// Calls of the implicit relaxation that explicit steps finished.
     pub explicit_fallbacks: u64,
     /// Calls that stopped at `max_iterations` without converging.
     pub unconverged: u64,
@@ -299,9 +299,7 @@ impl BondedAggregate {
             tolerance: self.cfg.unbalanced_force_tolerance,
             force_scale: self.force_scale_reached,
         };
-        let first_explicit = std::env::var("DEM_FIRST_EXPLICIT").is_ok() && self.relaxations.relaxations == 0;
         match self.cfg.relaxation {
-            _ if first_explicit => self.relax_explicit(criterion, &mut outcome),
             Relaxation::Explicit => self.relax_explicit(criterion, &mut outcome),
             Relaxation::Implicit => {
                 let solver = self
@@ -312,8 +310,12 @@ impl BondedAggregate {
                     .is_err()
                 {
                     // The matrix is positive definite by construction; should rounding still
-                    // defeat the factorisation, this call relaxes by explicit steps.
+                    // defeat the factorisation, the next call starts with a new solver.
                     self.implicit = None;
+                }
+                if !outcome.converged && outcome.iterations < self.cfg.max_iterations {
+                    // The Newton iterations stopped short of the criterion: explicit steps
+                    // finish from where they left off.
                     outcome.explicit_fallback = true;
                     self.relax_explicit(criterion, &mut outcome);
                 }
@@ -329,7 +331,7 @@ impl BondedAggregate {
     fn relax_explicit(&mut self, criterion: Criterion, outcome: &mut RelaxOutcome) {
         let interval = self.cfg.check_interval;
         let start = outcome.iterations;
-        while outcome.iterations - start < self.cfg.max_iterations {
+        while outcome.iterations < self.cfg.max_iterations {
             outcome.iterations += 1;
             let done = outcome.iterations - start;
             let check = done.is_multiple_of(interval) || done == 1;

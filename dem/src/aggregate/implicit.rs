@@ -103,6 +103,11 @@ pub(super) struct ImplicitSolver {
     path_shear: Vec<Vector3<f64>>,
     /// Neighbour-list build the path's pair indices refer to.
     path_rebuild: u64,
+    /// Positions and shear forces before the current Newton step, to undo it.
+    saved_pos: Vec<Vector3<f64>>,
+    saved_shear: Vec<Vector3<f64>>,
+    /// Neighbour-list build the saved shear forces refer to.
+    saved_rebuild: u64,
 }
 
 impl ImplicitSolver {
@@ -122,11 +127,18 @@ impl ImplicitSolver {
             path_pos: Vec::new(),
             path_shear: Vec::new(),
             path_rebuild: u64::MAX,
+            saved_pos: Vec::new(),
+            saved_shear: Vec::new(),
+            saved_rebuild: u64::MAX,
         }
     }
 
-    /// Relaxes `sim` to equilibrium under its external forces, recording into `out`
-    /// (iterations = force evaluations). Stops at `dem.max_iterations` evaluations.
+    /// Newton iterations towards equilibrium under `sim`'s external forces, recording into
+    /// `out` (iterations = force evaluations), at most `dem.implicit_iterations` of them and
+    /// at most `dem.max_iterations` evaluations. Sets `out.converged` when the criterion is
+    /// met. A step that does not reduce the mean unbalanced force is undone (when the pair list
+    /// is unchanged) and ends the Newton iterations; the caller then finishes with explicit
+    /// steps from the state left here.
     pub(super) fn relax(
         &mut self,
         sim: &mut Simulation,
@@ -141,6 +153,7 @@ impl ImplicitSolver {
         self.start_path(sim);
         let mut stats = sim.evaluate(Breaking::Deferred);
         record(out, &stats);
+        let mut newton = 0u64;
         loop {
             if let Some(absolute) = criterion.met(&stats) {
                 if let Some(k) = self.first_failure(sim) {
@@ -156,20 +169,30 @@ impl ImplicitSolver {
                 out.converged_absolute = absolute;
                 break;
             }
-            if out.iterations >= cfg.max_iterations {
+            if out.iterations >= cfg.max_iterations || newton >= cfg.implicit_iterations {
                 break;
             }
+            newton += 1;
             let held = sim.held_count();
+            self.save(sim);
             let refreshed = self.solve_step(sim)?;
             limit_step(&mut self.step, sim, self.stiffness.scale(), cap);
             self.take_step(sim);
             let before = stats.mean_resultant;
-            stats = sim.evaluate(Breaking::Deferred);
-            record(out, &stats);
-            if std::env::var("DEM_TRACE").is_ok() {
-                let maxstep = self.step.chunks(6).map(|s| (s[0]*s[0]+s[1]*s[1]+s[2]*s[2]).sqrt()).fold(0.0, f64::max);
-                eprintln!("it {} res {:.3e} -> {:.3e} xi {:.3e} F {:.3e} damp {:.2e} refreshed {refreshed} maxstep {maxstep:.2e} solves {} closed {}", out.iterations, before, stats.mean_resultant, stats.unbalanced_force_ratio, stats.mean_contact_force, self.damping, self.stiffness.stats.solves, self.closed.pairs.iter().filter(|&&c| c).count() + self.closed.walls.iter().map(|w| w.iter().filter(|&&c| c).count()).sum::<usize>());
+            let after = sim.evaluate(Breaking::Deferred);
+            record(out, &after);
+            if after.mean_resultant >= before {
+                // The linearisation does not hold here (contacts, rolling, a stale factor):
+                // back to the state before the step, and explicit steps take over.
+                self.valid = false;
+                if self.restore(sim) {
+                    stop(sim);
+                    stats = sim.evaluate(Breaking::Deferred);
+                    record(out, &stats);
+                }
+                break;
             }
+            stats = after;
             if stats.mean_resultant > cfg.implicit_refresh_ratio * before && !refreshed {
                 // A slow iteration with a factor of an earlier state: refresh it here.
                 self.valid = false;
@@ -181,6 +204,30 @@ impl ImplicitSolver {
         stop(sim);
         out.factorizations = self.stiffness.stats.factorizations - factorizations;
         Ok(())
+    }
+
+    /// Remembers positions and shear forces before a Newton step.
+    fn save(&mut self, sim: &Simulation) {
+        self.saved_pos.clone_from(&sim.particles.pos);
+        self.saved_shear.clear();
+        self.saved_shear
+            .extend(sim.pairs.iter().map(|p| p.state.shear));
+        self.saved_rebuild = sim.neighbour_rebuilds();
+    }
+
+    /// Puts back the state of [`ImplicitSolver::save`]; false (and nothing changed) when the
+    /// pair list was rebuilt since, so that the saved shear forces no longer match it.
+    fn restore(&self, sim: &mut Simulation) -> bool {
+        if self.saved_rebuild != sim.neighbour_rebuilds()
+            || self.saved_shear.len() != sim.pairs.len()
+        {
+            return false;
+        }
+        sim.particles.pos.clone_from(&self.saved_pos);
+        for (pair, &shear) in sim.pairs.iter_mut().zip(&self.saved_shear) {
+            pair.state.shear = shear;
+        }
+        true
     }
 
     /// The step of the last evaluation into `self.step`: K dx = residual, K with the contacts
@@ -369,13 +416,13 @@ impl ImplicitSolver {
         let first = over.first()?;
         let friction_tan = sim.material.friction_tan;
         if self.path_rebuild != sim.neighbour_rebuilds() {
-            let ratio = |b: &crate::contact::Breakage, k: usize| {
-                let bond = sim.pairs[k].state.bond?;
-                Some(
-                    (-b.normal_force / bond.strength.tensile)
-                        .max(b.shear_force / bond.strength.shear_limit(b.normal_force, friction_tan)),
-                )
-            };
+            let ratio =
+                |b: &crate::contact::Breakage, k: usize| {
+                    let bond = sim.pairs[k].state.bond?;
+                    Some((-b.normal_force / bond.strength.tensile).max(
+                        b.shear_force / bond.strength.shear_limit(b.normal_force, friction_tan),
+                    ))
+                };
             return over
                 .iter()
                 .filter_map(|(k, b)| ratio(b, *k).map(|r| (*k, r)))
@@ -517,7 +564,10 @@ fn wall_overlap(w: &crate::engine::Wall, x: f64, r: f64) -> f64 {
 
 /// Sets every velocity to zero: a state at rest, whose next evaluation adds no shear.
 fn stop(sim: &mut Simulation) {
-    sim.particles.vel.iter_mut().for_each(|v| *v = Vector3::zeros());
+    sim.particles
+        .vel
+        .iter_mut()
+        .for_each(|v| *v = Vector3::zeros());
     sim.particles
         .ang_vel
         .iter_mut()

@@ -157,7 +157,12 @@ impl Bond {
     /// shear force magnitude `shear_force` (N), if it does: mode 1 when -F_n >= F_n,max,
     /// otherwise mode 2 when |F_s| >= c A + F_n tan(phi).
     #[inline]
-    pub fn failure(&self, normal_force: f64, shear_force: f64, friction_tan: f64) -> Option<Breakage> {
+    pub fn failure(
+        &self,
+        normal_force: f64,
+        shear_force: f64,
+        friction_tan: f64,
+    ) -> Option<Breakage> {
         let mode = if -normal_force >= self.strength.tensile {
             BreakMode::Tension
         } else if shear_force >= self.strength.shear_limit(normal_force, friction_tan) {

@@ -18,7 +18,10 @@ use run_config::DemConfig;
 type PairChunk<'a> = (
     usize,
     (
-        ((&'a mut [Interaction], &'a mut [PairWork]), &'a mut [PairForce]),
+        (
+            (&'a mut [Interaction], &'a mut [PairWork]),
+            &'a mut [PairForce],
+        ),
         &'a mut ChunkReport,
     ),
 );
@@ -27,7 +30,10 @@ type ParticleChunk<'a> = (usize, (&'a mut [Vector3<f64>], &'a mut [Vector3<f64>]
 /// One chunk of the integration: its index, positions, velocities and angular velocities.
 type StateChunk<'a> = (
     usize,
-    ((&'a mut [Vector3<f64>], &'a mut [Vector3<f64>]), &'a mut [Vector3<f64>]),
+    (
+        (&'a mut [Vector3<f64>], &'a mut [Vector3<f64>]),
+        &'a mut [Vector3<f64>],
+    ),
 );
 
 /// Material constants of the contact law.
@@ -495,13 +501,11 @@ impl Simulation {
         let first_new = self.breakages.len();
         self.overloaded.clear();
         for report in &self.reports {
-            self.breakages
-                .extend(report.broken.iter().map(|&(_, b)| b));
+            self.breakages.extend(report.broken.iter().map(|&(_, b)| b));
             self.overloaded.extend_from_slice(&report.overloaded);
             sums.max_utilisation = sums.max_utilisation.max(report.max_utilisation);
-            sums.max_shear_utilisation = sums
-                .max_shear_utilisation
-                .max(report.max_shear_utilisation);
+            sums.max_shear_utilisation =
+                sums.max_shear_utilisation.max(report.max_shear_utilisation);
         }
         if stats {
             for pf in &self.forces {
@@ -597,7 +601,12 @@ impl Simulation {
         let (inv_mass, inv_inertia, held) = (&p.inv_mass, &p.inv_inertia, &p.held);
         let run = |(c, ((pos, vel), ang)): StateChunk<'_>| {
             let first = c * PARTICLE_CHUNK;
-            for (k, ((x, v), w)) in pos.iter_mut().zip(vel.iter_mut()).zip(ang.iter_mut()).enumerate() {
+            for (k, ((x, v), w)) in pos
+                .iter_mut()
+                .zip(vel.iter_mut())
+                .zip(ang.iter_mut())
+                .enumerate()
+            {
                 let i = first + k;
                 if held[i] {
                     continue;

@@ -551,7 +551,11 @@ impl Stiffness {
     /// pair, k_n along the normal and k_s along two tangents of the contact-point
     /// displacement (k_s left out while it slides); for a wall, 2 E R on its axis. Negative s
     /// for a removal.
-    fn spring_terms(&self, sim: &Simulation, (key, add): (ContactKey, bool)) -> Vec<(Vec<(usize, f64)>, f64)> {
+    fn spring_terms(
+        &self,
+        sim: &Simulation,
+        (key, add): (ContactKey, bool),
+    ) -> Vec<(Vec<(usize, f64)>, f64)> {
         let p = &sim.particles;
         let sign = if add { 1.0 } else { -1.0 };
         match key {
@@ -580,12 +584,13 @@ impl Stiffness {
                 } else {
                     sim.material.stiffness_ratio * pair.kn
                 };
-                let t1 = nrm.cross(&if nrm.x.abs() < 0.9 {
-                    Vector3::x()
-                } else {
-                    Vector3::y()
-                })
-                .normalize();
+                let t1 = nrm
+                    .cross(&if nrm.x.abs() < 0.9 {
+                        Vector3::x()
+                    } else {
+                        Vector3::y()
+                    })
+                    .normalize();
                 let t2 = nrm.cross(&t1);
                 let gi = contact_map(-1.0, &nrm, p.radius[i] / self.scale);
                 let gj = contact_map(1.0, &nrm, p.radius[j] / self.scale);
