@@ -470,6 +470,7 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
     let mut failures: [Vec<Failure>; 2] = [Vec::new(), Vec::new()];
     let (mut scale, mut worst, mut worst_step, mut steps) = (0.0f64, 0.0f64, 0u64, 0u64);
     let mut unconverged_steps = 0u64;
+    let (mut worst_braced, mut worst_braced_step) = (0.0f64, 0u64);
     for chunk in bytes
         .chunks_exact(per_step)
         .take(usize::try_from(max_steps).unwrap_or(usize::MAX))
@@ -504,6 +505,25 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
         if gap > worst {
             (worst, worst_step) = (gap, steps);
         }
+        // The same over the particles with at least three intact bonds in both: those not
+        // free to roll about their neighbours (bonds carry no moment).
+        let intact = |agg: &BondedAggregate| {
+            let mut count = vec![0usize; n];
+            for b in agg.bonds().iter().filter(|b| b.broken.is_none()) {
+                for i in b.particles {
+                    count[i as usize] += 1;
+                }
+            }
+            count
+        };
+        let (ca, cb) = (intact(&aggs[0]), intact(&aggs[1]));
+        let braced_gap = (0..n)
+            .filter(|&i| ca[i] >= 3 && cb[i] >= 3)
+            .map(|i| (aggs[0].positions()[i] - aggs[1].positions()[i]).norm())
+            .fold(0.0, f64::max);
+        if braced_gap > worst_braced {
+            (worst_braced, worst_braced_step) = (braced_gap, steps);
+        }
         steps += 1;
     }
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
@@ -529,6 +549,10 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
     println!(
         "  steps where either did not converge: {unconverged_steps}; displacement scale {scale:.3e} m; largest position difference {worst:.3e} m = {:.2e} of the scale (step {worst_step})",
         worst / scale.max(f64::MIN_POSITIVE)
+    );
+    println!(
+        "  over particles with >= 3 intact bonds in both: largest position difference {worst_braced:.3e} m = {:.2e} of the scale (step {worst_braced_step})",
+        worst_braced / scale.max(f64::MIN_POSITIVE)
     );
     let same = failures[0] == failures[1];
     println!("  broken bonds (step, bond, mode) identical: {same}");
