@@ -11,15 +11,18 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum Relaxation {
-    /// Default. Up to `implicit_iterations` Newton iterations on the static equilibrium with
+    /// Up to `implicit_iterations` Newton iterations on the static equilibrium with
     /// the tangent stiffness of the bonded network (bonds, contacts, walls; sparse Cholesky,
     /// kept from call to call while it still reduces the residual), steps limited to
     /// `implicit_step_limit`, bonds breaking only at equilibrium states; a Newton step that
     /// does not reduce the unbalanced force is undone, and explicit steps (as `explicit`)
-    /// finish the relaxation from there. Same criterion as `explicit`.
-    #[default]
+    /// finish the relaxation from there. Same criterion as `explicit`. Not the default: its
+    /// equilibria and broken bonds do not yet agree with `explicit` (docs/dem.md,
+    /// "Relaxation").
     Implicit,
-    /// Explicit time steps with Cundall local damping (thesis 6.1, Yade), until xi is met.
+    /// Default. Explicit time steps with Cundall local damping (thesis 6.1, Yade), until xi
+    /// is met.
+    #[default]
     Explicit,
 }
 
@@ -66,7 +69,7 @@ pub struct DemConfig {
     pub time_step_safety: f64,
     /// Verlet skin of the neighbour list as a fraction of the mean radius (-). Default 0.2.
     pub neighbour_skin: f64,
-    /// How each equilibrium is reached: `implicit` (default) or `explicit`.
+    /// How each equilibrium is reached: `explicit` (default) or `implicit`.
     pub relaxation: Relaxation,
     /// `implicit`: largest displacement of a particle in one Newton iteration, as a fraction
     /// of the mean radius (-). Keeps the linearised steps of a sphere rolling about its
@@ -108,7 +111,7 @@ impl Default for DemConfig {
             density_scaling: true,
             time_step_safety: 0.5,
             neighbour_skin: 0.2,
-            relaxation: Relaxation::Implicit,
+            relaxation: Relaxation::Explicit,
             implicit_step_limit: 1e-3,
             implicit_iterations: 8,
             implicit_refresh_ratio: 0.95,
