@@ -1,10 +1,15 @@
 //! `[packing]` section: how `dem-proc generate` builds an aggregate (thesis 4.1, Tab. 4.1).
 //!
-//! A loose cloud at `initial_porosity` is placed in a W x D x H box; radii grow by up to
-//! `growth_factor` every `growth_interval` steps with the walls fixed and friction
-//! `compaction_friction_deg` until the mean wall stress reaches `confining_pressure`; then the
-//! friction becomes `final_friction_deg` and the walls are servo-controlled until equilibrium.
-//! Contact stiffness, density, damping and time step come from `[dem]`.
+//! A loose cloud at `initial_porosity` is placed in a W x D x H box. Stage 1 (friction
+//! `compaction_friction_deg`, walls fixed): every `growth_interval` steps a radius servo
+//! multiplies all radii so as to close the gap between the mean wall stress and
+//! `confining_pressure` (growing below it, shrinking above it), by at most `growth_factor` while
+//! the cloud is a gas and at most the strain of `quasi_static_inertial_number` once a contact
+//! network carries load. Stage 2: friction `final_friction_deg`, radii fixed, each wall
+//! servo-controlled towards the confining pressure at a bounded speed. Each stage ends when the
+//! stresses are within `stress_tolerance` and xi below `unbalanced_force_tolerance` at
+//! `equilibrium_checks` consecutive checks. Contact stiffness, density and damping come from
+//! `[dem]`; masses are not density-scaled unless `density_scaling` is set.
 //!
 //! ```toml
 //! [packing]
@@ -60,13 +65,30 @@ pub struct PackingConfig {
     pub radius_spread: f64,
     /// Porosity of the loose cloud (-), thesis Eq. 4.1. Default 0.7.
     pub initial_porosity: f64,
-    /// Largest radius multiplier of one growth event (-), > 1. Default 1.001 (thesis 4.1).
+    /// Largest radius multiplier of one growth event while the cloud is a gas (-), > 1.
+    /// Default 1.001 (thesis 4.1's enlargement factor).
     pub growth_factor: f64,
     /// DEM steps between two growth events. Default 10.
     pub growth_interval: u64,
+    /// Inertial number I = eps_dot d sqrt(rho / p) of the radius growth at the confining
+    /// pressure p once the packing carries load (-): the growth strain per event is at most
+    /// I dt growth_interval / (d sqrt(rho / p)), d the mean diameter. Default 1e-3.
+    pub quasi_static_inertial_number: f64,
+    /// Interactions carrying force (pairs and wall contacts) per particle from which growth is
+    /// quasi-static (-); below it the cloud is a gas and grows by up to `growth_factor` per
+    /// event. Default 1 (a contact network forms; a jammed packing has 2-3).
+    pub quasi_static_from_contacts: f64,
+    /// Radius servo gain (-): a growth event corrects this fraction of the stress gap
+    /// (p - sigma) / K, K the affine stiffness d sigma / d ln R of the current contacts.
+    /// Default 0.5.
+    pub radius_servo_gain: f64,
+    /// Density scaling while generating (see `[dem] density_scaling`). Default false: the
+    /// growth rate and the inertial number refer to the real masses.
+    pub density_scaling: bool,
     /// Target mean wall stress (Pa). Default 275e3 Pa (Tab. 4.1).
     pub confining_pressure: f64,
-    /// Friction angle while the radii grow (degrees). Default 9 deg (thesis 4.1).
+    /// Friction angle while the radii grow (degrees). Default 9 deg (thesis 4.1). With 0 deg
+    /// the packings come out as dense as Tab. 4.5 says (docs/packing.md), at 4-6 x the steps.
     pub compaction_friction_deg: f64,
     /// Friction angle of the final servo-controlled stage (degrees). Default 30 deg.
     pub final_friction_deg: f64,
@@ -79,6 +101,11 @@ pub struct PackingConfig {
     pub stress_tolerance: f64,
     /// Unbalanced force ratio xi that ends each stage (-). Default 0.01.
     pub unbalanced_force_tolerance: f64,
+    /// Consecutive checks (every `growth_interval` steps in stage 1, `[dem] check_interval` in
+    /// stage 2) at which the end condition of a stage must hold (-). A single check can catch
+    /// a wall impact of a loose cloud that happens to be at the target stress while most
+    /// particles carry no force (xi ~ 0). Default 10.
+    pub equilibrium_checks: u64,
     /// Upper bound on DEM steps of the whole generation. Default 2000000.
     pub max_steps: u64,
     /// Random placement attempts per particle before the cloud is declared too dense.
@@ -107,6 +134,10 @@ impl Default for PackingConfig {
             initial_porosity: 0.7,
             growth_factor: 1.001,
             growth_interval: 10,
+            quasi_static_inertial_number: 1e-3,
+            quasi_static_from_contacts: 1.0,
+            radius_servo_gain: 0.5,
+            density_scaling: false,
             confining_pressure: 275e3,
             compaction_friction_deg: 9.0,
             final_friction_deg: 30.0,
@@ -114,6 +145,7 @@ impl Default for PackingConfig {
             servo_max_step: 1e-5,
             stress_tolerance: 0.01,
             unbalanced_force_tolerance: 0.01,
+            equilibrium_checks: 10,
             max_steps: 2_000_000,
             placement_attempts: 100_000,
             placement_min_scale: 0.5,
@@ -171,6 +203,24 @@ impl PackingConfig {
                 "must be >= 1",
             ));
         }
+        require_positive(
+            "packing.quasi_static_inertial_number",
+            self.quasi_static_inertial_number,
+        )?;
+        require_positive(
+            "packing.quasi_static_from_contacts",
+            self.quasi_static_from_contacts,
+        )?;
+        if !(self.radius_servo_gain.is_finite()
+            && self.radius_servo_gain > 0.0
+            && self.radius_servo_gain <= 1.0)
+        {
+            return Err(ConfigError::invalid(
+                "packing.radius_servo_gain",
+                self.radius_servo_gain,
+                "must be in (0, 1]",
+            ));
+        }
         require_positive("packing.confining_pressure", self.confining_pressure)?;
         require_angle(
             "packing.compaction_friction_deg",
@@ -190,6 +240,13 @@ impl PackingConfig {
             "packing.unbalanced_force_tolerance",
             self.unbalanced_force_tolerance,
         )?;
+        if self.equilibrium_checks == 0 {
+            return Err(ConfigError::invalid(
+                "packing.equilibrium_checks",
+                self.equilibrium_checks,
+                "must be >= 1",
+            ));
+        }
         if self.max_steps == 0 {
             return Err(ConfigError::invalid(
                 "packing.max_steps",
