@@ -1,5 +1,5 @@
 //! Generated packings against thesis Tab. 4.5 (small cases; the big ones are measured with the
-//! release binary, see docs/dem.md).
+//! release binary, see docs/packing.md).
 
 use run_config::RunConfig;
 use std::path::Path;
@@ -15,8 +15,9 @@ fn check_case(name: &str, thesis_mean_radius: f64) {
     let r = &g.report;
     assert_eq!(r.particles as u64, cfg.packing.particles);
     let rel = (r.mean_radius - thesis_mean_radius) / thesis_mean_radius;
+    // Issue 18: within 2 % of Tab. 4.5.
     assert!(
-        rel.abs() < 0.05,
+        rel.abs() < 0.02,
         "{name}: mean radius {:.4} mm vs thesis {:.4} mm ({:+.1} %)",
         r.mean_radius * 1e3,
         thesis_mean_radius * 1e3,
@@ -31,13 +32,39 @@ fn check_case(name: &str, thesis_mean_radius: f64) {
         );
     }
     assert!(r.compaction.unbalanced_force_ratio < cfg.packing.unbalanced_force_tolerance);
-    // Every sphere finite and inside the box (up to the tiny wall overlap at 275 kPa).
+    // Stage 1 ended held at the target by the radius servo, in equilibrium; its quasi-static
+    // part never grew faster than the configured inertial number.
+    let growth = &r.compaction.growth;
+    assert!((growth.mean_stress - target).abs() <= cfg.packing.stress_tolerance * target);
+    assert!(growth.unbalanced_force_ratio < cfg.packing.unbalanced_force_tolerance);
+    assert!(growth.quasi_static_from_step > 0 && growth.inertial_number.samples > 0);
+    assert!(
+        growth.inertial_number.max <= cfg.packing.quasi_static_inertial_number * (1.0 + 1e-9),
+        "{:?}",
+        growth.inertial_number
+    );
+    // The contact counts of the report are those after the last stage.
+    let last = &r.compaction.final_stage.census;
+    assert_eq!(last.contacts, r.bonds_at_detection_factor_1);
+    assert_eq!(last.rattlers, r.rattlers);
+    assert!(growth.census.contacts > 0 && last.contacts > 0);
+    // Every sphere finite and inside the final wall box (up to the tiny wall overlap at
+    // 275 kPa). The stage-2 servo moves each wall: the box keeps the requested size to within
+    // the reported wall strain (Mono 37, 37 spheres three diameters across, rearranges most:
+    // 2.8 % with seed 37; Mono 100 3e-5).
     let size = [cfg.packing.width, cfg.packing.depth, cfg.packing.height];
+    let strain = r.compaction.final_stage.max_wall_strain;
+    assert!(strain < 0.05, "walls moved by {strain} of the box");
+    for (k, side) in size.iter().enumerate() {
+        let (lo, hi) = (r.walls_lo[k], r.walls_hi[k]);
+        let moved = lo.abs().max((hi - side).abs());
+        assert!(moved <= strain * (hi - lo) * (1.0 + 1e-9));
+    }
     for s in g.packing.spheres() {
         assert!(s.radius.is_finite() && s.centre.iter().all(|c| c.is_finite()));
-        for (x, side) in s.centre.iter().zip(size) {
-            assert!(x - s.radius > -1e-3 * s.radius, "{s:?}");
-            assert!(x + s.radius < side + 1e-3 * s.radius, "{s:?}");
+        for (k, x) in s.centre.iter().enumerate() {
+            assert!(x - s.radius > r.walls_lo[k] - 1e-3 * s.radius, "{s:?}");
+            assert!(x + s.radius < r.walls_hi[k] + 1e-3 * s.radius, "{s:?}");
         }
     }
     // Porosity as defined in the report.

@@ -6,7 +6,7 @@ mod placement;
 mod report;
 mod sizes;
 
-pub use compaction::{compact, CompactionOutcome};
+pub use compaction::{compact, CompactionOutcome, ContactCensus, FinalStage, GrowthStage, Sampled};
 pub use placement::place_randomly;
 pub use report::{generate, Generated, PackingReport, Porosity};
 pub(crate) use sizes::sphere_volume;

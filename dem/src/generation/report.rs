@@ -1,7 +1,7 @@
 //! [`generate`]: the whole generation, and the `packing.json` summary it produces.
 
 use super::{compact, initial_radii, place_randomly, sphere_volume, CompactionOutcome};
-use crate::engine::{Particles, Simulation, Walls};
+use crate::engine::{Inertia, Material, Particles, Simulation, Walls};
 use crate::error::GenerationError;
 use protocol::packing::{Packing, Sphere};
 use rand::SeedableRng;
@@ -55,17 +55,20 @@ pub struct PackingReport {
     pub max_radius: f64,
     /// Radius below which half the solid volume lies (m).
     pub volume_median_radius: f64,
-    /// 2 x particle-particle bonds / N at detection factor 1.0 (walls not counted).
+    /// 2 x particle-particle bonds / N at detection factor 1.0 (walls not counted), at the end;
+    /// `compaction.growth.census` has the same after the growth stage.
     pub coordination_number: f64,
     /// Particle pairs with centre distance <= 1.0 (R1 + R2): the bonds `dem-proc serve` makes
     /// with the default detection factor.
     pub bonds_at_detection_factor_1: usize,
-    /// Particles without any particle contact (rattlers).
+    /// Particles without any particle contact (rattlers): they get no bond.
     pub rattlers: usize,
+    /// `rattlers` / N (-).
+    pub rattler_share: f64,
     /// Porosity of the loose cloud actually placed (-): `initial_porosity` unless the cloud had
     /// to be shrunk to fit.
     pub initial_porosity_used: f64,
-    /// Steps, stresses and xi of the compaction.
+    /// Steps, stresses, xi, inertial number and contacts of the two compaction stages.
     pub compaction: CompactionOutcome,
     /// The `[packing]` section used.
     pub packing_config: PackingConfig,
@@ -111,11 +114,17 @@ pub fn generate(
     let initial_porosity_used =
         1.0 - radii.iter().map(|&r| sphere_volume(r)).sum::<f64>() / cfg.box_volume();
     let r_mean0 = sizes.radii.iter().sum::<f64>() / sizes.radii.len() as f64;
-    let mut sim = Simulation::from_config(
+    // The masses of generation follow `[packing] density_scaling`, not `[dem]`'s.
+    let inertia = Inertia {
+        density_scaling: cfg.density_scaling,
+        ..Inertia::from_config(dem)
+    };
+    let mut sim = Simulation::new(
         Particles::new(centres, radii),
         Walls::box_faces([0.0; 3], size, true),
-        dem,
-        cfg.compaction_friction_deg.to_radians().tan(),
+        Material::from_config(dem, cfg.compaction_friction_deg.to_radians().tan()),
+        inertia,
+        dem.local_damping,
         dem.neighbour_skin * r_mean0,
     );
     let compaction = compact(&mut sim, cfg, dem)?;
@@ -130,14 +139,8 @@ pub fn generate(
         })
         .collect();
     let packing = Packing::new(spheres)?;
-    sim.refresh_pairs();
-    let touching = sim.touching_pairs(1.0);
+    let census = compaction.final_stage.census.clone();
     let n = packing.len();
-    let mut contacts = vec![0usize; n];
-    for &(i, j, _) in &touching {
-        contacts[i as usize] += 1;
-        contacts[j as usize] += 1;
-    }
     let radii = &sim.particles.radius;
     let solid: f64 = radii.iter().map(|&r| sphere_volume(r)).sum();
     let (walls_lo, walls_hi) = sim.walls.bounds().ok_or(GenerationError::OpenBox {
@@ -190,9 +193,10 @@ pub fn generate(
         min_radius: by_size[0],
         max_radius: by_size[n - 1],
         volume_median_radius,
-        coordination_number: 2.0 * touching.len() as f64 / n as f64,
-        bonds_at_detection_factor_1: touching.len(),
-        rattlers: contacts.iter().filter(|&&c| c == 0).count(),
+        coordination_number: census.coordination_number,
+        bonds_at_detection_factor_1: census.contacts,
+        rattlers: census.rattlers,
+        rattler_share: census.rattler_share,
         initial_porosity_used,
         compaction,
         packing_config: cfg.clone(),
