@@ -30,8 +30,7 @@ pub enum MassExchangeArea {
     Void,
 }
 
-/// How the vapour diffusion system is solved at each step (`direct` and `bordered` are exact up
-/// to rounding, `pcg` to its tolerance).
+/// How the vapour diffusion system is solved at each step (both exact up to rounding).
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum LinearSolver {
@@ -40,10 +39,8 @@ pub enum LinearSolver {
     /// factor is refreshed when its cost model says so or `border_size` pores have accumulated.
     #[default]
     Bordered,
-    /// Conjugate gradients warm-started from the previous step's solution and preconditioned by
-    /// a sparse Cholesky factor that is refreshed only when the iteration count grows.
-    Pcg,
-    /// Sparse Cholesky refactorisation (symbolic part reused) and a direct solve every step.
+    /// Sparse Cholesky refactorisation (symbolic part reused) and a direct solve every step: the
+    /// reference the tests compare `bordered` against, 50-100 times slower.
     Direct,
 }
 
@@ -75,14 +72,9 @@ pub struct DryingConfig {
     /// cospherical cells coincide, so L = 0 occurs. Default 1e-9 m (about 1e-5 of a particle
     /// radius, so it only touches degenerate throats).
     pub min_throat_length_m: f64,
-    /// Height H of the main aggregate (m) used for the saturation-profile slices when the network
-    /// does not record it (`network.json` key `aggregate_height`). Unset by default, in which case
-    /// the extent of the main pores' power-centre heights is used.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub aggregate_height_m: Option<f64>,
     /// Number of saturation-profile slices (thesis Ch. 4 uses six). Default 6.
     pub profile_slices: usize,
-    /// Solver of the vapour diffusion system: `bordered` (default), `pcg` or `direct`.
+    /// Solver of the vapour diffusion system: `bordered` (default) or `direct`.
     pub linear_solver: LinearSolver,
     /// `bordered`: most emptied pores bordered onto a factor before it is refreshed. The
     /// solver also refreshes earlier when its cost model says a new factor is cheaper than
@@ -90,15 +82,6 @@ pub struct DryingConfig {
     /// would pass 128 MiB, so this is only a cap. Default 1 000 000 (the cost model decides:
     /// Mono 1600 dries in 5.6 s CPU instead of 7.4 s with a cap of 64).
     pub border_size: usize,
-    /// `pcg`: stop when the residual 2-norm is below this fraction of the right-hand side's.
-    /// Default 1e-12.
-    pub pcg_relative_tolerance: f64,
-    /// `pcg`: refresh the Cholesky preconditioner after a solve that needed at least this many
-    /// iterations. Default 6.
-    pub pcg_refactor_iterations: usize,
-    /// `pcg`: iteration cap of one solve; reaching it falls back to a fresh factorisation and a
-    /// direct solve. Default 200.
-    pub pcg_max_iterations: usize,
 }
 
 impl Default for DryingConfig {
@@ -115,13 +98,9 @@ impl Default for DryingConfig {
             liquid_density_kg_m3: 997.0,
             mass_exchange_area: MassExchangeArea::Facet,
             min_throat_length_m: 1.0e-9,
-            aggregate_height_m: None,
             profile_slices: 6,
             linear_solver: LinearSolver::Bordered,
             border_size: 1_000_000,
-            pcg_relative_tolerance: 1.0e-12,
-            pcg_refactor_iterations: 6,
-            pcg_max_iterations: 200,
         }
     }
 }
@@ -176,9 +155,6 @@ impl DryingConfig {
         require_positive("drying.surface_tension_n_m", self.surface_tension_n_m)?;
         require_positive("drying.liquid_density_kg_m3", self.liquid_density_kg_m3)?;
         require_positive("drying.min_throat_length_m", self.min_throat_length_m)?;
-        if let Some(h) = self.aggregate_height_m {
-            require_positive("drying.aggregate_height_m", h)?;
-        }
         if self.profile_slices == 0 {
             return Err(ConfigError::invalid(
                 "drying.profile_slices",
@@ -191,28 +167,6 @@ impl DryingConfig {
                 "drying.border_size",
                 self.border_size,
                 "must be at least 1",
-            ));
-        }
-        let tol = self.pcg_relative_tolerance;
-        if !(tol.is_finite() && tol > 0.0 && tol < 1.0) {
-            return Err(ConfigError::invalid(
-                "drying.pcg_relative_tolerance",
-                tol,
-                "must be in (0, 1)",
-            ));
-        }
-        if self.pcg_refactor_iterations == 0 {
-            return Err(ConfigError::invalid(
-                "drying.pcg_refactor_iterations",
-                self.pcg_refactor_iterations,
-                "must be at least 1",
-            ));
-        }
-        if self.pcg_max_iterations < self.pcg_refactor_iterations {
-            return Err(ConfigError::invalid(
-                "drying.pcg_max_iterations",
-                self.pcg_max_iterations,
-                "must be at least drying.pcg_refactor_iterations",
             ));
         }
         Ok(())
@@ -236,12 +190,11 @@ mod tests {
     #[test]
     fn drying_keys_parse_and_bad_values_are_named() {
         let cfg = RunConfig::from_toml_str(
-            "[drying]\nmass_exchange_area = \"void\"\nlinear_solver = \"direct\"\naggregate_height_m = 0.0045\n",
+            "[drying]\nmass_exchange_area = \"void\"\nlinear_solver = \"direct\"\n",
         )
         .unwrap();
         assert_eq!(cfg.drying.mass_exchange_area, MassExchangeArea::Void);
         assert_eq!(cfg.drying.linear_solver, LinearSolver::Direct);
-        assert_eq!(cfg.drying.aggregate_height_m, Some(0.0045));
         let err = RunConfig::from_toml_str("[drying]\nsaturation_vapour_pressure_pa = 2e5\n")
             .unwrap_err()
             .to_string();

@@ -308,6 +308,8 @@ impl BondedAggregate {
             match b.failure.mode {
                 BreakMode::Tension => self.damage.broken_tension += 1,
                 BreakMode::Shear => self.damage.broken_shear += 1,
+                // This DEM's break rule always knows the mode (model.md 7).
+                BreakMode::Unknown => {}
             }
             self.bonds[b.bond.index()].broken = Some(b.failure.mode);
         }

@@ -4,14 +4,14 @@ use super::entry_radius::{
     inscribed_radius_one_wall, inscribed_radius_two_walls, EntryRadiusSource, TriangleThroat,
 };
 use super::geometry::{
-    cell_solid_volume, cell_volume, dot, facet_geometry, interior_facet_geometry, norm,
-    power_centre, scale, sub, tetrahedron_volumes, FacetGeometry, Vertex,
+    cell_solid_volume, cell_volume, facet_geometry, interior_facet_geometry, power_centre,
+    tetrahedron_volumes, FacetGeometry, Vec3, Vertex,
 };
 use super::layout::{layout, Layout};
 use super::{
-    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, FIRST_WALL_ID, NO_THROAT,
-    TOP_WALL,
+    EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Region, Throat, ThroatId, VertexId, Wall,
 };
+use geometry::CellId;
 use protocol::packing::Packing;
 use run_config::NetworkConfig;
 use serde::Serialize;
@@ -27,12 +27,9 @@ pub struct StageTimings {
     pub triangulate: f64,
     /// Pores: power centres, cell and void volumes.
     pub pores: f64,
-    /// Throats: facet geometry, cross-sections, lengths and, since both are computed in one pass
-    /// over the facets, the entry radii.
+    /// Throats: facet geometry, cross-sections, lengths and entry radii (one pass over the
+    /// facets: the MS-P solve reuses the facet's edges and angles).
     pub throats: f64,
-    /// Entry radii alone: zero since they are computed in the throat pass (kept for the
-    /// `network.json` schema).
-    pub entry_radii: f64,
     /// Everything.
     pub total: f64,
 }
@@ -42,15 +39,15 @@ pub trait CellLike {
     /// Vertex indices into the point list (spheres then the six walls); an index past the
     /// point list is the infinite vertex.
     fn vertex_ids(&self) -> [u32; 4];
-    /// Neighbour cell across the facet opposite each vertex (an index past the cells = none).
-    fn neighbour_ids(&self) -> [u32; 4];
+    /// Neighbour cell across the facet opposite each vertex (`None` on the hull).
+    fn neighbour_ids(&self) -> [Option<CellId>; 4];
 }
 
-impl CellLike for ([u32; 4], [u32; 4]) {
+impl CellLike for ([u32; 4], [Option<CellId>; 4]) {
     fn vertex_ids(&self) -> [u32; 4] {
         self.0
     }
-    fn neighbour_ids(&self) -> [u32; 4] {
+    fn neighbour_ids(&self) -> [Option<CellId>; 4] {
         self.1
     }
 }
@@ -59,7 +56,7 @@ impl CellLike for geometry::Cell {
     fn vertex_ids(&self) -> [u32; 4] {
         self.vertices
     }
-    fn neighbour_ids(&self) -> [u32; 4] {
+    fn neighbour_ids(&self) -> [Option<CellId>; 4] {
         self.neighbours
     }
 }
@@ -115,7 +112,7 @@ pub fn triangulate_layout(
         lay.box_max,
         cfg.wall_radius_factor,
     ));
-    geometry::triangulate(&points).map_err(|e| NetworkError::Triangulation(format!("{e:?}")))
+    Ok(geometry::triangulate(&points)?)
 }
 
 /// Threads the build uses by default: at most two (the machine class of the project), fewer if
@@ -140,7 +137,7 @@ pub fn assemble<C: CellLike + Sync>(
 struct Ctx<'a> {
     lay: &'a Layout,
     /// Centre and radius of each sphere (compact copy of `lay.spheres`).
-    balls: Vec<([f64; 3], f64)>,
+    balls: Vec<(Vec3, f64)>,
     /// Whether each sphere is in the boundary layer (one byte each: stays in cache).
     boundary_layer: Vec<bool>,
     n_spheres: u32,
@@ -157,17 +154,14 @@ impl Ctx<'_> {
         }
     }
 
-    fn network_id(&self, id: u32) -> u32 {
-        if id < self.n_spheres {
-            id
-        } else {
-            FIRST_WALL_ID + (id - self.n_spheres)
-        }
+    /// The network's id of point `id` of the triangulation input (spheres, then the walls).
+    fn network_id(&self, id: u32) -> VertexId {
+        network_vertex(id, self.n_spheres)
     }
 
     /// The pore of a cell, `None` for a cell with the infinite vertex or without a real sphere.
     /// The flag tells whether the power centre was degenerate (centroid used).
-    fn pore(&self, ids: [u32; 4], balls: &[([f64; 3], f64); 4]) -> Option<(Pore, bool)> {
+    fn pore(&self, ids: [u32; 4], balls: &[(Vec3, f64); 4]) -> Option<(Pore, bool)> {
         let (n_spheres, n_points) = (self.n_spheres, self.n_points);
         if ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres) {
             return None;
@@ -191,29 +185,29 @@ impl Ctx<'_> {
         } else {
             Region::Main
         };
-        let ambient = bl && ids.contains(&(n_spheres + TOP_WALL));
+        let ambient = bl && ids.contains(&(n_spheres + Wall::TOP.index() as u32));
         Some((
             Pore {
-                position,
+                position: position.into(),
                 cell_volume,
                 void_volume: cell_volume - solid_volume,
                 walls,
                 region,
                 ambient,
                 vertices: ids.map(|id| self.network_id(id)),
-                throats: [NO_THROAT; 4],
+                throats: [None; 4],
             },
             degenerate,
         ))
     }
 
     /// The cell's vertex balls (centre, radius; zero for walls).
-    fn balls_of(&self, ids: [u32; 4]) -> [([f64; 3], f64); 4] {
+    fn balls_of(&self, ids: [u32; 4]) -> [(Vec3, f64); 4] {
         ids.map(|id| {
             if id < self.n_spheres {
                 self.balls[id as usize]
             } else {
-                ([0.0; 3], 0.0)
+                (Vec3::zeros(), 0.0)
             }
         })
     }
@@ -224,10 +218,10 @@ impl Ctx<'_> {
     fn throat(
         &self,
         ids: [u32; 4],
-        balls: &[([f64; 3], f64); 4],
+        balls: &[(Vec3, f64); 4],
         j: usize,
         (pa, pb): (u32, u32),
-        (pos_a, pos_b): ([f64; 3], [f64; 3]),
+        (pos_a, pos_b): (Vec3, Vec3),
         cfg: &NetworkConfig,
     ) -> (Throat, EntryRadiusSource) {
         let facet = [(j + 1) % 4, (j + 2) % 4, (j + 3) % 4];
@@ -247,7 +241,7 @@ impl Ctx<'_> {
             let fv = facet_ids.map(|id| self.vertex(id));
             // Callers pass throat facets only (see `is_throat_facet`).
             let geom = facet_geometry(&fv).unwrap_or(FacetGeometry {
-                area_vector: [0.0; 3],
+                area_vector: Vec3::zeros(),
                 area: 0.0,
                 angles: [0.0; 3],
                 cross_sections: [0.0; 3],
@@ -261,28 +255,28 @@ impl Ctx<'_> {
                     Vertex::Sphere { centre, .. } => Some(centre),
                     Vertex::Wall { .. } => None,
                 })
-                .unwrap_or([0.0; 3]);
+                .unwrap_or_else(Vec3::zeros);
             let entry = entry_radius_of_facet(&fv, cfg.entry_radius_tolerance);
             (geom, anchor, entry)
         };
         // Orient the normal out of the cell (away from its vertex opposite the facet).
         let mut normal = if geom.area > 0.0 {
-            scale(geom.area_vector, 1.0 / geom.area)
+            geom.area_vector * (1.0 / geom.area)
         } else {
-            [0.0; 3]
+            Vec3::zeros()
         };
         let toward_opposite = match self.vertex(ids[j]) {
-            Vertex::Sphere { centre, .. } => sub(centre, anchor),
+            Vertex::Sphere { centre, .. } => centre - anchor,
             Vertex::Wall { axis, side, .. } => {
-                let mut e = [0.0; 3];
+                let mut e = Vec3::zeros();
                 e[axis] = side;
                 e
             }
         };
-        if dot(normal, toward_opposite) > 0.0 {
-            normal = scale(normal, -1.0);
+        if normal.dot(&toward_opposite) > 0.0 {
+            normal = -normal;
         }
-        let length = norm(sub(pos_b, pos_a));
+        let length = (pos_b - pos_a).norm();
         (
             Throat {
                 pores: [pa, pb],
@@ -291,7 +285,7 @@ impl Ctx<'_> {
                 facet_area: geom.area,
                 void_area: geom.void_area,
                 length,
-                normal,
+                normal: normal.into(),
                 spheres: facet_ids.map(|id| self.network_id(id)),
                 cross_sections: geom.cross_sections,
                 contact_lines: geom.contact_lines,
@@ -301,11 +295,23 @@ impl Ctx<'_> {
     }
 }
 
+/// The network's id of point `id` of the triangulation input: spheres `0..n_spheres`, then the
+/// six walls in [`Wall::ALL`] order.
+pub(crate) fn network_vertex(id: u32, n_spheres: u32) -> VertexId {
+    if id < n_spheres {
+        VertexId::sphere(id)
+    } else {
+        // Cells with the infinite vertex (`id >= n_spheres + 6`) never become pores.
+        VertexId::wall(Wall::ALL[(id - n_spheres) as usize])
+    }
+}
+
 /// Whether the facet with these vertex ids is a throat: not three walls, and not two walls of one
 /// axis (a box one sphere thick, no area in the wall limit) - exactly where [`facet_geometry`]
 /// gives `None`.
 fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
-    let mut axes = [u32::MAX; 3];
+    // The axes of the facet's wall vertices, the first `n` entries.
+    let mut axes = [0; 3];
     let mut n = 0;
     for &id in &facet_ids {
         if id >= n_spheres {
@@ -322,6 +328,11 @@ fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
 
 /// Cells or throats per gather block: the loads of a block are issued before its arithmetic.
 const BLOCK: usize = 32;
+
+/// `pore_of` a cell that is no pore (a cell with the infinite vertex or only walls). A named
+/// sentinel rather than an `Option`: the table has one entry per cell (6.5e6 at 1e6 spheres)
+/// and `Option<u32>` would double it; pore ids stay below it (`u32` throat and pore ids).
+const NO_PORE: u32 = u32::MAX;
 
 /// One throat to build: the cell it is seen from (its lower pore), the facet, the two pores.
 #[derive(Clone, Copy)]
@@ -369,7 +380,7 @@ fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T + Sync) -> V
 /// throats, their ids, the pores' throat lists: memory access only, so the random accesses to
 /// neighbour cells overlap), then one pass over the plan computing facet geometry, normal,
 /// length and entry radius together (the MS-P solve reuses the facet's edges and angles).
-/// `timings.throats` covers both passes, `timings.entry_radii` is zero (merged into throats).
+/// `timings.throats` covers both passes.
 pub fn assemble_with_threads<C: CellLike + Sync>(
     lay: &Layout,
     cells: &[C],
@@ -381,7 +392,11 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     let n_spheres = lay.spheres.len() as u32;
     let ctx = Ctx {
         lay,
-        balls: lay.spheres.iter().map(|s| (s.centre, s.radius)).collect(),
+        balls: lay
+            .spheres
+            .iter()
+            .map(|s| (Vec3::from(s.centre), s.radius))
+            .collect(),
         boundary_layer: lay
             .spheres
             .iter()
@@ -394,7 +409,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
 
     // Pores, per range of cells; `pore_of` holds range-local ids until the offsets are known.
     let t = Instant::now();
-    let mut pore_of = vec![u32::MAX; cells.len()];
+    let mut pore_of = vec![NO_PORE; cells.len()];
     let cell_ranges = split_ranges(cells.len(), threads);
     let mut items = Vec::with_capacity(threads);
     let mut rest = pore_of.as_mut_slice();
@@ -411,7 +426,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
             for (b, block) in cells[range].chunks(BLOCK).enumerate() {
                 // Gather first: independent loads, so the cache misses overlap.
                 let mut ids = [[0u32; 4]; BLOCK];
-                let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+                let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
                 for (k, cell) in block.iter().enumerate() {
                     ids[k] = cell.vertex_ids();
                 }
@@ -435,7 +450,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         let offset = pores.len() as u32;
         if offset > 0 {
             for p in &mut pore_of[r.clone()] {
-                if *p != u32::MAX {
+                if *p != NO_PORE {
                     *p += offset;
                 }
             }
@@ -451,15 +466,15 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     // Throats: the plan, in the order of the cells (ids as in a single loop over the cells).
     let t = Instant::now();
     let mut plan: Vec<PlannedThroat> = Vec::with_capacity(2 * pores.len());
-    let mut owned: Vec<(u32, u32, u32)> = Vec::with_capacity(4 * BLOCK);
+    let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
     for (b, block) in cells.chunks(BLOCK).enumerate() {
         let first = b * BLOCK;
         // Gather the neighbours' pores (independent loads: the misses overlap).
-        let mut neighbour_pore = [[u32::MAX; 4]; BLOCK];
+        let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
         for (k, cell) in block.iter().enumerate() {
-            for (j, &n) in cell.neighbour_ids().iter().enumerate() {
-                if (n as usize) < cells.len() {
-                    neighbour_pore[k][j] = pore_of[n as usize];
+            for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
+                if let Some(n) = n {
+                    neighbour_pore[k][j] = pore_of[n.index()];
                 }
             }
         }
@@ -468,14 +483,17 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         for (k, cell) in block.iter().enumerate() {
             let c = first + k;
             let pa = pore_of[c];
-            if pa == u32::MAX {
+            if pa == NO_PORE {
                 continue;
             }
             let ids = cell.vertex_ids();
             let neighbours = cell.neighbour_ids();
             for j in 0..4 {
                 let pb = neighbour_pore[k][j];
-                if pb == u32::MAX || pb <= pa {
+                let Some(n) = neighbours[j] else {
+                    continue;
+                };
+                if pb == NO_PORE || pb <= pa {
                     continue;
                 }
                 let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
@@ -483,8 +501,8 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
                     continue;
                 }
                 let id = plan.len() as u32;
-                pores[pa as usize].throats[j] = id;
-                owned.push((neighbours[j], c as u32, id));
+                pores[pa as usize].throats[j] = ThroatId::new(id);
+                owned.push((n, c as u32, id));
                 plan.push(PlannedThroat {
                     cell: c as u32,
                     facet: j as u8,
@@ -493,24 +511,19 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
             }
         }
         // The other pore's side: which of the neighbour's facets faces this cell.
-        let mut back = [[0u32; 4]; 4 * BLOCK];
+        let mut back = [[None; 4]; 4 * BLOCK];
         for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
-            *slot = cells[n as usize].neighbour_ids();
+            *slot = cells[n.index()].neighbour_ids();
         }
         for (nb, &(n, c, id)) in back.iter().zip(&owned) {
-            if let Some(k) = nb.iter().position(|&x| x == c) {
-                let pb = pore_of[n as usize];
-                pores[pb as usize].throats[k] = id;
+            if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
+                let pb = pore_of[n.index()];
+                pores[pb as usize].throats[k] = ThroatId::new(id);
             }
         }
     }
-    let positions: Vec<[f64; 3]> = pores.iter().map(|p| p.position).collect();
-    let mean_radius = lay.spheres[..lay.main_count]
-        .iter()
-        .map(|s| s.radius)
-        .sum::<f64>()
-        / lay.main_count.max(1) as f64;
-    let min_length = cfg.min_throat_length_factor * mean_radius;
+    let positions: Vec<Vec3> = pores.iter().map(|p| Vec3::from(p.position)).collect();
+    let min_length = min_throat_length(lay, cfg);
     let parts = map_parallel(split_ranges(plan.len(), threads), |range| {
         let mut throats = Vec::with_capacity(range.len());
         let mut counts = EntryRadiusCounts::default();
@@ -518,12 +531,12 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         for block in plan[range].chunks(BLOCK) {
             // Gather first: independent loads, so the cache misses overlap.
             let mut ids = [[0u32; 4]; BLOCK];
-            let mut pos = [([0.0; 3], [0.0; 3]); BLOCK];
+            let mut pos = [(Vec3::zeros(), Vec3::zeros()); BLOCK];
             for (k, p) in block.iter().enumerate() {
                 ids[k] = cells[p.cell as usize].vertex_ids();
                 pos[k] = (positions[p.pores.0 as usize], positions[p.pores.1 as usize]);
             }
-            let mut balls = [[([0.0; 3], 0.0); 4]; BLOCK];
+            let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
             for k in 0..block.len() {
                 balls[k] = ctx.balls_of(ids[k]);
             }
@@ -535,12 +548,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
                     throat.length = min_length;
                     floored += 1;
                 }
-                match source {
-                    EntryRadiusSource::Root => counts.root += 1,
-                    EntryRadiusSource::LowerBound => counts.lower_bound += 1,
-                    EntryRadiusSource::UpperBound => counts.upper_bound += 1,
-                    EntryRadiusSource::Inscribed => counts.inscribed += 1,
-                }
+                counts.count(source);
                 throats.push(throat);
             }
         }
@@ -555,20 +563,73 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         } else {
             throats.extend(part);
         }
-        counts.root += c.root;
-        counts.lower_bound += c.lower_bound;
-        counts.upper_bound += c.upper_bound;
-        counts.inscribed += c.inscribed;
+        counts.add(&c);
         floored_lengths += floored;
     }
     timings.throats = t.elapsed().as_secs_f64();
-    timings.entry_radii = 0.0;
+    Ok(finish(
+        lay,
+        Parts {
+            pores,
+            throats,
+            hidden,
+            min_length,
+            floored_lengths,
+            degenerate_cells,
+            counts,
+        },
+    ))
+}
 
-    let mut hidden_spheres = hidden.to_vec();
+/// The throat-length floor: `min_throat_length_factor` x the mean radius of the main spheres.
+pub(crate) fn min_throat_length(lay: &Layout, cfg: &NetworkConfig) -> f64 {
+    let mean_radius = lay.spheres[..lay.main_count]
+        .iter()
+        .map(|s| s.radius)
+        .sum::<f64>()
+        / lay.main_count.max(1) as f64;
+    cfg.min_throat_length_factor * mean_radius
+}
+
+impl EntryRadiusCounts {
+    /// Counts one entry radius obtained by `source`.
+    pub(crate) fn count(&mut self, source: EntryRadiusSource) {
+        match source {
+            EntryRadiusSource::Root => self.root += 1,
+            EntryRadiusSource::LowerBound => self.lower_bound += 1,
+            EntryRadiusSource::UpperBound => self.upper_bound += 1,
+            EntryRadiusSource::Inscribed => self.inscribed += 1,
+        }
+    }
+
+    /// Adds the counts of another part of the network.
+    fn add(&mut self, other: &EntryRadiusCounts) {
+        self.root += other.root;
+        self.lower_bound += other.lower_bound;
+        self.upper_bound += other.upper_bound;
+        self.inscribed += other.inscribed;
+    }
+}
+
+/// What an assembly computed, besides the layout.
+pub(crate) struct Parts<'a> {
+    pub pores: Vec<Pore>,
+    pub throats: Vec<Throat>,
+    /// Triangulation input indices without a power cell (any order).
+    pub hidden: &'a [u32],
+    pub min_length: f64,
+    pub floored_lengths: u64,
+    pub degenerate_cells: u64,
+    pub counts: EntryRadiusCounts,
+}
+
+/// The network of the layout and the assembled parts.
+pub(crate) fn finish(lay: &Layout, parts: Parts) -> PoreNetwork {
+    let mut hidden_spheres = parts.hidden.to_vec();
     hidden_spheres.sort_unstable();
-    Ok(PoreNetwork {
-        pores,
-        throats,
+    PoreNetwork {
+        pores: parts.pores,
+        throats: parts.throats,
         spheres: lay.spheres.clone(),
         main_sphere_count: lay.main_count as u32,
         box_min: lay.box_min,
@@ -577,24 +638,24 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
         aggregate_height: lay.aggregate_height,
         boundary_layer_thickness: lay.bl_thickness,
         hidden_spheres,
-        min_throat_length: min_length,
-        floored_lengths,
-        degenerate_cells,
-        entry_radius_counts: counts,
-    })
+        min_throat_length: parts.min_length,
+        floored_lengths: parts.floored_lengths,
+        degenerate_cells: parts.degenerate_cells,
+        entry_radius_counts: parts.counts,
+    }
 }
 
 /// Centroid of the real vertices projected onto the cell's wall planes (fallback position).
-fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
-    let mut c = [0.0; 3];
+pub(crate) fn centroid(v: &[Vertex; 4]) -> Vec3 {
+    let mut c = Vec3::zeros();
     let mut n: f64 = 0.0;
     for x in v {
         if let Vertex::Sphere { centre, .. } = *x {
-            c = super::geometry::add(c, centre);
+            c += centre;
             n += 1.0;
         }
     }
-    let mut c = scale(c, 1.0 / n.max(1.0));
+    let mut c = c * (1.0 / n.max(1.0));
     for x in v {
         if let Vertex::Wall { axis, plane, .. } = *x {
             c[axis] = plane;
@@ -605,7 +666,7 @@ fn centroid(v: &[Vertex; 4]) -> [f64; 3] {
 
 /// Entry radius of a facet: MS-P for three real spheres, inscribed radius with walls.
 pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSource) {
-    let mut spheres = [([0.0; 3], 0.0); 3];
+    let mut spheres = [(Vec3::zeros(), 0.0); 3];
     let mut walls = [(0usize, 0.0, 0.0); 3];
     let (mut ns, mut nw) = (0, 0);
     for x in fv {
@@ -620,21 +681,24 @@ pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSou
             }
         }
     }
-    let dist = |p: [f64; 3], (axis, plane, side): (usize, f64, f64)| side * (plane - p[axis]);
+    let dist = |p: Vec3, (axis, plane, side): (usize, f64, f64)| side * (plane - p[axis]);
     match nw {
         0 => TriangleThroat::from_centres(
-            [spheres[0].0, spheres[1].0, spheres[2].0],
+            [
+                spheres[0].0.into(),
+                spheres[1].0.into(),
+                spheres[2].0.into(),
+            ],
             [spheres[0].1, spheres[1].1, spheres[2].1],
         )
         .entry_radius(tol),
         1 => {
             let w = walls[0];
             let (a, b) = (spheres[0], spheres[1]);
-            let ab = sub(b.0, a.0);
-            let mut along = ab;
+            let mut along = b.0 - a.0;
             along[w.0] = 0.0;
             let r =
-                inscribed_radius_one_wall([a.1, b.1], [dist(a.0, w), dist(b.0, w)], norm(along));
+                inscribed_radius_one_wall([a.1, b.1], [dist(a.0, w), dist(b.0, w)], along.norm());
             (r, EntryRadiusSource::Inscribed)
         }
         _ => {
