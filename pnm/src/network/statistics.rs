@@ -86,6 +86,15 @@ pub struct NetworkStatistics {
     pub main_void_volume: f64,
     /// Network porosity = main void volume / main cell volume.
     pub network_porosity: f64,
+    /// Volume of the aggregate box: box width x depth x aggregate height H (m^3), the volume
+    /// thesis 4.2 uses for porosity (H from the bottom and top spheres).
+    pub aggregate_volume: f64,
+    /// Main-network void volume / aggregate volume (-): Tab. 4.5's porosity read as the pore
+    /// volume of the main network (cells touching a boundary-layer sphere are not main, so the
+    /// void at the top surface is not counted).
+    pub void_porosity: f64,
+    /// 1 - (sum of the main spheres' volumes) / aggregate volume (-), for comparison.
+    pub solid_porosity: f64,
     /// Aggregate height H (m).
     pub aggregate_height: f64,
     /// Main pores' volume-equivalent radius (3 V / 4 pi)^(1/3) of the void volume (m).
@@ -129,6 +138,20 @@ pub fn compute(net: &PoreNetwork) -> NetworkStatistics {
     let particles = u64::from(net.main_sphere_count);
     let cell: f64 = main_pores.iter().map(|p| p.cell_volume).sum();
     let void: f64 = main_pores.iter().map(|p| p.void_volume).sum();
+    let aggregate_volume = (net.box_max[0] - net.box_min[0])
+        * (net.box_max[1] - net.box_min[1])
+        * net.aggregate_height;
+    let solid: f64 = net.spheres[..net.main_sphere_count as usize]
+        .iter()
+        .map(|s| 4.0 / 3.0 * PI * s.radius.powi(3))
+        .sum();
+    let fraction_of_aggregate = |v: f64| {
+        if aggregate_volume > 0.0 {
+            v / aggregate_volume
+        } else {
+            0.0
+        }
+    };
     let per = |n: usize| {
         if particles > 0 {
             n as f64 / particles as f64
@@ -152,6 +175,9 @@ pub fn compute(net: &PoreNetwork) -> NetworkStatistics {
         main_cell_volume: cell,
         main_void_volume: void,
         network_porosity: if cell > 0.0 { void / cell } else { 0.0 },
+        aggregate_volume,
+        void_porosity: fraction_of_aggregate(void),
+        solid_porosity: 1.0 - fraction_of_aggregate(solid),
         aggregate_height: net.aggregate_height,
         pore_radius: Summary::of(
             main_pores

@@ -207,6 +207,38 @@ fn network_volumes_tile_the_box() {
     }
 }
 
+/// Without a boundary layer the main cells tile the aggregate box, so the void porosity equals
+/// 1 - solid/box; with one, the cells at the top surface touch boundary-layer spheres and leave
+/// the main network, so the main void porosity is lower (thesis Tab. 4.5 vs the box porosity).
+#[test]
+fn network_void_porosity_against_the_solid_porosity() {
+    let packing = mono100();
+    let s = PoreNetwork::build(&packing, &no_bl(), None)
+        .unwrap()
+        .statistics();
+    assert!(
+        (s.void_porosity - s.solid_porosity).abs() <= 1e-6,
+        "{} vs {}",
+        s.void_porosity,
+        s.solid_porosity
+    );
+    let with_bl = PoreNetwork::build(&packing, &NetworkConfig::default(), None)
+        .unwrap()
+        .statistics();
+    assert_eq!(with_bl.solid_porosity, s.solid_porosity);
+    assert_eq!(with_bl.aggregate_volume, s.aggregate_volume);
+    assert!(
+        with_bl.void_porosity < s.void_porosity - 0.01,
+        "{} vs {}",
+        with_bl.void_porosity,
+        s.void_porosity
+    );
+    assert!(
+        (with_bl.void_porosity - with_bl.main_void_volume / with_bl.aggregate_volume).abs()
+            <= 1e-15
+    );
+}
+
 #[test]
 fn network_with_boundary_layer_regions_and_ambient() {
     let packing = mono100();
