@@ -9,9 +9,9 @@
 //! - the liquid stays in one main cluster: MLC ratio >= 0.9 at every step while S >= 0.4;
 //! - mass balance over the whole run and that the run ends dry.
 //!
-//! Measured on this network (docs/drying.md): rate ratio S=0.5 / S=0.9 = 0.97, 0.90 of the
-//! initial rate, smallest MLC ratio above S = 0.4 is 0.944, drying time 3.5 h (thesis: around
-//! 4.2 h for the small monodisperse aggregates).
+//! Measured on this network (the packing regenerated for issue 18, docs/packing.md): rate ratio
+//! S=0.5 / S=0.9 = 0.97, 0.91 of the initial rate, smallest MLC ratio above S = 0.4 is 0.938,
+//! drying time 3.5 h (thesis: around 4.2 h for the small monodisperse aggregates).
 
 use pnm::drying::{Dryer, DryingNetwork};
 use pnm::network::PoreNetwork;

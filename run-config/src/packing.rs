@@ -87,8 +87,12 @@ pub struct PackingConfig {
     pub density_scaling: bool,
     /// Target mean wall stress (Pa). Default 275e3 Pa (Tab. 4.1).
     pub confining_pressure: f64,
-    /// Friction angle while the radii grow (degrees). Default 9 deg (thesis 4.1). With 0 deg
-    /// the packings come out as dense as Tab. 4.5 says (docs/packing.md), at 4-6 x the steps.
+    /// Friction angle while the radii grow (degrees). Default 0 deg, a deviation from thesis
+    /// 4.1's 9 deg: grown quasi-statically at 9 deg the packings jam 6 % looser than Tab. 4.5
+    /// (Mono 1000: r 0.1745 mm, 2092 bonds, 6.5 % rattlers against 0.178 mm and 2537 bonds),
+    /// at 0 deg they match it (0.1777 mm, 2462 bonds, 2.5 %); Yade's growth by 1.001 per step
+    /// is dynamic and packs denser than its friction says. Costs 4-5 x the growth steps
+    /// (docs/packing.md).
     pub compaction_friction_deg: f64,
     /// Friction angle of the final servo-controlled stage (degrees). Default 30 deg.
     pub final_friction_deg: f64,
@@ -139,7 +143,7 @@ impl Default for PackingConfig {
             radius_servo_gain: 0.5,
             density_scaling: false,
             confining_pressure: 275e3,
-            compaction_friction_deg: 9.0,
+            compaction_friction_deg: 0.0,
             final_friction_deg: 30.0,
             servo_gain: 0.25,
             servo_max_step: 1e-5,
