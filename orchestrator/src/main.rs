@@ -12,6 +12,7 @@ mod damage;
 mod error;
 mod exchange;
 mod plots;
+mod report;
 mod results_dir;
 mod run;
 mod supervisor;
@@ -58,15 +59,29 @@ enum Command {
         #[arg(long)]
         run_id: Option<String>,
     },
+    /// Prints the summary of a finished (or stopped) run's results directory again.
+    Summary {
+        /// The results directory (holds run.json).
+        dir: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
     output::logging::init();
-    let Command::Run {
-        config,
-        out,
-        run_id,
-    } = Cli::parse().command;
+    let (config, out, run_id) = match Cli::parse().command {
+        Command::Run {
+            config,
+            out,
+            run_id,
+        } => (config, out, run_id),
+        Command::Summary { dir } => {
+            return if print_summary(&dir) {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(protocol::exit_code::INPUT)
+            };
+        }
+    };
     let finished = request(config, out, run_id).and_then(|request| {
         let out = request.out.clone();
         run::run(request).map(|outcome| (outcome, out))
@@ -78,6 +93,7 @@ fn main() -> ExitCode {
         }
         Ok((RunOutcome { steps, error: None }, out)) => {
             tracing::info!(steps, results = %out.display(), "run completed");
+            print_summary(&out);
             ExitCode::SUCCESS
         }
         Ok((
@@ -89,6 +105,7 @@ fn main() -> ExitCode {
         )) => {
             tracing::error!("{e}");
             tracing::error!(steps, results = %out.display(), "run stopped; results up to the last completed step are kept");
+            let _ = print_summary(&out);
             ExitCode::from(e.exit_code())
         }
     }
@@ -96,6 +113,33 @@ fn main() -> ExitCode {
 
 /// What `orchestrator run` was asked: the config given (or the built-in default with its
 /// embedded inputs), the results directory and the run id, with their defaults.
+/// Prints the summary of the results directory `dir` to stdout; `false` (and the reason
+/// logged) if its files cannot be read. After a run this never changes the run's exit code.
+fn print_summary(dir: &std::path::Path) -> bool {
+    match report::summarise(dir) {
+        Ok(text) => {
+            print!("{text}");
+            true
+        }
+        Err(e) => {
+            tracing::error!("no summary: {}", error_chain(&e));
+            false
+        }
+    }
+}
+
+/// An error and its sources on one line.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        source = s.source();
+    }
+    text
+}
+
 fn request(
     config: Option<PathBuf>,
     out: Option<PathBuf>,
