@@ -5,11 +5,8 @@ use dem::nalgebra::Vector3;
 use dem::BondedAggregate;
 use protocol::messages::BreakMode;
 use protocol::packing::{Packing, Sphere};
-use run_config::{DemConfig, Relaxation};
+use run_config::DemConfig;
 use std::f64::consts::PI;
-
-/// Both ways of reaching an equilibrium: every statics test runs on each.
-const RELAXATIONS: [Relaxation; 2] = [Relaxation::Explicit, Relaxation::Implicit];
 
 /// Spheres stacked on the z axis, each touching the one below, the first on z = 0.
 fn column(radii: &[f64]) -> Packing {
@@ -45,15 +42,12 @@ fn loaded_column_reaches_the_analytic_displacement() {
     // Bottom wall, then three bonds in series, with different radii: the top sphere sinks by
     // F (1/k_wall + 1/k_01 + 1/k_12) and the middle one by F (1/k_wall + 1/k_01).
     // Density scaling changes masses only, so both settings must reach the same statics.
-    for relaxation in RELAXATIONS {
-        for density_scaling in [true, false] {
-            let cfg = DemConfig {
-                density_scaling,
-                relaxation,
-                ..tight()
-            };
-            check_column(&cfg);
-        }
+    for density_scaling in [true, false] {
+        let cfg = DemConfig {
+            density_scaling,
+            ..tight()
+        };
+        check_column(&cfg);
     }
 }
 
@@ -96,17 +90,10 @@ fn check_column(cfg: &DemConfig) {
 #[test]
 fn bond_breaks_in_tension_at_fn_max_under_a_slow_ramp() {
     // Equal and opposite pulls on the two spheres (walls cannot pull): bond tension = load.
-    for relaxation in RELAXATIONS {
-        tension_ramp(relaxation);
-    }
-}
-
-fn tension_ramp(relaxation: Relaxation) {
     let r = 0.18e-3;
     let packing = column(&[r, r]);
     let cfg = DemConfig {
         max_iterations: 20_000,
-        relaxation,
         ..tight()
     };
     let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
@@ -305,17 +292,8 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
     let run = run_config::RunConfig::read(&path).unwrap();
     let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
-    for relaxation in RELAXATIONS {
-        unload(&g.packing, relaxation);
-    }
-}
-
-fn unload(packing: &Packing, relaxation: Relaxation) {
-    let cfg = DemConfig {
-        relaxation,
-        ..DemConfig::default()
-    };
-    let mut agg = BondedAggregate::new(packing, &cfg).unwrap();
+    let cfg = DemConfig::default();
+    let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
     let n = agg.particle_count();
     // Downward load of 1e-4 N plus a lateral part that varies from particle to particle.
     let forces: Vec<f64> = (0..n)
@@ -334,7 +312,7 @@ fn unload(packing: &Packing, relaxation: Relaxation) {
     // The bonded reference is the bond lengths at bonding; positions alone can also change
     // through the aggregate's zero-stiffness mechanisms (bonds carry no moment, so a sphere
     // held by one or two bonds can roll about its neighbours), which unloading does not undo.
-    let spheres = packing.spheres();
+    let spheres = g.packing.spheres();
     let mut bonds = Vec::new();
     for i in 0..n {
         for j in i + 1..n {
@@ -357,15 +335,10 @@ fn unload(packing: &Packing, relaxation: Relaxation) {
     agg.set_external_forces(&vec![0.0; 3 * n]).unwrap();
     let unloaded = agg.relax();
     assert!(unloaded.converged, "{unloaded:?}");
-    if relaxation == Relaxation::Explicit {
-        // Damped steps leave a residual of the order of the vanishing contact forces: only
-        // the absolute criterion can end them. (The Newton iterations of the implicit
-        // relaxation can also reach xi; the bound on the residual below holds for both.)
-        assert!(
-            unloaded.converged_absolute,
-            "xi alone should not be met here: {unloaded:?}"
-        );
-    }
+    assert!(
+        unloaded.converged_absolute,
+        "xi alone should not be met here: {unloaded:?}"
+    );
     assert!(
         unloaded.iterations < loaded.iterations.max(1000),
         "unloading took {} iterations, loading {}",
@@ -446,55 +419,4 @@ fn a_particle_whose_last_bond_breaks_is_held_from_then_on() {
         gap.abs() < 0.01 * r,
         "the spheres stay where the bond broke: gap {gap:e} m"
     );
-}
-
-#[test]
-fn one_and_two_threads_give_the_same_bytes() {
-    // Mono 37 at the calibration strength under a load that grows step by step until bonds
-    // break, with the threads used from the first particle on: positions, broken bonds and
-    // iteration counts must be the same bit for bit on 1 and 2 threads, for both relaxations.
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
-    let run = run_config::RunConfig::read(&path).unwrap();
-    let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
-    let n = g.packing.len();
-    for relaxation in RELAXATIONS {
-        let runs: Vec<_> = [1, 2]
-            .into_iter()
-            .map(|threads| {
-                let cfg = DemConfig {
-                    relaxation,
-                    threads,
-                    parallel_min_particles: 0,
-                    strength_scale: 1e-3,
-                    max_iterations: 50_000,
-                    ..DemConfig::default()
-                };
-                let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
-                let mut record = Vec::new();
-                for step in 1..=6 {
-                    let forces: Vec<f64> = (0..n)
-                        .flat_map(|i| {
-                            let s = (i as f64 * 0.7).sin();
-                            [4e-5 * s, -4e-5 * s, -1e-4 * step as f64]
-                        })
-                        .collect();
-                    agg.set_external_forces(&forces).unwrap();
-                    let out = agg.relax();
-                    record.push((out.iterations, out.broken.clone()));
-                }
-                let bits: Vec<u64> = agg
-                    .positions()
-                    .iter()
-                    .flat_map(|x| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
-                    .collect();
-                (bits, record, agg.damage())
-            })
-            .collect();
-        assert!(
-            runs[0].2.broken_tension + runs[0].2.broken_shear > 0,
-            "{relaxation:?}: the load should break bonds: {:?}",
-            runs[0].2
-        );
-        assert!(runs[0] == runs[1], "{relaxation:?}: 1 and 2 threads differ");
-    }
 }

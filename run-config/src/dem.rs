@@ -6,26 +6,6 @@
 use protocol::config::{require_positive, ConfigError};
 use serde::{Deserialize, Serialize};
 
-/// How `BondedAggregate::relax` reaches each quasi-static equilibrium (docs/dem.md,
-/// "Relaxation").
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Relaxation {
-    /// Up to `implicit_iterations` Newton iterations on the static equilibrium with
-    /// the tangent stiffness of the bonded network (bonds, contacts, walls; sparse Cholesky,
-    /// kept from call to call while it still reduces the residual), steps limited to
-    /// `implicit_step_limit`, bonds breaking only at equilibrium states; a Newton step that
-    /// does not reduce the unbalanced force is undone, and explicit steps (as `explicit`)
-    /// finish the relaxation from there. Same criterion as `explicit`. Not the default: its
-    /// equilibria and broken bonds do not yet agree with `explicit` (docs/dem.md,
-    /// "Relaxation").
-    Implicit,
-    /// Default. Explicit time steps with Cundall local damping (thesis 6.1, Yade), until xi
-    /// is met.
-    #[default]
-    Explicit,
-}
-
 /// `[dem]` settings. SI units; defaults are thesis Tab. 4.1 and model.md sec. 8.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -69,27 +49,6 @@ pub struct DemConfig {
     pub time_step_safety: f64,
     /// Verlet skin of the neighbour list as a fraction of the mean radius (-). Default 0.2.
     pub neighbour_skin: f64,
-    /// How each equilibrium is reached: `explicit` (default) or `implicit`.
-    pub relaxation: Relaxation,
-    /// `implicit`: largest displacement of a particle in one Newton iteration, as a fraction
-    /// of the mean radius (-). Keeps the linearised steps of a sphere rolling about its
-    /// neighbours short enough that the distance error of a straight step, ~ step^2 / (2 d),
-    /// stays far below a bond's breaking stretch. Default 1e-3.
-    pub implicit_step_limit: f64,
-    /// `implicit`: Newton iterations per relaxation; when they have not met the criterion,
-    /// explicit steps finish from their state (-). Default 8.
-    pub implicit_iterations: u64,
-    /// `implicit`: the stiffness factor is refreshed when one iteration leaves more than this
-    /// fraction of the mean unbalanced force (-). Default 0.95: a kept factor that still
-    /// reduces the residual is cheaper than a new one (Mono 1000 replay: 0.1 gives 314
-    /// factorisations in 1000 steps, 0.95 gives 43, at 2/3 of the CPU time).
-    pub implicit_refresh_ratio: f64,
-    /// Threads of the contact loop and the integration (>= 1). Results are bit-identical for
-    /// any count. Default 1 (a coupled run already has two processes on a 2-core machine).
-    pub threads: usize,
-    /// The threads are used only for aggregates of at least this many particles; below, the
-    /// cost of handing out the work exceeds the gain. Default 4000 (docs/dem.md, "Threads").
-    pub parallel_min_particles: usize,
 }
 
 impl Default for DemConfig {
@@ -111,12 +70,6 @@ impl Default for DemConfig {
             density_scaling: true,
             time_step_safety: 0.5,
             neighbour_skin: 0.2,
-            relaxation: Relaxation::Explicit,
-            implicit_step_limit: 1e-3,
-            implicit_iterations: 8,
-            implicit_refresh_ratio: 0.95,
-            threads: 1,
-            parallel_min_particles: 4000,
         }
     }
 }
@@ -176,21 +129,6 @@ impl DemConfig {
             ));
         }
         require_positive("dem.neighbour_skin", self.neighbour_skin)?;
-        require_positive("dem.implicit_step_limit", self.implicit_step_limit)?;
-        if !(self.implicit_refresh_ratio > 0.0 && self.implicit_refresh_ratio < 1.0) {
-            return Err(ConfigError::invalid(
-                "dem.implicit_refresh_ratio",
-                self.implicit_refresh_ratio,
-                "must be in (0, 1)",
-            ));
-        }
-        if self.threads == 0 {
-            return Err(ConfigError::invalid(
-                "dem.threads",
-                self.threads,
-                "must be >= 1",
-            ));
-        }
         Ok(())
     }
 

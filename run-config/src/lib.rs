@@ -23,7 +23,7 @@ mod drying;
 mod network;
 mod packing;
 
-pub use dem::{DemConfig, Relaxation};
+pub use dem::DemConfig;
 pub use drying::{DryingConfig, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN};
 pub use network::NetworkConfig;
 pub use packing::{PackingConfig, SizeDistribution};

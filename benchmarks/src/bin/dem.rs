@@ -16,14 +16,6 @@
 //!   with a force, mean interaction force, force scale of the absolute criterion, xi, max bond
 //!   utilisation, CPU seconds).
 //!
-//! - `dem compare RESULTS_DIR FORCES.bin [--tolerance T] [--strength-scale S] [--steps K]
-//!   [--threads N]`: relaxes two aggregates side by side under the same force sequence, one
-//!   by explicit steps and one by the implicit relaxation, both at tolerance T (default 1e-5);
-//!   reports the largest difference of their positions after every step against the
-//!   displacement scale (the largest displacement of the explicit run from the packing), the
-//!   broken bonds of each (bond, mode, coupling step) and whether they agree, xi and the CPU
-//!   time of each.
-//!
 //! References (thesis setup, Yade): ~27 s to generate Mono 1600, ~314 ns per interaction per
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
 
@@ -71,8 +63,7 @@ fn main() -> anyhow::Result<()> {
             _ => anyhow::bail!("usage: dem record RESULTS_DIR FORCES.bin"),
         },
         Some("replay") => replay(&args[1..]),
-        Some("compare") => compare(&args[1..]),
-        Some(other) => anyhow::bail!("unknown mode {other:?} (record, replay, compare, or none)"),
+        Some(other) => anyhow::bail!("unknown mode {other:?} (record, replay, or none)"),
     }
 }
 
@@ -136,8 +127,6 @@ fn record(dir: &Path, out: &Path) -> anyhow::Result<()> {
 struct ReplayStep {
     step: u64,
     iterations: u64,
-    /// Stiffness factorisations (implicit relaxation).
-    factorizations: u64,
     converged: bool,
     /// Converged by the absolute criterion while xi was not met.
     converged_absolute: bool,
@@ -168,27 +157,6 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         let value = it.next().with_context(|| format!("{a} needs a value"))?;
         match a.as_str() {
             "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
-            "--tolerance" => {
-                dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
-            }
-            "--max-iterations" => dem.max_iterations = value.parse().context("--max-iterations")?,
-            "--implicit-refresh-ratio" => {
-                dem.implicit_refresh_ratio = value.parse().context("--implicit-refresh-ratio")?
-            }
-            "--implicit-iterations" => {
-                dem.implicit_iterations = value.parse().context("--implicit-iterations")?
-            }
-            "--threads" => dem.threads = value.parse().context("--threads")?,
-            "--parallel-min-particles" => {
-                dem.parallel_min_particles = value.parse().context("--parallel-min-particles")?
-            }
-            "--relaxation" => {
-                dem.relaxation = match value.as_str() {
-                    "implicit" => run_config::Relaxation::Implicit,
-                    "explicit" => run_config::Relaxation::Explicit,
-                    other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
-                }
-            }
             "--steps" => max_steps = value.parse().context("--steps")?,
             "--csv" => csv = Some(CsvTable::create(Path::new(value))?),
             other => anyhow::bail!("unknown option {other:?}"),
@@ -227,7 +195,6 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
             table.push(&ReplayStep {
                 step: steps,
                 iterations: out.iterations,
-                factorizations: out.factorizations,
                 converged: out.converged,
                 converged_absolute: out.converged_absolute,
                 held_loaded: out.held_loaded,
@@ -404,155 +371,5 @@ fn generation_and_relaxation() -> anyhow::Result<()> {
         out.iterations,
         out.unbalanced_force_ratio,
     );
-    Ok(())
-}
-
-/// One bond failure of a replay: coupling step, bond, mode.
-type Failure = (u64, u32, protocol::messages::BreakMode);
-
-/// Relaxes an explicit and an implicit aggregate side by side under a recorded force sequence
-/// and reports how far apart their equilibria and their broken bonds are.
-fn compare(args: &[String]) -> anyhow::Result<()> {
-    let [dir, forces_path, rest @ ..] = args else {
-        anyhow::bail!(
-            "usage: dem compare RESULTS_DIR FORCES.bin [--tolerance T] [--strength-scale S] [--steps K] [--threads N]"
-        );
-    };
-    let (cfg, packing) = results_inputs(Path::new(dir))?;
-    let mut dem = cfg.dem.clone();
-    dem.unbalanced_force_tolerance = 1e-5;
-    let mut max_steps = u64::MAX;
-    let mut it = rest.iter();
-    while let Some(a) = it.next() {
-        let value = it.next().with_context(|| format!("{a} needs a value"))?;
-        match a.as_str() {
-            "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
-            "--tolerance" => {
-                dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
-            }
-            "--threads" => dem.threads = value.parse().context("--threads")?,
-            "--steps" => max_steps = value.parse().context("--steps")?,
-            other => anyhow::bail!("unknown option {other:?}"),
-        }
-    }
-    let bytes = std::fs::read(forces_path).with_context(|| format!("reading {forces_path}"))?;
-    let n = packing.len();
-    let per_step = 3 * n * 8;
-    if bytes.len() % per_step != 0 {
-        anyhow::bail!(
-            "{forces_path}: {} bytes is not a multiple of 3 x {n} f64",
-            bytes.len()
-        );
-    }
-    let names = ["explicit", "implicit"];
-    let mut aggs = Vec::new();
-    for relaxation in [
-        run_config::Relaxation::Explicit,
-        run_config::Relaxation::Implicit,
-    ] {
-        let cfg = DemConfig {
-            relaxation,
-            ..dem.clone()
-        };
-        aggs.push(BondedAggregate::new(&packing, &cfg)?);
-    }
-    let start = aggs[0].positions().to_vec();
-    let mut forces = vec![0.0; 3 * n];
-    let mut cpu = [0.0f64; 2];
-    let mut xi_max = [0.0f64; 2];
-    let mut failures: [Vec<Failure>; 2] = [Vec::new(), Vec::new()];
-    let (mut scale, mut worst, mut worst_step, mut steps) = (0.0f64, 0.0f64, 0u64, 0u64);
-    let mut unconverged_steps = 0u64;
-    let (mut worst_braced, mut worst_braced_step) = (0.0f64, 0u64);
-    for chunk in bytes
-        .chunks_exact(per_step)
-        .take(usize::try_from(max_steps).unwrap_or(usize::MAX))
-    {
-        for (f, b) in forces.iter_mut().zip(chunk.chunks_exact(8)) {
-            let mut a = [0u8; 8];
-            a.copy_from_slice(b);
-            *f = f64::from_le_bytes(a);
-        }
-        let mut all_converged = true;
-        for (k, agg) in aggs.iter_mut().enumerate() {
-            let c = cpu_seconds();
-            agg.set_external_forces(&forces)?;
-            let out = agg.relax();
-            cpu[k] += cpu_seconds() - c;
-            all_converged &= out.converged;
-            if out.converged {
-                xi_max[k] = xi_max[k].max(out.unbalanced_force_ratio);
-            }
-            failures[k].extend(out.broken.iter().map(|b| (steps, b.bond.0, b.failure.mode)));
-        }
-        unconverged_steps += u64::from(!all_converged);
-        for (a, b) in aggs[0].positions().iter().zip(&start) {
-            scale = scale.max((a - b).norm());
-        }
-        let gap = aggs[0]
-            .positions()
-            .iter()
-            .zip(aggs[1].positions())
-            .map(|(a, b)| (a - b).norm())
-            .fold(0.0, f64::max);
-        if gap > worst {
-            (worst, worst_step) = (gap, steps);
-        }
-        // The same over the particles with at least three intact bonds in both: those not
-        // free to roll about their neighbours (bonds carry no moment).
-        let intact = |agg: &BondedAggregate| {
-            let mut count = vec![0usize; n];
-            for b in agg.bonds().iter().filter(|b| b.broken.is_none()) {
-                for i in b.particles {
-                    count[i as usize] += 1;
-                }
-            }
-            count
-        };
-        let (ca, cb) = (intact(&aggs[0]), intact(&aggs[1]));
-        let braced_gap = (0..n)
-            .filter(|&i| ca[i] >= 3 && cb[i] >= 3)
-            .map(|i| (aggs[0].positions()[i] - aggs[1].positions()[i]).norm())
-            .fold(0.0, f64::max);
-        if braced_gap > worst_braced {
-            (worst_braced, worst_braced_step) = (braced_gap, steps);
-        }
-        steps += 1;
-    }
-    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    println!(
-        "compare {dir}: {steps} steps, {n} particles, tolerance {:e}, load average {}",
-        dem.unbalanced_force_tolerance,
-        load.trim()
-    );
-    for k in 0..2 {
-        let r = aggs[k].relaxations();
-        println!(
-            "  {}: CPU {:.2} s, {} iterations, {} factorisations, {} unconverged, {} finished by explicit steps, largest xi at a converged step {:.2e}, broken {}",
-            names[k],
-            cpu[k],
-            r.iterations,
-            r.factorizations,
-            r.unconverged,
-            r.explicit_fallbacks,
-            xi_max[k],
-            failures[k].len()
-        );
-    }
-    println!(
-        "  steps where either did not converge: {unconverged_steps}; displacement scale {scale:.3e} m; largest position difference {worst:.3e} m = {:.2e} of the scale (step {worst_step})",
-        worst / scale.max(f64::MIN_POSITIVE)
-    );
-    println!(
-        "  over particles with >= 3 intact bonds in both: largest position difference {worst_braced:.3e} m = {:.2e} of the scale (step {worst_braced_step})",
-        worst_braced / scale.max(f64::MIN_POSITIVE)
-    );
-    let same = failures[0] == failures[1];
-    println!("  broken bonds (step, bond, mode) identical: {same}");
-    if !same {
-        for k in 0..2 {
-            println!("  {} failures: {:?}", names[k], failures[k]);
-        }
-    }
     Ok(())
 }

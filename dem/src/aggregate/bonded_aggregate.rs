@@ -1,13 +1,12 @@
 //! [`BondedAggregate`]: bonds at the contacts of a packing, relaxed under external forces.
 
-use super::implicit::{Criterion, ImplicitSolver};
 use crate::contact::{Bond, BondId, BondStrength, PairState};
 use crate::engine::{BrokenBond, Particles, Simulation, Wall, Walls};
 use crate::error::DemError;
 use nalgebra::Vector3;
 use protocol::messages::BreakMode;
 use protocol::packing::Packing;
-use run_config::{DemConfig, Relaxation};
+use run_config::DemConfig;
 
 /// Result of one [`BondedAggregate::relax`].
 #[derive(Clone, Debug, PartialEq)]
@@ -19,13 +18,8 @@ pub struct RelaxOutcome {
     /// True when it was the absolute criterion (mean unbalanced force against the force scale)
     /// that was met while xi was not.
     pub converged_absolute: bool,
-    /// Iterations done: explicit time steps, or force evaluations of the implicit solve.
+    /// Iterations done.
     pub iterations: u64,
-    /// Numeric factorisations of the stiffness matrix (implicit relaxation; 0 otherwise).
-    pub factorizations: u64,
-    /// True when the Newton iterations of the implicit relaxation stopped short of the
-    /// criterion and explicit steps finished this call.
-    pub explicit_fallback: bool,
     /// xi (Eq. 6.10) at the last check.
     pub unbalanced_force_ratio: f64,
     /// Bonds broken during this call, in the order they failed (`step` counts the steps of
@@ -82,10 +76,6 @@ pub struct RelaxationSummary {
     pub relaxations: u64,
     /// Iterations of all of them.
     pub iterations: u64,
-    /// Stiffness factorisations of all of them (implicit relaxation).
-    pub factorizations: u64,
-    /// Calls of the implicit relaxation that explicit steps finished.
-    pub explicit_fallbacks: u64,
     /// Calls that stopped at `max_iterations` without converging.
     pub unconverged: u64,
     /// Calls that converged by the absolute criterion while xi was not met.
@@ -102,8 +92,6 @@ impl RelaxationSummary {
     fn add(&mut self, o: &RelaxOutcome) {
         self.relaxations += 1;
         self.iterations += o.iterations;
-        self.factorizations += o.factorizations;
-        self.explicit_fallbacks += u64::from(o.explicit_fallback);
         self.unconverged += u64::from(!o.converged);
         self.converged_absolute += u64::from(o.converged_absolute);
         self.held_particles = self.held_particles.max(o.held_particles);
@@ -128,8 +116,6 @@ pub struct BondedAggregate {
     /// Force scale of the absolute convergence criterion: the mean interaction force at the
     /// end of the last converged relaxation (N), 0 before the first.
     force_scale_reached: f64,
-    /// The implicit relaxation's factor and load path, kept between calls.
-    implicit: Option<ImplicitSolver>,
 }
 
 impl BondedAggregate {
@@ -196,7 +182,6 @@ impl BondedAggregate {
             max_external: 0.0,
             relaxations: RelaxationSummary::default(),
             force_scale_reached: 0.0,
-            implicit: None,
         })
     }
 
@@ -258,11 +243,9 @@ impl BondedAggregate {
         Ok(())
     }
 
-    /// Relaxes to equilibrium under the forces set, by `dem.relaxation`: Newton iterations of
-    /// the implicit solve (default, module `implicit`) or explicit damped steps. Either stops
-    /// at a check (every evaluation of the implicit solve; every `check_interval` explicit
-    /// steps and after the first) when xi < tol (`unbalanced_force_tolerance`, Eq. 6.10), or
-    /// the mean unbalanced force is below tol times the force scale, or at `max_iterations`.
+    /// Relaxes to equilibrium: steps until, at a check (every `check_interval` iterations and
+    /// after the first), xi < tol (`unbalanced_force_tolerance`, Eq. 6.10), or the mean
+    /// unbalanced force is below tol times the force scale, or `max_iterations`.
     ///
     /// The force scale is the mean interaction force (xi's denominator) at the end of the last
     /// converged relaxation. xi alone is ill-conditioned once the external forces have
@@ -276,14 +259,14 @@ impl BondedAggregate {
     /// aggregate carries less than at its peak.) A second force-free call in a row starts
     /// with a scale that is itself ~0 and relies on xi alone.
     pub fn relax(&mut self) -> RelaxOutcome {
+        let tol = self.cfg.unbalanced_force_tolerance;
+        let interval = self.cfg.check_interval;
         // Placeholders until the first iteration, which is always a check
         // (`max_iterations` >= 1).
         let mut outcome = RelaxOutcome {
             converged: false,
             converged_absolute: false,
             iterations: 0,
-            factorizations: 0,
-            explicit_fallback: false,
             unbalanced_force_ratio: f64::INFINITY,
             broken: Vec::new(),
             max_bond_utilisation: 0.0,
@@ -295,46 +278,9 @@ impl BondedAggregate {
             held_loaded: 0,
             held_max_force: 0.0,
         };
-        let criterion = Criterion {
-            tolerance: self.cfg.unbalanced_force_tolerance,
-            force_scale: self.force_scale_reached,
-        };
-        match self.cfg.relaxation {
-            Relaxation::Explicit => self.relax_explicit(criterion, &mut outcome),
-            Relaxation::Implicit => {
-                let solver = self
-                    .implicit
-                    .get_or_insert_with(|| ImplicitSolver::new(&self.sim));
-                if solver
-                    .relax(&mut self.sim, &self.cfg, criterion, &mut outcome)
-                    .is_err()
-                {
-                    // The matrix is positive definite by construction; should rounding still
-                    // defeat the factorisation, the next call starts with a new solver.
-                    self.implicit = None;
-                }
-                if !outcome.converged && outcome.iterations < self.cfg.max_iterations {
-                    // The Newton iterations stopped short of the criterion: explicit steps
-                    // finish from where they left off.
-                    outcome.explicit_fallback = true;
-                    self.relax_explicit(criterion, &mut outcome);
-                }
-            }
-        }
-        if outcome.converged {
-            self.force_scale_reached = outcome.mean_interaction_force;
-        }
-        self.finish(outcome)
-    }
-
-    /// Explicit damped steps until `criterion` is met at a check or `max_iterations`.
-    fn relax_explicit(&mut self, criterion: Criterion, outcome: &mut RelaxOutcome) {
-        let interval = self.cfg.check_interval;
-        let start = outcome.iterations;
         while outcome.iterations < self.cfg.max_iterations {
             outcome.iterations += 1;
-            let done = outcome.iterations - start;
-            let check = done.is_multiple_of(interval) || done == 1;
+            let check = outcome.iterations.is_multiple_of(interval) || outcome.iterations == 1;
             if let Some(stats) = self.sim.step(check) {
                 outcome.unbalanced_force_ratio = stats.unbalanced_force_ratio;
                 outcome.mean_unbalanced_force = stats.mean_resultant;
@@ -344,17 +290,19 @@ impl BondedAggregate {
                 outcome.max_shear_utilisation = outcome
                     .max_shear_utilisation
                     .max(stats.max_shear_utilisation);
-                if let Some(absolute) = criterion.met(&stats) {
+                if stats.unbalanced_force_ratio < tol {
                     outcome.converged = true;
-                    outcome.converged_absolute = absolute;
+                    self.force_scale_reached = stats.mean_contact_force;
+                    break;
+                }
+                if stats.mean_resultant < tol * self.force_scale_reached {
+                    outcome.converged = true;
+                    outcome.converged_absolute = true;
+                    self.force_scale_reached = stats.mean_contact_force;
                     break;
                 }
             }
         }
-    }
-
-    /// Books the failures and held particles of a relaxation into the aggregate's records.
-    fn finish(&mut self, mut outcome: RelaxOutcome) -> RelaxOutcome {
         outcome.broken = std::mem::take(&mut self.sim.breakages);
         for b in &outcome.broken {
             match b.failure.mode {

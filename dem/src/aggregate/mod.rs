@@ -1,7 +1,6 @@
 //! The bonded aggregate the coupled run relaxes under capillary forces (thesis 6.1).
 
 mod bonded_aggregate;
-mod implicit;
 
 pub use bonded_aggregate::{
     BondDamage, BondStatus, BondedAggregate, RelaxOutcome, RelaxationSummary,

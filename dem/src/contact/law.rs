@@ -138,10 +138,6 @@ pub struct PairResponse {
     pub active: bool,
     /// Set when the bond failed during this step.
     pub broken: Option<Breakage>,
-    /// Set when the bond's forces reached its strength but breaking was not allowed in this
-    /// evaluation (`may_break = false` in [`PairState::resolve`]): the bond stays intact and
-    /// carries these forces; the caller decides when it breaks.
-    pub overloaded: Option<Breakage>,
 }
 
 const INACTIVE: PairResponse = PairResponse {
@@ -149,34 +145,7 @@ const INACTIVE: PairResponse = PairResponse {
     shear_force: Vector3::new(0.0, 0.0, 0.0),
     active: false,
     broken: None,
-    overloaded: None,
 };
-
-impl Bond {
-    /// How the bond fails under normal force `normal_force` (N, compression positive) and
-    /// shear force magnitude `shear_force` (N), if it does: mode 1 when -F_n >= F_n,max,
-    /// otherwise mode 2 when |F_s| >= c A + F_n tan(phi).
-    #[inline]
-    pub fn failure(
-        &self,
-        normal_force: f64,
-        shear_force: f64,
-        friction_tan: f64,
-    ) -> Option<Breakage> {
-        let mode = if -normal_force >= self.strength.tensile {
-            BreakMode::Tension
-        } else if shear_force >= self.strength.shear_limit(normal_force, friction_tan) {
-            BreakMode::Shear
-        } else {
-            return None;
-        };
-        Some(Breakage {
-            mode,
-            normal_force,
-            shear_force,
-        })
-    }
-}
 
 impl PairState {
     /// Advances the interaction by one step with normal stiffness `kn`, shear stiffness `ks`
@@ -200,7 +169,7 @@ impl PairState {
         }
         self.advance_shear(input.normal, input.shear_increment, ks);
         let shear_norm = self.shear.norm();
-        self.resolve(input.overlap, shear_norm, kn, friction_tan, true)
+        self.resolve(input.overlap, shear_norm, kn, friction_tan)
     }
 
     /// The kinematic half of [`PairState::update`]: turns the old shear force into the tangent
@@ -232,9 +201,7 @@ impl PairState {
 
     /// The force half of [`PairState::update`], after [`PairState::advance_shear`];
     /// `shear_norm` is |shear| after it. A pair that neither touches nor is bonded drops its
-    /// shear force and is inactive. A bond whose forces reach its strength ([`Bond::failure`])
-    /// breaks when `may_break`; otherwise it stays intact and the response reports it as
-    /// `overloaded` (the implicit solve breaks bonds only at equilibrium states).
+    /// shear force and is inactive.
     #[inline]
     pub fn resolve(
         &mut self,
@@ -242,7 +209,6 @@ impl PairState {
         shear_norm: f64,
         kn: f64,
         friction_tan: f64,
-        may_break: bool,
     ) -> PairResponse {
         let stretch = overlap - self.reference_overlap;
         if self.bond.is_none() && stretch <= 0.0 {
@@ -252,21 +218,28 @@ impl PairState {
         let normal_force = kn * stretch;
         let mut broken = None;
         if let Some(bond) = self.bond {
-            let failure = bond.failure(normal_force, shear_norm, friction_tan);
-            match failure {
-                Some(f) if may_break => {
-                    self.bond = None;
-                    broken = Some(f);
-                }
-                overloaded => {
-                    return PairResponse {
-                        normal_force,
-                        shear_force: self.shear,
-                        active: true,
-                        broken: None,
-                        overloaded,
-                    };
-                }
+            let shear_now = shear_norm;
+            if -normal_force >= bond.strength.tensile {
+                self.bond = None;
+                broken = Some(Breakage {
+                    mode: BreakMode::Tension,
+                    normal_force,
+                    shear_force: shear_now,
+                });
+            } else if shear_now >= bond.strength.shear_limit(normal_force, friction_tan) {
+                self.bond = None;
+                broken = Some(Breakage {
+                    mode: BreakMode::Shear,
+                    normal_force,
+                    shear_force: shear_now,
+                });
+            } else {
+                return PairResponse {
+                    normal_force,
+                    shear_force: self.shear,
+                    active: true,
+                    broken: None,
+                };
             }
         }
         // Frictional contact without cohesion (never bonded, or just broken).
@@ -288,7 +261,6 @@ impl PairState {
             shear_force: self.shear,
             active: true,
             broken,
-            overloaded: None,
         }
     }
 }

@@ -3,38 +3,10 @@
 //! The loop is free of I/O and logging; bond failures are collected into
 //! [`Simulation::breakages`] for the caller to report.
 
-use super::contact_loop::{
-    gather_chunk, pair_chunk, Breaking, ChunkReport, GatherInputs, Incidence, PairForce,
-    PairInputs, PairWork, PAIR_CHUNK, PARTICLE_CHUNK,
-};
-use super::workers::Workers;
 use super::{Inertia, NeighbourList, Particles, Walls};
 use crate::contact::{normal_stiffness, wall_stiffness, BondId, Breakage, PairState};
 use nalgebra::Vector3;
-use rayon::prelude::*;
 use run_config::DemConfig;
-
-/// One chunk of the pair kernel: its index, pairs, per-pair work and report.
-type PairChunk<'a> = (
-    usize,
-    (
-        (
-            (&'a mut [Interaction], &'a mut [PairWork]),
-            &'a mut [PairForce],
-        ),
-        &'a mut ChunkReport,
-    ),
-);
-/// One chunk of the gather kernel: its index, forces and torques.
-type ParticleChunk<'a> = (usize, (&'a mut [Vector3<f64>], &'a mut [Vector3<f64>]));
-/// One chunk of the integration: its index, positions, velocities and angular velocities.
-type StateChunk<'a> = (
-    usize,
-    (
-        (&'a mut [Vector3<f64>], &'a mut [Vector3<f64>]),
-        &'a mut [Vector3<f64>],
-    ),
-);
 
 /// Material constants of the contact law.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -126,7 +98,7 @@ pub struct Simulation {
     pub dt: f64,
     /// Bond failures since the caller last drained this.
     pub breakages: Vec<BrokenBond>,
-    /// Steps (and force evaluations) done.
+    /// Steps done.
     pub steps: u64,
     neighbours: NeighbourList,
     /// Per wall, the particles that can touch it until the next neighbour-list rebuild.
@@ -135,21 +107,20 @@ pub struct Simulation {
     bonds_of: Vec<u32>,
     /// Whether a particle is held as soon as it has no intact bond.
     hold_unbonded: bool,
-    /// Per pair, the geometry of the last force evaluation (reused buffer).
-    work: Vec<PairWork>,
-    /// Per pair, the force of the last evaluation (reused buffer).
-    forces: Vec<PairForce>,
-    /// Per chunk of pairs, its failures and utilisations of the last evaluation.
-    reports: Vec<ChunkReport>,
-    /// Each particle's pairs, for the force sums.
-    incidence: Incidence,
-    /// Bonds over their strength that the last evaluation was not allowed to break, in pair
-    /// order (pair index, forces).
-    overloaded: Vec<(usize, Breakage)>,
-    /// Threads for the loops over pairs and particles.
-    workers: Workers,
-    /// Mean interaction force of the last evaluation with statistics (N).
-    last_mean_contact_force: f64,
+    /// Particles that lost their last bond during the current step.
+    newly_held: Vec<u32>,
+    /// Per-pair geometry of the current step (reused buffer); `None` for a pair that neither
+    /// touches nor is bonded.
+    geometry: Vec<Option<PairGeometry>>,
+}
+
+/// Unit normal and centre distance of a pair that touches or is bonded, in this step.
+#[derive(Clone, Copy, Debug)]
+struct PairGeometry {
+    normal: Vector3<f64>,
+    distance: f64,
+    /// |shear force| after this step's increment.
+    shear_norm: f64,
 }
 
 /// Force statistics summed over one step's interactions (pairs, then walls).
@@ -206,8 +177,7 @@ fn damped(f: f64, v: f64, lambda: f64) -> f64 {
 
 impl Simulation {
     /// A simulation of `particles` inside `walls`, with Cundall damping `damping` (-) and
-    /// Verlet skin `skin` (m); sets the masses and the stable time step from `inertia`. The
-    /// loops run on one thread until [`Simulation::set_threads`].
+    /// Verlet skin `skin` (m); sets the masses and the stable time step from `inertia`.
     pub fn new(
         mut particles: Particles,
         walls: Walls,
@@ -231,21 +201,15 @@ impl Simulation {
             wall_candidates: Vec::new(),
             bonds_of: Vec::new(),
             hold_unbonded: false,
-            work: Vec::new(),
-            forces: Vec::new(),
-            reports: Vec::new(),
-            incidence: Incidence::default(),
-            overloaded: Vec::new(),
-            workers: Workers::single(),
-            last_mean_contact_force: 0.0,
+            newly_held: Vec::new(),
+            geometry: Vec::new(),
         };
         sim.refresh_pairs();
         sim
     }
 
-    /// [`Simulation::new`] with the stiffnesses, masses and damping of `[dem]`, friction
-    /// `friction_tan` = tan(phi), and the threads of `dem.threads` (used from
-    /// `dem.parallel_min_particles` particles on).
+    /// [`Simulation::new`] with the stiffnesses, masses and damping of `[dem]` and friction
+    /// `friction_tan` = tan(phi).
     pub fn from_config(
         particles: Particles,
         walls: Walls,
@@ -255,28 +219,7 @@ impl Simulation {
     ) -> Self {
         let material = Material::from_config(dem, friction_tan);
         let inertia = Inertia::from_config(dem);
-        let mut sim = Self::new(particles, walls, material, inertia, dem.local_damping, skin);
-        sim.set_threads(dem.threads, dem.parallel_min_particles);
-        sim
-    }
-
-    /// Runs the loops over pairs and particles on `threads` threads when there are at least
-    /// `min_particles` particles (one thread below). Results are bit-identical for any thread
-    /// count: every pair and every particle is computed alone and the sums over a particle's
-    /// pairs are taken in pair order.
-    pub fn set_threads(&mut self, threads: usize, min_particles: usize) {
-        self.workers = Workers::new(threads, min_particles);
-    }
-
-    /// Threads the loops run on for this aggregate (1 below the size threshold).
-    pub fn threads(&self) -> usize {
-        self.workers.threads_for(self.particles.len())
-    }
-
-    /// Per wall (in the order of [`Walls::list`]), the particles that can touch it until the
-    /// next neighbour-list rebuild.
-    pub fn wall_candidates(&self) -> &[Vec<u32>] {
-        &self.wall_candidates
+        Self::new(particles, walls, material, inertia, dem.local_damping, skin)
     }
 
     /// Number of neighbour-list rebuilds so far.
@@ -286,10 +229,10 @@ impl Simulation {
 
     /// From now on, every particle without an intact bond is held: it keeps its position, gets
     /// no external force and is not integrated, while its contacts still push its neighbours.
-    /// A particle whose last bond breaks is held from that step on ([`Simulation::update_held`]).
-    /// Nothing in the model can balance a force on such a particle (walls and broken bonds act
-    /// in compression only, liquid bridges are not modelled), so it would accelerate away and
-    /// no equilibrium would exist. Call after the bonds are made.
+    /// A particle whose last bond breaks is held from that step on. Nothing in the model can
+    /// balance a force on such a particle (walls and broken bonds act in compression only,
+    /// liquid bridges are not modelled), so it would accelerate away and no equilibrium would
+    /// exist. Call after the bonds are made.
     pub fn hold_unbonded(&mut self) {
         let n = self.particles.len();
         self.bonds_of = vec![0; n];
@@ -303,24 +246,6 @@ impl Simulation {
         for i in 0..n {
             if self.bonds_of[i] == 0 {
                 self.hold(i);
-            }
-        }
-    }
-
-    /// The held-particle rule after bond failures, the one place that applies it: for the
-    /// failures recorded from `breakages[first..]` (in pair order), each particle whose last
-    /// intact bond is gone is held from now on.
-    fn update_held(&mut self, first: usize) {
-        if !self.hold_unbonded {
-            return;
-        }
-        for b in first..self.breakages.len() {
-            for k in self.breakages[b].particles {
-                let k = k as usize;
-                self.bonds_of[k] -= 1;
-                if self.bonds_of[k] == 0 {
-                    self.hold(k);
-                }
             }
         }
     }
@@ -371,11 +296,6 @@ impl Simulation {
         merged.extend(old[o..].iter().filter(|p| p.state.bond.is_some()));
         self.pairs = merged;
         self.update_stiffnesses();
-        self.incidence.build(self.particles.len(), &self.pairs);
-        self.work.resize(self.pairs.len(), PairWork::default());
-        self.forces.resize(self.pairs.len(), PairForce::default());
-        self.reports
-            .resize_with(self.pairs.len().div_ceil(PAIR_CHUNK), ChunkReport::default);
     }
 
     /// Multiplies every radius by `factor` (packing growth) and updates the pair stiffnesses,
@@ -401,147 +321,156 @@ impl Simulation {
     /// One explicit step: forces of the current positions and velocities, then one damped
     /// integration. Returns the statistics of this step's forces when `stats` is true.
     pub fn step(&mut self, stats: bool) -> Option<StepStats> {
-        let stats = self.forces_and_stats(stats, Breaking::Immediate);
-        self.integrate();
-        self.steps += 1;
-        stats
-    }
-
-    /// One evaluation of the forces at the current positions without moving anything (the
-    /// residual of the implicit solve). The velocities are read as the displacement of the
-    /// last move divided by `dt`: the shear increment of this evaluation is the relative
-    /// tangential displacement of the contact points during that move. `breaking` says which
-    /// bonds may break; [`Simulation::overloaded`] lists those kept intact over their strength.
-    pub fn evaluate(&mut self, breaking: Breaking) -> StepStats {
-        let stats = self.forces_and_stats(true, breaking);
-        self.steps += 1;
-        stats.unwrap_or_default()
-    }
-
-    /// Bonds that the last evaluation found over their strength but was not allowed to break
-    /// (pair index, forces), in pair order.
-    pub fn overloaded(&self) -> &[(usize, Breakage)] {
-        &self.overloaded
-    }
-
-    /// Mean |F_ij| over the interactions that carried force in the last evaluation with
-    /// statistics (N), 0 before.
-    pub fn last_mean_contact_force(&self) -> f64 {
-        self.last_mean_contact_force
-    }
-
-    /// Whether pair `k` carried force in the last evaluation.
-    pub fn pair_active(&self, k: usize) -> bool {
-        self.work.get(k).is_some_and(|w| w.active)
-    }
-
-    fn forces_and_stats(&mut self, stats: bool, breaking: Breaking) -> Option<StepStats> {
         if self.neighbours.needs_rebuild(&self.particles, &self.walls) {
             self.refresh_pairs();
         }
         let mut sums = ForceSums::default();
-        self.compute_forces(stats, breaking, &mut sums);
-        stats.then(|| {
-            let (resultant_sum, moving) = self.resultant_sum();
-            let stats = sums.into_stats(resultant_sum, moving);
-            self.last_mean_contact_force = stats.mean_contact_force;
-            stats
-        })
+        self.compute_forces(stats, &mut sums);
+        let (resultant_sum, moving) = self.integrate(stats);
+        self.steps += 1;
+        stats.then(|| sums.into_stats(resultant_sum, moving))
     }
 
     /// Sets every particle's force and torque for the current state: external force (zero for
     /// held particles), pair forces, wall forces. Holds particles whose last bond breaks in
     /// this pass and records the breakages. Adds the force statistics to `sums` if `stats`.
-    fn compute_forces(&mut self, stats: bool, breaking: Breaking, sums: &mut ForceSums) {
-        self.pair_forces(stats, breaking, sums);
+    fn compute_forces(&mut self, stats: bool, sums: &mut ForceSums) {
+        let p = &mut self.particles;
+        for i in 0..p.len() {
+            p.force[i] = if p.held[i] {
+                Vector3::zeros()
+            } else {
+                p.external[i]
+            };
+            p.torque[i] = Vector3::zeros();
+        }
+        self.pair_forces(stats, sums);
+        let p = &mut self.particles;
+        for k in self.newly_held.drain(..) {
+            let k = k as usize;
+            p.held[k] = true;
+            p.vel[k] = Vector3::zeros();
+            p.ang_vel[k] = Vector3::zeros();
+        }
         self.wall_forces(stats, sums);
     }
 
-    /// The contact loop (module `contact_loop`): the pair kernel over chunks of pairs, the
-    /// failures in pair order, the held rule, then each particle's force and torque.
-    fn pair_forces(&mut self, stats: bool, breaking: Breaking, sums: &mut ForceSums) {
-        let threads = self.workers.threads_for(self.particles.len());
-        let p = &self.particles;
-        let input = PairInputs {
-            pos: &p.pos,
-            vel: &p.vel,
-            ang_vel: &p.ang_vel,
-            radius: &p.radius,
-            dt: self.dt,
-            stiffness_ratio: self.material.stiffness_ratio,
-            friction_tan: self.material.friction_tan,
-            step: self.steps,
-            breaking,
-            stats,
-        };
-        let run = |(c, (((pairs, work), forces), report)): PairChunk<'_>| {
-            report.clear();
-            pair_chunk(&input, c * PAIR_CHUNK, pairs, work, forces, report);
-        };
-        if threads > 1 {
-            self.workers.run(|| {
-                self.pairs
-                    .par_chunks_mut(PAIR_CHUNK)
-                    .zip(self.work.par_chunks_mut(PAIR_CHUNK))
-                    .zip(self.forces.par_chunks_mut(PAIR_CHUNK))
-                    .zip(self.reports.par_iter_mut())
-                    .enumerate()
-                    .for_each(run)
-            });
-        } else {
-            self.pairs
-                .chunks_mut(PAIR_CHUNK)
-                .zip(self.work.chunks_mut(PAIR_CHUNK))
-                .zip(self.forces.chunks_mut(PAIR_CHUNK))
-                .zip(self.reports.iter_mut())
-                .enumerate()
-                .for_each(run);
+    /// Adds the pair forces and torques (contact loop; see docs/dem.md "Speed").
+    fn pair_forces(&mut self, stats: bool, sums: &mut ForceSums) {
+        let dt = self.dt;
+        let mat = self.material;
+        let p = &mut self.particles;
+        let pos = &p.pos;
+        let vel = &p.vel;
+        let ang = &p.ang_vel;
+        let rad = &p.radius;
+        let force = &mut p.force;
+        let torque = &mut p.torque;
+        // Pass 1, geometry: a short loop of independent iterations, so the square roots and
+        // divisions of many pairs overlap in the pipeline instead of stalling pass 2.
+        let geometry = &mut self.geometry;
+        geometry.clear();
+        for pair in self.pairs.iter_mut() {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let d = pos[j] - pos[i];
+            let dist2 = d.norm_squared();
+            if pair.state.bond.is_none() {
+                let reach = rad[i] + rad[j] - pair.state.reference_overlap;
+                if dist2 >= reach * reach {
+                    pair.state.shear = Vector3::zeros();
+                    geometry.push(None);
+                    continue;
+                }
+            }
+            let dist = dist2.sqrt();
+            geometry.push(Some(PairGeometry {
+                normal: d * (1.0 / dist),
+                distance: dist,
+                shear_norm: 0.0,
+            }));
         }
-        // Failures and overloads in pair order, then the statistics summed in pair order.
-        let first_new = self.breakages.len();
-        self.overloaded.clear();
-        for report in &self.reports {
-            self.breakages.extend(report.broken.iter().map(|&(_, b)| b));
-            self.overloaded.extend_from_slice(&report.overloaded);
-            sums.max_utilisation = sums.max_utilisation.max(report.max_utilisation);
-            sums.max_shear_utilisation =
-                sums.max_shear_utilisation.max(report.max_shear_utilisation);
+        // Pass 2, shear kinematics (old shear force turned into the new tangent plane, then
+        // the increment of this step): geometry and velocities only, independent per pair,
+        // split in two short loops for the same reason as pass 1.
+        for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
+            if let Some(g) = g {
+                pair.state.rotate_shear(g.normal);
+            }
         }
-        if stats {
-            for pf in &self.forces {
-                let magnitude = pf.force.norm();
+        for (pair, g) in self.pairs.iter_mut().zip(geometry.iter_mut()) {
+            let Some(g) = g else {
+                continue;
+            };
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let (ri, rj) = (rad[i], rad[j]);
+            let nrm = g.normal;
+            // Velocity of each surface at the contact point.
+            let vi = vel[i] + ang[i].cross(&(nrm * ri));
+            let vj = vel[j] - ang[j].cross(&(nrm * rj));
+            let vrel = vj - vi;
+            let vt = vrel - nrm * vrel.dot(&nrm);
+            let ks = mat.stiffness_ratio * pair.kn;
+            pair.state.shear -= vt * dt * ks;
+            g.shear_norm = pair.state.shear.norm();
+        }
+        // Pass 3, the pair law and the force sums.
+        for (pair, g) in self.pairs.iter_mut().zip(geometry.iter()) {
+            let Some(g) = g else {
+                continue;
+            };
+            let i = pair.i as usize;
+            let j = pair.j as usize;
+            let (ri, rj) = (rad[i], rad[j]);
+            let rsum = ri + rj;
+            let nrm = g.normal;
+            let overlap = rsum - g.distance;
+            let kn = pair.kn;
+            let bond = pair.state.bond;
+            let out = pair
+                .state
+                .resolve(overlap, g.shear_norm, kn, mat.friction_tan);
+            if let (Some(b), Some(broken)) = (bond, out.broken) {
+                if self.hold_unbonded {
+                    for k in [i, j] {
+                        self.bonds_of[k] -= 1;
+                        if self.bonds_of[k] == 0 {
+                            self.newly_held.push(k as u32);
+                        }
+                    }
+                }
+                self.breakages.push(BrokenBond {
+                    bond: b.id,
+                    particles: [pair.i, pair.j],
+                    position: pos[i] + nrm * (ri - 0.5 * overlap),
+                    step: self.steps,
+                    failure: broken,
+                });
+            }
+            if !out.active {
+                continue;
+            }
+            let f = nrm * out.normal_force + out.shear_force;
+            force[j] += f;
+            force[i] -= f;
+            let t = nrm.cross(&out.shear_force);
+            torque[i] -= t * ri;
+            torque[j] -= t * rj;
+            if stats {
+                let magnitude = f.norm();
                 if magnitude > 0.0 {
                     sums.contact += magnitude;
                     sums.loaded += 1;
                 }
+                if let Some(b) = pair.state.bond {
+                    sums.max_utilisation = sums
+                        .max_utilisation
+                        .max(out.normal_force.abs() / b.strength.tensile);
+                    let limit = b.strength.shear_limit(out.normal_force, mat.friction_tan);
+                    sums.max_shear_utilisation = sums
+                        .max_shear_utilisation
+                        .max(out.shear_force.norm() / limit);
+                }
             }
-        }
-        self.update_held(first_new);
-        let p = &mut self.particles;
-        let input = GatherInputs {
-            external: &p.external,
-            held: &p.held,
-            radius: &p.radius,
-            forces: &self.forces,
-            incidence: &self.incidence,
-        };
-        let run = |(c, (force, torque)): ParticleChunk<'_>| {
-            gather_chunk(&input, c * PARTICLE_CHUNK, force, torque);
-        };
-        if threads > 1 {
-            self.workers.run(|| {
-                p.force
-                    .par_chunks_mut(PARTICLE_CHUNK)
-                    .zip(p.torque.par_chunks_mut(PARTICLE_CHUNK))
-                    .enumerate()
-                    .for_each(run)
-            });
-        } else {
-            p.force
-                .chunks_mut(PARTICLE_CHUNK)
-                .zip(p.torque.chunks_mut(PARTICLE_CHUNK))
-                .enumerate()
-                .for_each(run);
         }
     }
 
@@ -577,66 +506,35 @@ impl Simulation {
         }
     }
 
-    /// Sum of |resultant force| over the particles that are not held, and their number.
-    fn resultant_sum(&self) -> (f64, usize) {
-        let p = &self.particles;
-        let mut sum = 0.0;
+    /// Advances velocities and positions by one step with Cundall local damping; held
+    /// particles stay. Returns the sum of |resultant| over the particles that move and their
+    /// number when `stats` is true (zeros otherwise).
+    fn integrate(&mut self, stats: bool) -> (f64, usize) {
+        let (dt, lambda) = (self.dt, self.damping);
+        let p = &mut self.particles;
+        let mut resultant_sum = 0.0;
         let mut moving = 0usize;
-        for (f, &held) in p.force.iter().zip(&p.held) {
-            if !held {
-                sum += f.norm();
+        for i in 0..p.len() {
+            if p.held[i] {
+                continue;
+            }
+            let f = p.force[i];
+            if stats {
+                resultant_sum += f.norm();
                 moving += 1;
             }
-        }
-        (sum, moving)
-    }
-
-    /// Advances velocities and positions by one step with Cundall local damping; held
-    /// particles stay.
-    fn integrate(&mut self) {
-        let (dt, lambda) = (self.dt, self.damping);
-        let threads = self.workers.threads_for(self.particles.len());
-        let p = &mut self.particles;
-        let (force, torque) = (&p.force, &p.torque);
-        let (inv_mass, inv_inertia, held) = (&p.inv_mass, &p.inv_inertia, &p.held);
-        let run = |(c, ((pos, vel), ang)): StateChunk<'_>| {
-            let first = c * PARTICLE_CHUNK;
-            for (k, ((x, v), w)) in pos
-                .iter_mut()
-                .zip(vel.iter_mut())
-                .zip(ang.iter_mut())
-                .enumerate()
-            {
-                let i = first + k;
-                if held[i] {
-                    continue;
-                }
-                let (f, t) = (force[i], torque[i]);
-                let (im, ii) = (inv_mass[i], inv_inertia[i]);
-                for a in 0..3 {
-                    v[a] += damped(f[a], v[a], lambda) * im * dt;
-                    w[a] += damped(t[a], w[a], lambda) * ii * dt;
-                }
-                *x += *v * dt;
+            let t = p.torque[i];
+            let (im, ii) = (p.inv_mass[i], p.inv_inertia[i]);
+            for k in 0..3 {
+                let v = &mut p.vel[i][k];
+                *v += damped(f[k], *v, lambda) * im * dt;
+                let w = &mut p.ang_vel[i][k];
+                *w += damped(t[k], *w, lambda) * ii * dt;
             }
-        };
-        if threads > 1 {
-            self.workers.run(|| {
-                p.pos
-                    .par_chunks_mut(PARTICLE_CHUNK)
-                    .zip(p.vel.par_chunks_mut(PARTICLE_CHUNK))
-                    .zip(p.ang_vel.par_chunks_mut(PARTICLE_CHUNK))
-                    .enumerate()
-                    .for_each(run)
-            });
-        } else {
-            p.pos
-                .chunks_mut(PARTICLE_CHUNK)
-                .zip(p.vel.chunks_mut(PARTICLE_CHUNK))
-                .zip(p.ang_vel.chunks_mut(PARTICLE_CHUNK))
-                .enumerate()
-                .for_each(run);
+            let v = p.vel[i];
+            p.pos[i] += v * dt;
         }
+        (resultant_sum, moving)
     }
 
     /// Number of intact bonds.
