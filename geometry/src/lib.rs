@@ -14,6 +14,7 @@
 
 mod build;
 mod expansion;
+mod moving;
 mod order;
 mod predicates;
 pub mod random;
@@ -21,6 +22,7 @@ pub mod random;
 mod tests;
 mod wide;
 
+pub use moving::{MoveOutcome, MovingTriangulation, PreviousTopology, RebuildReason};
 pub use predicates::{orient3d, power_test};
 
 use std::num::NonZeroU32;

@@ -133,8 +133,9 @@ pub fn assemble<C: CellLike + Sync>(
     assemble_with_threads(lay, cells, hidden, cfg, timings, 1)
 }
 
-/// Read-only inputs of the assembly stages.
-struct Ctx<'a> {
+/// Read-only inputs of the assembly stages (also the kernels of the incremental update,
+/// `update.rs`, so both compute every pore and throat the same way).
+pub(crate) struct Ctx<'a> {
     lay: &'a Layout,
     /// Centre and radius of each sphere (compact copy of `lay.spheres`).
     balls: Vec<(Vec3, f64)>,
@@ -144,7 +145,27 @@ struct Ctx<'a> {
     n_points: u32,
 }
 
-impl Ctx<'_> {
+impl<'a> Ctx<'a> {
+    /// The inputs for the spheres and walls of `lay`.
+    pub(crate) fn new(lay: &'a Layout) -> Self {
+        let n_spheres = lay.spheres.len() as u32;
+        Ctx {
+            lay,
+            balls: lay
+                .spheres
+                .iter()
+                .map(|s| (Vec3::from(s.centre), s.radius))
+                .collect(),
+            boundary_layer: lay
+                .spheres
+                .iter()
+                .map(|s| s.region == Region::BoundaryLayer)
+                .collect(),
+            n_spheres,
+            n_points: n_spheres + 6,
+        }
+    }
+
     fn vertex(&self, id: u32) -> Vertex {
         if id < self.n_spheres {
             let (centre, radius) = self.balls[id as usize];
@@ -161,7 +182,7 @@ impl Ctx<'_> {
 
     /// The pore of a cell, `None` for a cell with the infinite vertex or without a real sphere.
     /// The flag tells whether the power centre was degenerate (centroid used).
-    fn pore(&self, ids: [u32; 4], balls: &[(Vec3, f64); 4]) -> Option<(Pore, bool)> {
+    pub(crate) fn pore(&self, ids: [u32; 4], balls: &[(Vec3, f64); 4]) -> Option<(Pore, bool)> {
         let (n_spheres, n_points) = (self.n_spheres, self.n_points);
         if ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres) {
             return None;
@@ -202,7 +223,7 @@ impl Ctx<'_> {
     }
 
     /// The cell's vertex balls (centre, radius; zero for walls).
-    fn balls_of(&self, ids: [u32; 4]) -> [(Vec3, f64); 4] {
+    pub(crate) fn balls_of(&self, ids: [u32; 4]) -> [(Vec3, f64); 4] {
         ids.map(|id| {
             if id < self.n_spheres {
                 self.balls[id as usize]
@@ -215,7 +236,7 @@ impl Ctx<'_> {
     /// The throat across facet `j` of a cell with vertices `ids` (and their `balls`), between
     /// pores `pa` (this cell) and `pb` at `pos_a`, `pos_b`: geometry, oriented normal, length
     /// and entry radius.
-    fn throat(
+    pub(crate) fn throat(
         &self,
         ids: [u32; 4],
         balls: &[(Vec3, f64); 4],
@@ -309,7 +330,7 @@ pub(crate) fn network_vertex(id: u32, n_spheres: u32) -> VertexId {
 /// Whether the facet with these vertex ids is a throat: not three walls, and not two walls of one
 /// axis (a box one sphere thick, no area in the wall limit) - exactly where [`facet_geometry`]
 /// gives `None`.
-fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
+pub(crate) fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
     // The axes of the facet's wall vertices, the first `n` entries.
     let mut axes = [0; 3];
     let mut n = 0;
@@ -332,7 +353,7 @@ const BLOCK: usize = 32;
 /// `pore_of` a cell that is no pore (a cell with the infinite vertex or only walls). A named
 /// sentinel rather than an `Option`: the table has one entry per cell (6.5e6 at 1e6 spheres)
 /// and `Option<u32>` would double it; pore ids stay below it (`u32` throat and pore ids).
-const NO_PORE: u32 = u32::MAX;
+pub(crate) const NO_PORE: u32 = u32::MAX;
 
 /// One throat to build: the cell it is seen from (its lower pore), the facet, the two pores.
 #[derive(Clone, Copy)]
@@ -390,21 +411,7 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     threads: usize,
 ) -> Result<PoreNetwork, NetworkError> {
     let n_spheres = lay.spheres.len() as u32;
-    let ctx = Ctx {
-        lay,
-        balls: lay
-            .spheres
-            .iter()
-            .map(|s| (Vec3::from(s.centre), s.radius))
-            .collect(),
-        boundary_layer: lay
-            .spheres
-            .iter()
-            .map(|s| s.region == Region::BoundaryLayer)
-            .collect(),
-        n_spheres,
-        n_points: n_spheres + 6,
-    };
+    let ctx = Ctx::new(lay);
     let threads = threads.max(1);
 
     // Pores, per range of cells; `pore_of` holds range-local ids until the offsets are known.

@@ -139,7 +139,21 @@ pub fn layout(
         bl_thickness = cfg.boundary_layer_thickness;
         spheres.extend(bl);
     }
-    let walls: [Vertex; 6] = std::array::from_fn(|w| {
+    Ok(Layout {
+        spheres,
+        main_count,
+        box_min: lo,
+        box_max: hi,
+        aggregate_bottom: bottom,
+        aggregate_height: height,
+        bl_thickness,
+        walls: box_walls(lo, hi),
+    })
+}
+
+/// The six walls of the box `[lo, hi]` as geometry vertices, in wall order.
+pub(crate) fn box_walls(lo: [f64; 3], hi: [f64; 3]) -> [Vertex; 6] {
+    std::array::from_fn(|w| {
         let axis = w / 2;
         if w % 2 == 1 {
             Vertex::Wall {
@@ -154,15 +168,5 @@ pub fn layout(
                 side: -1.0,
             }
         }
-    });
-    Ok(Layout {
-        spheres,
-        main_count,
-        box_min: lo,
-        box_max: hi,
-        aggregate_bottom: bottom,
-        aggregate_height: height,
-        bl_thickness,
-        walls,
     })
 }

@@ -10,12 +10,15 @@
 //! - [`build`]: assembling pores and throats from the triangulation.
 //! - [`statistics`]: the numbers of thesis Tab. 4.5 and 4.9.
 //! - [`binary`]: the versioned binary network file.
+//! - [`update`]: the network following moved spheres (two-way coupling), and [`compare`]:
+//!   two networks cell by cell (the update against the from-scratch build).
 //!
 //! The unit tests build their packings with `fixtures` (a seeded relaxed random packing; not
 //! part of the API: outside this crate the tests use real packings, `configs/packings/`).
 
 pub mod binary;
 pub mod build;
+pub mod compare;
 pub mod entry_radius;
 #[cfg(test)]
 pub(crate) mod fixtures;
@@ -25,6 +28,7 @@ pub mod layout;
 #[cfg(test)]
 mod reference;
 pub mod statistics;
+pub mod update;
 
 pub use build::StageTimings;
 pub use ids::{ThroatId, VertexId, Wall};
