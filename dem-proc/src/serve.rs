@@ -11,11 +11,11 @@
 
 use crate::error::Error;
 use dem::{BondedAggregate, RelaxOutcome};
+use output::{Counters, DataArray, PolyData};
 use protocol::cli::ServeArgs;
 use protocol::frames::{frame_file_name, FrameSchedule};
 use protocol::messages::{BondBreak, DemReportHeader, ForceHeader};
 use protocol::peer::{DemEvent, DemPeer};
-use output::{Counters, DataArray, PolyData};
 use std::path::PathBuf;
 
 /// The stages of `timings.json`. `exchange` includes waiting for the PNM's forces; `relax`

@@ -10,8 +10,8 @@
 //! did not write is simply absent.
 
 use crate::results_dir::StepPoint;
-use protocol::frames::{parse_frame_file_name, FRAME_KINDS};
 use output::{write_atomic, PolyData};
+use protocol::frames::{parse_frame_file_name, FRAME_KINDS};
 use std::collections::BTreeMap;
 use std::path::Path;
 

@@ -1,10 +1,10 @@
 //! Why a run stopped early, and the exit code each reason maps to.
 
 use crate::supervisor::Ending;
+use output::TableError;
 use protocol::config::ConfigError;
 use protocol::packing::PackingError;
 use protocol::{exit_code, ProtocolError};
-use output::TableError;
 use std::path::PathBuf;
 
 /// Where in the run something happened, for messages.

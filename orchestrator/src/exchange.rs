@@ -6,12 +6,12 @@
 
 use crate::error::{RunError, Stage};
 use crate::supervisor::Peer;
+use output::Counters;
 use protocol::handshake::{self, Accepted};
 use protocol::messages::*;
 use protocol::services::{Channel, Process, RunId};
 use protocol::transport::{MessageReceiver, MessageSender, SliceReceiver, Transport};
 use protocol::{validate, ProtocolError};
-use output::Counters;
 use std::time::{Duration, Instant};
 
 /// The orchestrator's control-plane ports.

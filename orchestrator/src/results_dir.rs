@@ -14,8 +14,8 @@
 use crate::damage::{DamagePoint, DamageTotals};
 use crate::error::RunError;
 use crate::exchange::StepReports;
-use protocol::messages::{BreakMode, PnmReport};
 use output::{Counters, CsvTable, TableError};
+use protocol::messages::{BreakMode, PnmReport};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

@@ -3,6 +3,7 @@
 
 use pnm::coupling::CouplingError;
 use pnm::drying::DryingError;
+use pnm::network::update::UpdateError;
 use pnm::network::NetworkError;
 use protocol::exit_code;
 use protocol::packing::PackingError;
@@ -124,6 +125,14 @@ impl Error {
                 CouplingError::Drying { source, .. } => drying_exit_code(source),
                 CouplingError::Forces(_) => exit_code::FAILURE,
                 CouplingError::PositionCount { .. } => exit_code::PROTOCOL,
+                CouplingError::Update(u) => match u {
+                    // What the DEM sent is not a set of centres of this packing.
+                    UpdateError::PositionCount { .. } | UpdateError::NotFinite { .. } => {
+                        exit_code::PROTOCOL
+                    }
+                    _ => exit_code::FAILURE,
+                },
+                CouplingError::Transfer(source) => drying_exit_code(source),
             },
             Self::Protocol(e) => e.exit_code(),
             Self::WriteNetwork(_)

@@ -5,7 +5,8 @@
 //! 2. build the pore network of the packing (`[network]`);
 //! 3. set up the PNM side (`pnm::coupling::PnmSide`, `[drying]`): every main pore full;
 //! 4. connect as PNM;
-//! 5. per `Step(k)`: in two-way mode hand the DEM positions of step k - 1 to the PNM side; for
+//! 5. per `Step(k)`: in two-way mode hand the DEM positions of step k - 1 to the PNM side (the
+//!    network follows them and the liquid is carried over, model.md section 9); for
 //!    k > 0 drain one pore, or with `[coupling] saturation_interval` > 0 as many as it takes to
 //!    lower the saturation by that much; compute the capillary forces into the loaned forces
 //!    buffer; send the report (drying step, time, saturation, evaporation rate, force
@@ -14,15 +15,17 @@
 //! Written into the work directory as the run goes: `drying.csv` (one flushed row per drying
 //! step, as `pnm-proc dry`), at the frame steps of `[output]` `vtk/particles_<k>.vtp` (centres,
 //! radius, capillary force) and `vtk/pores_<k>.vtp` (power centres, saturation, pressure,
-//! cluster); at the end `profiles.csv`, the drying plots and `timings.json` (seconds per stage;
-//! `exchange` includes waiting for the next command, i.e. the DEM's relaxation).
+//! cluster); at the end `profiles.csv`, the drying plots, `timings.json` (seconds per stage;
+//! `exchange` includes waiting for the next command, i.e. the DEM's relaxation; `network_update`
+//! is the two-way geometry update and liquid transfer) and, two-way, `network_updates.json`
+//! (`pnm::coupling::UpdateTotals`: updates, flips, rebuilds, the liquid ledger).
 //!
-//! Positions do not change the network geometry yet (see `PnmSide`). Errors are logged by
-//! `main` and mapped to `protocol::exit_code` by `Error::exit_code`.
+//! Errors are logged by `main` and mapped to `protocol::exit_code` by `Error::exit_code`.
 
 use crate::cli::drying_output::{plot_all, write_profiles_csv, DryingTable};
 use crate::cli::inputs::boundary_layer_packing;
 use crate::error::Error;
+use output::{Counters, DataArray, PolyData};
 use pnm::coupling::PnmSide;
 use pnm::drying::negative_void_pores;
 use pnm::forces::{CapillaryForces, ForceOptions};
@@ -30,16 +33,16 @@ use pnm::network::build::build_timed;
 use protocol::cli::ServeArgs;
 use protocol::frames::{frame_file_name, FrameSchedule};
 use protocol::peer::{PnmCommand, PnmPeer};
-use output::{Counters, DataArray, PolyData};
 use std::path::Path;
 
 /// The stages of `timings.json`, in its order.
-const STAGES: [&str; 6] = [
+const STAGES: [&str; 7] = [
     "network",
     "dryer_setup",
     "drying",
     "forces",
     "exchange",
+    "network_update",
     "output",
 ];
 
@@ -90,6 +93,13 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
     let mut pnm = PnmPeer::connect(args.peer_setup(&cfg.coupling, &inputs.packing, 0)?)?;
     let two_way = pnm.two_way();
     tracing::info!(two_way, "connected as PNM");
+    if two_way {
+        counters.time("dryer_setup", || side.follow_positions(&cfg.network))?;
+        tracing::info!(
+            displacement_threshold_m = cfg.network.displacement_threshold_m,
+            "two-way coupling: the pore network follows the DEM positions"
+        );
+    }
 
     // 5. Steps.
     let mut coupling_steps = 0u64;
@@ -99,21 +109,18 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
             PnmCommand::Step(k) => k,
         };
         if two_way && k > 0 {
-            counters.time("exchange", || -> Result<(), Error> {
-                let received = pnm.receive_positions()?;
-                side.set_positions(received.values())?;
-                Ok(())
-            })?;
-            if k == 1 {
-                tracing::info!(
-                    "two-way coupling: DEM positions are read and checked, but do not change the pore network geometry yet"
-                );
-            }
+            let received = counters.time("exchange", || pnm.receive_positions())?;
+            counters.time("network_update", || side.set_positions(received.values()))?;
         }
         if k > 0 {
             counters.time("drying", || -> Result<(), Error> {
                 for r in &side.drain(interval)? {
-                    table.push(r)?;
+                    if two_way {
+                        let adjustment = side.dryer().liquid_adjustment_mass();
+                        table.push_two_way(r, adjustment, side.take_topology_changes())?;
+                    } else {
+                        table.push(r)?;
+                    }
                 }
                 Ok(())
             })?;
@@ -168,6 +175,11 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         }
         Ok(())
     })?;
+    if let Some(totals) = side.update_totals() {
+        let path = args.work_dir.join("network_updates.json");
+        let text = serde_json::to_string_pretty(totals)?;
+        std::fs::write(&path, text + "\n").map_err(Error::write(path))?;
+    }
     let timings = args.work_dir.join("timings.json");
     counters
         .write_json(&timings)
@@ -186,10 +198,17 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         output_s = counters.seconds("output"),
         "pnm-proc serve done"
     );
-    if two_way {
+    if let Some(t) = side.update_totals() {
         tracing::info!(
             largest_displacement_m = side.largest_displacement(),
-            "positions were not fed back into the geometry"
+            updates = t.updates,
+            topology_updates = t.topology_updates,
+            flips = t.flips,
+            rebuilds = t.rebuilds,
+            liquid_adjustment_kg = t.liquid_adjustment_kg,
+            liquid_adjustment_relative = t.liquid_adjustment_relative,
+            largest_balance_error = t.largest_balance_error,
+            "the pore network followed the DEM positions"
         );
     }
     Ok(())

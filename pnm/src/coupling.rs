@@ -4,15 +4,17 @@
 //! messages and writes the files, `pnm-proc dry` uses the same drain without a peer.
 //!
 //! Per coupling step `k` the caller runs, in this order:
-//! 1. two-way, `k > 0`: [`PnmSide::set_positions`] with the DEM's positions of step `k - 1`;
+//! 1. two-way, `k > 0`: [`PnmSide::set_positions`] with the DEM's positions of step `k - 1`
+//!    (with [`PnmSide::follow_positions`] on, the network becomes the network of those
+//!    centres and the liquid is carried over: model.md section 9, `network::update`,
+//!    `drying::transfer`);
 //! 2. `k > 0`: [`PnmSide::drain`] with `[coupling] saturation_interval`: one pore, or pores until
 //!    the saturation fell by the interval;
 //! 3. [`PnmSide::forces`]: the forces to send and their statistics;
 //! 4. [`PnmSide::report`]: the step's report.
 //!
-//! Positions do not change the network geometry yet: they are kept (for the frames) and their
-//! largest displacement from the packing is tracked. Feeding them back into the geometry
-//! (two-way coupling, model.md section 9) builds on this type.
+//! Without [`PnmSide::follow_positions`] (one-way coupling) positions only are kept, for the
+//! frames, with their largest displacement from the packing.
 //!
 //! ```
 //! use pnm::coupling::PnmSide;
@@ -39,9 +41,14 @@
 
 use crate::drying::{from_pore_network, Dryer, DryingError, ProfileRecorder, Slices, StepRecord};
 use crate::forces::{capillary_forces, CapillaryForces, ForceError, ForceOptions, ForceStatistics};
+use crate::network::update::UpdateError;
 use crate::network::PoreNetwork;
+use follow::Follow;
 use protocol::messages::PnmReport;
 use run_config::DryingConfig;
+
+mod follow;
+pub use follow::{UpdateSeconds, UpdateTotals};
 
 /// Why a coupling step failed.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +65,12 @@ pub enum CouplingError {
     /// The forces could not be computed.
     #[error("capillary forces")]
     Forces(#[from] ForceError),
+    /// The network could not follow the positions.
+    #[error("network update")]
+    Update(#[from] UpdateError),
+    /// The liquid could not be carried over to the updated network.
+    #[error("liquid state transfer to the updated network")]
+    Transfer(#[source] DryingError),
     /// The DEM's positions do not have three values per particle.
     #[error("{got} position values for {particles} particles (expected 3 per particle)")]
     PositionCount {
@@ -81,11 +94,13 @@ pub struct StepForces {
 pub struct PnmSide {
     network: PoreNetwork,
     dryer: Dryer,
+    drying: DryingConfig,
     slices: Slices,
     profiles: ProfileRecorder,
     options: ForceOptions,
     positions: Vec<[f64; 3]>,
     largest_displacement: f64,
+    follow: Option<Follow>,
 }
 
 impl PnmSide {
@@ -105,11 +120,13 @@ impl PnmSide {
         Ok(Self {
             network,
             dryer,
+            drying: drying.clone(),
             slices,
             profiles,
             options,
             positions,
             largest_displacement: 0.0,
+            follow: None,
         })
     }
 
@@ -120,6 +137,9 @@ impl PnmSide {
                 got: values.len(),
                 particles: self.positions.len(),
             });
+        }
+        if self.follow.is_some() {
+            return self.follow_to(values);
         }
         for ((p, x), sphere) in self
             .positions
@@ -152,6 +172,7 @@ impl PnmSide {
                 &self.slices,
                 self.dryer.liquid_volumes(),
             );
+            self.check_balance();
             done.push(record);
             if start - record.saturation >= saturation_interval {
                 break;
@@ -212,7 +233,8 @@ impl PnmSide {
         &self.positions
     }
 
-    /// The largest distance of any position handed in from the particle's packing centre, m.
+    /// The largest distance of any position handed in from the particle's packing centre
+    /// (its centre in the initial network), m.
     pub fn largest_displacement(&self) -> f64 {
         self.largest_displacement
     }

@@ -25,7 +25,7 @@ mod packing;
 
 pub use dem::DemConfig;
 pub use drying::{DryingConfig, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN};
-pub use network::NetworkConfig;
+pub use network::{NetworkConfig, DEFAULT_DISPLACEMENT_THRESHOLD_M};
 pub use packing::{PackingConfig, SizeDistribution};
 pub use protocol::config::{
     require_positive, ConfigError, CouplingConfig, CouplingMode, OutputConfig, ProcessCommand,
@@ -113,6 +113,27 @@ mod tests {
         let cfg = RunConfig::default();
         let back = RunConfig::from_toml_str(&cfg.to_toml_string()).unwrap();
         assert_eq!(back, cfg);
+    }
+
+    /// The displacement threshold is written only when set (a default config's text is the
+    /// one written before the key existed), read back when set, and refused when negative.
+    #[test]
+    fn displacement_threshold_is_written_only_when_set() {
+        let text = RunConfig::default().to_toml_string();
+        assert!(!text.contains("displacement_threshold_m"));
+        let set = RunConfig::from_toml_str("[network]\ndisplacement_threshold_m = 0.0\n").unwrap();
+        assert_eq!(set.network.displacement_threshold_m, 0.0);
+        let text = set.to_toml_string();
+        assert!(text.contains("displacement_threshold_m = 0.0"), "{text}");
+        assert_eq!(RunConfig::from_toml_str(&text).unwrap(), set);
+        assert_eq!(
+            RunConfig::default().network.displacement_threshold_m,
+            DEFAULT_DISPLACEMENT_THRESHOLD_M
+        );
+        let err = RunConfig::from_toml_str("[network]\ndisplacement_threshold_m = -1e-9\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("network.displacement_threshold_m"), "{err}");
     }
 
     #[test]

@@ -30,6 +30,22 @@ pub struct NetworkConfig {
     pub min_throat_length_factor: f64,
     /// Tolerance of the MS-P root solve on r_ce, relative to its upper bound. Default 1e-10.
     pub entry_radius_tolerance: f64,
+    /// Two-way coupling: a main sphere whose DEM centre is farther than this from its centre
+    /// in the pore network moves the network (model.md section 9); closer ones stay, so the
+    /// network is always the exact network of centres each within this distance of the DEM's.
+    /// In m, >= 0 (0: every change moves). Default [`DEFAULT_DISPLACEMENT_THRESHOLD_M`] = 1e-9:
+    /// 1e-5 of a thesis particle radius (0.1-0.4 mm) and below 1e-4 of the entry radii that
+    /// set the invasion order (docs/two-way.md). Written to a config only when it differs
+    /// from the default.
+    #[serde(skip_serializing_if = "is_default_threshold")]
+    pub displacement_threshold_m: f64,
+}
+
+/// Default of [`NetworkConfig::displacement_threshold_m`], m.
+pub const DEFAULT_DISPLACEMENT_THRESHOLD_M: f64 = 1e-9;
+
+fn is_default_threshold(v: &f64) -> bool {
+    *v == DEFAULT_DISPLACEMENT_THRESHOLD_M
 }
 
 impl Default for NetworkConfig {
@@ -43,6 +59,7 @@ impl Default for NetworkConfig {
             wall_radius_factor: 5e4,
             min_throat_length_factor: 1e-3,
             entry_radius_tolerance: 1e-10,
+            displacement_threshold_m: DEFAULT_DISPLACEMENT_THRESHOLD_M,
         }
     }
 }
@@ -68,6 +85,13 @@ impl NetworkConfig {
                 "network.entry_radius_tolerance",
                 self.entry_radius_tolerance,
                 "must be < 0.1",
+            ));
+        }
+        if !(self.displacement_threshold_m.is_finite() && self.displacement_threshold_m >= 0.0) {
+            return Err(ConfigError::invalid(
+                "network.displacement_threshold_m",
+                self.displacement_threshold_m,
+                "must be finite and >= 0",
             ));
         }
         for (key, corner) in [

@@ -21,10 +21,10 @@
 
 use anyhow::Context as _;
 use dem::BondedAggregate;
+use output::CsvTable;
 use protocol::packing::Packing;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use output::CsvTable;
 use run_config::{DemConfig, RunConfig};
 use std::path::Path;
 use std::time::Instant;

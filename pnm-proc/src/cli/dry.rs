@@ -154,10 +154,10 @@ mod tests {
         let lines: Vec<&str> = drying.lines().collect();
         assert_eq!(
             lines[0],
-            "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore"
+            "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore,liquid_adjustment_kg,topology_changes"
         );
         assert_eq!(lines.len(), 2 + net.main_pore_count());
-        assert!(lines[1].starts_with("0,0e0,1e0,") && lines[1].ends_with(",-1"));
+        assert!(lines[1].starts_with("0,0e0,1e0,") && lines[1].ends_with(",-1,0e0,0"));
         assert!(lines.last().unwrap().contains(",0e0,"), "ends dry");
         // 9 targets x 6 slices; slice k's normalised height is (h_k - bottom) / H of the network.
         let profiles = std::fs::read_to_string(root.join("out/profiles.csv")).unwrap();

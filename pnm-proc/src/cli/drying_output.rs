@@ -4,9 +4,9 @@
 //! here; their numbers keep the `{:e}` form the files have always had.
 
 use crate::error::Error;
-use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
 use output::plot::{line_plot, PlotError, Series};
 use output::CsvTable;
+use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Slices, StepRecord};
 use serde::{Serialize, Serializer};
 use std::path::Path;
 
@@ -48,6 +48,14 @@ pub struct DryingRow {
     /// The pore that emptied; none (written `-1`) in row 0.
     #[serde(serialize_with = "pore_or_minus_one")]
     pub invaded_pore: Option<u32>,
+    /// Liquid mass the state transfers of two-way coupling booked so far, kg (signed,
+    /// cumulative; 0 in one-way runs and `pnm-proc dry`): initial = remaining + evaporated +
+    /// this (model.md section 9).
+    #[serde(serialize_with = "scientific")]
+    pub liquid_adjustment_kg: f64,
+    /// Pores created plus removed by the network updates since the previous row (two-way
+    /// coupling; 0 otherwise).
+    pub topology_changes: u64,
 }
 
 impl DryingRow {
@@ -61,6 +69,8 @@ impl DryingRow {
             clusters: dryer.cluster_count(),
             mlc_ratio: dryer.mlc_ratio(),
             invaded_pore: None,
+            liquid_adjustment_kg: dryer.liquid_adjustment_mass(),
+            topology_changes: 0,
         }
     }
 }
@@ -75,6 +85,8 @@ impl From<&StepRecord> for DryingRow {
             clusters: r.clusters,
             mlc_ratio: r.mlc_ratio,
             invaded_pore: Some(r.invaded_pore),
+            liquid_adjustment_kg: 0.0,
+            topology_changes: 0,
         }
     }
 }
@@ -104,6 +116,21 @@ impl DryingTable {
     /// Appends the row of one drying step and flushes it.
     pub fn push(&mut self, r: &StepRecord) -> Result<(), Error> {
         self.push_row(r.into())
+    }
+
+    /// Appends the row of one drying step of a two-way run: with the cumulative ledger
+    /// `liquid_adjustment_kg` and the `topology_changes` since the previous row.
+    pub fn push_two_way(
+        &mut self,
+        r: &StepRecord,
+        liquid_adjustment_kg: f64,
+        topology_changes: u64,
+    ) -> Result<(), Error> {
+        self.push_row(DryingRow {
+            liquid_adjustment_kg,
+            topology_changes,
+            ..r.into()
+        })
     }
 
     fn push_row(&mut self, row: DryingRow) -> Result<(), Error> {
@@ -233,7 +260,8 @@ mod tests {
     use super::*;
 
     /// The rows are written exactly as the former hand-formatted lines
-    /// (`{},{:e},{:e},{:e},{},{:e},{}` and `{},{:e},{:e},{},{:e},{:e},{:e}`).
+    /// (`{},{:e},{:e},{:e},{},{:e},{}` and `{},{:e},{:e},{},{:e},{:e},{:e}`), drying rows with
+    /// the two columns of two-way coupling appended (`,{:e},{}`).
     #[test]
     fn rows_keep_the_former_text() {
         let row = DryingRow {
@@ -244,17 +272,21 @@ mod tests {
             clusters: 3,
             mlc_ratio: 1.0,
             invaded_pore: Some(41),
+            liquid_adjustment_kg: -1.5e-12,
+            topology_changes: 4,
         };
         let fields = output::table::fields_of(&row).unwrap();
         let line = format!(
-            "{},{:e},{:e},{:e},{},{:e},{}",
+            "{},{:e},{:e},{:e},{},{:e},{},{:e},{}",
             12,
             3601.25,
             0.1 + 0.2,
             2.5e-11,
             3,
             1.0,
-            41
+            41,
+            -1.5e-12,
+            4
         );
         assert_eq!(fields.join(","), line);
         let initial = DryingRow {
@@ -265,10 +297,10 @@ mod tests {
         assert!(output::table::fields_of(&initial)
             .unwrap()
             .join(",")
-            .ends_with(",-1"));
+            .ends_with(",-1,-1.5e-12,4"));
         assert_eq!(
             output::table::header_of(&row).unwrap().join(","),
-            "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore"
+            "step,time_s,saturation,evaporation_rate_kg_s,clusters,mlc_ratio,invaded_pore,liquid_adjustment_kg,topology_changes"
         );
         let profile = ProfileRow {
             target_saturation: 0.7000000000000001,

@@ -11,9 +11,9 @@
 
 use super::inputs::boundary_layer_packing;
 use crate::error::Error;
+use output::{CsvTable, DataArray, PolyData};
 use pnm::network::{build::build_timed, PoreNetwork, Region, StageTimings};
 use protocol::packing::Packing;
-use output::{CsvTable, DataArray, PolyData};
 use run_config::{NetworkConfig, RunConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};

@@ -96,6 +96,47 @@ impl Clusters {
         this
     }
 
+    /// Clusters with the given `labels` (which must label connected sets of liquid pores:
+    /// the labels of an earlier state of the same network topology and fill states). `rep`
+    /// and `volume` as in [`Clusters::build`]. Unused labels below the largest become free.
+    pub(crate) fn from_labels(label: Vec<Option<ClusterId>>, rep: &[f64], volume: &[f64]) -> Self {
+        let n = label.len();
+        let capacity = label
+            .iter()
+            .flatten()
+            .map(|c| c.index() + 1)
+            .max()
+            .unwrap_or(0);
+        let mut slots: Vec<Option<Cluster>> = vec![None; capacity];
+        for (p, c) in label.iter().enumerate() {
+            let Some(c) = c else {
+                continue;
+            };
+            let cl = slots[c.index()].get_or_insert_with(Cluster::default);
+            cl.size += 1;
+            cl.volume += volume[p];
+            if rep[p] > 0.0 {
+                cl.reached.insert(key(rep[p], p as u32));
+            }
+        }
+        // Free labels are reused lowest last (as `new_cluster` pops them).
+        let free: Vec<ClusterId> = (0..capacity)
+            .rev()
+            .filter(|&c| slots[c].is_none())
+            .map(ClusterId::new)
+            .collect();
+        let alive = capacity - free.len();
+        Self {
+            label,
+            slots,
+            free,
+            alive,
+            stamp: vec![0; n],
+            owner: vec![0; n],
+            epoch: 0,
+        }
+    }
+
     fn new_cluster(&mut self) -> ClusterId {
         self.alive += 1;
         if let Some(c) = self.free.pop() {

@@ -1,6 +1,6 @@
 //! The stepping drying algorithm (model.md section 5, thesis 3.3): one pore empties per step.
 
-use super::clusters::Clusters;
+use super::clusters::{ClusterId, Clusters};
 use super::diffusion::{
     new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
 };
@@ -123,6 +123,35 @@ pub struct Dryer {
     main_volume: f64,
     liquid_total: f64,
     evaporated_mass: f64,
+    /// The solver settings (kept for a dryer rebuilt on an updated network).
+    options: SolverOptions,
+    /// Liquid volume at the start of the run, m3 (the first network's main void volume).
+    initial_volume: f64,
+    /// Liquid mass booked by the state transfers of two-way coupling, kg (signed; see
+    /// [`Dryer::liquid_adjustment_mass`]).
+    adjustment_mass: f64,
+}
+
+/// A liquid state to start a dryer from ([`Dryer::from_state`]).
+pub(crate) struct LiquidState {
+    /// State of every pore.
+    pub(crate) state: Vec<PoreState>,
+    /// Liquid volume of every pore, m3.
+    pub(crate) liquid: Vec<f64>,
+    /// Cluster labels to keep (the clusters are labelled afresh when `None`).
+    pub(crate) labels: Option<Vec<Option<ClusterId>>>,
+    /// Time, steps and the mass books of the run so far; `None` for a new run.
+    pub(crate) progress: Option<Progress>,
+}
+
+/// How far a run has come, carried to a rebuilt dryer.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Progress {
+    pub(crate) time: f64,
+    pub(crate) steps: usize,
+    pub(crate) evaporated_mass: f64,
+    pub(crate) initial_volume: f64,
+    pub(crate) adjustment_mass: f64,
 }
 
 impl Dryer {
@@ -138,6 +167,51 @@ impl Dryer {
         network: DryingNetwork,
         cfg: &DryingConfig,
         options: SolverOptions,
+    ) -> Result<Self, DryingError> {
+        let state: Vec<PoreState> = network
+            .pores
+            .iter()
+            .map(|p| {
+                if p.region == Region::Main {
+                    PoreState::Full
+                } else {
+                    PoreState::Empty
+                }
+            })
+            .collect();
+        let liquid: Vec<f64> = network
+            .pores
+            .iter()
+            .map(|p| {
+                if p.region == Region::Main {
+                    p.volume
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Self::from_state(
+            network,
+            cfg,
+            options,
+            LiquidState {
+                state,
+                liquid,
+                labels: None,
+                progress: None,
+            },
+        )
+    }
+
+    /// A dryer on `network` whose pores hold `start` (every main pore full for a new run; the
+    /// carried-over state of an earlier network in two-way coupling, `drying::transfer`):
+    /// validates network and config, labels the clusters (keeping `start.labels` when given),
+    /// makes every gas pore's row of the vapour system and solves it.
+    pub(crate) fn from_state(
+        network: DryingNetwork,
+        cfg: &DryingConfig,
+        options: SolverOptions,
+        start: LiquidState,
     ) -> Result<Self, DryingError> {
         cfg.validate()?;
         network.validate()?;
@@ -156,16 +230,15 @@ impl Dryer {
         let g = throat_conductances(&network, cfg);
         let constants = DryingConstants::new(cfg);
         let n = network.pores.len();
-        let main: Vec<bool> = network
-            .pores
-            .iter()
-            .map(|p| p.region == Region::Main)
-            .collect();
-        let state: Vec<PoreState> = main
-            .iter()
-            .map(|&m| if m { PoreState::Full } else { PoreState::Empty })
-            .collect();
-        let liquid: Vec<f64> = network
+        let LiquidState {
+            state,
+            liquid,
+            labels,
+            progress,
+        } = start;
+        debug_assert_eq!((state.len(), liquid.len()), (n, n));
+        let wet: Vec<bool> = state.iter().map(|&s| s != PoreState::Empty).collect();
+        let main_volume: f64 = network
             .pores
             .iter()
             .map(|p| {
@@ -175,8 +248,7 @@ impl Dryer {
                     0.0
                 }
             })
-            .collect();
-        let main_volume: f64 = liquid.iter().sum();
+            .sum();
         if main_volume <= 0.0 {
             return Err(InvalidNetwork::NoMainVolume.into());
         }
@@ -184,12 +256,15 @@ impl Dryer {
         for th in &network.throats {
             let [a, b] = th.pores;
             for (p, q) in [(a as usize, b as usize), (b as usize, a as usize)] {
-                if main[p] && !main[q] {
+                if wet[p] && !wet[q] {
                     rep[p] = f64::max(rep[p], th.entry_radius);
                 }
             }
         }
-        let clusters = Clusters::build(&adj, &main, &rep, &liquid);
+        let clusters = match labels {
+            Some(labels) => Clusters::from_labels(labels, &rep, &liquid),
+            None => Clusters::build(&adj, &wet, &rep, &liquid),
+        };
         let links = VapourNetwork {
             adjacency: adj,
             conductance: g,
@@ -199,12 +274,24 @@ impl Dryer {
         };
         let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
         let mut solver = new_solver(&links, &positions, options)?;
-        for (p, (&m, &a)) in main.iter().zip(&links.ambient).enumerate() {
-            if !m && !a {
+        for (p, (&w, &a)) in wet.iter().zip(&links.ambient).enumerate() {
+            if !w && !a {
                 solver.set_gas(p, &links);
             }
         }
         solver.solve()?;
+        let liquid_total = if clusters.count() == 0 {
+            0.0
+        } else {
+            liquid.iter().sum()
+        };
+        let progress = progress.unwrap_or(Progress {
+            time: 0.0,
+            steps: 0,
+            evaporated_mass: 0.0,
+            initial_volume: main_volume,
+            adjustment_mass: 0.0,
+        });
         let mut this = Self {
             net: network,
             links,
@@ -214,13 +301,16 @@ impl Dryer {
             rep,
             clusters,
             solver,
+            options,
             rates: Vec::new(),
             total_rate: 0.0,
-            time: 0.0,
-            steps: 0,
+            time: progress.time,
+            steps: progress.steps,
             main_volume,
-            liquid_total: main_volume,
-            evaporated_mass: 0.0,
+            liquid_total,
+            evaporated_mass: progress.evaporated_mass,
+            initial_volume: progress.initial_volume,
+            adjustment_mass: progress.adjustment_mass,
         };
         this.compute_rates();
         Ok(this)
@@ -420,6 +510,45 @@ impl Dryer {
     /// Liquid mass evaporated so far, kg: the integral of the evaporation rate over time.
     pub fn evaporated_mass(&self) -> f64 {
         self.evaporated_mass
+    }
+
+    /// Liquid mass at the start of the run, kg (the first network's main void volume full).
+    pub fn initial_liquid_mass(&self) -> f64 {
+        self.initial_volume * self.constants.liquid_density
+    }
+
+    /// Liquid mass the state transfers of two-way coupling booked, kg, cumulative and signed
+    /// (model.md section 9): what the clamps to [0, V_void] removed (positive) or added
+    /// (negative), and the liquid of clusters no new pore inherited. With it, initial =
+    /// remaining + evaporated + adjustment. Zero in one-way runs.
+    pub fn liquid_adjustment_mass(&self) -> f64 {
+        self.adjustment_mass
+    }
+
+    /// The progress a rebuilt dryer continues from.
+    pub(crate) fn progress(&self) -> Progress {
+        Progress {
+            time: self.time,
+            steps: self.steps,
+            evaporated_mass: self.evaporated_mass,
+            initial_volume: self.initial_volume,
+            adjustment_mass: self.adjustment_mass,
+        }
+    }
+
+    /// The solver settings this dryer runs with.
+    pub(crate) fn solver_options(&self) -> SolverOptions {
+        self.options
+    }
+
+    /// Cluster label of every pore.
+    pub(crate) fn cluster_labels(&self) -> &[Option<ClusterId>] {
+        self.clusters.labels()
+    }
+
+    /// The draining pore of cluster `c`.
+    pub(crate) fn draining_of(&self, c: ClusterId) -> Option<u32> {
+        self.clusters.draining(c).map(|(p, _)| p)
     }
 
     /// Current total evaporation rate, kg/s (the rate of the next step).

@@ -23,6 +23,7 @@
 //! and [`ProfileRecorder`] give bottom-up saturation profiles; `synthetic` (feature
 //! `synthetic`) builds test networks. Where to read on: `dryer.rs` (the step), `clusters.rs`,
 //! `diffusion/` (the vapour solve: `direct.rs` the oracle, `bordered/` production).
+//! `transfer.rs` carries the liquid over to an updated network (two-way coupling).
 //! No I/O and no logging here: the `pnm-proc dry` subcommand does that.
 
 mod clusters;
@@ -34,6 +35,7 @@ mod network;
 mod profiles;
 #[cfg(any(test, feature = "synthetic"))]
 pub mod synthetic;
+pub mod transfer;
 
 pub use diffusion::{DiffusionError, SolverStats};
 pub use dryer::{throat_conductances, Dryer, DryingConstants, DryingError, PoreState, StepRecord};
@@ -42,6 +44,7 @@ pub use network::{
     DryingNetwork, DryingPore, DryingThroat, InvalidNetwork, Region, ThroatQuantity,
 };
 pub use profiles::{Profile, ProfileRecorder, Slices};
+pub use transfer::{PoreSource, Transfer};
 
 #[cfg(test)]
 mod tests;

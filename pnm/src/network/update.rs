@@ -158,6 +158,8 @@ pub enum UpdateError {
 
 /// Keeps a network equal to the network of its current centres (see the module docs).
 pub struct NetworkUpdater {
+    /// The main spheres' centres in the network the updater started from.
+    initial: Vec<[f64; 3]>,
     layout: Layout,
     cfg: NetworkConfig,
     triangulation: MovingTriangulation,
@@ -283,6 +285,10 @@ impl NetworkUpdater {
             return Err(differs("the hidden spheres"));
         }
         Ok(Self {
+            initial: layout.spheres[..layout.main_count]
+                .iter()
+                .map(|s| s.centre)
+                .collect(),
             layout,
             cfg: cfg.clone(),
             triangulation,
@@ -290,6 +296,11 @@ impl NetworkUpdater {
             threshold,
             min_length,
         })
+    }
+
+    /// The main spheres' centres in the network the updater started from (the packing's).
+    pub fn packing_centres(&self) -> &[[f64; 3]] {
+        &self.initial
     }
 
     /// The displacement threshold, m.

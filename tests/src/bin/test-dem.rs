@@ -1,4 +1,10 @@
 //! Test double of `dem-proc serve`: verified forces, deterministic positions and bond reports.
+//!
+//! With `--echo-packing` it is the DEM of a prescribed displacement field for the real
+//! `pnm-proc` in two-way mode: it sends the packing's centres, each `--move`d particle shifted
+//! by its vector (reached linearly over `--move-ramp-steps` coupling steps from
+//! `--move-from-step` on), and does not check the forces (they are physical, not the test
+//! payload). Without `--move` that is a DEM whose particles never move.
 
 use clap::Parser;
 use integration_tests::*;
@@ -6,6 +12,7 @@ use protocol::messages::{BondBreak, BreakMode, DemReportHeader, Role};
 use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
 use std::process::ExitCode;
+use std::str::FromStr;
 
 /// Every this many steps the double reports one broken bond, to exercise bonds.csv.
 const BREAK_EVERY: u64 = 1000;
@@ -14,8 +21,67 @@ const BREAK_EVERY: u64 = 1000;
 struct Cli {
     #[command(flatten)]
     faults: FaultFlags,
+    /// Send the packing's centres (moved by `--move`) and leave the forces unchecked.
+    #[arg(long)]
+    echo_packing: bool,
+    /// With `--echo-packing`: `I:DX,DY,DZ` moves particle I by (DX, DY, DZ) m. Repeatable.
+    #[arg(long = "move")]
+    moves: Vec<Move>,
+    /// The first coupling step whose positions carry a part of the moves.
+    #[arg(long, default_value_t = 0)]
+    move_from_step: u64,
+    /// Coupling steps over which the moves grow linearly to their full vectors (1: at once).
+    #[arg(long, default_value_t = 1)]
+    move_ramp_steps: u64,
     #[command(subcommand)]
     serve: Serve,
+}
+
+/// One prescribed particle displacement, `I:DX,DY,DZ` (m).
+#[derive(Clone, Copy, Debug)]
+struct Move {
+    particle: usize,
+    by: [f64; 3],
+}
+
+impl FromStr for Move {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("--move {s:?}: expected I:DX,DY,DZ (particle id, metres)");
+        let (i, v) = s.split_once(':').ok_or_else(bad)?;
+        let particle = i.trim().parse().map_err(|_| bad())?;
+        let parts: Vec<f64> = v
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| bad())?;
+        let by: [f64; 3] = parts.try_into().map_err(|_| bad())?;
+        if by.iter().any(|x| !x.is_finite()) {
+            return Err(bad());
+        }
+        Ok(Self { particle, by })
+    }
+}
+
+impl Cli {
+    /// The positions sent after coupling step `step`: the packing's centres with the moves.
+    fn prescribed(&self, centres: &[[f64; 3]], step: u64, out: &mut Vec<f64>) {
+        let ramp = self.move_ramp_steps.max(1);
+        let part = if step < self.move_from_step {
+            0.0
+        } else {
+            ((step - self.move_from_step + 1).min(ramp)) as f64 / ramp as f64
+        };
+        out.clear();
+        out.extend(centres.iter().flatten());
+        for m in &self.moves {
+            for (k, d) in m.by.iter().enumerate() {
+                if let Some(x) = out.get_mut(3 * m.particle + k) {
+                    *x += part * d;
+                }
+            }
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -31,19 +97,34 @@ fn run(cli: &Cli) -> Result<(), DoubleError> {
         Start::Refused => return Ok(()),
     };
     let n = setup.particle_count.max(1);
+    let centres: Vec<[f64; 3]> = if cli.echo_packing {
+        args.load_peer_inputs()?
+            .packing
+            .spheres()
+            .iter()
+            .map(|s| s.centre)
+            .collect()
+    } else {
+        Vec::new()
+    };
     let mut dem = DemPeer::connect(setup)?;
     let (mut checked, mut steps) = (0u64, 0u64);
     let mut positions = Vec::new();
     while let DemEvent::Forces(forces) = dem.next_forces()? {
         let step = forces.header().coupling_step;
         cli.faults.act_at(step, &args.work_dir);
-        if let Some(i) = first_mismatch(Payload::Forces, step, forces.values()) {
-            let reason = format!("value {i} differs from what pnm-proc wrote");
-            return Err(ProtocolError::refused("forces", step, reason).into());
+        if !cli.echo_packing {
+            if let Some(i) = first_mismatch(Payload::Forces, step, forces.values()) {
+                let reason = format!("value {i} differs from what pnm-proc wrote");
+                return Err(ProtocolError::refused("forces", step, reason).into());
+            }
+            checked += forces.values().len() as u64;
         }
-        checked += forces.values().len() as u64;
         drop(forces);
-        if dem.two_way() {
+        if dem.two_way() && cli.echo_packing {
+            cli.prescribed(&centres, step, &mut positions);
+            dem.send_positions(&positions)?;
+        } else if dem.two_way() {
             fill_payload(
                 &mut positions,
                 Payload::Positions,

@@ -1,0 +1,194 @@
+//! Two-way coupling with the real `pnm-proc` (model.md section 9) on Mono 37, against the DEM
+//! of a prescribed displacement field (`test-dem --echo-packing [--move ...]`): unmoved
+//! particles give the one-way results byte for byte; moved ones flip cells, the liquid ledger
+//! balances at every step and is reported, and reruns repeat bit for bit.
+
+use integration_tests::*;
+use std::path::{Path, PathBuf};
+
+/// `configs/mono37.toml` in `mode` with `test-dem` as the DEM (flags `dem_args`) and
+/// `extra` TOML lines, written into `dir`.
+fn config(dir: &Path, name: &str, mode: &str, dem_args: &[&str], extra: &str) -> PathBuf {
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+    let mut table: toml::Table =
+        toml::from_str(&std::fs::read_to_string(configs.join("mono37.toml")).expect("mono37"))
+            .expect("toml");
+    let bl = configs.join("packings/mono100.csv");
+    let bl = bl.canonicalize().expect("bl packing").display().to_string();
+    let extra: toml::Table = toml::from_str(extra).expect("extra toml");
+    let mut sections: toml::Table = toml::from_str(&format!(
+        "[network]\nboundary_layer_packing = {bl:?}\n[coupling]\nmode = {mode:?}\n\
+         [processes.dem]\nprogram = {:?}\nargs = {:?}\n",
+        workspace_binary("test-dem").display().to_string(),
+        dem_args,
+    ))
+    .expect("overrides");
+    for (section, values) in extra {
+        let t = sections
+            .entry(section)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        for (k, v) in values.as_table().expect("section") {
+            t.as_table_mut()
+                .expect("table")
+                .insert(k.clone(), v.clone());
+        }
+    }
+    for (section, values) in sections {
+        let target = table
+            .entry(section)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .expect("section");
+        for (k, v) in values.as_table().expect("section table") {
+            target.insert(k.clone(), v.clone());
+        }
+    }
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(&table).expect("toml")).expect("write config");
+    path
+}
+
+fn run_ok(config: &Path, out: &Path, tag: &str) {
+    let finished = run_orchestrator(config, out, &unique_run_id(tag));
+    assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Every results file that must not depend on the run's timing, with its bytes.
+fn results_files(out: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut names: Vec<String> = [
+        "steps.csv",
+        "forces.csv",
+        "bonds.csv",
+        "drying.csv",
+        "profiles.csv",
+        "damage.json",
+        "packing/packing.csv",
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut frames: Vec<String> = std::fs::read_dir(out.join("vtk"))
+        .expect("vtk/")
+        .flatten()
+        .map(|e| format!("vtk/{}", e.file_name().to_string_lossy()))
+        .collect();
+    frames.sort();
+    names.extend(frames);
+    names
+        .into_iter()
+        .map(|n| {
+            let bytes = std::fs::read(out.join(&n)).unwrap_or_else(|e| panic!("{n}: {e}"));
+            (n, bytes)
+        })
+        .collect()
+}
+
+fn assert_same_files(a: &Path, b: &Path, what: &str) {
+    let (fa, fb) = (results_files(a), results_files(b));
+    assert_eq!(
+        fa.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        fb.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
+    for ((name, x), (_, y)) in fa.iter().zip(&fb) {
+        assert!(x == y, "{name} differs: {what}");
+    }
+}
+
+fn updates(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&read(&out.join("pnm-proc/network_updates.json")))
+        .expect("network_updates.json")
+}
+
+/// A DEM whose particles never leave the packing: the two-way run is the one-way run, every
+/// results file byte for byte (drying.csv's two-way columns are zero in both).
+#[test]
+fn unmoved_particles_give_the_one_way_results_byte_for_byte() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let outs = [dir.path().join("one"), dir.path().join("two")];
+    for (out, mode) in outs.iter().zip(["one-way", "two-way"]) {
+        let cfg = config(dir.path(), mode, mode, &["--echo-packing"], "");
+        run_ok(&cfg, out, mode);
+    }
+    assert_same_files(&outs[0], &outs[1], "zero displacement changed the results");
+    assert!(!outs[0].join("pnm-proc/network_updates.json").exists());
+    let u = updates(&outs[1]);
+    assert_eq!(u["updates"], 0);
+    assert_eq!(u["liquid_adjustment_kg"], 0.0);
+    let header = read(&outs[1].join("drying.csv"));
+    assert!(header
+        .lines()
+        .next()
+        .expect("header")
+        .ends_with(",liquid_adjustment_kg,topology_changes"));
+}
+
+/// Five particles pushed by about 55 um (0.1 to 0.2 of a radius) over 20 coupling steps: cells flip, drying.csv
+/// counts the topology changes and carries the ledger the summary reports, the balance holds
+/// to 1e-9 after every update and step, and a rerun repeats every results file bit for bit.
+#[test]
+fn moved_particles_flip_cells_and_the_ledger_balances() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let moves = [
+        "0:4e-5,-3e-5,2e-5",
+        "5:-4e-5,2e-5,3e-5",
+        "11:3e-5,4e-5,-2e-5",
+        "17:-2e-5,-4e-5,-3e-5",
+        "23:3e-5,-2e-5,4e-5",
+    ];
+    let mut args = vec!["--echo-packing", "--move-from-step", "5"];
+    args.extend(["--move-ramp-steps", "20"]);
+    for m in &moves {
+        args.extend(["--move", m]);
+    }
+    let cfg = config(
+        dir.path(),
+        "moved",
+        "two-way",
+        &args,
+        // 40 coupling steps hold the ramp (steps 5 to 24) and keep the debug-build suite short.
+        "[network]\ndisplacement_threshold_m = 0.0\n[coupling]\nmax_steps = 40\n",
+    );
+    let outs = [dir.path().join("a"), dir.path().join("b")];
+    for (out, tag) in outs.iter().zip(["moved-a", "moved-b"]) {
+        run_ok(&cfg, out, tag);
+    }
+    assert_same_files(&outs[0], &outs[1], "two runs of one two-way config");
+
+    let u = updates(&outs[0]);
+    eprintln!("{u:#}");
+    let count = |k: &str| u[k].as_u64().unwrap_or_else(|| panic!("{k}: {u}"));
+    assert_eq!(count("updates"), 20, "one update per ramp step");
+    assert!(count("topology_changes") > 0, "{u}");
+    assert!(count("flips") + count("rebuilds") > 0, "{u}");
+    assert!(u["largest_balance_error"].as_f64().expect("balance") < 1e-9);
+    let ledger = u["liquid_adjustment_kg"].as_f64().expect("ledger");
+    assert!(u["liquid_adjustment_relative"].as_f64().expect("rel") < 1e-2);
+
+    let text = read(&outs[0].join("drying.csv"));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let (adj, topo) = (col("liquid_adjustment_kg"), col("topology_changes"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let changes: u64 = rows
+        .iter()
+        .map(|r| r[topo].parse::<u64>().expect("n"))
+        .sum();
+    assert_eq!(changes, count("topology_changes"));
+    let last: f64 = rows.last().expect("rows")[adj].parse().expect("kg");
+    // serde_json's default float parsing is not correctly rounded (it may miss by an ulp);
+    // the CSV's `{:e}` text parses exactly.
+    assert!(
+        (last - ledger).abs() <= 2.0 * f64::EPSILON * ledger.abs(),
+        "the last row carries the whole ledger: {last:e} vs {ledger:e}"
+    );
+    assert!(last != 0.0);
+    let log = peer_log(&outs[0], "pnm-proc");
+    assert!(
+        log.contains("the pore network followed the DEM positions"),
+        "{log}"
+    );
+}
