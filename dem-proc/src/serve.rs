@@ -43,6 +43,10 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         aggregate.bond_count() as u64,
     )?;
     let mut peer = DemPeer::connect(setup)?;
+    if peer.two_way() {
+        // The positions feed back into the pores: unbonded particles in contact move.
+        aggregate.release_touching();
+    }
     let mut frames = BondFrames {
         schedule: FrameSchedule::new(&inputs.config.output),
         dir: args.work_dir.clone(),

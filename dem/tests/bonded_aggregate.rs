@@ -420,3 +420,49 @@ fn a_particle_whose_last_bond_breaks_is_held_from_then_on() {
         "the spheres stay where the bond broke: gap {gap:e} m"
     );
 }
+
+#[test]
+fn in_two_way_mode_an_unbonded_particle_in_contact_moves_under_its_contacts() {
+    // Two touching spheres in a column on the bottom wall, too far apart for a bond
+    // (bond_detection_factor < 1), both pushed down. Held as rattlers they take no force;
+    // with release_touching (two-way coupling) each touches the other, so both move and the
+    // bottom wall carries both loads.
+    let r = 0.18e-3;
+    let packing = column(&[r, r]);
+    let cfg = DemConfig {
+        bond_detection_factor: 0.99,
+        ..tight()
+    };
+    let f = 1e-4;
+    let load = [0.0, 0.0, -f, 0.0, 0.0, -f];
+    let wall_force = |agg: &BondedAggregate| {
+        agg.walls()
+            .iter()
+            .find(|w| w.axis == 2 && !w.upper)
+            .unwrap()
+            .force
+    };
+    let mut held = BondedAggregate::new(&packing, &cfg).unwrap();
+    assert_eq!(held.bond_count(), 0);
+    held.set_external_forces(&load).unwrap();
+    let out = held.relax();
+    assert_eq!((out.held_particles, out.held_loaded), (2, 2));
+    assert_eq!(wall_force(&held), 0.0);
+
+    let mut free = BondedAggregate::new(&packing, &cfg).unwrap();
+    free.release_touching();
+    free.set_external_forces(&load).unwrap();
+    let out = free.relax();
+    assert!(out.converged, "{out:?}");
+    assert_eq!(free.held(), &[false, false]);
+    assert_eq!((out.held_particles, out.held_loaded), (0, 0));
+    assert!(
+        (wall_force(&free) - 2.0 * f).abs() / (2.0 * f) < 1e-3,
+        "the wall carries both loads: {} N",
+        wall_force(&free)
+    );
+    assert!(
+        free.positions()[1][2] < packing.spheres()[1].centre[2],
+        "the top sphere sank"
+    );
+}

@@ -379,7 +379,16 @@ impl BondedAggregate {
         self.min_tensile_strength.map(|s| self.max_external / s)
     }
 
-    /// Held particles (no intact bond), by id.
+    /// Two-way coupling (model.md section 9): from now on a particle without an intact bond
+    /// is held only while it touches no other particle (walls do not count: see
+    /// `Simulation::release_touching`); in contact it moves under its contacts and its
+    /// external force.
+    pub fn release_touching(&mut self) {
+        self.sim.release_touching();
+    }
+
+    /// Held particles (no intact bond; with [`BondedAggregate::release_touching`] also no
+    /// contact), by id.
     pub fn held(&self) -> &[bool] {
         &self.sim.particles.held
     }

@@ -109,6 +109,8 @@ pub struct Simulation {
     hold_unbonded: bool,
     /// Particles that lost their last bond during the current step.
     newly_held: Vec<u32>,
+    /// Whether an unbonded particle in contact moves (see [`Simulation::release_touching`]).
+    release_touching: bool,
     /// Per-pair geometry of the current step (reused buffer); `None` for a pair that neither
     /// touches nor is bonded.
     geometry: Vec<Option<PairGeometry>>,
@@ -202,6 +204,7 @@ impl Simulation {
             bonds_of: Vec::new(),
             hold_unbonded: false,
             newly_held: Vec::new(),
+            release_touching: false,
             geometry: Vec::new(),
         };
         sim.refresh_pairs();
@@ -245,6 +248,44 @@ impl Simulation {
         self.hold_unbonded = true;
         for i in 0..n {
             if self.bonds_of[i] == 0 {
+                self.hold(i);
+            }
+        }
+    }
+
+    /// With [`Simulation::hold_unbonded`]: a particle without an intact bond is held only while
+    /// it touches no other particle; in contact it moves under its contacts and its external
+    /// force (two-way coupling, model.md section 9: the contacts can balance it). Walls do not
+    /// count: they are frictionless and flat, so a particle pulled along one would slide
+    /// without end (out through the open top); a particle sliding off a sphere loses the
+    /// contact and is held. Re-decided after every force pass.
+    pub fn release_touching(&mut self) {
+        self.release_touching = true;
+    }
+
+    /// After a force pass with [`Simulation::release_touching`]: holds the unbonded particles
+    /// without contact and frees those in contact (adding the external force they were not
+    /// given this pass).
+    fn hold_untouched(&mut self) {
+        let p = &self.particles;
+        let mut touching = vec![false; p.len()];
+        for (pair, g) in self.pairs.iter().zip(&self.geometry) {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let reach = p.radius[i] + p.radius[j] - pair.state.reference_overlap;
+            if g.as_ref().is_some_and(|g| g.distance < reach) {
+                touching[i] = true;
+                touching[j] = true;
+            }
+        }
+        for (i, &touches) in touching.iter().enumerate() {
+            if self.bonds_of[i] != 0 || touches != self.particles.held[i] {
+                continue;
+            }
+            if touches {
+                let p = &mut self.particles;
+                p.held[i] = false;
+                p.force[i] += p.external[i];
+            } else {
                 self.hold(i);
             }
         }
@@ -353,6 +394,9 @@ impl Simulation {
             p.ang_vel[k] = Vector3::zeros();
         }
         self.wall_forces(stats, sums);
+        if self.release_touching && self.hold_unbonded {
+            self.hold_untouched();
+        }
     }
 
     /// Adds the pair forces and torques (contact loop; see docs/dem.md "Speed").
