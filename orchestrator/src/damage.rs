@@ -62,6 +62,42 @@ pub struct DamageTotals {
     pub coupling_steps: u64,
     /// Saturation at the last recorded step.
     pub final_saturation: Option<f64>,
+    /// What the pore network did following the particles (two-way coupling; zeros in
+    /// one-way runs).
+    pub network_following: NetworkFollowing,
+}
+
+/// The totals of `pnm-proc`'s `network_updates.json` (two-way coupling, model.md section 9)
+/// that `damage.json` repeats; all zero when the network did not follow the particles.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct NetworkFollowing {
+    /// Coupling steps whose DEM positions changed the network.
+    pub updates: u64,
+    /// 2-3 and 3-2 flips of the regular triangulation.
+    pub flips: u64,
+    /// Triangulations built from scratch.
+    pub rebuilds: u64,
+    /// Pores created plus pores removed.
+    pub topology_changes: u64,
+    /// The liquid ledger, kg (signed): initial = remaining + evaporated + this.
+    pub liquid_adjustment_kg: f64,
+}
+
+impl NetworkFollowing {
+    /// The totals of a `network_updates.json` document (missing keys read as zero).
+    pub fn from_json(v: &serde_json::Value) -> Self {
+        let count = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+        Self {
+            updates: count("updates"),
+            flips: count("flips"),
+            rebuilds: count("rebuilds"),
+            topology_changes: count("topology_changes"),
+            liquid_adjustment_kg: v
+                .get("liquid_adjustment_kg")
+                .and_then(serde_json::Value::as_f64)
+                .unwrap_or(0.0),
+        }
+    }
 }
 
 impl DamageTotals {
@@ -95,6 +131,7 @@ impl DamageTotals {
             first_break_saturation: None,
             coupling_steps: 0,
             final_saturation: None,
+            network_following: NetworkFollowing::default(),
         }
     }
 

@@ -6,7 +6,8 @@
 //! - `steps.csv`: one flushed line per completed coupling step (PNM and DEM reports).
 //! - `forces.csv`: one flushed line per coupling step: the capillary force statistics.
 //! - `bonds.csv`: every broken bond as it is reported.
-//! - `damage.json`: bonds initiated and broken by mode, damage %, Pi, largest utilisation.
+//! - `damage.json`: bonds initiated and broken by mode, damage %, Pi, largest utilisation, and
+//!   what the network did following the particles (two-way: flips, rebuilds, liquid ledger).
 //! - `drying.csv`, `profiles.csv`, `plots/`, `vtk/`: gathered from the peers' directories at the
 //!   end of the run ([`crate::collect`]), with the orchestrator's own plots and `.pvd` series.
 //! - `logs/`: each peer's standard error.
@@ -300,6 +301,9 @@ pub struct RunSummary {
     pub timings: Timings,
     /// Each peer's own per-stage seconds (`<peer>/timings.json`), when it wrote them.
     pub peer_timings: serde_json::Map<String, serde_json::Value>,
+    /// Two-way coupling: `pnm-proc/network_updates.json` (updates, flips, rebuilds, the
+    /// liquid ledger, seconds by part), when it was written.
+    pub network_updates: Option<serde_json::Value>,
     /// Peer command lines.
     pub commands: Vec<Vec<String>>,
     /// The configuration used (also in `config.toml`).

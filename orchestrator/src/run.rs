@@ -93,6 +93,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         timings: Timings::default(),
         commands: Vec::new(),
         peer_timings: serde_json::Map::new(),
+        network_updates: None,
         config: toml::from_str(&run.config_text).unwrap_or_default(),
         started_unix_s: SystemTime::now()
             .duration_since(UNIX_EPOCH)
@@ -120,12 +121,17 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
             "removed leftover iceoryx2 files of the run"
         );
     }
+    let network_updates = read_network_updates(results.dir());
+    if let Some(v) = &network_updates {
+        results.damage.network_following = crate::damage::NetworkFollowing::from_json(v);
+    }
     let written = timings.time("output", || write_outputs(&run.cfg, &results));
     // A results file that cannot be written fails a run that had succeeded; an earlier error
     // stays the one reported.
     let error = coupled.and(written).err();
 
     summary.peer_timings = read_peer_timings(results.dir());
+    summary.network_updates = network_updates;
     summary.timings = Timings {
         exchange: exchange_overhead(&timings, &summary.peer_timings),
         stages: timings,
@@ -395,6 +401,12 @@ fn write_outputs(cfg: &RunConfig, results: &Results) -> Result<(), RunError> {
         }
     }
     first
+}
+
+/// `pnm-proc/network_updates.json` (two-way coupling), where it was written.
+fn read_network_updates(results: &Path) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(results.join("pnm-proc/network_updates.json")).ok()?;
+    serde_json::from_str(&text).ok()
 }
 
 /// Each peer's `timings.json` (PROTOCOL.md section 10), where it wrote one.

@@ -117,6 +117,12 @@ fn unmoved_particles_give_the_one_way_results_byte_for_byte() {
     let u = updates(&outs[1]);
     assert_eq!(u["updates"], 0);
     assert_eq!(u["liquid_adjustment_kg"], 0.0);
+    let damage: serde_json::Value =
+        serde_json::from_str(&read(&outs[0].join("damage.json"))).expect("damage.json");
+    assert_eq!(
+        damage["network_following"]["flips"], 0,
+        "zeros in one-way runs"
+    );
     let header = read(&outs[1].join("drying.csv"));
     assert!(header
         .lines()
@@ -186,6 +192,33 @@ fn moved_particles_flip_cells_and_the_ledger_balances() {
         "the last row carries the whole ledger: {last:e} vs {ledger:e}"
     );
     assert!(last != 0.0);
+    // damage.json and run.json repeat the totals.
+    let damage: serde_json::Value =
+        serde_json::from_str(&read(&outs[0].join("damage.json"))).expect("damage.json");
+    let following = &damage["network_following"];
+    for k in ["updates", "flips", "rebuilds", "topology_changes"] {
+        assert_eq!(following[k], u[k], "damage.json {k}");
+    }
+    // The orchestrator copies the ledger through serde_json, whose default float parsing may
+    // miss by an ulp (see above).
+    let near = |a: &serde_json::Value| {
+        let a = a.as_f64().expect("kg");
+        (a - ledger).abs() <= 2.0 * f64::EPSILON * ledger.abs()
+    };
+    assert!(near(&following["liquid_adjustment_kg"]), "{following}");
+    let run: serde_json::Value =
+        serde_json::from_str(&read(&outs[0].join("run.json"))).expect("run.json");
+    let copied = &run["network_updates"];
+    for k in [
+        "updates",
+        "flips",
+        "rebuilds",
+        "topology_changes",
+        "checked_facets",
+    ] {
+        assert_eq!(copied[k], u[k], "run.json {k}");
+    }
+    assert!(near(&copied["liquid_adjustment_kg"]), "{copied}");
     let log = peer_log(&outs[0], "pnm-proc");
     assert!(
         log.contains("the pore network followed the DEM positions"),
