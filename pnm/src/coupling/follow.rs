@@ -336,4 +336,98 @@ mod tests {
         let rest = initial - s.dryer().evaporated_mass() - t.liquid_adjustment_kg;
         assert!(rest.abs() < 1e-9 * initial);
     }
+
+    /// A two-way run of the packing mapped by x -> `scale` x + `shift` (box, walls and
+    /// boundary layer follow: they come from the packing's extents and the thickness), with
+    /// the same drift field mapped alike: drying steps, forces and the ledger.
+    fn mapped_run(scale: f64, shift: [f64; 3]) -> (Vec<StepRecord>, Vec<StepForces>, f64) {
+        let packing = relaxed_random_packing(40, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000);
+        let spheres: Vec<protocol::packing::Sphere> = packing
+            .spheres()
+            .iter()
+            .map(|s| protocol::packing::Sphere {
+                centre: [0, 1, 2].map(|k| scale * s.centre[k] + shift[k]),
+                radius: scale * s.radius,
+            })
+            .collect();
+        let packing = protocol::packing::Packing::new(spheres).unwrap();
+        let cfg = NetworkConfig {
+            displacement_threshold_m: 0.0,
+            boundary_layer_thickness: scale * NetworkConfig::default().boundary_layer_thickness,
+            ..NetworkConfig::default()
+        };
+        let net = PoreNetwork::build(&packing, &cfg, None).unwrap();
+        let mut s = PnmSide::new(net, &DryingConfig::default(), ForceOptions::default()).unwrap();
+        s.follow_positions(&cfg).unwrap();
+        let start = centres(&s);
+        let radius = s.network().spheres[0].radius;
+        let mut rng = SplitMix64::new(9);
+        let dir: Vec<f64> = start.iter().map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let (records, forces) = run(
+            &mut s,
+            |_, k| {
+                let share = 0.1 * (k as f64 / 200.0).min(1.0);
+                start
+                    .iter()
+                    .zip(&dir)
+                    .map(|(x, d)| x + share * radius * d)
+                    .collect()
+            },
+            |_| {},
+        );
+        let t = s.update_totals().unwrap();
+        assert!(t.topology_changes > 0, "the drift flips cells: {t:?}");
+        (records, forces, t.liquid_adjustment_kg)
+    }
+
+    fn close(a: f64, b: f64, scale: f64) -> bool {
+        (a - b).abs() <= 1e-9 * scale.abs()
+    }
+
+    /// Moving every sphere (so the walls and the boundary layer) by one vector changes the
+    /// two-way run only by rounding: the same pores empty in the same order, times, forces and
+    /// ledger agree to 1e-9 of their scale.
+    #[test]
+    fn a_translated_two_way_run_is_the_same_run() {
+        let (ra, fa, la) = mapped_run(1.0, [0.0; 3]);
+        let (rb, fb, lb) = mapped_run(1.0, [0.7e-3, -1.3e-3, 2.1e-3]);
+        assert_eq!(ra.len(), rb.len());
+        for (a, b) in ra.iter().zip(&rb) {
+            assert_eq!(a.invaded_pore, b.invaded_pore, "step {}", a.step);
+            assert!(close(a.time, b.time, a.time), "step {}", a.step);
+            assert!(close(a.saturation, b.saturation, 1.0));
+        }
+        let fmax = fa.iter().map(|f| f.statistics.max).fold(0.0, f64::max);
+        for (a, b) in fa.iter().zip(&fb) {
+            for (x, y) in a.forces.main.iter().zip(&b.forces.main) {
+                assert!(close(*x, *y, fmax), "{x:e} vs {y:e}");
+            }
+        }
+        let rho_v = DryingConfig::default().liquid_density_kg_m3 * 1e-9;
+        assert!(close(la, lb, rho_v), "{la:e} vs {lb:e}");
+    }
+
+    /// Scaling every length by 2 (a power of two, so every product, sum and square root of
+    /// the geometry scales without rounding and the exact predicates see the same signs):
+    /// the same invaded-pore sequence, drying time x 4 (liquid ~ l^3, conductance A / L ~ l),
+    /// forces x 2 (pressure ~ 1 / l over areas ~ l^2), ledger x 8.
+    #[test]
+    fn a_two_way_run_scaled_by_two_dries_four_times_longer() {
+        let (ra, fa, la) = mapped_run(1.0, [0.0; 3]);
+        let (rb, fb, lb) = mapped_run(2.0, [0.0; 3]);
+        assert_eq!(ra.len(), rb.len());
+        for (a, b) in ra.iter().zip(&rb) {
+            assert_eq!(a.invaded_pore, b.invaded_pore, "step {}", a.step);
+            assert!(close(4.0 * a.time, b.time, b.time), "step {}", a.step);
+            assert!(close(a.saturation, b.saturation, 1.0));
+        }
+        let fmax = fa.iter().map(|f| f.statistics.max).fold(0.0, f64::max);
+        for (a, b) in fa.iter().zip(&fb) {
+            for (x, y) in a.forces.main.iter().zip(&b.forces.main) {
+                assert!(close(2.0 * x, *y, 2.0 * fmax), "{x:e} vs {y:e}");
+            }
+        }
+        assert!(la != 0.0);
+        assert!(close(8.0 * la, lb, 8.0 * la), "{la:e} vs {lb:e}");
+    }
 }
