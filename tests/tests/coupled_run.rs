@@ -244,8 +244,18 @@ fn dem_pid(run_id: &str) -> Option<i32> {
 
 #[test]
 fn killing_the_real_dem_mid_run_is_named_and_keeps_the_results() {
+    kill_the_dem_mid_run("");
+}
+
+/// The same in two-way coupling: the network follows the DEM until the DEM dies.
+#[test]
+fn killing_the_real_dem_mid_two_way_run_is_named_and_keeps_the_results() {
+    kill_the_dem_mid_run("[coupling]\nmode = \"two-way\"\n");
+}
+
+fn kill_the_dem_mid_run(overrides: &str) {
     let dir = tempfile::tempdir().expect("tempdir");
-    let config = mono37_config(dir.path(), "kill", "");
+    let config = mono37_config(dir.path(), "kill", overrides);
     let out = dir.path().join("run");
     let run_id = unique_run_id("kill-dem");
     let child = std::process::Command::new(workspace_binary("orchestrator"))
