@@ -99,7 +99,7 @@ impl PnmSide {
         let dryer = Dryer::new(from_pore_network(&network), drying)?;
         let slices = Slices::bottom_up(dryer.network(), drying.profile_slices);
         let mut profiles = ProfileRecorder::deciles();
-        profiles.observe(dryer.saturation(), 0.0, &slices, dryer.liquid_volumes());
+        profiles.observe(dryer.saturation(), 0.0, &slices, &dryer.liquid_volumes());
         let main = network.main_sphere_count as usize;
         let positions = network.spheres[..main].iter().map(|s| s.centre).collect();
         Ok(Self {
@@ -146,12 +146,16 @@ impl PnmSide {
                 step: self.dryer.steps() + 1,
                 source,
             })?;
-            self.profiles.observe(
-                record.saturation,
-                record.time,
-                &self.slices,
-                self.dryer.liquid_volumes(),
-            );
+            // Only a step that reaches a profile's saturation reads the liquid (a copy in the
+            // approximate mode).
+            if self.profiles.is_due(record.saturation) {
+                self.profiles.observe(
+                    record.saturation,
+                    record.time,
+                    &self.slices,
+                    &self.dryer.liquid_volumes(),
+                );
+            }
             done.push(record);
             if start - record.saturation >= saturation_interval {
                 break;

@@ -44,6 +44,34 @@ pub enum LinearSolver {
     Direct,
 }
 
+/// Exact or approximate drying (docs/drying.md, "Approximate mode").
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DryingMode {
+    /// Default: every cluster gets its exact new evaporation rate after every emptied pore
+    /// (solved by `linear_solver`). The reference.
+    #[default]
+    Exact,
+    /// Opt-in, for large networks: the vapour field is relaxed locally around each emptied pore,
+    /// a cluster keeps its rate until it would change by more than `tolerance`, and an exact
+    /// refresh of the whole field bounds the drift. The cost of a step no longer grows with the
+    /// network; the result agrees with `exact` to within what `tolerance` allows.
+    Approximate,
+}
+
+impl DryingMode {
+    fn is_exact(&self) -> bool {
+        *self == DryingMode::Exact
+    }
+}
+
+/// Default of [`DryingConfig::tolerance`] (chosen from the error table of docs/drying.md).
+pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+
+fn is_default_tolerance(t: &f64) -> bool {
+    *t == DEFAULT_TOLERANCE
+}
+
 /// `[drying]` settings. Defaults are thesis Tab. 4.6 (water at 26 C, 1 bar, dry air).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -82,6 +110,18 @@ pub struct DryingConfig {
     /// would pass 128 MiB, so this is only a cap. Default 1 000 000 (the cost model decides:
     /// Mono 1600 dries in 5.6 s CPU instead of 7.4 s with a cap of 64).
     pub border_size: usize,
+    /// `exact` (default) or `approximate` (docs/drying.md, "Approximate mode").
+    #[serde(skip_serializing_if = "DryingMode::is_exact")]
+    pub mode: DryingMode,
+    /// `approximate` mode: relative tolerance, in [0, 1). A cluster keeps its rate until it
+    /// would change by more than this fraction; the local relaxation around an emptied pore
+    /// stops where its residual flux falls below this fraction of the flux the pore carried; an
+    /// exact refresh of the whole field runs when the residual flux left behind exceeds this
+    /// fraction of the total rate. 0 refreshes after every pore: the exact result, slowly.
+    /// Default 1e-3 (drying time within 0.5 % and S(t) within 0.01 of `exact` on the
+    /// networks of docs/drying.md). Ignored in `exact` mode.
+    #[serde(skip_serializing_if = "is_default_tolerance")]
+    pub tolerance: f64,
 }
 
 impl Default for DryingConfig {
@@ -101,6 +141,8 @@ impl Default for DryingConfig {
             profile_slices: 6,
             linear_solver: LinearSolver::Bordered,
             border_size: 1_000_000,
+            mode: DryingMode::Exact,
+            tolerance: DEFAULT_TOLERANCE,
         }
     }
 }
@@ -169,6 +211,13 @@ impl DryingConfig {
                 "must be at least 1",
             ));
         }
+        if !(0.0..1.0).contains(&self.tolerance) {
+            return Err(ConfigError::invalid(
+                "drying.tolerance",
+                self.tolerance,
+                "must be >= 0 and below 1",
+            ));
+        }
         Ok(())
     }
 }
@@ -185,6 +234,27 @@ mod tests {
         assert_eq!(d.pressure_pa, 1.0e5);
         assert_eq!(d.saturation_vapour_pressure_pa, 3365.0);
         assert_eq!(d.vapour_diffusivity_m2_s, 2.5685e-5);
+    }
+
+    #[test]
+    fn drying_mode_defaults_to_exact_and_tolerance_is_checked() {
+        let cfg = RunConfig::from_toml_str("[drying]\n").unwrap();
+        assert_eq!(cfg.drying.mode, DryingMode::Exact);
+        assert_eq!(cfg.drying.tolerance, DEFAULT_TOLERANCE);
+        let cfg = RunConfig::from_toml_str("[drying]\nmode = \"approximate\"\ntolerance = 1e-4\n")
+            .unwrap();
+        assert_eq!(cfg.drying.mode, DryingMode::Approximate);
+        assert_eq!(cfg.drying.tolerance, 1e-4);
+        for bad in ["-1e-3", "1.0"] {
+            let err = RunConfig::from_toml_str(&format!("[drying]\ntolerance = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("drying.tolerance"), "{err}");
+        }
+        let err = RunConfig::from_toml_str("[drying]\nmode = \"fast\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("mode"), "{err}");
     }
 
     #[test]

@@ -24,7 +24,9 @@ mod network;
 mod packing;
 
 pub use dem::DemConfig;
-pub use drying::{DryingConfig, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN};
+pub use drying::{
+    DryingConfig, DryingMode, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN, DEFAULT_TOLERANCE,
+};
 pub use network::NetworkConfig;
 pub use packing::{PackingConfig, SizeDistribution};
 pub use protocol::config::{

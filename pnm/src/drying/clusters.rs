@@ -135,6 +135,11 @@ impl Clusters {
         self.alive
     }
 
+    /// True when `c` labels a live cluster.
+    pub(crate) fn is_live(&self, c: ClusterId) -> bool {
+        self.slots.get(c.index()).is_some_and(Option::is_some)
+    }
+
     /// Upper bound of cluster ids (for per-cluster arrays).
     pub(crate) fn capacity(&self) -> usize {
         self.slots.len()

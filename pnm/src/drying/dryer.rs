@@ -1,11 +1,13 @@
 //! The stepping drying algorithm (model.md section 5, thesis 3.3): one pore empties per step.
 
-use super::clusters::Clusters;
+use super::clusters::{ClusterId, Clusters};
 use super::diffusion::{
     new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
 };
+use super::events::{Events, LiquidState, LiquidView};
 use super::network::{Adjacency, DryingNetwork, InvalidNetwork, Region};
 use run_config::DryingConfig;
+use std::borrow::Cow;
 
 /// Liquid content of a pore.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,6 +125,10 @@ pub struct Dryer {
     main_volume: f64,
     liquid_total: f64,
     evaporated_mass: f64,
+    /// Approximate mode (`[drying] mode = "approximate"`): the emptying-time schedule with
+    /// lazily drained pores (`events.rs`); `None` in exact mode, where every draining pore is
+    /// drained at every step.
+    events: Option<Box<Events>>,
 }
 
 impl Dryer {
@@ -204,7 +210,7 @@ impl Dryer {
                 solver.set_gas(p, &links);
             }
         }
-        solver.solve()?;
+        solver.solve(&links)?;
         let mut this = Self {
             net: network,
             links,
@@ -221,8 +227,23 @@ impl Dryer {
             main_volume,
             liquid_total: main_volume,
             evaporated_mass: 0.0,
+            events: None,
         };
         this.compute_rates();
+        if options.approximate.is_some() {
+            let mut events = Box::new(Events::new(this.constants.liquid_density));
+            let mut s = LiquidState {
+                liquid: &mut this.liquid,
+                state: &mut this.state,
+                clusters: &mut this.clusters,
+                rates: &this.rates,
+            };
+            let ids: Vec<ClusterId> = s.clusters.ids().collect();
+            for c in ids {
+                events.schedule(c, 0.0, &mut s);
+            }
+            this.events = Some(events);
+        }
         Ok(this)
     }
 
@@ -271,6 +292,9 @@ impl Dryer {
     pub fn step(&mut self) -> Option<Result<StepRecord, DryingError>> {
         if self.clusters.count() == 0 {
             return None;
+        }
+        if self.events.is_some() {
+            return self.step_by_events();
         }
         let rho = self.constants.liquid_density;
         // The cluster whose draining pore empties first (ties: lowest pore id), and the few that
@@ -326,7 +350,7 @@ impl Dryer {
         self.time += dt;
         self.steps += 1;
         self.empty_pore(winner as usize);
-        if let Err(e) = self.solver.solve() {
+        if let Err(e) = self.solver.solve(&self.links) {
             return Some(Err(e.into()));
         }
         self.compute_rates();
@@ -342,9 +366,98 @@ impl Dryer {
         }))
     }
 
+    /// One step of the approximate mode (`events.rs`): the earliest emptying time wins (ties:
+    /// lowest pore id), only the clusters whose rate or draining pore changed are settled and
+    /// rescheduled.
+    fn step_by_events(&mut self) -> Option<Result<StepRecord, DryingError>> {
+        let mut events = self.events.take()?;
+        let record = self.advance_events(&mut events);
+        self.events = Some(events);
+        record
+    }
+
+    fn advance_events(&mut self, events: &mut Events) -> Option<Result<StepRecord, DryingError>> {
+        let rho = self.constants.liquid_density;
+        let (at, winner) = events.next()?;
+        let dt = (at - self.time).max(0.0);
+        let rate = self.total_rate;
+        let c = self
+            .clusters
+            .label(winner as usize)
+            .expect("a scheduled pore holds liquid");
+        let mut handed_back = {
+            let mut s = self.liquid_state();
+            events.settle(c, at, &mut s)
+        };
+        // What rounding left in the winner goes with it.
+        let left = self.liquid[winner as usize];
+        self.clusters.remove_volume(c, left);
+        self.liquid_total -= rate * dt / rho + left;
+        self.evaporated_mass += rate * dt;
+        self.time = at;
+        self.steps += 1;
+        let parts = self.empty_pore(winner as usize);
+        if !self.clusters.is_live(c) {
+            events.forget(c);
+            self.total_rate -= self.rates[c.index()];
+            self.rates[c.index()] = 0.0;
+        }
+        for &part in &parts {
+            events.start(part, at);
+        }
+        if let Err(e) = self.solver.solve(&self.links) {
+            return Some(Err(e.into()));
+        }
+        let mut updates = Vec::new();
+        self.solver
+            .rate_updates(&self.clusters, &self.links, &mut updates);
+        if self.rates.len() < self.clusters.capacity() {
+            self.rates.resize(self.clusters.capacity(), 0.0);
+        }
+        for &(u, e_u) in &updates {
+            handed_back += events.settle(u, at, &mut self.liquid_state());
+            self.total_rate += e_u - self.rates[u.index()];
+            self.rates[u.index()] = e_u;
+            events.schedule(u, at, &mut self.liquid_state());
+        }
+        if self.clusters.count() == 0 {
+            self.liquid_total = 0.0;
+            self.total_rate = 0.0;
+        } else {
+            self.liquid_total += handed_back;
+        }
+        let largest = events.largest_volume(at, &self.liquid_view());
+        let mlc_ratio = if self.liquid_total > 0.0 {
+            (largest / self.liquid_total).min(1.0)
+        } else {
+            0.0
+        };
+        Some(Ok(StepRecord {
+            step: self.steps,
+            time: self.time,
+            dt,
+            invaded_pore: winner,
+            evaporation_rate: rate,
+            saturation: self.saturation(),
+            clusters: self.clusters.count(),
+            mlc_ratio,
+        }))
+    }
+
+    /// The liquid state as the approximate mode's schedule reads it.
+    fn liquid_state(&mut self) -> LiquidState<'_> {
+        LiquidState {
+            liquid: &mut self.liquid,
+            state: &mut self.state,
+            clusters: &mut self.clusters,
+            rates: &self.rates,
+        }
+    }
+
     /// Pore `k` (drained to zero) becomes gas: its liquid neighbours are reached through the
-    /// shared throats, its cluster is relabelled, and its row enters the vapour system.
-    fn empty_pore(&mut self, k: usize) {
+    /// shared throats, its cluster is relabelled, and its row enters the vapour system. Returns
+    /// the clusters a split created.
+    fn empty_pore(&mut self, k: usize) -> Vec<ClusterId> {
         let c = self
             .clusters
             .label(k)
@@ -375,6 +488,7 @@ impl Dryer {
             self.liquid_total = 0.0;
         }
         self.solver.set_gas(k, &self.links);
+        parts.into_iter().map(|(to, _)| to).collect()
     }
 
     /// The network being dried.
@@ -432,9 +546,22 @@ impl Dryer {
         &self.state
     }
 
-    /// Liquid volume of every pore, m3 (0 for gas pores).
-    pub fn liquid_volumes(&self) -> &[f64] {
-        &self.liquid
+    /// Liquid volume of every pore, m3 (0 for gas pores). Exact mode: borrowed; approximate
+    /// mode: a copy with the draining pores brought to the present (O(pores)).
+    pub fn liquid_volumes(&self) -> Cow<'_, [f64]> {
+        match &self.events {
+            None => Cow::Borrowed(&self.liquid),
+            Some(events) => Cow::Owned(events.liquid_at(self.time, &self.liquid_view())),
+        }
+    }
+
+    /// The liquid state for the schedule's read-only queries (approximate mode).
+    fn liquid_view(&self) -> LiquidView<'_> {
+        LiquidView {
+            liquid: &self.liquid,
+            clusters: &self.clusters,
+            rates: &self.rates,
+        }
     }
 
     /// Cluster label of pore `p`, `None` for gas. Labels are small integers reused after a
@@ -489,7 +616,15 @@ impl Dryer {
     pub fn cluster_volume_of(&self, p: usize) -> Option<(f64, usize)> {
         self.clusters
             .label(p)
-            .map(|c| (self.clusters.volume(c), self.clusters.size(c)))
+            .map(|c| (self.cluster_volume(c), self.clusters.size(c)))
+    }
+
+    /// Liquid volume of live cluster `c` now, m3.
+    fn cluster_volume(&self, c: ClusterId) -> f64 {
+        match &self.events {
+            None => self.clusters.volume(c),
+            Some(events) => events.volume(c, self.time, &self.liquid_view()),
+        }
     }
 
     /// Volume of the largest cluster / total liquid volume (0 once dry). Both volumes are sums of
@@ -497,7 +632,7 @@ impl Dryer {
     pub fn mlc_ratio(&self) -> f64 {
         let (mut largest, mut total) = (0.0f64, 0.0);
         for c in self.clusters.ids() {
-            let v = self.clusters.volume(c);
+            let v = self.cluster_volume(c);
             largest = largest.max(v);
             total += v;
         }

@@ -28,6 +28,7 @@
 mod clusters;
 mod diffusion;
 mod dryer;
+mod events;
 pub mod from_network;
 mod ids;
 mod network;

@@ -116,6 +116,11 @@ impl ProfileRecorder {
         Self::new((1..=9).rev().map(|k| k as f64 / 10.0).collect())
     }
 
+    /// True when [`ProfileRecorder::observe`] at `saturation` would record a profile.
+    pub fn is_due(&self, saturation: f64) -> bool {
+        self.next < self.targets.len() && saturation <= self.targets[self.next]
+    }
+
     /// Offers a state; records it for every target it reached for the first time.
     pub fn observe(&mut self, saturation: f64, time: f64, slices: &Slices, liquid: &[f64]) {
         while self.next < self.targets.len() && saturation <= self.targets[self.next] {

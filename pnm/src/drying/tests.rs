@@ -711,7 +711,7 @@ fn drying_pressures_mlc_and_profiles_are_consistent() {
     assert!((d.mlc_ratio() - 1.0).abs() < 1e-12);
     while let Some(r) = d.step() {
         let r = r.unwrap();
-        rec.observe(r.saturation, r.time, &slices, d.liquid_volumes());
+        rec.observe(r.saturation, r.time, &slices, &d.liquid_volumes());
         assert!(
             r.mlc_ratio > 0.0 && r.mlc_ratio <= 1.0 + 1e-12 || r.clusters == 0,
             "{r:?}"
@@ -730,7 +730,7 @@ fn drying_pressures_mlc_and_profiles_are_consistent() {
             }
         }
         // Volume-weighted mean of slice saturations is the network saturation.
-        let s = slices.saturation(d.liquid_volumes());
+        let s = slices.saturation(&d.liquid_volumes());
         let vol: f64 = slices.volume.iter().sum();
         let mean: f64 = s
             .iter()
@@ -785,3 +785,5 @@ fn drying_rejects_bad_networks_by_name() {
         "{err}"
     );
 }
+
+mod approximate;

@@ -64,7 +64,7 @@ impl VapourSolver for Direct {
         self.system.set_gas(pore, net);
     }
 
-    fn solve(&mut self) -> Result<(), DiffusionError> {
+    fn solve(&mut self, _net: &VapourNetwork) -> Result<(), DiffusionError> {
         self.stats.solves += 1;
         if self.system.rows() == 0 {
             return Ok(());

@@ -16,9 +16,14 @@
 //!   earlier matrix, borders it with the pores emptied since (Schur complement), solves only the
 //!   few rows the cluster rates read and keeps those rates up to date incrementally; bit for bit
 //!   the same results whatever its restart points and column batches.
+//! - `approximate/` (`[drying] mode = "approximate"`, not an exact strategy): relaxes the field
+//!   locally around each emptied pore, reports only the cluster rates that moved by more than
+//!   the tolerance, and refreshes the whole field exactly when the residual it left behind grows
+//!   too large. Matrix-free: it never builds [`VapourSystem`].
 //!
 //! Free of I/O and logging.
 
+mod approximate;
 mod bordered;
 mod direct;
 
@@ -35,7 +40,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
-use run_config::{DryingConfig, LinearSolver};
+use run_config::{DryingConfig, DryingMode, LinearSolver};
 
 #[cfg(test)]
 pub(super) use bordered::MAX_BATCH;
@@ -64,6 +69,15 @@ pub struct SolverStats {
     /// Bordered solver: restarts whose factor took the nested-dissection order (fewer entries
     /// on the front rows' paths than AMD's); the others took AMD.
     pub dissection_orderings: u64,
+    /// Approximate mode: local relaxations (one gas pore's residual moved to its neighbours).
+    pub relaxations: u64,
+    /// Approximate mode: exact refreshes of the whole field (conjugate gradients).
+    pub refreshes: u64,
+    /// Approximate mode: conjugate-gradient iterations of all refreshes.
+    pub refresh_iterations: u64,
+    /// Approximate mode: cluster rates handed to the dryer (a rate that moved by more than the
+    /// tolerance, or a cluster whose menisci changed).
+    pub rate_updates: u64,
     /// Size of the system (non-ambient pores).
     pub rows: usize,
     /// Stored entries of the (last) Cholesky factor.
@@ -71,7 +85,7 @@ pub struct SolverStats {
 }
 
 /// Settings of the solver: the `[drying]` solver keys and the rules the config does not expose.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct SolverOptions {
     /// The strategy (`linear_solver`).
     pub(crate) kind: LinearSolver,
@@ -80,6 +94,8 @@ pub(crate) struct SolverOptions {
     /// Bordered: gas regions of at least this many rows get the nested-dissection order as a
     /// second candidate at a restart (production: 20 000, see `bordered`).
     pub(crate) dissection_min_rows: usize,
+    /// `Some(tolerance)`: the approximate strategy instead of `kind` (`[drying] mode`).
+    pub(crate) approximate: Option<f64>,
 }
 
 impl SolverOptions {
@@ -89,6 +105,7 @@ impl SolverOptions {
             kind: cfg.linear_solver,
             border_size: cfg.border_size,
             dissection_min_rows: bordered::DISSECTION_MIN_ROWS,
+            approximate: (cfg.mode == DryingMode::Approximate).then_some(cfg.tolerance),
         }
     }
 }
@@ -137,13 +154,15 @@ pub(crate) struct VapourNetwork {
 ///
 /// Call order per step: the optional [`VapourSolver::prefetch`], then
 /// [`VapourSolver::pore_emptying`] and [`VapourSolver::part_moved`] around the relabel,
-/// [`VapourSolver::set_gas`], [`VapourSolver::solve`], [`VapourSolver::cluster_rates`].
+/// [`VapourSolver::set_gas`], [`VapourSolver::solve`], then [`VapourSolver::cluster_rates`]
+/// (exact mode: every rate) or [`VapourSolver::rate_updates`] (approximate mode: the rates
+/// that moved).
 pub(crate) trait VapourSolver {
     /// Non-ambient pore `pore`, liquid so far, is gas from now on (its row enters the system).
     fn set_gas(&mut self, pore: usize, net: &VapourNetwork);
 
     /// Solves the current system.
-    fn solve(&mut self) -> Result<(), DiffusionError>;
+    fn solve(&mut self, net: &VapourNetwork) -> Result<(), DiffusionError>;
 
     /// psi of `pore` in the last solution: psi_inf at ambient pores, 0 at liquid ones (and at a
     /// pore that was liquid at the last solve).
@@ -151,6 +170,22 @@ pub(crate) trait VapourSolver {
 
     /// E_c of every live cluster into `rates`, indexed by cluster id, from the last solution.
     fn cluster_rates(&mut self, clusters: &Clusters, net: &VapourNetwork, rates: &mut Vec<f64>);
+
+    /// The live clusters whose rate the dryer has to take after the last solve, with that rate,
+    /// into `updates` (cleared first): every live cluster for an exact strategy; for the
+    /// approximate one the clusters whose menisci changed and those whose rate moved by more
+    /// than its tolerance since the dryer last took it.
+    fn rate_updates(
+        &mut self,
+        clusters: &Clusters,
+        net: &VapourNetwork,
+        updates: &mut Vec<(ClusterId, f64)>,
+    ) {
+        let mut rates = Vec::new();
+        self.cluster_rates(clusters, net, &mut rates);
+        updates.clear();
+        updates.extend(clusters.ids().map(|c| (c, rates[c.index()])));
+    }
 
     /// Pore `pore` of cluster `cluster` is about to empty (called before the relabel).
     fn pore_emptying(
@@ -198,6 +233,9 @@ pub(crate) fn new_solver(
     positions: &[[f64; 3]],
     options: SolverOptions,
 ) -> Result<Box<dyn VapourSolver>, DiffusionError> {
+    if let Some(tolerance) = options.approximate {
+        return Ok(Box::new(approximate::Approximate::new(net, tolerance)));
+    }
     let system = VapourSystem::new(net);
     Ok(match options.kind {
         LinearSolver::Direct => Box::new(direct::Direct::new(system)?),

@@ -194,7 +194,7 @@ impl VapourSolver for Bordered {
         }
     }
 
-    fn solve(&mut self) -> Result<(), DiffusionError> {
+    fn solve(&mut self, _net: &VapourNetwork) -> Result<(), DiffusionError> {
         self.field.stats.solves += 1;
         if self.field.system.rows() == 0 {
             return Ok(());

@@ -1,0 +1,369 @@
+//! The approximate strategy (`[drying] mode = "approximate"`, key `tolerance` = tau): the cost
+//! of a step follows the change, not the network. Not exact; what it approximates and the
+//! measured error are in docs/drying.md, "Approximate mode".
+//!
+//! It keeps psi on every gas pore and the residual r = b - A psi of the vapour system (module
+//! docs of `diffusion`), matrix-free, and three bounds on what it neglects:
+//!
+//! - **Local relaxation around the change.** When pore k empties its row enters the system with
+//!   psi_k = 0; the only residual is then at k, r_k = the flux its menisci carried (F_k). The
+//!   solve relaxes it like Gauss-Southwell: a gas pore whose |r_i| exceeds tau F_k takes
+//!   psi_i += r_i / A_ii and hands g_ij r_i / A_ii to each gas neighbour j, first in, first out.
+//!   The residual left behind is below tau F_k at every pore; it is kept, not dropped, and joins
+//!   the next relaxations.
+//! - **Rates within the tolerance.** Every psi change is folded into the exact rate of the
+//!   clusters beside it (E_c = sum over c's menisci of g psi_j); the dryer is only handed a rate
+//!   that moved by more than tau of the rate it has, or of a cluster whose menisci changed
+//!   (the emptied pore's cluster and the parts of a split). So each rate the dryer uses is
+//!   within tau of the one the field gives.
+//! - **Exact refresh.** The residual flux left behind, sum |r_i|, bounds the error of the total
+//!   rate (the field's error A^-1 r reaches the menisci with probabilities at most 1). When it
+//!   exceeds tau times the total rate, conjugate gradients solve A e = r on the whole gas region
+//!   (`refresh`), psi += e, r is recomputed from scratch and every rate is recomputed by a pass
+//!   over the throats. With tau = 0 the field is refreshed after every emptied pore: the exact
+//!   result, at the cost of a global solve per step.
+//!
+//! Free of I/O and logging; deterministic (one queue order, sequential sums).
+
+mod refresh;
+
+use super::{rates_by_throat_pass, DiffusionError, SolverStats, VapourNetwork, VapourSolver};
+use crate::drying::clusters::{ClusterId, Clusters};
+use std::collections::VecDeque;
+
+/// Relative residual (2-norm) the exact refresh reaches, of the residual it starts from; what
+/// it leaves is kept in r either way.
+const REFRESH_RELATIVE_RESIDUAL: f64 = 1e-13;
+
+/// The approximate strategy (module docs).
+pub(super) struct Approximate {
+    tolerance: f64,
+    /// Non-ambient gas pore (an unknown of the system).
+    gas: Vec<bool>,
+    /// psi per pore: the field on gas pores, psi_inf on ambient ones, 0 on liquid ones (and on
+    /// a pore that empties until its row enters).
+    psi: Vec<f64>,
+    /// r = b - A psi per gas pore.
+    residual: Vec<f64>,
+    /// sum |r| over the gas pores (kept up to date; recomputed at each refresh).
+    residual_mass: f64,
+    /// A_ii = sum of the conductances of pore i's throats.
+    diagonal: Vec<f64>,
+    queue: VecDeque<u32>,
+    queued: Vec<bool>,
+    /// Relaxation threshold of the current solve: tau F_k.
+    threshold: f64,
+    /// psi changes not yet folded into the cluster rates, per pore, and the pores that have one.
+    psi_change: Vec<f64>,
+    changed_pores: Vec<u32>,
+    /// The field's rate E_c per cluster id, and the rate the dryer was last handed.
+    field_rate: Vec<f64>,
+    used_rate: Vec<f64>,
+    /// Sum of the used rates of the live clusters (the refresh criterion's scale).
+    used_total: f64,
+    /// Clusters whose field rate moved this step (`touched_flag` marks them).
+    touched: Vec<ClusterId>,
+    touched_flag: Vec<bool>,
+    /// Clusters whose menisci changed this step: always handed over.
+    forced: Vec<ClusterId>,
+    /// The next solve refreshes the whole field (first solve).
+    refresh_next: bool,
+    /// The last solve refreshed: every rate is recomputed and compared.
+    refreshed: bool,
+    stats: SolverStats,
+}
+
+impl Approximate {
+    /// Every pore liquid; `tolerance` = tau in [0, 1).
+    pub(super) fn new(net: &VapourNetwork, tolerance: f64) -> Self {
+        let n = net.ambient.len();
+        let mut diagonal = vec![0.0; n];
+        for (t, &[a, b]) in net.throats.iter().enumerate() {
+            diagonal[a as usize] += net.conductance[t];
+            diagonal[b as usize] += net.conductance[t];
+        }
+        Self {
+            tolerance,
+            gas: vec![false; n],
+            psi: net
+                .ambient
+                .iter()
+                .map(|&a| if a { net.psi_ambient } else { 0.0 })
+                .collect(),
+            residual: vec![0.0; n],
+            residual_mass: 0.0,
+            diagonal,
+            queue: VecDeque::new(),
+            queued: vec![false; n],
+            threshold: 0.0,
+            psi_change: vec![0.0; n],
+            changed_pores: Vec::new(),
+            field_rate: Vec::new(),
+            used_rate: Vec::new(),
+            used_total: 0.0,
+            touched: Vec::new(),
+            touched_flag: Vec::new(),
+            forced: Vec::new(),
+            refresh_next: true,
+            refreshed: false,
+            stats: SolverStats {
+                rows: net.ambient.iter().filter(|&&a| !a).count(),
+                ..SolverStats::default()
+            },
+        }
+    }
+
+    fn ensure(&mut self, capacity: usize) {
+        if self.field_rate.len() < capacity {
+            self.field_rate.resize(capacity, 0.0);
+            self.used_rate.resize(capacity, 0.0);
+            self.touched_flag.resize(capacity, false);
+        }
+    }
+
+    /// Flux of the menisci of liquid pore `p`: sum over its throats to gas of g psi.
+    fn meniscus_flux(&self, net: &VapourNetwork, p: usize) -> f64 {
+        net.adjacency
+            .neighbours(p)
+            .iter()
+            .map(|&(t, q)| net.conductance[t as usize] * self.psi[q as usize])
+            .sum()
+    }
+
+    fn force(&mut self, c: ClusterId) {
+        if !self.forced.contains(&c) {
+            self.forced.push(c);
+        }
+    }
+
+    /// Sets r_i of gas pore `i`, keeping the residual mass.
+    #[inline]
+    fn set_residual(&mut self, i: usize, r: f64) {
+        self.residual_mass += r.abs() - self.residual[i].abs();
+        self.residual[i] = r;
+    }
+
+    /// Relaxes the queued residuals above the threshold (module docs).
+    fn relax(&mut self, net: &VapourNetwork) {
+        while let Some(p) = self.queue.pop_front() {
+            let p = p as usize;
+            self.queued[p] = false;
+            let r = self.residual[p];
+            if r.abs() <= self.threshold {
+                continue;
+            }
+            let d = r / self.diagonal[p];
+            self.psi[p] += d;
+            self.set_residual(p, 0.0);
+            if self.psi_change[p] == 0.0 {
+                self.changed_pores.push(p as u32);
+            }
+            self.psi_change[p] += d;
+            self.stats.relaxations += 1;
+            for &(t, q) in net.adjacency.neighbours(p) {
+                let q = q as usize;
+                if !self.gas[q] {
+                    continue;
+                }
+                let r = self.residual[q] + net.conductance[t as usize] * d;
+                self.set_residual(q, r);
+                if r.abs() > self.threshold && !self.queued[q] {
+                    self.queued[q] = true;
+                    self.queue.push_back(q as u32);
+                }
+            }
+        }
+    }
+
+    /// Solves A e = r on the whole gas region, psi += e, and recomputes r and its mass from
+    /// scratch (module docs).
+    fn refresh(&mut self, net: &VapourNetwork) {
+        for p in self.queue.drain(..) {
+            self.queued[p as usize] = false;
+        }
+        let iterations = refresh::correct(
+            net,
+            &self.gas,
+            &self.diagonal,
+            &self.residual,
+            &mut self.psi,
+            REFRESH_RELATIVE_RESIDUAL,
+        );
+        self.stats.refreshes += 1;
+        self.stats.refresh_iterations += iterations as u64;
+        self.residual_mass = 0.0;
+        for p in 0..self.gas.len() {
+            if !self.gas[p] {
+                continue;
+            }
+            let mut r = -self.diagonal[p] * self.psi[p];
+            for &(t, q) in net.adjacency.neighbours(p) {
+                r += net.conductance[t as usize] * self.psi[q as usize];
+            }
+            self.residual[p] = r;
+            self.residual_mass += r.abs();
+        }
+        for &p in &self.changed_pores {
+            self.psi_change[p as usize] = 0.0;
+        }
+        self.changed_pores.clear();
+        self.refreshed = true;
+    }
+
+    /// Hands over the rate of cluster `c` (live) when it is forced or moved by more than tau.
+    fn hand_over(&mut self, c: ClusterId, forced: bool, updates: &mut Vec<(ClusterId, f64)>) {
+        let i = c.index();
+        // Evaporation never condenses: a rate the approximate field puts below zero is zero.
+        let (field, used) = (self.field_rate[i].max(0.0), self.used_rate[i]);
+        if forced || (field - used).abs() > self.tolerance * used.abs() {
+            self.used_total += field - used;
+            self.used_rate[i] = field;
+            self.stats.rate_updates += 1;
+            updates.push((c, field));
+        }
+    }
+}
+
+impl VapourSolver for Approximate {
+    fn set_gas(&mut self, pore: usize, net: &VapourNetwork) {
+        debug_assert!(!self.gas[pore] && !net.ambient[pore]);
+        self.gas[pore] = true;
+        self.psi[pore] = 0.0;
+        // r_k = b_k - A_k psi with psi_k = 0: the flux the pore's menisci carried.
+        let r = self.meniscus_flux(net, pore);
+        self.set_residual(pore, r);
+        self.threshold = self.tolerance * r.abs();
+        if !self.queued[pore] {
+            self.queued[pore] = true;
+            self.queue.push_back(pore as u32);
+        }
+    }
+
+    fn solve(&mut self, net: &VapourNetwork) -> Result<(), DiffusionError> {
+        self.stats.solves += 1;
+        if self.refresh_next || self.tolerance == 0.0 {
+            self.refresh_next = false;
+            self.refresh(net);
+            return Ok(());
+        }
+        self.relax(net);
+        if self.residual_mass > self.tolerance * self.used_total {
+            self.refresh(net);
+        }
+        Ok(())
+    }
+
+    fn psi(&self, pore: usize) -> f64 {
+        self.psi[pore]
+    }
+
+    fn cluster_rates(&mut self, clusters: &Clusters, net: &VapourNetwork, rates: &mut Vec<f64>) {
+        // The rates the dryer uses: take the updates, then report every used rate.
+        let mut updates = Vec::new();
+        self.rate_updates(clusters, net, &mut updates);
+        rates.clear();
+        rates.resize(clusters.capacity(), 0.0);
+        for c in clusters.ids() {
+            rates[c.index()] = self.used_rate[c.index()];
+        }
+    }
+
+    fn rate_updates(
+        &mut self,
+        clusters: &Clusters,
+        net: &VapourNetwork,
+        updates: &mut Vec<(ClusterId, f64)>,
+    ) {
+        updates.clear();
+        self.ensure(clusters.capacity());
+        let forced = std::mem::take(&mut self.forced);
+        for &c in &forced {
+            if !clusters.is_live(c) {
+                self.used_total -= self.used_rate[c.index()];
+                self.used_rate[c.index()] = 0.0;
+                self.field_rate[c.index()] = 0.0;
+            }
+        }
+        if self.refreshed {
+            self.refreshed = false;
+            let psi = &self.psi;
+            rates_by_throat_pass(|q| psi[q], clusters, net, &mut self.field_rate);
+            self.ensure(clusters.capacity());
+            let ids: Vec<ClusterId> = clusters.ids().collect();
+            for c in ids {
+                self.hand_over(c, forced.contains(&c), updates);
+            }
+            // Refresh the running total too: it only scales the refresh criterion.
+            self.used_total = clusters.ids().map(|c| self.used_rate[c.index()]).sum();
+            return;
+        }
+        // Fold the psi changes into the rates of the clusters beside them.
+        for i in 0..self.changed_pores.len() {
+            let p = self.changed_pores[i] as usize;
+            let d = std::mem::take(&mut self.psi_change[p]);
+            for &(t, q) in net.adjacency.neighbours(p) {
+                if let Some(c) = clusters.label(q as usize) {
+                    self.field_rate[c.index()] += net.conductance[t as usize] * d;
+                    if !self.touched_flag[c.index()] {
+                        self.touched_flag[c.index()] = true;
+                        self.touched.push(c);
+                    }
+                }
+            }
+        }
+        self.changed_pores.clear();
+        for &c in &forced {
+            if clusters.is_live(c) {
+                self.hand_over(c, true, updates);
+            }
+        }
+        let touched = std::mem::take(&mut self.touched);
+        for &c in &touched {
+            self.touched_flag[c.index()] = false;
+            if clusters.is_live(c) && !forced.contains(&c) {
+                self.hand_over(c, false, updates);
+            }
+        }
+        self.touched = touched;
+        self.touched.clear();
+        self.forced = forced;
+        self.forced.clear();
+    }
+
+    fn pore_emptying(
+        &mut self,
+        clusters: &Clusters,
+        net: &VapourNetwork,
+        pore: usize,
+        cluster: ClusterId,
+    ) {
+        self.ensure(clusters.capacity());
+        // Its menisci disappear from its cluster's rate.
+        let flux = self.meniscus_flux(net, pore);
+        self.field_rate[cluster.index()] -= flux;
+        self.force(cluster);
+    }
+
+    fn part_moved(
+        &mut self,
+        clusters: &Clusters,
+        net: &VapourNetwork,
+        part: &[usize],
+        from: ClusterId,
+        to: ClusterId,
+    ) {
+        self.ensure(clusters.capacity());
+        let flux: f64 = part.iter().map(|&p| self.meniscus_flux(net, p)).sum();
+        self.field_rate[from.index()] -= flux;
+        self.field_rate[to.index()] = flux;
+        // A reused label starts from nothing used.
+        self.used_total -= self.used_rate[to.index()];
+        self.used_rate[to.index()] = 0.0;
+        self.force(from);
+        self.force(to);
+    }
+
+    fn stats(&self) -> SolverStats {
+        self.stats
+    }
+}

@@ -1,0 +1,96 @@
+//! The exact refresh of the approximate strategy: the correction e of A e = r on every gas pore
+//! by conjugate gradients with the diagonal as preconditioner, matrix-free except for one
+//! compact copy of the gas rows' throats per refresh (no factor: at 1e6 pores a Cholesky factor
+//! of the gas region would take gigabytes).
+
+use crate::drying::diffusion::VapourNetwork;
+
+/// Conjugate-gradient iterations allowed per refresh: this many, or one per gas row if there
+/// are more (in exact arithmetic CG ends within one iteration per row).
+const MIN_ITERATION_CAP: usize = 1000;
+
+/// Adds to `psi` the correction e with A e = `residual` on the gas pores (`gas`), A_ii =
+/// `diagonal`, A_ij = -g_ij between gas pores; stops when the residual of the correction is
+/// below `relative` of `residual` (2-norm) or at the iteration cap. Returns the iterations.
+pub(super) fn correct(
+    net: &VapourNetwork,
+    gas: &[bool],
+    diagonal: &[f64],
+    residual: &[f64],
+    psi: &mut [f64],
+    relative: f64,
+) -> usize {
+    let rows: Vec<usize> = (0..gas.len()).filter(|&p| gas[p]).collect();
+    let n = rows.len();
+    if n == 0 {
+        return 0;
+    }
+    let mut index = vec![u32::MAX; gas.len()];
+    for (i, &p) in rows.iter().enumerate() {
+        index[p] = i as u32;
+    }
+    // The off-diagonal entries of the gas rows, row by row.
+    let mut start = Vec::with_capacity(n + 1);
+    let mut column: Vec<u32> = Vec::new();
+    let mut value: Vec<f64> = Vec::new();
+    start.push(0);
+    for &p in &rows {
+        for &(t, q) in net.adjacency.neighbours(p) {
+            let j = index[q as usize];
+            if j != u32::MAX {
+                column.push(j);
+                value.push(net.conductance[t as usize]);
+            }
+        }
+        start.push(column.len());
+    }
+    let d: Vec<f64> = rows.iter().map(|&p| diagonal[p]).collect();
+    let apply = |x: &[f64], y: &mut [f64]| {
+        for i in 0..n {
+            let mut s = d[i] * x[i];
+            for k in start[i]..start[i + 1] {
+                s -= value[k] * x[column[k] as usize];
+            }
+            y[i] = s;
+        }
+    };
+    let mut r: Vec<f64> = rows.iter().map(|&p| residual[p]).collect();
+    let target = relative * dot(&r, &r).sqrt();
+    let mut e = vec![0.0; n];
+    let mut z: Vec<f64> = r.iter().zip(&d).map(|(r, d)| r / d).collect();
+    let mut dir = z.clone();
+    let mut rz = dot(&r, &z);
+    let mut ad = vec![0.0; n];
+    let cap = n.max(MIN_ITERATION_CAP);
+    let mut iterations = 0;
+    while iterations < cap && dot(&r, &r).sqrt() > target {
+        apply(&dir, &mut ad);
+        let curvature = dot(&dir, &ad);
+        if curvature <= 0.0 || !curvature.is_finite() {
+            break;
+        }
+        let alpha = rz / curvature;
+        for i in 0..n {
+            e[i] += alpha * dir[i];
+            r[i] -= alpha * ad[i];
+        }
+        for i in 0..n {
+            z[i] = r[i] / d[i];
+        }
+        let rz_next = dot(&r, &z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        for i in 0..n {
+            dir[i] = z[i] + beta * dir[i];
+        }
+        iterations += 1;
+    }
+    for (&p, &ei) in rows.iter().zip(&e) {
+        psi[p] += ei;
+    }
+    iterations
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
