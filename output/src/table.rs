@@ -4,7 +4,11 @@
 //! and its field order the column order, so a header can never drift from the rows written
 //! under it. Numbers are written as Rust's `{:?}` writes them: the shortest text that parses
 //! back to the same `f64` (`0.1`, `2.5e-5`, `1.0`), so a file read back gives bit-identical
-//! values. Every row is flushed as it is written: a run that stops keeps every completed row.
+//! values. A table made by [`CsvTable::create`] flushes every row as it is written: a run that
+//! stops keeps every completed row. An export written in one go ([`CsvTable::create_export`],
+//! e.g. the million rows of `throats.csv`) is buffered and flushed by [`CsvTable::finish`]:
+//! same bytes, without a write call per row. Fields are formatted straight into one reused
+//! line, with no allocation per field.
 //!
 //! ```
 //! #[derive(serde::Serialize, Default)]
@@ -20,6 +24,7 @@
 //! ```
 
 use serde::ser::{self, Impossible, Serialize};
+use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::marker::PhantomData;
@@ -65,17 +70,36 @@ pub enum TableError {
     },
 }
 
-/// A CSV file with the header of `R`, written one flushed row at a time.
+/// A CSV file with the header of `R`, written one row at a time (flushed per row, or buffered
+/// for an export: module docs).
 pub struct CsvTable<R> {
     path: String,
     out: BufWriter<File>,
-    fields: Vec<String>,
+    /// The line being written, reused from row to row.
+    line: String,
+    /// Flush after every row (`create`) or only at `finish` (`create_export`).
+    flush_each_row: bool,
     _row: PhantomData<fn(&R)>,
 }
 
+/// Buffer of an export table: large writes, few system calls.
+const EXPORT_BUFFER_BYTES: usize = 1 << 20;
+
 impl<R: Serialize + Default> CsvTable<R> {
-    /// Creates (truncates) the file and writes the header, named by `R`'s fields.
+    /// Creates (truncates) the file and writes the header, named by `R`'s fields; every row
+    /// pushed is flushed to disk at once.
     pub fn create(path: &Path) -> Result<Self, TableError> {
+        Self::open(path, true)
+    }
+
+    /// Like [`CsvTable::create`] for a table written in one go: rows are buffered, and
+    /// [`CsvTable::finish`] flushes them (dropping the table unfinished flushes too, but cannot
+    /// report a failure).
+    pub fn create_export(path: &Path) -> Result<Self, TableError> {
+        Self::open(path, false)
+    }
+
+    fn open(path: &Path, flush_each_row: bool) -> Result<Self, TableError> {
         let name = path.display().to_string();
         let io = |source| TableError::Io {
             path: name.clone(),
@@ -84,55 +108,80 @@ impl<R: Serialize + Default> CsvTable<R> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
+        let file = File::create(path).map_err(io)?;
+        let out = if flush_each_row {
+            BufWriter::new(file)
+        } else {
+            BufWriter::with_capacity(EXPORT_BUFFER_BYTES, file)
+        };
         let mut table = Self {
-            out: BufWriter::new(File::create(path).map_err(io)?),
+            out,
             path: name.clone(),
-            fields: Vec::new(),
+            line: String::new(),
+            flush_each_row,
             _row: PhantomData,
         };
         let header = header_of(&R::default()).map_err(|source| TableError::Row {
             path: name.clone(),
             source,
         })?;
-        table.write_line(&header)?;
+        for (i, f) in header.iter().enumerate() {
+            if i > 0 {
+                table.line.push(',');
+            }
+            push_field(&mut table.line, f);
+        }
+        table.write_line()?;
+        if !flush_each_row {
+            // The header is on disk even if the export stops before its first flush.
+            table.flush()?;
+        }
         Ok(table)
     }
 }
 
 impl<R: Serialize> CsvTable<R> {
-    /// Appends one row and flushes it to disk.
+    /// Appends one row (flushed to disk unless the table is an export).
     pub fn push(&mut self, row: &R) -> Result<(), TableError> {
-        self.fields.clear();
+        self.line.clear();
         row.serialize(Record {
-            fields: &mut self.fields,
-            header: false,
+            sink: Sink::Line {
+                line: &mut self.line,
+                written: 0,
+            },
         })
         .map_err(|source| TableError::Row {
             path: self.path.clone(),
             source,
         })?;
-        let fields = std::mem::take(&mut self.fields);
-        let written = self.write_line(&fields);
-        self.fields = fields;
-        written
+        self.write_line()
     }
 
-    fn write_line(&mut self, fields: &[String]) -> Result<(), TableError> {
-        let mut line = String::new();
-        for (i, f) in fields.iter().enumerate() {
-            if i > 0 {
-                line.push(',');
-            }
-            push_field(&mut line, f);
-        }
-        line.push('\n');
+    /// Flushes what is buffered and closes the table, reporting a failed write.
+    pub fn finish(mut self) -> Result<(), TableError> {
+        self.flush()
+    }
+
+    fn write_line(&mut self) -> Result<(), TableError> {
+        self.line.push('\n');
         self.out
-            .write_all(line.as_bytes())
-            .and_then(|()| self.out.flush())
+            .write_all(self.line.as_bytes())
             .map_err(|source| TableError::Io {
                 path: self.path.clone(),
                 source,
-            })
+            })?;
+        self.line.clear();
+        if self.flush_each_row {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), TableError> {
+        self.out.flush().map_err(|source| TableError::Io {
+            path: self.path.clone(),
+            source,
+        })
     }
 }
 
@@ -140,8 +189,7 @@ impl<R: Serialize> CsvTable<R> {
 pub fn header_of<R: Serialize>(row: &R) -> Result<Vec<String>, RowError> {
     let mut fields = Vec::new();
     row.serialize(Record {
-        fields: &mut fields,
-        header: true,
+        sink: Sink::Names(&mut fields),
     })?;
     Ok(fields)
 }
@@ -150,8 +198,7 @@ pub fn header_of<R: Serialize>(row: &R) -> Result<Vec<String>, RowError> {
 pub fn fields_of<R: Serialize>(row: &R) -> Result<Vec<String>, RowError> {
     let mut fields = Vec::new();
     row.serialize(Record {
-        fields: &mut fields,
-        header: false,
+        sink: Sink::Values(&mut fields),
     })?;
     Ok(fields)
 }
@@ -167,95 +214,125 @@ fn push_field(line: &mut String, field: &str) {
     }
 }
 
-/// Serialises a flat struct into its field names (`header`) or its field values.
+/// Serialises a flat struct into its field names, its field values, or one CSV line.
 struct Record<'a> {
-    fields: &'a mut Vec<String>,
-    header: bool,
+    sink: Sink<'a>,
 }
 
-/// Serialises one field value to text.
-struct Value;
+/// Where [`Record`] puts what it serialises.
+enum Sink<'a> {
+    /// The field names.
+    Names(&'a mut Vec<String>),
+    /// The field values as text, unquoted.
+    Values(&'a mut Vec<String>),
+    /// One CSV line (quoted where needed), without its line break; `written` fields so far.
+    Line {
+        line: &'a mut String,
+        written: usize,
+    },
+}
 
-impl ser::Serializer for Value {
-    type Ok = String;
+/// Serialises one field value as text onto `out`, quoted as CSV wants when `quote` is set.
+struct Value<'a> {
+    out: &'a mut String,
+    quote: bool,
+}
+
+impl Value<'_> {
+    fn text(self, v: &str) -> Result<(), RowError> {
+        if self.quote {
+            push_field(self.out, v);
+        } else {
+            self.out.push_str(v);
+        }
+        Ok(())
+    }
+
+    fn display(self, v: impl std::fmt::Display) -> Result<(), RowError> {
+        write!(self.out, "{v}").map_err(|e| RowError::Custom(e.to_string()))
+    }
+}
+
+impl ser::Serializer for Value<'_> {
+    type Ok = ();
     type Error = RowError;
-    type SerializeSeq = Impossible<String, RowError>;
-    type SerializeTuple = Impossible<String, RowError>;
-    type SerializeTupleStruct = Impossible<String, RowError>;
-    type SerializeTupleVariant = Impossible<String, RowError>;
-    type SerializeMap = Impossible<String, RowError>;
-    type SerializeStruct = Impossible<String, RowError>;
-    type SerializeStructVariant = Impossible<String, RowError>;
+    type SerializeSeq = Impossible<(), RowError>;
+    type SerializeTuple = Impossible<(), RowError>;
+    type SerializeTupleStruct = Impossible<(), RowError>;
+    type SerializeTupleVariant = Impossible<(), RowError>;
+    type SerializeMap = Impossible<(), RowError>;
+    type SerializeStruct = Impossible<(), RowError>;
+    type SerializeStructVariant = Impossible<(), RowError>;
 
-    fn serialize_bool(self, v: bool) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_bool(self, v: bool) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_i8(self, v: i8) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_i8(self, v: i8) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_i16(self, v: i16) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_i16(self, v: i16) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_i32(self, v: i32) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_i32(self, v: i32) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_i64(self, v: i64) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_i64(self, v: i64) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_u8(self, v: u8) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_u8(self, v: u8) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_u16(self, v: u16) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_u16(self, v: u16) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_u32(self, v: u32) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_u32(self, v: u32) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_u64(self, v: u64) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_u64(self, v: u64) -> Result<(), RowError> {
+        self.display(v)
     }
-    fn serialize_f32(self, v: f32) -> Result<String, RowError> {
-        Ok(format!("{v:?}"))
+    fn serialize_f32(self, v: f32) -> Result<(), RowError> {
+        write!(self.out, "{v:?}").map_err(|e| RowError::Custom(e.to_string()))
     }
     // `{:?}`: shortest round-trip text, with an exponent below 1e-4 (as every drysim table
     // has always been written).
-    fn serialize_f64(self, v: f64) -> Result<String, RowError> {
-        Ok(format!("{v:?}"))
+    fn serialize_f64(self, v: f64) -> Result<(), RowError> {
+        write!(self.out, "{v:?}").map_err(|e| RowError::Custom(e.to_string()))
     }
-    fn serialize_char(self, v: char) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_char(self, v: char) -> Result<(), RowError> {
+        self.text(v.encode_utf8(&mut [0; 4]))
     }
-    fn serialize_str(self, v: &str) -> Result<String, RowError> {
-        Ok(v.to_string())
+    fn serialize_str(self, v: &str) -> Result<(), RowError> {
+        self.text(v)
     }
-    fn serialize_bytes(self, _: &[u8]) -> Result<String, RowError> {
+    fn serialize_bytes(self, _: &[u8]) -> Result<(), RowError> {
         Err(RowError::Unsupported("bytes"))
     }
-    fn serialize_none(self) -> Result<String, RowError> {
-        Ok(String::new())
+    fn serialize_none(self) -> Result<(), RowError> {
+        Ok(())
     }
-    fn serialize_some<T: ?Sized + Serialize>(self, value: &T) -> Result<String, RowError> {
+    fn serialize_some<T: ?Sized + Serialize>(self, value: &T) -> Result<(), RowError> {
         value.serialize(self)
     }
-    fn serialize_unit(self) -> Result<String, RowError> {
-        Ok(String::new())
+    fn serialize_unit(self) -> Result<(), RowError> {
+        Ok(())
     }
-    fn serialize_unit_struct(self, _: &'static str) -> Result<String, RowError> {
-        Ok(String::new())
+    fn serialize_unit_struct(self, _: &'static str) -> Result<(), RowError> {
+        Ok(())
     }
     fn serialize_unit_variant(
         self,
         _: &'static str,
         _: u32,
         variant: &'static str,
-    ) -> Result<String, RowError> {
-        Ok(variant.to_string())
+    ) -> Result<(), RowError> {
+        self.text(variant)
     }
     fn serialize_newtype_struct<T: ?Sized + Serialize>(
         self,
         _: &'static str,
         value: &T,
-    ) -> Result<String, RowError> {
+    ) -> Result<(), RowError> {
         value.serialize(self)
     }
     fn serialize_newtype_variant<T: ?Sized + Serialize>(
@@ -264,7 +341,7 @@ impl ser::Serializer for Value {
         _: u32,
         _: &'static str,
         _: &T,
-    ) -> Result<String, RowError> {
+    ) -> Result<(), RowError> {
         Err(RowError::Unsupported("an enum variant with data"))
     }
     fn serialize_seq(self, _: Option<usize>) -> Result<Self::SerializeSeq, RowError> {
@@ -319,12 +396,27 @@ impl ser::SerializeStruct for Record<'_> {
         key: &'static str,
         value: &T,
     ) -> Result<(), RowError> {
-        let text = if self.header {
-            key.to_string()
-        } else {
-            value.serialize(Value)?
-        };
-        self.fields.push(text);
+        match &mut self.sink {
+            Sink::Names(names) => names.push(key.to_string()),
+            Sink::Values(values) => {
+                let mut text = String::new();
+                value.serialize(Value {
+                    out: &mut text,
+                    quote: false,
+                })?;
+                values.push(text);
+            }
+            Sink::Line { line, written } => {
+                if *written > 0 {
+                    line.push(',');
+                }
+                *written += 1;
+                value.serialize(Value {
+                    out: line,
+                    quote: true,
+                })?;
+            }
+        }
         Ok(())
     }
 
@@ -511,6 +603,51 @@ mod tests {
         let back: Vec<Row> = reader.deserialize().map(|r| r.unwrap()).collect();
         assert_eq!(back, rows);
         assert_eq!(back[0].value.to_bits(), (0.1f64 + 0.2).to_bits());
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// A flushed table has every pushed row on disk at once; an export holds the same bytes
+    /// once finished (and its header from the start).
+    #[test]
+    fn exports_write_the_same_bytes_as_flushed_tables() {
+        let dir = std::env::temp_dir().join(format!("results-export-{}", std::process::id()));
+        let rows: Vec<Row> = (0..1000)
+            .map(|i| Row {
+                id: i,
+                value: (i as f64).sqrt() * 1e-7,
+                name: if i % 7 == 0 {
+                    format!("a,{i}")
+                } else {
+                    String::new()
+                },
+                flag: i % 2 == 0,
+            })
+            .collect();
+        let (flushed, export) = (dir.join("flushed.csv"), dir.join("export.csv"));
+        let mut a = CsvTable::<Row>::create(&flushed).unwrap();
+        let mut b = CsvTable::<Row>::create_export(&export).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&export).unwrap(),
+            "id,value,name,flag\n"
+        );
+        for r in &rows {
+            a.push(r).unwrap();
+            b.push(r).unwrap();
+        }
+        let on_disk = std::fs::read_to_string(&flushed).unwrap();
+        assert_eq!(on_disk.lines().count(), rows.len() + 1);
+        a.finish().unwrap();
+        b.finish().unwrap();
+        assert_eq!(
+            std::fs::read(&flushed).unwrap(),
+            std::fs::read(&export).unwrap()
+        );
+        let back: Vec<Row> = csv::Reader::from_path(&export)
+            .unwrap()
+            .deserialize()
+            .map(|r| r.unwrap())
+            .collect();
+        assert_eq!(back, rows);
         std::fs::remove_dir_all(dir).unwrap();
     }
 

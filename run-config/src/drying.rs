@@ -54,8 +54,8 @@ pub enum DryingMode {
     Exact,
     /// Opt-in, for large networks: the vapour field is relaxed locally around each emptied pore,
     /// a cluster keeps its rate until it would change by more than `tolerance`, and an exact
-    /// refresh of the whole field bounds the drift. The cost of a step no longer grows with the
-    /// network; the result agrees with `exact` to within what `tolerance` allows.
+    /// refresh of the whole field bounds the drift. The result agrees with `exact` to within
+    /// what `tolerance` allows; at thesis sizes it is slower than `exact` (docs/drying.md).
     Approximate,
 }
 
@@ -115,7 +115,8 @@ pub struct DryingConfig {
     pub mode: DryingMode,
     /// `approximate` mode: relative tolerance, in [0, 1). A cluster keeps its rate until it
     /// would change by more than this fraction; the local relaxation around an emptied pore
-    /// stops where its residual flux falls below this fraction of the flux the pore carried; an
+    /// (at most 64 relaxations) stops where its residual flux falls below this fraction of the
+    /// flux the pore carried; an
     /// exact refresh of the whole field runs when the residual flux left behind exceeds this
     /// fraction of the total rate. 0 refreshes after every pore: the exact result, slowly.
     /// Default 1e-3 (drying time within 0.5 % and S(t) within 0.01 of `exact` on the

@@ -110,7 +110,7 @@ struct PoreRow {
 }
 
 fn write_pores_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
-    let mut table = CsvTable::<PoreRow>::create(path)?;
+    let mut table = CsvTable::<PoreRow>::create_export(path)?;
     for (id, p) in net.pores.iter().enumerate() {
         table.push(&PoreRow {
             id,
@@ -124,7 +124,7 @@ fn write_pores_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
             ambient: u8::from(p.ambient),
         })?;
     }
-    Ok(())
+    Ok(table.finish()?)
 }
 
 /// One row of `throats.csv`.
@@ -141,7 +141,7 @@ struct ThroatRow {
 }
 
 fn write_throats_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
-    let mut table = CsvTable::<ThroatRow>::create(path)?;
+    let mut table = CsvTable::<ThroatRow>::create_export(path)?;
     for (id, t) in net.throats.iter().enumerate() {
         table.push(&ThroatRow {
             id,
@@ -154,7 +154,7 @@ fn write_throats_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
             length: t.length,
         })?;
     }
-    Ok(())
+    Ok(table.finish()?)
 }
 
 fn network_json(

@@ -8,9 +8,9 @@
 //! - **Local relaxation around the change.** When pore k empties its row enters the system with
 //!   psi_k = 0; the only residual is then at k, r_k = the flux its menisci carried (F_k). The
 //!   solve relaxes it like Gauss-Southwell: a gas pore whose |r_i| exceeds tau F_k takes
-//!   psi_i += r_i / A_ii and hands g_ij r_i / A_ii to each gas neighbour j, first in, first out.
-//!   The residual left behind is below tau F_k at every pore; it is kept, not dropped, and joins
-//!   the next relaxations.
+//!   psi_i += r_i / A_ii and hands g_ij r_i / A_ii to each gas neighbour j, first in, first out,
+//!   at most `RELAXATION_BUDGET` relaxations per emptied pore. The residual left behind is kept,
+//!   not dropped: it counts in the refresh criterion below.
 //! - **Rates within the tolerance.** Every psi change is folded into the exact rate of the
 //!   clusters beside it (E_c = sum over c's menisci of g psi_j); the dryer is only handed a rate
 //!   that moved by more than tau of the rate it has, or of a cluster whose menisci changed
@@ -19,8 +19,8 @@
 //! - **Exact refresh.** The residual flux left behind, sum |r_i|, bounds the error of the total
 //!   rate (the field's error A^-1 r reaches the menisci with probabilities at most 1). When it
 //!   exceeds tau times the total rate, conjugate gradients solve A e = r on the whole gas region
-//!   (`refresh`), psi += e, r is recomputed from scratch and every rate is recomputed by a pass
-//!   over the throats. With tau = 0 the field is refreshed after every emptied pore: the exact
+//!   (`refresh`) until sum |r| is a tenth of that trigger, psi += e, r is recomputed from scratch
+//!   and every rate is recomputed by a pass over the throats. With tau = 0 the field is refreshed after every emptied pore: the exact
 //!   result, at the cost of a global solve per step.
 //!
 //! Free of I/O and logging; deterministic (one queue order, sequential sums).
@@ -31,9 +31,20 @@ use super::{rates_by_throat_pass, DiffusionError, SolverStats, VapourNetwork, Va
 use crate::drying::clusters::{ClusterId, Clusters};
 use std::collections::VecDeque;
 
-/// Relative residual (2-norm) the exact refresh reaches, of the residual it starts from; what
-/// it leaves is kept in r either way.
+/// Relative residual (2-norm) at which a refresh stops in any case, of the residual it starts
+/// from (the exact limit, tolerance 0); what it leaves is kept in r either way.
 const REFRESH_RELATIVE_RESIDUAL: f64 = 1e-13;
+
+/// A refresh also stops once the residual flux it leaves, sum |r|, is this fraction of what
+/// triggers the next one (tau times the total rate): solving further buys nothing the tolerance
+/// asks for (measured on Mono 1000: a tenth of the conjugate-gradient iterations of a full
+/// solve).
+const REFRESH_TARGET: f64 = 0.1;
+
+/// Relaxations per solve at most: the local work around an emptied pore stays bounded whatever
+/// the network; what is left is relaxed by the next solves or a refresh (measured on Mono 1000:
+/// an unbounded relaxation to tau F_k took 1e5 relaxations per step for a third fewer refreshes).
+const RELAXATION_BUDGET: usize = 64;
 
 /// The approximate strategy (module docs).
 pub(super) struct Approximate {
@@ -145,7 +156,10 @@ impl Approximate {
 
     /// Relaxes the queued residuals above the threshold (module docs).
     fn relax(&mut self, net: &VapourNetwork) {
-        while let Some(p) = self.queue.pop_front() {
+        for _ in 0..RELAXATION_BUDGET {
+            let Some(p) = self.queue.pop_front() else {
+                break;
+            };
             let p = p as usize;
             self.queued[p] = false;
             let r = self.residual[p];
@@ -188,6 +202,7 @@ impl Approximate {
             &self.residual,
             &mut self.psi,
             REFRESH_RELATIVE_RESIDUAL,
+            REFRESH_TARGET * self.tolerance * self.used_total,
         );
         self.stats.refreshes += 1;
         self.stats.refresh_iterations += iterations as u64;
@@ -233,10 +248,13 @@ impl VapourSolver for Approximate {
         let r = self.meniscus_flux(net, pore);
         self.set_residual(pore, r);
         self.threshold = self.tolerance * r.abs();
-        if !self.queued[pore] {
-            self.queued[pore] = true;
-            self.queue.push_back(pore as u32);
+        // The relaxation works around this change only: what an earlier one left queued stays
+        // in r (and in the refresh criterion).
+        for p in self.queue.drain(..) {
+            self.queued[p as usize] = false;
         }
+        self.queued[pore] = true;
+        self.queue.push_back(pore as u32);
     }
 
     fn solve(&mut self, net: &VapourNetwork) -> Result<(), DiffusionError> {

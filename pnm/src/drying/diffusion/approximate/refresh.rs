@@ -11,7 +11,8 @@ const MIN_ITERATION_CAP: usize = 1000;
 
 /// Adds to `psi` the correction e with A e = `residual` on the gas pores (`gas`), A_ii =
 /// `diagonal`, A_ij = -g_ij between gas pores; stops when the residual of the correction is
-/// below `relative` of `residual` (2-norm) or at the iteration cap. Returns the iterations.
+/// below `relative` of `residual` (2-norm), or its sum of |r| below `flux_target`, or at the
+/// iteration cap. Returns the iterations.
 pub(super) fn correct(
     net: &VapourNetwork,
     gas: &[bool],
@@ -19,6 +20,7 @@ pub(super) fn correct(
     residual: &[f64],
     psi: &mut [f64],
     relative: f64,
+    flux_target: f64,
 ) -> usize {
     let rows: Vec<usize> = (0..gas.len()).filter(|&p| gas[p]).collect();
     let n = rows.len();
@@ -63,7 +65,10 @@ pub(super) fn correct(
     let mut ad = vec![0.0; n];
     let cap = n.max(MIN_ITERATION_CAP);
     let mut iterations = 0;
-    while iterations < cap && dot(&r, &r).sqrt() > target {
+    while iterations < cap
+        && dot(&r, &r).sqrt() > target
+        && r.iter().map(|x| x.abs()).sum::<f64>() > flux_target
+    {
         apply(&dir, &mut ad);
         let curvature = dot(&dir, &ad);
         if curvature <= 0.0 || !curvature.is_finite() {
