@@ -29,6 +29,7 @@
 mod clusters;
 mod diffusion;
 mod dryer;
+mod events;
 pub mod from_network;
 mod ids;
 mod network;

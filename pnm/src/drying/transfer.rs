@@ -21,7 +21,7 @@
 
 use super::clusters::ClusterId;
 use super::diffusion::SolverOptions;
-use super::dryer::{LiquidState, PoreState};
+use super::dryer::{PoreState, StartState};
 use super::network::Region;
 use super::{Dryer, DryingError, DryingNetwork};
 use run_config::DryingConfig;
@@ -247,7 +247,7 @@ impl Dryer {
             network,
             cfg,
             options,
-            LiquidState {
+            StartState {
                 state,
                 liquid,
                 labels,
