@@ -131,18 +131,21 @@ fn unmoved_particles_give_the_one_way_results_byte_for_byte() {
         .ends_with(",liquid_adjustment_kg,topology_changes"));
 }
 
-/// Five particles pushed by about 55 um (0.1 to 0.2 of a radius) over 20 coupling steps: cells flip, drying.csv
+/// The five highest particles pushed by about 55 um (0.1 of a radius) over 20 coupling steps: cells flip, drying.csv
 /// counts the topology changes and carries the ledger the summary reports, the balance holds
 /// to 1e-9 after every update and step, and a rerun repeats every results file bit for bit.
 #[test]
 fn moved_particles_flip_cells_and_the_ledger_balances() {
     let dir = tempfile::tempdir().expect("tempdir");
+    // The five highest particles of the Mono 37 packing, beside the first pores to empty: their
+    // moves change the void of the liquid cluster against that of gas pores, so the transfer
+    // must clamp and book a ledger (moves deep inside a full cluster only shift its liquid).
     let moves = [
-        "0:4e-5,-3e-5,2e-5",
-        "5:-4e-5,2e-5,3e-5",
-        "11:3e-5,4e-5,-2e-5",
-        "17:-2e-5,-4e-5,-3e-5",
-        "23:3e-5,-2e-5,4e-5",
+        "35:4e-5,-3e-5,2e-5",
+        "15:-4e-5,2e-5,3e-5",
+        "28:3e-5,4e-5,-2e-5",
+        "23:-2e-5,-4e-5,-3e-5",
+        "18:3e-5,-2e-5,4e-5",
     ];
     let mut args = vec!["--echo-packing", "--move-from-step", "5"];
     args.extend(["--move-ramp-steps", "20"]);
