@@ -99,6 +99,12 @@ pub fn triangulate_layout(
     lay: &Layout,
     cfg: &NetworkConfig,
 ) -> Result<geometry::Triangulation, NetworkError> {
+    Ok(geometry::triangulate(&layout_points(lay, cfg))?)
+}
+
+/// The weighted points of the layout's spheres (weight r^2) followed by its six wall spheres:
+/// the triangulation input of the build and of `network::update`, which must be the same.
+pub(crate) fn layout_points(lay: &Layout, cfg: &NetworkConfig) -> Vec<geometry::WeightedPoint> {
     let mut points: Vec<geometry::WeightedPoint> = lay
         .spheres
         .iter()
@@ -112,7 +118,7 @@ pub fn triangulate_layout(
         lay.box_max,
         cfg.wall_radius_factor,
     ));
-    Ok(geometry::triangulate(&points)?)
+    points
 }
 
 /// Threads the build uses by default: at most two (the machine class of the project), fewer if

@@ -23,13 +23,13 @@
 //! [`from_scratch`] is the oracle: the network `pnm-proc network` builds for the current
 //! centres with the same walls and boundary layer.
 
-use super::build::{assemble, is_throat_facet, min_throat_length, Ctx, NO_PORE};
+use super::build::{assemble, is_throat_facet, layout_points, min_throat_length, Ctx, NO_PORE};
 use super::entry_radius::EntryRadiusSource;
 use super::geometry::Vec3;
 use super::layout::{box_walls, Layout};
 use super::{EntryRadiusCounts, NetworkError, Pore, PoreNetwork, Throat, ThroatId};
 use crate::network::build::{triangulate_layout, StageTimings};
-use geometry::{CellId, MovingTriangulation, RebuildReason, WeightedPoint};
+use geometry::{CellId, MovingTriangulation, RebuildReason};
 use run_config::NetworkConfig;
 use std::time::Instant;
 
@@ -210,23 +210,6 @@ pub fn from_scratch(net: &PoreNetwork, cfg: &NetworkConfig) -> Result<PoreNetwor
     )
 }
 
-fn points_of(lay: &Layout, cfg: &NetworkConfig) -> Vec<WeightedPoint> {
-    let mut points: Vec<WeightedPoint> = lay
-        .spheres
-        .iter()
-        .map(|s| WeightedPoint {
-            position: s.centre,
-            weight: s.radius * s.radius,
-        })
-        .collect();
-    points.extend(geometry::wall_spheres(
-        lay.box_min,
-        lay.box_max,
-        cfg.wall_radius_factor,
-    ));
-    points
-}
-
 fn cell_id(i: usize) -> CellId {
     CellId::new(i as u32).unwrap_or_else(|| unreachable!("cell index {i} out of range"))
 }
@@ -259,7 +242,7 @@ impl NetworkUpdater {
         threshold: f64,
     ) -> Result<Self, UpdateError> {
         let layout = layout_of(net);
-        let triangulation = MovingTriangulation::build(points_of(&layout, cfg))?;
+        let triangulation = MovingTriangulation::build(layout_points(&layout, cfg))?;
         let min_length = min_throat_length(&layout, cfg);
         let (rebuilt, state) = assemble_reusing(
             &layout,
