@@ -6,8 +6,9 @@
         particle, the order of the thesis' capillary forces)
     mpirun -np K python bench.py run DIR --iterations N
         relaxes that aggregate under those forces for exactly N iterations with the adapter's
-        loop (chunks of check_interval, a check after each) and prints one JSON line: wall and
-        CPU seconds (CPU summed over the ranks), per iteration and per bond-iteration
+        relaxation (drysim_lammps.relax with a tolerance nothing reaches: checks after the
+        first iteration and every check_interval) and prints one JSON line: wall and CPU
+        seconds (CPU summed over the ranks), per iteration and per bond-iteration
 
 `cargo run --release -p benchmarks --bin engines DIR N` does the same with dem-proc. The numbers
 go to docs/performance.md; nothing here asserts a speed.
@@ -15,7 +16,6 @@ go to docs/performance.md; nothing here asserts a speed.
 
 import argparse
 import json
-import math
 import os
 import resource
 import sys
@@ -63,19 +63,16 @@ def run(args):
     forces = np.fromfile(os.path.join(args.dir, "forces.bin"), dtype="<f8").reshape(-1, 3)
     dem = dict(DEM_DEFAULTS)
     bonds, dist = A.touching_pairs(x, r, dem["bond_detection_factor"])
-    engine = A.Lammps(comm, args.dir, x, r, dem, bonds, dist)
-    area = math.pi * np.minimum(r[bonds[:, 0]], r[bonds[:, 1]]) ** 2
-    engine.strength = (dem["tensile_strength"] * area, dem["cohesion"] * area)
-    engine.set_forces(forces)
+    engine = A.Lammps(comm, args.dir, x, r, dem, bonds, dist, A.bond_strengths(r, bonds, dem))
+    # The adapter's relaxation with a tolerance nothing reaches: exactly N iterations (checks
+    # after the first and every check_interval, as in a coupled run).
+    dem["unbalanced_force_tolerance"] = 0.0
+    dem["max_iterations"] = args.iterations
     comm.Barrier()
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
-    done = 0
-    while done < args.iterations:
-        chunk = 1 if done == 0 else min(dem["check_interval"], args.iterations - done)
-        engine.run(chunk)
-        done += chunk
-        engine.check()
+    engine.set_forces(forces)
+    done = A.relax(engine, dem, 0.0)[0]
     comm.Barrier()
     wall = time.perf_counter() - t0
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)

@@ -135,6 +135,8 @@ pub struct Simulation {
     bonds_of: Vec<u32>,
     /// Whether a particle is held as soon as it has no intact bond.
     hold_unbonded: bool,
+    /// Whether an unbonded particle in contact moves (see [`Simulation::release_touching`]).
+    release_touching: bool,
     /// Per pair, the geometry of the last force evaluation (reused buffer).
     work: Vec<PairWork>,
     /// Per pair, the force of the last evaluation (reused buffer).
@@ -231,6 +233,7 @@ impl Simulation {
             wall_candidates: Vec::new(),
             bonds_of: Vec::new(),
             hold_unbonded: false,
+            release_touching: false,
             work: Vec::new(),
             forces: Vec::new(),
             reports: Vec::new(),
@@ -302,6 +305,44 @@ impl Simulation {
         self.hold_unbonded = true;
         for i in 0..n {
             if self.bonds_of[i] == 0 {
+                self.hold(i);
+            }
+        }
+    }
+
+    /// With [`Simulation::hold_unbonded`]: a particle without an intact bond is held only while
+    /// it touches no other particle; in contact it moves under its contacts and its external
+    /// force (two-way coupling, model.md section 9: the contacts can balance it). Walls do not
+    /// count: they are frictionless and flat, so a particle pulled along one would slide
+    /// without end (out through the open top); a particle sliding off a sphere loses the
+    /// contact and is held. Re-decided after every force pass.
+    pub fn release_touching(&mut self) {
+        self.release_touching = true;
+    }
+
+    /// After a force pass with [`Simulation::release_touching`]: holds the unbonded particles
+    /// without contact and frees those in contact (adding the external force they were not
+    /// given this pass).
+    fn hold_untouched(&mut self) {
+        let p = &self.particles;
+        let mut touching = vec![false; p.len()];
+        for (pair, w) in self.pairs.iter().zip(&self.work) {
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let reach = p.radius[i] + p.radius[j] - pair.state.reference_overlap;
+            if w.touching && w.distance < reach {
+                touching[i] = true;
+                touching[j] = true;
+            }
+        }
+        for (i, &touches) in touching.iter().enumerate() {
+            if self.bonds_of[i] != 0 || touches != self.particles.held[i] {
+                continue;
+            }
+            if touches {
+                let p = &mut self.particles;
+                p.held[i] = false;
+                p.force[i] += p.external[i];
+            } else {
                 self.hold(i);
             }
         }
@@ -455,6 +496,9 @@ impl Simulation {
     fn compute_forces(&mut self, stats: bool, breaking: Breaking, sums: &mut ForceSums) {
         self.pair_forces(stats, breaking, sums);
         self.wall_forces(stats, sums);
+        if self.release_touching && self.hold_unbonded {
+            self.hold_untouched();
+        }
     }
 
     /// The contact loop (module `contact_loop`): the pair kernel over chunks of pairs, the

@@ -1,11 +1,13 @@
 //! The stepping drying algorithm (model.md section 5, thesis 3.3): one pore empties per step.
 
-use super::clusters::Clusters;
+use super::clusters::{ClusterId, Clusters};
 use super::diffusion::{
     new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
 };
+use super::events::{Events, LiquidState, LiquidView};
 use super::network::{Adjacency, DryingNetwork, InvalidNetwork, Region};
 use run_config::DryingConfig;
+use std::borrow::Cow;
 
 /// Liquid content of a pore.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,6 +125,40 @@ pub struct Dryer {
     main_volume: f64,
     liquid_total: f64,
     evaporated_mass: f64,
+    /// The solver settings (kept for a dryer rebuilt on an updated network).
+    options: SolverOptions,
+    /// Liquid volume at the start of the run, m3 (the first network's main void volume).
+    initial_volume: f64,
+    /// Liquid mass booked by the state transfers of two-way coupling, kg (signed; see
+    /// [`Dryer::liquid_adjustment_mass`]).
+    adjustment_mass: f64,
+    /// Approximate mode (`[drying] mode = "approximate"`): the emptying-time schedule with
+    /// lazily drained pores (`events.rs`); `None` in exact mode, where every draining pore is
+    /// drained at every step.
+    events: Option<Box<Events>>,
+}
+
+/// A liquid state to start a dryer from ([`Dryer::from_state`]); not the approximate mode's
+/// borrowed `events::LiquidState`.
+pub(crate) struct StartState {
+    /// State of every pore.
+    pub(crate) state: Vec<PoreState>,
+    /// Liquid volume of every pore, m3.
+    pub(crate) liquid: Vec<f64>,
+    /// Cluster labels to keep (the clusters are labelled afresh when `None`).
+    pub(crate) labels: Option<Vec<Option<ClusterId>>>,
+    /// Time, steps and the mass books of the run so far; `None` for a new run.
+    pub(crate) progress: Option<Progress>,
+}
+
+/// How far a run has come, carried to a rebuilt dryer.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Progress {
+    pub(crate) time: f64,
+    pub(crate) steps: usize,
+    pub(crate) evaporated_mass: f64,
+    pub(crate) initial_volume: f64,
+    pub(crate) adjustment_mass: f64,
 }
 
 impl Dryer {
@@ -138,6 +174,51 @@ impl Dryer {
         network: DryingNetwork,
         cfg: &DryingConfig,
         options: SolverOptions,
+    ) -> Result<Self, DryingError> {
+        let state: Vec<PoreState> = network
+            .pores
+            .iter()
+            .map(|p| {
+                if p.region == Region::Main {
+                    PoreState::Full
+                } else {
+                    PoreState::Empty
+                }
+            })
+            .collect();
+        let liquid: Vec<f64> = network
+            .pores
+            .iter()
+            .map(|p| {
+                if p.region == Region::Main {
+                    p.volume
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Self::from_state(
+            network,
+            cfg,
+            options,
+            StartState {
+                state,
+                liquid,
+                labels: None,
+                progress: None,
+            },
+        )
+    }
+
+    /// A dryer on `network` whose pores hold `start` (every main pore full for a new run; the
+    /// carried-over state of an earlier network in two-way coupling, `drying::transfer`):
+    /// validates network and config, labels the clusters (keeping `start.labels` when given),
+    /// makes every gas pore's row of the vapour system and solves it.
+    pub(crate) fn from_state(
+        network: DryingNetwork,
+        cfg: &DryingConfig,
+        options: SolverOptions,
+        start: StartState,
     ) -> Result<Self, DryingError> {
         cfg.validate()?;
         network.validate()?;
@@ -156,16 +237,15 @@ impl Dryer {
         let g = throat_conductances(&network, cfg);
         let constants = DryingConstants::new(cfg);
         let n = network.pores.len();
-        let main: Vec<bool> = network
-            .pores
-            .iter()
-            .map(|p| p.region == Region::Main)
-            .collect();
-        let state: Vec<PoreState> = main
-            .iter()
-            .map(|&m| if m { PoreState::Full } else { PoreState::Empty })
-            .collect();
-        let liquid: Vec<f64> = network
+        let StartState {
+            state,
+            liquid,
+            labels,
+            progress,
+        } = start;
+        debug_assert_eq!((state.len(), liquid.len()), (n, n));
+        let wet: Vec<bool> = state.iter().map(|&s| s != PoreState::Empty).collect();
+        let main_volume: f64 = network
             .pores
             .iter()
             .map(|p| {
@@ -175,8 +255,7 @@ impl Dryer {
                     0.0
                 }
             })
-            .collect();
-        let main_volume: f64 = liquid.iter().sum();
+            .sum();
         if main_volume <= 0.0 {
             return Err(InvalidNetwork::NoMainVolume.into());
         }
@@ -184,12 +263,15 @@ impl Dryer {
         for th in &network.throats {
             let [a, b] = th.pores;
             for (p, q) in [(a as usize, b as usize), (b as usize, a as usize)] {
-                if main[p] && !main[q] {
+                if wet[p] && !wet[q] {
                     rep[p] = f64::max(rep[p], th.entry_radius);
                 }
             }
         }
-        let clusters = Clusters::build(&adj, &main, &rep, &liquid);
+        let clusters = match labels {
+            Some(labels) => Clusters::from_labels(labels, &rep, &liquid),
+            None => Clusters::build(&adj, &wet, &rep, &liquid),
+        };
         let links = VapourNetwork {
             adjacency: adj,
             conductance: g,
@@ -199,12 +281,24 @@ impl Dryer {
         };
         let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
         let mut solver = new_solver(&links, &positions, options)?;
-        for (p, (&m, &a)) in main.iter().zip(&links.ambient).enumerate() {
-            if !m && !a {
+        for (p, (&w, &a)) in wet.iter().zip(&links.ambient).enumerate() {
+            if !w && !a {
                 solver.set_gas(p, &links);
             }
         }
-        solver.solve()?;
+        solver.solve(&links)?;
+        let liquid_total = if clusters.count() == 0 {
+            0.0
+        } else {
+            liquid.iter().sum()
+        };
+        let progress = progress.unwrap_or(Progress {
+            time: 0.0,
+            steps: 0,
+            evaporated_mass: 0.0,
+            initial_volume: main_volume,
+            adjustment_mass: 0.0,
+        });
         let mut this = Self {
             net: network,
             links,
@@ -214,15 +308,36 @@ impl Dryer {
             rep,
             clusters,
             solver,
+            options,
             rates: Vec::new(),
             total_rate: 0.0,
-            time: 0.0,
-            steps: 0,
+            time: progress.time,
+            steps: progress.steps,
             main_volume,
-            liquid_total: main_volume,
-            evaporated_mass: 0.0,
+            liquid_total,
+            evaporated_mass: progress.evaporated_mass,
+            initial_volume: progress.initial_volume,
+            adjustment_mass: progress.adjustment_mass,
+            events: None,
         };
         this.compute_rates();
+        if options.approximate.is_some() {
+            let mut events = Box::new(Events::new(this.constants.liquid_density));
+            let mut s = LiquidState {
+                liquid: &mut this.liquid,
+                state: &mut this.state,
+                clusters: &mut this.clusters,
+                rates: &this.rates,
+            };
+            let ids: Vec<ClusterId> = s.clusters.ids().collect();
+            // Settled now: 0 for a new run, the carried-over time for a dryer rebuilt on an
+            // updated network (two-way coupling).
+            let now = this.time;
+            for c in ids {
+                events.schedule(c, now, &mut s);
+            }
+            this.events = Some(events);
+        }
         Ok(this)
     }
 
@@ -271,6 +386,9 @@ impl Dryer {
     pub fn step(&mut self) -> Option<Result<StepRecord, DryingError>> {
         if self.clusters.count() == 0 {
             return None;
+        }
+        if self.events.is_some() {
+            return self.step_by_events();
         }
         let rho = self.constants.liquid_density;
         // The cluster whose draining pore empties first (ties: lowest pore id), and the few that
@@ -326,7 +444,7 @@ impl Dryer {
         self.time += dt;
         self.steps += 1;
         self.empty_pore(winner as usize);
-        if let Err(e) = self.solver.solve() {
+        if let Err(e) = self.solver.solve(&self.links) {
             return Some(Err(e.into()));
         }
         self.compute_rates();
@@ -342,9 +460,98 @@ impl Dryer {
         }))
     }
 
+    /// One step of the approximate mode (`events.rs`): the earliest emptying time wins (ties:
+    /// lowest pore id), only the clusters whose rate or draining pore changed are settled and
+    /// rescheduled.
+    fn step_by_events(&mut self) -> Option<Result<StepRecord, DryingError>> {
+        let mut events = self.events.take()?;
+        let record = self.advance_events(&mut events);
+        self.events = Some(events);
+        record
+    }
+
+    fn advance_events(&mut self, events: &mut Events) -> Option<Result<StepRecord, DryingError>> {
+        let rho = self.constants.liquid_density;
+        let (at, winner) = events.next()?;
+        let dt = (at - self.time).max(0.0);
+        let rate = self.total_rate;
+        let c = self
+            .clusters
+            .label(winner as usize)
+            .expect("a scheduled pore holds liquid");
+        let mut handed_back = {
+            let mut s = self.liquid_state();
+            events.settle(c, at, &mut s)
+        };
+        // What rounding left in the winner goes with it.
+        let left = self.liquid[winner as usize];
+        self.clusters.remove_volume(c, left);
+        self.liquid_total -= rate * dt / rho + left;
+        self.evaporated_mass += rate * dt;
+        self.time = at;
+        self.steps += 1;
+        let parts = self.empty_pore(winner as usize);
+        if !self.clusters.is_live(c) {
+            events.forget(c);
+            self.total_rate -= self.rates[c.index()];
+            self.rates[c.index()] = 0.0;
+        }
+        for &part in &parts {
+            events.start(part, at);
+        }
+        if let Err(e) = self.solver.solve(&self.links) {
+            return Some(Err(e.into()));
+        }
+        let mut updates = Vec::new();
+        self.solver
+            .rate_updates(&self.clusters, &self.links, &mut updates);
+        if self.rates.len() < self.clusters.capacity() {
+            self.rates.resize(self.clusters.capacity(), 0.0);
+        }
+        for &(u, e_u) in &updates {
+            handed_back += events.settle(u, at, &mut self.liquid_state());
+            self.total_rate += e_u - self.rates[u.index()];
+            self.rates[u.index()] = e_u;
+            events.schedule(u, at, &mut self.liquid_state());
+        }
+        if self.clusters.count() == 0 {
+            self.liquid_total = 0.0;
+            self.total_rate = 0.0;
+        } else {
+            self.liquid_total += handed_back;
+        }
+        let largest = events.largest_volume(at, &self.liquid_view());
+        let mlc_ratio = if self.liquid_total > 0.0 {
+            (largest / self.liquid_total).min(1.0)
+        } else {
+            0.0
+        };
+        Some(Ok(StepRecord {
+            step: self.steps,
+            time: self.time,
+            dt,
+            invaded_pore: winner,
+            evaporation_rate: rate,
+            saturation: self.saturation(),
+            clusters: self.clusters.count(),
+            mlc_ratio,
+        }))
+    }
+
+    /// The liquid state as the approximate mode's schedule reads it.
+    fn liquid_state(&mut self) -> LiquidState<'_> {
+        LiquidState {
+            liquid: &mut self.liquid,
+            state: &mut self.state,
+            clusters: &mut self.clusters,
+            rates: &self.rates,
+        }
+    }
+
     /// Pore `k` (drained to zero) becomes gas: its liquid neighbours are reached through the
-    /// shared throats, its cluster is relabelled, and its row enters the vapour system.
-    fn empty_pore(&mut self, k: usize) {
+    /// shared throats, its cluster is relabelled, and its row enters the vapour system. Returns
+    /// the clusters a split created.
+    fn empty_pore(&mut self, k: usize) -> Vec<ClusterId> {
         let c = self
             .clusters
             .label(k)
@@ -375,6 +582,7 @@ impl Dryer {
             self.liquid_total = 0.0;
         }
         self.solver.set_gas(k, &self.links);
+        parts.into_iter().map(|(to, _)| to).collect()
     }
 
     /// The network being dried.
@@ -422,6 +630,45 @@ impl Dryer {
         self.evaporated_mass
     }
 
+    /// Liquid mass at the start of the run, kg (the first network's main void volume full).
+    pub fn initial_liquid_mass(&self) -> f64 {
+        self.initial_volume * self.constants.liquid_density
+    }
+
+    /// Liquid mass the state transfers of two-way coupling booked, kg, cumulative and signed
+    /// (model.md section 9): what the clamps to [0, V_void] removed (positive) or added
+    /// (negative), and the liquid of clusters no new pore inherited. With it, initial =
+    /// remaining + evaporated + adjustment. Zero in one-way runs.
+    pub fn liquid_adjustment_mass(&self) -> f64 {
+        self.adjustment_mass
+    }
+
+    /// The progress a rebuilt dryer continues from.
+    pub(crate) fn progress(&self) -> Progress {
+        Progress {
+            time: self.time,
+            steps: self.steps,
+            evaporated_mass: self.evaporated_mass,
+            initial_volume: self.initial_volume,
+            adjustment_mass: self.adjustment_mass,
+        }
+    }
+
+    /// The solver settings this dryer runs with.
+    pub(crate) fn solver_options(&self) -> SolverOptions {
+        self.options
+    }
+
+    /// Cluster label of every pore.
+    pub(crate) fn cluster_labels(&self) -> &[Option<ClusterId>] {
+        self.clusters.labels()
+    }
+
+    /// The draining pore of cluster `c`.
+    pub(crate) fn draining_of(&self, c: ClusterId) -> Option<u32> {
+        self.clusters.draining(c).map(|(p, _)| p)
+    }
+
     /// Current total evaporation rate, kg/s (the rate of the next step).
     pub fn evaporation_rate(&self) -> f64 {
         self.total_rate
@@ -432,9 +679,22 @@ impl Dryer {
         &self.state
     }
 
-    /// Liquid volume of every pore, m3 (0 for gas pores).
-    pub fn liquid_volumes(&self) -> &[f64] {
-        &self.liquid
+    /// Liquid volume of every pore, m3 (0 for gas pores). Exact mode: borrowed; approximate
+    /// mode: a copy with the draining pores brought to the present (O(pores)).
+    pub fn liquid_volumes(&self) -> Cow<'_, [f64]> {
+        match &self.events {
+            None => Cow::Borrowed(&self.liquid),
+            Some(events) => Cow::Owned(events.liquid_at(self.time, &self.liquid_view())),
+        }
+    }
+
+    /// The liquid state for the schedule's read-only queries (approximate mode).
+    fn liquid_view(&self) -> LiquidView<'_> {
+        LiquidView {
+            liquid: &self.liquid,
+            clusters: &self.clusters,
+            rates: &self.rates,
+        }
     }
 
     /// Cluster label of pore `p`, `None` for gas. Labels are small integers reused after a
@@ -489,7 +749,15 @@ impl Dryer {
     pub fn cluster_volume_of(&self, p: usize) -> Option<(f64, usize)> {
         self.clusters
             .label(p)
-            .map(|c| (self.clusters.volume(c), self.clusters.size(c)))
+            .map(|c| (self.cluster_volume(c), self.clusters.size(c)))
+    }
+
+    /// Liquid volume of live cluster `c` now, m3.
+    fn cluster_volume(&self, c: ClusterId) -> f64 {
+        match &self.events {
+            None => self.clusters.volume(c),
+            Some(events) => events.volume(c, self.time, &self.liquid_view()),
+        }
     }
 
     /// Volume of the largest cluster / total liquid volume (0 once dry). Both volumes are sums of
@@ -497,7 +765,7 @@ impl Dryer {
     pub fn mlc_ratio(&self) -> f64 {
         let (mut largest, mut total) = (0.0f64, 0.0);
         for c in self.clusters.ids() {
-            let v = self.clusters.volume(c);
+            let v = self.cluster_volume(c);
             largest = largest.max(v);
             total += v;
         }
