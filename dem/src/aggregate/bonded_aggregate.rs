@@ -1,7 +1,7 @@
 //! [`BondedAggregate`]: bonds at the contacts of a packing, relaxed under external forces.
 
 use super::implicit::{Criterion, ImplicitSolver};
-use crate::contact::{Bond, BondId, BondStrength, PairState};
+use crate::contact::{Bond, BondId, BondStrength, Breakage, PairState};
 use crate::engine::{BrokenBond, Particles, Simulation, Wall, Walls};
 use crate::error::DemError;
 use nalgebra::Vector3;
@@ -387,6 +387,16 @@ impl BondedAggregate {
         };
         self.relaxations.add(&outcome);
         outcome
+    }
+
+    /// The intact bonds whose forces in the current state reach their strength, with those
+    /// forces (see `Simulation::bonds_over_strength`): none after a converged relaxation.
+    pub fn bonds_over_strength(&self) -> Vec<(BondId, Breakage)> {
+        self.sim
+            .bonds_over_strength()
+            .into_iter()
+            .filter_map(|(k, b)| self.sim.pairs[k].state.bond.map(|bond| (bond.id, b)))
+            .collect()
     }
 
     /// Particle centres (m), indexed by particle id.

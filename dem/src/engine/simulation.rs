@@ -683,6 +683,26 @@ impl Simulation {
         }
     }
 
+    /// The intact bonds whose forces in the current state reach their strength (pair index,
+    /// forces): normal force from the current centre distance, shear force as carried. Empty
+    /// in any state the relaxations accept: such a bond breaks there (model.md 7).
+    pub fn bonds_over_strength(&self) -> Vec<(usize, Breakage)> {
+        let p = &self.particles;
+        let friction_tan = self.material.friction_tan;
+        self.pairs
+            .iter()
+            .enumerate()
+            .filter_map(|(k, pair)| {
+                let bond = pair.state.bond?;
+                let (i, j) = (pair.i as usize, pair.j as usize);
+                let overlap = p.radius[i] + p.radius[j] - (p.pos[j] - p.pos[i]).norm();
+                let normal_force = pair.kn * (overlap - pair.state.reference_overlap);
+                bond.failure(normal_force, pair.state.shear.norm(), friction_tan)
+                    .map(|b| (k, b))
+            })
+            .collect()
+    }
+
     /// Number of intact bonds.
     pub fn intact_bonds(&self) -> usize {
         self.pairs.iter().filter(|p| p.state.bond.is_some()).count()
