@@ -421,6 +421,46 @@ fn particles_without_bonds_are_held_and_their_force_reported() {
 }
 
 #[test]
+fn a_bond_over_its_strength_at_equilibrium_breaks_and_one_under_it_stays() {
+    // Column of three spheres on the bottom wall, the top one smaller: both bonds carry the
+    // same tension F at equilibrium under a pull F on the top sphere and a push F on the
+    // bottom one, and F lies between their strengths (F_n,max ~ r_min^2). The weaker bond
+    // must break: no accepted state keeps a bond over its strength (the implicit relaxation
+    // evaluates its Newton iterates without breaking and breaks at the equilibrium). The
+    // stronger one stays where the implicit relaxation carries it statically, at 0.8 of its
+    // strength.
+    let r = 0.18e-3;
+    let packing = column(&[r, r, 0.8 * r]);
+    for relaxation in RELAXATIONS {
+        let cfg = DemConfig {
+            relaxation,
+            strength_scale: 1e-3,
+            ..tight()
+        };
+        let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+        assert_eq!(agg.bond_count(), 2);
+        let weak = agg.min_tensile_strength().expect("two bonds");
+        let strong = weak / 0.64;
+        let f = 0.8 * strong;
+        assert!(f > weak);
+        agg.set_external_forces(&[0.0, 0.0, -f, 0.0, 0.0, 0.0, 0.0, 0.0, f])
+            .unwrap();
+        let out = agg.relax();
+        assert!(out.converged, "{relaxation:?}: {out:?}");
+        assert_eq!(agg.bonds_over_strength(), vec![], "{relaxation:?}");
+        let broken: Vec<_> = out.broken.iter().map(|b| b.particles).collect();
+        assert!(broken.contains(&[1, 2]), "{relaxation:?}: {out:?}");
+        assert!(out
+            .broken
+            .iter()
+            .all(|b| b.failure.mode == BreakMode::Tension));
+        if relaxation == Relaxation::Implicit {
+            assert_eq!(broken, vec![[1, 2]], "{out:?}");
+        }
+    }
+}
+
+#[test]
 fn a_particle_whose_last_bond_breaks_is_held_from_then_on() {
     // Pull the top sphere of a bonded pair up past F_n,max: its only bond breaks, and with
     // nothing left to hold it the pull is not applied any more; the relaxation converges
@@ -496,9 +536,13 @@ fn in_two_way_mode_an_unbonded_particle_in_contact_moves_under_its_contacts() {
 
 #[test]
 fn one_and_two_threads_give_the_same_bytes() {
-    // Mono 37 at the calibration strength under a load that grows step by step until bonds
-    // break, with the threads used from the first particle on: positions, broken bonds and
-    // iteration counts must be the same bit for bit on 1 and 2 threads, for both relaxations.
+    // Mono 37 at the calibration strength under a load that grows step by step and breaks
+    // bonds at its static equilibria, with the threads used from the first particle on:
+    // positions, broken bonds and iteration counts must be the same bit for bit on 1 and 2
+    // threads, for both relaxations. (A lateral part of 4e-5 N broke bonds on the packing of
+    // issue 18 only on the damped dynamic path of the explicit relaxation at
+    // tol = 1e-2; at its static equilibria, and at tol = 1e-5 on either path, no bond of steps
+    // 2 to 6 reaches its strength: docs/dem.md, "Relaxation".)
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
     let run = run_config::RunConfig::read(&path).unwrap();
     let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
@@ -512,7 +556,6 @@ fn one_and_two_threads_give_the_same_bytes() {
                     threads,
                     parallel_min_particles: 0,
                     strength_scale: 1e-3,
-                    max_iterations: 50_000,
                     ..DemConfig::default()
                 };
                 let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
@@ -521,11 +564,17 @@ fn one_and_two_threads_give_the_same_bytes() {
                     let forces: Vec<f64> = (0..n)
                         .flat_map(|i| {
                             let s = (i as f64 * 0.7).sin();
-                            [4e-5 * s, -4e-5 * s, -1e-4 * step as f64]
+                            [1e-4 * s, -1e-4 * s, -1e-4 * step as f64]
                         })
                         .collect();
                     agg.set_external_forces(&forces).unwrap();
                     let out = agg.relax();
+                    assert!(out.converged, "{relaxation:?} step {step}: {out:?}");
+                    assert_eq!(
+                        agg.bonds_over_strength(),
+                        vec![],
+                        "{relaxation:?} step {step}"
+                    );
                     record.push((out.iterations, out.broken.clone()));
                 }
                 let bits: Vec<u64> = agg

@@ -152,24 +152,37 @@ impl ImplicitSolver {
         stop(sim);
         self.start_path(sim);
         let mut stats = sim.evaluate(Breaking::Deferred);
-        record(out, &stats);
+        record(out, &stats, true);
         let mut newton = 0u64;
+        // Whether the last Newton step cut the mean unbalanced force below
+        // `implicit_refresh_ratio` of its value before (true before the first step).
+        let mut progress = true;
         loop {
+            let capped = out.iterations >= cfg.max_iterations || newton >= cfg.implicit_iterations;
             if let Some(absolute) = criterion.met(&stats) {
-                if let Some(k) = self.first_failure(sim) {
-                    // An equilibrium with a bond over its strength: break that one here.
-                    self.start_path(sim);
-                    stop(sim);
-                    stats = sim.evaluate(Breaking::Only(k));
-                    record(out, &stats);
-                    self.valid = false;
-                    continue;
+                // The absolute criterion is looser than xi by the factor the interaction forces
+                // fell below the scale (vanishing loads). A Newton iterate can meet it while it
+                // still carries a self-balanced part of the old forces (a damped step leaves
+                // the soft modes short of their equilibrium, and the bonds stretched with
+                // them: 4 % of the loaded forces on Mono 37, docs/dem.md): while the steps
+                // still make progress, they go on.
+                if !(absolute && progress && !capped) {
+                    if let Some(k) = self.first_failure(sim) {
+                        // An equilibrium with a bond over its strength: break that one here.
+                        self.start_path(sim);
+                        stop(sim);
+                        stats = sim.evaluate(Breaking::Only(k));
+                        record(out, &stats, true);
+                        self.valid = false;
+                        progress = true;
+                        continue;
+                    }
+                    out.converged = true;
+                    out.converged_absolute = absolute;
+                    break;
                 }
-                out.converged = true;
-                out.converged_absolute = absolute;
-                break;
             }
-            if out.iterations >= cfg.max_iterations || newton >= cfg.implicit_iterations {
+            if capped {
                 break;
             }
             newton += 1;
@@ -180,20 +193,32 @@ impl ImplicitSolver {
             self.take_step(sim);
             let before = stats.mean_resultant;
             let after = sim.evaluate(Breaking::Deferred);
-            record(out, &after);
             if after.mean_resultant >= before {
                 // The linearisation does not hold here (contacts, rolling, a stale factor):
-                // back to the state before the step, and explicit steps take over.
+                // back to the state before the step; its state is not one of the path, so
+                // its bond utilisations are not recorded.
                 self.valid = false;
+                progress = false;
                 if self.restore(sim) {
+                    record(out, &after, false);
                     stop(sim);
                     stats = sim.evaluate(Breaking::Deferred);
-                    record(out, &stats);
+                    record(out, &stats, true);
+                } else {
+                    // The pair list was rebuilt: the step stays.
+                    record(out, &after, true);
+                    stats = after;
                 }
+                if criterion.met(&stats).is_some() {
+                    continue;
+                }
+                // Explicit steps take over.
                 break;
             }
+            record(out, &after, true);
+            progress = after.mean_resultant <= cfg.implicit_refresh_ratio * before;
             stats = after;
-            if stats.mean_resultant > cfg.implicit_refresh_ratio * before && !refreshed {
+            if !progress && !refreshed {
                 // A slow iteration with a factor of an earlier state: refresh it here.
                 self.valid = false;
             }
@@ -574,12 +599,15 @@ fn stop(sim: &mut Simulation) {
         .for_each(|v| *v = Vector3::zeros());
 }
 
-/// Records one evaluation's statistics into the outcome (as a check of the explicit loop).
-fn record(out: &mut RelaxOutcome, stats: &StepStats) {
+/// Records one evaluation's statistics into the outcome (as a check of the explicit loop);
+/// the bond utilisations only of a state the solver keeps (`kept`), not of an undone step.
+fn record(out: &mut RelaxOutcome, stats: &StepStats, kept: bool) {
     out.iterations += 1;
     out.unbalanced_force_ratio = stats.unbalanced_force_ratio;
     out.mean_unbalanced_force = stats.mean_resultant;
     out.mean_interaction_force = stats.mean_contact_force;
-    out.max_bond_utilisation = out.max_bond_utilisation.max(stats.max_bond_utilisation);
-    out.max_shear_utilisation = out.max_shear_utilisation.max(stats.max_shear_utilisation);
+    if kept {
+        out.max_bond_utilisation = out.max_bond_utilisation.max(stats.max_bond_utilisation);
+        out.max_shear_utilisation = out.max_shear_utilisation.max(stats.max_shear_utilisation);
+    }
 }
