@@ -18,7 +18,8 @@
 //! cluster); at the end `profiles.csv`, the drying plots, `timings.json` (seconds per stage;
 //! `exchange` includes waiting for the next command, i.e. the DEM's relaxation; `network_update`
 //! is the two-way geometry update and liquid transfer) and, two-way, `network_updates.json`
-//! (`pnm::coupling::UpdateTotals`: updates, flips, rebuilds, the liquid ledger).
+//! (`pnm::coupling::UpdateTotals`: updates, flips, rebuilds, the liquid ledger) and
+//! `network_final.bin` (the network the run ends with, in the format of `pnm-proc network`).
 //!
 //! Errors are logged by `main` and mapped to `protocol::exit_code` by `Error::exit_code`.
 
@@ -179,6 +180,11 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         let path = args.work_dir.join("network_updates.json");
         let text = serde_json::to_string_pretty(totals)?;
         std::fs::write(&path, text + "\n").map_err(Error::write(path))?;
+        // The network the run ends with, as it followed the particles (the deformed network
+        // for post-processing, and what the tests hold against a from-scratch build).
+        side.network()
+            .write_binary(&args.work_dir.join("network_final.bin"))
+            .map_err(Error::WriteNetwork)?;
     }
     let timings = args.work_dir.join("timings.json");
     counters

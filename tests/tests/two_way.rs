@@ -4,6 +4,10 @@
 //! balances at every step and is reported, and reruns repeat bit for bit.
 
 use integration_tests::*;
+use pnm::network::compare::compare;
+use pnm::network::update::from_scratch;
+use pnm::network::PoreNetwork;
+use protocol::packing::Packing;
 use std::path::{Path, PathBuf};
 
 /// `configs/mono37.toml` in `mode` with `test-dem` as the DEM (flags `dem_args`) and
@@ -227,4 +231,44 @@ fn moved_particles_flip_cells_and_the_ledger_balances() {
         log.contains("the pore network followed the DEM positions"),
         "{log}"
     );
+
+    // The network pnm-proc ends with is the from-scratch network of the moved packing in the
+    // walls and boundary layer of the initial one (they stay, model.md section 9; the ramp is
+    // over long before the last step, so every move is complete).
+    let last = PoreNetwork::read_binary(&outs[0].join("pnm-proc/network_final.bin"))
+        .expect("network_final.bin");
+    let packing = Packing::read(&outs[0].join("packing/packing.csv")).expect("packing.csv");
+    let run_cfg = run_config::RunConfig::read(&outs[0].join("config.toml")).expect("config.toml");
+    let bl = Packing::read(Path::new(&run_cfg.network.boundary_layer_packing)).expect("BL");
+    let initial = PoreNetwork::build(&packing, &run_cfg.network, Some(&bl)).expect("network");
+    let mut moved = packing.spheres().to_vec();
+    for m in &moves {
+        let (id, by) = m.split_once(':').expect("id:vector");
+        let by: Vec<f64> = by.split(',').map(|x| x.parse().expect("f64")).collect();
+        let s = &mut moved[id.parse::<usize>().expect("id")];
+        for (x, d) in s.centre.iter_mut().zip(&by) {
+            *x += d;
+        }
+    }
+    let main = last.main_sphere_count as usize;
+    assert_eq!(main, moved.len());
+    for (i, (a, b)) in last.spheres[..main].iter().zip(&moved).enumerate() {
+        assert_eq!(
+            (a.centre, a.radius),
+            (b.centre, b.radius),
+            "sphere {i} follows the DEM"
+        );
+    }
+    assert_eq!(
+        last.spheres[main..],
+        initial.spheres[main..],
+        "the boundary layer stays"
+    );
+    assert_eq!(
+        (last.box_min, last.box_max),
+        (initial.box_min, initial.box_max)
+    );
+    let scratch = from_scratch(&last, &run_cfg.network).expect("from-scratch network");
+    let d = compare(&last, &scratch).expect("the same cells");
+    assert!(d.relative < 1e-12, "{} at {}", d.relative, d.at);
 }
