@@ -370,7 +370,7 @@ struct PlannedThroat {
 }
 
 /// Contiguous ranges splitting `0..n` into `parts` nearly equal pieces.
-fn split_ranges(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
+pub(crate) fn split_ranges(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
     let parts = parts.max(1);
     (0..parts)
         .map(|k| (k * n / parts)..((k + 1) * n / parts))
@@ -379,7 +379,7 @@ fn split_ranges(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
 
 /// Runs `f` on each item, on its own scoped thread when there is more than one, and returns
 /// the results in item order (so the output does not depend on the thread count).
-fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T + Sync) -> Vec<T> {
+pub(crate) fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T + Sync) -> Vec<T> {
     if items.len() <= 1 {
         return items.into_iter().map(&f).collect();
     }

@@ -23,7 +23,10 @@
 //! [`from_scratch`] is the oracle: the network `pnm-proc network` builds for the current
 //! centres with the same walls and boundary layer.
 
-use super::build::{assemble, is_throat_facet, layout_points, min_throat_length, Ctx, NO_PORE};
+use super::build::{
+    assemble, default_threads, is_throat_facet, layout_points, map_parallel, min_throat_length,
+    split_ranges, Ctx, NO_PORE,
+};
 use super::entry_radius::EntryRadiusSource;
 use super::geometry::Vec3;
 use super::layout::{box_walls, Layout};
@@ -368,7 +371,9 @@ impl NetworkUpdater {
         Ok(out)
     }
 
-    /// Topology unchanged: recompute the pores of `changed` cells and all their throats.
+    /// Topology unchanged: recompute the pores of `changed` cells and all their throats. The
+    /// kernels run on up to [`default_threads`] threads over fixed ranges and are written back
+    /// in order, so the network does not depend on the thread count (as the builder's).
     fn update_in_place(
         &mut self,
         net: &mut PoreNetwork,
@@ -378,14 +383,23 @@ impl NetworkUpdater {
         let ctx = Ctx::new(&self.layout);
         let cells = &self.triangulation.triangulation().cells;
         let st = &mut self.state;
+        let threads = default_threads();
+        let jobs: Vec<(u32, [u32; 4])> = changed
+            .iter()
+            .filter_map(|c| {
+                let p = st.pore_of_cell[c.index()];
+                (p != NO_PORE).then(|| (p, cells[c.index()].vertices))
+            })
+            .collect();
+        let made = map_parallel(split_ranges(jobs.len(), threads), |range| {
+            jobs[range]
+                .iter()
+                .map(|&(_, ids)| ctx.pore(ids, &ctx.balls_of(ids)))
+                .collect::<Vec<_>>()
+        });
         let mut throats: Vec<u32> = Vec::new();
-        for c in changed {
-            let p = st.pore_of_cell[c.index()];
-            if p == NO_PORE {
-                continue;
-            }
-            let ids = cells[c.index()].vertices;
-            let Some((mut pore, flat)) = ctx.pore(ids, &ctx.balls_of(ids)) else {
+        for (&(p, _), made) in jobs.iter().zip(made.into_iter().flatten()) {
+            let Some((mut pore, flat)) = made else {
                 continue;
             };
             let slot = &mut net.pores[p as usize];
@@ -404,23 +418,34 @@ impl NetworkUpdater {
         }
         throats.sort_unstable();
         throats.dedup();
-        for &t in &throats {
-            let [pa, pb] = net.throats[t as usize].pores;
-            let c = st.cell_of_pore[pa as usize] as usize;
-            let Some(j) = net.pores[pa as usize]
-                .throats
+        // (throat, its cell's vertices, facet, pores, power centres)
+        type ThroatJob = (u32, [u32; 4], usize, (u32, u32), (Vec3, Vec3));
+        let jobs: Vec<ThroatJob> = throats
+            .iter()
+            .filter_map(|&t| {
+                let [pa, pb] = net.throats[t as usize].pores;
+                let c = st.cell_of_pore[pa as usize] as usize;
+                let j = net.pores[pa as usize]
+                    .throats
+                    .iter()
+                    .position(|&x| x == ThroatId::new(t))?;
+                let pos = (
+                    Vec3::from(net.pores[pa as usize].position),
+                    Vec3::from(net.pores[pb as usize].position),
+                );
+                Some((t, cells[c].vertices, j, (pa, pb), pos))
+            })
+            .collect();
+        let cfg = &self.cfg;
+        let made = map_parallel(split_ranges(jobs.len(), threads), |range| {
+            jobs[range]
                 .iter()
-                .position(|&x| x == ThroatId::new(t))
-            else {
-                continue;
-            };
-            let ids = cells[c].vertices;
-            let pos = (
-                Vec3::from(net.pores[pa as usize].position),
-                Vec3::from(net.pores[pb as usize].position),
-            );
-            let (mut throat, source) =
-                ctx.throat(ids, &ctx.balls_of(ids), j, (pa, pb), pos, &self.cfg);
+                .map(|&(_, ids, j, pores, pos)| {
+                    ctx.throat(ids, &ctx.balls_of(ids), j, pores, pos, cfg)
+                })
+                .collect::<Vec<_>>()
+        });
+        for (&(t, ..), (mut throat, source)) in jobs.iter().zip(made.into_iter().flatten()) {
             let floored = throat.length < self.min_length;
             if floored {
                 throat.length = self.min_length;
