@@ -24,6 +24,14 @@
 //!   broken bonds of each (bond, mode, coupling step) and whether they agree, xi and the CPU
 //!   time of each.
 //!
+//! - `dem large N [--relaxation R] [--threads T] [--parallel-min-particles P]
+//!   [--max-iterations M] [--tolerance T]`: generates a Mono aggregate of N particles in the
+//!   Mono 1000 box scaled by (N / 1000)^(1/3) per side (same seed and `[packing]` keys
+//!   otherwise), bonds it, and relaxes it once under a downward force of 1e-4 N per particle
+//!   with a lateral part of up to +-1e-4 N (random, seed 7), by explicit steps and by the
+//!   implicit relaxation (or only the `--relaxation` given); reports wall and CPU time and the
+//!   peak resident memory (VmHWM) after each stage, per particle.
+//!
 //! References (thesis setup, Yade): ~27 s to generate Mono 1600, ~314 ns per interaction per
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
 
@@ -72,7 +80,10 @@ fn main() -> anyhow::Result<()> {
         },
         Some("replay") => replay(&args[1..]),
         Some("compare") => compare(&args[1..]),
-        Some(other) => anyhow::bail!("unknown mode {other:?} (record, replay, compare, or none)"),
+        Some("large") => large(&args[1..]),
+        Some(other) => {
+            anyhow::bail!("unknown mode {other:?} (record, replay, compare, large, or none)")
+        }
     }
 }
 
@@ -404,6 +415,135 @@ fn generation_and_relaxation() -> anyhow::Result<()> {
         out.iterations,
         out.unbalanced_force_ratio,
     );
+    Ok(())
+}
+
+/// Peak resident memory of this process so far (bytes; `VmHWM` of /proc/self/status, 0 where
+/// that is not available).
+fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|status| {
+            status
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
+}
+
+/// `dem large N ...`: generation and one relaxation of an N-particle Mono aggregate, with time
+/// and peak memory per stage.
+fn large(args: &[String]) -> anyhow::Result<()> {
+    let [n, rest @ ..] = args else {
+        anyhow::bail!(
+            "usage: dem large N [--relaxation R] [--threads T] [--parallel-min-particles P] [--max-iterations M] [--tolerance T]"
+        );
+    };
+    let n: u64 = n.parse().context("N")?;
+    let mut cfg = config("mono1000")?;
+    let scale = (n as f64 / cfg.packing.particles as f64).cbrt();
+    cfg.packing.particles = n;
+    cfg.packing.width *= scale;
+    cfg.packing.depth *= scale;
+    cfg.packing.height *= scale;
+    let mut dem = cfg.dem.clone();
+    let mut relaxation = None;
+    for pair in rest.chunks(2) {
+        let [key, value] = pair else {
+            anyhow::bail!("option {:?} without a value", pair[0]);
+        };
+        match key.as_str() {
+            "--relaxation" => {
+                relaxation = Some(match value.as_str() {
+                    "implicit" => run_config::Relaxation::Implicit,
+                    "explicit" => run_config::Relaxation::Explicit,
+                    other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
+                })
+            }
+            "--threads" => dem.threads = value.parse().context("--threads")?,
+            "--parallel-min-particles" => {
+                dem.parallel_min_particles = value.parse().context("--parallel-min-particles")?
+            }
+            "--max-iterations" => dem.max_iterations = value.parse().context("--max-iterations")?,
+            "--tolerance" => {
+                dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
+            }
+            other => anyhow::bail!("unknown option {other:?}"),
+        }
+    }
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "# dem large {n}: box {:.2} x {:.2} x {:.2} mm, {} thread(s) from {} particles; load average {}",
+        cfg.packing.width * 1e3,
+        cfg.packing.depth * 1e3,
+        cfg.packing.height * 1e3,
+        dem.threads,
+        dem.parallel_min_particles,
+        load.trim()
+    );
+    let per_particle = |bytes: u64| bytes as f64 / n as f64;
+    let start_rss = peak_rss_bytes();
+    let (g, wall, s) = timed(|| dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed));
+    let g = g?;
+    let gen_rss = peak_rss_bytes();
+    println!(
+        "generate: CPU {s:.1} s (wall {wall:.1} s), {} growth + {} final steps, mean radius {:.4} mm, porosity {:.3}, \
+         bonds {}; peak RSS {:.0} MB ({:.0} B per particle; {:.0} MB at start)",
+        g.report.compaction.growth_steps,
+        g.report.compaction.final_steps,
+        g.report.mean_radius * 1e3,
+        g.report.porosity.value,
+        g.report.bonds_at_detection_factor_1,
+        gen_rss as f64 / 1e6,
+        per_particle(gen_rss),
+        start_rss as f64 / 1e6,
+    );
+    let relaxations = match relaxation {
+        Some(r) => vec![r],
+        None => vec![
+            run_config::Relaxation::Explicit,
+            run_config::Relaxation::Implicit,
+        ],
+    };
+    for relaxation in relaxations {
+        let dem = DemConfig {
+            relaxation,
+            ..dem.clone()
+        };
+        let (agg, wall, s) = timed(|| BondedAggregate::new(&g.packing, &dem));
+        let mut agg = agg?;
+        println!(
+            "{relaxation:?}: bond: CPU {s:.2} s (wall {wall:.2} s), {} bonds, {} pairs; peak RSS {:.0} MB",
+            agg.bond_count(),
+            agg.interaction_count(),
+            peak_rss_bytes() as f64 / 1e6
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let forces: Vec<f64> = (0..agg.particle_count())
+            .flat_map(|_| {
+                let mut lateral = || TEST_FORCE * (2.0 * rng.random::<f64>() - 1.0);
+                [lateral(), lateral(), -TEST_FORCE]
+            })
+            .collect();
+        agg.set_external_forces(&forces)?;
+        let (out, wall, s) = timed(|| agg.relax());
+        let rss = peak_rss_bytes();
+        println!(
+            "{relaxation:?}: relax to xi < {}: converged {}, {} iterations ({} factorisations), CPU {s:.1} s \
+             (wall {wall:.1} s), {:.3} us per iteration per particle, xi {:.2e}, broken {}; peak RSS {:.0} MB = \
+             {:.0} B per particle",
+            dem.unbalanced_force_tolerance,
+            out.converged,
+            out.iterations,
+            out.factorizations,
+            s / out.iterations.max(1) as f64 / n as f64 * 1e6,
+            out.unbalanced_force_ratio,
+            out.broken.len(),
+            rss as f64 / 1e6,
+            per_particle(rss),
+        );
+    }
     Ok(())
 }
 
