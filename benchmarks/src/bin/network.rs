@@ -1,6 +1,6 @@
 //! Benchmark of the full pore-network build (`pnm-proc network` without I/O).
 //!
-//! `cargo run --release -p benchmarks --bin network [-- --skip-million]`
+//! `cargo run --release -p benchmarks --bin network [-- --skip-million] [--write-packing DIR]`
 //!
 //! Cases: random packings of 1e5 and 1e6 spheres (uniform random centres in a cube, radii
 //! uniform in [0.5, 1] r0, solid fraction ~0.3 counted with overlaps, seeded ChaCha8) and a 1e5
@@ -47,6 +47,10 @@ struct Args {
     /// Build each case this many times (the machine is shared: report best and median).
     #[arg(long, default_value_t = 1)]
     repeat: usize,
+    /// Write each case's packing to `DIR/<case>.csv` (input for `pnm-proc network
+    /// --no-boundary-layer`, e.g. the 1e6 measurement of docs/scaling.md).
+    #[arg(long, value_name = "DIR")]
+    write_packing: Option<std::path::PathBuf>,
 }
 
 fn random_packing(n: usize, seed: u64) -> anyhow::Result<Packing> {
@@ -139,6 +143,9 @@ fn main() -> anyhow::Result<()> {
             "random 1e6" => random_packing(1_000_000, args.seed)?,
             _ => fcc_packing(100_000)?,
         };
+        if let Some(dir) = &args.write_packing {
+            packing.write(&dir.join(format!("{}.csv", name.replace(' ', "_"))))?;
+        }
         let mut totals = Vec::new();
         for _ in 0..args.repeat.max(1) {
             // The stages of `build_timed_with_threads`, with the process CPU time of the

@@ -15,12 +15,16 @@
 //! - `drying_rate.png`, `saturation_time.png`, `profiles.png`, `mlc_ratio.png`;
 //! - `config.toml`: the configuration used.
 //!
+//! At the end the wall and CPU time and the peak memory of each stage (read, dryer setup,
+//! drying, output) are logged (`output::resources`).
+//!
 //! Exit codes (`Error::exit_code`): 0 done; 3 config refused; 4 network file or network refused
 //! (the message names the file, pore or throat); 1 solver failure or a file not written.
 
 use super::drying_output::{plot_all, write_profiles_csv, DryingTable};
 use super::network::NETWORK_FILE;
 use crate::error::Error;
+use output::resources::StageMeter;
 use pnm::coupling::PnmSide;
 use pnm::drying::negative_void_pores;
 use pnm::forces::ForceOptions;
@@ -46,12 +50,22 @@ pub struct DryArgs {
 /// Saturation drop between two progress lines of the log.
 const LOG_INTERVAL: f64 = 0.1;
 
-/// Runs the subcommand: inputs, drying, files.
+/// Runs the subcommand: inputs, drying, files; logs the time and peak memory of each stage.
 pub fn run(args: &DryArgs) -> Result<(), Error> {
-    let run_cfg = RunConfig::read(&args.config)?;
+    let mut meter = StageMeter::default();
+    let result = stages(args, &mut meter);
+    tracing::info!("time and peak memory by stage:\n{}", meter.summary());
+    result
+}
+
+fn stages(args: &DryArgs, meter: &mut StageMeter) -> Result<(), Error> {
+    let (run_cfg, net) = meter.run("read", || -> Result<_, Error> {
+        let run_cfg = RunConfig::read(&args.config)?;
+        let net = PoreNetwork::read_binary(&args.network.join(NETWORK_FILE))
+            .map_err(Error::ReadNetwork)?;
+        Ok((run_cfg, net))
+    })?;
     let cfg = &run_cfg.drying;
-    let net =
-        PoreNetwork::read_binary(&args.network.join(NETWORK_FILE)).map_err(Error::ReadNetwork)?;
     tracing::info!(
         pores = net.pores.len(),
         main_pores = net.main_pore_count(),
@@ -65,23 +79,29 @@ pub fn run(args: &DryArgs) -> Result<(), Error> {
     output::write_atomic(&config_copy, run_cfg.to_toml_string().as_bytes())
         .map_err(Error::write(config_copy))?;
     let started = Instant::now();
-    let mut side = PnmSide::new(net, cfg, ForceOptions::default())?;
-    let mut table = DryingTable::create(&args.out.join("drying.csv"), side.dryer())?;
-    while !side.dryer().is_dry() {
-        let steps = side.drain(LOG_INTERVAL)?;
-        for r in &steps {
-            table.push(r)?;
+    let (mut side, mut table) = meter.run("dryer_setup", || -> Result<_, Error> {
+        let side = PnmSide::new(net, cfg, ForceOptions::default())?;
+        let table = DryingTable::create(&args.out.join("drying.csv"), side.dryer())?;
+        Ok((side, table))
+    })?;
+    meter.run("drying", || -> Result<(), Error> {
+        while !side.dryer().is_dry() {
+            let steps = side.drain(LOG_INTERVAL)?;
+            for r in &steps {
+                table.push(r)?;
+            }
+            if let Some(r) = steps.last() {
+                tracing::info!(
+                    step = r.step,
+                    saturation = r.saturation,
+                    time_h = r.time / 3600.0,
+                    clusters = r.clusters,
+                    "drying"
+                );
+            }
         }
-        if let Some(r) = steps.last() {
-            tracing::info!(
-                step = r.step,
-                saturation = r.saturation,
-                time_h = r.time / 3600.0,
-                clusters = r.clusters,
-                "drying"
-            );
-        }
-    }
+        Ok(())
+    })?;
     let dryer = side.dryer();
     let stats = dryer.solver_stats();
     tracing::info!(
@@ -91,22 +111,24 @@ pub fn run(args: &DryArgs) -> Result<(), Error> {
         factorizations = stats.factorizations,
         "dry"
     );
-    write_profiles_csv(
-        &args.out.join("profiles.csv"),
-        side.profiles(),
-        side.slices(),
-        dryer.network(),
-    )?;
-    if let Err(e) = plot_all(
-        &args.out,
-        table.rows(),
-        side.profiles(),
-        side.slices(),
-        dryer.network(),
-    ) {
-        tracing::warn!("plots not written: {e}");
-    }
-    Ok(())
+    meter.run("output", || -> Result<(), Error> {
+        write_profiles_csv(
+            &args.out.join("profiles.csv"),
+            side.profiles(),
+            side.slices(),
+            dryer.network(),
+        )?;
+        if let Err(e) = plot_all(
+            &args.out,
+            table.rows(),
+            side.profiles(),
+            side.slices(),
+            dryer.network(),
+        ) {
+            tracing::warn!("plots not written: {e}");
+        }
+        Ok(())
+    })
 }
 
 #[cfg(test)]
@@ -135,6 +157,8 @@ mod tests {
             config: Some(config.clone()),
             out: root.join("net"),
             no_boundary_layer: false,
+            exports: network::Exports::Auto,
+            exports_max_pores: network::DEFAULT_EXPORTS_MAX_PORES,
         })
         .unwrap();
         let args = DryArgs {

@@ -3,7 +3,13 @@
 //! - `network.bin`: the network itself, what `pnm-proc dry` reads (always written);
 //! - `network.json`: the box, the statistics of thesis Tab. 4.5 and 4.9, the stage timings;
 //! - exports for a researcher: `pores.csv`, `throats.csv` and `network.vtp` (pores as points,
-//!   throats as lines, for ParaView).
+//!   throats as lines, for ParaView), by `--exports`: `auto` (default) writes them for networks
+//!   of at most `--exports-max-pores` pores (default 1e6: about 1 kB of export per pore, so at most
+//!   ~1 GB; a 1e6-sphere network has 6.8 M pores, whose exports would take most of the command's
+//!   time and memory), `all` always, `none` never.
+//!
+//! At the end the wall and CPU time and the peak memory of each stage (read, build, write,
+//! exports) are logged (`output::resources`).
 //!
 //! Exit codes (`Error::exit_code`): 0 done; 3 config refused (also a missing boundary-layer
 //! packing); 4 packing or box refused (the message names the file and row); 1 the build failed
@@ -11,8 +17,9 @@
 
 use super::inputs::boundary_layer_packing;
 use crate::error::Error;
+use output::resources::StageMeter;
 use output::{CsvTable, DataArray, PolyData};
-use pnm::network::{build::build_timed, PoreNetwork, Region, StageTimings};
+use pnm::network::{build::build_timed, NetworkStatistics, PoreNetwork, Region, StageTimings};
 use protocol::packing::Packing;
 use run_config::{NetworkConfig, RunConfig};
 use serde::Serialize;
@@ -33,30 +40,63 @@ pub struct NetworkArgs {
     /// Build the main network alone, walls at the sphere extents (overrides the config).
     #[arg(long)]
     pub no_boundary_layer: bool,
+    /// Which exports (pores.csv, throats.csv, network.vtp) to write besides network.bin.
+    #[arg(long, value_enum, default_value_t = Exports::Auto)]
+    pub exports: Exports,
+    /// `--exports auto` writes the exports up to this many pores.
+    #[arg(long, default_value_t = DEFAULT_EXPORTS_MAX_PORES)]
+    pub exports_max_pores: usize,
 }
+
+/// Which exports `pnm-proc network` writes (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Exports {
+    /// Up to `--exports-max-pores` pores.
+    Auto,
+    /// Always.
+    All,
+    /// Never (network.bin and network.json only).
+    None,
+}
+
+/// Default of `--exports-max-pores` (see the module docs).
+pub const DEFAULT_EXPORTS_MAX_PORES: usize = 1_000_000;
 
 /// The file `pnm-proc dry` reads from a network directory.
 pub const NETWORK_FILE: &str = "network.bin";
 
 /// Runs the subcommand: inputs, build, files.
 pub fn run(args: &NetworkArgs) -> Result<(), Error> {
-    let mut cfg: NetworkConfig = match &args.config {
-        Some(path) => RunConfig::read(path)?.network,
-        None => NetworkConfig::default(),
-    };
-    if args.no_boundary_layer {
-        cfg.boundary_layer = false;
-    }
-    let packing = Packing::read(&args.packing)
-        .map_err(|e| Error::packing("packing", args.packing.clone(), e))?;
-    let bl_source = boundary_layer_packing(args.config.as_deref(), &cfg)?;
+    let mut meter = StageMeter::default();
+    let result = stages(args, &mut meter);
+    tracing::info!("time and peak memory by stage:\n{}", meter.summary());
+    result
+}
+
+fn stages(args: &NetworkArgs, meter: &mut StageMeter) -> Result<(), Error> {
+    let (cfg, packing, bl_source) = meter.run("read", || -> Result<_, Error> {
+        let mut cfg: NetworkConfig = match &args.config {
+            Some(path) => RunConfig::read(path)?.network,
+            None => NetworkConfig::default(),
+        };
+        if args.no_boundary_layer {
+            cfg.boundary_layer = false;
+        }
+        let packing = Packing::read(&args.packing)
+            .map_err(|e| Error::packing("packing", args.packing.clone(), e))?;
+        let bl_source = boundary_layer_packing(args.config.as_deref(), &cfg)?;
+        Ok((cfg, packing, bl_source))
+    })?;
     tracing::info!(
         particles = packing.len(),
         boundary_layer = cfg.boundary_layer,
         "building pore network of {}",
         args.packing.display()
     );
-    let (net, timings) = build_timed(&packing, &cfg, bl_source.as_ref()).map_err(Error::Network)?;
+    let (net, timings) = meter.run("build", || {
+        build_timed(&packing, &cfg, bl_source.as_ref()).map_err(Error::Network)
+    })?;
+    drop(packing);
     tracing::info!(
         triangulate_s = timings.triangulate,
         pores_s = timings.pores,
@@ -72,17 +112,39 @@ pub fn run(args: &NetworkArgs) -> Result<(), Error> {
             &net.hidden_spheres[..net.hidden_spheres.len().min(20)]
         );
     }
-    std::fs::create_dir_all(&args.out).map_err(Error::write(&args.out))?;
-    net.write_binary(&args.out.join(NETWORK_FILE))
-        .map_err(Error::WriteNetwork)?;
-    let json = args.out.join("network.json");
-    output::write_atomic(&json, network_json(&net, &timings, &cfg, args)?.as_bytes())
-        .map_err(Error::write(json))?;
-    write_pores_csv(&args.out.join("pores.csv"), &net)?;
-    write_throats_csv(&args.out.join("throats.csv"), &net)?;
-    let vtp = args.out.join("network.vtp");
-    network_vtp(&net).write(&vtp).map_err(Error::write(vtp))?;
+    // Used by network.json and the last log line; a pass over every pore and throat.
     let stats = net.statistics();
+    meter.run("write", || -> Result<(), Error> {
+        std::fs::create_dir_all(&args.out).map_err(Error::write(&args.out))?;
+        net.write_binary(&args.out.join(NETWORK_FILE))
+            .map_err(Error::WriteNetwork)?;
+        let json = args.out.join("network.json");
+        output::write_atomic(
+            &json,
+            network_json(&net, &stats, &timings, &cfg, args)?.as_bytes(),
+        )
+        .map_err(Error::write(json))
+    })?;
+    let exports = match args.exports {
+        Exports::All => true,
+        Exports::None => false,
+        Exports::Auto => net.pores.len() <= args.exports_max_pores,
+    };
+    if exports {
+        meter.run("exports", || -> Result<(), Error> {
+            write_pores_csv(&args.out.join("pores.csv"), &net)?;
+            write_throats_csv(&args.out.join("throats.csv"), &net)?;
+            let vtp = args.out.join("network.vtp");
+            network_vtp(&net).write(&vtp).map_err(Error::write(vtp))
+        })?;
+    } else if args.exports == Exports::Auto {
+        tracing::info!(
+            "pores.csv, throats.csv and network.vtp not written ({} pores, more than \
+             --exports-max-pores {}); `--exports all` writes them",
+            net.pores.len(),
+            args.exports_max_pores
+        );
+    }
     tracing::info!(
         main_pores = stats.main_pores,
         main_throats = stats.main_throats,
@@ -159,6 +221,7 @@ fn write_throats_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
 
 fn network_json(
     net: &PoreNetwork,
+    stats: &NetworkStatistics,
     timings: &StageTimings,
     cfg: &NetworkConfig,
     args: &NetworkArgs,
@@ -172,7 +235,7 @@ fn network_json(
         "boundary_layer_thickness": net.boundary_layer_thickness,
         "min_throat_length": net.min_throat_length,
         "hidden_spheres": net.hidden_spheres,
-        "statistics": net.statistics(),
+        "statistics": stats,
         "timings_s": timings,
         "units": "SI (m, m^2, m^3, s)",
         "sd_definition": "population standard deviation (divides by n)",
@@ -231,6 +294,8 @@ mod tests {
             config,
             out: dir.join("out"),
             no_boundary_layer: false,
+            exports: Exports::Auto,
+            exports_max_pores: DEFAULT_EXPORTS_MAX_PORES,
         };
         (run(&args), dir)
     }
@@ -377,6 +442,37 @@ mod tests {
             net.throats.len()
         )));
         assert!(vtp.contains("Name=\"entry_radius\""));
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// Above `--exports-max-pores` only network.bin and network.json are written with
+    /// `--exports auto`; `--exports all` writes the exports whatever the size, `none` never.
+    #[test]
+    fn exports_follow_the_size_rule() {
+        let packing = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/packings/mono100.csv");
+        let dir = tempdir();
+        let exports = ["pores.csv", "throats.csv", "network.vtp"];
+        for (tag, exports_mode, max, written) in [
+            ("auto-small", Exports::Auto, 10, false),
+            ("auto-large", Exports::Auto, DEFAULT_EXPORTS_MAX_PORES, true),
+            ("all", Exports::All, 10, true),
+            ("none", Exports::None, DEFAULT_EXPORTS_MAX_PORES, false),
+        ] {
+            let out = dir.join(tag);
+            run(&NetworkArgs {
+                packing: packing.clone(),
+                config: None,
+                out: out.clone(),
+                no_boundary_layer: true,
+                exports: exports_mode,
+                exports_max_pores: max,
+            })
+            .unwrap();
+            assert!(out.join(NETWORK_FILE).exists() && out.join("network.json").exists());
+            for f in exports {
+                assert_eq!(out.join(f).exists(), written, "{tag}: {f}");
+            }
+        }
         let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -81,6 +81,11 @@ fn network_binary_round_trip_and_bad_magic() {
     let net = assemble(&lay, &cells, &[], &no_bl(), &mut StageTimings::default()).unwrap();
     let bytes = binary::to_bytes(&net).unwrap();
     assert_eq!(binary::from_bytes(&bytes).unwrap(), net);
+    // The file `write` streams is `to_bytes`, byte for byte.
+    let path = std::env::temp_dir().join(format!("drysim-binary-{}.bin", std::process::id()));
+    binary::write(&net, &path).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), bytes);
+    let _ = std::fs::remove_file(&path);
     let mut bad = bytes.clone();
     bad[0] = b'X';
     assert!(matches!(
