@@ -21,8 +21,7 @@
 //! each of which gets a new rate every step.
 
 use anyhow::{bail, Context, Result};
-use pnm::drying::synthetic::{lattice, LatticeSpec};
-use pnm::drying::{Dryer, DryingNetwork, Region};
+use pnm::drying::{Dryer, Region};
 use run_config::{DryingConfig, LinearSolver};
 use std::time::Instant;
 
@@ -96,21 +95,7 @@ fn main() -> Result<()> {
         "clust/st",
         "dry_h"
     );
-    let mut cases: Vec<(String, DryingNetwork)> = Vec::new();
-    for &n in &args.sizes {
-        let spec = LatticeSpec::cube(n, n, (n / 2).max(1), 2024);
-        cases.push((format!("lat{n}"), lattice(&spec)));
-    }
-    for dir in &args.networks {
-        let path = std::path::Path::new(dir).join("network.bin");
-        let built = pnm::network::binary::read(&path)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let name = std::path::Path::new(dir)
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| dir.clone());
-        cases.push((name, DryingNetwork::from_pore_network(&built)));
-    }
+    let cases = benchmarks::drying_cases(&args.sizes, &args.networks)?;
     for (n, net) in &cases {
         let pores = net.pores.len();
         let main = net

@@ -22,7 +22,6 @@
 //! Reports numbers, asserts nothing.
 
 use anyhow::{bail, Context, Result};
-use pnm::drying::synthetic::{lattice, LatticeSpec};
 use pnm::drying::{Dryer, DryingNetwork, ProfileRecorder, Region, Slices, StepRecord};
 use run_config::{DryingConfig, DryingMode};
 
@@ -139,21 +138,7 @@ fn saturation_grid() -> impl Iterator<Item = f64> {
 
 fn main() -> Result<()> {
     let args = parse_args()?;
-    let mut cases: Vec<(String, DryingNetwork)> = Vec::new();
-    for &n in &args.sizes {
-        let spec = LatticeSpec::cube(n, n, (n / 2).max(1), 2024);
-        cases.push((format!("lat{n}"), lattice(&spec)));
-    }
-    for dir in &args.networks {
-        let path = std::path::Path::new(dir).join("network.bin");
-        let built = pnm::network::binary::read(&path)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let name = std::path::Path::new(dir)
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| dir.clone());
-        cases.push((name, DryingNetwork::from_pore_network(&built)));
-    }
+    let cases = benchmarks::drying_cases(&args.sizes, &args.networks)?;
     println!(
         "{:>10} {:>7} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>8} {:>8} {:>8} {:>9} {:>8} {:>9} {:>8} {:>8} {:>6}",
         "network", "pores", "tol", "dtime%", "max|dS|", "rate%max", "rate%avg", "mlc max", "mlc avg",

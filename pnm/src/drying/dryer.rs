@@ -5,7 +5,7 @@ use super::diffusion::{
     new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
 };
 use super::events::{Events, LiquidState, LiquidView};
-use super::network::{Adjacency, DryingNetwork, InvalidNetwork, Region};
+use super::network::{Adjacency, DryingNetwork, DryingPore, InvalidNetwork, Region};
 use run_config::DryingConfig;
 use std::borrow::Cow;
 
@@ -189,13 +189,7 @@ impl Dryer {
         let liquid: Vec<f64> = network
             .pores
             .iter()
-            .map(|p| {
-                if p.region == Region::Main {
-                    p.volume
-                } else {
-                    0.0
-                }
-            })
+            .map(DryingPore::initial_liquid)
             .collect();
         Self::from_state(
             network,
@@ -245,17 +239,7 @@ impl Dryer {
         } = start;
         debug_assert_eq!((state.len(), liquid.len()), (n, n));
         let wet: Vec<bool> = state.iter().map(|&s| s != PoreState::Empty).collect();
-        let main_volume: f64 = network
-            .pores
-            .iter()
-            .map(|p| {
-                if p.region == Region::Main {
-                    p.volume
-                } else {
-                    0.0
-                }
-            })
-            .sum();
+        let main_volume: f64 = network.pores.iter().map(DryingPore::initial_liquid).sum();
         if main_volume <= 0.0 {
             return Err(InvalidNetwork::NoMainVolume.into());
         }

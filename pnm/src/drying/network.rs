@@ -23,6 +23,18 @@ pub struct DryingPore {
     pub ambient: bool,
 }
 
+impl DryingPore {
+    /// The liquid this pore holds at the start of a drying, m3: its void volume in the main
+    /// aggregate, none in the boundary layer.
+    pub fn initial_liquid(&self) -> f64 {
+        if self.region == Region::Main {
+            self.volume
+        } else {
+            0.0
+        }
+    }
+}
+
 /// One throat (a facet shared by two cells).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DryingThroat {

@@ -55,13 +55,7 @@ mod brute {
             let liquid = net
                 .pores
                 .iter()
-                .map(|p| {
-                    if p.region == Region::Main {
-                        p.volume
-                    } else {
-                        0.0
-                    }
-                })
+                .map(super::network::DryingPore::initial_liquid)
                 .collect();
             Self {
                 net,

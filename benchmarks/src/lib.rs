@@ -1,0 +1,32 @@
+//! What several bench binaries share (the binaries are in `src/bin`; they report numbers and
+//! assert nothing).
+
+use pnm::drying::synthetic::{lattice, LatticeSpec};
+use pnm::drying::DryingNetwork;
+use std::path::Path;
+
+/// Seed of the synthetic lattices of the drying benchmarks (fixed so that runs compare).
+pub const LATTICE_SEED: u64 = 2024;
+
+/// The drying cases of `drying` and `drying_error`: an n x n x n/2 lattice (`lat<n>`) per size,
+/// then the `network.bin` of each `pnm-proc network` directory, named by the directory.
+pub fn drying_cases(
+    sizes: &[usize],
+    networks: &[String],
+) -> anyhow::Result<Vec<(String, DryingNetwork)>> {
+    let mut cases: Vec<(String, DryingNetwork)> = Vec::new();
+    for &n in sizes {
+        let spec = LatticeSpec::cube(n, n, (n / 2).max(1), LATTICE_SEED);
+        cases.push((format!("lat{n}"), lattice(&spec)));
+    }
+    for dir in networks {
+        let path = Path::new(dir).join("network.bin");
+        let built = pnm::network::binary::read(&path)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let name = Path::new(dir)
+            .file_name()
+            .map_or_else(|| dir.clone(), |s| s.to_string_lossy().into_owned());
+        cases.push((name, DryingNetwork::from_pore_network(&built)));
+    }
+    Ok(cases)
+}
