@@ -418,18 +418,9 @@ fn generation_and_relaxation() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Peak resident memory of this process so far (bytes; `VmHWM` of /proc/self/status, 0 where
-/// that is not available).
+/// Peak resident memory of this process so far (bytes; 0 where it cannot be read).
 fn peak_rss_bytes() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|status| {
-            status
-                .lines()
-                .find_map(|l| l.strip_prefix("VmHWM:"))
-                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-        })
-        .map_or(0, |kb| kb * 1024)
+    output::resources::peak_rss_bytes().unwrap_or(0)
 }
 
 /// `dem large N ...`: generation and one relaxation of an N-particle Mono aggregate, with time
