@@ -1,6 +1,8 @@
 //! What several bench binaries share (the binaries are in `src/bin`; they report numbers and
 //! assert nothing).
 
+#![deny(missing_docs)]
+
 use pnm::drying::synthetic::{lattice, LatticeSpec};
 use pnm::drying::DryingNetwork;
 use std::path::Path;
