@@ -289,7 +289,8 @@ impl Simulation {
 
     /// From now on, every particle without an intact bond is held: it keeps its position, gets
     /// no external force and is not integrated, while its contacts still push its neighbours.
-    /// A particle whose last bond breaks is held from that step on ([`Simulation::update_held`]).
+    /// A particle whose last bond breaks is held from that step on (`update_held`, after the
+    /// failures of each force pass).
     /// Nothing in the model can balance a force on such a particle (walls and broken bonds act
     /// in compression only, liquid bridges are not modelled), so it would accelerate away and
     /// no equilibrium would exist. Call after the bonds are made.
