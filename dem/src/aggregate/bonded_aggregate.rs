@@ -258,8 +258,8 @@ impl BondedAggregate {
         Ok(())
     }
 
-    /// Relaxes to equilibrium under the forces set, by `dem.relaxation`: Newton iterations of
-    /// the implicit solve (default, module `implicit`) or explicit damped steps. Either stops
+    /// Relaxes to equilibrium under the forces set, by `dem.relaxation`: explicit damped steps
+    /// (default) or Newton iterations of the implicit solve (module `implicit`). Either stops
     /// at a check (every evaluation of the implicit solve; every `check_interval` explicit
     /// steps and after the first) when xi < tol (`unbalanced_force_tolerance`, Eq. 6.10), or
     /// the mean unbalanced force is below tol times the force scale, or at `max_iterations`.
