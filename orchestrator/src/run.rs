@@ -399,6 +399,16 @@ fn write_outputs(cfg: &RunConfig, results: &Results) -> Result<(), RunError> {
         if let Err(e) = crate::plots::write_all(results.dir(), &results.history) {
             tracing::warn!("plots not written: {e}");
         }
+        match crate::plots::write_aggregate_views(results.dir(), &results.history) {
+            Ok(steps) if !steps.is_empty() => {
+                tracing::debug!(
+                    ?steps,
+                    "plots/aggregate.png drawn from the frames of these steps"
+                )
+            }
+            Ok(_) => tracing::debug!("no VTK frame at S <= 0.9: plots/aggregate.png not drawn"),
+            Err(e) => tracing::warn!("plots/aggregate.png not written: {e}"),
+        }
     }
     first
 }

@@ -13,6 +13,7 @@
 pub mod files;
 pub mod logging;
 pub mod plot;
+pub mod render;
 pub mod resources;
 pub mod table;
 pub mod timing;

@@ -1,11 +1,13 @@
 //! A minimal writer of VTK XML PolyData (`.vtp`, ASCII) and of the `.pvd` series that lists
-//! frames by time, the two formats ParaView opens directly.
+//! frames by time, the two formats ParaView opens directly, and the reader of the `.vtp` files
+//! this writer produced (post-processing of a finished run: the rendered views of
+//! `output::render`; not a general VTK reader).
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 /// One named data array: `components` values per point or per cell.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct DataArray {
     /// Name shown in ParaView.
     pub name: String,
@@ -46,7 +48,7 @@ impl DataArray {
 /// let xml = bonds.to_xml();
 /// assert!(xml.contains("NumberOfLines=\"1\""));
 /// ```
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct PolyData {
     /// Point coordinates (m).
     pub points: Vec<[f64; 3]>,
@@ -175,6 +177,144 @@ impl PolyData {
     }
 }
 
+/// Why a `.vtp` text is not one this module wrote.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// A tag or attribute the writer always emits is missing or malformed.
+    #[error("not a drysim VTK PolyData file: {0}")]
+    Structure(String),
+    /// A value of a data array does not parse as a number.
+    #[error("data array {name:?}: {value:?} is not a number")]
+    Value {
+        /// The array.
+        name: String,
+        /// The text.
+        value: String,
+    },
+    /// The arrays do not match the points and cells ([`PolyData::check`]).
+    #[error("{0}")]
+    Inconsistent(String),
+}
+
+/// The text between `open` (inclusive of its end `>`) and `close` within `text`, and the rest.
+fn section<'a>(text: &'a str, open: &str, close: &str) -> Result<(&'a str, &'a str), ReadError> {
+    let start = text
+        .find(open)
+        .ok_or_else(|| ReadError::Structure(format!("no {open}")))?;
+    let body = &text[start + open.len()..];
+    let end = body
+        .find(close)
+        .ok_or_else(|| ReadError::Structure(format!("no {close}")))?;
+    Ok((&body[..end], &body[end + close.len()..]))
+}
+
+/// The value of attribute `name` in the tag text `tag`.
+fn attribute<'a>(tag: &'a str, name: &str) -> Result<&'a str, ReadError> {
+    let key = format!(" {name}=\"");
+    let start = tag
+        .find(&key)
+        .ok_or_else(|| ReadError::Structure(format!("no {name} in <{tag}>")))?;
+    let rest = &tag[start + key.len()..];
+    let end = rest
+        .find('"')
+        .ok_or_else(|| ReadError::Structure(format!("unterminated {name}")))?;
+    Ok(&rest[..end])
+}
+
+/// Every `<DataArray ...>values</DataArray>` of `text`, in order.
+fn arrays(mut text: &str) -> Result<Vec<DataArray>, ReadError> {
+    let mut out = Vec::new();
+    while let Some(start) = text.find("<DataArray") {
+        let rest = &text[start..];
+        let tag_end = rest
+            .find('>')
+            .ok_or_else(|| ReadError::Structure("unterminated <DataArray".into()))?;
+        let tag = &rest[..tag_end];
+        let name = attribute(tag, "Name")?.to_string();
+        let components = match attribute(tag, "NumberOfComponents") {
+            Ok(c) => c
+                .parse()
+                .map_err(|_| ReadError::Structure(format!("NumberOfComponents of {name:?}")))?,
+            Err(_) => 1,
+        };
+        let (body, after) = section(rest, ">", "</DataArray>")?;
+        let values = body
+            .split_ascii_whitespace()
+            .map(|v| {
+                v.parse::<f64>().map_err(|_| ReadError::Value {
+                    name: name.clone(),
+                    value: v.to_string(),
+                })
+            })
+            .collect::<Result<Vec<f64>, _>>()?;
+        out.push(DataArray {
+            name,
+            components,
+            values,
+        });
+        text = after;
+    }
+    Ok(out)
+}
+
+impl PolyData {
+    /// Reads a `.vtp` text written by [`PolyData::to_xml`] (round trip: the same points, cells
+    /// and arrays, every value bit for bit, since `{:e}` prints the shortest text that reads
+    /// back to the same number).
+    pub fn from_xml(text: &str) -> Result<Self, ReadError> {
+        let (piece_tag, _) = section(text, "<Piece", ">")?;
+        let verts: usize = attribute(piece_tag, "NumberOfVerts")?
+            .parse()
+            .map_err(|_| ReadError::Structure("NumberOfVerts".into()))?;
+        let (point_data, _) = section(text, "<PointData>", "</PointData>")?;
+        let (cell_data, _) = section(text, "<CellData>", "</CellData>")?;
+        let (points, _) = section(text, "<Points>", "</Points>")?;
+        let points = arrays(points)?
+            .pop()
+            .ok_or_else(|| ReadError::Structure("no point coordinates".into()))?;
+        if points.components != 3 || points.values.len() % 3 != 0 {
+            return Err(ReadError::Structure(
+                "point coordinates are not triples".into(),
+            ));
+        }
+        let mut data = Self {
+            points: points
+                .values
+                .chunks_exact(3)
+                .map(|c| [c[0], c[1], c[2]])
+                .collect(),
+            vertices: verts > 0,
+            lines: Vec::new(),
+            point_data: arrays(point_data)?,
+            cell_data: arrays(cell_data)?,
+        };
+        if let Ok((lines, _)) = section(text, "<Lines>", "</Lines>") {
+            let connectivity = arrays(lines)?
+                .into_iter()
+                .find(|a| a.name == "connectivity")
+                .ok_or_else(|| ReadError::Structure("lines without connectivity".into()))?;
+            if connectivity.values.len() % 2 != 0 {
+                return Err(ReadError::Structure("a line without two points".into()));
+            }
+            data.lines = connectivity
+                .values
+                .chunks_exact(2)
+                .map(|c| [c[0] as u64, c[1] as u64])
+                .collect();
+        }
+        data.check().map_err(ReadError::Inconsistent)?;
+        Ok(data)
+    }
+
+    /// The point or cell array `name`, if there is one.
+    pub fn array(&self, name: &str) -> Option<&DataArray> {
+        self.point_data
+            .iter()
+            .chain(&self.cell_data)
+            .find(|a| a.name == name)
+    }
+}
+
 /// Writes a `.pvd` collection: one `(time, file relative to the .pvd)` per frame.
 ///
 /// ```
@@ -213,6 +353,30 @@ mod tests {
         p.cell_data.pop();
         p.lines.push([1, 3]);
         assert!(p.check().is_err());
+    }
+
+    /// What the writer writes the reader reads back, bit for bit; a cut or damaged text is
+    /// refused with the problem named.
+    #[test]
+    fn a_written_frame_reads_back_the_same() {
+        let mut p = PolyData::new(vec![[1.5e-4, -2.0, 3.0], [4.0, 5.0, 6.0 + 1e-12], [0.0; 3]]);
+        p.vertices = true;
+        p.lines = vec![[0, 1], [1, 2]];
+        p.point_data = vec![
+            DataArray::scalars("radius", vec![0.1, 0.2, 1.0 / 3.0]),
+            DataArray::vectors("force", &[[1.0, 2.0, 3.0], [0.0; 3], [-1e-300, 5.0, 6.0]]),
+        ];
+        p.cell_data = vec![DataArray::scalars("broken", vec![0.0, 1.0, 0.0, 1.0, 0.0])];
+        let xml = p.to_xml();
+        assert_eq!(PolyData::from_xml(&xml).unwrap(), p);
+        assert_eq!(p.array("broken").unwrap().values.len(), 5);
+        let cut = &xml[..xml.len() / 2];
+        assert!(PolyData::from_xml(cut).is_err());
+        let bad = xml.replace("1.5e-4", "1.5q-4");
+        assert!(matches!(
+            PolyData::from_xml(&bad),
+            Err(ReadError::Value { .. })
+        ));
     }
 
     #[test]
