@@ -62,16 +62,4 @@ impl Error {
             Self::Write { .. } => exit_code::FAILURE,
         }
     }
-
-    /// The message and every source below it, joined by ": ".
-    pub fn report(&self) -> String {
-        let mut text = self.to_string();
-        let mut source = std::error::Error::source(self);
-        while let Some(e) = source {
-            text.push_str(": ");
-            text.push_str(&e.to_string());
-            source = e.source();
-        }
-        text
-    }
 }

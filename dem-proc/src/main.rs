@@ -35,7 +35,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{}", e.report());
+            tracing::error!("{}", output::logging::report(&e));
             ExitCode::from(e.exit_code())
         }
     }

@@ -88,7 +88,7 @@ fn main() -> ExitCode {
     });
     match finished {
         Err(e) => {
-            tracing::error!("{e}");
+            tracing::error!("{}", output::logging::report(&e));
             ExitCode::from(e.exit_code())
         }
         Ok((RunOutcome { steps, error: None }, out)) => {
@@ -103,7 +103,7 @@ fn main() -> ExitCode {
             },
             out,
         )) => {
-            tracing::error!("{e}");
+            tracing::error!("{}", output::logging::report(&e));
             tracing::error!(steps, results = %out.display(), "run stopped; results up to the last completed step are kept");
             let _ = print_summary(&out);
             ExitCode::from(e.exit_code())
@@ -122,22 +122,10 @@ fn print_summary(dir: &std::path::Path) -> bool {
             true
         }
         Err(e) => {
-            tracing::error!("no summary: {}", error_chain(&e));
+            tracing::error!("no summary: {}", output::logging::report(&e));
             false
         }
     }
-}
-
-/// An error and its sources on one line.
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        text.push_str(": ");
-        text.push_str(&s.to_string());
-        source = s.source();
-    }
-    text
 }
 
 fn request(

@@ -142,22 +142,6 @@ impl Error {
             | Self::Json(_) => exit_code::FAILURE,
         }
     }
-
-    /// The message and every source, `: `-separated; a source whose text the message already
-    /// holds (some errors print their source themselves) is not repeated.
-    pub fn report(&self) -> String {
-        let mut text = self.to_string();
-        let mut source = std::error::Error::source(self);
-        while let Some(e) = source {
-            let part = e.to_string();
-            if !text.contains(&part) {
-                text.push_str(": ");
-                text.push_str(&part);
-            }
-            source = e.source();
-        }
-        text
-    }
 }
 
 fn drying_exit_code(e: &DryingError) -> u8 {
@@ -180,7 +164,7 @@ mod tests {
             source: io,
         });
         assert_eq!(
-            e.report(),
+            output::logging::report(&e),
             "input network: run/network.bin: cannot read or write the network file: no such file"
         );
         assert_eq!(e.exit_code(), exit_code::INPUT);
@@ -189,6 +173,9 @@ mod tests {
             source: std::io::Error::other("disk full"),
         };
         // The table error prints its source itself.
-        assert_eq!(Error::Table(table).report(), "out/drying.csv: disk full");
+        assert_eq!(
+            output::logging::report(&Error::Table(table)),
+            "out/drying.csv: disk full"
+        );
     }
 }

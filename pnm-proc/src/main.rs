@@ -1,8 +1,8 @@
 //! `pnm-proc`: builds pore networks, dries them, and serves the PNM side of a coupled run.
 //!
 //! Each subcommand is a list of stages over the `pnm` library (`cli::network`, `cli::dry`,
-//! `serve`) returning one [`error::Error`]; `main` logs it with its sources and exits with
-//! its `exit_code()`.
+//! `serve`) returning one [`error::Error`]; `main` logs it with its sources
+//! (`output::logging::report`) and exits with its `exit_code()`.
 
 mod cli;
 mod error;
@@ -43,7 +43,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("pnm-proc {name}: {}", e.report());
+            tracing::error!("pnm-proc {name}: {}", output::logging::report(&e));
             ExitCode::from(e.exit_code())
         }
     }

@@ -190,15 +190,16 @@ mod tests {
         };
         let e = run(&args).unwrap_err();
         assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
-        assert!(e.report().contains("network.bin"), "{}", e.report());
+        let msg = output::logging::report(&e);
+        assert!(msg.contains("network.bin"), "{msg}");
         std::fs::create_dir_all(root.join("net")).unwrap();
         std::fs::write(root.join("net").join(NETWORK_FILE), "id,x,y,z\n").unwrap();
         let e = run(&args).unwrap_err();
         assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
+        let msg = output::logging::report(&e);
         assert!(
-            e.report().contains("not a pore network file") && e.report().contains("magic"),
-            "{}",
-            e.report()
+            msg.contains("not a pore network file") && msg.contains("magic"),
+            "{msg}"
         );
         assert!(!root.join("out/drying.csv").exists());
         let _ = std::fs::remove_dir_all(&root);

@@ -267,7 +267,7 @@ mod tests {
         for (text, needle) in cases {
             let (res, _) = run_with(text, None);
             let e = res.unwrap_err();
-            let msg = e.report();
+            let msg = output::logging::report(&e);
             assert_eq!(e.exit_code(), protocol::exit_code::INPUT, "{msg}");
             assert!(
                 msg.contains(needle) && msg.contains("packing.csv"),
@@ -280,7 +280,7 @@ mod tests {
         );
         let e = res.unwrap_err();
         assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
-        let msg = e.report();
+        let msg = output::logging::report(&e);
         assert!(
             msg.contains("row 3") && msg.contains("outside the box"),
             "{msg}"
@@ -288,18 +288,16 @@ mod tests {
         let (res, _) = run_with(GOOD, Some("[network]\nboundary_layer_thicknes = 1.0\n"));
         let e = res.unwrap_err();
         assert_eq!(e.exit_code(), protocol::exit_code::CONFIG);
-        assert!(
-            e.report().contains("boundary_layer_thicknes"),
-            "{}",
-            e.report()
-        );
+        let msg = output::logging::report(&e);
+        assert!(msg.contains("boundary_layer_thicknes"), "{msg}");
         let (res, _) = run_with(
             GOOD,
             Some("[network]\nboundary_layer_packing = \"missing.csv\"\n"),
         );
         let e = res.unwrap_err();
         assert_eq!(e.exit_code(), protocol::exit_code::CONFIG);
-        assert!(e.report().contains("missing.csv"), "{}", e.report());
+        let msg = output::logging::report(&e);
+        assert!(msg.contains("missing.csv"), "{msg}");
     }
 
     #[test]
