@@ -254,7 +254,7 @@ impl Coupling<'_> {
                 self.pnm_report.try_receive()
             })
         })?;
-        validate::step(Channel::PnmReport.name(), pnm.coupling_step, step).map_err(err)?;
+        validate::pnm_report(step, &pnm).map_err(err)?;
         let (dem, broken) = timings.time("dem", || {
             let what = || format!("the dem-proc report of coupling step {step}");
             exchange.wait(peers, stage, timeout, &what, || {
@@ -264,15 +264,12 @@ impl Coupling<'_> {
                     .map(|s| (*s.user_header(), s.payload().to_vec())))
             })
         })?;
-        validate::step(Channel::DemReport.name(), dem.coupling_step, step).map_err(err)?;
         let Accepted {
             particle_count,
             bond_count,
             ..
         } = self.accepted;
-        for b in &broken {
-            validate::bond_break(step, b, particle_count, bond_count).map_err(err)?;
-        }
+        validate::dem_report(step, &dem, &broken, particle_count, bond_count).map_err(err)?;
         Ok(StepReports { pnm, dem, broken })
     }
 }

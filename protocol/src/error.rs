@@ -216,6 +216,16 @@ pub enum ProtocolError {
         /// What is wrong with it.
         problem: &'static str,
     },
+    /// A report whose values cannot be (PROTOCOL.md section 6).
+    #[error("{channel} of coupling step {step}: {problem}")]
+    InvalidReport {
+        /// Channel name.
+        channel: &'static str,
+        /// Coupling step.
+        step: u64,
+        /// What is wrong with it.
+        problem: &'static str,
+    },
     /// A call that does not fit this point of the exchange or this coupling mode (a bug in
     /// the calling peer).
     #[error("{0} (PROTOCOL.md section 5)")]
@@ -262,6 +272,7 @@ impl ProtocolError {
             | Self::NonFinite { .. }
             | Self::StepOutOfOrder { .. }
             | Self::InvalidBondBreak { .. }
+            | Self::InvalidReport { .. }
             | Self::Refused { .. } => exit_code::PROTOCOL,
         }
     }

@@ -96,23 +96,11 @@ impl Link {
             parent,
         };
         let start = link.next_control(link.setup.startup_timeout, "the orchestrator's Start")?;
-        match start.command() {
-            Some(Command::Start) => {}
-            Some(Command::Stop) => return Err(ProtocolError::StoppedDuringHandshake),
-            _ => {
-                return Err(ProtocolError::UnexpectedCommand {
-                    expected: "Start",
-                    found: start.command,
-                })
-            }
-        }
-        validate::field(
-            "control",
-            0,
-            "particle_count",
-            start.particle_count,
-            link.setup.particle_count,
-        )?;
+        // The PNM does not size anything by the DEM's bond count.
+        let bonds = (role == Role::Dem).then_some(link.setup.bond_count);
+        let setup = &link.setup;
+        let mode = coupling_mode_to_wire(setup.coupling_mode);
+        validate::start(&start, setup.particle_count, mode, bonds)?;
         link.accepted = start;
         Ok(link)
     }
@@ -230,17 +218,7 @@ impl PnmPeer {
             self.link.setup.idle_timeout,
             "the orchestrator's next command",
         )?;
-        match control.command() {
-            Some(Command::Step) => {
-                validate::step("control", control.coupling_step, self.next_step)?;
-                Ok(PnmCommand::Step(control.coupling_step))
-            }
-            Some(Command::Stop) => Ok(PnmCommand::Stop),
-            _ => Err(ProtocolError::UnexpectedCommand {
-                expected: "Step or Stop",
-                found: control.command,
-            }),
-        }
+        validate::pnm_command(&control, self.next_step)
     }
 
     /// Two-way only: the DEM positions answering the previous coupling step.
