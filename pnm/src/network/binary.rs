@@ -2,6 +2,7 @@
 //! [`PoreNetwork`] encoded by bincode 2 (standard configuration). Only this module knows the
 //! encoding, so it can be swapped without touching callers.
 
+use super::consistency::{self, Inconsistency};
 use super::{NetworkError, PoreNetwork};
 use std::io::{Read, Write};
 use std::path::Path;
@@ -31,6 +32,9 @@ pub enum FormatError {
     /// Bytes after the network.
     #[error("{0} trailing bytes")]
     TrailingBytes(usize),
+    /// The payload decodes, but its ids or numbers cannot be those of a network.
+    #[error("inconsistent network")]
+    Inconsistent(#[source] Inconsistency),
 }
 
 /// Encodes the network into bytes (magic, version, payload).
@@ -42,7 +46,8 @@ pub fn to_bytes(net: &PoreNetwork) -> Result<Vec<u8>, bincode::error::EncodeErro
     Ok(out)
 }
 
-/// Decodes bytes written by [`to_bytes`].
+/// Decodes bytes written by [`to_bytes`], refusing a network whose structure is broken
+/// ([`consistency::check`]).
 pub fn from_bytes(bytes: &[u8]) -> Result<PoreNetwork, FormatError> {
     let Some((header, payload)) = bytes.split_at_checked(HEADER_LEN) else {
         return Err(FormatError::MissingMagic);
@@ -62,6 +67,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<PoreNetwork, FormatError> {
     if used != payload.len() {
         return Err(FormatError::TrailingBytes(payload.len() - used));
     }
+    consistency::check(&net).map_err(FormatError::Inconsistent)?;
     Ok(net)
 }
 

@@ -9,7 +9,8 @@
 //! - [`layout`]: the points handed to the triangulation (main, boundary-layer, wall spheres).
 //! - [`build`]: assembling pores and throats from the triangulation.
 //! - [`statistics`]: the numbers of thesis Tab. 4.5 and 4.9.
-//! - [`binary`]: the versioned binary network file.
+//! - [`binary`]: the versioned binary network file, and [`consistency`]: the structure a
+//!   network read from it must have (ids in range, numbers finite).
 //! - [`update`]: the network following moved spheres (two-way coupling), and [`compare`]:
 //!   two networks cell by cell (the update against the from-scratch build).
 //!
@@ -19,6 +20,7 @@
 pub mod binary;
 pub mod build;
 pub mod compare;
+pub mod consistency;
 pub mod entry_radius;
 #[cfg(test)]
 pub(crate) mod fixtures;
