@@ -68,6 +68,11 @@ impl DryingMode {
 /// Default of [`DryingConfig::tolerance`] (chosen from the error table of docs/drying.md).
 pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 
+/// Most saturation-profile slices: far more than a network has pores across its height (a
+/// slice without pores is dropped), and the slicing costs slices x pores, so a larger value is
+/// a typo that would hang the run rather than a finer profile.
+pub const MAX_PROFILE_SLICES: usize = 10_000;
+
 fn is_default_tolerance(t: &f64) -> bool {
     *t == DEFAULT_TOLERANCE
 }
@@ -100,7 +105,8 @@ pub struct DryingConfig {
     /// cospherical cells coincide, so L = 0 occurs. Default 1e-9 m (about 1e-5 of a particle
     /// radius, so it only touches degenerate throats).
     pub min_throat_length_m: f64,
-    /// Number of saturation-profile slices (thesis Ch. 4 uses six). Default 6.
+    /// Number of saturation-profile slices (thesis Ch. 4 uses six), 1 ..=
+    /// [`MAX_PROFILE_SLICES`]. Default 6.
     pub profile_slices: usize,
     /// Solver of the vapour diffusion system: `bordered` (default) or `direct`.
     pub linear_solver: LinearSolver,
@@ -198,11 +204,11 @@ impl DryingConfig {
         require_positive("drying.surface_tension_n_m", self.surface_tension_n_m)?;
         require_positive("drying.liquid_density_kg_m3", self.liquid_density_kg_m3)?;
         require_positive("drying.min_throat_length_m", self.min_throat_length_m)?;
-        if self.profile_slices == 0 {
+        if !(1..=MAX_PROFILE_SLICES).contains(&self.profile_slices) {
             return Err(ConfigError::invalid(
                 "drying.profile_slices",
                 self.profile_slices,
-                "must be at least 1",
+                &format!("must be 1 ..= {MAX_PROFILE_SLICES}"),
             ));
         }
         if self.border_size == 0 {

@@ -26,6 +26,7 @@ mod packing;
 pub use dem::DemConfig;
 pub use drying::{
     DryingConfig, DryingMode, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN, DEFAULT_TOLERANCE,
+    MAX_PROFILE_SLICES,
 };
 pub use network::{NetworkConfig, DEFAULT_DISPLACEMENT_THRESHOLD_M};
 pub use packing::{PackingConfig, SizeDistribution};
@@ -136,6 +137,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("network.displacement_threshold_m"), "{err}");
+    }
+
+    /// Found by reading the slicing (`Slices::bottom_up` costs slices x pores): a profile of
+    /// 10^12 slices was accepted and hung `pnm-proc dry`.
+    #[test]
+    fn profile_slices_are_bounded() {
+        let at = |n: usize| RunConfig::from_toml_str(&format!("[drying]\nprofile_slices = {n}\n"));
+        assert!(at(MAX_PROFILE_SLICES).is_ok());
+        for n in [0, MAX_PROFILE_SLICES + 1, 1_000_000_000_000] {
+            let err = at(n).unwrap_err().to_string();
+            assert!(
+                err.contains("drying.profile_slices") && err.contains("10000"),
+                "{err}"
+            );
+        }
     }
 
     #[test]
