@@ -125,7 +125,9 @@ impl RunError {
             Self::Packing(e) => e.exit_code(),
             // A program that cannot be started is a configuration refused (PROTOCOL.md).
             Self::Spawn { .. } => exit_code::CONFIG,
-            Self::BoundaryLayerPacking { .. } | Self::Generate { .. } => exit_code::INPUT,
+            // A config value naming no file, as pnm-proc refuses the same value.
+            Self::BoundaryLayerPacking { .. } => exit_code::CONFIG,
+            Self::Generate { .. } => exit_code::INPUT,
             Self::ResultsTaken(_) => exit_code::RESULTS_EXIST,
             Self::BuiltinConfig(_) | Self::Io { .. } | Self::Table(_) => exit_code::FAILURE,
             // A peer that refused its input or the exchange passes its reason on; a crash, a

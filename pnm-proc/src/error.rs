@@ -61,6 +61,16 @@ pub enum Error {
     /// The dryer could not be set up.
     #[error("drying")]
     Drying(#[from] DryingError),
+    /// The network file given to `dry` was read, but the dryer refuses the network (or the
+    /// `[drying]` section for it).
+    #[error("{}: cannot dry this network", path.display())]
+    UndryableNetwork {
+        /// The network file.
+        path: PathBuf,
+        /// The dryer's reason (names the pore or throat).
+        #[source]
+        source: DryingError,
+    },
     /// A coupling step (drain, forces, positions) failed.
     #[error(transparent)]
     Coupling(#[from] CouplingError),
@@ -120,7 +130,7 @@ impl Error {
                 }
                 _ => exit_code::FAILURE,
             },
-            Self::Drying(e) => drying_exit_code(e),
+            Self::Drying(e) | Self::UndryableNetwork { source: e, .. } => drying_exit_code(e),
             Self::Coupling(e) => match e {
                 CouplingError::Drying { source, .. } => drying_exit_code(source),
                 CouplingError::Forces(_) => exit_code::FAILURE,

@@ -50,8 +50,8 @@ const LOG_INTERVAL: f64 = 0.1;
 pub fn run(args: &DryArgs) -> Result<(), Error> {
     let run_cfg = RunConfig::read(&args.config)?;
     let cfg = &run_cfg.drying;
-    let net =
-        PoreNetwork::read_binary(&args.network.join(NETWORK_FILE)).map_err(Error::ReadNetwork)?;
+    let path = args.network.join(NETWORK_FILE);
+    let net = PoreNetwork::read_binary(&path).map_err(Error::ReadNetwork)?;
     tracing::info!(
         pores = net.pores.len(),
         main_pores = net.main_pore_count(),
@@ -65,7 +65,8 @@ pub fn run(args: &DryArgs) -> Result<(), Error> {
     output::write_atomic(&config_copy, run_cfg.to_toml_string().as_bytes())
         .map_err(Error::write(config_copy))?;
     let started = Instant::now();
-    let mut side = PnmSide::new(net, cfg, ForceOptions::default())?;
+    let mut side = PnmSide::new(net, cfg, ForceOptions::default())
+        .map_err(|source| Error::UndryableNetwork { path, source })?;
     let mut table = DryingTable::create(&args.out.join("drying.csv"), side.dryer())?;
     while !side.dryer().is_dry() {
         let steps = side.drain(LOG_INTERVAL)?;
@@ -198,7 +199,7 @@ mod tests {
         assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
         let msg = output::logging::report(&e);
         assert!(
-            msg.contains("not a pore network file") && msg.contains("magic"),
+            msg.contains("not a valid pore network file") && msg.contains("magic"),
             "{msg}"
         );
         assert!(!root.join("out/drying.csv").exists());

@@ -21,7 +21,8 @@ pub fn boundary_layer_packing(
         let hint = if given.is_relative() {
             format!(
                 " (a relative path is resolved against the config's directory {}; the orchestrator hands serve the copy of the config in the results directory, so use an absolute path there)",
-                base.display()
+                // A config named without a directory lives in the current one.
+                if base.as_os_str().is_empty() { Path::new(".") } else { base }.display()
             )
         } else {
             String::new()

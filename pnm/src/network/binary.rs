@@ -26,8 +26,8 @@ pub enum FormatError {
         /// The version in the file.
         found: u32,
     },
-    /// The payload does not decode as a network.
-    #[error("undecodable payload")]
+    /// The payload does not decode as a network (truncated, or not written by this format).
+    #[error("undecodable payload (truncated or corrupted)")]
     Decode(#[source] bincode::error::DecodeError),
     /// Bytes after the network.
     #[error("{0} trailing bytes")]

@@ -219,7 +219,7 @@ pub enum NetworkError {
     Encode(#[source] bincode::error::EncodeError),
     /// The file is not a network file of this format version.
     #[error(
-        "{}: not a pore network file of format {:?} version {}",
+        "{}: not a valid pore network file of format {:?} version {}",
         path.display(),
         String::from_utf8_lossy(binary::MAGIC),
         binary::FORMAT_VERSION
