@@ -127,7 +127,11 @@ impl RunError {
             Self::Spawn { .. } => exit_code::CONFIG,
             // A config value naming no file, as pnm-proc refuses the same value.
             Self::BoundaryLayerPacking { .. } => exit_code::CONFIG,
-            Self::Generate { .. } => exit_code::INPUT,
+            // dem-proc generate refusing its config (3) or input is passed on, as for a peer;
+            // a crash is a peer failure.
+            Self::Generate { status, .. } => status
+                .code()
+                .map_or(exit_code::PEER_FAILED, exit_code::for_peer_exit),
             Self::ResultsTaken(_) => exit_code::RESULTS_EXIST,
             Self::BuiltinConfig(_) | Self::Io { .. } | Self::Table(_) => exit_code::FAILURE,
             // A peer that refused its input or the exchange passes its reason on; a crash, a

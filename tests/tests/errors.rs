@@ -56,6 +56,10 @@ impl Inputs {
             ("range.toml", "[drying]\nprofile_slices = 0\n"),
             ("slices.toml", "[drying]\nprofile_slices = 1000000000000\n"),
             ("particles.toml", "[packing]\nparticles = 0\n"),
+            (
+                "fraction.toml",
+                "[packing]\ndistribution = \"bidisperse\"\nfine_volume_fraction = 1e-9\n",
+            ),
             ("run.toml", "[run]\npacking = \"good.csv\"\n"),
             ("run-nopacking.toml", "[run]\npacking = \"nowhere.csv\"\n"),
             ("run-bl.toml", "[run]\npacking = \"good.csv\"\n[network]\nboundary_layer_packing = \"nowhere.csv\"\n"),
@@ -511,6 +515,24 @@ const CASES: &[Case] = &[
                 ..Setup::default()
             })
         },
+    },
+    Case {
+        id: "E42",
+        code: exit_code::CONFIG,
+        needles: &[
+            "fraction.toml: cannot generate a packing",
+            "36 coarse and 0 fine spheres",
+        ],
+        run: |i| run(i.binary("dem-proc", &["generate", "fraction.toml", "--out", "g42"])),
+    },
+    Case {
+        id: "E43",
+        code: exit_code::CONFIG,
+        needles: &[
+            "packing generation failed (exit status: 3)",
+            "36 coarse and 0 fine spheres",
+        ],
+        run: |i| i.orchestrator(&["run", "fraction.toml", "--out", "o43"]),
     },
 ];
 
