@@ -9,7 +9,8 @@
 //! - [`layout`]: the points handed to the triangulation (main, boundary-layer, wall spheres).
 //! - [`build`]: assembling pores and throats from the triangulation.
 //! - [`statistics`]: the numbers of thesis Tab. 4.5 and 4.9.
-//! - [`binary`]: the versioned binary network file.
+//! - [`binary`]: the versioned binary network file, and [`consistency`]: the structure a
+//!   network read from it must have (ids in range, numbers finite).
 //! - [`update`]: the network following moved spheres (two-way coupling), and [`compare`]:
 //!   two networks cell by cell (the update against the from-scratch build).
 //!
@@ -19,6 +20,7 @@
 pub mod binary;
 pub mod build;
 pub mod compare;
+pub mod consistency;
 pub mod entry_radius;
 #[cfg(test)]
 pub(crate) mod fixtures;
@@ -217,7 +219,7 @@ pub enum NetworkError {
     Encode(#[source] bincode::error::EncodeError),
     /// The file is not a network file of this format version.
     #[error(
-        "{}: not a pore network file of format {:?} version {}",
+        "{}: not a valid pore network file of format {:?} version {}",
         path.display(),
         String::from_utf8_lossy(binary::MAGIC),
         binary::FORMAT_VERSION
