@@ -61,6 +61,16 @@ pub enum Error {
     /// The dryer could not be set up.
     #[error("drying")]
     Drying(#[from] DryingError),
+    /// The network file given to `dry` was read, but the dryer refuses the network (or the
+    /// `[drying]` section for it).
+    #[error("{}: cannot dry this network", path.display())]
+    UndryableNetwork {
+        /// The network file.
+        path: PathBuf,
+        /// The dryer's reason (names the pore or throat).
+        #[source]
+        source: DryingError,
+    },
     /// A coupling step (drain, forces, positions) failed.
     #[error(transparent)]
     Coupling(#[from] CouplingError),
@@ -120,7 +130,7 @@ impl Error {
                 }
                 _ => exit_code::FAILURE,
             },
-            Self::Drying(e) => drying_exit_code(e),
+            Self::Drying(e) | Self::UndryableNetwork { source: e, .. } => drying_exit_code(e),
             Self::Coupling(e) => match e {
                 CouplingError::Drying { source, .. } => drying_exit_code(source),
                 CouplingError::Forces(_) => exit_code::FAILURE,
@@ -141,22 +151,6 @@ impl Error {
             | Self::Write { .. }
             | Self::Json(_) => exit_code::FAILURE,
         }
-    }
-
-    /// The message and every source, `: `-separated; a source whose text the message already
-    /// holds (some errors print their source themselves) is not repeated.
-    pub fn report(&self) -> String {
-        let mut text = self.to_string();
-        let mut source = std::error::Error::source(self);
-        while let Some(e) = source {
-            let part = e.to_string();
-            if !text.contains(&part) {
-                text.push_str(": ");
-                text.push_str(&part);
-            }
-            source = e.source();
-        }
-        text
     }
 }
 
@@ -180,7 +174,7 @@ mod tests {
             source: io,
         });
         assert_eq!(
-            e.report(),
+            output::logging::report(&e),
             "input network: run/network.bin: cannot read or write the network file: no such file"
         );
         assert_eq!(e.exit_code(), exit_code::INPUT);
@@ -189,6 +183,9 @@ mod tests {
             source: std::io::Error::other("disk full"),
         };
         // The table error prints its source itself.
-        assert_eq!(Error::Table(table).report(), "out/drying.csv: disk full");
+        assert_eq!(
+            output::logging::report(&Error::Table(table)),
+            "out/drying.csv: disk full"
+        );
     }
 }

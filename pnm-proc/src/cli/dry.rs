@@ -59,10 +59,10 @@ pub fn run(args: &DryArgs) -> Result<(), Error> {
 }
 
 fn stages(args: &DryArgs, meter: &mut StageMeter) -> Result<(), Error> {
+    let path = args.network.join(NETWORK_FILE);
     let (run_cfg, net) = meter.run("read", || -> Result<_, Error> {
         let run_cfg = RunConfig::read(&args.config)?;
-        let net = PoreNetwork::read_binary(&args.network.join(NETWORK_FILE))
-            .map_err(Error::ReadNetwork)?;
+        let net = PoreNetwork::read_binary(&path).map_err(Error::ReadNetwork)?;
         Ok((run_cfg, net))
     })?;
     let cfg = &run_cfg.drying;
@@ -80,7 +80,8 @@ fn stages(args: &DryArgs, meter: &mut StageMeter) -> Result<(), Error> {
         .map_err(Error::write(config_copy))?;
     let started = Instant::now();
     let (mut side, mut table) = meter.run("dryer_setup", || -> Result<_, Error> {
-        let side = PnmSide::new(net, cfg, ForceOptions::default())?;
+        let side = PnmSide::new(net, cfg, ForceOptions::default())
+            .map_err(|source| Error::UndryableNetwork { path, source })?;
         let table = DryingTable::create(&args.out.join("drying.csv"), side.dryer())?;
         Ok((side, table))
     })?;
@@ -214,15 +215,16 @@ mod tests {
         };
         let e = run(&args).unwrap_err();
         assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
-        assert!(e.report().contains("network.bin"), "{}", e.report());
+        let msg = output::logging::report(&e);
+        assert!(msg.contains("network.bin"), "{msg}");
         std::fs::create_dir_all(root.join("net")).unwrap();
         std::fs::write(root.join("net").join(NETWORK_FILE), "id,x,y,z\n").unwrap();
         let e = run(&args).unwrap_err();
         assert_eq!(e.exit_code(), protocol::exit_code::INPUT);
+        let msg = output::logging::report(&e);
         assert!(
-            e.report().contains("not a pore network file") && e.report().contains("magic"),
-            "{}",
-            e.report()
+            msg.contains("not a valid pore network file") && msg.contains("magic"),
+            "{msg}"
         );
         assert!(!root.join("out/drying.csv").exists());
         let _ = std::fs::remove_dir_all(&root);
