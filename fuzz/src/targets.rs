@@ -9,6 +9,7 @@
 //! | `packing_csv` | `packing.csv` (every process) | `Packing::from_csv`, the CSV round trip and the digest |
 //! | `network_file` | `network.bin` read by `pnm-proc dry` | `binary::from_bytes`, then what `dry` does with it: `PnmSide::new`, a few drying steps, the forces and the step report |
 //! | `protocol_messages` | every message received over shared memory | `handshake::check`, `validate::{start, pnm_command, vector_message, pnm_report, dem_report}`, the wire decoders |
+//! | `vtk_frame` | a results directory's `vtk/*.vtp` frames, read back for `plots/aggregate.png` | `PolyData::from_xml`, the write-read round trip |
 
 use crate::engine::Outcome;
 use geometry::random::SplitMix64;
@@ -44,7 +45,7 @@ pub struct Target {
 pub type StructuredEdit = fn(&[u8], &mut SplitMix64) -> Option<Vec<u8>>;
 
 /// Every target, in the order they run.
-pub const TARGETS: [Target; 4] = [
+pub const TARGETS: [Target; 5] = [
     Target {
         name: "config_toml",
         run: config_toml,
@@ -86,6 +87,30 @@ pub const TARGETS: [Target; 4] = [
             &UNITS_SI.to_le_bytes(),
             &[1, 0, 0, 0],
             &[2, 0, 0, 0],
+        ],
+        structured: None,
+    },
+    Target {
+        name: "vtk_frame",
+        run: vtk_frame,
+        dictionary: &[
+            b"<Piece NumberOfPoints=\"2\" NumberOfVerts=\"2\" NumberOfLines=\"1\">",
+            b"<PointData>",
+            b"</PointData>",
+            b"<CellData>",
+            b"</CellData>",
+            b"<Points>",
+            b"</Points>",
+            b"<Lines>",
+            b"</Lines>",
+            b"<DataArray type=\"Float64\" Name=\"radius\" NumberOfComponents=\"1\" format=\"ascii\">",
+            b"<DataArray type=\"Int64\" Name=\"connectivity\" format=\"ascii\">",
+            b"</DataArray>",
+            b"NumberOfComponents=\"3\"",
+            b" 1e300 ",
+            b" -0e0 ",
+            b" NaN ",
+            b" 18446744073709551615 ",
         ],
         structured: None,
     },
@@ -596,4 +621,31 @@ pub fn protocol_messages(data: &[u8]) -> Outcome {
         }),
     );
     classes.join(",")
+}
+
+/// A VTK frame read back: an accepted frame passes the writer's own check and writes text
+/// that reads back to the same frame (the reader refuses what the writer would not write).
+pub fn vtk_frame(data: &[u8]) -> Outcome {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return "not utf-8".into();
+    };
+    match output::PolyData::from_xml(text) {
+        Err(e) => match e {
+            output::vtk::ReadError::Structure(_) => "structure".into(),
+            output::vtk::ReadError::Value { .. } => "value".into(),
+            output::vtk::ReadError::Inconsistent(_) => "inconsistent".into(),
+        },
+        Ok(frame) => {
+            assert!(frame.check().is_ok(), "an accepted frame fails its check");
+            let again = output::PolyData::from_xml(&frame.to_xml())
+                .unwrap_or_else(|e| panic!("an accepted frame writes text it refuses: {e}"));
+            // NaN != NaN: compare the texts, which print every value the same way.
+            assert_eq!(
+                again.to_xml(),
+                frame.to_xml(),
+                "the round trip changed the frame"
+            );
+            "ok".into()
+        }
+    }
 }

@@ -80,6 +80,11 @@ fn protocol_messages() {
     check("protocol_messages");
 }
 
+#[test]
+fn vtk_frame() {
+    check("vtk_frame");
+}
+
 /// The regression inputs are refused for the reason their fix gives, not merely without a
 /// panic.
 #[test]

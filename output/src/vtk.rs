@@ -153,7 +153,8 @@ impl PolyData {
             (&self.cell_data, self.cell_count(), "cell"),
         ] {
             for a in arrays {
-                if a.components == 0 || a.values.len() != a.components * count {
+                // Checked: a frame read back may claim any component count.
+                if a.components == 0 || a.components.checked_mul(count) != Some(a.values.len()) {
                     return Err(format!(
                         "{what} array {:?} has {} values for {count} {what}s x {} components",
                         a.name,
@@ -208,17 +209,30 @@ fn section<'a>(text: &'a str, open: &str, close: &str) -> Result<(&'a str, &'a s
     Ok((&body[..end], &body[end + close.len()..]))
 }
 
-/// The value of attribute `name` in the tag text `tag`.
+/// The value of attribute `name` in the tag text `tag` (`<Element key="value" ...`, without the
+/// closing `>`): the attributes are read in order, so a value that contains another key's
+/// name is still that attribute's value.
 fn attribute<'a>(tag: &'a str, name: &str) -> Result<&'a str, ReadError> {
-    let key = format!(" {name}=\"");
-    let start = tag
-        .find(&key)
-        .ok_or_else(|| ReadError::Structure(format!("no {name} in <{tag}>")))?;
-    let rest = &tag[start + key.len()..];
-    let end = rest
-        .find('"')
-        .ok_or_else(|| ReadError::Structure(format!("unterminated {name}")))?;
-    Ok(&rest[..end])
+    let malformed = || ReadError::Structure(format!("malformed attributes in {tag:?}"));
+    // Skip the element name.
+    let mut rest = tag
+        .trim_start_matches('<')
+        .trim_start_matches(|c: char| !c.is_ascii_whitespace());
+    loop {
+        rest = rest.trim_start();
+        if rest.is_empty() {
+            return Err(ReadError::Structure(format!("no {name} in {tag:?}")));
+        }
+        let (key, after) = rest.split_once("=\"").ok_or_else(malformed)?;
+        let (value, after) = after.split_once('"').ok_or_else(malformed)?;
+        if key.contains(|c: char| c.is_ascii_whitespace() || c == '"') {
+            return Err(malformed());
+        }
+        if key == name {
+            return Ok(value);
+        }
+        rest = after;
+    }
 }
 
 /// Every `<DataArray ...>values</DataArray>` of `text`, in order.
@@ -376,6 +390,21 @@ mod tests {
         assert!(matches!(
             PolyData::from_xml(&bad),
             Err(ReadError::Value { .. })
+        ));
+        // A name holding another attribute's key reads back as that name (fuzzing found the
+        // reader taking the key inside the name for the attribute).
+        let mut odd = p.clone();
+        odd.cell_data[0].name = "broken NumberOfComponents=".into();
+        assert_eq!(PolyData::from_xml(&odd.to_xml()).unwrap(), odd);
+        // A component count whose product with the points overflows is refused, not a panic
+        // (fuzzing).
+        let huge = xml.replace(
+            "Name=\"radius\" NumberOfComponents=\"1\"",
+            "Name=\"radius\" NumberOfComponents=\"9223372036854775807\"",
+        );
+        assert!(matches!(
+            PolyData::from_xml(&huge),
+            Err(ReadError::Inconsistent(_))
         ));
     }
 

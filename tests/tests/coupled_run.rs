@@ -169,7 +169,13 @@ fn mono37_results_directory_repeats_bit_for_bit_and_the_interval_only_thins_coup
     let pi = damage["pi"].as_f64().expect("pi");
     assert!(pi > 0.0 && pi < 0.1, "Pi = {pi}");
     assert_eq!(damage["bonds_broken"].as_u64(), Some(0));
-    for plot in ["forces", "damage", "drying_rate", "saturation_time", "aggregate"] {
+    for plot in [
+        "forces",
+        "damage",
+        "drying_rate",
+        "saturation_time",
+        "aggregate",
+    ] {
         assert!(
             a.join("plots").join(format!("{plot}.png")).is_file(),
             "{plot}.png"
