@@ -5,7 +5,8 @@
 //! built-in default, read with [`run_config`]) and the outcome into an exit code. The stages
 //! use: [`results_dir`] (the tables and `run.json`), [`supervisor`] (spawning and watching the
 //! peers), [`exchange`] (handshake and steps over the protocol), [`damage`] (`damage.json`),
-//! [`collect`] (the peers' outputs and `.pvd` series) and [`plots`].
+//! [`collect`] (the peers' outputs and `.pvd` series) and [`plots`]. `orchestrator sweep`
+//! ([`sweep`]) runs many cases, each as an `orchestrator run` of its own.
 
 mod collect;
 mod damage;
@@ -16,6 +17,7 @@ mod report;
 mod results_dir;
 mod run;
 mod supervisor;
+mod sweep;
 
 use clap::{Parser, Subcommand};
 use error::RunError;
@@ -64,6 +66,21 @@ enum Command {
         /// The results directory (holds run.json).
         dir: PathBuf,
     },
+    /// Runs configs x seeds x strength scales (a sweep file) and summarises them over the
+    /// seeds; cases already completed in the sweep directory are not run again.
+    Sweep {
+        /// The sweep file (TOML, e.g. configs/sweeps/results.toml).
+        sweep: PathBuf,
+        /// Sweep directory (default: `results/sweep-<file stem>`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Cases run at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<std::num::NonZeroUsize>,
+        /// Run nothing: only rewrite the tables and plots from the cases finished so far.
+        #[arg(long)]
+        summarise_only: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -81,6 +98,12 @@ fn main() -> ExitCode {
                 ExitCode::from(protocol::exit_code::INPUT)
             };
         }
+        Command::Sweep {
+            sweep,
+            out,
+            jobs,
+            summarise_only,
+        } => return run_sweep(sweep, out, jobs, summarise_only),
     };
     let finished = request(config, out, run_id).and_then(|request| {
         let out = request.out.clone();
@@ -111,8 +134,39 @@ fn main() -> ExitCode {
     }
 }
 
-/// What `orchestrator run` was asked: the config given (or the built-in default with its
-/// embedded inputs), the results directory and the run id, with their defaults.
+/// `orchestrator sweep`: the cases, then one line on how they ended.
+fn run_sweep(
+    file: PathBuf,
+    out: Option<PathBuf>,
+    jobs: Option<std::num::NonZeroUsize>,
+    summarise_only: bool,
+) -> ExitCode {
+    let request = sweep::SweepRequest {
+        out: out.unwrap_or_else(|| sweep::default_out(&file)),
+        file,
+        jobs: jobs
+            .or_else(|| std::thread::available_parallelism().ok())
+            .unwrap_or(std::num::NonZeroUsize::MIN),
+        summarise_only,
+    };
+    match sweep::sweep(&request) {
+        Ok(done) => {
+            tracing::info!(
+                completed = done.completed,
+                ran_now = done.ran,
+                not_completed = done.failed,
+                tables = %request.out.join("summary.md").display(),
+                "sweep finished"
+            );
+            ExitCode::from(done.exit_code)
+        }
+        Err(e) => {
+            tracing::error!("{}", error_chain(&e));
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
 /// Prints the summary of the results directory `dir` to stdout; `false` (and the reason
 /// logged) if its files cannot be read. After a run this never changes the run's exit code.
 fn print_summary(dir: &std::path::Path) -> bool {
@@ -140,6 +194,8 @@ fn error_chain(e: &dyn std::error::Error) -> String {
     text
 }
 
+/// What `orchestrator run` was asked: the config given (or the built-in default with its
+/// embedded inputs), the results directory and the run id, with their defaults.
 fn request(
     config: Option<PathBuf>,
     out: Option<PathBuf>,
