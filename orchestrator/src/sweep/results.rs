@@ -15,11 +15,15 @@ use std::path::Path;
 pub struct Metric {
     /// Column name (`summary.csv` adds `_mean`, `_std`, `_min`, `_max`).
     pub key: &'static str,
-    /// Decimals in `summary.md`.
+    /// Decimals in `summary.md`: after the point, or of the mantissa for a [`SCIENTIFIC`]
+    /// metric.
     decimals: usize,
     /// A count (written without decimals in `cases.csv`).
     count: bool,
 }
+
+/// Marks a metric spanning decades (utilisation, Pi): `summary.md` writes it as `1.23e-3`.
+const SCIENTIFIC: usize = 100;
 
 const fn metric(key: &'static str, decimals: usize, count: bool) -> Metric {
     Metric {
@@ -42,8 +46,8 @@ pub const METRICS: [Metric; 16] = [
     metric("broken_tension", 0, true),
     metric("broken_shear", 0, true),
     metric("damage_percent", 1, false),
-    metric("max_bond_utilisation", 2, false),
-    metric("pi", 3, false),
+    metric("max_bond_utilisation", SCIENTIFIC + 2, false),
+    metric("pi", SCIENTIFIC + 2, false),
     metric("max_capillary_force_mn", 3, false),
     metric("first_break_saturation", 3, false),
     metric("coupling_steps", 0, true),
@@ -441,17 +445,25 @@ fn write_summary_csv(groups: &[Group], path: &Path) -> Result<(), SweepError> {
 
 /// `mean ± SD` with the metric's decimals (`mean` alone for one seed, `-` for none).
 fn cell(s: Option<&Stats>, m: &Metric) -> String {
-    let d = m.decimals;
+    let text = |v: f64| {
+        if m.decimals >= SCIENTIFIC {
+            let d = m.decimals - SCIENTIFIC;
+            format!("{v:.d$e}")
+        } else {
+            let d = m.decimals;
+            format!("{v:.d$}")
+        }
+    };
     match s {
         None => "-".into(),
         Some(Stats {
             mean, std: None, ..
-        }) => format!("{mean:.d$}"),
+        }) => text(*mean),
         Some(Stats {
             mean,
             std: Some(sd),
             ..
-        }) => format!("{mean:.d$} ± {sd:.d$}"),
+        }) => format!("{} ± {}", text(*mean), text(*sd)),
     }
 }
 
@@ -608,5 +620,16 @@ mod tests {
         assert_eq!(number(0.1, false), "0.1");
         assert_eq!(number(2.5e-5, false), "2.5e-5");
         assert_eq!(number(2.5, true), "2.5");
+    }
+
+    #[test]
+    fn markdown_cells_use_the_metric_precision() {
+        let s = Stats::of(&[1.0e-3, 3.0e-3]).unwrap();
+        assert_eq!(cell(Some(&s), &METRICS[at("pi")]), "2.00e-3 ± 1.41e-3");
+        let d = Stats::of(&[10.0, 20.0, 30.0]).unwrap();
+        assert_eq!(cell(Some(&d), &METRICS[at("damage_percent")]), "20.0 ± 10.0");
+        let one = Stats::of(&[163.0]).unwrap();
+        assert_eq!(cell(Some(&one), &METRICS[at("bonds")]), "163");
+        assert_eq!(cell(None, &METRICS[at("bonds")]), "-");
     }
 }
