@@ -7,7 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::VecDeque;
 use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -28,8 +28,8 @@ pub fn run_status(dir: &Path) -> Option<String> {
     v["status"].as_str().map(str::to_string)
 }
 
-/// Runs every case of `sweep` that has not completed in `out`; returns how many it ran.
-/// Stops starting cases once one was interrupted (Ctrl-C reaches the children too).
+/// Runs every case of `sweep` that has not completed in `out`; returns how many it started.
+/// Stops starting cases once one was interrupted.
 pub fn run_cases(sweep: &Sweep, out: &Path, jobs: NonZeroUsize) -> Result<usize, SweepError> {
     let mut queue = VecDeque::new();
     for (index, case) in sweep.cases.iter().enumerate() {
@@ -61,6 +61,7 @@ pub fn run_cases(sweep: &Sweep, out: &Path, jobs: NonZeroUsize) -> Result<usize,
         .map_err(|e| SweepError::io("cannot find the orchestrator's own executable", e))?;
     let queue = Mutex::new(queue);
     let stop = AtomicBool::new(false);
+    let started = AtomicUsize::new(0);
     let first_error: Mutex<Option<SweepError>> = Mutex::new(None);
     let bar = progress_bar(total as u64);
     std::thread::scope(|scope| {
@@ -73,6 +74,7 @@ pub fn run_cases(sweep: &Sweep, out: &Path, jobs: NonZeroUsize) -> Result<usize,
                     break;
                 };
                 let case = &sweep.cases[index];
+                started.fetch_add(1, Ordering::SeqCst);
                 match run_case(&program, case, &out.join(&case.dir), index) {
                     Ok(code) => {
                         if code == Some(i32::from(protocol::exit_code::INTERRUPTED)) {
@@ -95,7 +97,7 @@ pub fn run_cases(sweep: &Sweep, out: &Path, jobs: NonZeroUsize) -> Result<usize,
     if let Some(e) = first_error.into_inner().ok().flatten() {
         return Err(e);
     }
-    Ok(total)
+    Ok(started.into_inner())
 }
 
 /// Runs one case to its end: `case.toml` written into `dir`, then `orchestrator run` with its

@@ -627,7 +627,10 @@ mod tests {
         let s = Stats::of(&[1.0e-3, 3.0e-3]).unwrap();
         assert_eq!(cell(Some(&s), &METRICS[at("pi")]), "2.00e-3 ± 1.41e-3");
         let d = Stats::of(&[10.0, 20.0, 30.0]).unwrap();
-        assert_eq!(cell(Some(&d), &METRICS[at("damage_percent")]), "20.0 ± 10.0");
+        assert_eq!(
+            cell(Some(&d), &METRICS[at("damage_percent")]),
+            "20.0 ± 10.0"
+        );
         let one = Stats::of(&[163.0]).unwrap();
         assert_eq!(cell(Some(&one), &METRICS[at("bonds")]), "163");
         assert_eq!(cell(None, &METRICS[at("bonds")]), "-");
