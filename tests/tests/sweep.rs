@@ -89,6 +89,19 @@ fn case_values(dir: &Path) -> BTreeMap<&'static str, f64> {
     let header: Vec<&str> = drying.lines().next().expect("header").split(',').collect();
     let time_col = header.iter().position(|h| *h == "time_s").expect("time_s");
     let last: Vec<&str> = drying.lines().last().expect("rows").split(',').collect();
+    let forces = read(&dir.join("forces.csv"));
+    let columns: Vec<&str> = forces.lines().next().expect("header").split(',').collect();
+    let col = |name: &str| columns.iter().position(|h| *h == name).expect("column");
+    let at_half: Vec<f64> = forces
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|f| f.parse().expect("number"))
+                .collect::<Vec<f64>>()
+        })
+        .find(|r| r[col("saturation")] <= 0.5)
+        .expect("a coupling step at S <= 0.5");
     let n = |k: &str| {
         damage[k]
             .as_f64()
@@ -105,6 +118,7 @@ fn case_values(dir: &Path) -> BTreeMap<&'static str, f64> {
             "coordination_number",
             packing["coordination_number"].as_f64().expect("Z"),
         ),
+        ("force_mean_mn_s50", at_half[col("force_mean_n")] * 1e3),
         (
             "drying_time_h",
             last[time_col].parse::<f64>().expect("time") / 3600.0,
@@ -178,7 +192,7 @@ fn tiny_sweep_layout_statistics_jobs_independence_and_restart() {
         assert_eq!(row["strength_scale"].parse::<f64>().expect("scale"), scale);
         assert_eq!(row["seeds"], "37 38");
         assert_eq!(
-            (row["completed"].as_str(), row["failed"].as_str()),
+            (row["completed"].as_str(), row["not_completed"].as_str()),
             ("2", "0")
         );
         let cases: Vec<BTreeMap<&str, f64>> = SEEDS

@@ -35,8 +35,10 @@ const fn metric(key: &'static str, decimals: usize, count: bool) -> Metric {
 
 /// The key results, in column order. `pi` and `first_break_saturation` exist only for cases
 /// where a bond was made / broke, the packing columns only for generated packings: their
-/// statistics are over the cases that have them.
-pub const METRICS: [Metric; 16] = [
+/// statistics are over the cases that have them. The force columns (`forces.csv`, thesis
+/// Tab. 5.1-5.7): mean |F| and COV over the loaded particles at the first coupling step at or
+/// below S = 0.7, 0.5, 0.3, and the mean and COV over the coupling steps of the largest |F|.
+pub const METRICS: [Metric; 24] = [
     metric("drying_time_h", 3, false),
     metric("mean_radius_mm", 4, false),
     metric("coordination_number", 2, false),
@@ -53,11 +55,25 @@ pub const METRICS: [Metric; 16] = [
     metric("coupling_steps", 0, true),
     metric("unconverged_steps", 0, true),
     metric("dem_iterations", 0, true),
+    metric("force_mean_mn_s70", 3, false),
+    metric("force_cov_percent_s70", 1, false),
+    metric("force_mean_mn_s50", 3, false),
+    metric("force_cov_percent_s50", 1, false),
+    metric("force_mean_mn_s30", 3, false),
+    metric("force_cov_percent_s30", 1, false),
+    metric("max_force_mean_mn", 3, false),
+    metric("max_force_cov_percent", 1, false),
 ];
+
+/// Saturations of the force columns (thesis Tab. 5.1-5.4): the first coupling step at or
+/// below each, key suffix.
+const FORCE_SATURATIONS: [(f64, &str); 3] = [(0.7, "s70"), (0.5, "s50"), (0.3, "s30")];
 
 /// Index of a metric in [`METRICS`].
 fn at(key: &str) -> usize {
-    METRICS.iter().position(|m| m.key == key).unwrap_or(0)
+    let i = METRICS.iter().position(|m| m.key == key);
+    debug_assert!(i.is_some(), "no metric {key}");
+    i.unwrap_or(0)
 }
 
 /// What one case left behind.
@@ -146,6 +162,9 @@ fn metrics(dir: &Path) -> Result<Vec<Option<f64>>, SweepError> {
     let (iterations, unconverged) = dem_effort(&dir.join("steps.csv"))?;
     v[at("dem_iterations")] = Some(iterations);
     v[at("unconverged_steps")] = Some(unconverged);
+    for (key, value) in force_metrics(&dir.join("forces.csv"))? {
+        v[at(&key)] = value;
+    }
     let packing = dir.join("packing").join("packing.json");
     if packing.exists() {
         let p = read_json(&packing)?;
@@ -208,6 +227,48 @@ fn dem_effort(path: &Path) -> Result<(f64, f64), SweepError> {
     Ok((iterations as f64, unconverged as f64))
 }
 
+/// The force columns of [`METRICS`] from `forces.csv`.
+fn force_metrics(path: &Path) -> Result<Vec<(String, Option<f64>)>, SweepError> {
+    #[derive(serde::Deserialize)]
+    struct Row {
+        saturation: f64,
+        loaded_particles: u64,
+        force_mean_n: f64,
+        force_cov: f64,
+        force_max_n: f64,
+    }
+    let mut reader = csv::Reader::from_path(path).map_err(|e| csv_error(path, e))?;
+    let rows: Vec<Row> = reader
+        .deserialize()
+        .collect::<Result<_, _>>()
+        .map_err(|e| csv_error(path, e))?;
+    let mut out = Vec::new();
+    for (s, suffix) in FORCE_SATURATIONS {
+        let row = rows.iter().find(|r| r.saturation <= s);
+        out.push((
+            format!("force_mean_mn_{suffix}"),
+            row.map(|r| r.force_mean_n * 1e3),
+        ));
+        out.push((
+            format!("force_cov_percent_{suffix}"),
+            row.map(|r| 100.0 * r.force_cov),
+        ));
+    }
+    // Steps without loaded particles have no largest force.
+    let maxima: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.loaded_particles > 0)
+        .map(|r| r.force_max_n * 1e3)
+        .collect();
+    let stats = Stats::of(&maxima);
+    out.push(("max_force_mean_mn".into(), stats.map(|s| s.mean)));
+    out.push((
+        "max_force_cov_percent".into(),
+        stats.and_then(|s| s.std.map(|sd| 100.0 * sd / s.mean)),
+    ));
+    Ok(out)
+}
+
 /// Mean, sample SD (n - 1; `None` for one value), min and max.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stats {
@@ -251,7 +312,7 @@ struct Group<'a> {
     strength_scale: f64,
     /// Seeds of the completed cases.
     seeds: Vec<u64>,
-    failed: usize,
+    not_completed: usize,
     stats: Vec<Option<Stats>>,
 }
 
@@ -290,7 +351,7 @@ fn groups<'a>(sweep: &'a Sweep, outcomes: &[CaseOutcome]) -> Vec<Group<'a>> {
                 variant: &first.variant,
                 strength_scale: first.strength_scale,
                 seeds: done.iter().map(|(c, _)| c.seed).collect(),
-                failed: members.len() - done.len(),
+                not_completed: members.len() - done.len(),
                 stats,
             }
         })
@@ -404,7 +465,7 @@ fn write_summary_csv(groups: &[Group], path: &Path) -> Result<(), SweepError> {
         "strength_scale",
         "seeds",
         "completed",
-        "failed",
+        "not_completed",
     ]
     .map(String::from)
     .to_vec();
@@ -425,7 +486,7 @@ fn write_summary_csv(groups: &[Group], path: &Path) -> Result<(), SweepError> {
                 .collect::<Vec<_>>()
                 .join(" "),
             g.seeds.len().to_string(),
-            g.failed.to_string(),
+            g.not_completed.to_string(),
         ];
         for s in &g.stats {
             match s {
@@ -492,22 +553,51 @@ fn summary_markdown(groups: &[Group], with_variants: bool, name: &str) -> String
         ("first break S", "first_break_saturation"),
         ("unconverged steps", "unconverged_steps"),
     ];
+    s.push_str(&markdown_table(groups, with_variants, &columns, true));
+    let _ = writeln!(
+        s,
+        "\nCapillary forces (mN, before force_scale; thesis Tab. 5.1-5.7): mean |F| and COV over \
+         the loaded particles at the first coupling step at or below S, and the mean and COV of \
+         the largest |F| over the coupling steps.\n"
+    );
+    let forces = [
+        ("mean S 0.7", "force_mean_mn_s70"),
+        ("COV % S 0.7", "force_cov_percent_s70"),
+        ("mean S 0.5", "force_mean_mn_s50"),
+        ("COV % S 0.5", "force_cov_percent_s50"),
+        ("mean S 0.3", "force_mean_mn_s30"),
+        ("COV % S 0.3", "force_cov_percent_s30"),
+        ("mean of max", "max_force_mean_mn"),
+        ("COV % of max", "max_force_cov_percent"),
+        ("coupling steps", "coupling_steps"),
+    ];
+    s.push_str(&markdown_table(groups, with_variants, &forces, false));
+    s
+}
+
+/// A Markdown table of `columns` (`(title, metric key)`), one row per group, with a last
+/// column of the damage range when `damage_range`.
+fn markdown_table(
+    groups: &[Group],
+    with_variants: bool,
+    columns: &[(&str, &str)],
+    damage_range: bool,
+) -> String {
+    let mut s = String::new();
     let mut head = String::from("| aggregate |");
     if with_variants {
         head.push_str(" variant |");
     }
     head.push_str(" strength_scale | seeds |");
-    for (title, _) in &columns {
+    for (title, _) in columns {
         let _ = write!(head, " {title} |");
     }
-    head.push_str(" damage % min to max |");
+    if damage_range {
+        head.push_str(" damage % min to max |");
+    }
     let _ = writeln!(s, "{head}");
-    let rule: String = head
-        .matches('|')
-        .skip(1)
-        .map(|_| " --- |")
-        .fold(String::from("|"), |acc, c| acc + c);
-    let _ = writeln!(s, "{rule}");
+    let cells = head.matches('|').count() - 1;
+    let _ = writeln!(s, "|{}", " --- |".repeat(cells));
     for g in groups {
         let mut row = format!("| {} |", g.config);
         if with_variants {
@@ -522,22 +612,23 @@ fn summary_markdown(groups: &[Group], with_variants: bool, name: &str) -> String
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        let failed = if g.failed > 0 {
-            format!(" ({} failed)", g.failed)
+        let failed = if g.not_completed > 0 {
+            format!(" ({} not completed)", g.not_completed)
         } else {
             String::new()
         };
         let _ = write!(row, " {} | {seeds}{failed} |", scale_name(g.strength_scale));
-        for (_, key) in &columns {
+        for (_, key) in columns {
             let m = at(key);
             let _ = write!(row, " {} |", cell(g.stats[m].as_ref(), &METRICS[m]));
         }
-        let damage = at("damage_percent");
-        match &g.stats[damage] {
-            Some(d) => {
-                let _ = write!(row, " {:.1} to {:.1} |", d.min, d.max);
+        if damage_range {
+            match &g.stats[at("damage_percent")] {
+                Some(d) => {
+                    let _ = write!(row, " {:.1} to {:.1} |", d.min, d.max);
+                }
+                None => row.push_str(" - |"),
             }
-            None => row.push_str(" - |"),
         }
         let _ = writeln!(s, "{row}");
     }
