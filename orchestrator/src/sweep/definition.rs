@@ -388,6 +388,11 @@ mod tests {
             "[run]\nname = \"a\"\nseed = 10\n[dem]\nstrength_scale = 0.5\n[network]\nboundary_layer_packing = \"bl.csv\"\n",
         );
         write(&dir.join("cfg"), "bl.csv", "id,x,y,z,radius\n");
+        write(
+            &dir.join("cfg"),
+            "given.toml",
+            "[run]\nname = \"given\"\npacking = \"bl.csv\"\n",
+        );
         dir
     }
 
@@ -449,6 +454,7 @@ mod tests {
             ("configs = [\"cfg/a.toml\", \"cfg/a.toml\"]\n", "configs"),
             ("configs = [\"cfg/a.toml\"]\n[overrides]\ndem = { unbalanced_force_tolerance = -1.0 }\n", "unbalanced_force_tolerance"),
             ("configs = [\"cfg/a.toml\"]\nsede_count = 2\n", "sede_count"),
+            ("configs = [\"cfg/given.toml\"]\nseed_count = 2\n", "[run] packing"),
         ] {
             let path = write(&dir, "s.toml", text);
             let e = crate::error_chain(&Sweep::read(&path).unwrap_err());
