@@ -471,4 +471,59 @@ mod tests {
         assert_eq!(scale_name(2.5e-4), "2.5e-4");
         assert_ne!(scale_name(0.1 + 0.2), scale_name(0.3));
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(200))]
+        /// Any sweep file built from the format's pieces, valid or not, and any stray text is
+        /// read without a panic; an accepted one has configs x variants x seeds x scales cases,
+        /// each with its own directory inside the sweep's.
+        #[test]
+        fn any_sweep_file_is_read_or_refused_and_accepted_ones_expand_fully(
+            pieces in proptest::collection::vec(
+                proptest::prop_oneof![
+                    proptest::strategy::Just("configs = [\"cfg/a.toml\"]\n".to_string()),
+                    proptest::strategy::Just("configs = [\"cfg/a.toml\", \"cfg/given.toml\"]\n".to_string()),
+                    proptest::strategy::Just("configs = []\n".to_string()),
+                    proptest::strategy::Just("seed_count = 2\n".to_string()),
+                    proptest::strategy::Just("seed_count = 0\n".to_string()),
+                    proptest::strategy::Just("seeds = [1, 5]\n".to_string()),
+                    proptest::strategy::Just("strength_scales = [1e-3, 2e-3]\n".to_string()),
+                    proptest::strategy::Just("strength_scales = [-1.0]\n".to_string()),
+                    proptest::strategy::Just("strength_scales = [nan]\n".to_string()),
+                    proptest::strategy::Just("[overrides]\ncoupling = { max_steps = 3 }\n".to_string()),
+                    proptest::strategy::Just("[overrides]\nrun = { seed = 3 }\n".to_string()),
+                    proptest::strategy::Just("[[variants]]\nname = \"v1\"\n".to_string()),
+                    proptest::strategy::Just("[[variants]]\nname = \"..\"\n".to_string()),
+                    "[ -~]{0,12}\n",
+                ],
+                0..8,
+            )
+        ) {
+            let dir = scratch(&format!("prop-{}", pieces.len()));
+            let path = write(&dir, "sweep.toml", &pieces.concat());
+            if let Ok(sweep) = Sweep::read(&path) {
+                let configs: std::collections::BTreeSet<&str> =
+                    sweep.cases.iter().map(|c| c.config.as_str()).collect();
+                let seeds: std::collections::BTreeSet<(&str, u64)> =
+                    sweep.cases.iter().map(|c| (c.config.as_str(), c.seed)).collect();
+                // A case's strength scale is the config's times the swept one: count per config.
+                let scales: std::collections::BTreeSet<(&str, u64)> = sweep
+                    .cases
+                    .iter()
+                    .map(|c| (c.config.as_str(), c.strength_scale.to_bits()))
+                    .collect();
+                let n = configs.len().max(1);
+                proptest::prop_assert_eq!(seeds.len() % n, 0);
+                proptest::prop_assert_eq!(scales.len() % n, 0);
+                proptest::prop_assert_eq!(
+                    sweep.cases.len(),
+                    configs.len() * sweep.variants.len().max(1) * (seeds.len() / n) * (scales.len() / n)
+                );
+                let dirs: std::collections::BTreeSet<&PathBuf> =
+                    sweep.cases.iter().map(|c| &c.dir).collect();
+                proptest::prop_assert_eq!(dirs.len(), sweep.cases.len(), "one directory per case");
+            }
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
 }
