@@ -39,7 +39,9 @@
 //! assert!(side.dryer().saturation() < 1.0);
 //! ```
 
-use crate::drying::{from_pore_network, Dryer, DryingError, ProfileRecorder, Slices, StepRecord};
+use crate::drying::{
+    from_pore_network, Dryer, DryerState, DryingError, ProfileRecorder, Slices, StepRecord,
+};
 use crate::forces::{capillary_forces, CapillaryForces, ForceError, ForceOptions, ForceStatistics};
 use crate::network::update::UpdateError;
 use crate::network::PoreNetwork;
@@ -71,6 +73,13 @@ pub enum CouplingError {
     /// The liquid could not be carried over to the updated network.
     #[error("liquid state transfer to the updated network")]
     Transfer(#[source] DryingError),
+    /// Draining again to a checkpoint's step did not reproduce its state (another network,
+    /// config or build).
+    #[error("drained again to drying step {steps}, the state differs from the checkpoint's")]
+    ResumeDiverged {
+        /// The checkpoint's drying step.
+        steps: usize,
+    },
     /// The DEM's positions do not have three values per particle.
     #[error("{got} position values for {particles} particles (expected 3 per particle)")]
     PositionCount {
@@ -88,6 +97,15 @@ pub struct StepForces {
     pub forces: CapillaryForces,
     /// Statistics of the main spheres' force magnitudes.
     pub statistics: ForceStatistics,
+}
+
+/// What [`PnmSide::resume`] continues from (checkpoints, docs/restart.md): the dryer's state
+/// and the profiles recorded so far. The network is not in it: it is built again from the
+/// packing, which the checkpoint's digest pins.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PnmSideState {
+    dryer: DryerState,
+    profiles: ProfileRecorder,
 }
 
 /// The PNM side of a coupled run (see the module documentation).
@@ -128,6 +146,49 @@ impl PnmSide {
             largest_displacement: 0.0,
             follow: None,
         })
+    }
+
+    /// The state to continue from; `None` where it is not supported: two-way coupling (the
+    /// followed network is not part of the state yet) and the approximate drying mode.
+    pub fn checkpoint(&self) -> Option<PnmSideState> {
+        if self.follow.is_some() {
+            return None;
+        }
+        Some(PnmSideState {
+            dryer: self.dryer.checkpoint()?,
+            profiles: self.profiles.clone(),
+        })
+    }
+
+    /// Whether [`PnmSide::checkpoint`] is supported with this drying configuration and
+    /// coupling (`two_way`), known before the run starts.
+    pub fn can_checkpoint(drying: &DryingConfig, two_way: bool) -> bool {
+        !two_way && drying.mode == run_config::DryingMode::Exact
+    }
+
+    /// The side of `network` (as built for [`PnmSide::new`]) continuing from `saved`: a new
+    /// side drained pore by pore to the saved drying step (the drying is deterministic, and
+    /// the grouping of steps into coupling steps does not change it), then checked against
+    /// `saved` bit for bit. Re-draining rather than loading the vapour solver keeps its
+    /// bordered factor exactly as in the uninterrupted run (docs/restart.md); it costs the
+    /// drying alone, without forces, frames or exchange.
+    pub fn resume(
+        network: PoreNetwork,
+        drying: &DryingConfig,
+        options: ForceOptions,
+        saved: &PnmSideState,
+    ) -> Result<Self, CouplingError> {
+        let mut side = Self::new(network, drying, options).map_err(CouplingError::Transfer)?;
+        let target = saved.dryer.steps();
+        while side.dryer.steps() < target {
+            if side.drain(0.0)?.is_empty() {
+                break;
+            }
+        }
+        if side.checkpoint().as_ref() != Some(saved) {
+            return Err(CouplingError::ResumeDiverged { steps: target });
+        }
+        Ok(side)
     }
 
     /// Takes the DEM's positions `[x0, y0, z0, x1, ...]` (m) of the main spheres.
@@ -288,6 +349,51 @@ mod tests {
         let report = grouped.report(7, &grouped.forces().unwrap());
         assert_eq!((report.coupling_step, report.finished), (7, 1));
         assert_eq!(report.drying_step as usize, one_by_one.len());
+    }
+
+    /// A side resumed from a checkpoint continues bit for bit like the side it was taken
+    /// from: same drying steps, profiles, forces, reports, at every point of a whole run.
+    #[test]
+    fn a_resumed_side_continues_bit_for_bit() {
+        let packing = relaxed_random_packing(30, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000);
+        let build = || PoreNetwork::build(&packing, &NetworkConfig::default(), None).unwrap();
+        let cfg = DryingConfig::default();
+        let mut original = side();
+        let mut resumed_at = 0;
+        while !original.dryer().is_dry() {
+            let saved = original.checkpoint().expect("one-way exact mode checkpoints");
+            let bytes = bincode::serde::encode_to_vec(&saved, bincode::config::standard()).unwrap();
+            let (back, _): (PnmSideState, _) =
+                bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
+            assert_eq!(back, saved);
+            let mut copy = PnmSide::resume(build(), &cfg, ForceOptions::default(), &back).unwrap();
+            assert_eq!(copy.forces().unwrap(), original.forces().unwrap());
+            // Both go on for a few steps (to the end for the last copies).
+            for _ in 0..5 {
+                let (a, b) = (original.drain(0.0).unwrap(), copy.drain(0.0).unwrap());
+                assert_eq!(a, b, "after resuming at drying step {resumed_at}");
+                let (fa, fb) = (original.forces().unwrap(), copy.forces().unwrap());
+                assert_eq!(fa, fb);
+                assert_eq!(original.report(1, &fa), copy.report(1, &fb));
+                assert_eq!(
+                    original.dryer().liquid_volumes(),
+                    copy.dryer().liquid_volumes()
+                );
+                assert_eq!(original.checkpoint(), copy.checkpoint());
+            }
+            assert_eq!(original.profiles().profiles, copy.profiles().profiles);
+            resumed_at = original.dryer().steps();
+        }
+        assert!(resumed_at > 10, "the run had {resumed_at} steps");
+        // Approximate mode and two-way following are refused, not half saved.
+        assert!(!PnmSide::can_checkpoint(&cfg, true));
+        // A state the drying does not reach again is refused.
+        let mut fresh = side();
+        fresh.drain(0.0).unwrap();
+        let mut wrong = fresh.checkpoint().unwrap();
+        wrong.profiles = ProfileRecorder::new(vec![0.5]);
+        let err = PnmSide::resume(build(), &cfg, ForceOptions::default(), &wrong).err();
+        assert!(matches!(err, Some(CouplingError::ResumeDiverged { steps: 1 })));
     }
 
     #[test]

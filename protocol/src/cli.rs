@@ -26,6 +26,10 @@ pub struct ServeArgs {
     /// Directory for this peer's own files (logs, intermediate results).
     #[arg(long)]
     pub work_dir: PathBuf,
+    /// Continue a run from this checkpoint state file (PROTOCOL.md section 12); only given to
+    /// a peer that announced the checkpoint capability.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
 }
 
 /// What a peer of your own loads before it connects: the protocol's sections of the config
@@ -48,7 +52,8 @@ impl ServeArgs {
     }
 
     /// The connection settings for a peer with `bond_count` bonds that loaded `packing` and
-    /// the `[coupling]` section `coupling`.
+    /// the `[coupling]` section `coupling`: no capabilities, first step 0 (set
+    /// [`PeerSetup::capabilities`] and [`PeerSetup::first_step`] for checkpoints).
     pub fn peer_setup(
         &self,
         coupling: &CouplingConfig,
@@ -65,6 +70,8 @@ impl ServeArgs {
             // The orchestrator enforces the step timeout; a peer only gives up when the whole
             // run has clearly stalled.
             idle_timeout: Duration::from_secs_f64(coupling.step_timeout_s * IDLE_FACTOR),
+            capabilities: 0,
+            first_step: 0,
         })
     }
 }

@@ -21,7 +21,7 @@ use crate::config::OutputConfig;
 /// let frame: Vec<bool> = [1.0, 0.95, 0.9, 0.85, 0.62, 0.0].iter().map(|&s| frames.is_frame(s)).collect();
 /// assert_eq!(frame, [true, false, true, false, true, true]);
 /// ```
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameSchedule {
     enabled: bool,
     interval: f64,

@@ -7,14 +7,14 @@
 //! use protocol::messages::{Hello, Role, PROTOCOL_VERSION, UNITS_SI};
 //! let hello = |role: Role, bonds| Hello {
 //!     protocol_version: PROTOCOL_VERSION, role: role as u32, process_id: 1, coupling_mode: 1,
-//!     particle_count: 100, packing_digest: 42, bond_count: bonds, units: UNITS_SI, reserved: 0,
+//!     particle_count: 100, packing_digest: 42, bond_count: bonds, units: UNITS_SI, capabilities: 0,
 //! };
 //! let ok = check(&hello(Role::Pnm, 0), &hello(Role::Dem, 250), 1, 42).unwrap();
-//! assert_eq!(ok, Accepted { particle_count: 100, bond_count: 250, coupling_mode: 1 });
+//! assert_eq!(ok, Accepted { particle_count: 100, bond_count: 250, coupling_mode: 1, checkpoints: false });
 //! ```
 
 use crate::error::ProtocolError;
-use crate::messages::{Hello, Role, PROTOCOL_VERSION, UNITS_SI};
+use crate::messages::{Hello, Role, CAPABILITY_CHECKPOINT, PROTOCOL_VERSION, UNITS_SI};
 
 /// What the run proceeds with after a successful handshake.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,6 +25,9 @@ pub struct Accepted {
     pub bond_count: u64,
     /// Coupling mode on the wire (1 one-way, 2 two-way).
     pub coupling_mode: u32,
+    /// Both peers announced [`crate::messages::CAPABILITY_CHECKPOINT`]: the run can be
+    /// checkpointed and resumed.
+    pub checkpoints: bool,
 }
 
 fn check_one(hello: &Hello, role: Role, coupling_mode: u32) -> Result<(), ProtocolError> {
@@ -100,6 +103,9 @@ pub fn check(
         particle_count: pnm.particle_count,
         bond_count: dem.bond_count,
         coupling_mode,
+        checkpoints: [pnm, dem]
+            .iter()
+            .all(|h| h.capabilities & CAPABILITY_CHECKPOINT != 0),
     })
 }
 
@@ -117,7 +123,7 @@ mod tests {
             packing_digest: 99,
             bond_count: 0,
             units: UNITS_SI,
-            reserved: 0,
+            capabilities: 0,
         }
     }
 

@@ -15,8 +15,15 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the message layouts, value sets and exchange order described in PROTOCOL.md.
-/// Version 3 added [`BreakMode::Unknown`] (a value-set change; no layout changed).
-pub const PROTOCOL_VERSION: u32 = 3;
+/// Version 3 added [`BreakMode::Unknown`] (a value-set change; no layout changed). Version 4
+/// added checkpoints: [`Command::Checkpoint`], [`Hello::capabilities`] (was `reserved`, 0),
+/// [`Ready::acknowledges`] (was `reserved`, 0) and the first step in `Control{Start}`; no
+/// layout changed.
+pub const PROTOCOL_VERSION: u32 = 4;
+
+/// Bit of [`Hello::capabilities`]: the peer writes its state on [`Command::Checkpoint`] and
+/// resumes from it with `serve --resume FILE` (PROTOCOL.md section 12).
+pub const CAPABILITY_CHECKPOINT: u32 = 1;
 
 /// Unit system tag carried in [`Hello::units`]: metres, kilograms, seconds, newtons.
 pub const UNITS_SI: u32 = 0x0000_5349; // "SI"
@@ -77,8 +84,9 @@ pub struct Hello {
     pub bond_count: u64,
     /// [`UNITS_SI`].
     pub units: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// Bit set of what the peer supports beyond the exchange: [`CAPABILITY_CHECKPOINT`];
+    /// 0 for a peer that supports nothing optional (protocol version 4; `reserved` before).
+    pub capabilities: u32,
 }
 
 /// Commands from the orchestrator to both peers.
@@ -91,6 +99,9 @@ pub enum Command {
     Step = 2,
     /// End the run: release everything and exit 0.
     Stop = 3,
+    /// Write your state after `coupling_step` completed steps and answer [`Ready`] with
+    /// `acknowledges = 4` (only sent to peers with [`CAPABILITY_CHECKPOINT`]; version 4).
+    Checkpoint = 4,
 }
 
 /// Orchestrator -> peers, on the `control` service.
@@ -102,7 +113,8 @@ pub struct Control {
     pub command: u32,
     /// Coupling mode accepted for the run (1 one-way, 2 two-way).
     pub coupling_mode: u32,
-    /// Step the command refers to (Step), or the number of steps done (Stop).
+    /// Step the command refers to (Step), the number of steps done (Stop, Checkpoint), or the
+    /// first step the run computes (Start: 0, or the checkpoint's step on a resumed run).
     pub coupling_step: u64,
     /// Accepted particle count N (Start).
     pub particle_count: u64,
@@ -117,20 +129,23 @@ impl Control {
             1 => Some(Command::Start),
             2 => Some(Command::Step),
             3 => Some(Command::Stop),
+            4 => Some(Command::Checkpoint),
             _ => None,
         }
     }
 }
 
-/// Peer -> orchestrator on the `ready` service after the data ports exist.
+/// Peer -> orchestrator on the `ready` service after the data ports exist, and again after
+/// each checkpoint the peer wrote.
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("drysim.Ready")]
 pub struct Ready {
     /// [`Role`] as `u32`.
     pub role: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// The [`Command`] answered: 1 (or 0) Start, 4 Checkpoint (the state file is written
+    /// and synced). Protocol version 4; `reserved` (0) before.
+    pub acknowledges: u32,
 }
 
 /// User header of the `forces` service (PNM -> DEM). Payload: `[f64]` of length 3N,
@@ -164,7 +179,9 @@ pub struct PositionHeader {
 }
 
 /// PNM -> orchestrator on `pnm-report`, once per coupling step after the forces are sent.
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[repr(C)]
 #[type_name("drysim.PnmReport")]
 pub struct PnmReport {
@@ -221,7 +238,7 @@ pub struct DemReportHeader {
 }
 
 /// How a bond broke.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[repr(u32)]
 pub enum BreakMode {
     /// Mode 1: normal stretch beyond F_n,max / k_n.

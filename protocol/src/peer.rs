@@ -47,6 +47,12 @@ pub struct PeerSetup {
     pub startup_timeout: Duration,
     /// How long to wait for any single message once running.
     pub idle_timeout: Duration,
+    /// [`Hello::capabilities`]: [`CAPABILITY_CHECKPOINT`] for a peer that writes its state on
+    /// [`Command::Checkpoint`].
+    pub capabilities: u32,
+    /// The first coupling step this peer computes: 0, or the step of the checkpoint it
+    /// resumed from (checked against `Control{Start}.coupling_step`).
+    pub first_step: u64,
 }
 
 impl PeerSetup {
@@ -62,7 +68,7 @@ impl PeerSetup {
             packing_digest: self.packing_digest,
             bond_count: self.bond_count,
             units: UNITS_SI,
-            reserved: 0,
+            capabilities: self.capabilities,
         }
     }
 }
@@ -113,6 +119,13 @@ impl Link {
             start.particle_count,
             link.setup.particle_count,
         )?;
+        validate::field(
+            "control",
+            0,
+            "coupling_step (first step)",
+            start.coupling_step,
+            link.setup.first_step,
+        )?;
         link.accepted = start;
         Ok(link)
     }
@@ -140,10 +153,21 @@ impl Link {
             .message_sender::<Ready>(Channel::Ready, &[Process::Orchestrator])?;
         ready.send(Ready {
             role: role as u32,
-            reserved: 0,
+            acknowledges: Command::Start as u32,
         })?;
         self.ready = Some(ready);
         Ok(())
+    }
+
+    /// Answers a Checkpoint command: the state file is written.
+    fn checkpoint_written(&self, role: Role) -> Result<(), ProtocolError> {
+        let Some(ready) = &self.ready else {
+            return Err(ProtocolError::OutOfTurn("checkpoint answered before Ready"));
+        };
+        ready.send(Ready {
+            role: role as u32,
+            acknowledges: Command::Checkpoint as u32,
+        })
     }
 
     fn particles(&self) -> u64 {
@@ -160,6 +184,8 @@ impl Link {
 pub enum PnmCommand {
     /// Compute and send coupling step `n`.
     Step(u64),
+    /// Write the state after `n` completed steps, then [`PnmPeer::checkpoint_written`].
+    Checkpoint(u64),
     /// End the run.
     Stop,
 }
@@ -205,12 +231,13 @@ impl PnmPeer {
             None
         };
         link.ready(Role::Pnm)?;
+        let next_step = link.setup.first_step;
         Ok(Self {
             link,
             forces,
             report,
             positions,
-            next_step: 0,
+            next_step,
         })
     }
 
@@ -236,11 +263,21 @@ impl PnmPeer {
                 Ok(PnmCommand::Step(control.coupling_step))
             }
             Some(Command::Stop) => Ok(PnmCommand::Stop),
+            Some(Command::Checkpoint) => {
+                validate::step("control", control.coupling_step, self.next_step)?;
+                Ok(PnmCommand::Checkpoint(control.coupling_step))
+            }
             _ => Err(ProtocolError::UnexpectedCommand {
-                expected: "Step or Stop",
+                expected: "Step, Checkpoint or Stop",
                 found: control.command,
             }),
         }
+    }
+
+    /// Tells the orchestrator that the state of the checkpoint asked for is written and
+    /// synced.
+    pub fn checkpoint_written(&self) -> Result<(), ProtocolError> {
+        self.link.checkpoint_written(Role::Pnm)
     }
 
     /// Two-way only: the DEM positions answering the previous coupling step.
@@ -304,6 +341,8 @@ impl PnmPeer {
 pub enum DemEvent {
     /// Forces of the next coupling step, validated.
     Forces(Vectors<ForceHeader>),
+    /// Write the state after `n` completed steps, then [`DemPeer::checkpoint_written`].
+    Checkpoint(u64),
     /// End of the run.
     Stop,
 }
@@ -340,12 +379,13 @@ impl DemPeer {
             &[Process::Orchestrator],
         )?;
         link.ready(Role::Dem)?;
+        let next_step = link.setup.first_step;
         Ok(Self {
             link,
             forces,
             positions,
             report,
-            next_step: 0,
+            next_step,
         })
     }
 
@@ -372,10 +412,15 @@ impl DemPeer {
                 if let Some(sample) = forces.try_receive()? {
                     return Ok(Some(DemEvent::Forces(Vectors { sample })));
                 }
-                // Step commands are for the PNM; only Stop matters here.
+                // Step commands are for the PNM; only Stop and Checkpoint matter here.
                 while let Some(control) = link.control.try_receive()? {
-                    if control.command() == Some(Command::Stop) {
-                        return Ok(Some(DemEvent::Stop));
+                    match control.command() {
+                        Some(Command::Stop) => return Ok(Some(DemEvent::Stop)),
+                        Some(Command::Checkpoint) => {
+                            validate::step("control", control.coupling_step, expected)?;
+                            return Ok(Some(DemEvent::Checkpoint(control.coupling_step)));
+                        }
+                        _ => {}
                     }
                 }
                 Ok(None)
@@ -388,6 +433,12 @@ impl DemPeer {
             validate::vector_message("forces", expected, n, wire, forces.values())?;
         }
         Ok(event)
+    }
+
+    /// Tells the orchestrator that the state of the checkpoint asked for is written and
+    /// synced.
+    pub fn checkpoint_written(&self) -> Result<(), ProtocolError> {
+        self.link.checkpoint_written(Role::Dem)
     }
 
     /// Two-way only: sends the positions after relaxation, `[x0, y0, z0, x1, ...]` in metres

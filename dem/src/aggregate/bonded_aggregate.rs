@@ -45,7 +45,7 @@ pub struct RelaxOutcome {
 
 /// Bond statistics since [`BondedAggregate::new`] (model.md sec. 8). The coupled run's
 /// `damage.json` is built by the orchestrator from the DEM's reports, not from this.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BondDamage {
     /// Bonds made at construction.
     pub initiated: usize,
@@ -60,7 +60,7 @@ pub struct BondDamage {
 }
 
 /// One bond made by [`BondedAggregate::new`] and what became of it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct BondStatus {
     /// Its two particles, lower id first.
     pub particles: [u32; 2],
@@ -70,7 +70,7 @@ pub struct BondStatus {
 
 /// What the relaxations since [`BondedAggregate::new`] did: how they ended and the held
 /// particles they met (largest counts of any call).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RelaxationSummary {
     /// Calls of [`BondedAggregate::relax`].
     pub relaxations: u64,
@@ -102,7 +102,7 @@ impl RelaxationSummary {
 
 /// A packing whose touching pairs are bonded, held by frictionless walls on the bottom and the
 /// four sides (top open), relaxed quasi-statically under one external force per particle.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct BondedAggregate {
     sim: Simulation,
     cfg: DemConfig,

@@ -22,7 +22,7 @@ pub fn wall_stiffness(young_modulus: f64, r: f64) -> f64 {
 }
 
 /// Strength of one bond, from the smaller radius (thesis Eq. 6.7-6.8, model.md sec. 7).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BondStrength {
     /// F_n,max = sigma_t pi min(R1, R2)^2 (N).
     pub tensile: f64,
@@ -50,7 +50,7 @@ impl BondStrength {
 }
 
 /// Index of a bond in the order the bonds were made (0, 1, ...).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
 pub struct BondId(pub u32);
 
 impl BondId {
@@ -61,7 +61,7 @@ impl BondId {
 }
 
 /// An intact bond.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Bond {
     /// Its id.
     pub id: BondId,
@@ -70,7 +70,7 @@ pub struct Bond {
 }
 
 /// State an interaction carries from step to step.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PairState {
     /// Shear force on j (N), kept in the current tangent plane.
     pub shear: Vector3<f64>,
@@ -117,7 +117,7 @@ pub struct PairInput {
 /// A bond failure as the pair law sees it (reported by [`PairState::update`]): how and under
 /// which forces. Mode 1 ([`BreakMode::Tension`]): the tensile normal force reached F_n,max;
 /// mode 2 ([`BreakMode::Shear`]): the shear force reached F_s,max = c A + F_n tan(phi).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Breakage {
     /// Failure mode.
     pub mode: BreakMode,

@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 /// every wall the particles whose surface was within `skin` of it. The list stays valid while
 /// every particle has moved (plus grown) by less than skin / 2 minus the largest wall shift
 /// since the build.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct NeighbourList {
     skin: f64,
     ref_pos: Vec<Vector3<f64>>,

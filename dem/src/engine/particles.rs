@@ -5,7 +5,7 @@ use nalgebra::Vector3;
 use run_config::DemConfig;
 
 /// How masses and the stable time step follow from the radii ([`Particles::set_masses`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Inertia {
     /// Solid density rho (kg/m^3).
     pub density: f64,
@@ -27,7 +27,7 @@ impl Inertia {
 }
 
 /// Spheres with translational and rotational state. Inertial masses may be density-scaled.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct Particles {
     /// Centres (m).
     pub pos: Vec<Vector3<f64>>,

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 use run_config::DemConfig;
 
 /// Material constants of the contact law.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Material {
     /// Elastic modulus E (Pa).
     pub young_modulus: f64,
@@ -31,7 +31,7 @@ impl Material {
 }
 
 /// A pair of particles in the neighbour list, with its carried state.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Interaction {
     /// Lower particle id.
     pub i: u32,
@@ -45,7 +45,7 @@ pub struct Interaction {
 }
 
 /// A bond that failed: which, where, when and how.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BrokenBond {
     /// The bond.
     pub bond: BondId,
@@ -80,7 +80,7 @@ pub struct StepStats {
 }
 
 /// Spheres, walls and their interactions, advanced by explicit steps.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Simulation {
     /// Particle state.
     pub particles: Particles,
@@ -117,7 +117,7 @@ pub struct Simulation {
 }
 
 /// Unit normal and centre distance of a pair that touches or is bonded, in this step.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 struct PairGeometry {
     normal: Vector3<f64>,
     distance: f64,

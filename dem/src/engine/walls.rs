@@ -1,7 +1,7 @@
 //! Rigid frictionless planar walls normal to the coordinate axes.
 
 /// One axis-aligned plane. Spheres on its inner side are pushed back with k = 2 E R.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Wall {
     /// 0 = x, 1 = y, 2 = z.
     pub axis: usize,
@@ -16,7 +16,7 @@ pub struct Wall {
 }
 
 /// The walls of a box; any subset of the six faces.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Walls {
     /// The walls.
     pub list: Vec<Wall>,

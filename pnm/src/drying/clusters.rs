@@ -137,6 +137,17 @@ impl Clusters {
         }
     }
 
+    /// The running books a rebuild from labels would not reproduce bit for bit: the volume of
+    /// every slot (`None` when free) and the free labels in reuse order.
+    pub(crate) fn books(&self) -> (Vec<Option<f64>>, &[ClusterId]) {
+        let volumes = self
+            .slots
+            .iter()
+            .map(|s| s.as_ref().map(|c| c.volume))
+            .collect();
+        (volumes, &self.free)
+    }
+
     fn new_cluster(&mut self) -> ClusterId {
         self.alive += 1;
         if let Some(c) = self.free.pop() {

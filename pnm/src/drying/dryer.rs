@@ -10,7 +10,7 @@ use run_config::DryingConfig;
 use std::borrow::Cow;
 
 /// Liquid content of a pore.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum PoreState {
     /// Main pore full of liquid.
     Full,
@@ -53,6 +53,36 @@ pub enum DryingError {
     /// The linear solver failed.
     #[error(transparent)]
     Diffusion(#[from] DiffusionError),
+}
+
+/// The liquid state of a dryer in exact mode and its running books (liquid total, cluster
+/// volumes, free labels, time, masses), as they are: what a checkpoint records and a resumed
+/// run is checked against bit for bit (docs/restart.md). The vapour solver's factor and
+/// border are not in it: a fresh factorisation would round differently from the bordered
+/// updates, so a resumed PNM drains again to the checkpoint's step instead.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DryerState {
+    state: Vec<PoreState>,
+    liquid: Vec<f64>,
+    /// Cluster label of every pore (`None` for gas).
+    labels: Vec<Option<u32>>,
+    /// Liquid volume of every cluster slot (`None` for a free slot), m3.
+    cluster_volumes: Vec<Option<f64>>,
+    /// Free cluster labels, in the order they are reused (last first).
+    free: Vec<u32>,
+    liquid_total: f64,
+    time: f64,
+    steps: usize,
+    evaporated_mass: f64,
+    initial_volume: f64,
+    adjustment_mass: f64,
+}
+
+impl DryerState {
+    /// Drying steps done (pores emptied).
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
 }
 
 /// Derived physical constants of a run.
@@ -339,6 +369,33 @@ impl Dryer {
             this.events = Some(events);
         }
         Ok(this)
+    }
+
+    /// The state and books ([`DryerState`]). Exact mode only: `None` in the approximate mode,
+    /// whose emptying-time schedule is not part of the state.
+    pub fn checkpoint(&self) -> Option<DryerState> {
+        if self.events.is_some() {
+            return None;
+        }
+        let (cluster_volumes, free) = self.clusters.books();
+        Some(DryerState {
+            state: self.state.clone(),
+            liquid: self.liquid.clone(),
+            labels: self
+                .clusters
+                .labels()
+                .iter()
+                .map(|c| c.map(|c| c.index() as u32))
+                .collect(),
+            cluster_volumes,
+            free: free.iter().map(|c| c.index() as u32).collect(),
+            liquid_total: self.liquid_total,
+            time: self.time,
+            steps: self.steps,
+            evaporated_mass: self.evaporated_mass,
+            initial_volume: self.initial_volume,
+            adjustment_mass: self.adjustment_mass,
+        })
     }
 
     /// E_c of every cluster from the current vapour field: sum over meniscus throats (liquid pore

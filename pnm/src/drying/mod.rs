@@ -39,7 +39,9 @@ pub mod synthetic;
 pub mod transfer;
 
 pub use diffusion::{DiffusionError, SolverStats};
-pub use dryer::{throat_conductances, Dryer, DryingConstants, DryingError, PoreState, StepRecord};
+pub use dryer::{
+    throat_conductances, Dryer, DryerState, DryingConstants, DryingError, PoreState, StepRecord,
+};
 pub use from_network::{from_pore_network, negative_void_pores};
 pub use network::{
     DryingNetwork, DryingPore, DryingThroat, InvalidNetwork, Region, ThroatQuantity,

@@ -79,7 +79,7 @@ impl Slices {
 }
 
 /// A saturation profile taken when the network saturation first fell to a target.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Profile {
     /// Target network saturation (0.9, 0.8, ...).
     pub target: f64,
@@ -92,7 +92,7 @@ pub struct Profile {
 }
 
 /// Records profiles at saturation targets as the run passes them.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ProfileRecorder {
     targets: Vec<f64>,
     next: usize,
