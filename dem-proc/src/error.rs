@@ -38,6 +38,15 @@ pub enum Error {
     /// The exchange with the other processes failed.
     #[error(transparent)]
     Protocol(#[from] ProtocolError),
+    /// A checkpoint state file was refused or could not be written (docs/restart.md).
+    #[error("checkpoint {}", path.display())]
+    Checkpoint {
+        /// The state file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: protocol::checkpoint::CheckpointError,
+    },
     /// A result file could not be written.
     #[error("cannot write {}", path.display())]
     Write {
@@ -59,7 +68,12 @@ impl Error {
             Self::Bonding(_) => exit_code::INPUT,
             Self::Exchange { .. } => exit_code::PROTOCOL,
             Self::Protocol(e) => e.exit_code(),
-            Self::Write { .. } => exit_code::FAILURE,
+            Self::Checkpoint {
+                source: protocol::checkpoint::CheckpointError::Io { .. },
+                ..
+            }
+            | Self::Write { .. } => exit_code::FAILURE,
+            Self::Checkpoint { .. } => exit_code::INPUT,
         }
     }
 

@@ -8,53 +8,107 @@
 //! directory: every bond made, as a line between the current particle centres, with its state.
 //! Time per stage goes to `timings.json` in the work directory (the orchestrator copies it
 //! into `run.json`).
+//!
+//! Checkpoints (PROTOCOL.md section 12, docs/restart.md): on `Checkpoint(k)` the whole
+//! aggregate (positions, velocities, bonds with their shear histories, contacts, neighbour
+//! list, convergence scale) and the frame schedule go into `checkpoint_<k>.state` in the work
+//! directory; `serve --resume FILE` starts from such a file instead of bonding the packing.
 
 use crate::error::Error;
 use dem::{BondedAggregate, RelaxOutcome};
 use output::{Counters, DataArray, PolyData};
+use protocol::checkpoint::{self, StateHeader};
 use protocol::cli::ServeArgs;
 use protocol::frames::{frame_file_name, FrameSchedule};
-use protocol::messages::{BondBreak, DemReportHeader, ForceHeader};
+use protocol::messages::{BondBreak, DemReportHeader, ForceHeader, Role, CAPABILITY_CHECKPOINT};
 use protocol::peer::{DemEvent, DemPeer};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The stages of `timings.json`. `exchange` includes waiting for the PNM's forces; `relax`
-/// includes setting them.
-const STAGES: [&str; 4] = ["bonding", "relax", "exchange", "output"];
+/// includes setting them; `checkpoint` is writing state files.
+const STAGES: [&str; 5] = ["bonding", "relax", "exchange", "output", "checkpoint"];
+
+/// What a checkpoint of dem-proc holds (bincode, in the payload of a state file).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct DemState {
+    aggregate: BondedAggregate,
+    frames: FrameSchedule,
+}
+
+/// The digests a state file of this run carries: of the `--config` file's bytes and of the
+/// packing.
+struct RunDigests {
+    config: u64,
+    packing: u64,
+}
 
 /// Serves one coupled run.
 pub fn run(args: &ServeArgs) -> Result<(), Error> {
     let mut timings = Counters::new(&STAGES);
     let inputs = run_config::load_serve_inputs(args)?;
-    let mut aggregate = timings
-        .time("bonding", || {
-            BondedAggregate::new(&inputs.packing, &inputs.config.dem)
-        })
-        .map_err(Error::Bonding)?;
+    let config_bytes = std::fs::read(&args.config).map_err(|source| Error::Write {
+        path: args.config.clone(),
+        source,
+    })?;
+    let digests = RunDigests {
+        config: checkpoint::digest(&config_bytes),
+        packing: inputs.packing.digest(),
+    };
+    let resumed = match &args.resume {
+        Some(path) => Some(read_state(path, &digests)?),
+        None => None,
+    };
+    let (first_step, mut aggregate, schedule) = match resumed {
+        Some((step, state)) => (step, state.aggregate, state.frames),
+        None => (
+            0,
+            timings
+                .time("bonding", || {
+                    BondedAggregate::new(&inputs.packing, &inputs.config.dem)
+                })
+                .map_err(Error::Bonding)?,
+            FrameSchedule::new(&inputs.config.output),
+        ),
+    };
     tracing::info!(
         particles = aggregate.particle_count(),
         bonds = aggregate.bond_count(),
         time_step_s = aggregate.time_step(),
         "bonded aggregate ready"
     );
-    let setup = args.peer_setup(
+    let mut setup = args.peer_setup(
         &inputs.config.coupling,
         &inputs.packing,
-        aggregate.bond_count() as u64,
+        aggregate.bonds_initiated() as u64,
     )?;
+    setup.capabilities = CAPABILITY_CHECKPOINT;
+    setup.first_step = first_step;
     let mut peer = DemPeer::connect(setup)?;
-    if peer.two_way() {
-        // The positions feed back into the pores: unbonded particles in contact move.
+    if peer.two_way() && first_step == 0 {
+        // The positions feed back into the pores: unbonded particles in contact move (a
+        // resumed aggregate has this in its state).
         aggregate.release_touching();
     }
     let mut frames = BondFrames {
-        schedule: FrameSchedule::new(&inputs.config.output),
+        schedule,
         dir: args.work_dir.clone(),
     };
     let mut steps = 0u64;
     loop {
-        let DemEvent::Forces(forces) = timings.time("exchange", || peer.next_forces())? else {
-            break;
+        let forces = match timings.time("exchange", || peer.next_forces())? {
+            DemEvent::Forces(forces) => forces,
+            DemEvent::Checkpoint(k) => {
+                let state = DemState {
+                    aggregate,
+                    frames: frames.schedule,
+                };
+                let path = args.work_dir.join(checkpoint::peer_file_name(k));
+                timings.time("checkpoint", || write_state(&path, k, &digests, &state))?;
+                (aggregate, frames.schedule) = (state.aggregate, state.frames);
+                peer.checkpoint_written()?;
+                continue;
+            }
+            DemEvent::Stop => break,
         };
         let step = timings.time("relax", || set_forces(&mut aggregate, forces))?;
         let outcome = timings.time("relax", || aggregate.relax());
@@ -81,6 +135,45 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         "run finished (held particles: no intact bond, capillary force not applied)"
     );
     Ok(())
+}
+
+/// Writes the state after `step` completed coupling steps ([`checkpoint::write`]: synced and
+/// renamed into place).
+fn write_state(path: &Path, step: u64, d: &RunDigests, state: &DemState) -> Result<(), Error> {
+    let err = |source| Error::Checkpoint {
+        path: path.to_path_buf(),
+        source,
+    };
+    let payload = bincode::serde::encode_to_vec(state, bincode::config::standard())
+        .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    let header = StateHeader::new(Role::Dem as u32, step, d.config, d.packing);
+    checkpoint::write(path, &header, &payload).map_err(err)
+}
+
+/// The state in `path`, checked against this run; with the number of steps it completed.
+fn read_state(path: &Path, d: &RunDigests) -> Result<(u64, DemState), Error> {
+    let err = |source| Error::Checkpoint {
+        path: path.to_path_buf(),
+        source,
+    };
+    let (header, payload) = checkpoint::read(path).map_err(err)?;
+    header
+        .check(
+            Role::Dem as u32,
+            header.coupling_step,
+            d.config,
+            d.packing,
+        )
+        .map_err(err)?;
+    let (state, _): (DemState, usize) =
+        bincode::serde::decode_from_slice(&payload, bincode::config::standard())
+            .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    tracing::info!(
+        steps = header.coupling_step,
+        file = %path.display(),
+        "resumed from a checkpoint"
+    );
+    Ok((header.coupling_step, state))
 }
 
 /// Sets the forces of one coupling step and releases their shared-memory sample before the

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import iceoryx2 as iox2
 import numpy as np
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 UNITS_SI = 0x5349
 ROLE_DEM = 2
 MODE_ONE_WAY, MODE_TWO_WAY = 1, 2

@@ -8,7 +8,7 @@ use run_config::DemConfig;
 use serde::Serialize;
 
 /// Damage after one coupling step, for the plot against saturation.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize)]
 pub struct DamagePoint {
     /// Broken bonds so far / bonds initiated, %.
     pub damage_percent: f64,
@@ -21,7 +21,7 @@ pub struct DamagePoint {
 }
 
 /// Running totals, written as `damage.json`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct DamageTotals {
     /// How the strengths relate to thesis Tab. 4.1 (`strength_scale` = 1 is Tab. 4.1).
     pub strengths: String,
@@ -69,7 +69,7 @@ pub struct DamageTotals {
 
 /// The totals of `pnm-proc`'s `network_updates.json` (two-way coupling, model.md section 9)
 /// that `damage.json` repeats; all zero when the network did not follow the particles.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct NetworkFollowing {
     /// Coupling steps whose DEM positions changed the network.
     pub updates: u64,

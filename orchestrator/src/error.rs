@@ -14,6 +14,8 @@ pub enum Stage {
     Startup,
     /// Inside the coupling loop.
     Step(u64),
+    /// Writing the checkpoint after this many steps.
+    Checkpoint(u64),
     /// After the loop.
     Shutdown,
 }
@@ -23,6 +25,7 @@ impl std::fmt::Display for Stage {
         match self {
             Self::Startup => write!(f, "start-up"),
             Self::Step(k) => write!(f, "coupling step {k}"),
+            Self::Checkpoint(k) => write!(f, "the checkpoint after {k} steps"),
             Self::Shutdown => write!(f, "shutdown"),
         }
     }
@@ -114,6 +117,50 @@ pub enum RunError {
     /// Ctrl-C or SIGTERM.
     #[error("interrupted during {0}")]
     Interrupted(Stage),
+    /// `--resume DIR`: the results directory has no complete checkpoint.
+    #[error("--resume {}: no complete checkpoint in {}/checkpoints (checkpoints need [output] checkpoint_every_steps or checkpoint_every_s and peers that support them)", .0.display(), .0.display())]
+    NoCheckpoint(PathBuf),
+    /// `--resume`: a checkpoint file was refused (truncated, corrupted, another version, not
+    /// of this run).
+    #[error("--resume: checkpoint file {} refused: {source}", path.display())]
+    CheckpointRefused {
+        /// The state file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: protocol::checkpoint::CheckpointError,
+    },
+    /// `--resume`: the configuration is not the one the checkpoint was taken with.
+    #[error("--resume: the configuration differs from the checkpoint's ({what}); a run continues only with the config it started with")]
+    ConfigChanged {
+        /// What differs.
+        what: String,
+    },
+    /// `--resume`: the packing file is not the one the checkpoint was taken with.
+    #[error("--resume: packing {} has digest {now:#018x}, the checkpoint was taken with {then:#018x}", path.display())]
+    PackingChanged {
+        /// The packing file.
+        path: PathBuf,
+        /// Its digest now.
+        now: u64,
+        /// The checkpoint's.
+        then: u64,
+    },
+    /// `--resume`: a peer of the run does not announce the checkpoint capability.
+    #[error("--resume: {process} does not support checkpoints (no checkpoint capability in its Hello); this run cannot be resumed")]
+    NoCheckpointSupport {
+        /// Which peer.
+        process: &'static str,
+    },
+    /// A checkpoint could not be written (the run goes on without it).
+    #[error("checkpoint after {step} steps not written: {source}")]
+    CheckpointWrite {
+        /// Steps completed.
+        step: u64,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 impl RunError {
@@ -136,6 +183,12 @@ impl RunError {
             } => exit_code::for_peer_exit(*code),
             Self::PeerDied { .. } => exit_code::PEER_FAILED,
             Self::Interrupted(_) => exit_code::INTERRUPTED,
+            Self::ConfigChanged { .. } => exit_code::CONFIG,
+            Self::NoCheckpoint(_) | Self::CheckpointRefused { .. } | Self::PackingChanged { .. } => {
+                exit_code::INPUT
+            }
+            Self::NoCheckpointSupport { .. } => exit_code::NOT_IMPLEMENTED,
+            Self::CheckpointWrite { .. } => exit_code::FAILURE,
         }
     }
 

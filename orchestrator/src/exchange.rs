@@ -47,6 +47,8 @@ pub struct Expected {
     pub coupling_mode: u32,
     /// Digest of the run's packing file.
     pub packing_digest: u64,
+    /// The first step of the run: 0, or the checkpoint's step (sent in Start).
+    pub first_step: u64,
 }
 
 /// Checks both children; the first one that ended becomes a [`RunError::PeerDied`].
@@ -137,6 +139,7 @@ impl Exchange {
         timeout: Duration,
         expected: Expected,
     ) -> Result<Coupling<'_>, RunError> {
+        let first_step = expected.first_step;
         let stage = Stage::Startup;
         let err = |e| RunError::protocol(e, stage);
         let mut pnm: Option<Hello> = None;
@@ -180,7 +183,8 @@ impl Exchange {
             .transport
             .slice_receiver::<BondBreak, DemReportHeader>(Channel::DemReport)
             .map_err(err)?;
-        self.send(Command::Start, 0, Some(&accepted)).map_err(err)?;
+        self.send(Command::Start, first_step, Some(&accepted))
+            .map_err(err)?;
         let mut ready = [false; 2];
         while !(ready[0] && ready[1]) {
             let remaining = deadline.saturating_duration_since(Instant::now());
@@ -231,6 +235,50 @@ impl Coupling<'_> {
     /// What both peers agreed on.
     pub fn accepted(&self) -> &Accepted {
         &self.accepted
+    }
+
+    /// Asks both peers for their state after `steps` completed steps and waits until both
+    /// said it is written (`Ready{acknowledges = Checkpoint}`).
+    pub fn checkpoint(
+        &self,
+        peers: &mut [Peer],
+        steps: u64,
+        timeout: Duration,
+    ) -> Result<(), RunError> {
+        let stage = Stage::Checkpoint(steps);
+        let exchange = self.exchange;
+        exchange
+            .send(Command::Checkpoint, steps, Some(&self.accepted))
+            .map_err(|e| RunError::protocol(e, stage))?;
+        let mut written = [false; 2];
+        while !(written[0] && written[1]) {
+            let what = || format!("both peers to write the checkpoint after {steps} steps");
+            let r = exchange.wait(peers, stage, timeout, &what, || exchange.ready.try_receive())?;
+            let slot = match Role::from_wire(r.role) {
+                Some(Role::Pnm) => 0,
+                Some(Role::Dem) => 1,
+                None => {
+                    return Err(RunError::protocol(
+                        ProtocolError::UnknownRole {
+                            channel: Channel::Ready.name(),
+                            role: r.role,
+                        },
+                        stage,
+                    ))
+                }
+            };
+            if r.acknowledges != Command::Checkpoint as u32 {
+                return Err(RunError::protocol(
+                    ProtocolError::UnexpectedCommand {
+                        expected: "Ready acknowledging Checkpoint (4)",
+                        found: r.acknowledges,
+                    },
+                    stage,
+                ));
+            }
+            written[slot] = true;
+        }
+        Ok(())
     }
 
     /// Runs coupling step `step`: sends Step, waits for the PNM report (stage `pnm` of

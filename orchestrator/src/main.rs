@@ -7,6 +7,7 @@
 //! peers), [`exchange`] (handshake and steps over the protocol), [`damage`] (`damage.json`),
 //! [`collect`] (the peers' outputs and `.pvd` series) and [`plots`].
 
+mod checkpoint;
 mod collect;
 mod damage;
 mod error;
@@ -50,14 +51,19 @@ struct Cli {
 enum Command {
     /// Run a coupled simulation.
     Run {
-        /// Run configuration (TOML); without it the built-in default runs.
+        /// Run configuration (TOML); without it the built-in default runs (with `--resume`:
+        /// the run's own `config.toml`; a config given must be the same).
         config: Option<PathBuf>,
         /// Results directory (default: `results/<name>-<UTC time>`).
-        #[arg(long)]
+        #[arg(long, conflicts_with = "resume")]
         out: Option<PathBuf>,
         /// Run id naming the shared-memory resources (default: `<name>-<pid>-<time>`).
         #[arg(long)]
         run_id: Option<String>,
+        /// Continue the run in this results directory from its newest checkpoint
+        /// (docs/restart.md).
+        #[arg(long, value_name = "DIR")]
+        resume: Option<PathBuf>,
     },
     /// Prints the summary of a finished (or stopped) run's results directory again.
     Summary {
@@ -68,12 +74,13 @@ enum Command {
 
 fn main() -> ExitCode {
     output::logging::init();
-    let (config, out, run_id) = match Cli::parse().command {
+    let (config, out, run_id, resume) = match Cli::parse().command {
         Command::Run {
             config,
             out,
             run_id,
-        } => (config, out, run_id),
+            resume,
+        } => (config, out, run_id, resume),
         Command::Summary { dir } => {
             return if print_summary(&dir) {
                 ExitCode::SUCCESS
@@ -82,7 +89,7 @@ fn main() -> ExitCode {
             };
         }
     };
-    let finished = request(config, out, run_id).and_then(|request| {
+    let finished = request(config, out, run_id, resume).and_then(|request| {
         let out = request.out.clone();
         run::run(request).map(|outcome| (outcome, out))
     });
@@ -144,7 +151,15 @@ fn request(
     config: Option<PathBuf>,
     out: Option<PathBuf>,
     run_id: Option<String>,
+    resume: Option<PathBuf>,
 ) -> Result<RunRequest, RunError> {
+    let config_given = config.is_some();
+    // Resuming without a config: the run's own (its relative paths were made absolute).
+    let config = match (&resume, config) {
+        (Some(dir), None) => Some(dir.join("config.toml")),
+        (_, config) => config,
+    };
+    let out = resume.clone().or(out);
     let (config_file, config_dir) = match &config {
         Some(path) => {
             let dir = path
@@ -179,6 +194,8 @@ fn request(
         inputs,
         out,
         run_id,
+        resume: resume.is_some(),
+        config_given,
     })
 }
 

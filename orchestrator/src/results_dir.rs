@@ -162,7 +162,7 @@ pub struct Results {
 }
 
 /// What the plots and the VTK series need of one coupling step.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize)]
 pub struct StepPoint {
     /// The PNM's report: step, drying time, saturation, force statistics (N).
     pub pnm: PnmReport,
@@ -185,6 +185,36 @@ impl Results {
     }
 
     /// The directory.
+    /// Continues the tables of a checkpointed run: each cut back to its length at the
+    /// checkpoint, with the history and damage totals of the checkpoint.
+    pub fn reopen(
+        dir: &Path,
+        offsets: &TableOffsets,
+        damage: DamageTotals,
+        history: Vec<StepPoint>,
+    ) -> Result<Self, RunError> {
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            steps: CsvTable::reopen(&dir.join("steps.csv"), offsets.steps)?,
+            forces: CsvTable::reopen(&dir.join("forces.csv"), offsets.forces)?,
+            bonds: CsvTable::reopen(&dir.join("bonds.csv"), offsets.bonds)?,
+            damage,
+            history,
+        })
+    }
+
+    /// The tables synced to disk, with their lengths (for a checkpoint).
+    pub fn sync_tables(&mut self) -> Result<TableOffsets, TableError> {
+        self.steps.sync()?;
+        self.forces.sync()?;
+        self.bonds.sync()?;
+        Ok(TableOffsets {
+            steps: self.steps.bytes_written(),
+            forces: self.forces.bytes_written(),
+            bonds: self.bonds.bytes_written(),
+        })
+    }
+
     pub fn dir(&self) -> &Path {
         &self.dir
     }
@@ -235,6 +265,17 @@ impl Results {
 }
 
 /// COV = SD / mean of the force magnitude over the loaded particles; 0 without any.
+/// Lengths in bytes of the three tables at a checkpoint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct TableOffsets {
+    /// `steps.csv`.
+    pub steps: u64,
+    /// `forces.csv`.
+    pub forces: u64,
+    /// `bonds.csv`.
+    pub bonds: u64,
+}
+
 pub fn force_cov(pnm: &PnmReport) -> f64 {
     if pnm.force_mean > 0.0 {
         pnm.force_sd / pnm.force_mean
@@ -308,6 +349,9 @@ pub struct RunSummary {
     pub commands: Vec<Vec<String>>,
     /// The configuration used (also in `config.toml`).
     pub config: toml::Table,
+    /// The steps of the checkpoint a resumed run continued from (`run --resume`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resumed_from_step: Option<u64>,
     /// Start time, seconds since the Unix epoch.
     pub started_unix_s: u64,
 }

@@ -42,6 +42,13 @@ pub struct RunRequest {
     pub out: PathBuf,
     /// Run id (names the shared-memory resources).
     pub run_id: RunId,
+    /// `--resume`: continue the run in `out` from its newest checkpoint; `config` is then
+    /// the config given on the command line (checked against the checkpoint's) or the run's
+    /// own `config.toml`.
+    pub resume: bool,
+    /// Whether `config` was given on the command line (else the built-in default, or with
+    /// `resume` the run's own).
+    pub config_given: bool,
 }
 
 /// How the run ended, for the exit code and the user.
@@ -61,8 +68,12 @@ struct Run<'a> {
     config_text: String,
     /// `config.toml` in the results directory.
     config_path: PathBuf,
-    /// Where relative program paths of `[processes]` are taken from.
-    config_dir: &'a Path,
+    /// Where relative program paths of `[processes]` are taken from (absolute).
+    config_dir: PathBuf,
+    /// Digest of `config.toml`'s bytes (checkpoints).
+    config_digest: u64,
+    /// A resumed run: the checkpoint it continues from.
+    resumed: Option<crate::checkpoint::Accepted>,
 }
 
 /// Runs the coupled simulation. Errors before `run.json` exists are returned as `Err`;
@@ -70,13 +81,18 @@ struct Run<'a> {
 pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
     let started = Instant::now();
     let mut timings = Counters::default();
-    let given = read_given_packing(&request)?;
-    let (mut results, run) = open_results(&request)?;
-    let (packing_path, packing) = match given {
-        Some(given) => given,
-        None => timings.time("packing", || {
-            generate_packing(&run.config_path, results.dir())
-        })?,
+    let (mut results, run, packing_path, packing) = if request.resume {
+        reopen_results(&request)?
+    } else {
+        let given = read_given_packing(&request)?;
+        let (results, run) = open_results(&request)?;
+        let (packing_path, packing) = match given {
+            Some(given) => given,
+            None => timings.time("packing", || {
+                generate_packing(&run.config_path, results.dir())
+            })?,
+        };
+        (results, run, packing_path, packing)
     };
     let mut summary = RunSummary {
         status: "running".into(),
@@ -95,6 +111,7 @@ pub fn run(request: RunRequest) -> Result<RunOutcome, RunError> {
         peer_timings: serde_json::Map::new(),
         network_updates: None,
         config: toml::from_str(&run.config_text).unwrap_or_default(),
+        resumed_from_step: run.resumed.as_ref().map(|r| r.state.steps),
         started_unix_s: SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_secs()),
@@ -190,11 +207,73 @@ fn open_results(request: &RunRequest) -> Result<(Results, Run<'_>), RunError> {
     let run = Run {
         id: &request.run_id,
         cfg,
+        config_digest: protocol::checkpoint::digest(config_text.as_bytes()),
         config_text,
         config_path,
-        config_dir: &request.config_dir,
+        config_dir: std::fs::canonicalize(&request.config_dir)
+            .unwrap_or_else(|_| request.config_dir.clone()),
+        resumed: None,
     };
     Ok((results, run))
+}
+
+/// `--resume`, instead of stages 1 to 3: the newest checkpoint of the results directory,
+/// checked against the run's `config.toml` (and the config given, if any), the packing and
+/// the program version; the results directory put back to the checkpoint's step and its
+/// tables reopened there.
+fn reopen_results(request: &RunRequest) -> Result<(Results, Run<'_>, PathBuf, Packing), RunError> {
+    let dir = &request.out;
+    let config_path = dir.join("config.toml");
+    let config_text = std::fs::read_to_string(&config_path).map_err(|source| RunError::CheckpointRefused {
+        path: config_path.clone(),
+        source: protocol::checkpoint::CheckpointError::Io {
+            path: config_path.clone(),
+            source,
+        },
+    })?;
+    let config_digest = protocol::checkpoint::digest(config_text.as_bytes());
+    let accepted = crate::checkpoint::load(dir, config_digest)?;
+    let cfg = RunConfig::from_toml_str(&config_text).map_err(|e| RunError::ConfigChanged {
+        what: format!("{} no longer reads: {e}", config_path.display()),
+    })?;
+    if request.config_given {
+        let config_dir = std::fs::canonicalize(&request.config_dir)
+            .unwrap_or_else(|_| request.config_dir.clone());
+        let given = with_absolute_paths(&request.config, &request.config_dir)?.to_toml_string();
+        if given != config_text || config_dir != accepted.state.config_dir {
+            return Err(RunError::ConfigChanged {
+                what: format!(
+                    "the config given is not the one in {}",
+                    config_path.display()
+                ),
+            });
+        }
+    }
+    let steps = accepted.state.steps;
+    crate::checkpoint::rewind(dir, steps).map_err(|e| RunError::io(dir.display(), e))?;
+    let results = Results::reopen(
+        dir,
+        &accepted.state.tables,
+        accepted.state.damage.clone(),
+        accepted.state.history.clone(),
+    )?;
+    let packing_path = accepted.state.packing.clone();
+    let packing = Packing::read(&packing_path)?;
+    tracing::info!(
+        steps,
+        checkpoint = %accepted.dir.display(),
+        "resuming from the checkpoint"
+    );
+    let run = Run {
+        id: &request.run_id,
+        cfg,
+        config_text,
+        config_path,
+        config_dir: accepted.state.config_dir.clone(),
+        config_digest,
+        resumed: Some(accepted),
+    };
+    Ok((results, run, packing_path, packing))
 }
 
 /// Stage 3: `dem-proc generate` writes `packing/packing.csv` (and `packing.json`) into the
@@ -243,9 +322,11 @@ fn couple(
 ) -> Result<(), RunError> {
     let exchange = Exchange::open(run.id)?;
     summary.versions.iceoryx2 = exchange.iceoryx2_version();
+    let first_step = run.resumed.as_ref().map_or(0, |r| r.state.steps);
     let expected = Expected {
         coupling_mode: coupling_mode_to_wire(run.cfg.coupling.mode),
         packing_digest: packing.digest(),
+        first_step,
     };
     let startup_timeout = Duration::from_secs_f64(run.cfg.coupling.startup_timeout_s);
     let mut accepted = None;
@@ -257,7 +338,15 @@ fn couple(
         })
         .and_then(|coupling| {
             accepted = Some(*coupling.accepted());
-            drive(&coupling, peers, &run.cfg, results, timings)
+            if run.resumed.is_some() {
+                if let Some(role) = coupling.accepted().without_checkpoints() {
+                    return Err(RunError::NoCheckpointSupport {
+                        process: role.process_name(),
+                    });
+                }
+            }
+            let packing = (packing_path, packing.digest());
+            drive(&coupling, peers, run, packing, results, timings)
         });
     let grace = Duration::from_secs_f64(run.cfg.coupling.shutdown_timeout_s);
     let steps = results.steps_completed();
@@ -284,7 +373,7 @@ fn start_peers(
         ("pnm-proc", &run.cfg.processes.pnm),
         ("dem-proc", &run.cfg.processes.dem),
     ] {
-        let program = program_of(cmd, name, run.config_dir);
+        let program = program_of(cmd, name, &run.config_dir);
         let work_dir = results_dir.join(name);
         std::fs::create_dir_all(&work_dir).map_err(|e| RunError::io(work_dir.display(), e))?;
         let mut args = cmd.args.clone();
@@ -299,6 +388,9 @@ fn start_peers(
             "--work-dir".into(),
             work_dir.display().to_string(),
         ]);
+        if let Some(resumed) = &run.resumed {
+            args.extend(["--resume".into(), absolute(&resumed.peer_file(name)).display().to_string()]);
+        }
         let log = results.join("logs").join(format!("{name}.log"));
         let peer = Peer::spawn(name, &program, &args, &log).map_err(|source| RunError::Spawn {
             process: name,
@@ -316,10 +408,12 @@ fn start_peers(
 fn drive(
     coupling: &Coupling,
     peers: &mut [Peer],
-    cfg: &RunConfig,
+    run: &Run,
+    (packing, packing_digest): (&Path, u64),
     results: &mut Results,
     timings: &mut Counters,
 ) -> Result<(), RunError> {
+    let cfg = &run.cfg;
     let accepted = coupling.accepted();
     results.damage.bonds_initiated = accepted.bond_count;
     tracing::info!(
@@ -330,13 +424,49 @@ fn drive(
     );
     let bar = progress_bar(cfg.coupling.max_steps);
     let step_timeout = Duration::from_secs_f64(cfg.coupling.step_timeout_s);
-    for step in 0..cfg.coupling.max_steps {
+    let first_step = results.steps_completed();
+    bar.set_position(first_step);
+    let mut schedule = crate::checkpoint::Schedule::new(&cfg.output);
+    if !accepted.checkpoints() && (cfg.output.checkpoint_every_steps > 0 || cfg.output.checkpoint_every_s > 0.0) {
+        if let Some(role) = accepted.without_checkpoints() {
+            tracing::info!(
+                process = role.process_name(),
+                "no checkpoints: a peer does not support them (PROTOCOL.md section 12)"
+            );
+        }
+    }
+    for step in first_step..cfg.coupling.max_steps {
         let reports = coupling.step(peers, step, step_timeout, timings)?;
         timings.time("write", || results.record_step(&reports))?;
         bar.inc(1);
         bar.set_message(format!("S = {:.4}", reports.pnm.saturation));
         if reports.pnm.finished != 0 {
             break;
+        }
+        let steps = step + 1;
+        if accepted.checkpoints() && steps < cfg.coupling.max_steps && schedule.due(steps) {
+            timings.time("checkpoint", || -> Result<(), RunError> {
+                coupling.checkpoint(peers, steps, step_timeout)?;
+                let mut state = crate::checkpoint::OrchestratorState {
+                    steps,
+                    time_s: reports.pnm.time_s,
+                    tables: results.sync_tables()?,
+                    history: results.history.clone(),
+                    damage: results.damage.clone(),
+                    packing: std::fs::canonicalize(packing)
+                        .unwrap_or_else(|_| packing.to_path_buf()),
+                    packing_digest,
+                    peer_digests: [0; 2],
+                    config_dir: run.config_dir.clone(),
+                };
+                match crate::checkpoint::commit(results.dir(), run.config_digest, &mut state) {
+                    Ok(dir) => tracing::debug!(steps, dir = %dir.display(), "checkpoint written"),
+                    // A full disk must not end a long run: the previous checkpoint stays.
+                    Err(source) => tracing::error!("{}", RunError::CheckpointWrite { step: steps, source }),
+                }
+                Ok(())
+            })?;
+            schedule.taken();
         }
     }
     bar.finish_and_clear();

@@ -79,6 +79,8 @@ pub struct CsvTable<R> {
     line: String,
     /// Flush after every row (`create`) or only at `finish` (`create_export`).
     flush_each_row: bool,
+    /// Bytes written to the file so far, header included.
+    written: u64,
     _row: PhantomData<fn(&R)>,
 }
 
@@ -119,6 +121,7 @@ impl<R: Serialize + Default> CsvTable<R> {
             path: name.clone(),
             line: String::new(),
             flush_each_row,
+            written: 0,
             _row: PhantomData,
         };
         let header = header_of(&R::default()).map_err(|source| TableError::Row {
@@ -141,6 +144,56 @@ impl<R: Serialize + Default> CsvTable<R> {
 }
 
 impl<R: Serialize> CsvTable<R> {
+    /// Continues a table [`CsvTable::create`] wrote, cut back to its first `length` bytes
+    /// (what [`CsvTable::bytes_written`] said at a checkpoint): the rows after are dropped,
+    /// new rows follow, flushed one by one. Refuses a file shorter than `length`.
+    pub fn reopen(path: &Path, length: u64) -> Result<Self, TableError> {
+        let name = path.display().to_string();
+        let io = |source| TableError::Io {
+            path: name.clone(),
+            source,
+        };
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io)?;
+        let found = file.metadata().map_err(io)?.len();
+        if found < length {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::UnexpectedEof,
+                format!("{found} bytes, the checkpoint needs {length}"),
+            )));
+        }
+        file.set_len(length).map_err(io)?;
+        let mut file = file;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::Start(length)).map_err(io)?;
+        Ok(Self {
+            out: BufWriter::new(file),
+            path: name,
+            line: String::new(),
+            flush_each_row: true,
+            written: length,
+            _row: PhantomData,
+        })
+    }
+
+    /// Bytes written to the file so far, header included (its length once flushed).
+    pub fn bytes_written(&self) -> u64 {
+        self.written
+    }
+
+    /// Flushes and syncs the file to disk (before a checkpoint records its length).
+    pub fn sync(&mut self) -> Result<(), TableError> {
+        self.flush()?;
+        self.out
+            .get_ref()
+            .sync_data()
+            .map_err(|source| TableError::Io {
+                path: self.path.clone(),
+                source,
+            })
+    }
+
     /// Appends one row (flushed to disk unless the table is an export).
     pub fn push(&mut self, row: &R) -> Result<(), TableError> {
         self.line.clear();
@@ -170,6 +223,7 @@ impl<R: Serialize> CsvTable<R> {
                 path: self.path.clone(),
                 source,
             })?;
+        self.written += self.line.len() as u64;
         self.line.clear();
         if self.flush_each_row {
             self.flush()?;

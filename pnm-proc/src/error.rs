@@ -64,6 +64,15 @@ pub enum Error {
     /// A coupling step (drain, forces, positions) failed.
     #[error(transparent)]
     Coupling(#[from] CouplingError),
+    /// A checkpoint state file was refused or could not be written (docs/restart.md).
+    #[error("checkpoint {}", path.display())]
+    Checkpoint {
+        /// The state file.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: protocol::checkpoint::CheckpointError,
+    },
     /// The exchange with the orchestrator and the DEM failed.
     #[error(transparent)]
     Protocol(#[from] protocol::ProtocolError),
@@ -133,7 +142,14 @@ impl Error {
                     _ => exit_code::FAILURE,
                 },
                 CouplingError::Transfer(source) => drying_exit_code(source),
+                // The checkpoint does not describe this network and config.
+                CouplingError::ResumeDiverged { .. } => exit_code::INPUT,
             },
+            Self::Checkpoint {
+                source: protocol::checkpoint::CheckpointError::Io { .. },
+                ..
+            } => exit_code::FAILURE,
+            Self::Checkpoint { .. } => exit_code::INPUT,
             Self::Protocol(e) => e.exit_code(),
             Self::WriteNetwork(_)
             | Self::SphereCount { .. }

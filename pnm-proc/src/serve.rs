@@ -20,23 +20,32 @@
 //! is the two-way geometry update and liquid transfer) and, two-way, `network_updates.json`
 //! (`pnm::coupling::UpdateTotals`: updates, flips, rebuilds, the liquid ledger).
 //!
+//! Checkpoints (PROTOCOL.md section 12, docs/restart.md; one-way coupling, exact drying): on
+//! `Checkpoint(k)` the PNM side's state (liquid, clusters and their books, time, masses,
+//! profiles) and the frame schedule go into `checkpoint_<k>.state` in the work directory.
+//! `serve --resume FILE` drains a new side again to the saved drying step, checks it against
+//! the file bit for bit, writes `drying.csv` again up to there, and goes on from step k.
+//!
 //! Errors are logged by `main` and mapped to `protocol::exit_code` by `Error::exit_code`.
 
 use crate::cli::drying_output::{plot_all, write_profiles_csv, DryingTable};
 use crate::cli::inputs::boundary_layer_packing;
 use crate::error::Error;
 use output::{Counters, DataArray, PolyData};
-use pnm::coupling::PnmSide;
+use pnm::coupling::{PnmSide, PnmSideState};
 use pnm::drying::negative_void_pores;
 use pnm::forces::{CapillaryForces, ForceOptions};
 use pnm::network::build::build_timed;
+use protocol::checkpoint::{self, StateHeader};
 use protocol::cli::ServeArgs;
 use protocol::frames::{frame_file_name, FrameSchedule};
+use protocol::messages::{Role, CAPABILITY_CHECKPOINT};
 use protocol::peer::{PnmCommand, PnmPeer};
 use std::path::Path;
 
-/// The stages of `timings.json`, in its order.
-const STAGES: [&str; 7] = [
+/// The stages of `timings.json`, in its order (`checkpoint`: writing state files, and on a
+/// resumed run draining again to the checkpoint).
+const STAGES: [&str; 8] = [
     "network",
     "dryer_setup",
     "drying",
@@ -44,7 +53,22 @@ const STAGES: [&str; 7] = [
     "exchange",
     "network_update",
     "output",
+    "checkpoint",
 ];
+
+/// What a checkpoint of pnm-proc holds (bincode, in the payload of a state file).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct PnmState {
+    side: PnmSideState,
+    frames: FrameSchedule,
+}
+
+/// The digests a state file of this run carries: of the `--config` file's bytes and of the
+/// packing.
+struct RunDigests {
+    config: u64,
+    packing: u64,
+}
 
 /// Serves one coupled run.
 pub fn run(args: &ServeArgs) -> Result<(), Error> {
@@ -81,16 +105,45 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         "pore network built"
     );
 
-    // 3. The PNM side, and the drying results it streams.
+    // 3. The PNM side, and the drying results it streams (from a checkpoint: drained again to
+    //    it, and drying.csv written again up to it).
+    let config_bytes = std::fs::read(&args.config).map_err(Error::write(args.config.clone()))?;
+    let digests = RunDigests {
+        config: checkpoint::digest(&config_bytes),
+        packing: inputs.packing.digest(),
+    };
+    let drying_csv = args.work_dir.join("drying.csv");
     let mut side = counters.time("dryer_setup", || {
         PnmSide::new(net, &cfg.drying, ForceOptions::default())
     })?;
-    let mut table = DryingTable::create(&args.work_dir.join("drying.csv"), side.dryer())?;
-    let mut frames = FrameSchedule::new(&cfg.output);
+    // Row 0 is the initial state, on a resumed run too.
+    let mut table = DryingTable::create(&drying_csv, side.dryer())?;
+    let (first_step, mut frames) = match &args.resume {
+        None => (0, FrameSchedule::new(&cfg.output)),
+        Some(path) => {
+            let (step, state) = read_state(path, &digests)?;
+            let records = counters.time("checkpoint", || side.resume_to(&state.side))?;
+            for r in &records {
+                table.push(r)?;
+            }
+            tracing::info!(
+                coupling_steps = step,
+                drying_steps = records.len(),
+                "resumed from a checkpoint (drained again to it, state identical)"
+            );
+            (step, state.frames)
+        }
+    };
     let interval = cfg.coupling.saturation_interval;
 
     // 4. Connect.
-    let mut pnm = PnmPeer::connect(args.peer_setup(&cfg.coupling, &inputs.packing, 0)?)?;
+    let mut setup = args.peer_setup(&cfg.coupling, &inputs.packing, 0)?;
+    let two_way_config = cfg.coupling.mode == protocol::config::CouplingMode::TwoWay;
+    if PnmSide::can_checkpoint(&cfg.drying, two_way_config) {
+        setup.capabilities = CAPABILITY_CHECKPOINT;
+    }
+    setup.first_step = first_step;
+    let mut pnm = PnmPeer::connect(setup)?;
     let two_way = pnm.two_way();
     tracing::info!(two_way, "connected as PNM");
     if two_way {
@@ -107,6 +160,14 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         let k = match counters.time("exchange", || pnm.next_command())? {
             PnmCommand::Stop => break,
             PnmCommand::Step(k) => k,
+            PnmCommand::Checkpoint(k) => {
+                let path = args.work_dir.join(checkpoint::peer_file_name(k));
+                counters.time("checkpoint", || {
+                    write_state(&path, k, &digests, &side, &frames)
+                })?;
+                pnm.checkpoint_written()?;
+                continue;
+            }
         };
         if two_way && k > 0 {
             let received = counters.time("exchange", || pnm.receive_positions())?;
@@ -212,6 +273,50 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         );
     }
     Ok(())
+}
+
+/// Writes the state after `step` completed coupling steps ([`checkpoint::write`]: synced and
+/// renamed into place). `drying.csv` is synced too: the checkpoint must not outlive its rows.
+fn write_state(
+    path: &Path,
+    step: u64,
+    d: &RunDigests,
+    side: &PnmSide,
+    frames: &FrameSchedule,
+) -> Result<(), Error> {
+    let err = |source| Error::Checkpoint {
+        path: path.to_path_buf(),
+        source,
+    };
+    let Some(saved) = side.checkpoint() else {
+        return Err(err(checkpoint::CheckpointError::Payload(
+            "this run's PNM state cannot be checkpointed (two-way or approximate drying)".into(),
+        )));
+    };
+    let state = PnmState {
+        side: saved,
+        frames: frames.clone(),
+    };
+    let payload = bincode::serde::encode_to_vec(&state, bincode::config::standard())
+        .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    let header = StateHeader::new(Role::Pnm as u32, step, d.config, d.packing);
+    checkpoint::write(path, &header, &payload).map_err(err)
+}
+
+/// The state in `path`, checked against this run; with the number of steps it completed.
+fn read_state(path: &Path, d: &RunDigests) -> Result<(u64, PnmState), Error> {
+    let err = |source| Error::Checkpoint {
+        path: path.to_path_buf(),
+        source,
+    };
+    let (header, payload) = checkpoint::read(path).map_err(err)?;
+    header
+        .check(Role::Pnm as u32, header.coupling_step, d.config, d.packing)
+        .map_err(err)?;
+    let (state, _): (PnmState, usize) =
+        bincode::serde::decode_from_slice(&payload, bincode::config::standard())
+            .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    Ok((header.coupling_step, state))
 }
 
 /// The particle and pore frames of coupling step `k`. A frame that cannot be written is

@@ -166,29 +166,27 @@ impl PnmSide {
         !two_way && drying.mode == run_config::DryingMode::Exact
     }
 
-    /// The side of `network` (as built for [`PnmSide::new`]) continuing from `saved`: a new
-    /// side drained pore by pore to the saved drying step (the drying is deterministic, and
-    /// the grouping of steps into coupling steps does not change it), then checked against
-    /// `saved` bit for bit. Re-draining rather than loading the vapour solver keeps its
-    /// bordered factor exactly as in the uninterrupted run (docs/restart.md); it costs the
-    /// drying alone, without forces, frames or exchange.
-    pub fn resume(
-        network: PoreNetwork,
-        drying: &DryingConfig,
-        options: ForceOptions,
-        saved: &PnmSideState,
-    ) -> Result<Self, CouplingError> {
-        let mut side = Self::new(network, drying, options).map_err(CouplingError::Transfer)?;
+    /// Brings a new side ([`PnmSide::new`] on the network the checkpoint was taken on) to
+    /// `saved`: drained pore by pore to the saved drying step (the drying is deterministic,
+    /// and the grouping of steps into coupling steps does not change it), then checked
+    /// against `saved` bit for bit. Draining again rather than loading the vapour solver
+    /// keeps its bordered factor exactly as in the uninterrupted run (docs/restart.md); it
+    /// costs the drying alone, without forces, frames or exchange. Returns the drying steps
+    /// done, in order (the rows of `drying.csv` up to the checkpoint).
+    pub fn resume_to(&mut self, saved: &PnmSideState) -> Result<Vec<StepRecord>, CouplingError> {
         let target = saved.dryer.steps();
-        while side.dryer.steps() < target {
-            if side.drain(0.0)?.is_empty() {
+        let mut records = Vec::with_capacity(target.saturating_sub(self.dryer.steps()));
+        while self.dryer.steps() < target {
+            let done = self.drain(0.0)?;
+            if done.is_empty() {
                 break;
             }
+            records.extend(done);
         }
-        if side.checkpoint().as_ref() != Some(saved) {
+        if self.checkpoint().as_ref() != Some(saved) {
             return Err(CouplingError::ResumeDiverged { steps: target });
         }
-        Ok(side)
+        Ok(records)
     }
 
     /// Takes the DEM's positions `[x0, y0, z0, x1, ...]` (m) of the main spheres.
@@ -360,18 +358,21 @@ mod tests {
         let cfg = DryingConfig::default();
         let mut original = side();
         let mut resumed_at = 0;
+        let mut done_so_far = Vec::new();
         while !original.dryer().is_dry() {
             let saved = original.checkpoint().expect("one-way exact mode checkpoints");
             let bytes = bincode::serde::encode_to_vec(&saved, bincode::config::standard()).unwrap();
             let (back, _): (PnmSideState, _) =
                 bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
             assert_eq!(back, saved);
-            let mut copy = PnmSide::resume(build(), &cfg, ForceOptions::default(), &back).unwrap();
+            let mut copy = PnmSide::new(build(), &cfg, ForceOptions::default()).unwrap();
+            assert_eq!(copy.resume_to(&back).unwrap(), done_so_far);
             assert_eq!(copy.forces().unwrap(), original.forces().unwrap());
             // Both go on for a few steps (to the end for the last copies).
             for _ in 0..5 {
                 let (a, b) = (original.drain(0.0).unwrap(), copy.drain(0.0).unwrap());
                 assert_eq!(a, b, "after resuming at drying step {resumed_at}");
+                done_so_far.extend(a);
                 let (fa, fb) = (original.forces().unwrap(), copy.forces().unwrap());
                 assert_eq!(fa, fb);
                 assert_eq!(original.report(1, &fa), copy.report(1, &fb));
@@ -392,7 +393,8 @@ mod tests {
         fresh.drain(0.0).unwrap();
         let mut wrong = fresh.checkpoint().unwrap();
         wrong.profiles = ProfileRecorder::new(vec![0.5]);
-        let err = PnmSide::resume(build(), &cfg, ForceOptions::default(), &wrong).err();
+        let mut other = PnmSide::new(build(), &cfg, ForceOptions::default()).unwrap();
+        let err = other.resume_to(&wrong).err();
         assert!(matches!(err, Some(CouplingError::ResumeDiverged { steps: 1 })));
     }
 

@@ -100,7 +100,7 @@ mod tests {
         FrameSchedule::new(&OutputConfig {
             vtk_saturation_interval: interval,
             vtk,
-            plots: true,
+            ..OutputConfig::default()
         })
     }
 

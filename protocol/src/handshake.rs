@@ -10,7 +10,8 @@
 //!     particle_count: 100, packing_digest: 42, bond_count: bonds, units: UNITS_SI, capabilities: 0,
 //! };
 //! let ok = check(&hello(Role::Pnm, 0), &hello(Role::Dem, 250), 1, 42).unwrap();
-//! assert_eq!(ok, Accepted { particle_count: 100, bond_count: 250, coupling_mode: 1, checkpoints: false });
+//! assert_eq!(ok, Accepted { particle_count: 100, bond_count: 250, coupling_mode: 1, capabilities: [0, 0] });
+//! assert!(!ok.checkpoints());
 //! ```
 
 use crate::error::ProtocolError;
@@ -25,9 +26,27 @@ pub struct Accepted {
     pub bond_count: u64,
     /// Coupling mode on the wire (1 one-way, 2 two-way).
     pub coupling_mode: u32,
-    /// Both peers announced [`crate::messages::CAPABILITY_CHECKPOINT`]: the run can be
-    /// checkpointed and resumed.
-    pub checkpoints: bool,
+    /// [`Hello::capabilities`] of the PNM and of the DEM.
+    pub capabilities: [u32; 2],
+}
+
+impl Accepted {
+    /// Both peers announced [`CAPABILITY_CHECKPOINT`]: the run can be checkpointed and
+    /// resumed.
+    pub fn checkpoints(&self) -> bool {
+        self.capabilities
+            .iter()
+            .all(|c| c & CAPABILITY_CHECKPOINT != 0)
+    }
+
+    /// The first peer (by role) without the checkpoint capability.
+    pub fn without_checkpoints(&self) -> Option<Role> {
+        [Role::Pnm, Role::Dem]
+            .into_iter()
+            .zip(self.capabilities)
+            .find(|(_, c)| c & CAPABILITY_CHECKPOINT == 0)
+            .map(|(r, _)| r)
+    }
 }
 
 fn check_one(hello: &Hello, role: Role, coupling_mode: u32) -> Result<(), ProtocolError> {
@@ -103,9 +122,7 @@ pub fn check(
         particle_count: pnm.particle_count,
         bond_count: dem.bond_count,
         coupling_mode,
-        checkpoints: [pnm, dem]
-            .iter()
-            .all(|h| h.capabilities & CAPABILITY_CHECKPOINT != 0),
+        capabilities: [pnm.capabilities, dem.capabilities],
     })
 }
 
@@ -174,6 +191,17 @@ mod tests {
                 file: 98
             })
         ));
+        let able = Hello {
+            capabilities: CAPABILITY_CHECKPOINT,
+            ..d
+        };
+        let half = check(&p, &able, 2, 99).unwrap();
+        assert_eq!(
+            (half.checkpoints(), half.without_checkpoints()),
+            (false, Some(Role::Pnm))
+        );
+        let both = check(&Hello { role: 1, ..able }, &able, 2, 99).unwrap();
+        assert_eq!((both.checkpoints(), both.without_checkpoints()), (true, None));
         let imperial = Hello { units: 0, ..d };
         assert!(matches!(
             check(&p, &imperial, 2, 99),

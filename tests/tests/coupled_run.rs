@@ -5,54 +5,6 @@
 use integration_tests::*;
 use std::path::{Path, PathBuf};
 
-/// `configs/mono37.toml` with `overrides` (`section.key = value` TOML lines merged in), written
-/// into `dir` with the boundary-layer packing path made absolute.
-fn mono37_config(dir: &Path, name: &str, overrides: &str) -> PathBuf {
-    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
-    let mut table: toml::Table =
-        toml::from_str(&std::fs::read_to_string(configs.join("mono37.toml")).expect("mono37"))
-            .expect("toml");
-    let extra: toml::Table = toml::from_str(overrides).expect("override toml");
-    let bl = configs.join("packings/mono100.csv");
-    let mut sections = extra;
-    sections
-        .entry("network")
-        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-        .as_table_mut()
-        .expect("[network]")
-        .insert(
-            "boundary_layer_packing".into(),
-            toml::Value::String(bl.canonicalize().expect("bl packing").display().to_string()),
-        );
-    // Bound the relaxation so the debug-build suite stays short: Mono 37 (coordination ~3) has
-    // a few steps that relax like a mechanism and would use the default 200 000 iterations
-    // (docs/dem.md).
-    sections
-        .entry("dem")
-        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-        .as_table_mut()
-        .expect("[dem]")
-        .entry("max_iterations")
-        .or_insert(toml::Value::Integer(20_000));
-    for (section, values) in sections {
-        let target = table
-            .entry(section)
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-            .as_table_mut()
-            .expect("section");
-        for (k, v) in values.as_table().expect("section table") {
-            target.insert(k.clone(), v.clone());
-        }
-    }
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, toml::to_string(&table).expect("toml")).expect("write config");
-    path
-}
-
-fn read(path: &Path) -> String {
-    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
 /// Data rows of a CSV file, split into fields, after checking the header's first column.
 fn rows(path: &Path, first_column: &str) -> Vec<Vec<String>> {
     let text = read(path);
@@ -70,33 +22,6 @@ fn rows(path: &Path, first_column: &str) -> Vec<Vec<String>> {
 
 fn field(row: &[String], k: usize) -> f64 {
     row[k].parse().expect("number")
-}
-
-/// Every file of the results directory that must be the same in two runs of one config.
-fn deterministic_files(out: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut names = vec![
-        "steps.csv".to_string(),
-        "forces.csv".into(),
-        "bonds.csv".into(),
-        "drying.csv".into(),
-        "profiles.csv".into(),
-        "damage.json".into(),
-        "packing/packing.csv".into(),
-    ];
-    let mut frames: Vec<String> = std::fs::read_dir(out.join("vtk"))
-        .expect("vtk/")
-        .flatten()
-        .map(|e| format!("vtk/{}", e.file_name().to_string_lossy()))
-        .collect();
-    frames.sort();
-    names.extend(frames);
-    names
-        .into_iter()
-        .map(|n| {
-            let bytes = std::fs::read(out.join(&n)).unwrap_or_else(|e| panic!("{n}: {e}"));
-            (n, bytes)
-        })
-        .collect()
 }
 
 #[test]
@@ -199,7 +124,7 @@ fn mono37_results_directory_repeats_bit_for_bit_and_the_interval_only_thins_coup
     );
 
     // Same config, same bits.
-    let (fa, fb) = (deterministic_files(&outs[0]), deterministic_files(&outs[1]));
+    let (fa, fb) = (results_files(&outs[0]), results_files(&outs[1]));
     assert_eq!(fa.len(), fb.len());
     for ((name, x), (_, y)) in fa.iter().zip(&fb) {
         assert!(x == y, "{name} differs between two runs of one config");

@@ -53,38 +53,6 @@ fn run_ok(config: &Path, out: &Path, tag: &str) {
     assert_eq!(finished.code, Some(0), "{}", finished.stderr);
 }
 
-fn read(path: &Path) -> String {
-    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-/// Every results file that must not depend on the run's timing, with its bytes.
-fn results_files(out: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut names: Vec<String> = [
-        "steps.csv",
-        "forces.csv",
-        "bonds.csv",
-        "drying.csv",
-        "profiles.csv",
-        "damage.json",
-        "packing/packing.csv",
-    ]
-    .map(String::from)
-    .to_vec();
-    let mut frames: Vec<String> = std::fs::read_dir(out.join("vtk"))
-        .expect("vtk/")
-        .flatten()
-        .map(|e| format!("vtk/{}", e.file_name().to_string_lossy()))
-        .collect();
-    frames.sort();
-    names.extend(frames);
-    names
-        .into_iter()
-        .map(|n| {
-            let bytes = std::fs::read(out.join(&n)).unwrap_or_else(|e| panic!("{n}: {e}"));
-            (n, bytes)
-        })
-        .collect()
-}
 
 fn assert_same_files(a: &Path, b: &Path, what: &str) {
     let (fa, fb) = (results_files(a), results_files(b));

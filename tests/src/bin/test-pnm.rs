@@ -39,6 +39,14 @@ fn run(cli: &Cli) -> Result<(), DoubleError> {
         let step = match pnm.next_command()? {
             PnmCommand::Stop => break,
             PnmCommand::Step(step) => step,
+            // No checkpoint capability announced: the orchestrator must not ask.
+            PnmCommand::Checkpoint(_) => {
+                return Err(ProtocolError::UnexpectedCommand {
+                    expected: "Step or Stop (no checkpoint capability)",
+                    found: protocol::messages::Command::Checkpoint as u32,
+                }
+                .into())
+            }
         };
         cli.faults.act_at(step, &args.work_dir);
         if pnm.two_way() && step > 0 {

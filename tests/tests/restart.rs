@@ -1,0 +1,305 @@
+//! Checkpoint and restart of a coupled run (docs/restart.md) with the real processes on
+//! Mono 37, one-way: a SIGKILL of the orchestrator, pnm-proc or dem-proc at a random coupling
+//! step, then `run --resume`, gives the results directory of an uninterrupted run byte for
+//! byte; `--resume` refuses a changed config, another packing, a checkpoint of another
+//! version, a truncated or a corrupted one, each with its own message; a checkpoint cut while
+//! being written leaves the previous one usable.
+
+use integration_tests::*;
+use protocol::checkpoint;
+use rand::{Rng, SeedableRng};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Checkpoints every this many steps in these tests (Mono 37 runs ~150 steps).
+const EVERY: u64 = 7;
+
+fn config(dir: &Path, name: &str, every: u64) -> PathBuf {
+    mono37_config(
+        dir,
+        name,
+        &format!("[output]\ncheckpoint_every_steps = {every}\ncheckpoint_every_s = 0.0\n"),
+    )
+}
+
+fn resume(out: &Path, config: Option<&Path>) -> (Option<i32>, String) {
+    let mut cmd = std::process::Command::new(workspace_binary("orchestrator"));
+    cmd.arg("run");
+    if let Some(c) = config {
+        cmd.arg(c);
+    }
+    let output = cmd
+        .arg("--resume")
+        .arg(out)
+        .arg("--run-id")
+        .arg(unique_run_id("resume"))
+        .env("DRYSIM_LOG", "info")
+        .output()
+        .expect("start orchestrator");
+    (
+        output.status.code(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+fn assert_same_results(a: &Path, b: &Path, what: &str) {
+    let (fa, fb) = (results_files(a), results_files(b));
+    assert_eq!(
+        fa.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        fb.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        "{what}"
+    );
+    for ((name, x), (_, y)) in fa.iter().zip(&fb) {
+        assert!(x == y, "{name} differs: {what}");
+    }
+}
+
+/// The pid of the child of `parent` whose command name is `name`.
+fn child_named(parent: u32, name: &str) -> Option<u32> {
+    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid ...
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let comm = &stat[open + 1..close];
+        let ppid = stat[close + 2..].split(' ').nth(1);
+        if comm == name && ppid.and_then(|p| p.parse::<u32>().ok()) == Some(parent) {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+fn lines(path: &Path) -> usize {
+    std::fs::read_to_string(path).map_or(0, |t| t.lines().count())
+}
+
+/// Starts a run, kills `victim` with SIGKILL once at least `step` steps are in steps.csv and
+/// a checkpoint exists, and waits until the orchestrator is gone.
+fn kill_during_run(config: &Path, out: &Path, victim: &str, step: u64) {
+    let run_id = unique_run_id("kill");
+    let mut child = std::process::Command::new(workspace_binary("orchestrator"))
+        .arg("run")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .arg("--run-id")
+        .arg(&run_id)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start orchestrator");
+    let deadline = Instant::now() + Duration::from_secs(600);
+    loop {
+        assert!(Instant::now() < deadline, "the run did not reach step {step}");
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!("the run ended ({status}) before step {step}");
+        }
+        if lines(&out.join("steps.csv")) > step as usize {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let pid = if victim == "orchestrator" {
+        child.id()
+    } else {
+        child_named(child.id(), victim).expect("the peer is a child of the orchestrator")
+    };
+    let pid = rustix::process::Pid::from_raw(pid as i32).expect("pid");
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).expect("kill");
+    let status = child.wait().expect("wait");
+    assert!(!status.success(), "{victim} killed: the run must fail");
+    // Peers of a killed orchestrator see their parent change and exit by themselves.
+    std::thread::sleep(Duration::from_millis(500));
+    let run = protocol::services::RunId::new(&run_id).expect("run id");
+    protocol::resources::remove_leftovers(&run);
+}
+
+#[test]
+fn a_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results_byte_for_byte() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let plain = mono37_config(dir.path(), "plain", "[output]\ncheckpoint_every_s = 0.0\n");
+    let reference = dir.path().join("reference");
+    let finished = run_orchestrator(&plain, &reference, &unique_run_id("ref"));
+    assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+    assert!(
+        !reference.join("checkpoints").exists(),
+        "checkpoints off: none written"
+    );
+    let total = completed_steps(&reference).len() as u64;
+    let cfg = config(dir.path(), "every", EVERY);
+    let seed: u64 = std::env::var("DRYSIM_KILL_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64)
+        });
+    println!("kill steps drawn with seed {seed} (DRYSIM_KILL_SEED={seed} repeats them)");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for victim in ["orchestrator", "pnm-proc", "dem-proc"] {
+        let step = rng.random_range(EVERY + 1..total - 2);
+        println!("{victim}: SIGKILL once {step} steps are written");
+        let out = dir.path().join(victim);
+        kill_during_run(&cfg, &out, victim, step);
+        let (code, stderr) = resume(&out, None);
+        assert_eq!(code, Some(0), "{victim} killed after step {step}: {stderr}");
+        assert!(stderr.contains("resuming from the checkpoint"), "{stderr}");
+        assert_same_results(
+            &reference,
+            &out,
+            &format!("{victim} killed after {step} steps, resumed (seed {seed})"),
+        );
+    }
+}
+
+/// A finished run with checkpoints, copied for each refusal case.
+fn finished_run(dir: &Path) -> PathBuf {
+    let cfg = config(dir, "every", EVERY);
+    let out = dir.join("finished");
+    let finished = run_orchestrator(&cfg, &out, &unique_run_id("ckpt"));
+    assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+    out
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    let status = std::process::Command::new("cp")
+        .arg("-a")
+        .arg(from)
+        .arg(to)
+        .status()
+        .expect("cp");
+    assert!(status.success());
+}
+
+/// The newest checkpoint directory of a results directory.
+fn newest_checkpoint(out: &Path) -> PathBuf {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(out.join("checkpoints"))
+        .expect("checkpoints/")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    dirs.sort();
+    dirs.pop().expect("a checkpoint")
+}
+
+#[test]
+fn resume_refuses_each_mismatch_with_its_own_message_and_survives_a_cut_checkpoint() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let finished = finished_run(dir.path());
+    let case = |name: &str| -> PathBuf {
+        let out = dir.path().join(name);
+        copy_dir(&finished, &out);
+        out
+    };
+
+    // Exactly one complete checkpoint is kept, at a multiple of the interval.
+    let entries: Vec<_> = std::fs::read_dir(finished.join("checkpoints"))
+        .expect("checkpoints/")
+        .flatten()
+        .collect();
+    assert_eq!(entries.len(), 1, "the older checkpoints were removed");
+    let newest = newest_checkpoint(&finished);
+    let steps: u64 = newest
+        .file_name()
+        .and_then(|n| n.to_str())
+        .and_then(|n| n.parse().ok())
+        .expect("step directory");
+    assert_eq!(steps % EVERY, 0);
+
+    // A changed config (edited in place), and another config given.
+    let out = case("config");
+    let path = out.join("config.toml");
+    let text = read(&path).replace("max_iterations = 20000", "max_iterations = 20001");
+    assert_ne!(text, read(&path), "the edit applies");
+    std::fs::write(&path, text).expect("edit");
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(3), "{stderr}");
+    assert!(stderr.contains("configuration differs"), "{stderr}");
+    let other = mono37_config(dir.path(), "other", "[output]\ncheckpoint_every_steps = 3\n");
+    let (code, stderr) = resume(&case("given"), Some(&other));
+    assert_eq!(code, Some(3), "{stderr}");
+    assert!(stderr.contains("config given is not the one"), "{stderr}");
+
+    // Another packing.
+    let out = case("packing");
+    let path = out.join("packing/packing.csv");
+    let text = read(&path);
+    // Spheres 0 and 1 swap places (ids stay in order): a valid packing, another digest.
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let rest = |l: &str| l.split_once(',').map(|(_, r)| r.to_string()).expect("row");
+    let (a, b) = (rest(&lines[1]), rest(&lines[2]));
+    lines[1] = format!("0,{b}");
+    lines[2] = format!("1,{a}");
+    std::fs::write(&path, lines.join("\n") + "\n").expect("edit");
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(4), "{stderr}");
+    assert!(stderr.contains("packing") && stderr.contains("digest"), "{stderr}");
+
+    // A checkpoint of another version: a well-formed file whose header says so.
+    let out = case("version");
+    let own = newest_checkpoint(&out).join("orchestrator.state");
+    let (mut header, payload) = checkpoint::read(&own).expect("read");
+    header.program_version = "drysim 0.0.1".into();
+    std::fs::write(&own, checkpoint::encode(&header, &payload)).expect("write");
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(4), "{stderr}");
+    assert!(stderr.contains("written by drysim 0.0.1"), "{stderr}");
+
+    // Truncated and corrupted peer files.
+    let out = case("truncated");
+    let state = newest_checkpoint(&out).join("dem-proc.state");
+    let bytes = std::fs::read(&state).expect("read");
+    std::fs::write(&state, &bytes[..bytes.len() / 2]).expect("cut");
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(4), "{stderr}");
+    assert!(
+        stderr.contains("dem-proc.state") && stderr.contains("truncated"),
+        "{stderr}"
+    );
+    let out = case("corrupted");
+    let state = newest_checkpoint(&out).join("pnm-proc.state");
+    let mut bytes = std::fs::read(&state).expect("read");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x10;
+    std::fs::write(&state, &bytes).expect("flip");
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(4), "{stderr}");
+    assert!(
+        stderr.contains("pnm-proc.state") && stderr.contains("corrupted"),
+        "{stderr}"
+    );
+
+    // No checkpoint at all.
+    let out = case("none");
+    std::fs::remove_dir_all(out.join("checkpoints")).expect("rm");
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(4), "{stderr}");
+    assert!(stderr.contains("no complete checkpoint"), "{stderr}");
+
+    // A kill while the next checkpoint was being written: its staging directory holds half a
+    // peer file, the other peer's file is still in its work directory. The previous
+    // checkpoint is taken, and the run ends as an uninterrupted one.
+    let out = case("cut");
+    let next = steps + EVERY;
+    let staging = out.join("checkpoints").join(format!("{next:09}.tmp"));
+    std::fs::create_dir_all(&staging).expect("staging");
+    let half = std::fs::read(newest_checkpoint(&out).join("pnm-proc.state")).expect("read");
+    std::fs::write(staging.join("pnm-proc.state"), &half[..half.len() / 3]).expect("half");
+    std::fs::write(
+        out.join("dem-proc").join(checkpoint::peer_file_name(next)),
+        b"DRYSIMCK",
+    )
+    .expect("stray");
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(!staging.exists(), "the unfinished checkpoint is cleared");
+    assert_same_results(&finished, &out, "resumed past a cut checkpoint");
+}
