@@ -158,12 +158,7 @@ fn read_state(path: &Path, d: &RunDigests) -> Result<(u64, DemState), Error> {
     };
     let (header, payload) = checkpoint::read(path).map_err(err)?;
     header
-        .check(
-            Role::Dem as u32,
-            header.coupling_step,
-            d.config,
-            d.packing,
-        )
+        .check(Role::Dem as u32, header.coupling_step, d.config, d.packing)
         .map_err(err)?;
     let (state, _): (DemState, usize) =
         bincode::serde::decode_from_slice(&payload, bincode::config::standard())

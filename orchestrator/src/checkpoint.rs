@@ -36,7 +36,9 @@ pub struct OrchestratorState {
     pub history: Vec<StepPoint>,
     /// `damage.json` so far.
     pub damage: DamageTotals,
-    /// The packing both peers loaded (absolute).
+    /// The packing both peers loaded: relative to the results directory when it lies in it
+    /// (a generated packing; the directory may be moved), else absolute. [`load`] gives it
+    /// resolved.
     pub packing: PathBuf,
     /// Digest of the packing.
     pub packing_digest: u64,
@@ -94,6 +96,11 @@ pub fn commit(
 ) -> std::io::Result<PathBuf> {
     let root = results.join(DIR);
     std::fs::create_dir_all(&root)?;
+    if let Ok(base) = std::fs::canonicalize(results) {
+        if let Ok(inside) = state.packing.strip_prefix(&base) {
+            state.packing = inside.to_path_buf();
+        }
+    }
     let done = step_dir(results, state.steps);
     let staging = root.join(format!("{:09}.tmp", state.steps));
     if staging.exists() {
@@ -182,10 +189,13 @@ pub fn load(results: &Path, config_digest: u64) -> Result<Accepted, RunError> {
             ),
         });
     }
-    let (state, _): (OrchestratorState, usize) =
+    let (mut state, _): (OrchestratorState, usize) =
         bincode::serde::decode_from_slice(&payload, bincode::config::standard())
             .map_err(|e| CheckpointError::Payload(e.to_string()))
             .map_err(refused(&own))?;
+    if state.packing.is_relative() {
+        state.packing = results.join(&state.packing);
+    }
     let packing = protocol::packing::Packing::read(&state.packing)?;
     if packing.digest() != state.packing_digest {
         return Err(RunError::PackingChanged {

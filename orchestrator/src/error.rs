@@ -184,9 +184,9 @@ impl RunError {
             Self::PeerDied { .. } => exit_code::PEER_FAILED,
             Self::Interrupted(_) => exit_code::INTERRUPTED,
             Self::ConfigChanged { .. } => exit_code::CONFIG,
-            Self::NoCheckpoint(_) | Self::CheckpointRefused { .. } | Self::PackingChanged { .. } => {
-                exit_code::INPUT
-            }
+            Self::NoCheckpoint(_)
+            | Self::CheckpointRefused { .. }
+            | Self::PackingChanged { .. } => exit_code::INPUT,
             Self::NoCheckpointSupport { .. } => exit_code::NOT_IMPLEMENTED,
             Self::CheckpointWrite { .. } => exit_code::FAILURE,
         }

@@ -253,7 +253,9 @@ impl Coupling<'_> {
         let mut written = [false; 2];
         while !(written[0] && written[1]) {
             let what = || format!("both peers to write the checkpoint after {steps} steps");
-            let r = exchange.wait(peers, stage, timeout, &what, || exchange.ready.try_receive())?;
+            let r = exchange.wait(peers, stage, timeout, &what, || {
+                exchange.ready.try_receive()
+            })?;
             let slot = match Role::from_wire(r.role) {
                 Some(Role::Pnm) => 0,
                 Some(Role::Dem) => 1,

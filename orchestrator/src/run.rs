@@ -224,13 +224,14 @@ fn open_results(request: &RunRequest) -> Result<(Results, Run<'_>), RunError> {
 fn reopen_results(request: &RunRequest) -> Result<(Results, Run<'_>, PathBuf, Packing), RunError> {
     let dir = &request.out;
     let config_path = dir.join("config.toml");
-    let config_text = std::fs::read_to_string(&config_path).map_err(|source| RunError::CheckpointRefused {
-        path: config_path.clone(),
-        source: protocol::checkpoint::CheckpointError::Io {
+    let config_text =
+        std::fs::read_to_string(&config_path).map_err(|source| RunError::CheckpointRefused {
             path: config_path.clone(),
-            source,
-        },
-    })?;
+            source: protocol::checkpoint::CheckpointError::Io {
+                path: config_path.clone(),
+                source,
+            },
+        })?;
     let config_digest = protocol::checkpoint::digest(config_text.as_bytes());
     let accepted = crate::checkpoint::load(dir, config_digest)?;
     let cfg = RunConfig::from_toml_str(&config_text).map_err(|e| RunError::ConfigChanged {
@@ -389,7 +390,10 @@ fn start_peers(
             work_dir.display().to_string(),
         ]);
         if let Some(resumed) = &run.resumed {
-            args.extend(["--resume".into(), absolute(&resumed.peer_file(name)).display().to_string()]);
+            args.extend([
+                "--resume".into(),
+                absolute(&resumed.peer_file(name)).display().to_string(),
+            ]);
         }
         let log = results.join("logs").join(format!("{name}.log"));
         let peer = Peer::spawn(name, &program, &args, &log).map_err(|source| RunError::Spawn {
@@ -427,7 +431,9 @@ fn drive(
     let first_step = results.steps_completed();
     bar.set_position(first_step);
     let mut schedule = crate::checkpoint::Schedule::new(&cfg.output);
-    if !accepted.checkpoints() && (cfg.output.checkpoint_every_steps > 0 || cfg.output.checkpoint_every_s > 0.0) {
+    if !accepted.checkpoints()
+        && (cfg.output.checkpoint_every_steps > 0 || cfg.output.checkpoint_every_s > 0.0)
+    {
         if let Some(role) = accepted.without_checkpoints() {
             tracing::info!(
                 process = role.process_name(),
@@ -462,7 +468,13 @@ fn drive(
                 match crate::checkpoint::commit(results.dir(), run.config_digest, &mut state) {
                     Ok(dir) => tracing::debug!(steps, dir = %dir.display(), "checkpoint written"),
                     // A full disk must not end a long run: the previous checkpoint stays.
-                    Err(source) => tracing::error!("{}", RunError::CheckpointWrite { step: steps, source }),
+                    Err(source) => tracing::error!(
+                        "{}",
+                        RunError::CheckpointWrite {
+                            step: steps,
+                            source
+                        }
+                    ),
                 }
                 Ok(())
             })?;

@@ -360,7 +360,9 @@ mod tests {
         let mut resumed_at = 0;
         let mut done_so_far = Vec::new();
         while !original.dryer().is_dry() {
-            let saved = original.checkpoint().expect("one-way exact mode checkpoints");
+            let saved = original
+                .checkpoint()
+                .expect("one-way exact mode checkpoints");
             let bytes = bincode::serde::encode_to_vec(&saved, bincode::config::standard()).unwrap();
             let (back, _): (PnmSideState, _) =
                 bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
@@ -395,7 +397,10 @@ mod tests {
         wrong.profiles = ProfileRecorder::new(vec![0.5]);
         let mut other = PnmSide::new(build(), &cfg, ForceOptions::default()).unwrap();
         let err = other.resume_to(&wrong).err();
-        assert!(matches!(err, Some(CouplingError::ResumeDiverged { steps: 1 })));
+        assert!(matches!(
+            err,
+            Some(CouplingError::ResumeDiverged { steps: 1 })
+        ));
     }
 
     #[test]

@@ -201,7 +201,10 @@ mod tests {
             (false, Some(Role::Pnm))
         );
         let both = check(&Hello { role: 1, ..able }, &able, 2, 99).unwrap();
-        assert_eq!((both.checkpoints(), both.without_checkpoints()), (true, None));
+        assert_eq!(
+            (both.checkpoints(), both.without_checkpoints()),
+            (true, None)
+        );
         let imperial = Hello { units: 0, ..d };
         assert!(matches!(
             check(&p, &imperial, 2, 99),

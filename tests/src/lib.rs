@@ -467,4 +467,3 @@ pub fn results_files(out: &Path) -> Vec<(String, Vec<u8>)> {
         })
         .collect()
 }
-

@@ -97,7 +97,10 @@ fn kill_during_run(config: &Path, out: &Path, victim: &str, step: u64) {
         .expect("start orchestrator");
     let deadline = Instant::now() + Duration::from_secs(600);
     loop {
-        assert!(Instant::now() < deadline, "the run did not reach step {step}");
+        assert!(
+            Instant::now() < deadline,
+            "the run did not reach step {step}"
+        );
         if let Ok(Some(status)) = child.try_wait() {
             panic!("the run ended ({status}) before step {step}");
         }
@@ -223,7 +226,11 @@ fn resume_refuses_each_mismatch_with_its_own_message_and_survives_a_cut_checkpoi
     let (code, stderr) = resume(&out, None);
     assert_eq!(code, Some(3), "{stderr}");
     assert!(stderr.contains("configuration differs"), "{stderr}");
-    let other = mono37_config(dir.path(), "other", "[output]\ncheckpoint_every_steps = 3\n");
+    let other = mono37_config(
+        dir.path(),
+        "other",
+        "[output]\ncheckpoint_every_steps = 3\n",
+    );
     let (code, stderr) = resume(&case("given"), Some(&other));
     assert_eq!(code, Some(3), "{stderr}");
     assert!(stderr.contains("config given is not the one"), "{stderr}");
@@ -241,7 +248,10 @@ fn resume_refuses_each_mismatch_with_its_own_message_and_survives_a_cut_checkpoi
     std::fs::write(&path, lines.join("\n") + "\n").expect("edit");
     let (code, stderr) = resume(&out, None);
     assert_eq!(code, Some(4), "{stderr}");
-    assert!(stderr.contains("packing") && stderr.contains("digest"), "{stderr}");
+    assert!(
+        stderr.contains("packing") && stderr.contains("digest"),
+        "{stderr}"
+    );
 
     // A checkpoint of another version: a well-formed file whose header says so.
     let out = case("version");
@@ -289,9 +299,9 @@ fn resume_refuses_each_mismatch_with_its_own_message_and_survives_a_cut_checkpoi
     // checkpoint is taken, and the run ends as an uninterrupted one.
     let out = case("cut");
     let next = steps + EVERY;
+    let half = std::fs::read(newest_checkpoint(&out).join("pnm-proc.state")).expect("read");
     let staging = out.join("checkpoints").join(format!("{next:09}.tmp"));
     std::fs::create_dir_all(&staging).expect("staging");
-    let half = std::fs::read(newest_checkpoint(&out).join("pnm-proc.state")).expect("read");
     std::fs::write(staging.join("pnm-proc.state"), &half[..half.len() / 3]).expect("half");
     std::fs::write(
         out.join("dem-proc").join(checkpoint::peer_file_name(next)),

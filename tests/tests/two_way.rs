@@ -53,7 +53,6 @@ fn run_ok(config: &Path, out: &Path, tag: &str) {
     assert_eq!(finished.code, Some(0), "{}", finished.stderr);
 }
 
-
 fn assert_same_files(a: &Path, b: &Path, what: &str) {
     let (fa, fb) = (results_files(a), results_files(b));
     assert_eq!(

@@ -50,7 +50,9 @@ impl BondStrength {
 }
 
 /// Index of a bond in the order the bonds were made (0, 1, ...).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 pub struct BondId(pub u32);
 
 impl BondId {
