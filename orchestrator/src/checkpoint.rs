@@ -69,7 +69,7 @@ impl Schedule {
 
     /// Whether a checkpoint is due after `steps` completed steps.
     pub fn due(&self, steps: u64) -> bool {
-        let by_steps = self.every_steps > 0 && steps % self.every_steps == 0;
+        let by_steps = self.every_steps > 0 && steps.is_multiple_of(self.every_steps);
         let by_time = self.every.is_some_and(|e| self.last.elapsed() >= e);
         by_steps || by_time
     }
@@ -250,11 +250,11 @@ pub fn rewind(results: &Path, steps: u64) -> std::io::Result<()> {
             for entry in entries.flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
                 match parse_frame_file_name(&name) {
-                    Some((k, step)) if k == kind && step < steps => {
-                        if dir == &gathered {
-                            std::fs::rename(entry.path(), work.join(&name))?;
-                        }
+                    // An earlier frame in the peer's directory stays where it is.
+                    Some((k, step)) if k == kind && step < steps && dir == &gathered => {
+                        std::fs::rename(entry.path(), work.join(&name))?;
                     }
+                    Some((k, step)) if k == kind && step < steps => {}
                     Some((k, _)) if k == kind => std::fs::remove_file(entry.path())?,
                     _ if name.starts_with(kind) && name.ends_with(".tmp") => {
                         std::fs::remove_file(entry.path())?

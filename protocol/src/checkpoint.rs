@@ -381,8 +381,10 @@ mod tests {
             decode(&bytes[..bytes.len() - 3]),
             Err(CheckpointError::Truncated { .. })
         ));
+        // A byte of the payload (the 5 bytes before the 8 of the digest).
         let mut flipped = bytes.clone();
-        flipped[60] ^= 1;
+        let inside = bytes.len() - 10;
+        flipped[inside] ^= 1;
         assert!(matches!(
             decode(&flipped),
             Err(CheckpointError::Corrupted { .. })

@@ -18,7 +18,7 @@ mod output;
 mod processes;
 
 pub use coupling::{CouplingConfig, CouplingMode};
-pub use output::OutputConfig;
+pub use output::{OutputConfig, DEFAULT_CHECKPOINT_EVERY_S};
 pub use processes::{ProcessCommand, ProcessesConfig};
 
 use serde::de::DeserializeOwned;
