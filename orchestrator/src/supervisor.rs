@@ -83,7 +83,11 @@ impl Peer {
         args: &[String],
         log_path: &Path,
     ) -> std::io::Result<Self> {
-        let mut log = std::fs::File::create(log_path)?;
+        // Appended to: a resumed run (docs/restart.md) keeps the log of the part before.
+        let mut log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log_path)?;
         let mut child = Command::new(program)
             .args(args)
             .stdin(Stdio::null())
