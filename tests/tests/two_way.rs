@@ -7,24 +7,17 @@ use integration_tests::*;
 use std::path::{Path, PathBuf};
 
 /// `configs/mono37.toml` in `mode` with `test-dem` as the DEM (flags `dem_args`) and
-/// `extra` TOML lines, written into `dir`.
+/// `extra` TOML lines, written into `dir` (the shared builder of `integration_tests`).
 fn config(dir: &Path, name: &str, mode: &str, dem_args: &[&str], extra: &str) -> PathBuf {
-    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
-    let mut table: toml::Table =
-        toml::from_str(&std::fs::read_to_string(configs.join("mono37.toml")).expect("mono37"))
-            .expect("toml");
-    let bl = configs.join("packings/mono100.csv");
-    let bl = bl.canonicalize().expect("bl packing").display().to_string();
-    let extra: toml::Table = toml::from_str(extra).expect("extra toml");
-    let mut sections: toml::Table = toml::from_str(&format!(
-        "[network]\nboundary_layer_packing = {bl:?}\n[coupling]\nmode = {mode:?}\n\
-         [processes.dem]\nprogram = {:?}\nargs = {:?}\n",
+    let mut overrides: toml::Table = toml::from_str(&format!(
+        "[coupling]\nmode = {mode:?}\n[processes.dem]\nprogram = {:?}\nargs = {:?}\n",
         workspace_binary("test-dem").display().to_string(),
         dem_args,
     ))
     .expect("overrides");
+    let extra: toml::Table = toml::from_str(extra).expect("extra toml");
     for (section, values) in extra {
-        let t = sections
+        let t = overrides
             .entry(section)
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         for (k, v) in values.as_table().expect("section") {
@@ -33,19 +26,7 @@ fn config(dir: &Path, name: &str, mode: &str, dem_args: &[&str], extra: &str) ->
                 .insert(k.clone(), v.clone());
         }
     }
-    for (section, values) in sections {
-        let target = table
-            .entry(section)
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-            .as_table_mut()
-            .expect("section");
-        for (k, v) in values.as_table().expect("section table") {
-            target.insert(k.clone(), v.clone());
-        }
-    }
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(&path, toml::to_string(&table).expect("toml")).expect("write config");
-    path
+    mono37_config(dir, name, &toml::to_string(&overrides).expect("toml"))
 }
 
 fn run_ok(config: &Path, out: &Path, tag: &str) {
