@@ -466,7 +466,7 @@ impl Wire<'_> {
             packing_digest: self.u64(),
             bond_count: self.u64(),
             units: self.u32(),
-            reserved: self.u32(),
+            capabilities: self.u32(),
         }
     }
     fn control(&mut self) -> Control {
@@ -567,12 +567,17 @@ pub fn protocol_messages(data: &[u8]) -> Outcome {
     // Start (both peers) and the PNM's commands.
     let start = wire.control();
     let (mut particles, mut bonds, mut next_step) = (wire.u64(), wire.u64(), wire.u64());
+    // The first step (0, or the checkpointed one on resume) reuses `next_step`'s bytes, so the
+    // committed inputs decode as before.
+    let mut first_step = next_step;
     if agrees(1) {
         (particles, bonds, mode) = (start.particle_count, start.bond_count, start.coupling_mode);
+        first_step = start.coupling_step;
     }
     class(
-        validate::start(&start, particles, mode, Some(bonds)).map(|()| {
+        validate::start(&start, particles, mode, Some(bonds), first_step).map(|()| {
             assert_eq!((start.particle_count, start.bond_count), (particles, bonds));
+            assert_eq!(start.coupling_step, first_step);
         }),
     );
     let command = wire.control();

@@ -7,14 +7,15 @@
 //! use protocol::messages::{Hello, Role, PROTOCOL_VERSION, UNITS_SI};
 //! let hello = |role: Role, bonds| Hello {
 //!     protocol_version: PROTOCOL_VERSION, role: role as u32, process_id: 1, coupling_mode: 1,
-//!     particle_count: 100, packing_digest: 42, bond_count: bonds, units: UNITS_SI, reserved: 0,
+//!     particle_count: 100, packing_digest: 42, bond_count: bonds, units: UNITS_SI, capabilities: 0,
 //! };
 //! let ok = check(&hello(Role::Pnm, 0), &hello(Role::Dem, 250), 1, 42).unwrap();
-//! assert_eq!(ok, Accepted { particle_count: 100, bond_count: 250, coupling_mode: 1 });
+//! assert_eq!(ok, Accepted { particle_count: 100, bond_count: 250, coupling_mode: 1, capabilities: [0, 0] });
+//! assert!(!ok.checkpoints());
 //! ```
 
 use crate::error::ProtocolError;
-use crate::messages::{Hello, Role, PROTOCOL_VERSION, UNITS_SI};
+use crate::messages::{Hello, Role, CAPABILITY_CHECKPOINT, PROTOCOL_VERSION, UNITS_SI};
 
 /// What the run proceeds with after a successful handshake.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -25,6 +26,27 @@ pub struct Accepted {
     pub bond_count: u64,
     /// Coupling mode on the wire (1 one-way, 2 two-way).
     pub coupling_mode: u32,
+    /// [`Hello::capabilities`] of the PNM and of the DEM.
+    pub capabilities: [u32; 2],
+}
+
+impl Accepted {
+    /// Both peers announced [`CAPABILITY_CHECKPOINT`]: the run can be checkpointed and
+    /// resumed.
+    pub fn checkpoints(&self) -> bool {
+        self.capabilities
+            .iter()
+            .all(|c| c & CAPABILITY_CHECKPOINT != 0)
+    }
+
+    /// The first peer (by role) without the checkpoint capability.
+    pub fn without_checkpoints(&self) -> Option<Role> {
+        [Role::Pnm, Role::Dem]
+            .into_iter()
+            .zip(self.capabilities)
+            .find(|(_, c)| c & CAPABILITY_CHECKPOINT == 0)
+            .map(|(r, _)| r)
+    }
 }
 
 fn check_one(hello: &Hello, role: Role, coupling_mode: u32) -> Result<(), ProtocolError> {
@@ -100,6 +122,7 @@ pub fn check(
         particle_count: pnm.particle_count,
         bond_count: dem.bond_count,
         coupling_mode,
+        capabilities: [pnm.capabilities, dem.capabilities],
     })
 }
 
@@ -117,7 +140,7 @@ mod tests {
             packing_digest: 99,
             bond_count: 0,
             units: UNITS_SI,
-            reserved: 0,
+            capabilities: 0,
         }
     }
 
@@ -168,6 +191,20 @@ mod tests {
                 file: 98
             })
         ));
+        let able = Hello {
+            capabilities: CAPABILITY_CHECKPOINT,
+            ..d
+        };
+        let half = check(&p, &able, 2, 99).unwrap();
+        assert_eq!(
+            (half.checkpoints(), half.without_checkpoints()),
+            (false, Some(Role::Pnm))
+        );
+        let both = check(&Hello { role: 1, ..able }, &able, 2, 99).unwrap();
+        assert_eq!(
+            (both.checkpoints(), both.without_checkpoints()),
+            (true, None)
+        );
         let imperial = Hello { units: 0, ..d };
         assert!(matches!(
             check(&p, &imperial, 2, 99),

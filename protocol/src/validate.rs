@@ -111,14 +111,16 @@ pub fn step(channel: &'static str, found: u64, expected: u64) -> Result<(), Prot
 }
 
 /// Checks the orchestrator's Start as a peer receives it (PROTOCOL.md section 5): the command
-/// is Start (Stop means the handshake was refused), and the particle count, coupling mode and,
-/// for the DEM (`bonds` = `Some`), the bond count are the ones the peer announced: the peer
-/// sizes its shared memory by them.
+/// is Start (Stop means the handshake was refused), its `coupling_step` is the first step the
+/// peer will compute (`first_step`: 0, or the checkpointed step on `--resume`), and the particle
+/// count, coupling mode and, for the DEM (`bonds` = `Some`), the bond count are the ones the
+/// peer announced: the peer sizes its shared memory by them.
 pub fn start(
     control: &Control,
     particles: u64,
     coupling_mode: u32,
     bonds: Option<u64>,
+    first_step: u64,
 ) -> Result<(), ProtocolError> {
     match control.command() {
         Some(Command::Start) => {}
@@ -144,6 +146,13 @@ pub fn start(
         control.coupling_mode.into(),
         coupling_mode.into(),
     )?;
+    field(
+        "control",
+        0,
+        "coupling_step (first step)",
+        control.coupling_step,
+        first_step,
+    )?;
     match bonds {
         Some(bonds) => field("control", 0, "bond_count", control.bond_count, bonds),
         None => Ok(()),
@@ -151,16 +160,20 @@ pub fn start(
 }
 
 /// Decodes a control message the PNM receives after Start: Step of the expected coupling step
-/// `next_step`, or Stop.
+/// `next_step`, Checkpoint after `next_step` completed steps, or Stop.
 pub fn pnm_command(control: &Control, next_step: u64) -> Result<PnmCommand, ProtocolError> {
     match control.command() {
         Some(Command::Step) => {
             step("control", control.coupling_step, next_step)?;
             Ok(PnmCommand::Step(control.coupling_step))
         }
+        Some(Command::Checkpoint) => {
+            step("control", control.coupling_step, next_step)?;
+            Ok(PnmCommand::Checkpoint(control.coupling_step))
+        }
         Some(Command::Stop) => Ok(PnmCommand::Stop),
         _ => Err(ProtocolError::UnexpectedCommand {
-            expected: "Step or Stop",
+            expected: "Step, Checkpoint or Stop",
             found: control.command,
         }),
     }
@@ -277,9 +290,9 @@ mod tests {
             particle_count: 10,
             bond_count: 7,
         };
-        assert!(start(&ok, 10, 2, Some(7)).is_ok());
-        assert!(start(&ok, 10, 2, None).is_ok());
-        let field_of = |c: Control, bonds| match start(&c, 10, 2, bonds) {
+        assert!(start(&ok, 10, 2, Some(7), 0).is_ok());
+        assert!(start(&ok, 10, 2, None, 0).is_ok());
+        let field_of = |c: Control, bonds| match start(&c, 10, 2, bonds, 0) {
             Err(ProtocolError::HeaderField { field, .. }) => field,
             other => panic!("{other:?}"),
         };
@@ -298,12 +311,12 @@ mod tests {
             ..ok
         };
         assert!(matches!(
-            start(&stop, 10, 2, None),
+            start(&stop, 10, 2, None, 0),
             Err(ProtocolError::StoppedDuringHandshake)
         ));
         let junk = Control { command: 0, ..ok };
         assert!(matches!(
-            start(&junk, 10, 2, None),
+            start(&junk, 10, 2, None, 0),
             Err(ProtocolError::UnexpectedCommand { found: 0, .. })
         ));
     }

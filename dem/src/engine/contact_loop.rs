@@ -23,7 +23,7 @@ pub(crate) const PAIR_CHUNK: usize = 256;
 pub(crate) const PARTICLE_CHUNK: usize = 512;
 
 /// The geometry and state of one pair in one evaluation.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub(crate) struct PairWork {
     /// Unit normal from i to j (valid when `touching`).
     pub normal: Vector3<f64>,
@@ -38,7 +38,7 @@ pub(crate) struct PairWork {
 }
 
 /// The force of one pair in one evaluation; zero when it carries none.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub(crate) struct PairForce {
     /// Force on j (N); the force on i is the opposite.
     pub force: Vector3<f64>,
@@ -74,7 +74,7 @@ pub(crate) struct PairInputs<'a> {
 }
 
 /// What one chunk of pairs reports besides the per-pair work.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub(crate) struct ChunkReport {
     /// Bonds that failed, with the index of their pair, in pair order.
     pub broken: Vec<(usize, BrokenBond)>,
@@ -225,7 +225,7 @@ pub(crate) fn pair_chunk(
 
 /// For every particle, its pairs in pair order: entry `2 p + 1` when it is j of pair p,
 /// `2 p` when it is i. Rebuilt with the pair list.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Incidence {
     start: Vec<u32>,
     entries: Vec<u32>,

@@ -37,7 +37,7 @@ type StateChunk<'a> = (
 );
 
 /// Material constants of the contact law.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Material {
     /// Elastic modulus E (Pa).
     pub young_modulus: f64,
@@ -59,7 +59,7 @@ impl Material {
 }
 
 /// A pair of particles in the neighbour list, with its carried state.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Interaction {
     /// Lower particle id.
     pub i: u32,
@@ -73,7 +73,7 @@ pub struct Interaction {
 }
 
 /// A bond that failed: which, where, when and how.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BrokenBond {
     /// The bond.
     pub bond: BondId,
@@ -108,7 +108,7 @@ pub struct StepStats {
 }
 
 /// Spheres, walls and their interactions, advanced by explicit steps.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Simulation {
     /// Particle state.
     pub particles: Particles,
@@ -148,7 +148,10 @@ pub struct Simulation {
     /// Bonds over their strength that the last evaluation was not allowed to break, in pair
     /// order (pair index, forces).
     overloaded: Vec<(usize, Breakage)>,
-    /// Threads for the loops over pairs and particles.
+    /// Threads for the loops over pairs and particles. Not in a checkpoint: a restored
+    /// simulation runs on one thread until told otherwise, with the same results (the loops
+    /// are bit-identical for any thread count).
+    #[serde(skip)]
     workers: Workers,
     /// Mean interaction force of the last evaluation with statistics (N).
     last_mean_contact_force: f64,

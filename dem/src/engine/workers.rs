@@ -24,6 +24,13 @@ impl std::fmt::Debug for Workers {
     }
 }
 
+impl Default for Workers {
+    /// [`Workers::single`].
+    fn default() -> Self {
+        Self::single()
+    }
+}
+
 impl Workers {
     /// Everything on the calling thread.
     pub(crate) fn single() -> Self {
