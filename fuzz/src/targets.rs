@@ -9,6 +9,7 @@
 //! | `packing_csv` | `packing.csv` (every process) | `Packing::from_csv`, the CSV round trip and the digest |
 //! | `network_file` | `network.bin` read by `pnm-proc dry` | `binary::from_bytes`, then what `dry` does with it: `PnmSide::new`, a few drying steps, the forces and the step report |
 //! | `protocol_messages` | every message received over shared memory | `handshake::check`, `validate::{start, pnm_command, vector_message, pnm_report, dem_report}`, the wire decoders |
+//! | `checkpoint_file` | a checkpoint's state files read by `orchestrator run --resume` and the peers' `serve --resume` | `protocol::checkpoint::decode`, the encode round trip |
 //! | `vtk_frame` | a results directory's `vtk/*.vtp` frames, read back for `plots/aggregate.png` | `PolyData::from_xml`, the write-read round trip |
 
 use crate::engine::Outcome;
@@ -45,7 +46,7 @@ pub struct Target {
 pub type StructuredEdit = fn(&[u8], &mut SplitMix64) -> Option<Vec<u8>>;
 
 /// Every target, in the order they run.
-pub const TARGETS: [Target; 5] = [
+pub const TARGETS: [Target; 6] = [
     Target {
         name: "config_toml",
         run: config_toml,
@@ -89,6 +90,12 @@ pub const TARGETS: [Target; 5] = [
             &[2, 0, 0, 0],
         ],
         structured: None,
+    },
+    Target {
+        name: "checkpoint_file",
+        run: checkpoint_file,
+        dictionary: &[b"DRYSIMCK", &[1, 0, 0, 0], &[4, 0, 0, 0], &[0xff, 0xff, 0xff, 0xff]],
+        structured: Some(edit_checkpoint),
     },
     Target {
         name: "vtk_frame",
@@ -653,4 +660,60 @@ pub fn vtk_frame(data: &[u8]) -> Outcome {
             "ok".into()
         }
     }
+}
+
+/// A checkpoint state file: an accepted file is exactly the encoding of its header and payload
+/// (nothing is read that the writer did not write), and its header passes its own check.
+pub fn checkpoint_file(data: &[u8]) -> Outcome {
+    use protocol::checkpoint::{decode, encode, CheckpointError};
+    match decode(data) {
+        Err(e) => match e {
+            CheckpointError::NotACheckpoint => "not a checkpoint".into(),
+            CheckpointError::FormatVersion { .. } => "format version".into(),
+            CheckpointError::Truncated { .. } => "truncated".into(),
+            CheckpointError::TrailingBytes { .. } => "trailing".into(),
+            CheckpointError::Corrupted { .. } => "corrupted".into(),
+            CheckpointError::BadVersionText => "version text".into(),
+            other => format!("other: {other}"),
+        },
+        Ok((header, payload)) => {
+            assert_eq!(
+                encode(&header, &payload),
+                data,
+                "an accepted file re-encodes differently"
+            );
+            let own = header.check(
+                header.role,
+                header.coupling_step,
+                header.config_digest,
+                header.packing_digest,
+            );
+            match own {
+                Ok(()) => "ok".into(),
+                // A well-formed file of another program or protocol version.
+                Err(CheckpointError::OtherVersion { .. }) => "ok, other version".into(),
+                Err(e) => panic!("a decoded header fails its own check: {e}"),
+            }
+        }
+    }
+}
+
+/// Decodes a state file, changes one header field, the version text or a payload byte, and
+/// encodes it again with a correct digest, so the edits reach the fields behind the digest.
+fn edit_checkpoint(data: &[u8], rng: &mut SplitMix64) -> Option<Vec<u8>> {
+    let (mut header, mut payload) = protocol::checkpoint::decode(data).ok()?;
+    match rng.next_u64() % 6 {
+        0 => header.role = rng.next_u64() as u32,
+        1 => header.coupling_step = rng.next_u64(),
+        2 => header.protocol_version = rng.next_u64() as u32,
+        3 => header.program_version.push('x'),
+        4 => payload.push(rng.next_u64() as u8),
+        _ => {
+            if !payload.is_empty() {
+                let i = (rng.next_u64() % payload.len() as u64) as usize;
+                payload[i] ^= 1 << (rng.next_u64() % 8);
+            }
+        }
+    }
+    Some(protocol::checkpoint::encode(&header, &payload))
 }

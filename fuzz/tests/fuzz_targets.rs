@@ -81,6 +81,11 @@ fn protocol_messages() {
 }
 
 #[test]
+fn checkpoint_file() {
+    check("checkpoint_file");
+}
+
+#[test]
 fn vtk_frame() {
     check("vtk_frame");
 }
