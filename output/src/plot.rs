@@ -35,11 +35,20 @@ pub fn line_plot(
     y_label: &str,
     series: &[(String, Series)],
 ) -> Result<(), PlotError> {
+    drawn(path, || draw(path, title, x_label, y_label, series))
+}
+
+/// Creates the directory of `path`, runs `draw` and names `path` in its error: what every PNG
+/// writer of this crate does around its drawing.
+pub(crate) fn drawn(
+    path: &Path,
+    draw: impl FnOnce() -> Result<(), BackendError>,
+) -> Result<(), PlotError> {
     let plot = || -> Result<(), BackendError> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }
-        draw(path, title, x_label, y_label, series)
+        draw()
     };
     plot().map_err(|source| PlotError {
         path: path.display().to_string(),
@@ -149,16 +158,7 @@ pub fn spread_plot(
     y_label: &str,
     series: &[(String, Vec<SpreadPoint>)],
 ) -> Result<(), PlotError> {
-    let plot = || -> Result<(), BackendError> {
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)?;
-        }
-        draw_spread(path, title, x_label, y_label, series)
-    };
-    plot().map_err(|source| PlotError {
-        path: path.display().to_string(),
-        source,
-    })
+    drawn(path, || draw_spread(path, title, x_label, y_label, series))
 }
 
 /// The points of a spread series that can be drawn, their bar ends made finite.

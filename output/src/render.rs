@@ -81,18 +81,11 @@ pub fn render_views(
     value_label: &str,
     value_max: f64,
 ) -> Result<(), PlotError> {
-    let draw = || -> Result<(), BackendError> {
-        if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir)?;
-        }
+    crate::plot::drawn(path, || {
         let root = BitMapBackend::new(path, picture_size(views)).into_drawing_area();
         draw_views(&root, views, value_label, value_max)?;
         root.present()?;
         Ok(())
-    };
-    draw().map_err(|source| PlotError {
-        path: path.display().to_string(),
-        source,
     })
 }
 

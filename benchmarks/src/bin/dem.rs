@@ -163,6 +163,29 @@ struct ReplayStep {
     cpu_s: f64,
 }
 
+/// The force sequence `dem record` wrote for `particles` particles: its bytes and the bytes
+/// of one step (3 N little-endian f64).
+fn read_force_sequence(path: &str, particles: usize) -> anyhow::Result<(Vec<u8>, usize)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {path}"))?;
+    let per_step = 3 * particles * 8;
+    if bytes.len() % per_step != 0 {
+        anyhow::bail!(
+            "{path}: {} bytes is not a multiple of 3 x {particles} f64",
+            bytes.len()
+        );
+    }
+    Ok((bytes, per_step))
+}
+
+/// One step of a force sequence into `forces`.
+fn decode_forces(step: &[u8], forces: &mut [f64]) {
+    for (f, b) in forces.iter_mut().zip(step.chunks_exact(8)) {
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        *f = f64::from_le_bytes(a);
+    }
+}
+
 /// Relaxes the aggregate under a recorded force sequence and reports the DEM cost.
 fn replay(args: &[String]) -> anyhow::Result<()> {
     let [dir, forces_path, rest @ ..] = args else {
@@ -205,15 +228,8 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
             other => anyhow::bail!("unknown option {other:?}"),
         }
     }
-    let bytes = std::fs::read(forces_path).with_context(|| format!("reading {forces_path}"))?;
     let n = packing.len();
-    let per_step = 3 * n * 8;
-    if bytes.len() % per_step != 0 {
-        anyhow::bail!(
-            "{forces_path}: {} bytes is not a multiple of 3 x {n} f64",
-            bytes.len()
-        );
-    }
+    let (bytes, per_step) = read_force_sequence(forces_path, n)?;
     let mut agg = BondedAggregate::new(&packing, &dem)?;
     let start = agg.positions().to_vec();
     let mut forces = vec![0.0; 3 * n];
@@ -224,11 +240,7 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         .chunks_exact(per_step)
         .take(usize::try_from(max_steps).unwrap_or(usize::MAX))
     {
-        for (f, b) in forces.iter_mut().zip(chunk.chunks_exact(8)) {
-            let mut a = [0u8; 8];
-            a.copy_from_slice(b);
-            *f = f64::from_le_bytes(a);
-        }
+        decode_forces(chunk, &mut forces);
         let c = cpu_seconds();
         agg.set_external_forces(&forces)?;
         let out = agg.relax();
@@ -566,15 +578,8 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
             other => anyhow::bail!("unknown option {other:?}"),
         }
     }
-    let bytes = std::fs::read(forces_path).with_context(|| format!("reading {forces_path}"))?;
     let n = packing.len();
-    let per_step = 3 * n * 8;
-    if bytes.len() % per_step != 0 {
-        anyhow::bail!(
-            "{forces_path}: {} bytes is not a multiple of 3 x {n} f64",
-            bytes.len()
-        );
-    }
+    let (bytes, per_step) = read_force_sequence(forces_path, n)?;
     let names = ["explicit", "implicit"];
     let mut aggs = Vec::new();
     for relaxation in [
@@ -599,11 +604,7 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
         .chunks_exact(per_step)
         .take(usize::try_from(max_steps).unwrap_or(usize::MAX))
     {
-        for (f, b) in forces.iter_mut().zip(chunk.chunks_exact(8)) {
-            let mut a = [0u8; 8];
-            a.copy_from_slice(b);
-            *f = f64::from_le_bytes(a);
-        }
+        decode_forces(chunk, &mut forces);
         let mut all_converged = true;
         for (k, agg) in aggs.iter_mut().enumerate() {
             let c = cpu_seconds();

@@ -24,8 +24,8 @@
 //! centres with the same walls and boundary layer.
 
 use super::build::{
-    assemble, default_threads, is_throat_facet, layout_points, map_parallel, min_throat_length,
-    split_ranges, Ctx, NO_PORE,
+    assemble, default_threads, finish, is_throat_facet, layout_points, map_parallel,
+    min_throat_length, split_ranges, Ctx, Parts, NO_PORE,
 };
 use super::entry_radius::EntryRadiusSource;
 use super::geometry::Vec3;
@@ -726,24 +726,18 @@ fn assemble_reusing(
         throats.push(throat);
     }
     // As the builder reports them (sorted input indices).
-    let mut hidden_spheres = tri.hidden.clone();
-    hidden_spheres.sort_unstable();
-    let net = PoreNetwork {
-        pores,
-        throats,
-        spheres: lay.spheres.clone(),
-        main_sphere_count: lay.main_count as u32,
-        box_min: lay.box_min,
-        box_max: lay.box_max,
-        aggregate_bottom: lay.aggregate_bottom,
-        aggregate_height: lay.aggregate_height,
-        boundary_layer_thickness: lay.bl_thickness,
-        hidden_spheres,
-        min_throat_length: min_length,
-        floored_lengths,
-        degenerate_cells,
-        entry_radius_counts: counts,
-    };
+    let net = finish(
+        lay,
+        Parts {
+            pores,
+            throats,
+            hidden: &tri.hidden,
+            min_length,
+            floored_lengths,
+            degenerate_cells,
+            counts,
+        },
+    );
     (net, st)
 }
 
