@@ -99,7 +99,7 @@ pub struct StepForces {
     pub statistics: ForceStatistics,
 }
 
-/// What [`PnmSide::resume`] continues from (checkpoints, docs/restart.md): the dryer's state
+/// What [`PnmSide::resume_to`] continues from (checkpoints, docs/restart.md): the dryer's state
 /// and the profiles recorded so far. The network is not in it: it is built again from the
 /// packing, which the checkpoint's digest pins.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
