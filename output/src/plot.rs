@@ -89,14 +89,8 @@ fn draw(
     if y0.partial_cmp(&y1) != Some(std::cmp::Ordering::Less) {
         y1 = y0 + 1.0;
     }
-    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1 * 1.05)?;
+    let root = canvas(path)?;
+    let mut chart = framed(&root, title).build_cartesian_2d(x0..x1, y0..y1 * HEADROOM)?;
     chart
         .configure_mesh()
         .x_desc(x_label)
@@ -115,13 +109,50 @@ fn draw(
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
     }
     if series.len() > 1 {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        legend(&mut chart)?;
     }
     root.present()?;
+    Ok(())
+}
+
+/// Size of every line and spread plot, pixels.
+const PLOT_SIZE_PX: (u32, u32) = (900, 600);
+/// Room above the largest value, as a factor of it, so the top line is not on the frame.
+const HEADROOM: f64 = 1.05;
+
+type Canvas<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+/// The white PNG canvas of a plot at `path`.
+fn canvas(path: &Path) -> Result<Canvas<'_>, BackendError> {
+    let root = BitMapBackend::new(path, PLOT_SIZE_PX).into_drawing_area();
+    root.fill(&WHITE)?;
+    Ok(root)
+}
+
+/// The frame every plot shares: title, margin and axis label areas.
+fn framed<'a, 'b>(root: &'a Canvas<'b>, title: &str) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+    let mut builder = ChartBuilder::on(root);
+    builder
+        .caption(title, ("sans-serif", 24))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80);
+    builder
+}
+
+/// The legend box of the labelled series, drawn the same on every plot.
+fn legend<'a, X, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<X, Y>>,
+) -> Result<(), BackendError>
+where
+    X: Ranged,
+    Y: Ranged,
+{
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }
 
@@ -202,14 +233,9 @@ fn draw_spread(
     if y0.partial_cmp(&y1) != Some(std::cmp::Ordering::Less) {
         y1 = y0 + 1.0;
     }
-    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(80)
-        .build_cartesian_2d((x0..x1).log_scale(), y0..y1 * 1.05)?;
+    let root = canvas(path)?;
+    let mut chart =
+        framed(&root, title).build_cartesian_2d((x0..x1).log_scale(), y0..y1 * HEADROOM)?;
     chart
         .configure_mesh()
         .x_desc(x_label)
@@ -247,11 +273,7 @@ fn draw_spread(
         )?;
     }
     if series.len() > 1 {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        legend(&mut chart)?;
     }
     root.present()?;
     Ok(())
