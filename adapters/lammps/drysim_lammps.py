@@ -572,9 +572,17 @@ def relax_loop(comm, engine, peer, dem, centres, weakest, timings) -> int:
         if forces is None:
             return steps
         t = time.perf_counter()
-        engine.set_forces(forces * dem["force_scale"])
-        iterations, converged, xi, util, broken, force_scale_reached = relax(
-            engine, dem, force_scale_reached)
+        # The first load is ramped from zero, as dem-proc does ([dem] first_load_increments).
+        increments = dem["first_load_increments"] if steps == 0 else 1
+        iterations, converged, util, broken = 0, True, 0.0, []
+        for k in range(1, increments + 1):
+            share = forces if k == increments else forces * (k / increments)
+            engine.set_forces(share * dem["force_scale"])
+            it, conv, xi, u, br, force_scale_reached = relax(engine, dem, force_scale_reached)
+            iterations += it
+            converged = converged and conv
+            util = max(util, u)
+            broken.extend(br)
         timings["relax"] += time.perf_counter() - t
         t = time.perf_counter()
         x = engine.positions() if peer_two_way(comm, peer) else None

@@ -114,8 +114,14 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
             }
             DemEvent::Stop => break,
         };
-        let step = timings.time("relax", || set_forces(&mut aggregate, forces))?;
-        let outcome = timings.time("relax", || aggregate.relax());
+        // The first load of a fresh run is ramped from zero (`[dem] first_load_increments`).
+        let increments = if first_step == 0 && steps == 0 {
+            inputs.config.dem.first_load_increments
+        } else {
+            1
+        };
+        let (step, outcome) =
+            timings.time("relax", || relax_under(&mut aggregate, forces, increments))?;
         timings.time("output", || frames.write_if_due(&step, &aggregate));
         timings.time("exchange", || send_results(&mut peer, &aggregate, &outcome))?;
         steps += 1;
@@ -175,20 +181,24 @@ fn read_state(path: &Path, d: &RunDigests) -> Result<(u64, DemState), Error> {
     Ok((header.coupling_step, state))
 }
 
-/// Sets the forces of one coupling step and releases their shared-memory sample before the
-/// (long) relaxation; returns the step's header.
-fn set_forces(
+/// Relaxes under the forces of one coupling step, applied in `increments` from zero (1: set
+/// as they are); returns the step's header and the outcome. The shared-memory sample is
+/// released before the (long) relaxation.
+fn relax_under(
     aggregate: &mut BondedAggregate,
     forces: protocol::peer::Vectors<ForceHeader>,
-) -> Result<ForceHeader, Error> {
+    increments: u32,
+) -> Result<(ForceHeader, RelaxOutcome), Error> {
     let header = *forces.header();
-    aggregate
-        .set_external_forces(forces.values())
+    let values = forces.values().to_vec();
+    drop(forces);
+    let outcome = aggregate
+        .relax_ramped(&values, increments)
         .map_err(|source| Error::Exchange {
             step: header.coupling_step,
             source,
         })?;
-    Ok(header)
+    Ok((header, outcome))
 }
 
 /// Sends the positions (two-way coupling) and the step report with the bonds broken in it.

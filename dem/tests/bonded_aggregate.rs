@@ -648,3 +648,75 @@ fn an_aggregate_restored_from_its_serialised_state_continues_bit_for_bit() {
     let now = bincode::serde::encode_to_vec(&agg, bincode::config::standard()).unwrap();
     assert_eq!(again, now, "the states serialise to the same bytes");
 }
+
+#[test]
+fn a_first_load_in_one_jump_breaks_a_bond_that_the_ramped_load_leaves_intact() {
+    // Two bonded spheres pulled apart by +-F, F = 0.8 F_n,max: at equilibrium the bond holds.
+    // Applied in one jump, the damped explicit dynamics overshoot the static stretch (up to
+    // twice it without damping) and break the bond; raised in equal increments, each relaxed,
+    // the load reaches the same equilibrium with the bond intact, at the analytic stretch
+    // F / k_n. The implicit relaxation solves for the equilibrium and holds it either way.
+    let r = 0.18e-3;
+    let packing = column(&[r, r]);
+    let jump = |relaxation, increments| {
+        let cfg = DemConfig {
+            relaxation,
+            max_iterations: 50_000,
+            ..tight()
+        };
+        let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+        let f = 0.8 * agg.min_tensile_strength().expect("one bond");
+        let out = agg
+            .relax_ramped(&[0.0, 0.0, -f, 0.0, 0.0, f], increments)
+            .unwrap();
+        let gap = (agg.positions()[1] - agg.positions()[0]).norm();
+        (agg, out, f, gap)
+    };
+    let (_, out, _, _) = jump(Relaxation::Explicit, 1);
+    assert_eq!(out.broken.len(), 1, "the jump overshoots: {out:?}");
+    let k = normal_stiffness(DemConfig::default().young_modulus, r, r);
+    let reference = distance(packing.spheres()[0].centre, packing.spheres()[1].centre);
+    for relaxation in RELAXATIONS {
+        let increments = 300;
+        let (agg, out, f, gap) = jump(relaxation, increments);
+        assert!(out.broken.is_empty(), "{relaxation:?}: {out:?}");
+        assert!(out.converged, "{relaxation:?}: {out:?}");
+        assert!(out.max_bond_utilisation < 1.0, "{relaxation:?}: {out:?}");
+        let stretch = gap - reference;
+        assert!(
+            (stretch - f / k).abs() / (f / k) < 1e-3,
+            "{relaxation:?}: stretch {stretch} m, F / k_n {} m",
+            f / k
+        );
+        // Every increment was a relaxation, and the outcome sums their iterations.
+        let r = agg.relaxations();
+        assert_eq!(r.relaxations, u64::from(increments));
+        assert_eq!(r.iterations, out.iterations);
+    }
+    let (_, out, _, _) = jump(Relaxation::Implicit, 1);
+    assert!(out.broken.is_empty(), "implicit, one jump: {out:?}");
+}
+
+#[test]
+fn a_ramp_of_one_increment_is_one_relaxation_bit_for_bit() {
+    let r = 0.18e-3;
+    let packing = column(&[r, r, r]);
+    let forces = [1e-4, 0.0, -2e-3, 0.0, 3e-5, 1e-3, -2e-5, 0.0, 5e-4];
+    let cfg = DemConfig::default();
+    let mut ramped = BondedAggregate::new(&packing, &cfg).unwrap();
+    let a = ramped.relax_ramped(&forces, 1).unwrap();
+    let mut plain = BondedAggregate::new(&packing, &cfg).unwrap();
+    plain.set_external_forces(&forces).unwrap();
+    let b = plain.relax();
+    assert_eq!(a, b);
+    let bits = |agg: &BondedAggregate| -> Vec<u64> {
+        agg.positions()
+            .iter()
+            .flat_map(|p| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            .collect()
+    };
+    assert_eq!(bits(&ramped), bits(&plain));
+    // A bad vector is refused before anything is applied.
+    assert!(ramped.relax_ramped(&[0.0; 3], 10).is_err());
+    assert_eq!(ramped.relaxations().relaxations, 1);
+}

@@ -220,6 +220,7 @@ DEM_DEFAULTS = {
     "bond_detection_factor": 1.0,
     "strength_scale": 1.0,
     "force_scale": 1.0,
+    "first_load_increments": 300,
     "density": 2500.0,
     "density_scaling": True,
     "time_step_safety": 0.5,

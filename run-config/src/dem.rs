@@ -57,6 +57,12 @@ pub struct DemConfig {
     pub strength_scale: f64,
     /// Multiplies every external (capillary) force before it is applied (-). Default 1.
     pub force_scale: f64,
+    /// The first coupling step's forces are applied from zero in this many equal increments,
+    /// each relaxed to equilibrium (>= 1; 1 = in one jump). Default 300: the generated packing
+    /// carries no capillary force, and a jump to the first load breaks bonds on the way to an
+    /// equilibrium at which they would hold (Mono 1000 at strength 1e-3: 63 in one jump, 3
+    /// ramped; more increments change nothing; docs/dem.md, "The first load").
+    pub first_load_increments: u32,
     /// Particle material density (kg/m^3). Default 2500 kg/m^3 (soda-lime glass). Without gravity
     /// it sets only the time scale, not the quasi-static equilibrium.
     pub density: f64,
@@ -107,6 +113,7 @@ impl Default for DemConfig {
             bond_detection_factor: 1.0,
             strength_scale: 1.0,
             force_scale: 1.0,
+            first_load_increments: 300,
             density: 2500.0,
             density_scaling: true,
             time_step_safety: 0.5,
@@ -164,6 +171,13 @@ impl DemConfig {
         require_positive("dem.bond_detection_factor", self.bond_detection_factor)?;
         require_positive("dem.strength_scale", self.strength_scale)?;
         require_positive("dem.force_scale", self.force_scale)?;
+        if self.first_load_increments == 0 {
+            return Err(ConfigError::invalid(
+                "dem.first_load_increments",
+                self.first_load_increments,
+                "must be >= 1",
+            ));
+        }
         require_positive("dem.density", self.density)?;
         if !(self.time_step_safety.is_finite()
             && self.time_step_safety > 0.0

@@ -74,8 +74,10 @@ fn mono100(dir: &Path, name: &str, extra: &str, dem: Option<(&Path, &[&str])>) -
 /// The calibration preset, coupling every 0.05 of saturation (21 steps to dry). The step
 /// timeout is 10 minutes, not 60 s: MPI ranks poll while they wait for each other, and on a
 /// loaded machine (CI, other jobs) two ranks on two busy cores have taken longer than a minute
-/// for one relaxation.
-const CALIBRATION: &str = "[coupling]\nsaturation_interval = 0.05\nstep_timeout_s = 600\n{mode}\n[dem]\nstrength_scale = 1e-3\n";
+/// for one relaxation. The first load in one jump (`first_load_increments = 1`): it breaks
+/// bonds on every engine in the first step, which the comparisons between engines need, and
+/// spares the Python peer the ramp's 30 s (the ramp has its own test below).
+const CALIBRATION: &str = "[coupling]\nsaturation_interval = 0.05\nstep_timeout_s = 600\n{mode}\n[dem]\nstrength_scale = 1e-3\nfirst_load_increments = 1\n";
 
 fn calibration(mode: &str, max_steps: Option<u64>) -> String {
     let mut lines = format!("mode = \"{mode}\"\n");
@@ -174,6 +176,36 @@ fn python_peer_runs_one_way_and_two_way_and_leaves_the_forces_untouched() {
         moved > 0.0 && moved < 1e-4,
         "largest displacement {moved} m"
     );
+}
+
+#[test]
+fn the_first_load_ramped_breaks_none_of_the_bonds_its_jump_breaks_on_every_engine() {
+    // Mono 100 at 1.5e-3 of Tab. 4.1's strengths, one coupling step (the saturated aggregate's
+    // forces): in one jump every engine's relaxation breaks bonds on its way to an equilibrium
+    // at which, reached in 30 relaxed increments, every bond holds (docs/dem.md, "The first
+    // load"; dem-proc's counts: 9 and 0).
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (python, lammps) = (python_peer(), lammps());
+    let engines: [(&str, Option<(&Path, &[&str])>); 3] = [
+        ("dem-proc", None),
+        ("python", Some((&python, &[]))),
+        ("lammps", Some((&lammps, &["--np", "1"]))),
+    ];
+    for (name, program) in engines {
+        let mut broken = Vec::new();
+        for increments in [1, 30] {
+            let extra = format!(
+                "[coupling]\nmax_steps = 1\nstep_timeout_s = 600\n[dem]\nstrength_scale = 1.5e-3\nfirst_load_increments = {increments}\n"
+            );
+            let tag = format!("ramp-{name}-{increments}");
+            let config = mono100(dir.path(), &tag, &extra, program);
+            let out = dir.path().join(&tag);
+            run_ok(&config, &out, &tag);
+            broken.push(damage(&out)["bonds_broken"].as_u64().expect("broken"));
+        }
+        assert!(broken[0] > 0, "{name}: the jump broke no bond");
+        assert_eq!(broken[1], 0, "{name}: the ramp broke bonds");
+    }
 }
 
 #[test]
@@ -280,7 +312,8 @@ fn lammps_follows_dem_procs_trajectory_bit_for_bit_and_agrees_on_an_equilibrium(
     // The same model, step for step: 100 iterations of the calibration load (bonds, walls,
     // damping, integration; before any pair that was never bonded touches, which LAMMPS's
     // pair granular computes with other roundings: docs/external-engines.md).
-    let extra = "[coupling]\nmax_steps = 1\nstep_timeout_s = 600\n[dem]\nstrength_scale = 1e-3\nmax_iterations = 100\n";
+    // The load in one jump: the ramp's first increments would be the 100 iterations compared.
+    let extra = "[coupling]\nmax_steps = 1\nstep_timeout_s = 600\n[dem]\nstrength_scale = 1e-3\nmax_iterations = 100\nfirst_load_increments = 1\n";
     let reference = mono100(dir.path(), "tref", extra, None);
     let engine = mono100(dir.path(), "tlmp", extra, Some((&program, &["--np", "1"])));
     let (r, l) = (dir.path().join("tr"), dir.path().join("tl"));
@@ -381,7 +414,8 @@ fn kill_during_run(tag: &str, victim: impl Fn(&str) -> Option<i32>) {
     let config = mono100(
         dir.path(),
         tag,
-        "[dem]\nstrength_scale = 1e-3\n",
+        // One jump: three steps on disk quickly, what this test waits for.
+        "[dem]\nstrength_scale = 1e-3\nfirst_load_increments = 1\n",
         Some((&program, &["--np", "2"])),
     );
     let out = dir.path().join("out");

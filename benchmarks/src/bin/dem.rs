@@ -8,8 +8,10 @@
 //!   `orchestrator run` (its `config.toml` and `packing/packing.csv`), dries it one pore per
 //!   coupling step as `pnm-proc serve` does, and writes every step's capillary force vector
 //!   (f64 little endian, 3 N per step);
-//! - `dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--steps K] [--csv OUT]`: relaxes the bonded
-//!   aggregate under that force sequence step by step (as `dem-proc serve` does) and reports
+//! - `dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--first-load-increments K]
+//!   [--steps K] [--csv OUT]`: relaxes the bonded
+//!   aggregate under that force sequence step by step (as `dem-proc serve` does, the first
+//!   load ramped by `[dem] first_load_increments`) and reports
 //!   CPU time per step, iterations, unconverged steps, the largest displacement and a hash of
 //!   the final positions (the same hash on two runs = bit-identical results); `--csv` writes
 //!   one row per step (columns named in its header: iterations, convergence, held particles
@@ -177,6 +179,16 @@ fn read_force_sequence(path: &str, particles: usize) -> anyhow::Result<(Vec<u8>,
     Ok((bytes, per_step))
 }
 
+/// The increments `dem-proc serve` applies the forces of coupling step `step` in: the first
+/// load ramped (`[dem] first_load_increments`), every later one at once.
+fn first_load_increments(dem: &run_config::DemConfig, step: u64) -> u32 {
+    if step == 0 {
+        dem.first_load_increments
+    } else {
+        1
+    }
+}
+
 /// One step of a force sequence into `forces`.
 fn decode_forces(step: &[u8], forces: &mut [f64]) {
     for (f, b) in forces.iter_mut().zip(step.chunks_exact(8)) {
@@ -190,7 +202,7 @@ fn decode_forces(step: &[u8], forces: &mut [f64]) {
 fn replay(args: &[String]) -> anyhow::Result<()> {
     let [dir, forces_path, rest @ ..] = args else {
         anyhow::bail!(
-            "usage: dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--steps K] [--csv OUT]"
+            "usage: dem replay RESULTS_DIR FORCES.bin [--strength-scale S] [--first-load-increments K] [--steps K] [--csv OUT]"
         );
     };
     let (cfg, packing) = results_inputs(Path::new(dir))?;
@@ -202,6 +214,9 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         let value = it.next().with_context(|| format!("{a} needs a value"))?;
         match a.as_str() {
             "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
+            "--first-load-increments" => {
+                dem.first_load_increments = value.parse().context("--first-load-increments")?
+            }
             "--tolerance" => {
                 dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
             }
@@ -242,8 +257,7 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
     {
         decode_forces(chunk, &mut forces);
         let c = cpu_seconds();
-        agg.set_external_forces(&forces)?;
-        let out = agg.relax();
+        let out = agg.relax_ramped(&forces, first_load_increments(&dem, steps))?;
         let step_cpu = cpu_seconds() - c;
         cpu += step_cpu;
         if let Some(table) = csv.as_mut() {
@@ -570,6 +584,9 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
         let value = it.next().with_context(|| format!("{a} needs a value"))?;
         match a.as_str() {
             "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
+            "--first-load-increments" => {
+                dem.first_load_increments = value.parse().context("--first-load-increments")?
+            }
             "--tolerance" => {
                 dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
             }
@@ -608,8 +625,7 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
         let mut all_converged = true;
         for (k, agg) in aggs.iter_mut().enumerate() {
             let c = cpu_seconds();
-            agg.set_external_forces(&forces)?;
-            let out = agg.relax();
+            let out = agg.relax_ramped(&forces, first_load_increments(&dem, steps))?;
             cpu[k] += cpu_seconds() - c;
             all_converged &= out.converged;
             if out.converged {

@@ -2,6 +2,7 @@
 
 mod bonded_aggregate;
 mod implicit;
+mod load_ramp;
 
 pub use bonded_aggregate::{
     BondDamage, BondStatus, BondedAggregate, RelaxOutcome, RelaxationSummary,
