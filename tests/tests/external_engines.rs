@@ -186,10 +186,11 @@ fn the_first_load_ramped_breaks_none_of_the_bonds_its_jump_breaks_on_every_engin
     // load"; dem-proc's counts: 9 and 0).
     let dir = tempfile::tempdir().expect("tempdir");
     let (python, lammps) = (python_peer(), lammps());
-    let engines: [(&str, Option<(&Path, &[&str])>); 3] = [
+    let no_args: &[&str] = &[];
+    let engines = [
         ("dem-proc", None),
-        ("python", Some((&python, &[]))),
-        ("lammps", Some((&lammps, &["--np", "1"]))),
+        ("python", Some((python.as_path(), no_args))),
+        ("lammps", Some((lammps.as_path(), &["--np", "1"][..]))),
     ];
     for (name, program) in engines {
         let mut broken = Vec::new();
