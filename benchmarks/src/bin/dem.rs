@@ -198,6 +198,39 @@ fn decode_forces(step: &[u8], forces: &mut [f64]) {
     }
 }
 
+/// Applies a `[dem]` option of `replay` and `compare` (`--strength-scale`, `--tolerance`,
+/// `--first-load-increments`, ...) to `dem`; false when `key` is not one.
+fn set_dem_option(dem: &mut run_config::DemConfig, key: &str, value: &str) -> anyhow::Result<bool> {
+    let parse_err = || format!("{key} {value:?}");
+    match key {
+        "--strength-scale" => dem.strength_scale = value.parse().with_context(parse_err)?,
+        "--first-load-increments" => {
+            dem.first_load_increments = value.parse().with_context(parse_err)?
+        }
+        "--tolerance" => dem.unbalanced_force_tolerance = value.parse().with_context(parse_err)?,
+        "--max-iterations" => dem.max_iterations = value.parse().with_context(parse_err)?,
+        "--implicit-refresh-ratio" => {
+            dem.implicit_refresh_ratio = value.parse().with_context(parse_err)?
+        }
+        "--implicit-iterations" => {
+            dem.implicit_iterations = value.parse().with_context(parse_err)?
+        }
+        "--threads" => dem.threads = value.parse().with_context(parse_err)?,
+        "--parallel-min-particles" => {
+            dem.parallel_min_particles = value.parse().with_context(parse_err)?
+        }
+        "--relaxation" => {
+            dem.relaxation = match value {
+                "implicit" => run_config::Relaxation::Implicit,
+                "explicit" => run_config::Relaxation::Explicit,
+                other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
+            }
+        }
+        _ => return Ok(false),
+    }
+    Ok(true)
+}
+
 /// Relaxes the aggregate under a recorded force sequence and reports the DEM cost.
 fn replay(args: &[String]) -> anyhow::Result<()> {
     let [dir, forces_path, rest @ ..] = args else {
@@ -212,32 +245,10 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
     let mut it = rest.iter();
     while let Some(a) = it.next() {
         let value = it.next().with_context(|| format!("{a} needs a value"))?;
+        if set_dem_option(&mut dem, a, value)? {
+            continue;
+        }
         match a.as_str() {
-            "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
-            "--first-load-increments" => {
-                dem.first_load_increments = value.parse().context("--first-load-increments")?
-            }
-            "--tolerance" => {
-                dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
-            }
-            "--max-iterations" => dem.max_iterations = value.parse().context("--max-iterations")?,
-            "--implicit-refresh-ratio" => {
-                dem.implicit_refresh_ratio = value.parse().context("--implicit-refresh-ratio")?
-            }
-            "--implicit-iterations" => {
-                dem.implicit_iterations = value.parse().context("--implicit-iterations")?
-            }
-            "--threads" => dem.threads = value.parse().context("--threads")?,
-            "--parallel-min-particles" => {
-                dem.parallel_min_particles = value.parse().context("--parallel-min-particles")?
-            }
-            "--relaxation" => {
-                dem.relaxation = match value.as_str() {
-                    "implicit" => run_config::Relaxation::Implicit,
-                    "explicit" => run_config::Relaxation::Explicit,
-                    other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
-                }
-            }
             "--steps" => max_steps = value.parse().context("--steps")?,
             "--csv" => csv = Some(CsvTable::create(Path::new(value))?),
             other => anyhow::bail!("unknown option {other:?}"),
@@ -572,7 +583,7 @@ type Failure = (u64, u32, protocol::messages::BreakMode);
 fn compare(args: &[String]) -> anyhow::Result<()> {
     let [dir, forces_path, rest @ ..] = args else {
         anyhow::bail!(
-            "usage: dem compare RESULTS_DIR FORCES.bin [--tolerance T] [--strength-scale S] [--steps K] [--threads N]"
+            "usage: dem compare RESULTS_DIR FORCES.bin [--steps K] [the [dem] options of replay: --tolerance T, --strength-scale S, --threads N, ...]"
         );
     };
     let (cfg, packing) = results_inputs(Path::new(dir))?;
@@ -582,15 +593,10 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
     let mut it = rest.iter();
     while let Some(a) = it.next() {
         let value = it.next().with_context(|| format!("{a} needs a value"))?;
+        if set_dem_option(&mut dem, a, value)? {
+            continue;
+        }
         match a.as_str() {
-            "--strength-scale" => dem.strength_scale = value.parse().context("--strength-scale")?,
-            "--first-load-increments" => {
-                dem.first_load_increments = value.parse().context("--first-load-increments")?
-            }
-            "--tolerance" => {
-                dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
-            }
-            "--threads" => dem.threads = value.parse().context("--threads")?,
             "--steps" => max_steps = value.parse().context("--steps")?,
             other => anyhow::bail!("unknown option {other:?}"),
         }
