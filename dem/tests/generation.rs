@@ -10,7 +10,10 @@ fn config(name: &str) -> RunConfig {
 }
 
 fn check_case(name: &str, thesis_mean_radius: f64) {
-    let cfg = config(name);
+    check_config(name, &config(name), thesis_mean_radius);
+}
+
+fn check_config(name: &str, cfg: &RunConfig, thesis_mean_radius: f64) -> dem::Generated {
     let g = dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed).unwrap();
     let r = &g.report;
     assert_eq!(r.particles as u64, cfg.packing.particles);
@@ -77,6 +80,34 @@ fn check_case(name: &str, thesis_mean_radius: f64) {
     let vol: f64 = (0..3).map(|k| r.walls_hi[k] - r.walls_lo[k]).product();
     assert!((r.porosity.value - (1.0 - solid / vol)).abs() < 1e-12);
     assert!(r.bonds_at_detection_factor_1 > 0);
+    g
+}
+
+/// `growth_stiffness_scale` < 1: stage 1 grows soft, stiffens back under the servo and must
+/// still end in equilibrium at the target stress at the real stiffness (the end condition is
+/// evaluated after the stiffening, so `check_config`'s stress and xi assertions are on the
+/// real contacts), deterministically per seed.
+#[test]
+fn soft_growth_ends_at_the_real_stiffness_and_is_deterministic() {
+    let mut cfg = config("mono37");
+    cfg.packing.growth_stiffness_scale = 0.01;
+    let a = check_config("mono37 soft", &cfg, 0.501e-3);
+    let growth = &a.report.compaction.growth;
+    assert!(
+        growth.soft_steps > growth.quasi_static_from_step
+            && growth.stiff_from_step > growth.soft_steps
+            && growth.steps > growth.stiff_from_step,
+        "{growth:?}"
+    );
+    // The stiffening took back the soft overlaps: a radius strain of the order of
+    // -2 p / (0.01 E) (rearrangements make it differ from the lattice value).
+    let excess = -2.0 * cfg.packing.confining_pressure
+        / (cfg.packing.growth_stiffness_scale * cfg.dem.young_modulus);
+    let ratio = growth.stiffening_strain / excess;
+    assert!(ratio > 0.3 && ratio < 3.0, "{ratio}");
+    let b = dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed).unwrap();
+    assert_eq!(a.packing.to_csv().as_bytes(), b.packing.to_csv().as_bytes());
+    assert_eq!(a.report, b.report);
 }
 
 #[test]

@@ -9,7 +9,8 @@
 //! servo-controlled towards the confining pressure at a bounded speed. Each stage ends when the
 //! stresses are within `stress_tolerance` and xi below `unbalanced_force_tolerance` at
 //! `equilibrium_checks` consecutive checks. Contact stiffness, density and damping come from
-//! `[dem]`; masses are not density-scaled unless `density_scaling` is set.
+//! `[dem]`; masses are not density-scaled unless `density_scaling` is set; stage 1 grows at
+//! `growth_stiffness_scale` x E and ends at the real E.
 //!
 //! ```toml
 //! [packing]
@@ -94,6 +95,23 @@ pub struct PackingConfig {
     /// is dynamic and packs denser than its friction says. Costs 4-5 x the growth steps
     /// (docs/packing.md).
     pub compaction_friction_deg: f64,
+    /// Stiffness of the contacts and walls during stage 1, as a fraction of `[dem]
+    /// young_modulus` (-), in (0, 1]. A frictionless packing grown quasi-statically creeps
+    /// towards jamming near the target stress for a number of steps that grows with the
+    /// stiffness number E / p (about as its square root: Mono 1600, 249 000 steps at the real
+    /// E / p = 1.1e5, 20 000-25 000 at 0.01 x E); the overlaps it reaches are ~ p / E of a
+    /// diameter (1e-3 at 0.01 x E). After the first equilibrium at the target, E grows back by
+    /// `stiffening_rate` per growth event while the radius servo holds the target, and stage 1
+    /// ends in equilibrium at the real stiffness, so the packing ends with the real overlaps.
+    /// Default 1.0 (the real stiffness throughout): at 0.01 Mono 1000 and Mono 1600 keep their
+    /// radii, bonds and rattlers within the seed scatter at 1/10 the steps, but Mono 100 gets
+    /// 7-11 % rattlers against 3-5 % (docs/packing.md, 3 seeds each).
+    pub growth_stiffness_scale: f64,
+    /// Largest factor on the Young modulus per growth event while stage 1 stiffens from
+    /// `growth_stiffness_scale` x E back to E (-), > 1. At fixed geometry the stress grows by
+    /// the same factor and the radius servo takes it back in the same event. Default 1.02
+    /// (0.01 to 1 in 233 events).
+    pub stiffening_rate: f64,
     /// Friction angle of the final servo-controlled stage (degrees). Default 30 deg.
     pub final_friction_deg: f64,
     /// Wall servo gain (-): a wall moves by gain * (sigma_wall - target) * area / sum of its
@@ -144,6 +162,8 @@ impl Default for PackingConfig {
             density_scaling: false,
             confining_pressure: 275e3,
             compaction_friction_deg: 0.0,
+            growth_stiffness_scale: 1.0,
+            stiffening_rate: 1.02,
             final_friction_deg: 30.0,
             servo_gain: 0.25,
             servo_max_step: 1e-5,
@@ -230,6 +250,23 @@ impl PackingConfig {
             "packing.compaction_friction_deg",
             self.compaction_friction_deg,
         )?;
+        if !(self.growth_stiffness_scale.is_finite()
+            && self.growth_stiffness_scale > 0.0
+            && self.growth_stiffness_scale <= 1.0)
+        {
+            return Err(ConfigError::invalid(
+                "packing.growth_stiffness_scale",
+                self.growth_stiffness_scale,
+                "must be in (0, 1]",
+            ));
+        }
+        if !(self.stiffening_rate.is_finite() && self.stiffening_rate > 1.0) {
+            return Err(ConfigError::invalid(
+                "packing.stiffening_rate",
+                self.stiffening_rate,
+                "must be > 1",
+            ));
+        }
         require_angle("packing.final_friction_deg", self.final_friction_deg)?;
         if !(self.servo_gain.is_finite() && self.servo_gain > 0.0 && self.servo_gain <= 1.0) {
             return Err(ConfigError::invalid(

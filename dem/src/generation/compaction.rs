@@ -94,6 +94,16 @@ pub struct GrowthStage {
     pub mean_stress: f64,
     /// xi at the end (-).
     pub unbalanced_force_ratio: f64,
+    /// Step at which the soft part (contacts at `growth_stiffness_scale` x E) ended in
+    /// equilibrium at the target stress and the stiffening began; 0 when
+    /// `growth_stiffness_scale` = 1.
+    pub soft_steps: u64,
+    /// Step from which the contacts had their real stiffness; 0 when
+    /// `growth_stiffness_scale` = 1.
+    pub stiff_from_step: u64,
+    /// ln of the product of the radius multipliers of the stiffening (-): the servo taking back
+    /// the soft overlap excess, about -2 p (1 / `growth_stiffness_scale` - 1) / E.
+    pub stiffening_strain: f64,
     /// Contacts at the end of the stage.
     pub census: ContactCensus,
 }
@@ -203,13 +213,23 @@ fn growth_stiffness(sim: &Simulation, volume: f64) -> f64 {
     (k + walls * r_mean * r_mean) / (3.0 * volume)
 }
 
+/// Sets the Young modulus of the contacts and walls, and with it every k_n and the time step.
+fn set_young_modulus(sim: &mut Simulation, young: f64) {
+    sim.material.young_modulus = young;
+    sim.scale_radii(1.0);
+}
+
 /// Stage 1: friction `compaction_friction_deg`, walls fixed. Every `growth_interval` steps all
 /// radii are multiplied by exp(s), s = `radius_servo_gain` (p - sigma) / K clamped to +-s_max
 /// (sigma the mean wall stress, p the target, K = [`growth_stiffness`]): the servo grows the
 /// radii below the target stress and shrinks them above it. s_max is ln(`growth_factor`) while
 /// the cloud is a gas, and the strain of `quasi_static_inertial_number` over the interval once
-/// the interactions carrying force reach `quasi_static_from_contacts` per particle. Ends when
-/// sigma is within `stress_tolerance` of p and xi is below `unbalanced_force_tolerance`.
+/// the interactions carrying force reach `quasi_static_from_contacts` per particle. The contacts
+/// have `growth_stiffness_scale` x E until sigma is within `stress_tolerance` of p and xi is
+/// below `unbalanced_force_tolerance` (`equilibrium_checks` times in a row); then E grows back
+/// by at most `stiffening_rate` per event while the servo holds p (the stress rise of the
+/// stiffening, sigma x the factor at fixed geometry, is taken back in the same event), and the
+/// stage ends when the same end condition holds at the real stiffness.
 fn grow(sim: &mut Simulation, cfg: &PackingConfig) -> Result<GrowthStage, GenerationError> {
     let target = cfg.confining_pressure;
     let interval = cfg.growth_interval;
@@ -223,6 +243,15 @@ fn grow(sim: &mut Simulation, cfg: &PackingConfig) -> Result<GrowthStage, Genera
     let mut in_equilibrium = 0u64;
     let n = sim.particles.len() as f64;
     sim.material.friction_tan = cfg.compaction_friction_deg.to_radians().tan();
+    // Grown soft, then stiffened back to the real E under the servo.
+    let young = sim.material.young_modulus;
+    let mut phase = if cfg.growth_stiffness_scale < 1.0 {
+        set_young_modulus(sim, young * cfg.growth_stiffness_scale);
+        Stiffness::Soft
+    } else {
+        Stiffness::Real
+    };
+    let mut stiffening_growth = 1.0;
     loop {
         if sim.steps >= cfg.max_steps {
             return Err(not_converged("growth", sim, target));
@@ -248,13 +277,37 @@ fn grow(sim: &mut Simulation, cfg: &PackingConfig) -> Result<GrowthStage, Genera
         if quasi_static {
             let settled = (sigma - target).abs() <= cfg.stress_tolerance * target
                 && stats.unbalanced_force_ratio < cfg.unbalanced_force_tolerance;
-            in_equilibrium = if settled { in_equilibrium + 1 } else { 0 };
+            in_equilibrium = if settled && phase != Stiffness::Stiffening {
+                in_equilibrium + 1
+            } else {
+                0
+            };
             if in_equilibrium >= cfg.equilibrium_checks {
-                break;
+                if phase == Stiffness::Real {
+                    break;
+                }
+                phase = Stiffness::Stiffening;
+                out.soft_steps = sim.steps;
+                in_equilibrium = 0;
             }
             if sigma >= 0.5 * target {
                 out.unbalanced_force_ratio_loaded
                     .add(stats.unbalanced_force_ratio);
+            }
+        }
+        // Stiffening: at fixed geometry every force, and sigma, grows with E.
+        let mut sigma = sigma;
+        if phase == Stiffness::Stiffening {
+            let e = sim.material.young_modulus;
+            let factor = young / e;
+            if factor <= cfg.stiffening_rate {
+                set_young_modulus(sim, young);
+                phase = Stiffness::Real;
+                out.stiff_from_step = sim.steps;
+                sigma *= factor;
+            } else {
+                set_young_modulus(sim, e * cfg.stiffening_rate);
+                sigma *= cfg.stiffening_rate;
             }
         }
         let cap = if quasi_static {
@@ -278,14 +331,29 @@ fn grow(sim: &mut Simulation, cfg: &PackingConfig) -> Result<GrowthStage, Genera
                 out.quasi_static_growth *= m;
             }
             sim.scale_radii(m);
+            if phase == Stiffness::Stiffening || out.stiff_from_step == sim.steps {
+                stiffening_growth *= m;
+            }
             out.events += 1;
             out.shrink_events += u64::from(m < 1.0);
             out.total_growth *= m;
         }
     }
     out.steps = sim.steps;
+    out.stiffening_strain = stiffening_growth.ln();
     out.census = ContactCensus::of(sim);
     Ok(out)
+}
+
+/// Stiffness of the contacts in stage 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stiffness {
+    /// `growth_stiffness_scale` x E, until the first equilibrium at the target stress.
+    Soft,
+    /// E growing back by `stiffening_rate` per event under the servo.
+    Stiffening,
+    /// The real E.
+    Real,
 }
 
 /// Stage 2: friction `final_friction_deg`; every wall moves outward by `servo_gain` (sigma_w -
@@ -440,7 +508,11 @@ mod tests {
     /// confining pressure, and report it.
     #[test]
     fn servo_shrinks_an_over_stressed_packing_to_the_target() {
-        let cfg = PackingConfig::default();
+        // At the real stiffness throughout (a soft start would unload the lattice).
+        let cfg = PackingConfig {
+            growth_stiffness_scale: 1.0,
+            ..PackingConfig::default()
+        };
         let p = cfg.confining_pressure;
         // sigma = E strain / 2 = 3 p.
         let mut sim = lattice(4, 0.2e-3, 6.0 * p / E);
@@ -461,6 +533,52 @@ mod tests {
         // Every servo event stayed within the quasi-static inertial number.
         assert!(out.inertial_number.max <= cfg.quasi_static_inertial_number * (1.0 + 1e-9));
         assert_eq!(out.census.rattlers, 0);
+        assert_eq!(out.census.contacts, 3 * 16 * 3);
+    }
+
+    /// Grown soft (0.01 x E), stage 1 must still end at the real stiffness: E restored, the
+    /// stress within its band and xi below its tolerance there, and the lattice strain the real
+    /// one (2 p / E), not the soft one (100 x larger). On a lattice every contact carries the
+    /// same force, so the affine servo is exact and no contact opens.
+    #[test]
+    fn soft_growth_ends_in_equilibrium_at_the_real_stiffness() {
+        let cfg = PackingConfig {
+            growth_stiffness_scale: 0.01,
+            ..PackingConfig::default()
+        };
+        let p = cfg.confining_pressure;
+        let r = 0.2e-3;
+        let mut sim = lattice(4, r, 0.5 * p / E);
+        let dt_real = sim.dt;
+        let out = grow(&mut sim, &cfg).unwrap();
+        assert_eq!(sim.material.young_modulus, E);
+        assert!(
+            (sim.dt / dt_real - 1.0).abs() < 1e-3,
+            "{} vs {dt_real}",
+            sim.dt
+        );
+        assert!(
+            out.soft_steps > 0
+                && out.stiff_from_step > out.soft_steps
+                && out.steps > out.stiff_from_step,
+            "{out:?}"
+        );
+        // The stiffening took back the soft overlap excess, 2 p (1 / 0.01 - 1) / E of radius
+        // strain, while holding the target.
+        let excess = -2.0 * p * (1.0 / cfg.growth_stiffness_scale - 1.0) / E;
+        assert!(
+            (out.stiffening_strain / excess - 1.0).abs() < 0.05,
+            "{} vs {excess}",
+            out.stiffening_strain
+        );
+        // The end condition, checked again here at the real stiffness.
+        let sigma = mean_wall_stress(&mut sim);
+        assert!((sigma - p).abs() <= cfg.stress_tolerance * p, "{sigma}");
+        assert!((out.mean_stress - p).abs() <= cfg.stress_tolerance * p);
+        assert!(out.unbalanced_force_ratio < cfg.unbalanced_force_tolerance);
+        let strain = sim.particles.radius[0] / r - 1.0;
+        assert!((strain / (2.0 * p / E) - 1.0).abs() < 0.02, "{strain:e}");
+        assert!(out.inertial_number.max <= cfg.quasi_static_inertial_number * (1.0 + 1e-9));
         assert_eq!(out.census.contacts, 3 * 16 * 3);
     }
 
