@@ -41,6 +41,9 @@ fn check_config(name: &str, cfg: &RunConfig, thesis_mean_radius: f64) -> dem::Ge
     assert!((growth.mean_stress - target).abs() <= cfg.packing.stress_tolerance * target);
     assert!(growth.unbalanced_force_ratio < cfg.packing.unbalanced_force_tolerance);
     assert!(growth.quasi_static_from_step > 0 && growth.inertial_number.samples > 0);
+    if cfg.packing.growth_stiffness_scale == 1.0 {
+        assert!(growth.soft_census.is_none() && growth.soft_steps == 0);
+    }
     assert!(
         growth.inertial_number.max <= cfg.packing.quasi_static_inertial_number * (1.0 + 1e-9),
         "{:?}",
@@ -99,6 +102,14 @@ fn soft_growth_ends_at_the_real_stiffness_and_is_deterministic() {
             && growth.steps > growth.stiff_from_step,
         "{growth:?}"
     );
+    let soft = growth
+        .soft_census
+        .as_ref()
+        .expect("census of the soft part");
+    let n = a.report.particles as f64;
+    assert!(soft.contacts > 0);
+    assert!((soft.coordination_number - 2.0 * soft.contacts as f64 / n).abs() < 1e-12);
+    assert!((soft.rattler_share - soft.rattlers as f64 / n).abs() < 1e-12);
     // The stiffening took back the soft overlaps: a radius strain of the order of
     // -2 p / (0.01 E) (rearrangements make it differ from the lattice value).
     let excess = -2.0 * cfg.packing.confining_pressure

@@ -98,6 +98,9 @@ pub struct GrowthStage {
     /// equilibrium at the target stress and the stiffening began; 0 when
     /// `growth_stiffness_scale` = 1.
     pub soft_steps: u64,
+    /// Contacts at the end of the soft part (at the soft overlaps); none when
+    /// `growth_stiffness_scale` = 1.
+    pub soft_census: Option<ContactCensus>,
     /// Step from which the contacts had their real stiffness; 0 when
     /// `growth_stiffness_scale` = 1.
     pub stiff_from_step: u64,
@@ -288,6 +291,7 @@ fn grow(sim: &mut Simulation, cfg: &PackingConfig) -> Result<GrowthStage, Genera
                 }
                 phase = Stiffness::Stiffening;
                 out.soft_steps = sim.steps;
+                out.soft_census = Some(ContactCensus::of(sim));
                 in_equilibrium = 0;
             }
             if sigma >= 0.5 * target {
