@@ -48,6 +48,7 @@ from drysim_peer import (  # noqa: E402
     Setup,
     read_config,
     read_packing,
+    relax_ramped,
     serve_arguments,
     write_positions,
 )
@@ -574,15 +575,15 @@ def relax_loop(comm, engine, peer, dem, centres, weakest, timings) -> int:
         t = time.perf_counter()
         # The first load is ramped from zero, as dem-proc does ([dem] first_load_increments).
         increments = dem["first_load_increments"] if steps == 0 else 1
-        iterations, converged, util, broken = 0, True, 0.0, []
-        for k in range(1, increments + 1):
-            share = forces if k == increments else forces * (k / increments)
-            engine.set_forces(share * dem["force_scale"])
-            it, conv, xi, u, br, force_scale_reached = relax(engine, dem, force_scale_reached)
-            iterations += it
-            converged = converged and conv
-            util = max(util, u)
-            broken.extend(br)
+
+        def relax_once():
+            nonlocal force_scale_reached
+            *outcome, force_scale_reached = relax(engine, dem, force_scale_reached)
+            return outcome
+
+        iterations, converged, xi, util, broken = relax_ramped(
+            forces, increments, lambda f: engine.set_forces(f * dem["force_scale"]), relax_once
+        )
         timings["relax"] += time.perf_counter() - t
         t = time.perf_counter()
         x = engine.positions() if peer_two_way(comm, peer) else None

@@ -41,6 +41,7 @@ from drysim_peer import (
     fail,
     read_config,
     read_packing,
+    relax_ramped,
     serve_arguments,
     write_positions,
 )
@@ -332,15 +333,13 @@ def serve(args) -> int:
             t = time.perf_counter()
             # The first load is ramped from zero, as dem-proc does ([dem] first_load_increments).
             increments = cfg["dem"]["first_load_increments"] if steps == 0 else 1
-            iterations, converged, xi, util, broken = 0, True, 0.0, 0.0, []
-            for k in range(1, increments + 1):
-                share = forces.values if k == increments else forces.values * (k / increments)
-                aggregate.external = share * force_scale  # set, not accumulated
-                it, conv, xi, u, br = aggregate.relax()
-                iterations += it
-                converged = converged and conv
-                util = max(util, u)
-                broken.extend(br)
+
+            def apply(f):
+                aggregate.external = f * force_scale  # set, not accumulated
+
+            iterations, converged, xi, util, broken = relax_ramped(
+                forces.values, increments, apply, aggregate.relax
+            )
             timings["relax"] += time.perf_counter() - t
             t = time.perf_counter()
             if peer.two_way:

@@ -619,6 +619,24 @@ class DemPeer:
         return False
 
 
+def relax_ramped(forces, increments: int, apply, relax):
+    """The first load of a run raised from zero, as dem-proc does ([dem] first_load_increments;
+    docs/dem.md, "The first load"): `apply(k / increments x forces)` then `relax()` for k = 1 ..
+    increments (the last exactly `forces`; increments = 1 is one jump). `relax()` returns
+    (iterations, converged, xi, max utilisation, broken list); the result sums the iterations
+    and the broken bonds, is converged when every increment converged, keeps the largest
+    utilisation and the last xi."""
+    iterations, converged, xi, util, broken = 0, True, 0.0, 0.0, []
+    for k in range(1, increments + 1):
+        apply(forces if k == increments else forces * (k / increments))
+        it, conv, xi, u, br = relax()
+        iterations += it
+        converged = converged and conv
+        util = max(util, u)
+        broken.extend(br)
+    return iterations, converged, xi, util, broken
+
+
 def write_positions(path: str, centres: np.ndarray) -> None:
     """`id,x,y,z` (m) with the shortest text that reads back as the same doubles; written to a
     temporary name and renamed."""
