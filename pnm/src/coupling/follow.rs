@@ -337,6 +337,80 @@ mod tests {
         assert!(rest.abs() < 1e-9 * initial);
     }
 
+    /// On a real network following drifting spheres (cells flip on the way), the transfer
+    /// that keeps the dryer's topology-only part gives, at every update, the dryer a full
+    /// rebuild gives bit for bit (state bytes, field, rates), and every later step of both
+    /// agrees at some of them: what two-way checkpoints rely on (docs/two-way.md).
+    #[test]
+    fn the_in_place_transfer_equals_the_rebuild_on_a_moving_network() {
+        use crate::drying::transfer::{assert_same_dryer, assert_same_to_dry};
+        use crate::drying::{Dryer, PoreSource};
+        let cfg = NetworkConfig {
+            displacement_threshold_m: 0.0,
+            ..NetworkConfig::default()
+        };
+        let dcfg = DryingConfig::default();
+        let packing = relaxed_random_packing(40, [1.5e-3, 1.5e-3, 2.0e-3], 0.5, 23, 2000);
+        let mut net = PoreNetwork::build(&packing, &cfg, None).unwrap();
+        let mut updater = NetworkUpdater::new(&net, &cfg, 0.0).unwrap();
+        let mut dryer = Dryer::new(from_pore_network(&net), &dcfg).unwrap();
+        let start: Vec<f64> = net.spheres[..net.main_sphere_count as usize]
+            .iter()
+            .flat_map(|s| s.centre)
+            .collect();
+        let radius = net.spheres[0].radius;
+        let mut rng = SplitMix64::new(5);
+        let dir: Vec<f64> = start.iter().map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let (mut kept, mut flipped, mut k) = (0, 0, 0);
+        while !dryer.is_dry() {
+            k += 1;
+            let share = 0.15 * (k as f64 / 150.0).min(1.0);
+            let x: Vec<f64> = start
+                .iter()
+                .zip(&dir)
+                .enumerate()
+                .map(|(i, (x, d))| {
+                    (x + share * radius * d).clamp(net.box_min[i % 3], net.box_max[i % 3])
+                })
+                .collect();
+            let update = updater.update(&mut net, &x).unwrap();
+            let sources: Option<Vec<PoreSource>> = update.origins.as_ref().map(|o| {
+                o.iter()
+                    .map(|&x| match x {
+                        PoreOrigin::Kept(p) => PoreSource::Kept(p),
+                        PoreOrigin::Contained(p) => PoreSource::Contained(p),
+                    })
+                    .collect()
+            });
+            flipped += usize::from(sources.is_some());
+            let new = from_pore_network(&net);
+            let (fast, _) = dryer
+                .carry_over(new.clone(), sources.as_deref(), &dcfg)
+                .unwrap();
+            let (full, _) = dryer
+                .carry_over_rebuilt(new, sources.as_deref(), &dcfg)
+                .unwrap();
+            kept += usize::from(std::sync::Arc::ptr_eq(fast.pattern(), dryer.pattern()));
+            if k == 30 || k == 90 {
+                let (again, _) = dryer
+                    .carry_over(from_pore_network(&net), sources.as_deref(), &dcfg)
+                    .unwrap();
+                assert_same_to_dry(again, full);
+            } else {
+                assert_same_dryer(&fast, &full);
+            }
+            dryer = fast;
+            if let Some(r) = dryer.step() {
+                r.unwrap();
+            }
+        }
+        assert!(flipped > 0, "the drift flips cells");
+        assert!(
+            kept > k / 2,
+            "the topology-only part is kept: {kept} of {k}"
+        );
+    }
+
     /// A two-way run of the packing mapped by x -> `scale` x + `shift` (box, walls and
     /// boundary layer follow: they come from the packing's extents and the thickness), with
     /// the same drift field mapped alike: drying steps, forces and the ledger.

@@ -2,12 +2,14 @@
 
 use super::clusters::{ClusterId, Clusters};
 use super::diffusion::{
-    new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourSolver,
+    new_solver, DiffusionError, SolverOptions, SolverStats, VapourNetwork, VapourPattern,
+    VapourSolver,
 };
 use super::events::{Events, LiquidState, LiquidView};
 use super::network::{Adjacency, DryingNetwork, DryingPore, InvalidNetwork, Region};
 use run_config::DryingConfig;
 use std::borrow::Cow;
+use std::sync::Arc;
 
 /// Liquid content of a pore.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -140,6 +142,9 @@ pub struct Dryer {
     net: DryingNetwork,
     /// Adjacency, conductances, throat ends and ambient flags: what the solver reads.
     links: VapourNetwork,
+    /// What of `links` and the vapour system depends on the topology only, kept for the
+    /// dryer of an updated network with the same topology (`drying::transfer`).
+    pattern: Arc<VapourPattern>,
     constants: DryingConstants,
     state: Vec<PoreState>,
     liquid: Vec<f64>,
@@ -179,6 +184,16 @@ pub(crate) struct StartState {
     pub(crate) labels: Option<Vec<Option<ClusterId>>>,
     /// Time, steps and the mass books of the run so far; `None` for a new run.
     pub(crate) progress: Option<Progress>,
+}
+
+/// The topology-only part of a dryer to build ([`Dryer::from_state`]).
+pub(crate) struct PatternChoice {
+    /// A pattern to use if it is the pattern of the network (checked; else one is built).
+    pub(crate) reuse: Option<Arc<VapourPattern>>,
+    /// True for a dryer carried over to an updated network: its pattern holds an elimination
+    /// order of the whole vapour system that the bordered solver's restarts keep (false for
+    /// [`Dryer::new`], whose restarts order each gas region by AMD).
+    pub(crate) ordered: bool,
 }
 
 /// How far a run has come, carried to a rebuilt dryer.
@@ -231,21 +246,27 @@ impl Dryer {
                 labels: None,
                 progress: None,
             },
+            PatternChoice {
+                reuse: None,
+                ordered: false,
+            },
         )
     }
 
     /// A dryer on `network` whose pores hold `start` (every main pore full for a new run; the
     /// carried-over state of an earlier network in two-way coupling, `drying::transfer`):
     /// validates network and config, labels the clusters (keeping `start.labels` when given),
-    /// makes every gas pore's row of the vapour system and solves it.
+    /// makes every gas pore's row of the vapour system and solves it. `pattern.reuse` saves
+    /// the topology-only work when it fits `network`, without changing any result.
     pub(crate) fn from_state(
         network: DryingNetwork,
         cfg: &DryingConfig,
         options: SolverOptions,
         start: StartState,
+        pattern: PatternChoice,
     ) -> Result<Self, DryingError> {
         cfg.validate()?;
-        network.validate()?;
+        network.validate_fields()?;
         for (t, th) in network.throats.iter().enumerate() {
             let area = th.exchange_area(cfg.mass_exchange_area);
             if area <= 0.0 {
@@ -257,9 +278,26 @@ impl Dryer {
                 .into());
             }
         }
-        let adj = Adjacency::new(&network);
-        let g = throat_conductances(&network, cfg);
         let constants = DryingConstants::new(cfg);
+        let throats: Vec<[u32; 2]> = network.throats.iter().map(|t| t.pores).collect();
+        let ambient: Vec<bool> = network.pores.iter().map(|p| p.ambient).collect();
+        let psi = constants.psi_ambient;
+        let pattern = match pattern.reuse {
+            // The same throats and ambient flags: the connectivity check passed for them.
+            Some(p) if p.fits(&throats, &ambient, psi, pattern.ordered) => p,
+            _ => {
+                let adj = Adjacency::new(&network);
+                network.validate_connectivity(&adj)?;
+                Arc::new(VapourPattern::new(
+                    throats,
+                    ambient,
+                    adj,
+                    psi,
+                    pattern.ordered,
+                )?)
+            }
+        };
+        let g = throat_conductances(&network, cfg);
         let n = network.pores.len();
         let StartState {
             state,
@@ -284,17 +322,17 @@ impl Dryer {
         }
         let clusters = match labels {
             Some(labels) => Clusters::from_labels(labels, &rep, &liquid),
-            None => Clusters::build(&adj, &wet, &rep, &liquid),
+            None => Clusters::build(&pattern.adjacency, &wet, &rep, &liquid),
         };
         let links = VapourNetwork {
-            adjacency: adj,
+            adjacency: pattern.adjacency.clone(),
             conductance: g,
-            throats: network.throats.iter().map(|t| t.pores).collect(),
-            ambient: network.pores.iter().map(|p| p.ambient).collect(),
-            psi_ambient: constants.psi_ambient,
+            throats: pattern.throats().to_vec(),
+            ambient: pattern.ambient().to_vec(),
+            psi_ambient: psi,
         };
         let positions: Vec<[f64; 3]> = network.pores.iter().map(|p| p.position).collect();
-        let mut solver = new_solver(&links, &positions, options)?;
+        let mut solver = new_solver(&links, &pattern, &positions, options)?;
         for (p, (&w, &a)) in wet.iter().zip(&links.ambient).enumerate() {
             if !w && !a {
                 solver.set_gas(p, &links);
@@ -316,6 +354,7 @@ impl Dryer {
         let mut this = Self {
             net: network,
             links,
+            pattern,
             constants,
             state,
             liquid,
@@ -489,7 +528,13 @@ impl Dryer {
             return Some(Err(e.into()));
         }
         self.compute_rates();
-        Some(Ok(StepRecord {
+        Some(Ok(self.record(dt, winner, rate, self.mlc_ratio())))
+    }
+
+    /// The record of the step just done: it emptied `winner` after `dt` at total rate `rate`;
+    /// `mlc_ratio` as the mode computes it.
+    fn record(&self, dt: f64, winner: u32, rate: f64, mlc_ratio: f64) -> StepRecord {
+        StepRecord {
             step: self.steps,
             time: self.time,
             dt,
@@ -497,8 +542,8 @@ impl Dryer {
             evaporation_rate: rate,
             saturation: self.saturation(),
             clusters: self.clusters.count(),
-            mlc_ratio: self.mlc_ratio(),
-        }))
+            mlc_ratio,
+        }
     }
 
     /// One step of the approximate mode (`events.rs`): the earliest emptying time wins (ties:
@@ -567,16 +612,7 @@ impl Dryer {
         } else {
             0.0
         };
-        Some(Ok(StepRecord {
-            step: self.steps,
-            time: self.time,
-            dt,
-            invaded_pore: winner,
-            evaporation_rate: rate,
-            saturation: self.saturation(),
-            clusters: self.clusters.count(),
-            mlc_ratio,
-        }))
+        Some(Ok(self.record(dt, winner, rate, mlc_ratio)))
     }
 
     /// The liquid state as the approximate mode's schedule reads it.
@@ -698,6 +734,11 @@ impl Dryer {
     /// The solver settings this dryer runs with.
     pub(crate) fn solver_options(&self) -> SolverOptions {
         self.options
+    }
+
+    /// The topology-only part of this dryer (for the dryer of an updated network).
+    pub(crate) fn pattern(&self) -> &Arc<VapourPattern> {
+        &self.pattern
     }
 
     /// Cluster label of every pore.

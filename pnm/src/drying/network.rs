@@ -206,6 +206,13 @@ impl DryingNetwork {
     /// the network must contain an ambient pore (otherwise its liquid could never evaporate and
     /// its gas would have no fixed vapour pressure).
     pub fn validate(&self) -> Result<(), InvalidNetwork> {
+        self.validate_fields()?;
+        self.validate_connectivity(&Adjacency::new(self))
+    }
+
+    /// The field checks of [`DryingNetwork::validate`] (ranges, throat ends), without the
+    /// connectivity.
+    pub(crate) fn validate_fields(&self) -> Result<(), InvalidNetwork> {
         let n = self.pores.len();
         if n >= u32::MAX as usize {
             return Err(InvalidNetwork::TooManyPores { count: n });
@@ -265,8 +272,15 @@ impl DryingNetwork {
                 }
             }
         }
-        // Every connected part must reach an ambient pore.
-        let adj = Adjacency::new(self);
+        Ok(())
+    }
+
+    /// The part of [`DryingNetwork::validate`] that depends only on which pores the throats
+    /// join and which pores are ambient (a pure function of the topology): every connected
+    /// part must reach an ambient pore. `adj` is the adjacency of this network; the field
+    /// checks must have passed (throat ends in range).
+    pub(crate) fn validate_connectivity(&self, adj: &Adjacency) -> Result<(), InvalidNetwork> {
+        let n = self.pores.len();
         let mut seen = vec![false; n];
         let mut stack = Vec::new();
         for start in 0..n {

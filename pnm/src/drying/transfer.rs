@@ -18,10 +18,22 @@
 //!    the new network (a fresh vapour solve).
 //!
 //! Time, step count and the evaporated mass carry on.
+//!
+//! **In place when the topology stays.** [`Dryer::carry_over`] keeps what depends only on the
+//! topology (which pores each throat joins, which are ambient): the adjacency, the connectivity
+//! check, the vapour system's pattern and the elimination order of the whole system that the
+//! bordered solver restricts to the gas rows at a restart (`diffusion::VapourPattern`). It
+//! keeps no running state: conductances, volumes, representative radii, cluster books, the
+//! factor and the field are made anew. So the dryer it gives is bit for bit the dryer
+//! [`Dryer::carry_over_rebuilt`] builds with nothing kept (same state, rates, field and every
+//! later step), which is what a two-way checkpoint may rebuild from the network and the
+//! [`super::DryerState`] (tested). Every carried-over dryer orders its restarts so, also the
+//! first one after a topology change; a dryer from [`Dryer::new`] (one-way runs) takes AMD of
+//! each gas region, as before.
 
 use super::clusters::ClusterId;
 use super::diffusion::SolverOptions;
-use super::dryer::{PoreState, StartState};
+use super::dryer::{PatternChoice, PoreState, StartState};
 use super::network::Region;
 use super::{Dryer, DryingError, DryingNetwork};
 use run_config::DryingConfig;
@@ -66,12 +78,38 @@ impl Dryer {
     /// The dryer of `network` with this dryer's liquid carried over (see the module docs).
     /// `sources[p]` says where pore `p` of `network` takes its state from; `None` when
     /// `network` has the same pores as this dryer's network (geometry changed, topology not).
-    /// `cfg` must be the config this dryer runs with.
+    /// `cfg` must be the config this dryer runs with. Keeps this dryer's topology-only part
+    /// when `network` has the same topology (module docs): the same result as
+    /// [`Dryer::carry_over_rebuilt`], faster.
     pub fn carry_over(
         &self,
         network: DryingNetwork,
         sources: Option<&[PoreSource]>,
         cfg: &DryingConfig,
+    ) -> Result<(Dryer, Transfer), DryingError> {
+        let reuse = sources
+            .is_none()
+            .then(|| std::sync::Arc::clone(self.pattern()));
+        self.carry_over_with(network, sources, cfg, reuse)
+    }
+
+    /// [`Dryer::carry_over`] with nothing of this dryer's network kept: the reference the
+    /// in-place transfer equals bit for bit.
+    pub fn carry_over_rebuilt(
+        &self,
+        network: DryingNetwork,
+        sources: Option<&[PoreSource]>,
+        cfg: &DryingConfig,
+    ) -> Result<(Dryer, Transfer), DryingError> {
+        self.carry_over_with(network, sources, cfg, None)
+    }
+
+    fn carry_over_with(
+        &self,
+        network: DryingNetwork,
+        sources: Option<&[PoreSource]>,
+        cfg: &DryingConfig,
+        reuse: Option<std::sync::Arc<super::diffusion::VapourPattern>>,
     ) -> Result<(Dryer, Transfer), DryingError> {
         let n = network.pores.len();
         let old_n = self.network().pores.len();
@@ -253,8 +291,49 @@ impl Dryer {
                 labels,
                 progress: Some(progress),
             },
+            PatternChoice {
+                reuse,
+                ordered: true,
+            },
         )?;
         Ok((dryer, out))
+    }
+}
+
+/// Asserts that two dryers are the same bit for bit now: state and books (the checkpoint's
+/// bytes), cluster rates, representative radii and the vapour field.
+#[cfg(test)]
+pub(crate) fn assert_same_dryer(a: &Dryer, b: &Dryer) {
+    let bytes = |d: &Dryer| {
+        let state = d.checkpoint().expect("exact mode");
+        bincode::serde::encode_to_vec(&state, bincode::config::standard()).unwrap()
+    };
+    let bits = |d: &Dryer| -> Vec<u64> {
+        let n = d.network().pores.len();
+        let mut v: Vec<u64> = (0..n).map(|p| d.psi(p).to_bits()).collect();
+        v.extend((0..n).map(|p| d.cluster_rate_of(p).to_bits()));
+        v.extend(d.representative_radii().iter().map(|r| r.to_bits()));
+        v.push(d.evaporation_rate().to_bits());
+        v
+    };
+    assert_eq!(bytes(a), bytes(b), "state bytes");
+    assert_eq!(bits(a), bits(b), "field, rates, radii");
+}
+
+/// [`assert_same_dryer`] now and after every step to dry (both dryers are consumed).
+#[cfg(test)]
+pub(crate) fn assert_same_to_dry(mut a: Dryer, mut b: Dryer) {
+    assert_same_dryer(&a, &b);
+    loop {
+        match (a.step(), b.step()) {
+            (None, None) => break,
+            (Some(ra), Some(rb)) => {
+                let (ra, rb) = (ra.unwrap(), rb.unwrap());
+                assert_eq!(format!("{ra:?}"), format!("{rb:?}"), "step {}", ra.step);
+                assert_same_dryer(&a, &b);
+            }
+            (ra, rb) => panic!("one dryer stopped first: {ra:?} vs {rb:?}"),
+        }
     }
 }
 
@@ -263,6 +342,48 @@ mod tests {
     use super::*;
     use crate::drying::synthetic::{lattice, LatticeSpec};
     use geometry::random::SplitMix64;
+    use std::sync::Arc;
+
+    /// The in-place transfer (topology kept) is the full rebuild bit for bit, through a chain
+    /// of transfers with new geometry (void volumes, areas, lengths, entry radii) and drying
+    /// steps in between, and it does keep the topology-only part.
+    #[test]
+    fn the_in_place_transfer_is_the_rebuild_bit_for_bit() {
+        let (mut d, cfg) = dried_some(12);
+        let mut rng = SplitMix64::new(17);
+        let mut kept = 0;
+        for round in 0..6 {
+            let mut net = d.network().clone();
+            for p in &mut net.pores {
+                if p.region == Region::Main {
+                    p.volume *= rng.uniform(0.98, 1.02);
+                }
+            }
+            for t in &mut net.throats {
+                t.entry_radius *= rng.uniform(0.99, 1.01);
+                t.facet_area *= rng.uniform(0.99, 1.01);
+                t.length *= rng.uniform(0.99, 1.01);
+            }
+            let (fast, tf) = d.carry_over(net.clone(), None, &cfg).unwrap();
+            let (full, tr) = d.carry_over_rebuilt(net.clone(), None, &cfg).unwrap();
+            assert_eq!(tf, tr);
+            if Arc::ptr_eq(fast.pattern(), d.pattern()) {
+                kept += 1;
+            }
+            assert!(!Arc::ptr_eq(full.pattern(), d.pattern()));
+            assert_same_to_dry(fast, full);
+            let (next, _) = d.carry_over(net, None, &cfg).unwrap();
+            d = next;
+            for _ in 0..(3 + round) {
+                if let Some(r) = d.step() {
+                    r.unwrap();
+                }
+            }
+        }
+        // The first transfer leaves a dryer of `Dryer::new` (no kept order): it builds the
+        // pattern; every later one keeps it.
+        assert_eq!(kept, 5);
+    }
 
     fn dried_some(steps: usize) -> (Dryer, DryingConfig) {
         let cfg = DryingConfig::default();

@@ -227,19 +227,109 @@ pub(crate) trait VapourSolver {
     fn stats(&self) -> SolverStats;
 }
 
-/// The strategy `options.kind` for `net`, every pore liquid (identity rows).
+/// What the vapour solvers need of a network that depends only on its topology (which pores
+/// each throat joins, which pores are ambient): the adjacency, the pattern of the vapour
+/// system with every pore liquid, and, for dryers carried over to an updated network (two-way
+/// coupling), an elimination order of all its rows. A pure function of the topology, so a
+/// dryer built with a kept pattern is bit for bit the dryer built with a new one
+/// (`drying::transfer`): reusing it is only a saving.
+pub(crate) struct VapourPattern {
+    /// Pore -> (throat, neighbour) lists.
+    pub(crate) adjacency: Adjacency,
+    /// The two pores of each throat.
+    throats: Vec<[u32; 2]>,
+    /// Ambient flag of each pore.
+    ambient: Vec<bool>,
+    /// The system with every pore liquid (identity rows): the solvers start from a copy.
+    system: VapourSystem,
+    /// `Some`: the AMD order of the whole system's pattern (`order[k]` = row eliminated k-th),
+    /// which the bordered solver restricts to the gas rows at its restarts instead of ordering
+    /// every gas region anew. `None`: AMD of each restart's gas rows (a dryer started by
+    /// [`crate::drying::Dryer::new`], so one-way runs).
+    order: Option<std::sync::Arc<[usize]>>,
+}
+
+impl VapourPattern {
+    /// The pattern of a network with these throats (ends in range) and ambient flags, with the
+    /// order of its whole system when `ordered`.
+    pub(crate) fn new(
+        throats: Vec<[u32; 2]>,
+        ambient: Vec<bool>,
+        adjacency: Adjacency,
+        psi_ambient: f64,
+        ordered: bool,
+    ) -> Result<Self, DiffusionError> {
+        let system = VapourSystem::new(&adjacency, &throats, &ambient, psi_ambient);
+        let order = if ordered && system.rows() > 0 {
+            let symbolic = symbolic_cholesky_with(
+                system.rows(),
+                &system.col_ptr,
+                &system.row_idx,
+                None,
+                SupernodalThreshold::AUTO,
+            )?;
+            Some(match symbolic.perm() {
+                Some(perm) => perm.arrays().0.into(),
+                None => (0..system.rows()).collect(),
+            })
+        } else {
+            None
+        };
+        Ok(Self {
+            adjacency,
+            throats,
+            ambient,
+            system,
+            order,
+        })
+    }
+
+    /// True when this is the pattern of a network with these throats and ambient flags,
+    /// psi_inf and ordering choice: then it equals what [`VapourPattern::new`] would build.
+    pub(crate) fn fits(
+        &self,
+        throats: &[[u32; 2]],
+        ambient: &[bool],
+        psi_ambient: f64,
+        ordered: bool,
+    ) -> bool {
+        self.order.is_some() == (ordered && self.system.rows() > 0)
+            && self.system.psi_ambient.to_bits() == psi_ambient.to_bits()
+            && self.throats == throats
+            && self.ambient == ambient
+    }
+
+    /// The two pores of each throat.
+    pub(crate) fn throats(&self) -> &[[u32; 2]] {
+        &self.throats
+    }
+
+    /// Ambient flag of each pore.
+    pub(crate) fn ambient(&self) -> &[bool] {
+        &self.ambient
+    }
+}
+
+/// The strategy `options.kind` for `net` (of topology `pattern`), every pore liquid (identity
+/// rows).
 pub(crate) fn new_solver(
     net: &VapourNetwork,
+    pattern: &VapourPattern,
     positions: &[[f64; 3]],
     options: SolverOptions,
 ) -> Result<Box<dyn VapourSolver>, DiffusionError> {
     if let Some(tolerance) = options.approximate {
         return Ok(Box::new(approximate::Approximate::new(net, tolerance)));
     }
-    let system = VapourSystem::new(net);
+    let system = pattern.system.clone();
     Ok(match options.kind {
         LinearSolver::Direct => Box::new(direct::Direct::new(system)?),
-        LinearSolver::Bordered => Box::new(bordered::Bordered::new(system, positions, options)),
+        LinearSolver::Bordered => Box::new(bordered::Bordered::new(
+            system,
+            positions,
+            options,
+            pattern.order.clone(),
+        )),
     })
 }
 
@@ -264,6 +354,7 @@ pub(crate) fn rates_by_throat_pass(
 }
 
 /// The matrix and right-hand side of the vapour system, updated as pores empty.
+#[derive(Clone)]
 pub(crate) struct VapourSystem {
     /// Row of each pore; `None` for ambient pores (Dirichlet psi_inf, not unknowns).
     row_of: Vec<Option<Row>>,
@@ -282,12 +373,11 @@ pub(crate) struct VapourSystem {
 
 impl VapourSystem {
     /// The pattern for all non-ambient pores, every pore liquid (identity rows).
-    fn new(net: &VapourNetwork) -> Self {
-        let adj = &net.adjacency;
-        let n_pores = net.ambient.len();
+    fn new(adj: &Adjacency, throats: &[[u32; 2]], ambient: &[bool], psi_ambient: f64) -> Self {
+        let n_pores = ambient.len();
         let mut row_of = vec![None; n_pores];
         let mut n = 0usize;
-        for (row, &ambient) in row_of.iter_mut().zip(&net.ambient) {
+        for (row, &ambient) in row_of.iter_mut().zip(ambient) {
             if !ambient {
                 *row = Some(Row::new(n));
                 n += 1;
@@ -326,8 +416,7 @@ impl VapourSystem {
             let s = &row_idx[col_ptr[c]..col_ptr[c + 1]];
             col_ptr[c] + s.binary_search(&r).unwrap_or_else(|_| unreachable!())
         };
-        let throat_slots = net
-            .throats
+        let throat_slots = throats
             .iter()
             .map(|&[a, b]| match (row_of[a as usize], row_of[b as usize]) {
                 (Some(ra), Some(rb)) => Some([
@@ -350,7 +439,7 @@ impl VapourSystem {
             diag,
             throat_slots,
             rhs: vec![0.0; n],
-            psi_ambient: net.psi_ambient,
+            psi_ambient,
         }
     }
 

@@ -41,6 +41,7 @@ use faer::Par;
 use ordering::nested_dissection;
 use rates::MeniscusRates;
 use sparse_solve::{dot, SparseRhsSolver};
+use std::sync::Arc;
 
 pub(crate) use sparse_solve::MAX_BATCH;
 
@@ -96,6 +97,9 @@ struct Field {
     border: Border,
     /// Counts the restarts (fresh factor, empty border).
     generation: u64,
+    /// An elimination order of all system rows ([`super::VapourPattern`]): when given, a
+    /// restart orders its gas rows as this order does instead of by AMD of the gas rows.
+    order: Option<Arc<[usize]>>,
 }
 
 /// State of the bordered solver since the last factorisation (see the module docs). Its
@@ -150,11 +154,13 @@ struct Border {
 }
 
 impl Bordered {
-    /// The strategy for `system`, every pore liquid; `positions[p]` is pore p's power centre.
+    /// The strategy for `system`, every pore liquid; `positions[p]` is pore p's power centre;
+    /// `order` an elimination order of all system rows for the restarts (else AMD per restart).
     pub(super) fn new(
         system: VapourSystem,
         positions: &[[f64; 3]],
         options: SolverOptions,
+        order: Option<Arc<[usize]>>,
     ) -> Self {
         let n = system.rows();
         let row_positions = (0..positions.len())
@@ -177,6 +183,7 @@ impl Bordered {
                     ..Border::default()
                 },
                 generation: 0,
+                order,
                 system,
             },
         }
@@ -421,8 +428,25 @@ impl Field {
         // drying, when the gas region is the whole 3D body; docs/drying.md). Supernodal even
         // when small, so the border columns always take the sparse solve.
         let storage = SupernodalThreshold::FORCE_SUPERNODAL;
-        let amd = symbolic_cholesky_with(nc, &b.col_ptr, &b.row_idx, None, storage)?;
-        let amd_solver = SparseRhsSolver::new(&amd, b.front_rows.clone());
+        // With a kept order of the whole system (carried-over dryers of two-way coupling) the
+        // gas rows are eliminated in that order: a pure function of the topology and the gas
+        // set, without an AMD pass per restart. Its fill is at most that of the whole
+        // system's factor restricted to the gas rows (a fill path within the gas rows is one
+        // in the whole graph).
+        let compact_order: Option<Vec<usize>> = self.order.as_ref().map(|order| {
+            order
+                .iter()
+                .filter_map(|&r| b.of_row[r].map(FactorRow::index))
+                .collect()
+        });
+        let first = symbolic_cholesky_with(
+            nc,
+            &b.col_ptr,
+            &b.row_idx,
+            compact_order.as_deref(),
+            storage,
+        )?;
+        let first_solver = SparseRhsSolver::new(&first, b.front_rows.clone());
         let (symbolic, solver) = if nc >= self.dissection_min_rows {
             let positions: Vec<[f64; 3]> =
                 b.gas_rows.iter().map(|&r| self.row_positions[r]).collect();
@@ -433,15 +457,18 @@ impl Field {
             let cost = |solver: &Option<SparseRhsSolver>, symbolic| {
                 solver.as_ref().map(|s| s.backward_entries(symbolic))
             };
-            match (cost(&amd_solver, &amd), cost(&dissected_solver, &dissected)) {
+            match (
+                cost(&first_solver, &first),
+                cost(&dissected_solver, &dissected),
+            ) {
                 (Some(a), Some(d)) if d < a => {
                     self.stats.dissection_orderings += 1;
                     (dissected, dissected_solver)
                 }
-                _ => (amd, amd_solver),
+                _ => (first, first_solver),
             }
         } else {
-            (amd, amd_solver)
+            (first, first_solver)
         };
         b.factor.clear();
         b.factor.resize(symbolic.len_val(), 0.0);
