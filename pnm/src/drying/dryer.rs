@@ -171,6 +171,13 @@ pub struct Dryer {
     /// lazily drained pores (`events.rs`); `None` in exact mode, where every draining pore is
     /// drained at every step.
     events: Option<Box<Events>>,
+    /// Carried over to an updated network (two-way coupling), after `start_steps` steps of
+    /// the run: such a dryer may live a single step (coupling after every drying step, the
+    /// geometry followed at every step), so its solver prepares the columns of 1, 2, 4, ...
+    /// likely pores in its first steps instead of the full lookahead at once (what is solved
+    /// ahead and not used is thrown away with the dryer). Only when work is done changes,
+    /// never a result.
+    prefetch_ramp: Option<usize>,
 }
 
 /// A liquid state to start a dryer from ([`Dryer::from_state`]); not the approximate mode's
@@ -191,9 +198,10 @@ pub(crate) struct PatternChoice {
     /// A pattern to use if it is the pattern of the network (checked; else one is built).
     pub(crate) reuse: Option<Arc<VapourPattern>>,
     /// True for a dryer carried over to an updated network: its pattern holds an elimination
-    /// order of the whole vapour system that the bordered solver's restarts keep (false for
-    /// [`Dryer::new`], whose restarts order each gas region by AMD).
-    pub(crate) ordered: bool,
+    /// order of the whole vapour system that the bordered solver's restarts keep, and its
+    /// first steps prepare fewer columns ahead (`Dryer::prefetch_ramp`). False for
+    /// [`Dryer::new`], whose restarts order each gas region by AMD.
+    pub(crate) carried_over: bool,
 }
 
 /// How far a run has come, carried to a rebuilt dryer.
@@ -248,7 +256,7 @@ impl Dryer {
             },
             PatternChoice {
                 reuse: None,
-                ordered: false,
+                carried_over: false,
             },
         )
     }
@@ -282,9 +290,10 @@ impl Dryer {
         let throats: Vec<[u32; 2]> = network.throats.iter().map(|t| t.pores).collect();
         let ambient: Vec<bool> = network.pores.iter().map(|p| p.ambient).collect();
         let psi = constants.psi_ambient;
+        let carried_over = pattern.carried_over;
         let pattern = match pattern.reuse {
             // The same throats and ambient flags: the connectivity check passed for them.
-            Some(p) if p.fits(&throats, &ambient, psi, pattern.ordered) => p,
+            Some(p) if p.fits(&throats, &ambient, psi, carried_over) => p,
             _ => {
                 let adj = Adjacency::new(&network);
                 network.validate_connectivity(&adj)?;
@@ -293,7 +302,7 @@ impl Dryer {
                     ambient,
                     adj,
                     psi,
-                    pattern.ordered,
+                    carried_over,
                 )?)
             }
         };
@@ -325,7 +334,7 @@ impl Dryer {
             None => Clusters::build(&pattern.adjacency, &wet, &rep, &liquid),
         };
         let links = VapourNetwork {
-            adjacency: pattern.adjacency.clone(),
+            adjacency: Arc::clone(&pattern.adjacency),
             conductance: g,
             throats: pattern.throats().to_vec(),
             ambient: pattern.ambient().to_vec(),
@@ -372,6 +381,7 @@ impl Dryer {
             initial_volume: progress.initial_volume,
             adjustment_mass: progress.adjustment_mass,
             events: None,
+            prefetch_ramp: carried_over.then_some(progress.steps),
         };
         this.compute_rates();
         if options.approximate.is_some() {
@@ -433,7 +443,14 @@ impl Dryer {
     /// neighbours by entry radius (it reaches them), the next pores of its cluster in draining
     /// order, then the draining pores of the clusters that empty next (`next`, by time).
     fn likely_next_pores(&self, winner: u32, next: &[(f64, u32)]) -> Vec<u32> {
-        let wanted = self.solver.lookahead();
+        let mut wanted = self.solver.lookahead();
+        if let Some(start) = self.prefetch_ramp {
+            let own_steps = self
+                .steps
+                .saturating_sub(start)
+                .min(usize::BITS as usize - 1);
+            wanted = wanted.min(1usize << own_steps);
+        }
         let mut likely = vec![winner];
         let mut neighbours: Vec<(f64, u32)> = self
             .links

@@ -293,7 +293,7 @@ impl Dryer {
             },
             PatternChoice {
                 reuse,
-                ordered: true,
+                carried_over: true,
             },
         )?;
         Ok((dryer, out))

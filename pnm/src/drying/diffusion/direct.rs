@@ -34,8 +34,8 @@ impl Direct {
         let n = system.rows();
         let symbolic = symbolic_cholesky_with(
             n,
-            &system.col_ptr,
-            &system.row_idx,
+            &system.shape.col_ptr,
+            &system.shape.row_idx,
             None,
             SupernodalThreshold::AUTO,
         )?;
@@ -72,7 +72,7 @@ impl VapourSolver for Direct {
         let s = &self.system;
         factorize_llt(
             &self.symbolic,
-            (&s.col_ptr, &s.row_idx, &s.values),
+            (&s.shape.col_ptr, &s.shape.row_idx, &s.values),
             &mut self.factor,
             &mut self.factor_stack,
         )?;
@@ -90,7 +90,7 @@ impl VapourSolver for Direct {
 
     #[inline]
     fn psi(&self, pore: usize) -> f64 {
-        match self.system.row_of[pore] {
+        match self.system.shape.row_of[pore] {
             None => self.system.psi_ambient,
             Some(r) if self.system.gas[pore] => self.x[r.index()],
             Some(_) => 0.0,

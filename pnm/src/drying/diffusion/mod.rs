@@ -41,6 +41,7 @@ use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{FaerError, SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 use run_config::{DryingConfig, DryingMode, LinearSolver};
+use std::sync::Arc;
 
 #[cfg(test)]
 pub(super) use bordered::MAX_BATCH;
@@ -137,8 +138,8 @@ pub enum DiffusionError {
 
 /// What the vapour solvers read of the network, fixed for a run.
 pub(crate) struct VapourNetwork {
-    /// Pore -> (throat, neighbour) lists.
-    pub(crate) adjacency: Adjacency,
+    /// Pore -> (throat, neighbour) lists (shared with the [`VapourPattern`]).
+    pub(crate) adjacency: Arc<Adjacency>,
     /// Vapour conductance g of each throat, kg/s per unit psi.
     pub(crate) conductance: Vec<f64>,
     /// The two pores of each throat.
@@ -235,7 +236,7 @@ pub(crate) trait VapourSolver {
 /// (`drying::transfer`): reusing it is only a saving.
 pub(crate) struct VapourPattern {
     /// Pore -> (throat, neighbour) lists.
-    pub(crate) adjacency: Adjacency,
+    pub(crate) adjacency: Arc<Adjacency>,
     /// The two pores of each throat.
     throats: Vec<[u32; 2]>,
     /// Ambient flag of each pore.
@@ -263,8 +264,8 @@ impl VapourPattern {
         let order = if ordered && system.rows() > 0 {
             let symbolic = symbolic_cholesky_with(
                 system.rows(),
-                &system.col_ptr,
-                &system.row_idx,
+                &system.shape.col_ptr,
+                &system.shape.row_idx,
                 None,
                 SupernodalThreshold::AUTO,
             )?;
@@ -276,7 +277,7 @@ impl VapourPattern {
             None
         };
         Ok(Self {
-            adjacency,
+            adjacency: Arc::new(adjacency),
             throats,
             ambient,
             system,
@@ -356,19 +357,26 @@ pub(crate) fn rates_by_throat_pass(
 /// The matrix and right-hand side of the vapour system, updated as pores empty.
 #[derive(Clone)]
 pub(crate) struct VapourSystem {
+    /// The pattern (shared by the systems of one [`VapourPattern`]).
+    shape: Arc<SystemShape>,
+    gas: Vec<bool>,
+    /// Values in the pattern's full symmetric storage.
+    values: Vec<f64>,
+    rhs: Vec<f64>,
+    psi_ambient: f64,
+}
+
+/// The pattern of a [`VapourSystem`]: a pure function of the topology.
+pub(crate) struct SystemShape {
     /// Row of each pore; `None` for ambient pores (Dirichlet psi_inf, not unknowns).
     row_of: Vec<Option<Row>>,
-    gas: Vec<bool>,
     /// Full symmetric storage, sorted columns.
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
-    values: Vec<f64>,
     /// Slot of each row's diagonal entry.
     diag: Vec<usize>,
     /// Per throat: slots of (a, b) and (b, a); `None` when an end is ambient.
     throat_slots: Vec<Option<[usize; 2]>>,
-    rhs: Vec<f64>,
-    psi_ambient: f64,
 }
 
 impl VapourSystem {
@@ -431,13 +439,15 @@ impl VapourSystem {
             values[d] = 1.0;
         }
         Self {
-            row_of,
+            shape: Arc::new(SystemShape {
+                row_of,
+                col_ptr,
+                row_idx,
+                diag,
+                throat_slots,
+            }),
             gas: vec![false; n_pores],
-            col_ptr,
-            row_idx,
             values,
-            diag,
-            throat_slots,
             rhs: vec![0.0; n],
             psi_ambient,
         }
@@ -451,7 +461,8 @@ impl VapourSystem {
     /// Makes non-ambient pore `k` a gas pore (unknown psi); returns its row.
     fn set_gas(&mut self, k: usize, net: &VapourNetwork) -> usize {
         debug_assert!(!self.gas[k]);
-        let r = self.row_of[k].expect("an ambient pore has no row").index();
+        let shape = Arc::clone(&self.shape);
+        let r = shape.row_of[k].expect("an ambient pore has no row").index();
         let g = &net.conductance;
         let mut diag = 0.0;
         let mut rhs = 0.0;
@@ -459,7 +470,7 @@ impl VapourSystem {
             let gt = g[t as usize];
             diag += gt;
             // k has a row, so the throat has slots exactly when q has one too.
-            match self.throat_slots[t as usize] {
+            match shape.throat_slots[t as usize] {
                 None => rhs += gt * self.psi_ambient,
                 Some([s1, s2]) if self.gas[q as usize] => {
                     self.values[s1] -= gt;
@@ -468,7 +479,7 @@ impl VapourSystem {
                 Some(_) => {}
             }
         }
-        self.values[self.diag[r]] = diag;
+        self.values[shape.diag[r]] = diag;
         self.rhs[r] = rhs;
         self.gas[k] = true;
         r

@@ -19,8 +19,10 @@
 //!   ([`VapourSolver::prefetch`]).
 //! - x_R is never formed: the cluster rates are kept up to date incrementally (module `rates`).
 //! - F is refreshed by the cost model of [`Field::border_full`] (counts only, no clocks); its
-//!   elimination order is AMD or, on large gas regions, nested dissection of the pore positions
-//!   (module `ordering`), whichever puts fewer factor entries on the front rows' paths.
+//!   elimination order is AMD (or, for a dryer carried over to an updated network, the kept
+//!   order of the whole system restricted to the gas rows) or, on large gas regions, nested
+//!   dissection of the pore positions (module `ordering`), whichever puts fewer factor
+//!   entries on the front rows' paths.
 //!
 //! Free of I/O and logging.
 
@@ -164,7 +166,7 @@ impl Bordered {
     ) -> Self {
         let n = system.rows();
         let row_positions = (0..positions.len())
-            .filter(|&p| system.row_of[p].is_some())
+            .filter(|&p| system.shape.row_of[p].is_some())
             .map(|p| positions[p])
             .collect();
         Self {
@@ -260,7 +262,7 @@ impl VapourSolver for Bordered {
 impl Field {
     /// psi of pore `p` in the last solution (ambient pores psi_inf, liquid pores 0).
     fn psi(&self, p: usize) -> f64 {
-        match self.system.row_of[p] {
+        match self.system.shape.row_of[p] {
             None => self.system.psi_ambient,
             Some(r) if self.system.gas[p] => self.gas_psi(r.index()),
             Some(_) => 0.0,
@@ -317,7 +319,7 @@ impl Field {
     /// was gas at the last restart); `None` for ambient, liquid and border pores.
     #[inline]
     fn factor_index(&self, p: usize) -> Option<FactorRow> {
-        let r = self.system.row_of[p]?;
+        let r = self.system.shape.row_of[p]?;
         if !self.system.gas[p] {
             return None;
         }
@@ -378,7 +380,8 @@ impl Field {
         b.gas_rows.clear();
         let s = &self.system;
         b.gas_rows.extend(
-            s.row_of
+            s.shape
+                .row_of
                 .iter()
                 .zip(&s.gas)
                 .filter_map(|(r, &gas)| r.filter(|_| gas).map(|r| r.index())),
@@ -392,7 +395,7 @@ impl Field {
         b.front_rows.clear();
         for (i, &r) in b.gas_rows.iter().enumerate() {
             let s = &self.system;
-            let next_to_liquid = s.row_idx[s.col_ptr[r]..s.col_ptr[r + 1]]
+            let next_to_liquid = s.shape.row_idx[s.shape.col_ptr[r]..s.shape.col_ptr[r + 1]]
                 .iter()
                 .any(|&q| b.of_row[q].is_none());
             if next_to_liquid {
@@ -408,8 +411,8 @@ impl Field {
         b.col_ptr.push(0);
         for &r in &b.gas_rows {
             let s = &self.system;
-            for slot in s.col_ptr[r]..s.col_ptr[r + 1] {
-                if let Some(q) = b.of_row[s.row_idx[slot]] {
+            for slot in s.shape.col_ptr[r]..s.shape.col_ptr[r + 1] {
+                if let Some(q) = b.of_row[s.shape.row_idx[slot]] {
                     b.row_idx.push(q.index());
                     b.values.push(s.values[slot]);
                 }
@@ -423,10 +426,11 @@ impl Field {
             return Ok(());
         }
         // The border columns are sweeps over this factor along the front rows' paths to the
-        // root: keep the ordering, AMD or nested dissection, whose paths hold fewer entries
-        // (AMD wins on the irregular gas regions of mid-drying, nested dissection late in
-        // drying, when the gas region is the whole 3D body; docs/drying.md). Supernodal even
-        // when small, so the border columns always take the sparse solve.
+        // root: keep the ordering, AMD (or the kept order below) or nested dissection, whose
+        // paths hold fewer entries (AMD wins on the irregular gas regions of mid-drying,
+        // nested dissection late in drying, when the gas region is the whole 3D body;
+        // docs/drying.md). Supernodal even when small, so the border columns always take the
+        // sparse solve.
         let storage = SupernodalThreshold::FORCE_SUPERNODAL;
         // With a kept order of the whole system (carried-over dryers of two-way coupling) the
         // gas rows are eliminated in that order: a pure function of the topology and the gas
@@ -523,14 +527,17 @@ impl Field {
                 break;
             }
             let pu = p as usize;
-            if self.system.row_of[pu].is_none() || self.system.gas[pu] || cached(&self.border, p) {
+            if self.system.shape.row_of[pu].is_none()
+                || self.system.gas[pu]
+                || cached(&self.border, p)
+            {
                 continue;
             }
             // c = A_R,p as set_gas will make it: -g to every neighbour that is a factor row,
             // in adjacency order (repeated throats add up in the same order).
             let mut c: Vec<(usize, f64)> = Vec::new();
             for &(t, q) in net.adjacency.neighbours(pu) {
-                let Some(rq) = self.system.row_of[q as usize] else {
+                let Some(rq) = self.system.shape.row_of[q as usize] else {
                     continue;
                 };
                 if let Some(qc) = self.border.of_row[rq.index()] {
@@ -620,8 +627,8 @@ impl Field {
             let mut c = Vec::new();
             let mut akk = vec![0.0; i + 1];
             let s = &self.system;
-            for slot in s.col_ptr[r]..s.col_ptr[r + 1] {
-                let q = s.row_idx[slot];
+            for slot in s.shape.col_ptr[r]..s.shape.col_ptr[r + 1] {
+                let q = s.shape.row_idx[slot];
                 let v = s.values[slot];
                 match (self.border.index[q], self.border.of_row[q]) {
                     (Some(j), _) => akk[j.index()] += v,
