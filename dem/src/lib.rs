@@ -41,4 +41,4 @@ pub use nalgebra;
 pub use aggregate::{BondDamage, BondStatus, BondedAggregate, RelaxOutcome, RelaxationSummary};
 pub use engine::BrokenBond;
 pub use error::{DemError, GenerationError};
-pub use generation::{generate, Generated, PackingReport};
+pub use generation::{generate, generate_with, Generated, GenerationStage, PackingReport};

@@ -120,6 +120,20 @@ pub struct PackingConfig {
     /// ... down to this factor (-), and growth starts from there; the porosity used is reported.
     /// Default 0.5.
     pub placement_min_scale: f64,
+    /// Copies of the generated box along each axis (-), >= 1. Default 1 (the box itself). With
+    /// n > 1 the box described by the keys above is generated as a tile, copied n x n x n times
+    /// with every other copy mirrored so that each seam is a plane of symmetry (a sphere that
+    /// pressed on a wall of the tile presses on its mirror image with the same force), and the
+    /// whole is relaxed by the servo-wall stage (stage 2, same criteria); `packing.json` reports
+    /// the tiling under `tiling`. For boxes too big to grow directly (the growth steps rise
+    /// about as N^1.9, docs/dem.md "Tiled boxes").
+    #[serde(skip_serializing_if = "is_one")]
+    pub tiles: u32,
+}
+
+/// True for the default `tiles` (left out of `packing.json`, which stays as before tiling).
+fn is_one(tiles: &u32) -> bool {
+    *tiles == 1
 }
 
 impl Default for PackingConfig {
@@ -153,6 +167,7 @@ impl Default for PackingConfig {
             max_steps: 2_000_000,
             placement_attempts: 100_000,
             placement_min_scale: 0.5,
+            tiles: 1,
         }
     }
 }
@@ -275,6 +290,13 @@ impl PackingConfig {
                 "must be in (0, 1]",
             ));
         }
+        if self.tiles == 0 {
+            return Err(ConfigError::invalid(
+                "packing.tiles",
+                self.tiles,
+                "must be >= 1 (copies of the box per axis)",
+            ));
+        }
         let smallest_side = self.width.min(self.depth).min(self.height);
         let largest_radius = match self.distribution {
             SizeDistribution::Mono => {
@@ -390,6 +412,13 @@ mod tests {
                     ..PackingConfig::default()
                 },
                 "packing.particles",
+            ),
+            (
+                PackingConfig {
+                    tiles: 0,
+                    ..PackingConfig::default()
+                },
+                "packing.tiles",
             ),
             (
                 PackingConfig {

@@ -30,7 +30,9 @@
 //!   otherwise), bonds it, and relaxes it once under a downward force of 1e-4 N per particle
 //!   with a lateral part of up to +-1e-4 N (random, seed 7), by explicit steps and by the
 //!   implicit relaxation (or only the `--relaxation` given); reports wall and CPU time and the
-//!   peak resident memory (VmHWM) after each stage, per particle.
+//!   peak resident memory (VmHWM) after each stage, per particle. `dem large --packing FILE
+//!   ...` does the same on a packing file instead of generating one (e.g. the tiled 1e5 box of
+//!   `configs/large/mono102400.toml`).
 //!
 //! References (thesis setup, Yade): ~27 s to generate Mono 1600, ~314 ns per interaction per
 //! iteration. Goals: Mono 1600 under 15 s, at most 100 ns per contact per iteration.
@@ -435,21 +437,16 @@ fn peak_rss_bytes() -> u64 {
     output::resources::peak_rss_bytes().unwrap_or(0)
 }
 
-/// `dem large N ...`: generation and one relaxation of an N-particle Mono aggregate, with time
-/// and peak memory per stage.
+/// `dem large N ...` / `dem large --packing FILE ...`: generation (or reading) and one
+/// relaxation of a large aggregate, with time and peak memory per stage.
 fn large(args: &[String]) -> anyhow::Result<()> {
-    let [n, rest @ ..] = args else {
-        anyhow::bail!(
-            "usage: dem large N [--relaxation R] [--threads T] [--parallel-min-particles P] [--max-iterations M] [--tolerance T]"
-        );
+    let usage = "usage: dem large N|--packing FILE [--relaxation R] [--threads T] [--parallel-min-particles P] [--max-iterations M] [--tolerance T]";
+    let (source, rest) = match args {
+        [flag, file, rest @ ..] if flag == "--packing" => (Err(Path::new(file)), rest),
+        [n, rest @ ..] => (Ok(n.parse::<u64>().context("N")?), rest),
+        [] => anyhow::bail!(usage),
     };
-    let n: u64 = n.parse().context("N")?;
     let mut cfg = config("mono1000")?;
-    let scale = (n as f64 / cfg.packing.particles as f64).cbrt();
-    cfg.packing.particles = n;
-    cfg.packing.width *= scale;
-    cfg.packing.depth *= scale;
-    cfg.packing.height *= scale;
     let mut dem = cfg.dem.clone();
     let mut relaxation = None;
     for pair in rest.chunks(2) {
@@ -476,32 +473,61 @@ fn large(args: &[String]) -> anyhow::Result<()> {
         }
     }
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    println!(
-        "# dem large {n}: box {:.2} x {:.2} x {:.2} mm, {} thread(s) from {} particles; load average {}",
-        cfg.packing.width * 1e3,
-        cfg.packing.depth * 1e3,
-        cfg.packing.height * 1e3,
-        dem.threads,
-        dem.parallel_min_particles,
-        load.trim()
-    );
-    let per_particle = |bytes: u64| bytes as f64 / n as f64;
     let start_rss = peak_rss_bytes();
-    let (g, wall, s) = timed(|| dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed));
-    let g = g?;
-    let gen_rss = peak_rss_bytes();
-    println!(
-        "generate: CPU {s:.1} s (wall {wall:.1} s), {} growth + {} final steps, mean radius {:.4} mm, porosity {:.3}, \
-         bonds {}; peak RSS {:.0} MB ({:.0} B per particle; {:.0} MB at start)",
-        g.report.compaction.growth_steps,
-        g.report.compaction.final_steps,
-        g.report.mean_radius * 1e3,
-        g.report.porosity.value,
-        g.report.bonds_at_detection_factor_1,
-        gen_rss as f64 / 1e6,
-        per_particle(gen_rss),
-        start_rss as f64 / 1e6,
-    );
+    let packing = match source {
+        Ok(n) => {
+            let scale = (n as f64 / cfg.packing.particles as f64).cbrt();
+            cfg.packing.particles = n;
+            cfg.packing.width *= scale;
+            cfg.packing.depth *= scale;
+            cfg.packing.height *= scale;
+            println!(
+                "# dem large {n}: box {:.2} x {:.2} x {:.2} mm, {} thread(s) from {} particles; load average {}",
+                cfg.packing.width * 1e3,
+                cfg.packing.depth * 1e3,
+                cfg.packing.height * 1e3,
+                dem.threads,
+                dem.parallel_min_particles,
+                load.trim()
+            );
+            let (g, wall, s) = timed(|| dem::generate(&cfg.packing, &cfg.dem, cfg.run.seed));
+            let g = g?;
+            let gen_rss = peak_rss_bytes();
+            println!(
+                "generate: CPU {s:.1} s (wall {wall:.1} s), {} growth + {} final steps, mean radius {:.4} mm, porosity {:.3}, \
+                 bonds {}; peak RSS {:.0} MB ({:.0} B per particle; {:.0} MB at start)",
+                g.report.compaction.growth_steps,
+                g.report.compaction.final_steps,
+                g.report.mean_radius * 1e3,
+                g.report.porosity.value,
+                g.report.bonds_at_detection_factor_1,
+                gen_rss as f64 / 1e6,
+                gen_rss as f64 / n as f64,
+                start_rss as f64 / 1e6,
+            );
+            g.packing
+        }
+        Err(file) => {
+            let (p, wall, s) = timed(|| Packing::read(file));
+            let p = p.with_context(|| format!("reading {}", file.display()))?;
+            println!(
+                "# dem large --packing {}: {} particles, {} thread(s) from {} particles; load average {}",
+                file.display(),
+                p.len(),
+                dem.threads,
+                dem.parallel_min_particles,
+                load.trim()
+            );
+            println!(
+                "read: CPU {s:.2} s (wall {wall:.2} s); peak RSS {:.0} MB ({:.0} MB at start)",
+                peak_rss_bytes() as f64 / 1e6,
+                start_rss as f64 / 1e6
+            );
+            p
+        }
+    };
+    let n = packing.len() as u64;
+    let per_particle = |bytes: u64| bytes as f64 / n as f64;
     let relaxations = match relaxation {
         Some(r) => vec![r],
         None => vec![
@@ -514,7 +540,7 @@ fn large(args: &[String]) -> anyhow::Result<()> {
             relaxation,
             ..dem.clone()
         };
-        let (agg, wall, s) = timed(|| BondedAggregate::new(&g.packing, &dem));
+        let (agg, wall, s) = timed(|| BondedAggregate::new(&packing, &dem));
         let mut agg = agg?;
         println!(
             "{relaxation:?}: bond: CPU {s:.2} s (wall {wall:.2} s), {} bonds, {} pairs; peak RSS {:.0} MB",

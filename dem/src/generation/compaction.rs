@@ -292,7 +292,7 @@ fn grow(sim: &mut Simulation, cfg: &PackingConfig) -> Result<GrowthStage, Genera
 /// p) A_w / sum k per step, at most `servo_max_step` mean radii (inward at that speed if it
 /// touches nothing). Ends when every wall stress is within `stress_tolerance` of p and xi is
 /// below `unbalanced_force_tolerance`.
-fn settle(
+pub(super) fn settle(
     sim: &mut Simulation,
     cfg: &PackingConfig,
     dem: &DemConfig,

@@ -1,6 +1,8 @@
 //! [`generate`]: the whole generation, and the `packing.json` summary it produces.
 
-use super::{compact, initial_radii, place_randomly, sphere_volume, CompactionOutcome};
+use super::{
+    compact, initial_radii, place_randomly, sphere_volume, CompactionOutcome, TilingReport,
+};
 use crate::engine::{Inertia, Material, Particles, Simulation, Walls};
 use crate::error::GenerationError;
 use protocol::packing::{Packing, Sphere};
@@ -25,7 +27,7 @@ pub struct PackingReport {
     pub seed: u64,
     /// `mono`, `bidisperse` or `polydisperse`.
     pub distribution: &'static str,
-    /// Requested box W, D, H (m).
+    /// Requested box W, D, H (m); with `packing.tiles` = n, n times the tile's.
     pub box_size: [f64; 3],
     /// Final wall planes: lower corner (m).
     pub walls_lo: [f64; 3],
@@ -68,8 +70,13 @@ pub struct PackingReport {
     /// Porosity of the loose cloud actually placed (-): `initial_porosity` unless the cloud had
     /// to be shrunk to fit.
     pub initial_porosity_used: f64,
-    /// Steps, stresses, xi, inertial number and contacts of the two compaction stages.
+    /// Steps, stresses, xi, inertial number and contacts of the two compaction stages (of the
+    /// tile when `packing.tiles` > 1).
     pub compaction: CompactionOutcome,
+    /// With `packing.tiles` > 1: the tile, the copies put together and their relaxation; every
+    /// field above except `compaction` and `initial_porosity_used` then describes the tiled box.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tiling: Option<TilingReport>,
     /// The `[packing]` section used.
     pub packing_config: PackingConfig,
     /// The `[dem]` section (stiffness, density, damping, time step) used.
@@ -89,15 +96,64 @@ pub struct Generated {
 /// `packing.placement_min_scale`).
 const PLACEMENT_SHRINK: f64 = 0.95;
 
+/// A stage of [`generate_with`] that has just ended (for callers that time the stages).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GenerationStage {
+    /// The box of `[packing]` is generated (radii, placement, growth, servo walls): the whole
+    /// generation when `packing.tiles` is 1, the tile otherwise.
+    Box,
+    /// The tile's copies are put together (`packing.tiles` > 1).
+    Mirror,
+    /// The tiled box is relaxed by the servo-wall stage (`packing.tiles` > 1).
+    Relaxation,
+}
+
+impl GenerationStage {
+    /// Short name for logs and timing files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Box => "box",
+            Self::Mirror => "mirror",
+            Self::Relaxation => "relaxation",
+        }
+    }
+}
+
 /// Generates a packing as thesis 4.1 from `[packing]` and the stiffness/density/damping of
-/// `[dem]`, seeded with `seed` (ChaCha8). Same inputs, bit-identical spheres.
+/// `[dem]`, seeded with `seed` (ChaCha8); with `packing.tiles` > 1, the box is a tile of the
+/// result (see [`super::tiling`]). Same inputs, bit-identical spheres.
 pub fn generate(
     cfg: &PackingConfig,
     dem: &DemConfig,
     seed: u64,
 ) -> Result<Generated, GenerationError> {
+    generate_with(cfg, dem, seed, &mut |_| {})
+}
+
+/// [`generate`], calling `on_stage` at the end of each stage (the caller times them; the
+/// generation itself does no I/O).
+pub fn generate_with(
+    cfg: &PackingConfig,
+    dem: &DemConfig,
+    seed: u64,
+    on_stage: &mut dyn FnMut(GenerationStage),
+) -> Result<Generated, GenerationError> {
     cfg.validate()?;
     dem.validate()?;
+    let generated = generate_box(cfg, dem, seed)?;
+    on_stage(GenerationStage::Box);
+    if cfg.tiles == 1 {
+        return Ok(generated);
+    }
+    super::tiling::tile(generated, cfg, dem, on_stage)
+}
+
+/// The box of `[packing]` alone (validated config).
+fn generate_box(
+    cfg: &PackingConfig,
+    dem: &DemConfig,
+    seed: u64,
+) -> Result<Generated, GenerationError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let sizes = initial_radii(cfg, &mut rng)?;
     let size = [cfg.width, cfg.depth, cfg.height];
@@ -114,20 +170,85 @@ pub fn generate(
     let initial_porosity_used =
         1.0 - radii.iter().map(|&r| sphere_volume(r)).sum::<f64>() / cfg.box_volume();
     let r_mean0 = sizes.radii.iter().sum::<f64>() / sizes.radii.len() as f64;
-    // The masses of generation follow `[packing] density_scaling`, not `[dem]`'s.
-    let inertia = Inertia {
-        density_scaling: cfg.density_scaling,
-        ..Inertia::from_config(dem)
-    };
     let mut sim = Simulation::new(
         Particles::new(centres, radii),
         Walls::box_faces([0.0; 3], size, true),
         Material::from_config(dem, cfg.compaction_friction_deg.to_radians().tan()),
-        inertia,
+        generation_inertia(cfg, dem),
         dem.local_damping,
         dem.neighbour_skin * r_mean0,
     );
     let compaction = compact(&mut sim, cfg, dem)?;
+    let census = compaction.final_stage.census.clone();
+    let composition = match sizes.coarse {
+        Some(nc) => {
+            let radii = &sim.particles.radius;
+            let fine: f64 = radii[nc..].iter().map(|&r| sphere_volume(r)).sum();
+            let solid: f64 = radii.iter().map(|&r| sphere_volume(r)).sum();
+            Some(Composition {
+                coarse: nc,
+                fine: radii.len() - nc,
+                fine_volume_fraction: fine / solid,
+            })
+        }
+        None => None,
+    };
+    summarise(
+        &sim,
+        Summary {
+            seed,
+            box_size: size,
+            census,
+            composition,
+            initial_porosity_used,
+            compaction,
+            cfg,
+            dem,
+        },
+    )
+}
+
+/// The masses of generation: `[dem]`'s, density-scaled as `[packing] density_scaling` says.
+pub(super) fn generation_inertia(cfg: &PackingConfig, dem: &DemConfig) -> Inertia {
+    Inertia {
+        density_scaling: cfg.density_scaling,
+        ..Inertia::from_config(dem)
+    }
+}
+
+/// Coarse and fine spheres of a bidisperse packing.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Composition {
+    /// Coarse spheres.
+    pub coarse: usize,
+    /// Fine spheres.
+    pub fine: usize,
+    /// Volume fraction of the fine spheres (-).
+    pub fine_volume_fraction: f64,
+}
+
+/// What [`summarise`] takes besides the simulation.
+pub(super) struct Summary<'a> {
+    /// Seed of the run.
+    pub seed: u64,
+    /// Requested box (m).
+    pub box_size: [f64; 3],
+    /// Contacts at the end.
+    pub census: super::ContactCensus,
+    /// Bidisperse counts.
+    pub composition: Option<Composition>,
+    /// Porosity of the loose cloud placed (-).
+    pub initial_porosity_used: f64,
+    /// The compaction stages.
+    pub compaction: CompactionOutcome,
+    /// `[packing]`.
+    pub cfg: &'a PackingConfig,
+    /// `[dem]`.
+    pub dem: &'a DemConfig,
+}
+
+/// The packing of `sim` (closed box) and its report.
+pub(super) fn summarise(sim: &Simulation, s: Summary<'_>) -> Result<Generated, GenerationError> {
     let spheres: Vec<Sphere> = sim
         .particles
         .pos
@@ -139,7 +260,6 @@ pub fn generate(
         })
         .collect();
     let packing = Packing::new(spheres)?;
-    let census = compaction.final_stage.census.clone();
     let n = packing.len();
     let radii = &sim.particles.radius;
     let solid: f64 = radii.iter().map(|&r| sphere_volume(r)).sum();
@@ -160,17 +280,11 @@ pub fn generate(
             break;
         }
     }
-    let (coarse_particles, fine_particles, fine_volume_fraction) = match sizes.coarse {
-        Some(nc) => {
-            let fine: f64 = radii[nc..].iter().map(|&r| sphere_volume(r)).sum();
-            (Some(nc), Some(n - nc), Some(fine / solid))
-        }
-        None => (None, None, None),
-    };
+    let census = s.census;
     let report = PackingReport {
-        seed,
-        distribution: cfg.distribution_name(),
-        box_size: size,
+        seed: s.seed,
+        distribution: s.cfg.distribution_name(),
+        box_size: s.box_size,
         walls_lo,
         walls_hi,
         extents_lo,
@@ -186,9 +300,9 @@ pub fn generate(
                 "1 - sum(4/3 pi r^3) / V, V = box of the sphere extents (extents_lo..extents_hi)",
         },
         particles: n,
-        coarse_particles,
-        fine_particles,
-        fine_volume_fraction,
+        coarse_particles: s.composition.map(|c| c.coarse),
+        fine_particles: s.composition.map(|c| c.fine),
+        fine_volume_fraction: s.composition.map(|c| c.fine_volume_fraction),
         mean_radius: radii.iter().sum::<f64>() / n as f64,
         min_radius: by_size[0],
         max_radius: by_size[n - 1],
@@ -197,10 +311,11 @@ pub fn generate(
         bonds_at_detection_factor_1: census.contacts,
         rattlers: census.rattlers,
         rattler_share: census.rattler_share,
-        initial_porosity_used,
-        compaction,
-        packing_config: cfg.clone(),
-        dem_config: dem.clone(),
+        initial_porosity_used: s.initial_porosity_used,
+        compaction: s.compaction,
+        tiling: None,
+        packing_config: s.cfg.clone(),
+        dem_config: s.dem.clone(),
     };
     Ok(Generated { packing, report })
 }
