@@ -345,20 +345,11 @@ impl ImplicitSolver {
             }
         }
         let young = sim.material.young_modulus;
-        for ((w, candidates), closed) in sim
-            .walls
-            .list
-            .iter()
-            .zip(sim.wall_candidates())
-            .zip(&self.closed.walls)
-        {
-            for (&i, _) in candidates.iter().zip(closed).filter(|(_, &c)| c) {
-                let i = i as usize;
-                let overlap = wall_overlap(w, p.pos[i][w.axis], p.radius[i]);
-                if overlap < 0.0 && !p.held[i] {
-                    let f = wall_stiffness(young, p.radius[i]) * overlap;
-                    self.step[DOF * i + w.axis] += if w.upper { -f } else { f };
-                }
+        for (w, i) in self.closed.closed_walls(sim) {
+            let overlap = wall_overlap(w, p.pos[i][w.axis], p.radius[i]);
+            if overlap < 0.0 && !p.held[i] {
+                let f = wall_stiffness(young, p.radius[i]) * overlap;
+                self.step[DOF * i + w.axis] += if w.upper { -f } else { f };
             }
         }
     }

@@ -137,6 +137,29 @@ pub struct ContactSet {
     pub walls: Vec<Vec<bool>>,
 }
 
+impl ContactSet {
+    /// The closed wall contacts, as (wall, particle index), wall by wall in the order of
+    /// [`Walls::list`](crate::engine::Walls) and within a wall in candidate order (the order
+    /// every sum over them is taken in).
+    pub fn closed_walls<'a>(
+        &'a self,
+        sim: &'a Simulation,
+    ) -> impl Iterator<Item = (&'a crate::engine::Wall, usize)> + 'a {
+        sim.walls
+            .list
+            .iter()
+            .zip(sim.wall_candidates())
+            .zip(&self.walls)
+            .flat_map(|((w, candidates), closed)| {
+                candidates
+                    .iter()
+                    .zip(closed)
+                    .filter(|(_, &c)| c)
+                    .map(move |(&i, _)| (w, i as usize))
+            })
+    }
+}
+
 /// A contact without bond, named as in a [`ContactSet`]: pair index, or (wall, candidate).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum ContactKey {
@@ -300,17 +323,8 @@ impl Stiffness {
             }
         }
         let young = sim.material.young_modulus;
-        for ((w, candidates), closed) in sim
-            .walls
-            .list
-            .iter()
-            .zip(sim.wall_candidates())
-            .zip(&closed.walls)
-        {
-            for (&i, _) in candidates.iter().zip(closed).filter(|(_, &c)| c) {
-                let i = i as usize;
-                diag[i][(w.axis, w.axis)] += wall_stiffness(young, rad[i]);
-            }
+        for (w, i) in closed.closed_walls(sim) {
+            diag[i][(w.axis, w.axis)] += wall_stiffness(young, rad[i]);
         }
         let eps = self.regularisation * k_ref + damping;
         for (i, d) in diag.iter_mut().enumerate() {
