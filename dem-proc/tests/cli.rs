@@ -58,6 +58,7 @@ fn bad_inputs_fail_with_a_named_reason() {
         ("negative", "[packing]\nwidth = -3e-3\n", "packing.width"),
         ("zero", "[packing]\nparticles = 0\n", "packing.particles"),
         ("zero-height", "[packing]\nheight = 0.0\n", "packing.height"),
+        ("zero-tiles", "[packing]\ntiles = 0\n", "packing.tiles"),
         ("unknown", "[packing]\nparticels = 10\n", "particels"),
         (
             "too-big",
@@ -92,6 +93,33 @@ fn same_seed_writes_byte_identical_files() {
     let read = |d: &std::path::Path, f: &str| std::fs::read(d.join("out").join(f)).unwrap();
     assert_eq!(read(&dir_a, "packing.csv"), read(&dir_b, "packing.csv"));
     assert_eq!(read(&dir_a, "packing.json"), read(&dir_b, "packing.json"));
+}
+
+#[test]
+fn a_tiled_box_is_written_with_its_tiling_and_stage_times() {
+    let toml = "[run]\nname = \"t\"\nseed = 9\n[packing]\nparticles = 37\ntiles = 2\n";
+    let (out, dir) = run_with("tiled", toml);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("out").join("packing.csv")).unwrap();
+    assert_eq!(csv.lines().filter(|l| !l.starts_with("id")).count(), 8 * 37);
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out").join("packing.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["particles"], 8 * 37);
+    assert_eq!(json["tiling"]["tiles"], 2);
+    assert_eq!(json["packing_config"]["tiles"], 2);
+    let log = String::from_utf8_lossy(&out.stderr);
+    for stage in ["box", "mirror", "relaxation", "write"] {
+        assert!(
+            log.lines()
+                .any(|l| l.starts_with(stage) && l.contains("s CPU")),
+            "{stage}: {log}"
+        );
+    }
 }
 
 #[test]
