@@ -364,7 +364,7 @@ enum Stiffness {
 /// p) A_w / sum k per step, at most `servo_max_step` mean radii (inward at that speed if it
 /// touches nothing). Ends when every wall stress is within `stress_tolerance` of p and xi is
 /// below `unbalanced_force_tolerance`.
-fn settle(
+pub(super) fn settle(
     sim: &mut Simulation,
     cfg: &PackingConfig,
     dem: &DemConfig,
