@@ -148,8 +148,7 @@ fn write_state(path: &Path, step: u64, d: &RunDigests, state: &DemState) -> Resu
         path: path.to_path_buf(),
         source,
     };
-    let payload = bincode::serde::encode_to_vec(state, bincode::config::standard())
-        .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    let payload = checkpoint::encode_payload(state).map_err(err)?;
     let header = StateHeader::new(Role::Dem as u32, step, d.config, d.packing);
     checkpoint::write(path, &header, &payload).map_err(err)
 }
@@ -163,10 +162,9 @@ fn read_state(path: &Path, d: &RunDigests) -> Result<(u64, DemState), Error> {
     let (header, payload) = checkpoint::read(path).map_err(err)?;
     header
         .check(Role::Dem as u32, header.coupling_step, d.config, d.packing)
+        .and_then(|()| header.check_build())
         .map_err(err)?;
-    let (state, _): (DemState, usize) =
-        bincode::serde::decode_from_slice(&payload, bincode::config::standard())
-            .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    let state: DemState = checkpoint::decode_payload(&payload).map_err(err)?;
     tracing::info!(
         steps = header.coupling_step,
         file = %path.display(),

@@ -9,7 +9,7 @@
 //! | `packing_csv` | `packing.csv` (every process) | `Packing::from_csv`, the CSV round trip and the digest |
 //! | `network_file` | `network.bin` read by `pnm-proc dry` | `binary::from_bytes`, then what `dry` does with it: `PnmSide::new`, a few drying steps, the forces and the step report |
 //! | `protocol_messages` | every message received over shared memory | `handshake::check`, `validate::{start, pnm_command, vector_message, pnm_report, dem_report}`, the wire decoders |
-//! | `checkpoint_file` | a checkpoint's state files read by `orchestrator run --resume` and the peers' `serve --resume` | `protocol::checkpoint::decode`, the encode round trip |
+//! | `checkpoint_file` | a checkpoint's state files read by `orchestrator run --resume` and the peers' `serve --resume` | `protocol::checkpoint::decode`, the encode round trip, `decode_payload` of the payload as a PNM side's state and as strings (bounded allocation) |
 //! | `vtk_frame` | a results directory's `vtk/*.vtp` frames, read back for `plots/aggregate.png` | `PolyData::from_xml`, the write-read round trip |
 
 use crate::engine::Outcome;
@@ -94,7 +94,13 @@ pub const TARGETS: [Target; 6] = [
     Target {
         name: "checkpoint_file",
         run: checkpoint_file,
-        dictionary: &[b"DRYSIMCK", &[1, 0, 0, 0], &[4, 0, 0, 0], &[0xff, 0xff, 0xff, 0xff]],
+        dictionary: &[
+            b"DRYSIMCK",
+            &[2, 0, 0, 0],
+            &[4, 0, 0, 0],
+            &[0xff, 0xff, 0xff, 0xff],
+            &[0xfd, 0, 0, 0, 0, 0, 0, 0, 0x10],
+        ],
         structured: Some(edit_checkpoint),
     },
     Target {
@@ -682,6 +688,10 @@ pub fn checkpoint_file(data: &[u8]) -> Outcome {
                 data,
                 "an accepted file re-encodes differently"
             );
+            // The payload decoders of the processes: refusals, never a panic or an
+            // allocation beyond what the payload's length bounds.
+            let _ = protocol::checkpoint::decode_payload::<pnm::coupling::PnmSideState>(&payload);
+            let _ = protocol::checkpoint::decode_payload::<(String, Vec<String>)>(&payload);
             let own = header.check(
                 header.role,
                 header.coupling_step,
@@ -702,8 +712,9 @@ pub fn checkpoint_file(data: &[u8]) -> Outcome {
 /// encodes it again with a correct digest, so the edits reach the fields behind the digest.
 fn edit_checkpoint(data: &[u8], rng: &mut SplitMix64) -> Option<Vec<u8>> {
     let (mut header, mut payload) = protocol::checkpoint::decode(data).ok()?;
-    match rng.next_u64() % 6 {
+    match rng.next_u64() % 7 {
         0 => header.role = rng.next_u64() as u32,
+        6 => header.build_id = rng.next_u64(),
         1 => header.coupling_step = rng.next_u64(),
         2 => header.protocol_version = rng.next_u64() as u32,
         3 => header.program_version.push('x'),

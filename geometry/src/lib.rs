@@ -28,7 +28,7 @@ pub use predicates::{orient3d, power_test};
 use std::num::NonZeroU32;
 
 /// One input point: centre and weight (weight = radius^2 for spheres).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WeightedPoint {
     /// Centre (m).
     pub position: [f64; 3],
@@ -49,7 +49,7 @@ pub struct WeightedPoint {
 /// assert_eq!(std::mem::size_of::<Option<CellId>>(), 4);
 /// assert!(CellId::new(u32::MAX).is_none());
 /// ```
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub struct CellId(NonZeroU32);
 
 impl CellId {
@@ -72,7 +72,7 @@ impl CellId {
 /// A finite tetrahedron: input indices of its four vertices, positively oriented
 /// (`orient3d(v0, v1, v2, v3) > 0`), and `neighbours[j]` = the cell across the facet opposite
 /// `vertices[j]` (`None` for a facet on the convex hull).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Cell {
     /// Input indices of the four vertices.
     pub vertices: [u32; 4],
@@ -81,7 +81,7 @@ pub struct Cell {
 }
 
 /// The regular triangulation of a set of weighted points.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Triangulation {
     /// The finite cells, tiling the convex hull of the centres.
     pub cells: Vec<Cell>,

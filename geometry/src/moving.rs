@@ -144,7 +144,7 @@ impl MoveOutcome {
 
 /// A regular triangulation and its points, kept regular under [`MovingTriangulation::move_points`]
 /// (see the module documentation).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct MovingTriangulation {
     points: Vec<WeightedPoint>,
     triangulation: Triangulation,

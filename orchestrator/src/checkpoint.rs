@@ -115,8 +115,7 @@ pub fn commit(
         std::fs::rename(&from, &to)?;
         state.peer_digests[i] = checkpoint::digest(&std::fs::read(&to)?);
     }
-    let payload = bincode::serde::encode_to_vec(&*state, bincode::config::standard())
-        .map_err(std::io::Error::other)?;
+    let payload = checkpoint::encode_payload(&*state).map_err(std::io::Error::other)?;
     let header = StateHeader::new(0, state.steps, config_digest, state.packing_digest);
     checkpoint::write_durable(
         &staging.join("orchestrator.state"),
@@ -180,6 +179,7 @@ pub fn load(results: &Path, config_digest: u64) -> Result<Accepted, RunError> {
     let (header, payload) = checkpoint::read(&own).map_err(refused(&own))?;
     header
         .check(0, steps, header.config_digest, header.packing_digest)
+        .and_then(|()| header.check_build())
         .map_err(refused(&own))?;
     if header.config_digest != config_digest {
         return Err(RunError::ConfigChanged {
@@ -189,10 +189,8 @@ pub fn load(results: &Path, config_digest: u64) -> Result<Accepted, RunError> {
             ),
         });
     }
-    let (mut state, _): (OrchestratorState, usize) =
-        bincode::serde::decode_from_slice(&payload, bincode::config::standard())
-            .map_err(|e| CheckpointError::Payload(e.to_string()))
-            .map_err(refused(&own))?;
+    let mut state: OrchestratorState =
+        checkpoint::decode_payload(&payload).map_err(refused(&own))?;
     if state.packing.is_relative() {
         state.packing = results.join(&state.packing);
     }

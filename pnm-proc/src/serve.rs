@@ -21,15 +21,19 @@
 //! (`pnm::coupling::UpdateTotals`: updates, flips, rebuilds, the liquid ledger) and
 //! `network_final.bin` (the network the run ends with, in the format of `pnm-proc network`).
 //!
-//! Checkpoints (PROTOCOL.md section 12, docs/restart.md; one-way coupling, exact drying): on
+//! Checkpoints (PROTOCOL.md section 12, docs/restart.md; exact drying, one-way or two-way): on
 //! `Checkpoint(k)` the PNM side's state (liquid, clusters and their books, time, masses,
-//! profiles) and the frame schedule go into `checkpoint_<k>.state` in the work directory.
-//! `serve --resume FILE` drains a new side again to the saved drying step, checks it against
-//! the file bit for bit, writes `drying.csv` again up to there, and goes on from step k.
+//! profiles; two-way also the followed network, its updater and the dryer's start state of the
+//! last network update), the rows of `drying.csv` and the frame schedule go into
+//! `checkpoint_<k>.state` in the work directory. In two-way coupling the DEM positions of step
+//! k - 1 are taken (and the network updated) before the state is written, so that the state
+//! holds everything step k needs. `serve --resume FILE` drains a new side again to the saved
+//! drying step (two-way: from the last network update), checks it against the file bit for
+//! bit, writes `drying.csv` again up to there, and goes on from step k.
 //!
 //! Errors are logged by `main` and mapped to `protocol::exit_code` by `Error::exit_code`.
 
-use crate::cli::drying_output::{plot_all, write_profiles_csv, DryingTable};
+use crate::cli::drying_output::{plot_all, write_profiles_csv, DryingRow, DryingTable};
 use crate::cli::inputs::boundary_layer_packing;
 use crate::error::Error;
 use output::{Counters, DataArray, PolyData};
@@ -61,7 +65,56 @@ const STAGES: [&str; 8] = [
 #[derive(serde::Serialize, serde::Deserialize)]
 struct PnmState {
     side: PnmSideState,
+    /// The rows of `drying.csv` after row 0 (a two-way run cannot derive the rows before its
+    /// last network update again).
+    rows: Vec<SavedRow>,
     frames: FrameSchedule,
+}
+
+/// A row of `drying.csv` in a checkpoint (the table's own serialisation is its CSV text).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SavedRow {
+    step: usize,
+    time_s: f64,
+    saturation: f64,
+    evaporation_rate_kg_s: f64,
+    clusters: usize,
+    mlc_ratio: f64,
+    invaded_pore: Option<u32>,
+    liquid_adjustment_kg: f64,
+    topology_changes: u64,
+}
+
+impl From<&DryingRow> for SavedRow {
+    fn from(r: &DryingRow) -> Self {
+        Self {
+            step: r.step,
+            time_s: r.time_s,
+            saturation: r.saturation,
+            evaporation_rate_kg_s: r.evaporation_rate_kg_s,
+            clusters: r.clusters,
+            mlc_ratio: r.mlc_ratio,
+            invaded_pore: r.invaded_pore,
+            liquid_adjustment_kg: r.liquid_adjustment_kg,
+            topology_changes: r.topology_changes,
+        }
+    }
+}
+
+impl From<&SavedRow> for DryingRow {
+    fn from(r: &SavedRow) -> Self {
+        Self {
+            step: r.step,
+            time_s: r.time_s,
+            saturation: r.saturation,
+            evaporation_rate_kg_s: r.evaporation_rate_kg_s,
+            clusters: r.clusters,
+            mlc_ratio: r.mlc_ratio,
+            invaded_pore: r.invaded_pore,
+            liquid_adjustment_kg: r.liquid_adjustment_kg,
+            topology_changes: r.topology_changes,
+        }
+    }
 }
 
 /// The digests a state file of this run carries: of the `--config` file's bytes and of the
@@ -119,17 +172,27 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
     })?;
     // Row 0 is the initial state, on a resumed run too.
     let mut table = DryingTable::create(&drying_csv, side.dryer())?;
+    // Two-way (the handshake checks that the orchestrator runs the config's mode).
+    let two_way_config = cfg.coupling.mode == protocol::config::CouplingMode::TwoWay;
+    if two_way_config {
+        counters.time("dryer_setup", || side.follow_positions(&cfg.network))?;
+        tracing::info!(
+            displacement_threshold_m = cfg.network.displacement_threshold_m,
+            "two-way coupling: the pore network follows the DEM positions"
+        );
+    }
     let (first_step, mut frames) = match &args.resume {
         None => (0, FrameSchedule::new(&cfg.output)),
         Some(path) => {
             let (step, state) = read_state(path, &digests)?;
             let records = counters.time("checkpoint", || side.resume_to(&state.side))?;
-            for r in &records {
-                table.push(r)?;
+            for r in &state.rows {
+                table.push_row(r.into())?;
             }
             tracing::info!(
                 coupling_steps = step,
-                drying_steps = records.len(),
+                drying_steps = state.side.drying_steps(),
+                drained_again = records.len(),
                 "resumed from a checkpoint (drained again to it, state identical)"
             );
             (step, state.frames)
@@ -139,21 +202,16 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
 
     // 4. Connect.
     let mut setup = args.peer_setup(&cfg.coupling, &inputs.packing, 0)?;
-    let two_way_config = cfg.coupling.mode == protocol::config::CouplingMode::TwoWay;
-    if PnmSide::can_checkpoint(&cfg.drying, two_way_config) {
+    if PnmSide::can_checkpoint(&cfg.drying) {
         setup.capabilities = CAPABILITY_CHECKPOINT;
     }
     setup.first_step = first_step;
     let mut pnm = PnmPeer::connect(setup)?;
     let two_way = pnm.two_way();
     tracing::info!(two_way, "connected as PNM");
-    if two_way {
-        counters.time("dryer_setup", || side.follow_positions(&cfg.network))?;
-        tracing::info!(
-            displacement_threshold_m = cfg.network.displacement_threshold_m,
-            "two-way coupling: the pore network follows the DEM positions"
-        );
-    }
+    // Two-way: the coupling step whose positions (those of the step before) the network has
+    // taken already, at a checkpoint or, resumed, in the checkpoint's state.
+    let mut positions_taken = (two_way && first_step > 0).then_some(first_step);
 
     // 5. Steps.
     let mut coupling_steps = 0u64;
@@ -162,15 +220,20 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
             PnmCommand::Stop => break,
             PnmCommand::Step(k) => k,
             PnmCommand::Checkpoint(k) => {
+                if two_way && k > 0 && positions_taken != Some(k) {
+                    let received = counters.time("exchange", || pnm.receive_positions())?;
+                    counters.time("network_update", || side.set_positions(received.values()))?;
+                    positions_taken = Some(k);
+                }
                 let path = args.work_dir.join(checkpoint::peer_file_name(k));
                 counters.time("checkpoint", || {
-                    write_state(&path, k, &digests, &side, &frames)
+                    write_state(&path, k, &digests, &side, &table, &frames)
                 })?;
                 pnm.checkpoint_written()?;
                 continue;
             }
         };
-        if two_way && k > 0 {
+        if two_way && k > 0 && positions_taken != Some(k) {
             let received = counters.time("exchange", || pnm.receive_positions())?;
             counters.time("network_update", || side.set_positions(received.values()))?;
         }
@@ -288,6 +351,7 @@ fn write_state(
     step: u64,
     d: &RunDigests,
     side: &PnmSide,
+    table: &DryingTable,
     frames: &FrameSchedule,
 ) -> Result<(), Error> {
     let err = |source| Error::Checkpoint {
@@ -296,15 +360,15 @@ fn write_state(
     };
     let Some(saved) = side.checkpoint() else {
         return Err(err(checkpoint::CheckpointError::Payload(
-            "this run's PNM state cannot be checkpointed (two-way or approximate drying)".into(),
+            "this run's PNM state cannot be checkpointed (approximate drying)".into(),
         )));
     };
     let state = PnmState {
         side: saved,
+        rows: table.rows().iter().skip(1).map(SavedRow::from).collect(),
         frames: frames.clone(),
     };
-    let payload = bincode::serde::encode_to_vec(&state, bincode::config::standard())
-        .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    let payload = checkpoint::encode_payload(&state).map_err(err)?;
     let header = StateHeader::new(Role::Pnm as u32, step, d.config, d.packing);
     checkpoint::write(path, &header, &payload).map_err(err)
 }
@@ -318,10 +382,9 @@ fn read_state(path: &Path, d: &RunDigests) -> Result<(u64, PnmState), Error> {
     let (header, payload) = checkpoint::read(path).map_err(err)?;
     header
         .check(Role::Pnm as u32, header.coupling_step, d.config, d.packing)
+        .and_then(|()| header.check_build())
         .map_err(err)?;
-    let (state, _): (PnmState, usize) =
-        bincode::serde::decode_from_slice(&payload, bincode::config::standard())
-            .map_err(|e| err(checkpoint::CheckpointError::Payload(e.to_string())))?;
+    let state: PnmState = checkpoint::decode_payload(&payload).map_err(err)?;
     Ok((header.coupling_step, state))
 }
 

@@ -46,10 +46,12 @@ use crate::forces::{capillary_forces, CapillaryForces, ForceError, ForceOptions,
 use crate::network::update::UpdateError;
 use crate::network::PoreNetwork;
 use follow::Follow;
+use followed::FollowedState;
 use protocol::messages::PnmReport;
 use run_config::DryingConfig;
 
 mod follow;
+mod followed;
 pub use follow::{UpdateSeconds, UpdateTotals};
 
 /// Why a coupling step failed.
@@ -100,12 +102,45 @@ pub struct StepForces {
 }
 
 /// What [`PnmSide::resume_to`] continues from (checkpoints, docs/restart.md): the dryer's state
-/// and the profiles recorded so far. The network is not in it: it is built again from the
-/// packing, which the checkpoint's digest pins.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+/// and the profiles recorded so far; in two-way coupling also the followed network, its
+/// updater (triangulation, cell identities) and what the dryer of the last network update was
+/// built from (`coupling::followed`). The initial network is not in it: it is built again
+/// from the packing, which the checkpoint's digest pins.
+///
+/// Two states are equal when their encodings are, bit for bit.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct PnmSideState {
     dryer: DryerState,
     profiles: ProfileRecorder,
+    followed: Option<FollowedState>,
+}
+
+impl PnmSideState {
+    /// The state's bincode encoding (exact bits of every `f64`).
+    pub fn encode(&self) -> Result<Vec<u8>, bincode::error::EncodeError> {
+        bincode::serde::encode_to_vec(self, bincode::config::standard())
+    }
+
+    /// Drying steps done when the state was taken.
+    pub fn drying_steps(&self) -> usize {
+        self.dryer.steps()
+    }
+}
+
+impl PartialEq for PnmSideState {
+    fn eq(&self, other: &Self) -> bool {
+        matches!((self.encode(), other.encode()), (Ok(a), Ok(b)) if a == b)
+    }
+}
+
+impl std::fmt::Debug for PnmSideState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PnmSideState")
+            .field("dryer", &self.dryer)
+            .field("profiles", &self.profiles)
+            .field("two_way", &self.followed.is_some())
+            .finish_non_exhaustive()
+    }
 }
 
 /// The PNM side of a coupled run (see the module documentation).
@@ -148,33 +183,44 @@ impl PnmSide {
         })
     }
 
-    /// The state to continue from; `None` where it is not supported: two-way coupling (the
-    /// followed network is not part of the state yet) and the approximate drying mode.
+    /// The state to continue from; `None` in the approximate drying mode (its emptying-time
+    /// schedule is not part of the state).
     pub fn checkpoint(&self) -> Option<PnmSideState> {
-        if self.follow.is_some() {
-            return None;
-        }
         Some(PnmSideState {
             dryer: self.dryer.checkpoint()?,
             profiles: self.profiles.clone(),
+            followed: self.followed_state(),
         })
     }
 
-    /// Whether [`PnmSide::checkpoint`] is supported with this drying configuration and
-    /// coupling (`two_way`), known before the run starts.
-    pub fn can_checkpoint(drying: &DryingConfig, two_way: bool) -> bool {
-        !two_way && drying.mode == run_config::DryingMode::Exact
+    /// Whether [`PnmSide::checkpoint`] is supported with this drying configuration, known
+    /// before the run starts: the exact drying mode, one-way or two-way.
+    pub fn can_checkpoint(drying: &DryingConfig) -> bool {
+        drying.mode == run_config::DryingMode::Exact
     }
 
-    /// Brings a new side ([`PnmSide::new`] on the network the checkpoint was taken on) to
-    /// `saved`: drained pore by pore to the saved drying step (the drying is deterministic,
-    /// and the grouping of steps into coupling steps does not change it), then checked
-    /// against `saved` bit for bit. Draining again rather than loading the vapour solver
-    /// keeps its bordered factor exactly as in the uninterrupted run (docs/restart.md); it
-    /// costs the drying alone, without forces, frames or exchange. Returns the drying steps
-    /// done, in order (the rows of `drying.csv` up to the checkpoint).
+    /// Brings a new side ([`PnmSide::new`] on the network the run started from, and in
+    /// two-way coupling [`PnmSide::follow_positions`]) to `saved`: one-way, drained pore by
+    /// pore from the start to the saved drying step (the drying is deterministic, and the
+    /// grouping of steps into coupling steps does not change it); two-way, put back to the
+    /// last network update (updater, network, the dryer rebuilt as the update built it) and
+    /// drained from there. Then checked against `saved` bit for bit. Draining again rather
+    /// than loading the vapour solver keeps its bordered factor exactly as in the
+    /// uninterrupted run (docs/restart.md); it costs the drying alone, without forces,
+    /// frames or exchange. Returns the drying steps drained again, in order.
     pub fn resume_to(&mut self, saved: &PnmSideState) -> Result<Vec<StepRecord>, CouplingError> {
         let target = saved.dryer.steps();
+        match (&saved.followed, self.follow.is_some()) {
+            (Some(f), true) => {
+                if f.steps_at_last_update() > target {
+                    return Err(CouplingError::ResumeDiverged { steps: target });
+                }
+                self.restore_followed(f)?;
+            }
+            (None, false) => {}
+            // A two-way state for a one-way side, or the other way round.
+            _ => return Err(CouplingError::ResumeDiverged { steps: target }),
+        }
         let mut records = Vec::with_capacity(target.saturating_sub(self.dryer.steps()));
         while self.dryer.steps() < target {
             let done = self.drain(0.0)?;
@@ -388,8 +434,13 @@ mod tests {
             resumed_at = original.dryer().steps();
         }
         assert!(resumed_at > 10, "the run had {resumed_at} steps");
-        // Approximate mode and two-way following are refused, not half saved.
-        assert!(!PnmSide::can_checkpoint(&cfg, true));
+        // The approximate mode is refused, not half saved.
+        assert!(PnmSide::can_checkpoint(&cfg));
+        let approximate = DryingConfig {
+            mode: run_config::DryingMode::Approximate,
+            ..cfg.clone()
+        };
+        assert!(!PnmSide::can_checkpoint(&approximate));
         // A state the drying does not reach again is refused.
         let mut fresh = side();
         fresh.drain(0.0).unwrap();

@@ -12,15 +12,24 @@
 //! | 24 | 8 | [`digest`] of the run's `config.toml` bytes |
 //! | 32 | 8 | packing digest (PROTOCOL.md section 7) |
 //! | 40 | 4 | protocol version |
-//! | 44 | 4 | length L of the program version text |
-//! | 48 | L | program version, UTF-8 (`drysim 0.1.0`) |
-//! | 48 + L | 8 | payload length P |
-//! | 56 + L | P | payload (the process' own encoding) |
-//! | 56 + L + P | 8 | [`digest`] of every byte before it |
+//! | 44 | 8 | build id of the writer ([`own_build_id`]) |
+//! | 52 | 4 | length L of the program version text |
+//! | 56 | L | program version, UTF-8 (`drysim 0.1.0`) |
+//! | 56 + L | 8 | payload length P |
+//! | 64 + L | P | payload (the process' own encoding, [`encode_payload`]) |
+//! | 64 + L + P | 8 | [`digest`] of every byte before it |
 //!
 //! The trailing digest is FNV-1a 64 (the packing's hash, section 7): any change of a single
 //! byte changes it (each step of FNV-1a is a bijection of the running hash), and a cut file
 //! fails its length fields first.
+//!
+//! The build id tells two builds of one program version apart: it is the digest of the
+//! executable that wrote the file, and each process resumes only from a file its own
+//! executable wrote ([`StateHeader::check_build`]). A digest of the binary rather than of the
+//! sources at build time: it needs no build script (which would have to watch the whole
+//! workspace and rebuild every crate on any edit), and it covers what a source digest misses
+//! (compiler, dependencies, build flags). It refuses a resume by a debug build of a release
+//! run; that is on the safe side.
 //!
 //! ```
 //! use protocol::checkpoint::{decode, encode, StateHeader};
@@ -37,8 +46,8 @@ use std::path::{Path, PathBuf};
 /// The first bytes of every checkpoint state file.
 pub const MAGIC: [u8; 8] = *b"DRYSIMCK";
 
-/// Version of the container layout above.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version of the container layout above (2: the build id).
+pub const FORMAT_VERSION: u32 = 2;
 
 /// The version of the programs that write and read checkpoints: the workspace version. A
 /// checkpoint of another version is refused (the state encodings are not promised to agree).
@@ -46,6 +55,39 @@ pub const PROGRAM_VERSION: &str = concat!("drysim ", env!("CARGO_PKG_VERSION"));
 
 /// Longest program version text accepted (a corrupted length must not allocate gigabytes).
 const MAX_VERSION_LEN: usize = 256;
+
+/// Bytes a payload decoder may claim per byte of payload ([`decode_payload`]): bincode's
+/// smallest encodings (a one-byte integer decoded into a `u64`, a one-byte `None` into an
+/// `Option<u64>`) take 8 bytes of memory per byte read.
+const CLAIM_PER_PAYLOAD_BYTE: usize = 8;
+
+/// The build id of this process: FNV-1a 64 ([`digest`]) of its executable, computed once.
+/// 0 when the executable cannot be read (then only files with build id 0 match).
+pub fn own_build_id() -> u64 {
+    static ID: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *ID.get_or_init(|| executable_digest().unwrap_or(0))
+}
+
+/// [`digest`] of the running executable, read in pieces (it may be tens of MB). On Linux
+/// `/proc/self/exe` is the file the process runs even after it was replaced or deleted.
+fn executable_digest() -> std::io::Result<u64> {
+    use std::io::Read;
+    let path = if Path::new("/proc/self/exe").exists() {
+        PathBuf::from("/proc/self/exe")
+    } else {
+        std::env::current_exe()?
+    };
+    let mut file = std::fs::File::open(path)?;
+    let mut buf = vec![0u8; 1 << 20];
+    let mut h = FNV_OFFSET;
+    loop {
+        let n = file.read(&mut buf)?;
+        if n == 0 {
+            return Ok(h);
+        }
+        h = fnv_continue(h, &buf[..n]);
+    }
+}
 
 /// What a state file says about itself.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -62,6 +104,8 @@ pub struct StateHeader {
     pub protocol_version: u32,
     /// Program version of the writer ([`PROGRAM_VERSION`] for drysim's processes).
     pub program_version: String,
+    /// Build id of the writer ([`own_build_id`]).
+    pub build_id: u64,
 }
 
 impl StateHeader {
@@ -74,7 +118,22 @@ impl StateHeader {
             packing_digest,
             protocol_version: crate::messages::PROTOCOL_VERSION,
             program_version: PROGRAM_VERSION.to_string(),
+            build_id: own_build_id(),
         }
+    }
+
+    /// Checks that the file was written by this very build ([`own_build_id`]): for the file a
+    /// process wrote itself and resumes from (the orchestrator cannot check the peers' files,
+    /// whose executables it does not know; each peer checks its own).
+    pub fn check_build(&self) -> Result<(), CheckpointError> {
+        let ours = own_build_id();
+        if self.build_id != ours {
+            return Err(CheckpointError::OtherBuild {
+                theirs: self.build_id,
+                ours,
+            });
+        }
+        Ok(())
     }
 
     /// Checks that the file was written by this program version for this run (config and
@@ -175,6 +234,20 @@ pub enum CheckpointError {
         /// Ours.
         ours: String,
     },
+    /// Written by another build of this program version (another executable).
+    #[error("checkpoint written by another build of {PROGRAM_VERSION}: build id {theirs:#018x}, this executable is {ours:#018x}")]
+    OtherBuild {
+        /// The writer's build id.
+        theirs: u64,
+        /// Ours.
+        ours: u64,
+    },
+    /// A payload longer than this program decodes ([`decode_payload`]).
+    #[error("checkpoint payload of {bytes} bytes is beyond the decoding limit")]
+    PayloadTooLarge {
+        /// Its length.
+        bytes: usize,
+    },
     /// A header field disagrees with the run.
     #[error("checkpoint {field} is {theirs:#x}, the run has {ours:#x}")]
     Field {
@@ -200,13 +273,66 @@ impl CheckpointError {
     }
 }
 
+/// FNV-1a 64 offset basis.
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
 /// FNV-1a 64 of `bytes` (the hash of PROTOCOL.md section 7).
 pub fn digest(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    fnv_continue(FNV_OFFSET, bytes)
+}
+
+/// FNV-1a 64 from the running hash `h` on over `bytes`.
+fn fnv_continue(mut h: u64, bytes: &[u8]) -> u64 {
     for &b in bytes {
         h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
     }
     h
+}
+
+/// A process' state as a payload: bincode (standard configuration) of its serde type.
+pub fn encode_payload<T: serde::Serialize>(state: &T) -> Result<Vec<u8>, CheckpointError> {
+    bincode::serde::encode_to_vec(state, bincode::config::standard())
+        .map_err(|e| CheckpointError::Payload(e.to_string()))
+}
+
+/// Decodes a payload of [`encode_payload`], all of it (trailing bytes are refused), with the
+/// memory the decoder may claim bounded by [`CLAIM_PER_PAYLOAD_BYTE`] x its length rounded up
+/// to a power of four: a crafted length inside the payload (of a string, a vector) is refused
+/// before anything is allocated for it, whatever the digest says.
+pub fn decode_payload<T: serde::de::DeserializeOwned>(
+    payload: &[u8],
+) -> Result<T, CheckpointError> {
+    let claim = payload.len().saturating_mul(CLAIM_PER_PAYLOAD_BYTE);
+    // bincode's limit is a constant of the configuration's type: one per rung.
+    macro_rules! rungs {
+        ($($bits:literal)*) => {
+            $(
+                if claim <= 1usize << $bits {
+                    let config = bincode::config::standard().with_limit::<{ 1usize << $bits }>();
+                    return finish(bincode::serde::decode_from_slice(payload, config), payload.len());
+                }
+            )*
+        };
+    }
+    rungs!(16 18 20 22 24 26 28 30 32 34 36 38 40);
+    Err(CheckpointError::PayloadTooLarge {
+        bytes: payload.len(),
+    })
+}
+
+/// The decoded state, if the decoder read all `len` bytes.
+fn finish<T>(
+    decoded: Result<(T, usize), bincode::error::DecodeError>,
+    len: usize,
+) -> Result<T, CheckpointError> {
+    match decoded {
+        Ok((state, used)) if used == len => Ok(state),
+        Ok((_, used)) => Err(CheckpointError::Payload(format!(
+            "{} bytes after the state",
+            len - used
+        ))),
+        Err(e) => Err(CheckpointError::Payload(e.to_string())),
+    }
 }
 
 /// The state file's bytes: header, payload, digest.
@@ -220,6 +346,7 @@ pub fn encode(header: &StateHeader, payload: &[u8]) -> Vec<u8> {
     out.extend_from_slice(&header.config_digest.to_le_bytes());
     out.extend_from_slice(&header.packing_digest.to_le_bytes());
     out.extend_from_slice(&header.protocol_version.to_le_bytes());
+    out.extend_from_slice(&header.build_id.to_le_bytes());
     out.extend_from_slice(&(version.len() as u32).to_le_bytes());
     out.extend_from_slice(version);
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
@@ -281,6 +408,7 @@ pub fn decode(bytes: &[u8]) -> Result<(StateHeader, Vec<u8>), CheckpointError> {
     let config_digest = f.u64()?;
     let packing_digest = f.u64()?;
     let protocol_version = f.u32()?;
+    let build_id = f.u64()?;
     let version_len = f.u32()? as usize;
     if version_len > MAX_VERSION_LEN {
         return Err(CheckpointError::BadVersionText);
@@ -310,6 +438,7 @@ pub fn decode(bytes: &[u8]) -> Result<(StateHeader, Vec<u8>), CheckpointError> {
             packing_digest,
             protocol_version,
             program_version,
+            build_id,
         },
         payload.to_vec(),
     ))
@@ -405,11 +534,46 @@ mod tests {
         ));
         let old = StateHeader {
             program_version: "drysim 0.0.9".into(),
-            ..h
+            ..h.clone()
         };
         assert!(matches!(
             old.check(2, 5, 1, 2),
             Err(CheckpointError::OtherVersion { .. })
+        ));
+        // Another executable of this version: the build id differs.
+        assert!(h.check_build().is_ok());
+        assert_ne!(own_build_id(), 0, "the test binary is readable");
+        let other = StateHeader {
+            build_id: h.build_id ^ 1,
+            ..h
+        };
+        assert!(matches!(
+            other.check_build(),
+            Err(CheckpointError::OtherBuild { .. })
+        ));
+    }
+
+    #[test]
+    fn payloads_round_trip_and_crafted_lengths_allocate_nothing() {
+        let state = (
+            String::from("drysim"),
+            vec![1.5f64, -0.0, f64::NAN],
+            vec![Some(7u64), None],
+        );
+        let bytes = encode_payload(&state).unwrap();
+        let back: (String, Vec<f64>, Vec<Option<u64>>) = decode_payload(&bytes).unwrap();
+        assert_eq!(encode_payload(&back).unwrap(), bytes, "bit for bit");
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert!(decode_payload::<(String, Vec<f64>, Vec<Option<u64>>)>(&longer).is_err());
+        // A string of 2^60 bytes announced in 10 bytes: refused by the limit, not allocated
+        // (bincode's varint: 0xfd, then a u64).
+        let mut crafted = vec![0xfd];
+        crafted.extend_from_slice(&(1u64 << 60).to_le_bytes());
+        crafted.push(b'x');
+        assert!(matches!(
+            decode_payload::<String>(&crafted),
+            Err(CheckpointError::Payload(_))
         ));
     }
 }

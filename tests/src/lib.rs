@@ -290,14 +290,19 @@ pub enum DoubleError {
     /// [`ProtocolError::Refused`]).
     #[error(transparent)]
     Protocol(#[from] ProtocolError),
+    /// A state file could not be written, or the one to resume from was refused.
+    #[error("checkpoint")]
+    Checkpoint(#[from] protocol::checkpoint::CheckpointError),
 }
 
 impl DoubleError {
-    /// The exit code: that of the input or protocol error.
+    /// The exit code: that of the input or protocol error; 4 for a refused state file (as
+    /// drysim's peers).
     pub fn exit_code(&self) -> u8 {
         match self {
             Self::Input(e) => e.exit_code(),
             Self::Protocol(e) => e.exit_code(),
+            Self::Checkpoint(_) => protocol::exit_code::INPUT,
         }
     }
 }

@@ -1,7 +1,8 @@
 //! Checkpoint and restart of a coupled run (docs/restart.md) with the real processes on
-//! Mono 37, one-way: a SIGKILL of the orchestrator, pnm-proc or dem-proc at a random coupling
-//! step, then `run --resume`, gives the results directory of an uninterrupted run byte for
-//! byte; `--resume` refuses a changed config, another packing, a checkpoint of another
+//! Mono 37: a SIGKILL of the orchestrator, pnm-proc or the DEM at a random coupling step, then
+//! `run --resume`, gives the results directory of an uninterrupted run byte for byte, one-way
+//! (real dem-proc) and two-way (real pnm-proc following the particles that `test-dem` moves,
+//! with flips); `--resume` refuses a changed config, another packing, a checkpoint of another
 //! version, a truncated or a corrupted one, each with its own message; a checkpoint cut while
 //! being written leaves the previous one usable.
 
@@ -160,6 +161,80 @@ fn a_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results_byte_for_b
             &out,
             &format!("{victim} killed after {step} steps, resumed (seed {seed})"),
         );
+    }
+}
+
+/// Mono 37 two-way with `test-dem` (checkpoint-capable) moving the five highest particles by
+/// about 0.1 of a radius over coupling steps 5 to 24 (`tests/two_way.rs`): the network updates
+/// at every ramp step and flips cells. Checkpoints every `every` steps.
+fn two_way_config(dir: &Path, name: &str, every: u64) -> PathBuf {
+    let mut args: Vec<String> = ["--checkpoints", "--echo-packing", "--move-from-step", "5"]
+        .map(String::from)
+        .to_vec();
+    args.extend(["--move-ramp-steps".into(), "20".into()]);
+    for m in [
+        "35:4e-5,-3e-5,2e-5",
+        "15:-4e-5,2e-5,3e-5",
+        "28:3e-5,4e-5,-2e-5",
+        "23:-2e-5,-4e-5,-3e-5",
+        "18:3e-5,-2e-5,4e-5",
+    ] {
+        args.extend(["--move".into(), m.into()]);
+    }
+    let overrides = format!(
+        "[coupling]\nmode = \"two-way\"\nmax_steps = 40\n\
+         [network]\ndisplacement_threshold_m = 0.0\n\
+         [processes.dem]\nprogram = {:?}\nargs = {args:?}\n\
+         [output]\ncheckpoint_every_steps = {every}\ncheckpoint_every_s = 0.0\n",
+        workspace_binary("test-dem").display().to_string(),
+    );
+    mono37_config(dir, name, &overrides)
+}
+
+/// Two-way: the network follows the DEM (flips, a booked ledger); a kill of any of the three
+/// processes at a random step and `--resume` give the uninterrupted results byte for byte.
+#[test]
+fn a_two_way_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let reference = dir.path().join("reference");
+    let plain = two_way_config(dir.path(), "plain", 0);
+    let finished = run_orchestrator(&plain, &reference, &unique_run_id("ref2"));
+    assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+    let updates: serde_json::Value =
+        serde_json::from_str(&read(&reference.join("pnm-proc/network_updates.json")))
+            .expect("network_updates.json");
+    assert_eq!(updates["updates"], 20, "{updates}");
+    assert!(updates["flips"].as_u64().expect("flips") > 0, "{updates}");
+    let total = completed_steps(&reference).len() as u64;
+    // Checkpoints every 3 steps: some fall inside the ramp (right after an update, with
+    // drying steps since), some after it.
+    let every = 3;
+    let cfg = two_way_config(dir.path(), "every", every);
+    let seed: u64 = std::env::var("DRYSIM_KILL_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64)
+        });
+    println!("two-way kill steps drawn with seed {seed} (DRYSIM_KILL_SEED={seed} repeats them)");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for victim in ["orchestrator", "pnm-proc", "test-dem"] {
+        let step = rng.random_range(every + 1..total - 2);
+        println!("two-way, {victim}: SIGKILL once {step} steps are written");
+        let out = dir.path().join(format!("two-way-{victim}"));
+        kill_during_run(&cfg, &out, victim, step);
+        let (code, stderr) = resume(&out, None);
+        assert_eq!(code, Some(0), "{victim} killed after step {step}: {stderr}");
+        assert!(stderr.contains("resuming from the checkpoint"), "{stderr}");
+        assert_same_results(
+            &reference,
+            &out,
+            &format!("two-way, {victim} killed after {step} steps, resumed (seed {seed})"),
+        );
+        let log = peer_log(&out, "pnm-proc");
+        assert!(log.contains("resumed from a checkpoint"), "{log}");
     }
 }
 

@@ -133,7 +133,8 @@ impl DryingTable {
         })
     }
 
-    fn push_row(&mut self, row: DryingRow) -> Result<(), Error> {
+    /// Appends `row` and flushes it (a row saved in a checkpoint).
+    pub fn push_row(&mut self, row: DryingRow) -> Result<(), Error> {
         self.table.push(&row)?;
         self.rows.push(row);
         Ok(())

@@ -3,16 +3,17 @@
 //! mass ledger initial = remaining + evaporated + adjustment is checked after every update and
 //! every drying step.
 
+use super::followed::LastUpdate;
 use super::{CouplingError, PnmSide};
 use crate::drying::{from_pore_network, PoreSource, Slices};
 use crate::network::update::{NetworkUpdate, NetworkUpdater, PoreOrigin};
 use run_config::NetworkConfig;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// What following the particles did over a run (two-way coupling): `network_updates.json`
 /// and the summaries of `run.json` and `damage.json`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateTotals {
     /// Displacement threshold, m: a sphere farther than this from its network centre moves.
     pub displacement_threshold_m: f64,
@@ -57,7 +58,7 @@ pub struct UpdateTotals {
 }
 
 /// Wall-clock seconds of the updates, by part.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateSeconds {
     /// Orientation and local regularity checks.
     pub checks: f64,
@@ -71,10 +72,12 @@ pub struct UpdateSeconds {
 
 /// The geometry following of two-way coupling.
 pub(super) struct Follow {
-    updater: NetworkUpdater,
-    totals: UpdateTotals,
+    pub(super) updater: NetworkUpdater,
+    pub(super) totals: UpdateTotals,
     /// Topology changes of the updates not yet reported with a drying step.
-    unreported: u64,
+    pub(super) unreported: u64,
+    /// What the dryer of the last update was built from (checkpoints, `followed.rs`).
+    pub(super) last_update: Option<LastUpdate>,
 }
 
 impl PnmSide {
@@ -93,6 +96,7 @@ impl PnmSide {
                 ..UpdateTotals::default()
             },
             unreported: 0,
+            last_update: None,
         });
         Ok(())
     }
@@ -202,6 +206,7 @@ impl PnmSide {
             t.vanished_clusters += transfer.vanished_clusters as u64;
             t.largest_balance_error = t.largest_balance_error.max(balance);
             t.seconds.transfer += start.elapsed().as_secs_f64();
+            f.record_update(&self.dryer, &transfer, &self.profiles);
         }
         Ok(())
     }

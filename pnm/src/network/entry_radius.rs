@@ -11,7 +11,7 @@
 use std::f64::consts::PI;
 
 /// Which way the MS-P solve ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum EntryRadiusSource {
     /// dF changed sign in the bracket; r_ce is its root.
     Root,

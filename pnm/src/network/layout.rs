@@ -6,8 +6,10 @@ use super::{NetworkError, NetworkSphere, Region};
 use protocol::packing::Packing;
 use run_config::NetworkConfig;
 
-/// Everything the triangulation and the assembly need besides the cells.
-#[derive(Clone, Debug, PartialEq)]
+/// Everything the triangulation and the assembly need besides the cells. Serialised without
+/// its walls, which follow from the box ([`LayoutFields`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(from = "LayoutFields", into = "LayoutFields")]
 pub struct Layout {
     /// Main spheres (packing ids) then BL spheres.
     pub spheres: Vec<NetworkSphere>,
@@ -26,6 +28,47 @@ pub struct Layout {
     /// Walls as geometry vertices, index = wall number (the order of
     /// [`geometry::wall_spheres`]: x lo, x hi, y lo, y hi, z lo, z hi).
     pub walls: [Vertex; 6],
+}
+
+/// The serialised fields of a [`Layout`]: all but the walls, made again from the box.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct LayoutFields {
+    spheres: Vec<NetworkSphere>,
+    main_count: usize,
+    box_min: [f64; 3],
+    box_max: [f64; 3],
+    aggregate_bottom: f64,
+    aggregate_height: f64,
+    bl_thickness: f64,
+}
+
+impl From<Layout> for LayoutFields {
+    fn from(l: Layout) -> Self {
+        Self {
+            spheres: l.spheres,
+            main_count: l.main_count,
+            box_min: l.box_min,
+            box_max: l.box_max,
+            aggregate_bottom: l.aggregate_bottom,
+            aggregate_height: l.aggregate_height,
+            bl_thickness: l.bl_thickness,
+        }
+    }
+}
+
+impl From<LayoutFields> for Layout {
+    fn from(f: LayoutFields) -> Self {
+        Self {
+            walls: box_walls(f.box_min, f.box_max),
+            spheres: f.spheres,
+            main_count: f.main_count,
+            box_min: f.box_min,
+            box_max: f.box_max,
+            aggregate_bottom: f.aggregate_bottom,
+            aggregate_height: f.aggregate_height,
+            bl_thickness: f.bl_thickness,
+        }
+    }
 }
 
 fn extents(spheres: &[NetworkSphere]) -> ([f64; 3], [f64; 3]) {

@@ -160,6 +160,8 @@ pub enum UpdateError {
 }
 
 /// Keeps a network equal to the network of its current centres (see the module docs).
+/// Serialisable for the checkpoints of two-way runs (`pnm::coupling`, docs/restart.md).
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 pub struct NetworkUpdater {
     /// The main spheres' centres in the network the updater started from.
     initial: Vec<[f64; 3]>,
@@ -173,7 +175,7 @@ pub struct NetworkUpdater {
 
 /// The per-item bookkeeping of an assembled network: which cell is which pore, and what the
 /// network's counters were made of.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 struct Assembly {
     pore_of_cell: Vec<u32>,
     cell_of_pore: Vec<u32>,

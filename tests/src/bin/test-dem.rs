@@ -5,10 +5,15 @@
 //! by its vector (reached linearly over `--move-ramp-steps` coupling steps from
 //! `--move-from-step` on), and does not check the forces (they are physical, not the test
 //! payload). Without `--move` that is a DEM whose particles never move.
+//!
+//! With `--checkpoints` it announces the checkpoint capability: its state is its coupling step
+//! (everything it sends is a function of the step), written as a state file without payload,
+//! and `serve --resume FILE` starts from the file's step.
 
 use clap::Parser;
 use integration_tests::*;
-use protocol::messages::{BondBreak, BreakMode, DemReportHeader, Role};
+use protocol::checkpoint::{self, StateHeader};
+use protocol::messages::{BondBreak, BreakMode, DemReportHeader, Role, CAPABILITY_CHECKPOINT};
 use protocol::peer::{DemEvent, DemPeer};
 use protocol::ProtocolError;
 use std::process::ExitCode;
@@ -33,6 +38,9 @@ struct Cli {
     /// Coupling steps over which the moves grow linearly to their full vectors (1: at once).
     #[arg(long, default_value_t = 1)]
     move_ramp_steps: u64,
+    /// Announce the checkpoint capability (write state files, accept `serve --resume`).
+    #[arg(long)]
+    checkpoints: bool,
     #[command(subcommand)]
     serve: Serve,
 }
@@ -92,10 +100,26 @@ fn main() -> ExitCode {
 fn run(cli: &Cli) -> Result<(), DoubleError> {
     let Serve::Serve(args) = &cli.serve;
     // The double announces one bond per particle.
-    let setup = match cli.faults.start(args, Role::Dem, |n| n)? {
+    let mut setup = match cli.faults.start(args, Role::Dem, |n| n)? {
         Start::Connect(setup) => setup,
         Start::Refused => return Ok(()),
     };
+    // The digests a state file of this run carries (config bytes, packing).
+    let digests = if cli.checkpoints {
+        let config =
+            std::fs::read(&args.config).map_err(checkpoint::CheckpointError::io(&args.config))?;
+        let packing = args.load_peer_inputs()?.packing.digest();
+        setup.capabilities = CAPABILITY_CHECKPOINT;
+        Some((checkpoint::digest(&config), packing))
+    } else {
+        None
+    };
+    if let (Some(path), Some((config, packing))) = (&args.resume, digests) {
+        let (header, _) = checkpoint::read(path)?;
+        header.check(Role::Dem as u32, header.coupling_step, config, packing)?;
+        header.check_build()?;
+        setup.first_step = header.coupling_step;
+    }
     let n = setup.particle_count.max(1);
     let centres: Vec<[f64; 3]> = if cli.echo_packing {
         args.load_peer_inputs()?
@@ -110,7 +134,24 @@ fn run(cli: &Cli) -> Result<(), DoubleError> {
     let mut dem = DemPeer::connect(setup)?;
     let (mut checked, mut steps) = (0u64, 0u64);
     let mut positions = Vec::new();
-    while let DemEvent::Forces(forces) = dem.next_forces()? {
+    loop {
+        let forces = match dem.next_forces()? {
+            DemEvent::Forces(forces) => forces,
+            DemEvent::Checkpoint(k) => {
+                let Some((config, packing)) = digests else {
+                    return Err(ProtocolError::OutOfTurn("a checkpoint was not announced").into());
+                };
+                let header = StateHeader::new(Role::Dem as u32, k, config, packing);
+                checkpoint::write(
+                    &args.work_dir.join(checkpoint::peer_file_name(k)),
+                    &header,
+                    &[],
+                )?;
+                dem.checkpoint_written()?;
+                continue;
+            }
+            DemEvent::Stop => break,
+        };
         let step = forces.header().coupling_step;
         cli.faults.act_at(step, &args.work_dir);
         if !cli.echo_packing {
