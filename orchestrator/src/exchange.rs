@@ -175,6 +175,16 @@ impl Exchange {
         let accepted =
             handshake::check(&pnm, &dem, expected.coupling_mode, expected.packing_digest)
                 .map_err(err)?;
+        // A resumed run continues only from both peers' state files: a peer without the
+        // capability is refused here, before Start (it would take Start's step for its own
+        // first one and refuse it, or start from the packing).
+        if first_step > 0 {
+            if let Some(role) = accepted.without_checkpoints() {
+                return Err(RunError::NoCheckpointSupport {
+                    process: role.process_name(),
+                });
+            }
+        }
         let pnm_report = self
             .transport
             .message_receiver::<PnmReport>(Channel::PnmReport)

@@ -339,13 +339,6 @@ fn couple(
         })
         .and_then(|coupling| {
             accepted = Some(*coupling.accepted());
-            if run.resumed.is_some() {
-                if let Some(role) = coupling.accepted().without_checkpoints() {
-                    return Err(RunError::NoCheckpointSupport {
-                        process: role.process_name(),
-                    });
-                }
-            }
             let packing = (packing_path, packing.digest());
             drive(&coupling, peers, run, packing, results, timings)
         });

@@ -4,10 +4,12 @@
 //! and each name the test looks for must appear in the entry's row, so the catalogue cannot
 //! drift from what the binaries say.
 
-use integration_tests::{unique_run_id, workspace_binary, Fixture, Setup};
+use integration_tests::{mono37_config, unique_run_id, workspace_binary, Fixture, Setup};
+use protocol::checkpoint;
 use protocol::exit_code;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::OnceLock;
 
 /// How a binary ended: its exit code (None if killed) and its standard error.
 struct Ended {
@@ -30,6 +32,8 @@ fn run(mut cmd: Command) -> Ended {
 /// written by `pnm-proc network`.
 struct Inputs {
     dir: tempfile::TempDir,
+    /// A finished run with checkpoints, for the `--resume` entries ([`Inputs::resumable`]).
+    resumable: OnceLock<PathBuf>,
 }
 
 const GOOD_PACKING: &str = "id,x,y,z,radius\n0,0.001,0.001,0.001,0.0005\n1,0.002,0.001,0.001,0.0005\n2,0.0015,0.0019,0.001,0.0005\n";
@@ -71,7 +75,10 @@ impl Inputs {
             std::fs::create_dir_all(path.parent().expect("parent")).expect("mkdir");
             std::fs::write(path, text).expect("write input");
         }
-        let this = Self { dir };
+        let this = Self {
+            dir,
+            resumable: OnceLock::new(),
+        };
         let built = run(this.pnm(&["network", "--packing", "good.csv", "--out", "net"]));
         assert_eq!(built.code, Some(0), "pnm-proc network: {}", built.stderr);
         let bin = std::fs::read(this.path("net/network.bin")).expect("network.bin");
@@ -136,6 +143,55 @@ impl Inputs {
         ]))
     }
 
+    /// A copy (`name`) of a finished Mono 37 run (one-way, 6 steps, real pnm-proc, test-dem
+    /// with checkpoints behind the wrapper `dem.sh`) whose newest checkpoint is after 6 steps.
+    /// The run is made once; the copies are edited by the `--resume` entries.
+    fn resumable(&self, name: &str) -> PathBuf {
+        let finished = self.resumable.get_or_init(|| {
+            let wrapper = self.path("dem.sh");
+            write_dem_wrapper(&wrapper);
+            let overrides = format!(
+                "[coupling]\nmode = \"one-way\"\nmax_steps = 6\n\
+                 [processes.dem]\nprogram = {:?}\nargs = []\n\
+                 [output]\ncheckpoint_every_steps = 2\ncheckpoint_every_s = 0.0\n",
+                wrapper.display().to_string()
+            );
+            let config = mono37_config(self.dir.path(), "resumable", &overrides);
+            let out = self.path("resumable");
+            let done = self.orchestrator(&[
+                "run",
+                &config.display().to_string(),
+                "--out",
+                &out.display().to_string(),
+            ]);
+            assert_eq!(done.code, Some(0), "the run to resume: {}", done.stderr);
+            out
+        });
+        let copy = self.path(name);
+        let status = Command::new("cp")
+            .arg("-a")
+            .arg(finished)
+            .arg(&copy)
+            .status()
+            .expect("cp");
+        assert!(status.success());
+        copy
+    }
+
+    /// `orchestrator run [config] --resume <dir>`.
+    fn resume(&self, dir: &Path, config: Option<&Path>) -> Ended {
+        run(self.resume_command(dir, config))
+    }
+
+    fn resume_command(&self, dir: &Path, config: Option<&Path>) -> Command {
+        let mut cmd = self.binary("orchestrator", &["run"]);
+        cmd.args(config)
+            .arg("--resume")
+            .arg(dir)
+            .args(["--run-id", &unique_run_id("errors")]);
+        cmd
+    }
+
     fn orchestrator(&self, args: &[&str]) -> Ended {
         let id = unique_run_id("errors");
         let mut all = args.to_vec();
@@ -144,6 +200,55 @@ impl Inputs {
         }
         run(self.binary("orchestrator", &all))
     }
+}
+
+/// Set for a resume whose DEM (the wrapper of [`write_dem_wrapper`]) lacks the checkpoint
+/// capability.
+const NO_CHECKPOINTS: &str = "DRYSIM_TEST_DEM_NO_CHECKPOINTS";
+
+/// Writes the DEM wrapper of [`Inputs::resumable`]: `test-dem` with the checkpoint capability,
+/// without it when [`NO_CHECKPOINTS`] is set (the environment is not part of the config, so
+/// the config digest stays).
+fn write_dem_wrapper(path: &Path) {
+    let dem = workspace_binary("test-dem").display().to_string();
+    let script = format!(
+        "#!/bin/sh\nif [ -n \"${NO_CHECKPOINTS}\" ]; then exec {dem:?} --echo-packing \"$@\"; fi\nexec {dem:?} --checkpoints --echo-packing \"$@\"\n"
+    );
+    std::fs::write(path, script).expect("wrapper");
+    let status = Command::new("chmod")
+        .arg("+x")
+        .arg(path)
+        .status()
+        .expect("chmod");
+    assert!(status.success());
+}
+
+/// The newest checkpoint directory of a results directory.
+fn newest_checkpoint(out: &Path) -> PathBuf {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(out.join("checkpoints"))
+        .expect("checkpoints/")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    dirs.sort();
+    dirs.pop().expect("a checkpoint")
+}
+
+/// Rewrites the state file `name` of the newest checkpoint of `out` with `edit` applied to
+/// its header, with a correct digest.
+fn edit_header(out: &Path, name: &str, edit: fn(&mut checkpoint::StateHeader)) {
+    let path = newest_checkpoint(out).join(name);
+    let (mut header, payload) = checkpoint::read(&path).expect("a state file");
+    edit(&mut header);
+    std::fs::write(&path, checkpoint::encode(&header, &payload)).expect("rewrite");
+}
+
+/// Changes the bytes of the state file `name` of the newest checkpoint of `out`.
+fn edit_bytes(out: &Path, name: &str, edit: fn(&mut Vec<u8>)) {
+    let path = newest_checkpoint(out).join(name);
+    let mut bytes = std::fs::read(&path).expect("a state file");
+    edit(&mut bytes);
+    std::fs::write(&path, bytes).expect("rewrite");
 }
 
 /// A coupled run of the test peers (10 particles) with `setup`'s fault flags.
@@ -533,6 +638,136 @@ const CASES: &[Case] = &[
             "36 coarse and 0 fine spheres",
         ],
         run: |i| i.orchestrator(&["run", "fraction.toml", "--out", "o43"]),
+    },
+    Case {
+        id: "E44",
+        code: exit_code::INPUT,
+        needles: &["no complete checkpoint in", "r44/checkpoints"],
+        run: |i| {
+            let out = i.resumable("r44");
+            std::fs::remove_dir_all(out.join("checkpoints")).expect("rm");
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E45",
+        code: exit_code::INPUT,
+        needles: &["orchestrator.state refused: not a drysim checkpoint (no DRYSIMCK magic)"],
+        run: |i| {
+            let out = i.resumable("r45");
+            edit_bytes(&out, "orchestrator.state", |b| *b = b"hello".to_vec());
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E46",
+        code: exit_code::INPUT,
+        needles: &["orchestrator.state refused: checkpoint format version 7, this program reads 2"],
+        run: |i| {
+            let out = i.resumable("r46");
+            edit_bytes(&out, "orchestrator.state", |b| b[8] = 7);
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E47",
+        code: exit_code::INPUT,
+        needles: &["dem-proc.state refused: checkpoint truncated"],
+        run: |i| {
+            let out = i.resumable("r47");
+            edit_bytes(&out, "dem-proc.state", |b| b.truncate(b.len() / 2));
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E48",
+        code: exit_code::INPUT,
+        needles: &["pnm-proc.state refused: checkpoint corrupted: digest"],
+        run: |i| {
+            let out = i.resumable("r48");
+            edit_bytes(&out, "pnm-proc.state", |b| {
+                let middle = b.len() / 2;
+                b[middle] ^= 0x10;
+            });
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E49",
+        code: exit_code::INPUT,
+        needles: &["orchestrator.state refused: checkpoint written by drysim 0.0.1 (protocol"],
+        run: |i| {
+            let out = i.resumable("r49");
+            edit_header(&out, "orchestrator.state", |h| {
+                h.program_version = "drysim 0.0.1".into();
+            });
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E50",
+        code: exit_code::INPUT,
+        needles: &["orchestrator.state refused: checkpoint written by another build of drysim"],
+        run: |i| {
+            let out = i.resumable("r50");
+            edit_header(&out, "orchestrator.state", |h| h.build_id ^= 1);
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E51",
+        code: exit_code::CONFIG,
+        needles: &["--resume: the configuration differs from the checkpoint's (config.toml digest"],
+        run: |i| {
+            let out = i.resumable("r51");
+            let path = out.join("config.toml");
+            let text = std::fs::read_to_string(&path).expect("config.toml");
+            std::fs::write(&path, text + "\n# edited\n").expect("edit");
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E52",
+        code: exit_code::CONFIG,
+        needles: &["config given is not the one"],
+        run: |i| {
+            let out = i.resumable("r52");
+            i.resume(&out, Some(&i.path("run.toml")))
+        },
+    },
+    Case {
+        id: "E53",
+        code: exit_code::INPUT,
+        needles: &[
+            "--resume: packing",
+            "has digest",
+            "the checkpoint was taken with",
+        ],
+        run: |i| {
+            let out = i.resumable("r53");
+            let path = out.join("packing/packing.csv");
+            let text = std::fs::read_to_string(&path).expect("packing.csv");
+            // Spheres 0 and 1 swap places (ids stay in order): a valid packing, another digest.
+            let mut lines: Vec<String> = text.lines().map(String::from).collect();
+            let rest = |l: &str| l.split_once(',').map(|(_, r)| r.to_string()).expect("row");
+            let (a, b) = (rest(&lines[1]), rest(&lines[2]));
+            lines[1] = format!("0,{b}");
+            lines[2] = format!("1,{a}");
+            std::fs::write(&path, lines.join("\n") + "\n").expect("edit");
+            i.resume(&out, None)
+        },
+    },
+    Case {
+        id: "E54",
+        code: exit_code::NOT_IMPLEMENTED,
+        needles: &["--resume: dem-proc does not support checkpoints"],
+        run: |i| {
+            let out = i.resumable("r54");
+            // The same config, but its DEM program no longer announces the capability.
+            let mut cmd = i.resume_command(&out, None);
+            cmd.env(NO_CHECKPOINTS, "1");
+            run(cmd)
+        },
     },
 ];
 
