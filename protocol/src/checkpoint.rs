@@ -296,9 +296,9 @@ pub fn encode_payload<T: serde::Serialize>(state: &T) -> Result<Vec<u8>, Checkpo
 }
 
 /// Decodes a payload of [`encode_payload`], all of it (trailing bytes are refused), with the
-/// memory the decoder may claim bounded by [`CLAIM_PER_PAYLOAD_BYTE`] x its length rounded up
-/// to a power of four: a crafted length inside the payload (of a string, a vector) is refused
-/// before anything is allocated for it, whatever the digest says.
+/// memory the decoder may claim bounded by 8 bytes per payload byte (`CLAIM_PER_PAYLOAD_BYTE`),
+/// rounded up to a power of four: a crafted length inside the payload (of a string, a vector)
+/// is refused before anything is allocated for it, whatever the digest says.
 pub fn decode_payload<T: serde::de::DeserializeOwned>(
     payload: &[u8],
 ) -> Result<T, CheckpointError> {
