@@ -12,8 +12,8 @@
 use super::follow::{Follow, UpdateTotals};
 use super::{CouplingError, PnmSide};
 use crate::drying::{
-    from_pore_network, ClusterId, Dryer, PoreState, ProfileRecorder, Progress, Slices, StartState,
-    Transfer,
+    from_pore_network, ClusterId, Dryer, PatternChoice, PoreState, ProfileRecorder, Progress,
+    Slices, StartState, Transfer,
 };
 use crate::network::update::NetworkUpdater;
 use crate::network::PoreNetwork;
@@ -138,11 +138,17 @@ impl PnmSide {
             return Err(CouplingError::ResumeDiverged { steps: last.steps });
         }
         let options = self.dryer.solver_options();
+        // As `Dryer::carry_over_rebuilt` builds it: a fresh pattern, with the carried-over
+        // dryer's ordering and prefetch (bit for bit the in-place transfer's dryer).
         self.dryer = Dryer::from_state(
             from_pore_network(&self.network),
             &self.drying,
             options,
             start,
+            PatternChoice {
+                reuse: None,
+                carried_over: true,
+            },
         )
         .map_err(CouplingError::Transfer)?;
         self.slices = Slices::bottom_up(self.dryer.network(), self.drying.profile_slices);

@@ -51,7 +51,7 @@ pub use transfer::{PoreSource, Transfer};
 // What a two-way checkpoint rebuilds the dryer of the last network update from
 // (`coupling::followed`): the same constructor as `Dryer::carry_over`.
 pub(crate) use clusters::ClusterId;
-pub(crate) use dryer::{Progress, StartState};
+pub(crate) use dryer::{PatternChoice, Progress, StartState};
 
 #[cfg(test)]
 mod tests;
