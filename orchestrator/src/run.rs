@@ -435,7 +435,14 @@ fn drive(
         }
     }
     for step in first_step..cfg.coupling.max_steps {
-        let reports = coupling.step(peers, step, step_timeout, timings)?;
+        // The DEM relaxes the first load `first_load_increments` times (docs/dem.md, "The
+        // first load"): that step gets as many step timeouts.
+        let timeout = if step == 0 {
+            step_timeout * cfg.dem.first_load_increments
+        } else {
+            step_timeout
+        };
+        let reports = coupling.step(peers, step, timeout, timings)?;
         timings.time("write", || results.record_step(&reports))?;
         bar.inc(1);
         bar.set_message(format!("S = {:.4}", reports.pnm.saturation));

@@ -25,7 +25,10 @@ pub struct CouplingConfig {
     /// Seconds a peer may take to start, say hello and get ready. Default 30 s.
     pub startup_timeout_s: f64,
     /// Seconds either peer may stay silent within one coupling step before the run is stopped.
-    /// Default 60 s.
+    /// Default 60 s. The first step, in which the DEM relaxes the first load in
+    /// `[dem] first_load_increments` increments, gets that many times this. (A peer waiting for
+    /// the other gives up by itself after 4 step timeouts: in two-way runs a first-load ramp
+    /// longer than that needs a larger value.)
     pub step_timeout_s: f64,
     /// Seconds a peer gets to exit after the stop command before it is killed. Default 5 s.
     pub shutdown_timeout_s: f64,
