@@ -238,6 +238,57 @@ fn a_two_way_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results() 
     }
 }
 
+#[test]
+fn a_two_way_run_of_the_real_dem_killed_at_a_random_step_resumes_to_the_uninterrupted_results() {
+    // dem-proc itself in two-way mode (its positions followed at every step, threshold 0):
+    // SIGKILL of dem-proc at a random step, `--resume`, the uninterrupted results byte for byte.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let two_way = |name: &str, every: u64| {
+        mono37_config(
+            dir.path(),
+            name,
+            &format!(
+                "[coupling]\nmode = \"two-way\"\nmax_steps = 30\n\
+                 [network]\ndisplacement_threshold_m = 0.0\n\
+                 [output]\ncheckpoint_every_steps = {every}\ncheckpoint_every_s = 0.0\n"
+            ),
+        )
+    };
+    let reference = dir.path().join("reference");
+    let finished = run_orchestrator(&two_way("plain", 0), &reference, &unique_run_id("ref3"));
+    assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+    let updates: serde_json::Value =
+        serde_json::from_str(&read(&reference.join("pnm-proc/network_updates.json")))
+            .expect("network_updates.json");
+    assert!(
+        updates["updates"].as_u64().expect("updates") > 0,
+        "{updates}"
+    );
+    let total = completed_steps(&reference).len() as u64;
+    let every = 3;
+    let seed: u64 = std::env::var("DRYSIM_KILL_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64)
+        });
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let step = rng.random_range(every + 1..total - 2);
+    println!("two-way, dem-proc: SIGKILL once {step} steps are written (DRYSIM_KILL_SEED={seed})");
+    let out = dir.path().join("two-way-dem-proc");
+    kill_during_run(&two_way("every", every), &out, "dem-proc", step);
+    let (code, stderr) = resume(&out, None);
+    assert_eq!(code, Some(0), "dem-proc killed after step {step}: {stderr}");
+    assert!(stderr.contains("resuming from the checkpoint"), "{stderr}");
+    assert_same_results(
+        &reference,
+        &out,
+        &format!("two-way, dem-proc killed after {step} steps, resumed (seed {seed})"),
+    );
+}
+
 /// A finished run with checkpoints, copied for each refusal case.
 fn finished_run(dir: &Path) -> PathBuf {
     let cfg = config(dir, "every", EVERY);
