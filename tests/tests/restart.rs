@@ -125,6 +125,19 @@ fn kill_during_run(config: &Path, out: &Path, victim: &str, step: u64) {
     protocol::resources::remove_leftovers(&run);
 }
 
+/// The seed the kill steps are drawn with: `DRYSIM_KILL_SEED` when set (to repeat a run),
+/// else the clock.
+fn kill_seed() -> u64 {
+    std::env::var("DRYSIM_KILL_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64)
+        })
+}
+
 #[test]
 fn a_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results_byte_for_byte() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -138,14 +151,7 @@ fn a_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results_byte_for_b
     );
     let total = completed_steps(&reference).len() as u64;
     let cfg = config(dir.path(), "every", EVERY);
-    let seed: u64 = std::env::var("DRYSIM_KILL_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(1, |d| d.as_nanos() as u64)
-        });
+    let seed = kill_seed();
     println!("kill steps drawn with seed {seed} (DRYSIM_KILL_SEED={seed} repeats them)");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     for victim in ["orchestrator", "pnm-proc", "dem-proc"] {
@@ -210,14 +216,7 @@ fn a_two_way_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results() 
     // drying steps since), some after it.
     let every = 3;
     let cfg = two_way_config(dir.path(), "every", every);
-    let seed: u64 = std::env::var("DRYSIM_KILL_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(1, |d| d.as_nanos() as u64)
-        });
+    let seed = kill_seed();
     println!("two-way kill steps drawn with seed {seed} (DRYSIM_KILL_SEED={seed} repeats them)");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     for victim in ["orchestrator", "pnm-proc", "test-dem"] {
@@ -266,14 +265,7 @@ fn a_two_way_run_of_the_real_dem_killed_at_a_random_step_resumes_to_the_uninterr
     );
     let total = completed_steps(&reference).len() as u64;
     let every = 3;
-    let seed: u64 = std::env::var("DRYSIM_KILL_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(1, |d| d.as_nanos() as u64)
-        });
+    let seed = kill_seed();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let step = rng.random_range(every + 1..total - 2);
     println!("two-way, dem-proc: SIGKILL once {step} steps are written (DRYSIM_KILL_SEED={seed})");
