@@ -197,15 +197,33 @@ pub fn unique_run_id(tag: &str) -> String {
     )
 }
 
-/// Runs `orchestrator run CONFIG --out OUT --run-id ID` to completion.
-pub fn run_orchestrator(config: &Path, out: &Path, run_id: &str) -> Finished {
-    let output = std::process::Command::new(workspace_binary("orchestrator"))
-        .arg("run")
+/// The command `orchestrator run CONFIG --out OUT --run-id ID`, not started (the caller
+/// chooses its output and how to wait for it).
+pub fn orchestrator_run(config: &Path, out: &Path, run_id: &str) -> std::process::Command {
+    let mut cmd = std::process::Command::new(workspace_binary("orchestrator"));
+    cmd.arg("run")
         .arg(config)
         .arg("--out")
         .arg(out)
         .arg("--run-id")
-        .arg(run_id)
+        .arg(run_id);
+    cmd
+}
+
+/// The newest checkpoint directory of a results directory.
+pub fn newest_checkpoint(out: &Path) -> PathBuf {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(out.join("checkpoints"))
+        .expect("checkpoints/")
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    dirs.sort();
+    dirs.pop().expect("a checkpoint")
+}
+
+/// Runs `orchestrator run CONFIG --out OUT --run-id ID` to completion.
+pub fn run_orchestrator(config: &Path, out: &Path, run_id: &str) -> Finished {
+    let output = orchestrator_run(config, out, run_id)
         .env("DRYSIM_LOG", "info")
         .output()
         .expect("start orchestrator");

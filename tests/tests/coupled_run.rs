@@ -189,13 +189,7 @@ fn kill_the_dem_mid_run(overrides: &str) {
     let config = mono37_config(dir.path(), "kill", overrides);
     let out = dir.path().join("run");
     let run_id = unique_run_id("kill-dem");
-    let child = std::process::Command::new(workspace_binary("orchestrator"))
-        .arg("run")
-        .arg(&config)
-        .arg("--out")
-        .arg(&out)
-        .arg("--run-id")
-        .arg(&run_id)
+    let child = orchestrator_run(&config, &out, &run_id)
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("start orchestrator");

@@ -4,7 +4,9 @@
 //! and each name the test looks for must appear in the entry's row, so the catalogue cannot
 //! drift from what the binaries say.
 
-use integration_tests::{mono37_config, unique_run_id, workspace_binary, Fixture, Setup};
+use integration_tests::{
+    mono37_config, newest_checkpoint, unique_run_id, workspace_binary, Fixture, Setup,
+};
 use protocol::checkpoint;
 use protocol::exit_code;
 use std::path::{Path, PathBuf};
@@ -221,17 +223,6 @@ fn write_dem_wrapper(path: &Path) {
         .status()
         .expect("chmod");
     assert!(status.success());
-}
-
-/// The newest checkpoint directory of a results directory.
-fn newest_checkpoint(out: &Path) -> PathBuf {
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(out.join("checkpoints"))
-        .expect("checkpoints/")
-        .flatten()
-        .map(|e| e.path())
-        .collect();
-    dirs.sort();
-    dirs.pop().expect("a checkpoint")
 }
 
 /// Rewrites the state file `name` of the newest checkpoint of `out` with `edit` applied to

@@ -85,13 +85,7 @@ fn lines(path: &Path) -> usize {
 /// a checkpoint exists, and waits until the orchestrator is gone.
 fn kill_during_run(config: &Path, out: &Path, victim: &str, step: u64) {
     let run_id = unique_run_id("kill");
-    let mut child = std::process::Command::new(workspace_binary("orchestrator"))
-        .arg("run")
-        .arg(config)
-        .arg("--out")
-        .arg(out)
-        .arg("--run-id")
-        .arg(&run_id)
+    let mut child = orchestrator_run(config, out, &run_id)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -298,17 +292,6 @@ fn copy_dir(from: &Path, to: &Path) {
         .status()
         .expect("cp");
     assert!(status.success());
-}
-
-/// The newest checkpoint directory of a results directory.
-fn newest_checkpoint(out: &Path) -> PathBuf {
-    let mut dirs: Vec<PathBuf> = std::fs::read_dir(out.join("checkpoints"))
-        .expect("checkpoints/")
-        .flatten()
-        .map(|e| e.path())
-        .collect();
-    dirs.sort();
-    dirs.pop().expect("a checkpoint")
 }
 
 #[test]

@@ -71,13 +71,7 @@ fn many_coupling_steps_grow_no_files_no_shared_memory_and_no_peer_memory() {
     });
     let out = fixture.out();
     let run_id = unique_run_id("soak");
-    let mut orchestrator = std::process::Command::new(workspace_binary("orchestrator"))
-        .arg("run")
-        .arg(&config)
-        .arg("--out")
-        .arg(&out)
-        .arg("--run-id")
-        .arg(&run_id)
+    let mut orchestrator = orchestrator_run(&config, &out, &run_id)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
