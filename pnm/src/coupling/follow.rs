@@ -177,14 +177,7 @@ impl PnmSide {
     /// the profile slices of the new pores.
     fn carry_over(&mut self, update: &NetworkUpdate) -> Result<(), CouplingError> {
         let start = Instant::now();
-        let sources: Option<Vec<PoreSource>> = update.origins.as_ref().map(|o| {
-            o.iter()
-                .map(|&x| match x {
-                    PoreOrigin::Kept(p) => PoreSource::Kept(p),
-                    PoreOrigin::Contained(p) => PoreSource::Contained(p),
-                })
-                .collect()
-        });
+        let sources = pore_sources(update);
         let (dryer, transfer) = self
             .dryer
             .carry_over(
@@ -210,6 +203,19 @@ impl PnmSide {
         }
         Ok(())
     }
+}
+
+/// Where each pore of an updated network takes its liquid state from (`None`: the same pores
+/// as before the update).
+fn pore_sources(update: &NetworkUpdate) -> Option<Vec<PoreSource>> {
+    update.origins.as_ref().map(|o| {
+        o.iter()
+            .map(|&x| match x {
+                PoreOrigin::Kept(p) => PoreSource::Kept(p),
+                PoreOrigin::Contained(p) => PoreSource::Contained(p),
+            })
+            .collect()
+    })
 }
 
 #[cfg(test)]
@@ -349,7 +355,7 @@ mod tests {
     #[test]
     fn the_in_place_transfer_equals_the_rebuild_on_a_moving_network() {
         use crate::drying::transfer::{assert_same_dryer, assert_same_to_dry};
-        use crate::drying::{Dryer, PoreSource};
+        use crate::drying::Dryer;
         let cfg = NetworkConfig {
             displacement_threshold_m: 0.0,
             ..NetworkConfig::default()
@@ -379,14 +385,7 @@ mod tests {
                 })
                 .collect();
             let update = updater.update(&mut net, &x).unwrap();
-            let sources: Option<Vec<PoreSource>> = update.origins.as_ref().map(|o| {
-                o.iter()
-                    .map(|&x| match x {
-                        PoreOrigin::Kept(p) => PoreSource::Kept(p),
-                        PoreOrigin::Contained(p) => PoreSource::Contained(p),
-                    })
-                    .collect()
-            });
+            let sources = pore_sources(&update);
             flipped += usize::from(sources.is_some());
             let new = from_pore_network(&net);
             let (fast, _) = dryer
