@@ -29,27 +29,24 @@ impl BondedAggregate {
         increments: u32,
     ) -> Result<RelaxOutcome, DemError> {
         let increments = increments.max(1);
-        // Checked before the first increment so that a bad vector changes nothing.
-        self.set_external_forces(forces)?;
-        if increments == 1 {
-            return Ok(self.relax());
-        }
-        let mut partial = vec![0.0; forces.len()];
-        let mut total: Option<RelaxOutcome> = None;
-        for k in 1..=increments {
-            // Exact at the last increment: the ramp ends on the forces given, bit for bit.
-            let share = f64::from(k) / f64::from(increments);
-            for (p, &f) in partial.iter_mut().zip(forces) {
-                *p = if k == increments { f } else { f * share };
+        // k / increments x forces; exactly `forces` at the last increment, bit for bit.
+        let share = |k: u32| -> Vec<f64> {
+            if k == increments {
+                forces.to_vec()
+            } else {
+                let s = f64::from(k) / f64::from(increments);
+                forces.iter().map(|f| f * s).collect()
             }
-            self.set_external_forces(&partial)?;
-            let step = self.relax();
-            total = Some(match total {
-                None => step,
-                Some(sum) => merged(sum, step),
-            });
+        };
+        // The first increment's vector has the length and the non-finite entries of `forces`,
+        // so a bad vector is refused before anything changes.
+        self.set_external_forces(&share(1))?;
+        let mut total = self.relax();
+        for k in 2..=increments {
+            self.set_external_forces(&share(k))?;
+            total = merged(total, self.relax());
         }
-        Ok(total.unwrap_or_else(|| self.relax()))
+        Ok(total)
     }
 }
 
