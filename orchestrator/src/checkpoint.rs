@@ -3,7 +3,7 @@
 //!
 //! `<results>/checkpoints/<step:09>/` holds one complete checkpoint after `step` coupling
 //! steps: `pnm-proc.state`, `dem-proc.state` (written by the peers, moved in) and
-//! `orchestrator.state` (this module: step, time, table lengths, history, damage totals,
+//! `orchestrator.state` (this module: step, time, table lengths, damage totals,
 //! packing, digests of the peers' files). A checkpoint is assembled in `<step:09>.tmp/`, every
 //! file synced, and renamed into place; only then is the previous one removed. A directory
 //! without `.tmp` is therefore always complete, whatever moment a kill hit, and the newest of
@@ -11,7 +11,7 @@
 
 use crate::damage::DamageTotals;
 use crate::error::RunError;
-use crate::results_dir::{StepPoint, TableOffsets};
+use crate::results_dir::TableOffsets;
 use protocol::checkpoint::{self, CheckpointError, StateHeader};
 use protocol::frames::{parse_frame_file_name, FRAME_KINDS};
 use std::path::{Path, PathBuf};
@@ -32,8 +32,6 @@ pub struct OrchestratorState {
     pub time_s: f64,
     /// Lengths of steps.csv, forces.csv, bonds.csv.
     pub tables: TableOffsets,
-    /// What the plots and `.pvd` series need of every step so far.
-    pub history: Vec<StepPoint>,
     /// `damage.json` so far.
     pub damage: DamageTotals,
     /// The packing both peers loaded: relative to the results directory when it lies in it

@@ -9,7 +9,7 @@
 //! Files are moved (same file system), never copied, so nothing is written twice; what a peer
 //! did not write is simply absent.
 
-use crate::results_dir::StepPoint;
+use crate::history::StepPoint;
 use output::{write_atomic, PolyData};
 use protocol::frames::{parse_frame_file_name, FRAME_KINDS};
 use std::collections::BTreeMap;
@@ -57,7 +57,7 @@ pub fn gather(results: &Path, history: &[StepPoint]) -> std::io::Result<Collecte
     }
     let time_of: BTreeMap<u64, f64> = history
         .iter()
-        .map(|h| (h.pnm.coupling_step, h.pnm.time_s))
+        .map(|h| (h.step.coupling_step, h.step.time_s))
         .collect();
     let vtk = results.join("vtk");
     let mut series: BTreeMap<&str, Vec<(u64, String)>> = BTreeMap::new();
@@ -85,7 +85,7 @@ pub fn gather(results: &Path, history: &[StepPoint]) -> std::io::Result<Collecte
         frames.sort();
         // Frames of steps that never completed (the run died inside the step) get the time of
         // the last completed step; they are still the peer's last state.
-        let last_time = history.last().map_or(0.0, |h| h.pnm.time_s);
+        let last_time = history.last().map_or(0.0, |h| h.step.time_s);
         let list: Vec<(f64, String)> = frames
             .iter()
             .map(|(step, name)| {

@@ -7,8 +7,17 @@ use protocol::messages::{BondBreak, BreakMode, DemReportHeader, PnmReport};
 use run_config::DemConfig;
 use serde::Serialize;
 
-/// Damage after one coupling step, for the plot against saturation.
-#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize)]
+/// `n` bonds as a share of `initiated`, %; 0 when no bond was made.
+pub fn percent_of(n: u64, initiated: u64) -> f64 {
+    if initiated > 0 {
+        100.0 * n as f64 / initiated as f64
+    } else {
+        0.0
+    }
+}
+
+/// Damage after one coupling step, for the plot against saturation ([`crate::history`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct DamagePoint {
     /// Broken bonds so far / bonds initiated, %.
     pub damage_percent: f64,
@@ -135,13 +144,8 @@ impl DamageTotals {
         }
     }
 
-    /// Adds one coupling step; returns the damage point for the plot.
-    pub fn record(
-        &mut self,
-        pnm: &PnmReport,
-        dem: &DemReportHeader,
-        broken: &[BondBreak],
-    ) -> DamagePoint {
+    /// Adds one coupling step.
+    pub fn record(&mut self, pnm: &PnmReport, dem: &DemReportHeader, broken: &[BondBreak]) {
         for b in broken {
             match b.mode() {
                 Some(BreakMode::Tension) => self.broken_tension += 1,
@@ -164,24 +168,12 @@ impl DamageTotals {
         self.pi = self
             .weakest_bond_strength_n
             .map(|w| self.force_scale * self.max_capillary_force_n / w);
-        let percent = |n: u64| {
-            if self.bonds_initiated > 0 {
-                100.0 * n as f64 / self.bonds_initiated as f64
-            } else {
-                0.0
-            }
-        };
+        let percent = |n: u64| percent_of(n, self.bonds_initiated);
         self.damage_percent = percent(self.bonds_broken);
         self.damage_tension_percent = percent(self.broken_tension);
         self.damage_shear_percent = percent(self.broken_shear);
         self.coupling_steps += 1;
         self.final_saturation = Some(pnm.saturation);
-        DamagePoint {
-            damage_percent: self.damage_percent,
-            tension_percent: self.damage_tension_percent,
-            shear_percent: self.damage_shear_percent,
-            bond_utilisation: dem.max_bond_utilisation,
-        }
     }
 }
 
@@ -214,7 +206,7 @@ mod tests {
             BondBreak::new(4, [2, 6], BreakMode::Tension, [0.0; 3]),
             BondBreak::new(5, [3, 6], BreakMode::Unknown, [0.0; 3]),
         ];
-        let p = d.record(&pnm, &dem, &breaks);
+        d.record(&pnm, &dem, &breaks);
         assert_eq!(
             (
                 d.broken_tension,
@@ -224,7 +216,7 @@ mod tests {
             ),
             (2, 1, 1, 4)
         );
-        assert_eq!(p.damage_percent, 50.0);
+        assert_eq!(d.damage_percent, 50.0);
         assert_eq!(d.damage_tension_percent, 25.0);
         assert_eq!(d.pi, Some(2.0 * 3e-4 / 4e-4));
         assert_eq!(d.first_break_saturation, Some(0.5));

@@ -80,6 +80,9 @@ pub enum RunError {
     /// A table of the results could not be written.
     #[error("cannot write {0}")]
     Table(#[from] TableError),
+    /// The tables could not be read back for the plots and the `.pvd` times.
+    #[error("cannot read the step history back from the tables: {0}")]
+    History(#[from] crate::history::HistoryError),
     /// A peer program could not be started.
     #[error("cannot start {process} ({}): {source}", program.display())]
     Spawn {
@@ -180,7 +183,9 @@ impl RunError {
                 .code()
                 .map_or(exit_code::PEER_FAILED, exit_code::for_peer_exit),
             Self::ResultsTaken(_) => exit_code::RESULTS_EXIST,
-            Self::BuiltinConfig(_) | Self::Io { .. } | Self::Table(_) => exit_code::FAILURE,
+            Self::BuiltinConfig(_) | Self::Io { .. } | Self::Table(_) | Self::History(_) => {
+                exit_code::FAILURE
+            }
             // A peer that refused its input or the exchange passes its reason on; a crash, a
             // kill or an internal error is a peer failure.
             Self::PeerDied {

@@ -13,6 +13,7 @@ mod collect;
 mod damage;
 mod error;
 mod exchange;
+mod history;
 mod plots;
 mod report;
 mod results_dir;

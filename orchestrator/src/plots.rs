@@ -3,7 +3,8 @@
 //! (`plots/aggregate.png`, thesis Fig. 6.3-6.4) drawn from the run's VTK frames and
 //! `bonds.csv`. The drying plots come from pnm-proc.
 
-use crate::results_dir::{force_cov, StepPoint};
+use crate::history::StepPoint;
+use crate::results_dir::force_cov;
 use output::plot::{line_plot, PlotError, Series};
 use output::render::{render_views, Ball, BreakMode, View};
 use output::PolyData;
@@ -23,7 +24,7 @@ fn against_saturation<'a>(
 ) -> Series {
     steps
         .into_iter()
-        .map(|h| (h.pnm.saturation, value(h)))
+        .map(|h| (h.step.saturation, value(h)))
         .collect()
 }
 
@@ -33,7 +34,7 @@ pub fn write_all(dir: &Path, history: &[StepPoint]) -> Result<(), PlotError> {
     // Steps without loaded particles carry no force statistics.
     let loaded: Vec<&StepPoint> = history
         .iter()
-        .filter(|h| h.pnm.loaded_particles > 0)
+        .filter(|h| h.step.loaded_particles > 0)
         .collect();
     let forces = |value: fn(&StepPoint) -> f64| against_saturation(loaded.iter().copied(), value);
     line_plot(
@@ -42,10 +43,10 @@ pub fn write_all(dir: &Path, history: &[StepPoint]) -> Result<(), PlotError> {
         SATURATION,
         "force magnitude (mN)",
         &[
-            ("mean".into(), forces(|h| h.pnm.force_mean * 1e3)),
-            ("max".into(), forces(|h| h.pnm.force_max * 1e3)),
-            ("min".into(), forces(|h| h.pnm.force_min * 1e3)),
-            ("SD".into(), forces(|h| h.pnm.force_sd * 1e3)),
+            ("mean".into(), forces(|h| h.step.force_mean_n * 1e3)),
+            ("max".into(), forces(|h| h.step.force_max_n * 1e3)),
+            ("min".into(), forces(|h| h.step.force_min_n * 1e3)),
+            ("SD".into(), forces(|h| h.step.force_sd_n * 1e3)),
         ],
     )?;
     line_plot(
@@ -53,7 +54,10 @@ pub fn write_all(dir: &Path, history: &[StepPoint]) -> Result<(), PlotError> {
         "Coefficient of variation of the capillary force",
         SATURATION,
         "COV = SD / mean (-)",
-        &[("COV".into(), forces(|h| force_cov(&h.pnm)))],
+        &[(
+            "COV".into(),
+            forces(|h| force_cov(h.step.force_mean_n, h.step.force_sd_n)),
+        )],
     )?;
     let damage = |value: fn(&StepPoint) -> f64| against_saturation(history, value);
     line_plot(
@@ -130,8 +134,8 @@ pub fn write_aggregate_views(dir: &Path, history: &[StepPoint]) -> Result<Vec<u6
     let saturation_of = |k: u64| {
         history
             .iter()
-            .find(|h| h.pnm.coupling_step == k)
-            .map(|h| h.pnm.saturation)
+            .find(|h| h.step.coupling_step == k)
+            .map(|h| h.step.saturation)
     };
     let chosen: Vec<(f64, u64)> = VIEW_SATURATIONS
         .iter()

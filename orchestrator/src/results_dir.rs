@@ -12,7 +12,7 @@
 //!   end of the run ([`crate::collect`]), with the orchestrator's own plots and `.pvd` series.
 //! - `logs/`: each peer's standard error.
 
-use crate::damage::{DamagePoint, DamageTotals};
+use crate::damage::DamageTotals;
 use crate::error::RunError;
 use crate::exchange::StepReports;
 use output::{Counters, CsvTable, TableError};
@@ -20,8 +20,9 @@ use protocol::messages::{BreakMode, PnmReport};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
-/// A row of `steps.csv`: the PNM's and the DEM's report of one coupling step.
-#[derive(Debug, Default, Serialize)]
+/// A row of `steps.csv`: the PNM's and the DEM's report of one coupling step (read back for
+/// the plots: [`crate::history`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct StepRow {
     /// Coupling step.
     pub coupling_step: u64,
@@ -109,7 +110,8 @@ pub struct BondRow {
 }
 
 impl StepRow {
-    fn of(reports: &StepReports) -> Self {
+    /// The row of one step's reports.
+    pub(crate) fn of(reports: &StepReports) -> Self {
         let (pnm, dem) = (&reports.pnm, &reports.dem);
         Self {
             coupling_step: pnm.coupling_step,
@@ -142,7 +144,7 @@ impl ForceRow {
             loaded_particles: pnm.loaded_particles,
             force_mean_n: pnm.force_mean,
             force_sd_n: pnm.force_sd,
-            force_cov: force_cov(pnm),
+            force_cov: force_cov(pnm.force_mean, pnm.force_sd),
             force_max_n: pnm.force_max,
             force_min_n: pnm.force_min,
         }
@@ -157,17 +159,8 @@ pub struct Results {
     bonds: CsvTable<BondRow>,
     /// Running damage totals (`damage.json`).
     pub damage: DamageTotals,
-    /// Per coupling step, for the plots and the `.pvd` times.
-    pub history: Vec<StepPoint>,
-}
-
-/// What the plots and the VTK series need of one coupling step.
-#[derive(Clone, Copy, Debug, Serialize, serde::Deserialize)]
-pub struct StepPoint {
-    /// The PNM's report: step, drying time, saturation, force statistics (N).
-    pub pnm: PnmReport,
-    /// Damage so far.
-    pub damage: DamagePoint,
+    /// Coupling steps recorded (nothing else per step is kept: [`crate::history`]).
+    steps_recorded: u64,
 }
 
 impl Results {
@@ -180,18 +173,17 @@ impl Results {
             forces: CsvTable::create(&dir.join("forces.csv"))?,
             bonds: CsvTable::create(&dir.join("bonds.csv"))?,
             damage,
-            history: Vec::new(),
+            steps_recorded: 0,
         })
     }
 
-    /// The directory.
-    /// Continues the tables of a checkpointed run: each cut back to its length at the
-    /// checkpoint, with the history and damage totals of the checkpoint.
+    /// Continues the tables of a checkpointed run after `steps` coupling steps: each cut back
+    /// to its length at the checkpoint, with the damage totals of the checkpoint.
     pub fn reopen(
         dir: &Path,
         offsets: &TableOffsets,
         damage: DamageTotals,
-        history: Vec<StepPoint>,
+        steps: u64,
     ) -> Result<Self, RunError> {
         Ok(Self {
             dir: dir.to_path_buf(),
@@ -199,7 +191,7 @@ impl Results {
             forces: CsvTable::reopen(&dir.join("forces.csv"), offsets.forces)?,
             bonds: CsvTable::reopen(&dir.join("bonds.csv"), offsets.bonds)?,
             damage,
-            history,
+            steps_recorded: steps,
         })
     }
 
@@ -215,13 +207,14 @@ impl Results {
         })
     }
 
+    /// The directory.
     pub fn dir(&self) -> &Path {
         &self.dir
     }
 
     /// Coupling steps recorded so far.
     pub fn steps_completed(&self) -> u64 {
-        self.history.len() as u64
+        self.steps_recorded
     }
 
     /// Appends one completed step to the three tables (each row flushed to disk).
@@ -248,8 +241,8 @@ impl Results {
         }
         self.steps.push(&StepRow::of(reports))?;
         self.forces.push(&ForceRow::of(pnm))?;
-        let damage = self.damage.record(pnm, &reports.dem, &reports.broken);
-        self.history.push(StepPoint { pnm: *pnm, damage });
+        self.damage.record(pnm, &reports.dem, &reports.broken);
+        self.steps_recorded += 1;
         Ok(())
     }
 
@@ -264,7 +257,6 @@ impl Results {
     }
 }
 
-/// COV = SD / mean of the force magnitude over the loaded particles; 0 without any.
 /// Lengths in bytes of the three tables at a checkpoint.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct TableOffsets {
@@ -276,9 +268,10 @@ pub struct TableOffsets {
     pub bonds: u64,
 }
 
-pub fn force_cov(pnm: &PnmReport) -> f64 {
-    if pnm.force_mean > 0.0 {
-        pnm.force_sd / pnm.force_mean
+/// COV = SD / mean of the force magnitude over the loaded particles; 0 without any.
+pub fn force_cov(mean: f64, sd: f64) -> f64 {
+    if mean > 0.0 {
+        sd / mean
     } else {
         0.0
     }

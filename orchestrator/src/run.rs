@@ -256,7 +256,7 @@ fn reopen_results(request: &RunRequest) -> Result<(Results, Run<'_>, PathBuf, Pa
         dir,
         &accepted.state.tables,
         accepted.state.damage.clone(),
-        accepted.state.history.clone(),
+        steps,
     )?;
     let packing_path = accepted.state.packing.clone();
     let packing = Packing::read(&packing_path)?;
@@ -457,7 +457,6 @@ fn drive(
                     steps,
                     time_s: reports.pnm.time_s,
                     tables: results.sync_tables()?,
-                    history: results.history.clone(),
                     damage: results.damage.clone(),
                     packing: std::fs::canonicalize(packing)
                         .unwrap_or_else(|_| packing.to_path_buf()),
@@ -533,15 +532,23 @@ fn write_outputs(cfg: &RunConfig, results: &Results) -> Result<(), RunError> {
     if let Err(e) = results.write_damage() {
         failed(RunError::io("damage.json", e));
     }
-    match crate::collect::gather(results.dir(), &results.history) {
+    // Read back from the tables: nothing per step is kept in memory during the run.
+    let history = match crate::history::read(results.dir(), results.damage.bonds_initiated) {
+        Ok(h) => h,
+        Err(e) => {
+            failed(RunError::History(e));
+            Vec::new()
+        }
+    };
+    match crate::collect::gather(results.dir(), &history) {
         Ok(c) => tracing::debug!(moved = c.moved, frames = ?c.frames, "peer outputs gathered"),
         Err(e) => failed(RunError::io("the peers' outputs (drying.csv, vtk/)", e)),
     }
     if cfg.output.plots {
-        if let Err(e) = crate::plots::write_all(results.dir(), &results.history) {
+        if let Err(e) = crate::plots::write_all(results.dir(), &history) {
             tracing::warn!("plots not written: {e}");
         }
-        match crate::plots::write_aggregate_views(results.dir(), &results.history) {
+        match crate::plots::write_aggregate_views(results.dir(), &history) {
             Ok(steps) if !steps.is_empty() => {
                 tracing::debug!(
                     ?steps,

@@ -289,6 +289,13 @@ pub struct FaultFlags {
     /// Announce this many particles more than the packing has.
     #[arg(long, default_value_t = 0)]
     pub particle_offset: i64,
+    /// Pause `pause_s` when one of these steps arrives (then answer as usual): holds a fast
+    /// run still while a test samples it.
+    #[arg(long, value_delimiter = ',')]
+    pub pause_at_steps: Vec<u64>,
+    /// Seconds of each pause of `pause_at_steps`.
+    #[arg(long, default_value_t = 0.0)]
+    pub pause_s: f64,
 }
 
 /// The `serve` subcommand of a test peer.
@@ -367,6 +374,9 @@ impl FaultFlags {
             record_kill_time(work_dir);
             let me = rustix::process::getpid();
             let _ = rustix::process::kill_process(me, rustix::process::Signal::KILL);
+        }
+        if self.pause_at_steps.contains(&step) {
+            std::thread::sleep(std::time::Duration::from_secs_f64(self.pause_s));
         }
         if self.hang_at_step == Some(step) {
             loop {

@@ -1,7 +1,8 @@
 //! Soak: many coupling steps of the test peers (one-way) with no growth of open files, of the
-//! run's /dev/shm entries or of the peers' memory; the orchestrator's memory grows only by its
-//! per-step history (what the `.pvd` series and plots need, 120 bytes a step). Measured at 20 %
-//! and at 90 % of the run and printed; the assertions are on growth, never on time.
+//! run's /dev/shm entries or of any process's memory — the orchestrator's included: it keeps
+//! nothing per step (the plots and `.pvd` series read the step history back from the tables at
+//! the end). Measured at 20 % and at 90 % of the run and printed; the assertions are on
+//! growth, never on time.
 //! `DRYSIM_SOAK_STEPS` sets the length (default 20 000 here; 1e6 for the long soak:
 //! `DRYSIM_SOAK_STEPS=1000000 cargo test --release -p integration-tests --test soak`).
 
@@ -64,9 +65,17 @@ fn many_coupling_steps_grow_no_files_no_shared_memory_and_no_peer_memory() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(20_000);
     let fixture = Fixture::new(64);
+    // The samples are taken while test-dem pauses at 20 % and 90 % of the run: a fast run
+    // would otherwise be over before the sampler sees it there.
+    let sample_at = [steps / 5, steps * 9 / 10];
+    const PAUSE_S: f64 = 3.0;
     let config = fixture.config(&Setup {
         mode: "one-way",
         max_steps: steps,
+        dem_args: vec![
+            format!("--pause-at-steps={},{}", sample_at[0], sample_at[1]),
+            format!("--pause-s={PAUSE_S}"),
+        ],
         ..Setup::default()
     });
     let out = fixture.out();
@@ -79,15 +88,15 @@ fn many_coupling_steps_grow_no_files_no_shared_memory_and_no_peer_memory() {
     let pid = orchestrator.id();
     let deadline = Instant::now() + Duration::from_secs(3600);
     let mut samples = Vec::new();
-    for fraction in [0.2, 0.9] {
-        let target = (steps as f64 * fraction) as usize;
+    for target in sample_at {
+        let target = target as usize;
         while steps_written(&out) < target {
             assert!(Instant::now() < deadline, "no progress");
             assert!(
                 orchestrator.try_wait().expect("wait").is_none(),
                 "the run ended early"
             );
-            std::thread::sleep(Duration::from_millis(200));
+            std::thread::sleep(Duration::from_millis(20));
         }
         let pnm = child(pid, "test-pnm").expect("test-pnm");
         let dem = child(pid, "test-dem").expect("test-dem");
@@ -96,8 +105,10 @@ fn many_coupling_steps_grow_no_files_no_shared_memory_and_no_peer_memory() {
             fds: [fds(pid), fds(pnm), fds(dem)],
             shm: shm_entries(&run_id),
         };
-        println!("after {} steps: {s:?}", steps_written(&out));
-        samples.push((steps_written(&out), s));
+        let n = steps_written(&out);
+        assert_eq!(n, target, "sampled while test-dem pauses at step {target}");
+        println!("after {n} steps: {s:?}");
+        samples.push((n, s));
     }
     let status = orchestrator.wait().expect("wait");
     assert!(status.success(), "{status}");
@@ -110,22 +121,15 @@ fn many_coupling_steps_grow_no_files_no_shared_memory_and_no_peer_memory() {
     assert_eq!(a.fds, b.fds, "open files");
     assert_eq!(a.shm, b.shm, "/dev/shm entries");
     const MIB: u64 = 1 << 20;
-    for (i, name) in [(1, "test-pnm"), (2, "test-dem")] {
+    for (i, name) in [(0, "orchestrator"), (1, "test-pnm"), (2, "test-dem")] {
         assert!(
             b.rss[i] <= a.rss[i] + MIB,
-            "{name} grew from {} to {} bytes",
+            "{name} grew from {} to {} bytes over {} steps",
             a.rss[i],
-            b.rss[i]
+            b.rss[i],
+            n1 - n0
         );
     }
-    // The history: 120 bytes a step, in a vector that at most doubles.
-    let allowed = 2 * 120 * (n1 - n0) as u64 + MIB;
-    assert!(
-        b.rss[0] <= a.rss[0] + allowed,
-        "orchestrator grew by {} bytes over {} steps",
-        b.rss[0].saturating_sub(a.rss[0]),
-        n1 - n0
-    );
     println!(
         "orchestrator growth {} bytes over {} steps ({:.1} B/step)",
         b.rss[0].saturating_sub(a.rss[0]),
