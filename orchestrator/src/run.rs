@@ -279,7 +279,10 @@ fn reopen_results(request: &RunRequest) -> Result<(Results, Run<'_>, PathBuf, Pa
 
 /// Stage 3: `dem-proc generate` writes `packing/packing.csv` (and `packing.json`) into the
 /// results directory from the config's `[packing]` section.
-fn generate_packing(config: &Path, results: &Path) -> Result<(PathBuf, Packing), RunError> {
+pub(crate) fn generate_packing(
+    config: &Path,
+    results: &Path,
+) -> Result<(PathBuf, Packing), RunError> {
     let out = results.join("packing");
     let program = default_program("dem-proc");
     let log_path = results.join("logs").join("generate.log");

@@ -1,6 +1,7 @@
 //! `orchestrator sweep` on a tiny sweep (Mono 37, 2 seeds x 2 strength scales): the directory
-//! layout, each summary row against the cases' own files read back here, the same bytes for
-//! any `--jobs`, and the skip of finished cases after a crash.
+//! layout, one packing per seed shared by its strength scales (a case on it gives the results
+//! of a run that generates its own), each summary row against the cases' own files read back
+//! here, the same bytes for any `--jobs`, and the skip of finished cases after a crash.
 
 use integration_tests::workspace_binary;
 use std::collections::BTreeMap;
@@ -75,16 +76,18 @@ fn table(path: &Path) -> Vec<BTreeMap<String, String>> {
         .collect()
 }
 
+fn seed_dir(out: &Path, seed: u64) -> PathBuf {
+    out.join("mono37/default").join(format!("seed-{seed}"))
+}
+
 fn case_dir(out: &Path, seed: u64, scale: &str) -> PathBuf {
-    out.join("mono37/default")
-        .join(format!("seed-{seed}"))
-        .join(format!("strength-{scale}"))
+    seed_dir(out, seed).join(format!("strength-{scale}"))
 }
 
 /// What this test reads itself from one case's files.
 fn case_values(dir: &Path) -> BTreeMap<&'static str, f64> {
     let damage = json(&dir.join("damage.json"));
-    let packing = json(&dir.join("packing/packing.json"));
+    let packing = json(&dir.join("../packing/packing.json"));
     let drying = read(&dir.join("drying.csv"));
     let header: Vec<&str> = drying.lines().next().expect("header").split(',').collect();
     let time_col = header.iter().position(|h| *h == "time_s").expect("time_s");
@@ -164,17 +167,56 @@ fn tiny_sweep_layout_statistics_jobs_independence_and_restart() {
             assert_eq!(cfg.coupling.saturation_interval, 0.1);
             assert_eq!(json(&dir.join("damage.json"))["strength_scale"], scale);
         }
-        // One seed, one packing, whatever the strengths.
-        assert_eq!(
-            read(&case_dir(&a, seed, "1e-2").join("packing/packing.csv")),
-            read(&case_dir(&a, seed, "1e-3").join("packing/packing.csv"))
-        );
+        // One seed, one packing, generated once for all its strengths.
+        let shared = seed_dir(&a, seed).join("packing/packing.csv");
+        assert!(shared.is_file(), "{}", shared.display());
+        assert!(seed_dir(&a, seed).join("packing.toml").is_file());
+        for (_, name) in SCALES {
+            let case = case_dir(&a, seed, name);
+            assert!(!case.join("packing").exists(), "the case generated its own");
+            let cfg = run_config::RunConfig::read(&case.join("case.toml")).expect("case.toml");
+            assert_eq!(cfg.run.packing, "../packing/packing.csv");
+        }
     }
     assert_ne!(
-        read(&case_dir(&a, 37, "1e-2").join("packing/packing.csv")),
-        read(&case_dir(&a, 38, "1e-2").join("packing/packing.csv")),
+        read(&seed_dir(&a, 37).join("packing/packing.csv")),
+        read(&seed_dir(&a, 38).join("packing/packing.csv")),
         "the seed changes the packing"
     );
+
+    // A case on the shared packing has the results of the same case run on its own, which
+    // generates its packing itself.
+    let case = case_dir(&a, 38, "1e-3");
+    let alone_config = scratch.path().join("alone.toml");
+    let text = read(&case.join("case.toml")).replace("packing = \"../packing/packing.csv\"\n", "");
+    assert!(!text.contains("../packing"), "{text}");
+    std::fs::write(&alone_config, text).expect("write");
+    let alone = scratch.path().join("alone");
+    let status = std::process::Command::new(workspace_binary("orchestrator"))
+        .arg("run")
+        .arg(&alone_config)
+        .arg("--out")
+        .arg(&alone)
+        .output()
+        .expect("orchestrator run");
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert_eq!(
+        read(&alone.join("packing/packing.csv")),
+        read(&seed_dir(&a, 38).join("packing/packing.csv"))
+    );
+    for f in [
+        "damage.json",
+        "bonds.csv",
+        "steps.csv",
+        "forces.csv",
+        "drying.csv",
+    ] {
+        assert_eq!(read(&alone.join(f)), read(&case.join(f)), "{f}");
+    }
     for f in [
         "sweep.toml",
         "costs.csv",

@@ -68,8 +68,35 @@ pub struct Case {
     /// `<config>/<variant>/seed-<seed>/strength-<scale>`.
     pub dir: PathBuf,
     /// The case's config (`case.toml`): the config file with the overrides merged in, the
-    /// seed and strength scale set, relative paths made absolute.
+    /// seed and strength scale set, relative paths made absolute; for a generated packing,
+    /// `[run] packing` naming the shared one ([`SharedPacking::CASE_PATH`]).
     pub config_text: String,
+    /// Index in [`Sweep::packings`] of the packing this case shares with the other strength
+    /// scales of its seed; `None` when the config names a packing file.
+    pub packing: Option<usize>,
+}
+
+/// A packing generated once for every strength scale of one config, variant and seed: the
+/// strength scale sets the bonds' strengths, never the packing, so the cases that differ only
+/// in it run on one packing (the generation, often most of a case, is paid once per seed).
+#[derive(Debug)]
+pub struct SharedPacking {
+    /// Its directory, relative to the sweep directory: `<config>/<variant>/seed-<seed>`; the
+    /// packing is written into `packing/` there, as a run writes its own.
+    pub dir: PathBuf,
+    /// The config it is generated from (`packing.toml` there): a case's config without the
+    /// sweep's strength scale and without `[run] packing`.
+    pub config_text: String,
+}
+
+impl SharedPacking {
+    /// `[run] packing` of the cases sharing it, relative to the case's directory (where
+    /// `case.toml` lies), so the sweep directory can be moved.
+    pub const CASE_PATH: &'static str = "../packing/packing.csv";
+    /// The config file the packing was generated from; written once the packing is complete.
+    pub const CONFIG: &'static str = "packing.toml";
+    /// The wall time of its generation (`{"wall_s": ...}`), for `costs.csv`.
+    pub const TIMING: &'static str = "generation.json";
 }
 
 /// The expanded sweep: every case, in the order of the file.
@@ -77,6 +104,8 @@ pub struct Case {
 pub struct Sweep {
     /// The cases: configs, then variants, then seeds, then strength scales.
     pub cases: Vec<Case>,
+    /// The packings generated for the sweep, one per config, variant and seed.
+    pub packings: Vec<SharedPacking>,
     /// Variants in file order (for the tables).
     pub variants: Vec<String>,
 }
@@ -136,6 +165,7 @@ impl Sweep {
         refuse_swept_keys(&file.overrides, "overrides")?;
 
         let mut cases = Vec::new();
+        let mut packings = Vec::new();
         let mut names: Vec<String> = Vec::new();
         for config in &file.configs {
             let config_path = dir.join(config);
@@ -182,16 +212,34 @@ impl Sweep {
                          change it; give one seed or let the run generate its packing",
                     ));
                 }
+                let generated = merged.run.packing.is_empty();
                 for &seed in &seeds {
+                    let mut seeded = table.clone();
+                    set(
+                        &mut seeded,
+                        "run",
+                        "seed",
+                        toml::Value::Integer(seed_value(seed)?),
+                    );
+                    let seed_dir = PathBuf::from(&name)
+                        .join(variant)
+                        .join(format!("seed-{seed}"));
+                    let packing = generated.then(|| packings.len());
+                    if generated {
+                        packings.push(SharedPacking {
+                            dir: seed_dir.clone(),
+                            config_text: to_text(&seeded)?,
+                        });
+                        set(
+                            &mut seeded,
+                            "run",
+                            "packing",
+                            toml::Value::String(SharedPacking::CASE_PATH.into()),
+                        );
+                    }
                     for &scale in &file.strength_scales {
                         let strength_scale = merged.dem.strength_scale * scale;
-                        let mut case = table.clone();
-                        set(
-                            &mut case,
-                            "run",
-                            "seed",
-                            toml::Value::Integer(seed_value(seed)?),
-                        );
+                        let mut case = seeded.clone();
                         set(
                             &mut case,
                             "dem",
@@ -206,11 +254,9 @@ impl Sweep {
                             variant: variant.clone(),
                             seed,
                             strength_scale,
-                            dir: PathBuf::from(&name)
-                                .join(variant)
-                                .join(format!("seed-{seed}"))
-                                .join(format!("strength-{}", scale_name(strength_scale))),
+                            dir: seed_dir.join(format!("strength-{}", scale_name(strength_scale))),
                             config_text,
+                            packing,
                         });
                     }
                 }
@@ -218,6 +264,7 @@ impl Sweep {
         }
         Ok(Self {
             cases,
+            packings,
             variants: variants.into_iter().map(|(n, _)| n).collect(),
         })
     }

@@ -1,14 +1,14 @@
 //! Running the cases of a sweep: which are finished, and the others as child processes
 //! (`orchestrator run case.toml --out DIR`), at most `jobs` at a time.
 
-use super::definition::{Case, Sweep};
+use super::definition::{Case, SharedPacking, Sweep};
 use super::SweepError;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::VecDeque;
 use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 use std::time::Instant;
 
 /// The case's config in its directory.
@@ -63,6 +63,8 @@ pub fn run_cases(sweep: &Sweep, out: &Path, jobs: NonZeroUsize) -> Result<usize,
     let stop = AtomicBool::new(false);
     let started = AtomicUsize::new(0);
     let first_error: Mutex<Option<SweepError>> = Mutex::new(None);
+    // Generated once, by the first case of its seed to start; the others wait for it.
+    let packings: Vec<OnceLock<bool>> = sweep.packings.iter().map(|_| OnceLock::new()).collect();
     let bar = progress_bar(total as u64);
     std::thread::scope(|scope| {
         for _ in 0..jobs.get().min(total) {
@@ -75,7 +77,24 @@ pub fn run_cases(sweep: &Sweep, out: &Path, jobs: NonZeroUsize) -> Result<usize,
                 };
                 let case = &sweep.cases[index];
                 started.fetch_add(1, Ordering::SeqCst);
-                match run_case(&program, case, &out.join(&case.dir), index) {
+                let ready = case.packing.is_none_or(|p| {
+                    *packings[p].get_or_init(|| match ensure_packing(&sweep.packings[p], out) {
+                        Ok(()) => true,
+                        Err(e) => {
+                            if let Ok(mut first) = first_error.lock() {
+                                first.get_or_insert(e);
+                            }
+                            false
+                        }
+                    })
+                });
+                if !ready {
+                    // Its seed's packing failed: the error is recorded, the sweep stops.
+                    stop.store(true, Ordering::SeqCst);
+                    continue;
+                }
+                let result = run_case(&program, case, &out.join(&case.dir), index);
+                match result {
                     Ok(code) => {
                         if code == Some(i32::from(protocol::exit_code::INTERRUPTED)) {
                             stop.store(true, Ordering::SeqCst);
@@ -98,6 +117,43 @@ pub fn run_cases(sweep: &Sweep, out: &Path, jobs: NonZeroUsize) -> Result<usize,
         return Err(e);
     }
     Ok(started.into_inner())
+}
+
+/// Generates `packing` in the sweep directory `out` unless it is there complete (its
+/// `packing.toml` is written last, and only when it equals the config now).
+fn ensure_packing(packing: &SharedPacking, out: &Path) -> Result<(), SweepError> {
+    let dir = out.join(&packing.dir);
+    let marker = dir.join(SharedPacking::CONFIG);
+    let complete = std::fs::read_to_string(&marker).is_ok_and(|t| t == packing.config_text)
+        && dir.join("packing").join("packing.csv").is_file();
+    if complete {
+        tracing::debug!(dir = %dir.display(), "packing generated before: kept");
+        return Ok(());
+    }
+    let io = |what: String| move |e| SweepError::io(what, e);
+    let _ = std::fs::remove_file(&marker);
+    if dir.join("packing").exists() {
+        std::fs::remove_dir_all(dir.join("packing"))
+            .map_err(io(format!("cannot remove {}/packing", dir.display())))?;
+    }
+    std::fs::create_dir_all(dir.join("logs"))
+        .map_err(io(format!("cannot create {}/logs", dir.display())))?;
+    let config = dir.join("generate.toml");
+    std::fs::write(&config, &packing.config_text)
+        .map_err(io(format!("cannot write {}", config.display())))?;
+    tracing::info!(dir = %dir.display(), "generating the packing of this seed");
+    let started = Instant::now();
+    crate::run::generate_packing(&config, &dir).map_err(|e| SweepError::Packing {
+        dir: dir.clone(),
+        source: Box::new(e),
+    })?;
+    let seconds = started.elapsed().as_secs_f64();
+    let timing = dir.join(SharedPacking::TIMING);
+    crate::results_dir::write_json_atomic(&timing, &serde_json::json!({ "wall_s": seconds }))
+        .map_err(io(format!("cannot write {}", timing.display())))?;
+    std::fs::rename(&config, &marker).map_err(io(format!("cannot write {}", marker.display())))?;
+    tracing::info!(dir = %dir.display(), seconds, "packing generated");
+    Ok(())
 }
 
 /// Runs one case to its end: `case.toml` written into `dir`, then `orchestrator run` with its

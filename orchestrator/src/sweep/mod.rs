@@ -5,9 +5,12 @@
 //! The sweep directory:
 //!
 //! - `sweep.toml`: a copy of the sweep file;
+//! - `<config>/<variant>/seed-<seed>/packing/`: the packing of that seed, generated once
+//!   for all its strength scales (`packing.csv`, `packing.json`; `packing.toml` the config it
+//!   came from, `logs/generate.log`), when the config names no packing file;
 //! - `<config>/<variant>/seed-<seed>/strength-<scale>/`: one results directory per case (as
-//!   `orchestrator run --out` writes it), with `case.toml` (the case's config) and
-//!   `orchestrator.log` (the run's own output);
+//!   `orchestrator run --out` writes it, with `[run] packing` naming the seed's packing), with
+//!   `case.toml` (the case's config) and `orchestrator.log` (the run's own output);
 //! - `cases.csv`: the key results of every case, `summary.csv` and `summary.md`: their mean,
 //!   sample SD, min and max over the seeds of each config, variant and strength scale;
 //! - `plots/damage_vs_strength.png`, `plots/utilisation_vs_strength.png`: mean +- SD;
@@ -65,6 +68,15 @@ pub enum SweepError {
         #[source]
         source: std::io::Error,
     },
+    /// The packing shared by the strength scales of one seed could not be generated.
+    #[error("cannot generate the packing in {}", dir.display())]
+    Packing {
+        /// Its directory.
+        dir: PathBuf,
+        /// Why.
+        #[source]
+        source: Box<crate::error::RunError>,
+    },
     /// A table of the sweep could not be written.
     #[error("cannot write {path}")]
     Table {
@@ -82,6 +94,7 @@ impl SweepError {
         match self {
             Self::Definition { .. } => protocol::exit_code::CONFIG,
             Self::CaseChanged(_) => protocol::exit_code::RESULTS_EXIST,
+            Self::Packing { source, .. } => source.exit_code(),
             Self::Io { .. } | Self::Table { .. } => protocol::exit_code::FAILURE,
         }
     }

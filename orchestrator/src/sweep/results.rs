@@ -3,7 +3,7 @@
 //! SD, min and max over the seeds, as `cases.csv`, `summary.csv`, `summary.md` and plots.
 //! Everything is taken in the order of the sweep file, never in the order the cases finished.
 
-use super::definition::{scale_name, Case, Sweep};
+use super::definition::{scale_name, Case, SharedPacking, Sweep};
 use super::execute::{is_completed, run_status};
 use super::SweepError;
 use output::plot::{spread_plot, SpreadPoint};
@@ -100,12 +100,21 @@ pub fn read_all(sweep: &Sweep, out: &Path) -> Vec<CaseOutcome> {
     sweep
         .cases
         .iter()
-        .map(|case| read_case(&out.join(&case.dir)))
+        .map(|case| {
+            let dir = out.join(&case.dir);
+            // The seed's shared packing, or the one the run generated itself.
+            let packing = match case.packing {
+                Some(p) => out.join(&sweep.packings[p].dir),
+                None => dir.clone(),
+            };
+            read_case(&dir, &packing.join("packing").join("packing.json"))
+        })
         .collect()
 }
 
-/// The outcome of the case in `dir`.
-pub fn read_case(dir: &Path) -> CaseOutcome {
+/// The outcome of the case in `dir`, whose packing's statistics are `packing_json` (when it
+/// was generated).
+pub fn read_case(dir: &Path, packing_json: &Path) -> CaseOutcome {
     let run = read_json(&dir.join("run.json")).ok();
     let status = run_status(dir).unwrap_or_else(|| "missing".into());
     let exit_code = run
@@ -121,7 +130,7 @@ pub fn read_case(dir: &Path) -> CaseOutcome {
         ]
     });
     let values = if is_completed(dir) {
-        match metrics(dir) {
+        match metrics(dir, packing_json) {
             Ok(v) => Some(v),
             Err(e) => {
                 tracing::warn!(
@@ -144,7 +153,7 @@ pub fn read_case(dir: &Path) -> CaseOutcome {
 }
 
 /// The [`METRICS`] of the completed run in `dir`.
-fn metrics(dir: &Path) -> Result<Vec<Option<f64>>, SweepError> {
+fn metrics(dir: &Path, packing: &Path) -> Result<Vec<Option<f64>>, SweepError> {
     let damage = read_json(&dir.join("damage.json"))?;
     let mut v = vec![None; METRICS.len()];
     let n = |key: &str| damage[key].as_f64();
@@ -165,9 +174,8 @@ fn metrics(dir: &Path) -> Result<Vec<Option<f64>>, SweepError> {
     for (key, value) in force_metrics(&dir.join("forces.csv"))? {
         v[at(&key)] = value;
     }
-    let packing = dir.join("packing").join("packing.json");
     if packing.exists() {
-        let p = read_json(&packing)?;
+        let p = read_json(packing)?;
         v[at("mean_radius_mm")] = p["mean_radius"].as_f64().map(|r| r * 1e3);
         v[at("coordination_number")] = p["coordination_number"].as_f64();
         v[at("rattler_percent")] = match (p["rattlers"].as_f64(), p["particles"].as_f64()) {
@@ -375,7 +383,7 @@ pub fn write_all(
     name: &str,
 ) -> Result<(), SweepError> {
     write_cases(sweep, outcomes, &out.join("cases.csv"))?;
-    write_costs(sweep, outcomes, &out.join("costs.csv"))?;
+    write_costs(sweep, outcomes, out, &out.join("costs.csv"))?;
     let groups = groups(sweep, outcomes);
     write_summary_csv(&groups, &out.join("summary.csv"))?;
     let md = summary_markdown(&groups, sweep.variants.len() > 1, name);
@@ -435,7 +443,14 @@ fn write_cases(sweep: &Sweep, outcomes: &[CaseOutcome], path: &Path) -> Result<(
     write_table(path, rows)
 }
 
-fn write_costs(sweep: &Sweep, outcomes: &[CaseOutcome], path: &Path) -> Result<(), SweepError> {
+/// `costs.csv`: a row per case (its own times; a shared packing's generation is not in them)
+/// and a row per shared packing (its generation).
+fn write_costs(
+    sweep: &Sweep,
+    outcomes: &[CaseOutcome],
+    out: &Path,
+    path: &Path,
+) -> Result<(), SweepError> {
     let mut rows = vec![[
         "dir",
         "status",
@@ -454,6 +469,25 @@ fn write_costs(sweep: &Sweep, outcomes: &[CaseOutcome], path: &Path) -> Result<(
                 .map(|s| s.map_or_else(String::new, |s| format!("{s:.3}"))),
         );
         rows.push(row);
+    }
+    for p in &sweep.packings {
+        let seconds = read_json(&out.join(&p.dir).join(SharedPacking::TIMING))
+            .ok()
+            .and_then(|v| v["wall_s"].as_f64());
+        let wall = seconds.map_or_else(String::new, |s| format!("{s:.3}"));
+        let status = if seconds.is_some() {
+            "generated"
+        } else {
+            "missing"
+        };
+        rows.push(vec![
+            p.dir.join("packing").display().to_string(),
+            status.into(),
+            wall.clone(),
+            wall,
+            String::new(),
+            String::new(),
+        ]);
     }
     write_table(path, rows)
 }
