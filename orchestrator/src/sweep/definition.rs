@@ -224,7 +224,7 @@ impl Sweep {
                     let seed_dir = PathBuf::from(&name)
                         .join(variant)
                         .join(format!("seed-{seed}"));
-                    let packing = generated.then(|| packings.len());
+                    let packing = generated.then_some(packings.len());
                     if generated {
                         packings.push(SharedPacking {
                             dir: seed_dir.clone(),
