@@ -294,8 +294,12 @@ fn copy_dir(from: &Path, to: &Path) {
     assert!(status.success());
 }
 
+/// Each refusal of `--resume` (changed config, other config, other packing, other version or
+/// build, truncated or corrupted file, no checkpoint) is docs/errors.md E44-E54, run by
+/// tests/tests/errors.rs against a finished run like this one; here, what a kill during a
+/// checkpoint write leaves behind.
 #[test]
-fn resume_refuses_each_mismatch_with_its_own_message_and_survives_a_cut_checkpoint() {
+fn a_kill_during_a_checkpoint_write_leaves_the_previous_one_usable() {
     let dir = tempfile::tempdir().expect("tempdir");
     let finished = finished_run(dir.path());
     let case = |name: &str| -> PathBuf {
@@ -317,83 +321,6 @@ fn resume_refuses_each_mismatch_with_its_own_message_and_survives_a_cut_checkpoi
         .and_then(|n| n.parse().ok())
         .expect("step directory");
     assert_eq!(steps % EVERY, 0);
-
-    // A changed config (edited in place), and another config given.
-    let out = case("config");
-    let path = out.join("config.toml");
-    let text = read(&path).replace("max_iterations = 20000", "max_iterations = 20001");
-    assert_ne!(text, read(&path), "the edit applies");
-    std::fs::write(&path, text).expect("edit");
-    let (code, stderr) = resume(&out, None);
-    assert_eq!(code, Some(3), "{stderr}");
-    assert!(stderr.contains("configuration differs"), "{stderr}");
-    let other = mono37_config(
-        dir.path(),
-        "other",
-        "[output]\ncheckpoint_every_steps = 3\n",
-    );
-    let (code, stderr) = resume(&case("given"), Some(&other));
-    assert_eq!(code, Some(3), "{stderr}");
-    assert!(stderr.contains("config given is not the one"), "{stderr}");
-
-    // Another packing.
-    let out = case("packing");
-    let path = out.join("packing/packing.csv");
-    let text = read(&path);
-    // Spheres 0 and 1 swap places (ids stay in order): a valid packing, another digest.
-    let mut lines: Vec<String> = text.lines().map(String::from).collect();
-    let rest = |l: &str| l.split_once(',').map(|(_, r)| r.to_string()).expect("row");
-    let (a, b) = (rest(&lines[1]), rest(&lines[2]));
-    lines[1] = format!("0,{b}");
-    lines[2] = format!("1,{a}");
-    std::fs::write(&path, lines.join("\n") + "\n").expect("edit");
-    let (code, stderr) = resume(&out, None);
-    assert_eq!(code, Some(4), "{stderr}");
-    assert!(
-        stderr.contains("packing") && stderr.contains("digest"),
-        "{stderr}"
-    );
-
-    // A checkpoint of another version: a well-formed file whose header says so.
-    let out = case("version");
-    let own = newest_checkpoint(&out).join("orchestrator.state");
-    let (mut header, payload) = checkpoint::read(&own).expect("read");
-    header.program_version = "drysim 0.0.1".into();
-    std::fs::write(&own, checkpoint::encode(&header, &payload)).expect("write");
-    let (code, stderr) = resume(&out, None);
-    assert_eq!(code, Some(4), "{stderr}");
-    assert!(stderr.contains("written by drysim 0.0.1"), "{stderr}");
-
-    // Truncated and corrupted peer files.
-    let out = case("truncated");
-    let state = newest_checkpoint(&out).join("dem-proc.state");
-    let bytes = std::fs::read(&state).expect("read");
-    std::fs::write(&state, &bytes[..bytes.len() / 2]).expect("cut");
-    let (code, stderr) = resume(&out, None);
-    assert_eq!(code, Some(4), "{stderr}");
-    assert!(
-        stderr.contains("dem-proc.state") && stderr.contains("truncated"),
-        "{stderr}"
-    );
-    let out = case("corrupted");
-    let state = newest_checkpoint(&out).join("pnm-proc.state");
-    let mut bytes = std::fs::read(&state).expect("read");
-    let middle = bytes.len() / 2;
-    bytes[middle] ^= 0x10;
-    std::fs::write(&state, &bytes).expect("flip");
-    let (code, stderr) = resume(&out, None);
-    assert_eq!(code, Some(4), "{stderr}");
-    assert!(
-        stderr.contains("pnm-proc.state") && stderr.contains("corrupted"),
-        "{stderr}"
-    );
-
-    // No checkpoint at all.
-    let out = case("none");
-    std::fs::remove_dir_all(out.join("checkpoints")).expect("rm");
-    let (code, stderr) = resume(&out, None);
-    assert_eq!(code, Some(4), "{stderr}");
-    assert!(stderr.contains("no complete checkpoint"), "{stderr}");
 
     // A kill while the next checkpoint was being written: its staging directory holds half a
     // peer file, the other peer's file is still in its work directory. The previous
