@@ -1,6 +1,8 @@
 //! Thesis-style tables from the results directories of coupled runs, next to the thesis values.
 //!
-//! `cargo run --release -p benchmarks --bin thesis_tables -- RUNS_DIR [--forces-only]`
+//! `cargo run --release -p benchmarks --bin thesis_tables -- RUNS_DIR [--forces-only]`, or
+//! `... thesis_tables -- --sweeps SWEEP_DIR...` for the forces over the seeds of
+//! `orchestrator sweep` directories (their `cases.csv`).
 //!
 //! RUNS_DIR holds one `orchestrator run` results directory per run, named `<case>-s<scale>`
 //! (`mono100-s1.0`, `poly1164-s1e-3`, ...; `<scale>` is `[dem] strength_scale`). Printed as
@@ -224,8 +226,141 @@ fn mn(x: f64) -> String {
     format!("{:.3}", x * 1e3)
 }
 
+/// The force columns of a sweep's `cases.csv` (docs/results.md, "Sweeps").
+#[derive(serde::Deserialize)]
+struct SweepCase {
+    config: String,
+    variant: String,
+    seed: u64,
+    status: String,
+    force_mean_mn_s70: Option<f64>,
+    force_cov_percent_s70: Option<f64>,
+    force_mean_mn_s50: Option<f64>,
+    force_cov_percent_s50: Option<f64>,
+    force_mean_mn_s30: Option<f64>,
+    force_cov_percent_s30: Option<f64>,
+    max_force_mean_mn: Option<f64>,
+    max_force_cov_percent: Option<f64>,
+}
+
+impl SweepCase {
+    /// (mean mN, COV %) at S = 0.7, 0.5, 0.3, then of the per-step maximum.
+    fn forces(&self) -> [(Option<f64>, Option<f64>); 4] {
+        [
+            (self.force_mean_mn_s70, self.force_cov_percent_s70),
+            (self.force_mean_mn_s50, self.force_cov_percent_s50),
+            (self.force_mean_mn_s30, self.force_cov_percent_s30),
+            (self.max_force_mean_mn, self.max_force_cov_percent),
+        ]
+    }
+}
+
+/// Mean ± sample SD of the values present, with `digits` decimals ("-" without any).
+fn mean_sd(values: impl Iterator<Item = Option<f64>>, digits: usize) -> String {
+    let v: Vec<f64> = values.flatten().collect();
+    if v.is_empty() {
+        return "-".into();
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = if v.len() > 1 {
+        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    format!("{mean:.digits$} ± {sd:.digits$}")
+}
+
+/// `--sweeps DIR...`: the capillary forces of Tab. 5.1-5.7 over the seeds of sweep directories
+/// (`cases.csv`; one-way coupling, so every strength scale of a seed gives the same forces and
+/// the first completed case of each seed is taken).
+fn sweep_forces(dirs: &[String]) -> Result<()> {
+    let mut seeds: BTreeMap<(String, String), BTreeMap<u64, SweepCase>> = BTreeMap::new();
+    for dir in dirs {
+        let path = Path::new(dir).join("cases.csv");
+        let mut reader =
+            csv::Reader::from_path(&path).with_context(|| format!("reading {}", path.display()))?;
+        for row in reader.deserialize::<SweepCase>() {
+            let case = row.with_context(|| format!("a row of {}", path.display()))?;
+            if case.status != "completed" {
+                continue;
+            }
+            let of_seed = seeds
+                .entry((case.config.clone(), case.variant.clone()))
+                .or_default();
+            if let Some(first) = of_seed.get(&case.seed) {
+                if first.forces() != case.forces() {
+                    bail!(
+                        "{}: {} seed {} has other forces at another strength scale (two-way runs?)",
+                        path.display(),
+                        case.config,
+                        case.seed
+                    );
+                }
+            } else {
+                of_seed.insert(case.seed, case);
+            }
+        }
+    }
+    let mut keys: Vec<&(String, String)> = seeds.keys().collect();
+    keys.sort_by_key(|(c, v)| {
+        (
+            CASES.iter().position(|k| k == c).unwrap_or(CASES.len()),
+            c.clone(),
+            v.clone(),
+        )
+    });
+    println!("#### Capillary forces over the seeds (Tab. 5.1-5.7)\n");
+    println!("mN (before force_scale), over the loaded particles at the first coupling step at or below S, and of the largest |F| of each coupling step; mean ± sample SD over the seeds; thesis (one aggregate each) in brackets as mean mN, COV %.\n");
+    println!("| aggregate | seeds | mean S 0.7 | COV % S 0.7 | mean S 0.5 | COV % S 0.5 | mean S 0.3 | COV % S 0.3 | max: mean | max: COV % |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    for key in keys {
+        let (config, variant) = key;
+        let cases: Vec<&SweepCase> = seeds[key].values().collect();
+        let name = if variant == "default" {
+            config.clone()
+        } else {
+            format!("{config} ({variant})")
+        };
+        let thesis = thesis_forces(config);
+        let thesis_max = thesis_max_force(config);
+        let mut cells = Vec::new();
+        for k in 0..4 {
+            let reference = if k < 3 {
+                thesis.map(|t| (t[k].0, t[k].2))
+            } else {
+                thesis_max.map(|t| (t.0, t.2))
+            };
+            let with = |ours: String, t: Option<f64>, digits: usize| match t {
+                Some(t) => format!("{ours} ({t:.digits$})"),
+                None => ours,
+            };
+            cells.push(with(
+                mean_sd(cases.iter().map(|c| c.forces()[k].0), 3),
+                reference.map(|r| r.0),
+                3,
+            ));
+            cells.push(with(
+                mean_sd(cases.iter().map(|c| c.forces()[k].1), 1),
+                reference.map(|r| r.1),
+                1,
+            ));
+        }
+        let seed_list: Vec<String> = cases.iter().map(|c| c.seed.to_string()).collect();
+        println!(
+            "| {name} | {} | {} |",
+            seed_list.join(", "),
+            cells.join(" | ")
+        );
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().is_some_and(|a| a == "--sweeps") {
+        return sweep_forces(&args[1..]);
+    }
     let forces_only = args.iter().any(|a| a == "--forces-only");
     let Some(root) = args.iter().find(|a| !a.starts_with("--")) else {
         bail!("usage: thesis_tables RUNS_DIR [--forces-only] (subdirectories <case>-s<strength_scale>)");
