@@ -27,7 +27,7 @@
 //!   time of each.
 //!
 //! - `dem large N [--relaxation R] [--threads T] [--parallel-min-particles P]
-//!   [--max-iterations M] [--tolerance T]`: generates a Mono aggregate of N particles in the
+//!   [--max-iterations M] [--tolerance T] [the other `[dem]` options of replay]`: generates a Mono aggregate of N particles in the
 //!   Mono 1000 box scaled by (N / 1000)^(1/3) per side (same seed and `[packing]` keys
 //!   otherwise), bonds it, and relaxes it once under a downward force of 1e-4 N per particle
 //!   with a lateral part of up to +-1e-4 N (random, seed 7), by explicit steps and by the
@@ -200,7 +200,7 @@ fn decode_forces(step: &[u8], forces: &mut [f64]) {
     }
 }
 
-/// Applies a `[dem]` option of `replay` and `compare` (`--strength-scale`, `--tolerance`,
+/// Applies a `[dem]` option of `replay`, `compare` and `large` (`--strength-scale`, `--tolerance`,
 /// `--first-load-increments`, ...) to `dem`; false when `key` is not one.
 fn set_dem_option(dem: &mut run_config::DemConfig, key: &str, value: &str) -> anyhow::Result<bool> {
     let parse_err = || format!("{key} {value:?}");
@@ -221,16 +221,19 @@ fn set_dem_option(dem: &mut run_config::DemConfig, key: &str, value: &str) -> an
         "--parallel-min-particles" => {
             dem.parallel_min_particles = value.parse().with_context(parse_err)?
         }
-        "--relaxation" => {
-            dem.relaxation = match value {
-                "implicit" => run_config::Relaxation::Implicit,
-                "explicit" => run_config::Relaxation::Explicit,
-                other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
-            }
-        }
+        "--relaxation" => dem.relaxation = parse_relaxation(value)?,
         _ => return Ok(false),
     }
     Ok(true)
+}
+
+/// `implicit` or `explicit`.
+fn parse_relaxation(value: &str) -> anyhow::Result<run_config::Relaxation> {
+    Ok(match value {
+        "implicit" => run_config::Relaxation::Implicit,
+        "explicit" => run_config::Relaxation::Explicit,
+        other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
+    })
 }
 
 /// Relaxes the aggregate under a recorded force sequence and reports the DEM cost.
@@ -328,6 +331,12 @@ fn replay(args: &[String]) -> anyhow::Result<()> {
         "largest displacement by bonds at start: 0 bonds ({} particles) {:.2e} m, 1 bond ({}) {:.2e} m, 2 bonds ({}) {:.2e} m, 3+ bonds ({}) {:.2e} m",
         count[0], by_bonds[0], count[1], by_bonds[1], count[2], by_bonds[2], count[3], by_bonds[3]
     );
+    if let Some((work, entries)) = agg.implicit_work() {
+        println!(
+            "implicit work: {} analyses, {} factorisations, {} solves ({} for low-rank terms), factor {entries} entries",
+            work.analyses, work.factorizations, work.solves, work.term_solves
+        );
+    }
     let damage = agg.damage();
     println!(
         "replay {dir}: {steps} steps, DEM CPU {cpu:.2} s (wall {wall:.2} s), {:.2} ms/step, {iterations} iterations \
@@ -478,23 +487,12 @@ fn large(args: &[String]) -> anyhow::Result<()> {
         let [key, value] = pair else {
             anyhow::bail!("option {:?} without a value", pair[0]);
         };
-        match key.as_str() {
-            "--relaxation" => {
-                relaxation = Some(match value.as_str() {
-                    "implicit" => run_config::Relaxation::Implicit,
-                    "explicit" => run_config::Relaxation::Explicit,
-                    other => anyhow::bail!("--relaxation {other:?}: implicit or explicit"),
-                })
-            }
-            "--threads" => dem.threads = value.parse().context("--threads")?,
-            "--parallel-min-particles" => {
-                dem.parallel_min_particles = value.parse().context("--parallel-min-particles")?
-            }
-            "--max-iterations" => dem.max_iterations = value.parse().context("--max-iterations")?,
-            "--tolerance" => {
-                dem.unbalanced_force_tolerance = value.parse().context("--tolerance")?
-            }
-            other => anyhow::bail!("unknown option {other:?}"),
+        // `--relaxation` chooses which relaxations run (both without it), so it is not the
+        // `[dem]` option of `replay`; the others are.
+        if key == "--relaxation" {
+            relaxation = Some(parse_relaxation(value)?);
+        } else if !set_dem_option(&mut dem, key, value)? {
+            anyhow::bail!("unknown option {key:?}");
         }
     }
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();

@@ -407,6 +407,30 @@ impl BondedAggregate {
         &self.sim.particles.pos
     }
 
+    /// Particle radii (m), indexed by particle id.
+    pub fn radii(&self) -> &[f64] {
+        &self.sim.particles.radius
+    }
+
+    /// Per bond made ([`BondId`] order), the force it carries in the current state (N, global
+    /// frame: k_n x stretch along the unit vector from its lower to its higher particle, plus
+    /// its shear force), `None` once broken.
+    pub fn bond_forces(&self) -> Vec<Option<Vector3<f64>>> {
+        let p = &self.sim.particles;
+        let mut out = vec![None; self.bonds.len()];
+        for pair in &self.sim.pairs {
+            let Some(bond) = pair.state.bond else {
+                continue;
+            };
+            let (i, j) = (pair.i as usize, pair.j as usize);
+            let d = p.pos[j] - p.pos[i];
+            let dist = d.norm();
+            let stretch = p.radius[i] + p.radius[j] - dist - pair.state.reference_overlap;
+            out[bond.id.index()] = Some(d * (pair.kn * stretch / dist) + pair.state.shear);
+        }
+        out
+    }
+
     /// Writes the centres as [x0, y0, z0, x1, ...] (m) into `out` of length 3 N.
     pub fn write_positions(&self, out: &mut [f64]) -> Result<(), DemError> {
         let n = self.particle_count();
@@ -473,6 +497,12 @@ impl BondedAggregate {
     /// broke ([`RelaxOutcome::broken`] says when).
     pub fn bonds(&self) -> &[BondStatus] {
         &self.bonds
+    }
+
+    /// The implicit relaxation's work so far (analyses, factorisations, solves) and the
+    /// entries of its current factor; `None` before its first call (or with `explicit`).
+    pub fn implicit_work(&self) -> Option<(crate::engine::StiffnessStats, usize)> {
+        self.implicit.as_ref().map(|s| s.work())
     }
 
     /// How the relaxations so far ended, and the held particles they met.

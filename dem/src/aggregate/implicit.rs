@@ -231,6 +231,11 @@ impl ImplicitSolver {
         Ok(())
     }
 
+    /// Work of the factor so far, and its entries.
+    pub(super) fn work(&self) -> (crate::engine::StiffnessStats, usize) {
+        (self.stiffness.stats, self.stiffness.factor_entries())
+    }
+
     /// Remembers positions and shear forces before a Newton step.
     fn save(&mut self, sim: &Simulation) {
         self.saved_pos.clone_from(&sim.particles.pos);

@@ -1,5 +1,6 @@
 //! The bonded aggregate the coupled run relaxes under capillary forces (thesis 6.1).
 
+pub mod agreement;
 mod bonded_aggregate;
 mod implicit;
 mod load_ramp;

@@ -61,9 +61,14 @@ pub struct StiffnessStats {
     pub analyses: u64,
     /// Numeric factorisations.
     pub factorizations: u64,
-    /// Solves with the factor.
+    /// Solves with the factor (a solve for several right-hand sides at once counts once).
     pub solves: u64,
+    /// Right-hand sides solved for low-rank terms ([`Stiffness::correct`]).
+    pub term_solves: u64,
 }
+
+/// Stored values (6 N per term) of the spare low-rank terms kept for reuse.
+const SPARE_VALUES: usize = 4_000_000;
 
 /// A contact whose shear force is within rounding of F_n tan(phi) slides: the pair law scales
 /// the shear force onto the limit, which leaves it there up to the last bits.
@@ -98,10 +103,15 @@ pub struct Stiffness {
     factor: Vec<f64>,
     factor_stack: MemBuffer,
     solve_stack: MemBuffer,
+    /// Right-hand sides `solve_stack` is sized for.
+    solve_columns: usize,
     couplings: Vec<Coupling>,
     /// Springs added to or removed from the factored matrix since its factorisation, as
     /// low-rank terms (Woodbury), and the LU factor of their capacitance matrix.
     terms: Vec<Term>,
+    /// Terms made with the current factor that the last correction did not need (reused
+    /// when their change comes back).
+    spare: Vec<Term>,
     capacitance: Option<nalgebra::linalg::LU<f64, nalgebra::Dyn, nalgebra::Dyn>>,
     /// Work counters.
     pub stats: StiffnessStats,
@@ -169,6 +179,9 @@ pub enum ContactKey {
     Wall(usize, usize),
 }
 
+/// Non-zero entries (unknown, value) of a vector of 6 N.
+type SparseVector = Vec<(usize, f64)>;
+
 /// One term s u u^T of the low-rank correction of the factored matrix, with K_f^-1 u.
 #[derive(Clone, Debug)]
 struct Term {
@@ -210,8 +223,10 @@ impl Stiffness {
             factor: Vec::new(),
             factor_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             solve_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
+            solve_columns: 0,
             couplings: Vec::new(),
             terms: Vec::new(),
+            spare: Vec::new(),
             capacitance: None,
             stats: StiffnessStats::default(),
         }
@@ -277,6 +292,7 @@ impl Stiffness {
             wall_stiffness(sim.material.young_modulus, self.scale)
         };
         self.terms.clear();
+        self.spare.clear();
         self.capacitance = None;
         let mut diag = vec![Mat6::zeros(); n];
         let ratio = sim.material.stiffness_ratio;
@@ -435,6 +451,7 @@ impl Stiffness {
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
         self.solve_stack = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        self.solve_columns = 1;
         self.symbolic = Some(symbolic);
         self.stats.analyses += 1;
         Ok(())
@@ -486,13 +503,24 @@ impl Stiffness {
     }
 
     fn solve_factor(&mut self, v: &mut [f64]) {
+        self.solve_factor_columns(v, 1);
+    }
+
+    /// Solves with the factor in place for `columns` right-hand sides stored one after the
+    /// other in `v` (column-major, 6 N rows).
+    fn solve_factor_columns(&mut self, v: &mut [f64], columns: usize) {
         let Some(symbolic) = self.symbolic.as_ref() else {
             return;
         };
-        let n = v.len();
+        let n = v.len() / columns.max(1);
+        if columns > self.solve_columns {
+            self.solve_stack =
+                MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(columns, Par::Seq));
+            self.solve_columns = columns;
+        }
         LltRef::new(symbolic, &self.factor).solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(v, n, 1),
+            MatMut::from_column_major_slice_mut(v, n, columns),
             Par::Seq,
             MemStack::new(&mut self.solve_stack),
         );
@@ -511,29 +539,64 @@ impl Stiffness {
     }
 
     /// Makes the matrix the factored one with the springs of `changes` added (true) or
-    /// removed, at `sim`'s current state, as low-rank terms: one solve per term not already
-    /// there from an earlier call with the same factor. Returns false (and drops the terms)
-    /// when the capacitance matrix is singular; the caller then refactors.
+    /// removed, at `sim`'s current state, as low-rank terms. A term already made with this
+    /// factor (by an earlier call, also one whose change was dropped since: contacts that open
+    /// and close again) is reused; the missing ones are solved for together, one solve with a
+    /// column per term (one pass over the factor instead of one per term). Returns false (and
+    /// drops the terms) when the capacitance matrix is singular; the caller then refactors.
     pub fn correct(&mut self, sim: &Simulation, changes: &[(ContactKey, bool)]) -> bool {
-        let old = std::mem::take(&mut self.terms);
+        let mut old = std::mem::take(&mut self.terms);
         let mut kept: Vec<Term> = Vec::with_capacity(old.len());
         let mut missing = Vec::new();
         for &change in changes {
-            let existing: Vec<&Term> = old.iter().filter(|t| t.change == change).collect();
-            if existing.is_empty() {
+            let before = kept.len();
+            for pool in [&mut old, &mut self.spare] {
+                let mut k = 0;
+                while k < pool.len() {
+                    if pool[k].change == change {
+                        kept.push(pool.remove(k));
+                    } else {
+                        k += 1;
+                    }
+                }
+            }
+            if kept.len() == before {
                 missing.push(change);
-            } else {
-                kept.extend(existing.into_iter().cloned());
             }
         }
-        for change in missing {
-            for (u, s) in self.spring_terms(sim, change) {
-                let mut w = vec![0.0; self.col_ptr.len() - 1];
-                for &(k, a) in &u {
-                    w[k] = a;
+        // Terms of this factor not needed now stay at hand, up to a bound on their memory.
+        self.spare.append(&mut old);
+        let dofs = self.col_ptr.len() - 1;
+        let spare_limit = SPARE_VALUES / dofs.max(1);
+        if self.spare.len() > spare_limit {
+            let excess = self.spare.len() - spare_limit;
+            self.spare.drain(..excess);
+        }
+        let fresh: Vec<((ContactKey, bool), SparseVector, f64)> = missing
+            .into_iter()
+            .flat_map(|change| {
+                self.spring_terms(sim, change)
+                    .into_iter()
+                    .map(move |(u, s)| (change, u, s))
+            })
+            .collect();
+        if !fresh.is_empty() {
+            let m = fresh.len();
+            let mut rhs = vec![0.0; dofs * m];
+            for (c, (_, u, _)) in fresh.iter().enumerate() {
+                for &(k, a) in u {
+                    rhs[dofs * c + k] = a;
                 }
-                self.solve_factor(&mut w);
-                kept.push(Term { change, u, s, w });
+            }
+            self.solve_factor_columns(&mut rhs, m);
+            self.stats.term_solves += m as u64;
+            for ((change, u, s), w) in fresh.into_iter().zip(rhs.chunks_exact(dofs)) {
+                kept.push(Term {
+                    change,
+                    u,
+                    s,
+                    w: w.to_vec(),
+                });
             }
         }
         kept.sort_by_key(|t| t.change);
