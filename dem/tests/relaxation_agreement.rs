@@ -1,8 +1,9 @@
 //! The implicit relaxation against the explicit one on Mono 100 and Mono 1000 under the same
 //! load sequence, at a tight tolerance, by the mechanism-blind measure of
 //! `dem::aggregate::agreement` (docs/dem.md, "Agreement of the two relaxations"): positions
-//! within 1e-3 of the displacement scale on the determined part, the same broken bonds (ids,
-//! modes, steps) at the calibration strength, both converged at every step (xi printed).
+//! within 1e-3 of the displacement scale on the determined part and bond forces within 1e-3
+//! while no bond breaks, the same broken bonds (ids, modes, steps) at the calibration
+//! strength, both converged at every step (xi printed).
 
 use dem::aggregate::agreement::{self, Agreement};
 use dem::BondedAggregate;
@@ -13,9 +14,8 @@ use run_config::{DemConfig, Relaxation};
 /// The issue's bound on position differences, as a fraction of the displacement scale.
 const POSITION_AGREEMENT: f64 = 1e-3;
 
-/// Bound on the largest bond-force difference, as a fraction of the largest bond force (the
-/// measured differences are 2-5 %, docs/dem.md).
-const BOND_FORCE_AGREEMENT: f64 = 0.1;
+/// Bound on the largest bond-force difference, as a fraction of the largest bond force.
+const BOND_FORCE_AGREEMENT: f64 = 1e-3;
 
 /// Calibration strength of the coupled runs' damage results (`strength_scale`).
 const CALIBRATION_STRENGTH: f64 = 1e-3;
@@ -111,60 +111,82 @@ fn both(
     (a, scale, explicit, implicit)
 }
 
-/// Both relaxations converge at every step and break the same bonds (ids, modes, steps);
-/// with `positions`, also the issue's bound on the determined part and the bond forces.
-fn assert_agree(name: &str, tolerance: f64, steps: usize, magnitude: f64, positions: bool) {
+/// Both relaxations converge at every step and break the same bonds (ids, modes, steps), at
+/// least one when `breaks`; without breaks, also positions on the determined part within
+/// [`POSITION_AGREEMENT`] of its displacement and bond forces within [`BOND_FORCE_AGREEMENT`]
+/// of the largest.
+fn assert_agree(name: &str, tolerance: f64, steps: usize, magnitude: f64, breaks: bool) {
     let (a, scale, explicit, implicit) = both(name, tolerance, steps, magnitude, 1.0);
     let n = explicit.agg.particle_count();
-    // Not vacuous: most of the packing is determined, and bonds do break.
+    // Not vacuous: most of the packing is determined, and it moved.
     assert!(a.determined * 10 > 8 * n, "{name}: {a:?}");
-    assert!(
-        !explicit.failures.is_empty(),
-        "{name}: the load should break bonds"
-    );
+    assert!(scale > 0.0);
     assert_eq!(explicit.failures, implicit.failures, "{name}");
     assert!(a.same_bonds);
-    if positions {
-        assert!(
-            a.determined_position_gap <= POSITION_AGREEMENT * scale,
-            "{name}: {a:?}, scale {scale:e} m"
-        );
-        assert!(
-            a.bond_force_gap <= BOND_FORCE_AGREEMENT * a.bond_force_scale,
-            "{name}: {a:?}"
-        );
+    assert_eq!(
+        !explicit.failures.is_empty(),
+        breaks,
+        "{name}: {:?}",
+        explicit.failures
+    );
+    if !breaks {
+        assert_positions_and_forces_agree(name, &a);
     }
+}
+
+fn assert_positions_and_forces_agree(name: &str, a: &Agreement) {
+    assert!(
+        a.determined_position_gap <= POSITION_AGREEMENT * a.displacement_scale,
+        "{name}: {a:?}"
+    );
+    assert!(
+        a.bond_force_gap <= BOND_FORCE_AGREEMENT * a.bond_force_scale,
+        "{name}: {a:?}"
+    );
+}
+
+#[test]
+fn mono100_relaxations_agree_under_loads_that_break_no_bond() {
+    assert_agree("mono100.csv", 1e-6, 3, 1e-6, false);
+}
+
+#[test]
+#[ignore = "open (issue 17): on Mono 1000 the determined part differs by 2.6e-2 of its \
+            displacement and the bond forces by 4e-2 even without breaks (tol 1e-5; at 1e-6 \
+            the same load breaks 2 bonds); not traced; docs/dem.md"]
+fn mono1000_relaxations_agree_under_loads_that_break_no_bond() {
+    assert_agree("mono1000.csv", 1e-5, 3, 3e-7, false);
 }
 
 #[test]
 fn mono100_relaxations_break_the_same_bonds() {
-    assert_agree("mono100.csv", 1e-6, 4, 2e-5, false);
-}
-
-#[test]
-fn mono1000_relaxations_break_the_same_bonds() {
-    assert_agree("mono1000.csv", 1e-5, 3, 1e-6, false);
-}
-
-#[test]
-#[ignore = "open (issue 17): the determined part differs by ~1e-2 of its displacement (Mono 100 \
-            9e-3 at tol 1e-6, Mono 1000 2.2e-2 at 1e-5), independent of the tolerance; docs/dem.md"]
-fn mono100_relaxations_agree_on_the_determined_part() {
     assert_agree("mono100.csv", 1e-6, 4, 2e-5, true);
 }
 
 #[test]
-#[ignore = "open (issue 17): see mono100_relaxations_agree_on_the_determined_part"]
-fn mono1000_relaxations_agree_on_the_determined_part() {
+fn mono1000_relaxations_break_the_same_bonds() {
     assert_agree("mono1000.csv", 1e-5, 3, 1e-6, true);
 }
 
 #[test]
+#[ignore = "open (issue 17): after a bond breaks the two paths reach different equilibria \
+            (~1e-2 of the determined part's displacement, independent of the tolerance: the \
+            frictional contact a bond leaves is history-dependent); docs/dem.md"]
+fn relaxations_agree_on_positions_after_bonds_break() {
+    for (name, tolerance, steps, magnitude) in [
+        ("mono100.csv", 1e-6, 4, 2e-5),
+        ("mono1000.csv", 1e-5, 3, 1e-6),
+    ] {
+        let (a, ..) = both(name, tolerance, steps, magnitude, 1.0);
+        assert_positions_and_forces_agree(name, &a);
+    }
+}
+
+#[test]
 fn the_measure_sees_a_one_percent_load_difference() {
-    // The same comparison with the implicit run's loads 1 % larger: the determined part must
-    // then differ by more than the bound (the comparison can fail: it does on the two
-    // relaxations too, see the ignored tests).
-    let (a, scale, _, _) = both("mono100.csv", 1e-6, 4, 2e-5, 1.01);
+    // The comparison without breaks, the implicit run's loads 1 % larger: the determined
+    // part must then differ by more than the bound (the comparison can fail).
+    let (a, scale, _, _) = both("mono100.csv", 1e-6, 3, 1e-6, 1.01);
     assert!(
         a.determined_position_gap > POSITION_AGREEMENT * scale,
         "{a:?}, scale {scale:e} m"
