@@ -725,6 +725,19 @@ fn compare(args: &[String]) -> anyhow::Result<()> {
         "  over particles with >= 3 intact bonds in both: largest position difference {worst_braced:.3e} m = {:.2e} of the scale (step {worst_braced_step})",
         worst_braced / scale.max(f64::MIN_POSITIVE)
     );
+    // The mechanism-blind measure (dem::aggregate::agreement) on the final states.
+    let a = dem::aggregate::agreement::compare(&aggs[0], &aggs[1], &start);
+    println!(
+        "  final state, determined part ({} particles, the bond core without rolling or spin): largest position difference {:.3e} m = {:.2e} of its displacement {:.3e} m; the other {} moving particles {:.3e} m; bond forces {:.3e} N = {:.2e} of the largest",
+        a.determined,
+        a.determined_position_gap,
+        a.determined_position_gap / a.displacement_scale.max(f64::MIN_POSITIVE),
+        a.displacement_scale,
+        a.mechanism,
+        a.mechanism_position_gap,
+        a.bond_force_gap,
+        a.bond_force_gap / a.bond_force_scale.max(f64::MIN_POSITIVE),
+    );
     let same = failures[0] == failures[1];
     println!("  broken bonds (step, bond, mode) identical: {same}");
     if !same {
