@@ -152,8 +152,9 @@ fn mono100_relaxations_agree_under_loads_that_break_no_bond() {
 
 #[test]
 #[ignore = "open (issue 17): on Mono 1000 the determined part differs by 2.6e-2 of its \
-            displacement and the bond forces by 4e-2 even without breaks (tol 1e-5; at 1e-6 \
-            the same load breaks 2 bonds); not traced; docs/dem.md"]
+            displacement and the bond forces by 4e-2 even without breaks (tol 1e-5); with \
+            friction 0 by 3.7e-4 and 5.2e-3: sliding unbonded contacts make the equilibrium \
+            history-dependent; docs/dem.md"]
 fn mono1000_relaxations_agree_under_loads_that_break_no_bond() {
     assert_agree("mono1000.csv", 1e-5, 3, 3e-7, false);
 }
