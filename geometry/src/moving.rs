@@ -463,15 +463,20 @@ impl MovingTriangulation {
         let cells = &self.triangulation.cells;
         let mut out = Vec::new();
         let mut stack = Vec::new();
-        for &v in moved {
+        // Per cell, 1 + the position in `moved` of the last star that reached it: an O(1)
+        // "seen in this star" test (a linear search of the star was most of the checks).
+        let mut in_star = vec![0u32; cells.len()];
+        let mut seen_here: Vec<u32> = Vec::new();
+        for (tag, &v) in (1u32..).zip(moved) {
             let Some(start) = self.vertex_cell[v as usize] else {
                 continue;
             };
             // Cells around v, through the facets that contain v.
-            let mut seen_here: Vec<u32> = Vec::new();
+            seen_here.clear();
             stack.clear();
             stack.push(start.index() as u32);
             seen_here.push(start.index() as u32);
+            in_star[start.index()] = tag;
             while let Some(c) = stack.pop() {
                 let cell = &cells[c as usize];
                 let Some(i) = cell.vertices.iter().position(|&x| x == v) else {
@@ -482,15 +487,15 @@ impl MovingTriangulation {
                         continue;
                     }
                     if let Some(n) = cell.neighbours[j] {
-                        let n = n.index() as u32;
-                        if !seen_here.contains(&n) {
-                            seen_here.push(n);
-                            stack.push(n);
+                        if in_star[n.index()] != tag {
+                            in_star[n.index()] = tag;
+                            seen_here.push(n.index() as u32);
+                            stack.push(n.index() as u32);
                         }
                     }
                 }
             }
-            for c in seen_here {
+            for &c in &seen_here {
                 if self.stamp[c as usize] != epoch {
                     self.stamp[c as usize] = epoch;
                     out.push(c);

@@ -256,7 +256,9 @@ impl Incidence {
         }
     }
 
-    fn of(&self, particle: usize) -> &[u32] {
+    /// The pairs of `particle`, in pair order, each as `2 * pair + side` (side 1: the
+    /// particle is the pair's j).
+    pub(crate) fn of(&self, particle: usize) -> &[u32] {
         &self.entries[self.start[particle] as usize..self.start[particle + 1] as usize]
     }
 }

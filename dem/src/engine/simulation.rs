@@ -328,18 +328,22 @@ impl Simulation {
     /// without contact and frees those in contact (adding the external force they were not
     /// given this pass).
     fn hold_untouched(&mut self) {
-        let p = &self.particles;
-        let mut touching = vec![false; p.len()];
-        for (pair, w) in self.pairs.iter().zip(&self.work) {
-            let (i, j) = (pair.i as usize, pair.j as usize);
-            let reach = p.radius[i] + p.radius[j] - pair.state.reference_overlap;
-            if w.touching && w.distance < reach {
-                touching[i] = true;
-                touching[j] = true;
+        // Only unbonded particles are decided here, so only their own pairs are looked at
+        // (through the incidence), not every pair of the aggregate: this runs after every
+        // force pass.
+        for i in 0..self.particles.len() {
+            if self.bonds_of[i] != 0 {
+                continue;
             }
-        }
-        for (i, &touches) in touching.iter().enumerate() {
-            if self.bonds_of[i] != 0 || touches != self.particles.held[i] {
+            let p = &self.particles;
+            let touches = self.incidence.of(i).iter().any(|&e| {
+                let k = (e >> 1) as usize;
+                let (pair, w) = (&self.pairs[k], &self.work[k]);
+                let reach = p.radius[pair.i as usize] + p.radius[pair.j as usize]
+                    - pair.state.reference_overlap;
+                w.touching && w.distance < reach
+            });
+            if touches != p.held[i] {
                 continue;
             }
             if touches {

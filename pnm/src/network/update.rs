@@ -399,7 +399,8 @@ impl NetworkUpdater {
                 .map(|&(_, ids)| ctx.pore(ids, &ctx.balls_of(ids)))
                 .collect::<Vec<_>>()
         });
-        let mut throats: Vec<u32> = Vec::new();
+        // Up to four throats per recomputed pore, deduplicated below.
+        let mut throats: Vec<u32> = Vec::with_capacity(4 * jobs.len());
         for (&(p, _), made) in jobs.iter().zip(made.into_iter().flatten()) {
             let Some((mut pore, flat)) = made else {
                 continue;
