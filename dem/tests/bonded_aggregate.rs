@@ -535,6 +535,61 @@ fn in_two_way_mode_an_unbonded_particle_in_contact_moves_under_its_contacts() {
 }
 
 #[test]
+fn in_two_way_mode_only_the_unbonded_particles_in_contact_move() {
+    // The touching column of the test above, plus a third unbonded sphere beside the lower one,
+    // 1e-3 r higher (off the bottom wall) with a gap of about 1e-4 r: near enough to be a pair
+    // of the neighbour list, too far to touch. With release_touching the column moves under its
+    // contacts; the third sphere touches nothing, so it stays held and its load is not applied:
+    // each unbonded particle is decided by its own pairs.
+    let r = 0.18e-3;
+    let column = column(&[r, r]);
+    let bottom = column.spheres()[0].centre;
+    let mut spheres = column.spheres().to_vec();
+    spheres.push(Sphere {
+        centre: [
+            bottom[0] + 2.0 * r * (1.0 + 1e-4),
+            bottom[1],
+            bottom[2] + 1e-3 * r,
+        ],
+        radius: r,
+    });
+    let packing = Packing::new(spheres).unwrap();
+    let cfg = DemConfig {
+        bond_detection_factor: 0.99,
+        ..tight()
+    };
+    let f = 1e-4;
+    let load = [0.0, 0.0, -f, 0.0, 0.0, -f, 0.0, 0.0, -f];
+    let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+    assert_eq!(agg.bond_count(), 0);
+    assert!(
+        agg.interaction_count() >= 2,
+        "the gap pair is in the neighbour list"
+    );
+    agg.release_touching();
+    agg.set_external_forces(&load).unwrap();
+    let out = agg.relax();
+    assert!(out.converged, "{out:?}");
+    assert_eq!(agg.held(), &[false, false, true]);
+    assert_eq!((out.held_particles, out.held_loaded), (1, 1));
+    let bottom_wall = agg
+        .walls()
+        .iter()
+        .find(|w| w.axis == 2 && !w.upper)
+        .unwrap()
+        .force;
+    assert!(
+        (bottom_wall - 2.0 * f).abs() / (2.0 * f) < 1e-3,
+        "the wall carries the column's two loads only: {bottom_wall} N"
+    );
+    assert_eq!(
+        agg.positions()[2],
+        Vector3::from(packing.spheres()[2].centre),
+        "held in place"
+    );
+}
+
+#[test]
 fn one_and_two_threads_give_the_same_bytes() {
     // Mono 37 at the calibration strength under a load that grows step by step and breaks
     // bonds at its static equilibria, with the threads used from the first particle on:

@@ -338,10 +338,15 @@ impl Simulation {
             let p = &self.particles;
             let touches = self.incidence.of(i).iter().any(|&e| {
                 let k = (e >> 1) as usize;
-                let (pair, w) = (&self.pairs[k], &self.work[k]);
-                let reach = p.radius[pair.i as usize] + p.radius[pair.j as usize]
-                    - pair.state.reference_overlap;
-                w.touching && w.distance < reach
+                // The work entry first: most pairs of a rattler do not touch, and their
+                // (larger) interaction is then not loaded.
+                let w = &self.work[k];
+                w.touching && {
+                    let pair = &self.pairs[k];
+                    let reach = p.radius[pair.i as usize] + p.radius[pair.j as usize]
+                        - pair.state.reference_overlap;
+                    w.distance < reach
+                }
             });
             if touches != p.held[i] {
                 continue;
