@@ -70,8 +70,10 @@ pub struct SolverStats {
     /// Bordered solver: restarts whose factor took the nested-dissection order (fewer entries
     /// on the front rows' paths than AMD's); the others took AMD.
     pub dissection_orderings: u64,
-    /// Approximate mode: local relaxations (one gas pore's residual moved to its neighbours).
+    /// Approximate mode: pores of the neighbourhoods solved around the emptied pores, summed.
     pub relaxations: u64,
+    /// Approximate mode: conjugate-gradient iterations of those neighbourhood solves.
+    pub local_iterations: u64,
     /// Approximate mode: exact refreshes of the whole field (conjugate gradients).
     pub refreshes: u64,
     /// Approximate mode: conjugate-gradient iterations of all refreshes.

@@ -5,12 +5,14 @@
 //! It keeps psi on every gas pore and the residual r = b - A psi of the vapour system (module
 //! docs of `diffusion`), matrix-free, and three bounds on what it neglects:
 //!
-//! - **Local relaxation around the change.** When pore k empties its row enters the system with
-//!   psi_k = 0; the only residual is then at k, r_k = the flux its menisci carried (F_k). The
-//!   solve relaxes it like Gauss-Southwell: a gas pore whose |r_i| exceeds tau F_k takes
-//!   psi_i += r_i / A_ii and hands g_ij r_i / A_ii to each gas neighbour j, first in, first out,
-//!   at most `RELAXATION_BUDGET` relaxations per emptied pore. The residual left behind is kept,
-//!   not dropped: it counts in the refresh criterion below.
+//! - **Local correction around the change.** When pore k empties its row enters the system
+//!   with psi_k = 0; the only new residual is then at k, r_k = the flux its menisci carried
+//!   (F_k). The solve removes the residual on the gas pores within `LOCAL_HOPS` throats of k
+//!   (`local`: conjugate gradients on that neighbourhood, the field outside held fixed); what
+//!   crosses the neighbourhood's border is moved onto the pores beside it and kept in r, not
+//!   dropped: it counts in the refresh criterion below. (Most of F_k does cross: in the first
+//!   drying period the boundary layer limits the total rate, so an emptied pore's flux is
+//!   taken over by the menisci of the whole front, a global and smooth change.)
 //! - **Rates within the tolerance.** Every psi change is folded into the exact rate of the
 //!   clusters beside it (E_c = sum over c's menisci of g psi_j); the dryer is only handed a rate
 //!   that moved by more than tau of the rate it has, or of a cluster whose menisci changed
@@ -18,18 +20,22 @@
 //!   within tau of the one the field gives.
 //! - **Exact refresh.** The residual flux left behind, sum |r_i|, bounds the error of the total
 //!   rate (the field's error A^-1 r reaches the menisci with probabilities at most 1). When it
-//!   exceeds tau times the total rate, conjugate gradients solve A e = r on the whole gas region
-//!   (`refresh`) until sum |r| is a tenth of that trigger, psi += e, r is recomputed from scratch
-//!   and every rate is recomputed by a pass over the throats. With tau = 0 the field is refreshed after every emptied pore: the exact
-//!   result, at the cost of a global solve per step.
+//!   exceeds tau times the total rate, conjugate gradients preconditioned by an aggregation
+//!   multigrid V-cycle (`refresh`, `multigrid`: 5-15 iterations where diagonal scaling took
+//!   150-200) solve A e = r on the whole gas region until sum |r| is a tenth of that trigger,
+//!   psi += e, r is recomputed from scratch and every rate is recomputed by a pass over the
+//!   throats. With tau = 0 the field is refreshed after every emptied pore: the exact result,
+//!   at the cost of a global solve per step.
 //!
-//! Free of I/O and logging; deterministic (one queue order, sequential sums).
+//! Free of I/O and logging; deterministic (breadth-first neighbourhoods, sequential sums).
 
+mod local;
+mod multigrid;
 mod refresh;
 
 use super::{rates_by_throat_pass, DiffusionError, SolverStats, VapourNetwork, VapourSolver};
 use crate::drying::clusters::{ClusterId, Clusters};
-use std::collections::VecDeque;
+use local::Neighbourhood;
 
 /// Relative residual (2-norm) at which a refresh stops in any case, of the residual it starts
 /// from (the exact limit, tolerance 0); what it leaves is kept in r either way.
@@ -41,10 +47,15 @@ const REFRESH_RELATIVE_RESIDUAL: f64 = 1e-13;
 /// solve).
 const REFRESH_TARGET: f64 = 0.1;
 
-/// Relaxations per solve at most: the local work around an emptied pore stays bounded whatever
-/// the network; what is left is relaxed by the next solves or a refresh (measured on Mono 1000:
-/// an unbounded relaxation to tau F_k took 1e5 relaxations per step for a third fewer refreshes).
-const RELAXATION_BUDGET: usize = 64;
+/// Radius, in throats, of the neighbourhood solved around an emptied pore. Measured on Mono
+/// 1000 (tolerance 1e-3): the share of the emptied pore's flux that crosses the border is 0.70
+/// at 1 throat, 0.56 at 3, 0.40 at 6, 0.20 at 12, 0.07 at 24; 6 was the fastest on Mono 1000
+/// and Mono 1600 (a wider one costs more per step than its fewer refreshes save).
+const LOCAL_HOPS: usize = 6;
+
+/// Pores of that neighbourhood at most: the local work per step stays bounded whatever the
+/// network (a 6-throat neighbourhood had 66-68 gas pores on average on Mono 1000 and 1600).
+const LOCAL_PORES: usize = 1000;
 
 /// The approximate strategy (module docs).
 pub(super) struct Approximate {
@@ -60,10 +71,10 @@ pub(super) struct Approximate {
     residual_mass: f64,
     /// A_ii = sum of the conductances of pore i's throats.
     diagonal: Vec<f64>,
-    queue: VecDeque<u32>,
-    queued: Vec<bool>,
-    /// Relaxation threshold of the current solve: tau F_k.
-    threshold: f64,
+    /// The neighbourhood of the last emptied pore and its solve.
+    local: Neighbourhood,
+    /// The pore emptied since the last solve, whose neighbourhood the next solve corrects.
+    emptied: Option<usize>,
     /// psi changes not yet folded into the cluster rates, per pore, and the pores that have one.
     psi_change: Vec<f64>,
     changed_pores: Vec<u32>,
@@ -104,9 +115,8 @@ impl Approximate {
             residual: vec![0.0; n],
             residual_mass: 0.0,
             diagonal,
-            queue: VecDeque::new(),
-            queued: vec![false; n],
-            threshold: 0.0,
+            local: Neighbourhood::new(n),
+            emptied: None,
             psi_change: vec![0.0; n],
             changed_pores: Vec::new(),
             field_rate: Vec::new(),
@@ -154,47 +164,76 @@ impl Approximate {
         self.residual[i] = r;
     }
 
-    /// Relaxes the queued residuals above the threshold (module docs).
-    fn relax(&mut self, net: &VapourNetwork) {
-        for _ in 0..RELAXATION_BUDGET {
-            let Some(p) = self.queue.pop_front() else {
+    /// Solves the residual away on the neighbourhood of `pore` (module docs): the gas pores
+    /// within `LOCAL_HOPS` throats of it (at most `LOCAL_PORES`), the field outside held fixed;
+    /// what crosses the neighbourhood's border stays in r.
+    fn solve_locally(&mut self, net: &VapourNetwork, pore: usize) {
+        let ball = &mut self.local.pores;
+        ball.clear();
+        ball.push(pore as u32);
+        self.local.index[pore] = Some(0);
+        let mut layer = 0..1;
+        for _ in 0..LOCAL_HOPS {
+            for i in layer.clone() {
+                let p = ball[i] as usize;
+                for &(_, q) in net.adjacency.neighbours(p) {
+                    let q = q as usize;
+                    if self.gas[q] && self.local.index[q].is_none() && ball.len() < LOCAL_PORES {
+                        self.local.index[q] = Some(ball.len() as u32);
+                        ball.push(q as u32);
+                    }
+                }
+            }
+            layer = layer.end..ball.len();
+            if layer.is_empty() {
                 break;
-            };
-            let p = p as usize;
-            self.queued[p] = false;
-            let r = self.residual[p];
-            if r.abs() <= self.threshold {
+            }
+        }
+        let iterations = self.local.solve(net, &self.diagonal, &self.residual);
+        self.stats.relaxations += self.local.pores.len() as u64;
+        self.stats.local_iterations += iterations as u64;
+        // psi += e on the neighbourhood; r recomputed there, moved onto the pores beside it.
+        for i in 0..self.local.pores.len() {
+            let p = self.local.pores[i] as usize;
+            let e = self.local.correction[i];
+            if e == 0.0 {
                 continue;
             }
-            let d = r / self.diagonal[p];
-            self.psi[p] += d;
-            self.set_residual(p, 0.0);
+            self.psi[p] += e;
             if self.psi_change[p] == 0.0 {
                 self.changed_pores.push(p as u32);
             }
-            self.psi_change[p] += d;
-            self.stats.relaxations += 1;
+            self.psi_change[p] += e;
             for &(t, q) in net.adjacency.neighbours(p) {
                 let q = q as usize;
-                if !self.gas[q] {
-                    continue;
-                }
-                let r = self.residual[q] + net.conductance[t as usize] * d;
-                self.set_residual(q, r);
-                if r.abs() > self.threshold && !self.queued[q] {
-                    self.queued[q] = true;
-                    self.queue.push_back(q as u32);
+                if self.gas[q] && self.local.index[q].is_none() {
+                    let r = self.residual[q] + net.conductance[t as usize] * e;
+                    self.set_residual(q, r);
                 }
             }
         }
+        for i in 0..self.local.pores.len() {
+            let p = self.local.pores[i] as usize;
+            let r = self.exact_residual(net, p);
+            self.set_residual(p, r);
+        }
+        for &p in &self.local.pores {
+            self.local.index[p as usize] = None;
+        }
+    }
+
+    /// r_p = b_p - A_p psi from the field (psi holds psi_inf at ambient pores, 0 at liquid ones).
+    fn exact_residual(&self, net: &VapourNetwork, p: usize) -> f64 {
+        let mut r = -self.diagonal[p] * self.psi[p];
+        for &(t, q) in net.adjacency.neighbours(p) {
+            r += net.conductance[t as usize] * self.psi[q as usize];
+        }
+        r
     }
 
     /// Solves A e = r on the whole gas region, psi += e, and recomputes r and its mass from
     /// scratch (module docs).
     fn refresh(&mut self, net: &VapourNetwork) {
-        for p in self.queue.drain(..) {
-            self.queued[p as usize] = false;
-        }
         let iterations = refresh::correct(
             net,
             &self.gas,
@@ -247,24 +286,20 @@ impl VapourSolver for Approximate {
         // r_k = b_k - A_k psi with psi_k = 0: the flux the pore's menisci carried.
         let r = self.meniscus_flux(net, pore);
         self.set_residual(pore, r);
-        self.threshold = self.tolerance * r.abs();
-        // The relaxation works around this change only: what an earlier one left queued stays
-        // in r (and in the refresh criterion).
-        for p in self.queue.drain(..) {
-            self.queued[p as usize] = false;
-        }
-        self.queued[pore] = true;
-        self.queue.push_back(pore as u32);
+        self.emptied = Some(pore);
     }
 
     fn solve(&mut self, net: &VapourNetwork) -> Result<(), DiffusionError> {
         self.stats.solves += 1;
         if self.refresh_next || self.tolerance == 0.0 {
             self.refresh_next = false;
+            self.emptied = None;
             self.refresh(net);
             return Ok(());
         }
-        self.relax(net);
+        if let Some(pore) = self.emptied.take() {
+            self.solve_locally(net, pore);
+        }
         if self.residual_mass > self.tolerance * self.used_total {
             self.refresh(net);
         }

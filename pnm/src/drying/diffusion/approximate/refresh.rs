@@ -1,8 +1,10 @@
 //! The exact refresh of the approximate strategy: the correction e of A e = r on every gas pore
-//! by conjugate gradients with the diagonal as preconditioner, matrix-free except for one
-//! compact copy of the gas rows' throats per refresh (no factor: at 1e6 pores a Cholesky factor
-//! of the gas region would take gigabytes).
+//! by conjugate gradients preconditioned by one aggregation-multigrid V-cycle (`multigrid`),
+//! on one compact copy of the gas rows' throats per refresh and the hierarchy built from it
+//! (no factor: at 1e6 pores a Cholesky factor of the gas region would take gigabytes; the
+//! hierarchy is about 1.3 copies of the rows).
 
+use super::multigrid::{Hierarchy, Matrix};
 use crate::drying::diffusion::VapourNetwork;
 
 /// Conjugate-gradient iterations allowed per refresh: this many, or one per gas row if there
@@ -47,19 +49,17 @@ pub(super) fn correct(
         start.push(column.len());
     }
     let d: Vec<f64> = rows.iter().map(|&p| diagonal[p]).collect();
-    let apply = |x: &[f64], y: &mut [f64]| {
-        for i in 0..n {
-            let mut s = d[i] * x[i];
-            for k in start[i]..start[i + 1] {
-                s -= value[k] * x[column[k] as usize];
-            }
-            y[i] = s;
-        }
-    };
+    let mut hierarchy = Hierarchy::new(Matrix {
+        start,
+        column,
+        value,
+        d,
+    });
     let mut r: Vec<f64> = rows.iter().map(|&p| residual[p]).collect();
     let target = relative * dot(&r, &r).sqrt();
     let mut e = vec![0.0; n];
-    let mut z: Vec<f64> = r.iter().zip(&d).map(|(r, d)| r / d).collect();
+    let mut z = vec![0.0; n];
+    hierarchy.apply(&r, &mut z);
     let mut dir = z.clone();
     let mut rz = dot(&r, &z);
     let mut ad = vec![0.0; n];
@@ -69,7 +69,7 @@ pub(super) fn correct(
         && dot(&r, &r).sqrt() > target
         && r.iter().map(|x| x.abs()).sum::<f64>() > flux_target
     {
-        apply(&dir, &mut ad);
+        hierarchy.matrix().apply(&dir, &mut ad);
         let curvature = dot(&dir, &ad);
         if curvature <= 0.0 || !curvature.is_finite() {
             break;
@@ -79,9 +79,7 @@ pub(super) fn correct(
             e[i] += alpha * dir[i];
             r[i] -= alpha * ad[i];
         }
-        for i in 0..n {
-            z[i] = r[i] / d[i];
-        }
+        hierarchy.apply(&r, &mut z);
         let rz_next = dot(&r, &z);
         let beta = rz_next / rz;
         rz = rz_next;
