@@ -66,7 +66,7 @@ impl DryingMode {
 }
 
 /// Default of [`DryingConfig::tolerance`] (chosen from the error table of docs/drying.md).
-pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+pub const DEFAULT_TOLERANCE: f64 = 3e-3;
 
 /// Most saturation-profile slices: far more than a network has pores across its height (a
 /// slice without pores is dropped), and the slicing costs slices x pores, so a larger value is
@@ -120,13 +120,11 @@ pub struct DryingConfig {
     #[serde(skip_serializing_if = "DryingMode::is_exact")]
     pub mode: DryingMode,
     /// `approximate` mode: relative tolerance, in [0, 1). A cluster keeps its rate until it
-    /// would change by more than this fraction; the local relaxation around an emptied pore
-    /// (at most 64 relaxations) stops where its residual flux falls below this fraction of the
-    /// flux the pore carried; an
-    /// exact refresh of the whole field runs when the residual flux left behind exceeds this
-    /// fraction of the total rate. 0 refreshes after every pore: the exact result, slowly.
-    /// Default 1e-3 (drying time within 0.5 % and S(t) within 0.01 of `exact` on the
-    /// networks of docs/drying.md). Ignored in `exact` mode.
+    /// would change by more than this fraction; after the local correction around an emptied
+    /// pore, an exact refresh of the whole field runs when the residual flux left behind
+    /// exceeds this fraction of the total rate. 0 refreshes after every pore: the exact
+    /// result, slowly. Default 3e-3 (drying time within 0.15 % and S(t) within 0.001 of
+    /// `exact` on the four networks of docs/drying.md). Ignored in `exact` mode.
     #[serde(skip_serializing_if = "is_default_tolerance")]
     pub tolerance: f64,
 }

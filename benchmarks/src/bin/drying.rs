@@ -2,7 +2,11 @@
 //! with a boundary-layer slab, and cost per step vs network size, for both linear solvers.
 //!
 //! `cargo run --release -p benchmarks --bin drying -- [--sizes 10,21,30,40 | none]
-//! [--network DIR]... [--max-steps N] [--solvers bordered,direct] [--border-size M]`
+//! [--network DIR]... [--max-steps N] [--solvers bordered,direct,approximate] [--border-size M]
+//! [--tolerance T]`
+//!
+//! `approximate` is `[drying] mode = "approximate"` with `tolerance` T (default: the config's
+//! default); the other two are the exact mode's linear solvers.
 //!
 //! `--network DIR` (repeatable) adds a real network: `DIR/network.bin` as written by
 //! `pnm-proc network`, adapted with `DryingNetwork::from_pore_network`. `--border-size 1000000`
@@ -22,13 +26,21 @@
 
 use anyhow::{bail, Context, Result};
 use pnm::drying::{Dryer, Region};
-use run_config::{DryingConfig, LinearSolver};
+use run_config::{DryingConfig, DryingMode, LinearSolver};
 use std::time::Instant;
+
+/// A solver row: an exact linear solver or the approximate mode.
+#[derive(Clone, Copy)]
+enum Solver {
+    Exact(LinearSolver),
+    Approximate,
+}
 
 struct Args {
     sizes: Vec<usize>,
     max_steps: Option<usize>,
-    solvers: Vec<LinearSolver>,
+    solvers: Vec<Solver>,
+    tolerance: Option<f64>,
     border_size: Option<usize>,
     networks: Vec<String>,
 }
@@ -37,7 +49,11 @@ fn parse_args() -> Result<Args> {
     let mut args = Args {
         sizes: vec![10, 15, 21],
         max_steps: None,
-        solvers: vec![LinearSolver::Bordered, LinearSolver::Direct],
+        solvers: vec![
+            Solver::Exact(LinearSolver::Bordered),
+            Solver::Exact(LinearSolver::Direct),
+        ],
+        tolerance: None,
         border_size: None,
         networks: Vec::new(),
     };
@@ -52,6 +68,7 @@ fn parse_args() -> Result<Args> {
                     .map(|s| s.trim().parse().context("--sizes: integers"))
                     .collect::<Result<_>>()?
             }
+            "--tolerance" => args.tolerance = Some(value()?.parse().context("--tolerance")?),
             "--border-size" => args.border_size = Some(value()?.parse().context("--border-size")?),
             "--network" => args.networks.push(value()?),
             "--max-steps" => args.max_steps = Some(value()?.parse().context("--max-steps")?),
@@ -59,9 +76,12 @@ fn parse_args() -> Result<Args> {
                 args.solvers = value()?
                     .split(',')
                     .map(|s| match s.trim() {
-                        "bordered" => Ok(LinearSolver::Bordered),
-                        "direct" => Ok(LinearSolver::Direct),
-                        other => bail!("--solvers: unknown {other:?} (bordered, direct)"),
+                        "bordered" => Ok(Solver::Exact(LinearSolver::Bordered)),
+                        "direct" => Ok(Solver::Exact(LinearSolver::Direct)),
+                        "approximate" => Ok(Solver::Approximate),
+                        other => {
+                            bail!("--solvers: unknown {other:?} (bordered, direct, approximate)")
+                        }
                     })
                     .collect::<Result<_>>()?
             }
@@ -74,7 +94,7 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "n",
         "pores",
         "main",
@@ -93,6 +113,7 @@ fn main() -> Result<()> {
         "cols/st",
         "prefetch%",
         "clust/st",
+        "refresh",
         "dry_h"
     );
     let cases = benchmarks::drying_cases(&args.sizes, &args.networks)?;
@@ -104,10 +125,16 @@ fn main() -> Result<()> {
             .filter(|p| p.region == Region::Main)
             .count();
         for &solver in &args.solvers {
-            let mut cfg = DryingConfig {
-                linear_solver: solver,
-                ..DryingConfig::default()
-            };
+            let mut cfg = DryingConfig::default();
+            match solver {
+                Solver::Exact(linear) => cfg.linear_solver = linear,
+                Solver::Approximate => {
+                    cfg.mode = DryingMode::Approximate;
+                    if let Some(t) = args.tolerance {
+                        cfg.tolerance = t;
+                    }
+                }
+            }
             if let Some(m) = args.border_size {
                 cfg.border_size = m;
             }
@@ -138,15 +165,16 @@ fn main() -> Result<()> {
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9}",
+                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9} {:>9}",
                 n,
                 pores,
                 main,
                 stats.factor_nnz,
                 steps,
                 match solver {
-                    LinearSolver::Direct => "direct",
-                    LinearSolver::Bordered => "border",
+                    Solver::Exact(LinearSolver::Direct) => "direct",
+                    Solver::Exact(LinearSolver::Bordered) => "border",
+                    Solver::Approximate => "approx",
                 },
                 setup,
                 total,
@@ -160,6 +188,7 @@ fn main() -> Result<()> {
                 stats.batch_columns as f64 / steps.max(1) as f64,
                 100.0 * stats.prefetched_columns as f64 / steps.max(1) as f64,
                 cluster_steps as f64 / steps.max(1) as f64,
+                stats.refreshes,
                 if dryer.is_dry() {
                     format!("{:.2}", dryer.time() / 3600.0)
                 } else {

@@ -36,6 +36,7 @@ mod refresh;
 use super::{rates_by_throat_pass, DiffusionError, SolverStats, VapourNetwork, VapourSolver};
 use crate::drying::clusters::{ClusterId, Clusters};
 use local::Neighbourhood;
+use refresh::GasSystem;
 
 /// Relative residual (2-norm) at which a refresh stops in any case, of the residual it starts
 /// from (the exact limit, tolerance 0); what it leaves is kept in r either way.
@@ -234,10 +235,7 @@ impl Approximate {
     /// Solves A e = r on the whole gas region, psi += e, and recomputes r and its mass from
     /// scratch (module docs).
     fn refresh(&mut self, net: &VapourNetwork) {
-        let iterations = refresh::correct(
-            net,
-            &self.gas,
-            &self.diagonal,
+        let iterations = GasSystem::new(net, &self.gas, &self.diagonal).correct(
             &self.residual,
             &mut self.psi,
             REFRESH_RELATIVE_RESIDUAL,

@@ -11,87 +11,99 @@ use crate::drying::diffusion::VapourNetwork;
 /// are more (in exact arithmetic CG ends within one iteration per row).
 const MIN_ITERATION_CAP: usize = 1000;
 
-/// Adds to `psi` the correction e with A e = `residual` on the gas pores (`gas`), A_ii =
-/// `diagonal`, A_ij = -g_ij between gas pores; stops when the residual of the correction is
-/// below `relative` of `residual` (2-norm), or its sum of |r| below `flux_target`, or at the
-/// iteration cap. Returns the iterations.
-pub(super) fn correct(
-    net: &VapourNetwork,
-    gas: &[bool],
-    diagonal: &[f64],
-    residual: &[f64],
-    psi: &mut [f64],
-    relative: f64,
-    flux_target: f64,
-) -> usize {
-    let rows: Vec<usize> = (0..gas.len()).filter(|&p| gas[p]).collect();
-    let n = rows.len();
-    if n == 0 {
-        return 0;
-    }
-    let mut index = vec![u32::MAX; gas.len()];
-    for (i, &p) in rows.iter().enumerate() {
-        index[p] = i as u32;
-    }
-    // The off-diagonal entries of the gas rows, row by row.
-    let mut start = Vec::with_capacity(n + 1);
-    let mut column: Vec<u32> = Vec::new();
-    let mut value: Vec<f64> = Vec::new();
-    start.push(0);
-    for &p in &rows {
-        for &(t, q) in net.adjacency.neighbours(p) {
-            let j = index[q as usize];
-            if j != u32::MAX {
-                column.push(j);
-                value.push(net.conductance[t as usize]);
+/// The gas rows of one refresh: their pores, the compact copy of their throats and the
+/// multigrid hierarchy built on it.
+pub(super) struct GasSystem {
+    rows: Vec<usize>,
+    hierarchy: Hierarchy,
+}
+
+impl GasSystem {
+    /// The system on the gas pores (`gas`), A_ii = `diagonal`, A_ij = -g_ij between gas pores.
+    pub(super) fn new(net: &VapourNetwork, gas: &[bool], diagonal: &[f64]) -> Self {
+        let rows: Vec<usize> = (0..gas.len()).filter(|&p| gas[p]).collect();
+        let mut index = vec![u32::MAX; gas.len()];
+        for (i, &p) in rows.iter().enumerate() {
+            index[p] = i as u32;
+        }
+        // The off-diagonal entries of the gas rows, row by row.
+        let mut start = Vec::with_capacity(rows.len() + 1);
+        let mut column: Vec<u32> = Vec::new();
+        let mut value: Vec<f64> = Vec::new();
+        start.push(0);
+        for &p in &rows {
+            for &(t, q) in net.adjacency.neighbours(p) {
+                let j = index[q as usize];
+                if j != u32::MAX {
+                    column.push(j);
+                    value.push(net.conductance[t as usize]);
+                }
             }
+            start.push(column.len());
         }
-        start.push(column.len());
+        let d: Vec<f64> = rows.iter().map(|&p| diagonal[p]).collect();
+        let hierarchy = Hierarchy::new(Matrix {
+            start,
+            column,
+            value,
+            d,
+        });
+        Self { rows, hierarchy }
     }
-    let d: Vec<f64> = rows.iter().map(|&p| diagonal[p]).collect();
-    let mut hierarchy = Hierarchy::new(Matrix {
-        start,
-        column,
-        value,
-        d,
-    });
-    let mut r: Vec<f64> = rows.iter().map(|&p| residual[p]).collect();
-    let target = relative * dot(&r, &r).sqrt();
-    let mut e = vec![0.0; n];
-    let mut z = vec![0.0; n];
-    hierarchy.apply(&r, &mut z);
-    let mut dir = z.clone();
-    let mut rz = dot(&r, &z);
-    let mut ad = vec![0.0; n];
-    let cap = n.max(MIN_ITERATION_CAP);
-    let mut iterations = 0;
-    while iterations < cap
-        && dot(&r, &r).sqrt() > target
-        && r.iter().map(|x| x.abs()).sum::<f64>() > flux_target
-    {
-        hierarchy.matrix().apply(&dir, &mut ad);
-        let curvature = dot(&dir, &ad);
-        if curvature <= 0.0 || !curvature.is_finite() {
-            break;
+
+    /// Adds to `x` (per pore) the correction e with A e = `residual` (per pore, read on the
+    /// gas rows); stops when the residual of the correction is below `relative` of `residual`
+    /// (2-norm), or its sum of |r| below `flux_target`, or at the iteration cap. Returns the
+    /// iterations.
+    pub(super) fn correct(
+        &mut self,
+        residual: &[f64],
+        x: &mut [f64],
+        relative: f64,
+        flux_target: f64,
+    ) -> usize {
+        let n = self.rows.len();
+        if n == 0 {
+            return 0;
         }
-        let alpha = rz / curvature;
-        for i in 0..n {
-            e[i] += alpha * dir[i];
-            r[i] -= alpha * ad[i];
+        let mut r: Vec<f64> = self.rows.iter().map(|&p| residual[p]).collect();
+        let target = relative * dot(&r, &r).sqrt();
+        let mut e = vec![0.0; n];
+        let mut z = vec![0.0; n];
+        self.hierarchy.apply(&r, &mut z);
+        let mut dir = z.clone();
+        let mut rz = dot(&r, &z);
+        let mut ad = vec![0.0; n];
+        let cap = n.max(MIN_ITERATION_CAP);
+        let mut iterations = 0;
+        while iterations < cap
+            && dot(&r, &r).sqrt() > target
+            && r.iter().map(|x| x.abs()).sum::<f64>() > flux_target
+        {
+            self.hierarchy.matrix().apply(&dir, &mut ad);
+            let curvature = dot(&dir, &ad);
+            if curvature <= 0.0 || !curvature.is_finite() {
+                break;
+            }
+            let alpha = rz / curvature;
+            for i in 0..n {
+                e[i] += alpha * dir[i];
+                r[i] -= alpha * ad[i];
+            }
+            self.hierarchy.apply(&r, &mut z);
+            let rz_next = dot(&r, &z);
+            let beta = rz_next / rz;
+            rz = rz_next;
+            for i in 0..n {
+                dir[i] = z[i] + beta * dir[i];
+            }
+            iterations += 1;
         }
-        hierarchy.apply(&r, &mut z);
-        let rz_next = dot(&r, &z);
-        let beta = rz_next / rz;
-        rz = rz_next;
-        for i in 0..n {
-            dir[i] = z[i] + beta * dir[i];
+        for (&p, &ei) in self.rows.iter().zip(&e) {
+            x[p] += ei;
         }
-        iterations += 1;
+        iterations
     }
-    for (&p, &ei) in rows.iter().zip(&e) {
-        psi[p] += ei;
-    }
-    iterations
 }
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
