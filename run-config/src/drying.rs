@@ -55,7 +55,8 @@ pub enum DryingMode {
     /// Opt-in, for large networks: the vapour field is relaxed locally around each emptied pore,
     /// a cluster keeps its rate until it would change by more than `tolerance`, and an exact
     /// refresh of the whole field bounds the drift. The result agrees with `exact` to within
-    /// what `tolerance` allows; at thesis sizes it is slower than `exact` (docs/drying.md).
+    /// what `tolerance` allows; up to 1e5 pores it is slower than `exact` at the default
+    /// tolerance (docs/drying.md).
     Approximate,
 }
 
@@ -123,7 +124,7 @@ pub struct DryingConfig {
     /// would change by more than this fraction; after the local correction around an emptied
     /// pore, an exact refresh of the whole field runs when the residual flux left behind
     /// exceeds this fraction of the total rate. 0 refreshes after every pore: the exact
-    /// result, slowly. Default 3e-3 (drying time within 0.15 % and S(t) within 0.001 of
+    /// result, slowly. Default 3e-3 (drying time within 0.13 % and S(t) within 0.001 of
     /// `exact` on the four networks of docs/drying.md). Ignored in `exact` mode.
     #[serde(skip_serializing_if = "is_default_tolerance")]
     pub tolerance: f64,
