@@ -16,10 +16,11 @@
 //!   earlier matrix, borders it with the pores emptied since (Schur complement), solves only the
 //!   few rows the cluster rates read and keeps those rates up to date incrementally; bit for bit
 //!   the same results whatever its restart points and column batches.
-//! - `approximate/` (`[drying] mode = "approximate"`, not an exact strategy): relaxes the field
-//!   locally around each emptied pore, reports only the cluster rates that moved by more than
+//! - `approximate/` (`[drying] mode = "approximate"`, not an exact strategy): corrects the field
+//!   on a neighbourhood of each emptied pore, reports only the cluster rates that moved by more than
 //!   the tolerance, and refreshes the whole field exactly when the residual it left behind grows
-//!   too large. Matrix-free: it never builds [`VapourSystem`].
+//!   too large (multigrid-preconditioned conjugate gradients). It never builds
+//!   [`VapourSystem`].
 //!
 //! Free of I/O and logging.
 
