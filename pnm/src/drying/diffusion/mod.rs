@@ -16,10 +16,11 @@
 //!   earlier matrix, borders it with the pores emptied since (Schur complement), solves only the
 //!   few rows the cluster rates read and keeps those rates up to date incrementally; bit for bit
 //!   the same results whatever its restart points and column batches.
-//! - `approximate/` (`[drying] mode = "approximate"`, not an exact strategy): relaxes the field
-//!   locally around each emptied pore, reports only the cluster rates that moved by more than
+//! - `approximate/` (`[drying] mode = "approximate"`, not an exact strategy): corrects the field
+//!   on a neighbourhood of each emptied pore, reports only the cluster rates that moved by more than
 //!   the tolerance, and refreshes the whole field exactly when the residual it left behind grows
-//!   too large. Matrix-free: it never builds [`VapourSystem`].
+//!   too large (multigrid-preconditioned conjugate gradients). It never builds
+//!   [`VapourSystem`].
 //!
 //! Free of I/O and logging.
 
@@ -70,8 +71,10 @@ pub struct SolverStats {
     /// Bordered solver: restarts whose factor took the nested-dissection order (fewer entries
     /// on the front rows' paths than AMD's); the others took AMD.
     pub dissection_orderings: u64,
-    /// Approximate mode: local relaxations (one gas pore's residual moved to its neighbours).
+    /// Approximate mode: pores of the neighbourhoods solved around the emptied pores, summed.
     pub relaxations: u64,
+    /// Approximate mode: conjugate-gradient iterations of those neighbourhood solves.
+    pub local_iterations: u64,
     /// Approximate mode: exact refreshes of the whole field (conjugate gradients).
     pub refreshes: u64,
     /// Approximate mode: conjugate-gradient iterations of all refreshes.
