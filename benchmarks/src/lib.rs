@@ -3,6 +3,8 @@
 
 #![deny(missing_docs)]
 
+pub mod thesis;
+
 use pnm::drying::synthetic::{lattice, LatticeSpec};
 use pnm::drying::DryingNetwork;
 use std::path::Path;

@@ -10,75 +10,15 @@
 //! `[network]` section of that config (as the runs did) and prints, as markdown, mean ± sample SD
 //! over the seeds of: the main network's pores and throats and its porosities (Tab. 4.5), and
 //! the mean, SD and COV of the pore, entry and mass-transfer radii (Tab. 4.9). The thesis
-//! numbers are transcribed from `shared/spec/thesis.md`; they are reference data to compare
-//! with, not results. Reports, asserts nothing.
+//! numbers are [`benchmarks::thesis`]'s. Reports, asserts nothing.
 
 use anyhow::{Context, Result};
+use benchmarks::thesis;
 use pnm::network::{NetworkStatistics, PoreNetwork};
 use protocol::packing::Packing;
 use run_config::RunConfig;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// Thesis Tab. 4.5 of one aggregate: main-network pores, throats, porosity, mean particle
-/// radius (mm).
-type Table45 = (u64, u64, f64, f64);
-
-/// Thesis Tab. 4.5 of `case`.
-fn thesis_table_4_5(case: &str) -> Option<Table45> {
-    Some(match case {
-        "mono37" => (164, 312, 0.445, 0.501),
-        "mono100" => (498, 971, 0.437, 0.364),
-        "mono200" => (1016, 2001, 0.411, 0.298),
-        "mono500" => (2719, 5387, 0.403, 0.222),
-        "mono1000" => (5539, 11001, 0.391, 0.178),
-        "bi860" => (4328, 8627, 0.408, 0.123),
-        "bi1047" => (5640, 11193, 0.389, 0.166),
-        "mono1600" => (8938, 17771, 0.381, 0.409),
-        "poly1449" => (8007, 15919, 0.379, 0.409),
-        "poly1164" => (6234, 12402, 0.365, 0.415),
-        _ => return None,
-    })
-}
-
-/// Thesis Tab. 4.9 (mm, mm, %): pore radius, entry radius, mass-transfer radius, each (mean,
-/// SD, COV); the five small monodisperse aggregates only.
-fn thesis_table_4_9(case: &str) -> Option<[(f64, f64, f64); 3]> {
-    Some(match case {
-        "mono37" => [
-            (0.2805, 0.0585, 20.85),
-            (0.1756, 0.0775, 44.15),
-            (0.4183, 0.0430, 10.28),
-        ],
-        "mono100" => [
-            (0.1944, 0.0403, 20.75),
-            (0.1278, 0.0623, 48.76),
-            (0.3037, 0.0291, 9.58),
-        ],
-        "mono200" => [
-            (0.1512, 0.0301, 19.91),
-            (0.0865, 0.0454, 52.43),
-            (0.2430, 0.0203, 8.36),
-        ],
-        "mono500" => [
-            (0.1089, 0.0204, 18.77),
-            (0.0651, 0.0344, 52.85),
-            (0.1807, 0.0145, 8.00),
-        ],
-        "mono1000" => [
-            (0.0856, 0.0147, 17.17),
-            (0.0493, 0.0263, 53.24),
-            (0.1372, 0.0049, 3.54),
-        ],
-        _ => return None,
-    })
-}
-
-/// Cases in the order of the thesis tables; others follow by name.
-const ORDER: [&str; 10] = [
-    "mono37", "mono100", "mono200", "mono500", "mono1000", "bi860", "bi1047", "mono1600",
-    "poly1449", "poly1164",
-];
 
 /// One seed's packing and network.
 struct SeedNetwork {
@@ -187,7 +127,10 @@ fn main() -> Result<()> {
     names.sort_by_key(|n| {
         let base = n.split(' ').next().unwrap_or(n);
         (
-            ORDER.iter().position(|c| *c == base).unwrap_or(ORDER.len()),
+            thesis::CASES
+                .iter()
+                .position(|c| *c == base)
+                .unwrap_or(thesis::CASES.len()),
             (*n).clone(),
         )
     });
@@ -200,8 +143,8 @@ fn main() -> Result<()> {
     for n in &names {
         let seeds = seeds_of(n);
         let base = n.split(' ').next().unwrap_or(n);
-        let thesis = thesis_table_4_5(base);
-        let t = |f: &dyn Fn(&Table45) -> String| {
+        let thesis = thesis::table_4_5(base);
+        let t = |f: &dyn Fn(&thesis::Table45) -> String| {
             thesis
                 .as_ref()
                 .map_or(String::new(), |t| format!(" ({})", f(t)))
@@ -233,7 +176,7 @@ fn main() -> Result<()> {
     for n in &names {
         let seeds = seeds_of(n);
         let base = n.split(' ').next().unwrap_or(n);
-        let thesis = thesis_table_4_9(base);
+        let thesis = thesis::table_4_9(base);
         let cell = |k: usize, of: fn(&NetworkStatistics) -> &pnm::network::Summary| {
             let (m, sm) = mean_sd(
                 &seeds

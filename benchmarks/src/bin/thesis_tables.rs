@@ -18,141 +18,12 @@
 //! reference data to compare with, not results. Reports, asserts nothing.
 
 use anyhow::{bail, Context, Result};
+use benchmarks::thesis;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// Cases in the order of the thesis tables.
-const CASES: [&str; 10] = [
-    "mono37", "mono100", "mono200", "mono500", "mono1000", "bi860", "bi1047", "mono1600",
-    "poly1449", "poly1164",
-];
-
 /// Network saturations of Tab. 5.1-5.4.
 const SATURATIONS: [f64; 3] = [0.7, 0.5, 0.3];
-
-/// Thesis mean, SD (mN) and COV (%) of |F| at S = 0.7, 0.5, 0.3 (Tab. 5.1; 5.2 and 5.3 "all
-/// particles"; 5.4 as decoded from its shifted rows: COV = SD / mean checks every triple).
-fn thesis_forces(case: &str) -> Option<[(f64, f64, f64); 3]> {
-    Some(match case {
-        "mono37" => [
-            (0.145, 0.043, 29.7),
-            (0.246, 0.066, 27.0),
-            (0.148, 0.061, 41.2),
-        ],
-        "mono100" => [
-            (0.175, 0.055, 31.6),
-            (0.145, 0.055, 37.6),
-            (0.141, 0.054, 38.1),
-        ],
-        "mono200" => [
-            (0.112, 0.037, 33.0),
-            (0.105, 0.029, 27.7),
-            (0.187, 0.063, 33.9),
-        ],
-        "mono500" => [
-            (0.088, 0.018, 21.0),
-            (0.150, 0.050, 33.4),
-            (0.088, 0.035, 39.9),
-        ],
-        "mono1000" => [
-            (0.066, 0.017, 25.9),
-            (0.055, 0.015, 27.8),
-            (0.097, 0.042, 43.6),
-        ],
-        "bi860" => [
-            (0.040, 0.069, 170.3),
-            (0.083, 0.147, 176.9),
-            (0.028, 0.048, 171.9),
-        ],
-        "bi1047" => [
-            (0.119, 0.101, 84.6),
-            (0.029, 0.023, 78.0),
-            (0.066, 0.052, 78.2),
-        ],
-        "mono1600" => [
-            (0.286, 0.089, 31.1),
-            (0.146, 0.048, 32.96),
-            (0.196, 0.073, 37.13),
-        ],
-        "poly1449" => [
-            (0.206, 0.096, 46.4),
-            (0.127, 0.057, 45.09),
-            (0.277, 0.145, 52.42),
-        ],
-        "poly1164" => [
-            (0.156, 0.105, 67.3),
-            (0.205, 0.140, 68.67),
-            (0.286, 0.210, 73.51),
-        ],
-        _ => return None,
-    })
-}
-
-/// Thesis mean, SD (mN), COV (%) of the per-step maximum |F| over the drying (Tab. 5.5-5.7).
-// 0.318 mN is a table entry, not an approximation of 1/pi.
-#[allow(clippy::approx_constant)]
-fn thesis_max_force(case: &str) -> Option<(f64, f64, f64)> {
-    Some(match case {
-        "mono37" => (0.334, 0.077, 23.1),
-        "mono100" => (0.230, 0.058, 25.3),
-        "mono200" => (0.263, 0.084, 32.1),
-        "mono500" => (0.198, 0.061, 30.7),
-        "mono1000" => (0.176, 0.057, 32.5),
-        "bi860" => (0.680, 0.289, 42.4),
-        "bi1047" => (0.867, 0.318, 36.7),
-        "mono1600" => (0.482, 0.176, 36.5),
-        "poly1449" => (0.539, 0.171, 31.8),
-        "poly1164" => (1.027, 0.308, 30.0),
-        _ => return None,
-    })
-}
-
-/// Thesis mean particle radius (mm, Tab. 4.5 / 5.1 / 5.7).
-fn thesis_radius(case: &str) -> Option<f64> {
-    Some(match case {
-        "mono37" => 0.501,
-        "mono100" => 0.364,
-        "mono200" => 0.298,
-        "mono500" => 0.222,
-        "mono1000" => 0.178,
-        "bi860" => 0.123,
-        "bi1047" => 0.166,
-        "mono1600" | "poly1449" => 0.409,
-        "poly1164" => 0.415,
-        _ => return None,
-    })
-}
-
-/// Thesis bonds initiated, broken and damage % with Tab. 4.1 strengths (Tab. 6.1, 6.3, 6.5).
-fn thesis_damage(case: &str) -> Option<(u64, u64, f64)> {
-    Some(match case {
-        "mono37" => (65, 0, 0.0),
-        "mono100" => (208, 0, 0.0),
-        "mono200" => (446, 0, 0.0),
-        "mono500" => (1209, 70, 5.8),
-        "mono1000" => (2537, 238, 9.4),
-        "bi860" => (1576, 1576, 100.0),
-        "bi1047" => (2628, 370, 14.08),
-        "mono1600" => (3364, 265, 7.9),
-        "poly1449" => (3641, 760, 20.9),
-        "poly1164" => (2700, 1001, 37.1),
-        _ => return None,
-    })
-}
-
-/// Thesis damage with half the Tab. 4.1 strengths (Tab. 6.2, 6.4).
-fn thesis_damage_half(case: &str) -> Option<(u64, u64, f64)> {
-    Some(match case {
-        "mono37" => (64, 3, 4.7),
-        "mono100" => (208, 48, 23.1),
-        "mono200" => (443, 53, 12.0),
-        "mono500" => (1208, 409, 33.9),
-        "mono1000" => (2534, 1183, 46.7),
-        "bi860" => (1576, 1576, 100.0),
-        "bi1047" => (2625, 2625, 100.0),
-        _ => return None,
-    })
-}
 
 /// The columns of `steps.csv` these tables use (the others are ignored), read by header name.
 #[derive(Clone, Debug, serde::Deserialize)]
@@ -305,7 +176,10 @@ fn sweep_forces(dirs: &[String]) -> Result<()> {
     let mut keys: Vec<&(String, String)> = seeds.keys().collect();
     keys.sort_by_key(|(c, v)| {
         (
-            CASES.iter().position(|k| k == c).unwrap_or(CASES.len()),
+            thesis::CASES
+                .iter()
+                .position(|k| k == c)
+                .unwrap_or(thesis::CASES.len()),
             c.clone(),
             v.clone(),
         )
@@ -322,8 +196,8 @@ fn sweep_forces(dirs: &[String]) -> Result<()> {
         } else {
             format!("{config} ({variant})")
         };
-        let thesis = thesis_forces(config);
-        let thesis_max = thesis_max_force(config);
+        let thesis = thesis::forces(config);
+        let thesis_max = thesis::max_force(config);
         let mut cells = Vec::new();
         for k in 0..4 {
             let reference = if k < 3 {
@@ -393,13 +267,13 @@ fn main() -> Result<()> {
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for (k, &s) in SATURATIONS.iter().enumerate() {
         let reference = strength1("mono1000").and_then(|r| at_saturation(&r.steps, s));
-        let thesis_ref = thesis_forces("mono1000").map(|t| t[k].0);
-        for case in CASES {
+        let thesis_ref = thesis::forces("mono1000").map(|t| t[k].0);
+        for case in thesis::CASES {
             let Some(run) = strength1(case) else { continue };
             let Some(st) = at_saturation(&run.steps, s) else {
                 continue;
             };
-            let thesis = thesis_forces(case).map(|t| t[k]);
+            let thesis = thesis::forces(case).map(|t| t[k]);
             let ratio = match (reference, thesis, thesis_ref) {
                 (Some(r), Some(t), Some(tr)) => {
                     format!("{:.2} ({:.2})", st.mean / r.mean, t.0 / tr)
@@ -427,7 +301,7 @@ fn main() -> Result<()> {
     println!("\n### Maximum force per coupling step over the whole drying (Tab. 5.5-5.7 style)\n");
     println!("| Aggregate | mean radius mm (thesis) | steps | mean of max mN | SD mN | COV % | thesis mean / SD mN, COV % |");
     println!("| --- | --- | --- | --- | --- | --- | --- |");
-    for case in CASES {
+    for case in thesis::CASES {
         let Some(run) = strength1(case) else { continue };
         let maxima: Vec<f64> = run
             .steps
@@ -442,12 +316,12 @@ fn main() -> Result<()> {
             "| {case} | {} ({}) | {} | {} | {} | {:.1} | {} |",
             run.mean_radius
                 .map_or("?".into(), |r| format!("{:.3}", r * 1e3)),
-            thesis_radius(case).map_or(String::new(), |r| format!("{r}")),
+            thesis::mean_radius_mm(case).map_or(String::new(), |r| format!("{r}")),
             maxima.len(),
             mn(mean),
             mn(sd),
             100.0 * sd / mean,
-            thesis_max_force(case).map_or(String::new(), |t| format!(
+            thesis::max_force(case).map_or(String::new(), |t| format!(
                 "{:.3} / {:.3}, {:.1}",
                 t.0, t.1, t.2
             )),
@@ -471,7 +345,7 @@ fn main() -> Result<()> {
     });
     scales.dedup();
     for scale in &scales {
-        for case in CASES {
+        for case in thesis::CASES {
             let Some(run) = runs.get(&(case.to_string(), scale.clone())) else {
                 continue;
             };
@@ -480,8 +354,8 @@ fn main() -> Result<()> {
             let d = run.damage.as_ref();
             let g = |k: &str| d.and_then(|d| d.get(k)).and_then(|v| v.as_f64());
             let thesis = match scale.as_str() {
-                "1.0" => thesis_damage(case),
-                "5e-4" => thesis_damage_half(case),
+                "1.0" => thesis::damage(case),
+                "5e-4" => thesis::damage_half(case),
                 _ => None,
             };
             println!(
@@ -505,7 +379,7 @@ fn main() -> Result<()> {
     }
     println!(" thesis (Tab. 4.1 / half) |");
     println!("| --- |{}", " --- |".repeat(scales.len() + 1));
-    for case in CASES {
+    for case in thesis::CASES {
         print!("| {case} |");
         for scale in &scales {
             let v = runs
@@ -515,8 +389,8 @@ fn main() -> Result<()> {
                 .and_then(|v| v.as_f64());
             print!(" {} |", v.map_or("".into(), |v| format!("{v:.1}")));
         }
-        let full = thesis_damage(case).map_or("".into(), |t| format!("{:.1}", t.2));
-        let half = thesis_damage_half(case).map_or("-".into(), |t| format!("{:.1}", t.2));
+        let full = thesis::damage(case).map_or("".into(), |t| format!("{:.1}", t.2));
+        let half = thesis::damage_half(case).map_or("-".into(), |t| format!("{:.1}", t.2));
         println!(" {full} / {half} |");
     }
     for run in runs.values() {
