@@ -22,7 +22,9 @@ pub mod random;
 mod tests;
 mod wide;
 
-pub use moving::{MoveOutcome, MovingTriangulation, PreviousTopology, RebuildReason};
+pub use moving::{
+    MoveOutcome, MovingTriangulation, PreviousTopology, RebuildReason, StructureError,
+};
 pub use predicates::{orient3d, power_test};
 
 use std::num::NonZeroU32;

@@ -178,7 +178,118 @@ fn facet_key(v: &[u32; 4], j: usize) -> [u32; 3] {
     f
 }
 
+/// Why a [`MovingTriangulation`] read back from a file is not one [`MovingTriangulation::
+/// move_points`] can work on (a checkpoint whose digest holds but whose cells do not).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StructureError {
+    /// A per-point or per-cell table has the wrong length.
+    #[error("{what}: {got} entries for {expected}")]
+    Length {
+        /// The table.
+        what: &'static str,
+        /// Its entries.
+        got: usize,
+        /// What the points or cells need.
+        expected: usize,
+    },
+    /// A cell names a point that does not exist, or one point twice.
+    #[error("cell {cell}: vertices {vertices:?} are not four distinct points of {points}")]
+    Vertices {
+        /// The cell.
+        cell: usize,
+        /// Its vertices.
+        vertices: [u32; 4],
+        /// Points stored.
+        points: usize,
+    },
+    /// A cell's neighbour does not exist or does not name the cell back.
+    #[error("cell {cell}: the neighbour across facet {facet} is not a cell that names it back")]
+    Neighbour {
+        /// The cell.
+        cell: usize,
+        /// The facet (opposite vertex `facet`).
+        facet: usize,
+    },
+    /// A cell is flat or inverted (exact orientation).
+    #[error("cell {cell}: not positively oriented")]
+    Orientation {
+        /// The cell.
+        cell: usize,
+    },
+    /// A point's incident cell does not contain it, or a point is both hidden and a vertex.
+    #[error("point {point}: its incident cell and the hidden list disagree")]
+    Incidence {
+        /// The point.
+        point: usize,
+    },
+}
+
 impl MovingTriangulation {
+    /// Checks what [`MovingTriangulation::move_points`] relies on: every cell has four distinct
+    /// existing points as vertices, positive orientation and neighbours that name it back;
+    /// every point's incident cell contains it, exactly the hidden points have none; the
+    /// per-cell tables match the cells. (Not regularity: a structurally sound triangulation
+    /// that is not regular is repaired or rebuilt by the next move.) For a triangulation read
+    /// back from a file; one this type made has it by construction.
+    pub fn check_structure(&self) -> Result<(), StructureError> {
+        let (points, cells) = (self.points.len(), self.triangulation.cells.len());
+        let length = |what, got, expected| {
+            (got != expected).then_some(StructureError::Length {
+                what,
+                got,
+                expected,
+            })
+        };
+        if let Some(e) = length("incident cells", self.vertex_cell.len(), points)
+            .or_else(|| length("visit stamps", self.stamp.len(), cells))
+        {
+            return Err(e);
+        }
+        for (c, cell) in self.triangulation.cells.iter().enumerate() {
+            let v = cell.vertices;
+            let s = sorted(v);
+            if s[3] as usize >= points || s.windows(2).any(|w| w[0] == w[1]) {
+                return Err(StructureError::Vertices {
+                    cell: c,
+                    vertices: v,
+                    points,
+                });
+            }
+            for (j, n) in cell.neighbours.iter().enumerate() {
+                let Some(n) = n else { continue };
+                let back = self
+                    .triangulation
+                    .cells
+                    .get(n.index())
+                    .is_some_and(|other| other.neighbours.contains(&Some(cell_id(c as u32))));
+                if !back {
+                    return Err(StructureError::Neighbour { cell: c, facet: j });
+                }
+            }
+            if self.orient(v) <= 0 {
+                return Err(StructureError::Orientation { cell: c });
+            }
+        }
+        for (p, incident) in self.vertex_cell.iter().enumerate() {
+            let hidden = self.triangulation.hidden.binary_search(&(p as u32)).is_ok();
+            let sound = match incident {
+                Some(c) => {
+                    !hidden
+                        && self
+                            .triangulation
+                            .cells
+                            .get(c.index())
+                            .is_some_and(|cell| cell.vertices.contains(&(p as u32)))
+                }
+                None => hidden,
+            };
+            if !sound {
+                return Err(StructureError::Incidence { point: p });
+            }
+        }
+        Ok(())
+    }
+
     /// Starts from `triangulation`, which must be the regular triangulation of `points` (as
     /// [`crate::triangulate`] returns it).
     pub fn new(points: Vec<WeightedPoint>, triangulation: Triangulation) -> Self {
@@ -993,6 +1104,66 @@ mod tests {
             rebuilds < 20,
             "{rebuilds} rebuilds: the flips should repair most moves"
         );
+    }
+
+    /// A sound triangulation passes the structure check, before and after moves with flips;
+    /// each kind of damage a corrupted file could bring is named.
+    #[test]
+    fn the_structure_check_passes_sound_triangulations_and_names_each_fault() {
+        let mut m = MovingTriangulation::build(packing(200, 5)).unwrap();
+        assert_eq!(m.check_structure(), Ok(()));
+        let mut rng = SplitMix64::new(3);
+        for _ in 0..5 {
+            let moves: Vec<(u32, [f64; 3])> = (0..200u32)
+                .map(|i| {
+                    let p = m.points()[i as usize].position;
+                    (i, p.map(|x| x + rng.uniform(-5e-3, 5e-3)))
+                })
+                .collect();
+            m.move_points(&moves).unwrap();
+            assert_eq!(m.check_structure(), Ok(()));
+        }
+        let n = m.points().len() as u32;
+        let broken = |f: &dyn Fn(&mut MovingTriangulation)| {
+            let mut copy = m.clone();
+            f(&mut copy);
+            copy.check_structure().unwrap_err()
+        };
+        assert!(matches!(
+            broken(&|t| t.triangulation.cells[3].vertices[1] = n),
+            StructureError::Vertices { cell: 3, .. }
+        ));
+        assert!(matches!(
+            broken(&|t| {
+                let v = t.triangulation.cells[3].vertices;
+                t.triangulation.cells[3].vertices = [v[0], v[0], v[2], v[3]];
+            }),
+            StructureError::Vertices { cell: 3, .. }
+        ));
+        assert!(matches!(
+            broken(&|t| t.triangulation.cells[3].vertices.swap(0, 1)),
+            StructureError::Orientation { cell: 3 }
+        ));
+        let far = cell_id(m.triangulation().cells.len() as u32 + 7);
+        assert!(matches!(
+            broken(&|t| {
+                let j = (0..4)
+                    .find(|&j| t.triangulation.cells[3].neighbours[j].is_some())
+                    .unwrap();
+                t.triangulation.cells[3].neighbours[j] = Some(far);
+            }),
+            StructureError::Neighbour { cell: 3, .. }
+        ));
+        assert!(matches!(
+            broken(&|t| t.vertex_cell[0] = None),
+            StructureError::Incidence { point: 0 }
+        ));
+        assert!(matches!(
+            broken(&|t| {
+                t.stamp.pop();
+            }),
+            StructureError::Length { .. }
+        ));
     }
 
     #[test]

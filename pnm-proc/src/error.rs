@@ -153,7 +153,9 @@ impl Error {
                 },
                 CouplingError::Transfer(source) => drying_exit_code(source),
                 // The checkpoint does not describe this network and config.
-                CouplingError::ResumeDiverged { .. } => exit_code::INPUT,
+                CouplingError::ResumeDiverged { .. } | CouplingError::RestoredState(_) => {
+                    exit_code::INPUT
+                }
             },
             Self::Checkpoint {
                 source: protocol::checkpoint::CheckpointError::Io { .. },

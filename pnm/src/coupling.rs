@@ -82,6 +82,9 @@ pub enum CouplingError {
         /// The checkpoint's drying step.
         steps: usize,
     },
+    /// The two-way state of a checkpoint does not fit together (its digest held).
+    #[error("the checkpoint's followed network state")]
+    RestoredState(#[from] crate::network::update::RestoredStateError),
     /// The DEM's positions do not have three values per particle.
     #[error("{got} position values for {particles} particles (expected 3 per particle)")]
     PositionCount {

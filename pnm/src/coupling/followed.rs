@@ -106,6 +106,8 @@ impl PnmSide {
         let Some(follow) = self.follow.as_mut() else {
             return Err(CouplingError::ResumeDiverged { steps });
         };
+        // Everything the next update indexes with, before anything is taken from the file.
+        saved.updater.check_structure(&saved.network)?;
         follow.updater = saved.updater.clone();
         follow.totals = saved.totals.clone();
         follow.unreported = saved.unreported;
@@ -175,6 +177,7 @@ mod tests {
     use super::*;
     use crate::forces::ForceOptions;
     use crate::network::fixtures::relaxed_random_packing;
+    use crate::network::update::RestoredStateError;
     use geometry::random::SplitMix64;
     use run_config::{DryingConfig, NetworkConfig};
 
@@ -276,5 +279,19 @@ mod tests {
         )
         .unwrap();
         assert!(plain.resume_to(&original.checkpoint().unwrap()).is_err());
+        // A state whose network names a pore it does not have (its file's digest would hold if
+        // it was written so) is refused before anything indexes with it, not a panic.
+        let mut corrupt = original.checkpoint().unwrap();
+        let f = corrupt.followed.as_mut().expect("two-way state");
+        let pores = f.network.pores.len() as u32;
+        f.network.throats[0].pores[1] = pores + 5;
+        let err = new_side().resume_to(&corrupt).err();
+        assert!(
+            matches!(
+                err,
+                Some(CouplingError::RestoredState(RestoredStateError::Network(_)))
+            ),
+            "{err:?}"
+        );
     }
 }

@@ -237,7 +237,98 @@ struct Reuse<'a> {
     same_pore: Vec<u32>,
 }
 
+/// Why an updater read back from a checkpoint cannot go on: its parts do not fit together
+/// (a file whose digest holds but whose contents were made by hand or by another build).
+#[derive(Debug, thiserror::Error)]
+pub enum RestoredStateError {
+    /// The triangulation is not sound.
+    #[error("its triangulation: {0}")]
+    Triangulation(#[from] geometry::StructureError),
+    /// The network names pores, throats or spheres it does not have.
+    #[error("its network: {0}")]
+    Network(#[from] super::consistency::Inconsistency),
+    /// A table has the wrong length for the spheres, cells, pores or throats.
+    #[error("{what}: {got} entries for {expected}")]
+    Length {
+        /// The table.
+        what: &'static str,
+        /// Its entries.
+        got: usize,
+        /// What it must have.
+        expected: usize,
+    },
+    /// A pore and its cell do not name each other.
+    #[error("pore {pore} and cell {cell} do not name each other")]
+    CellOfPore {
+        /// The pore.
+        pore: usize,
+        /// The cell.
+        cell: usize,
+    },
+}
+
 impl NetworkUpdater {
+    /// Checks that this updater (read back from a checkpoint) and `net`, the network it
+    /// follows, fit together: a sound triangulation of the layout's spheres and walls, a
+    /// consistent network, and cell/pore maps and per-pore/per-throat tables that match —
+    /// everything the next update indexes with. One made by [`NetworkUpdater::new`] and
+    /// [`NetworkUpdater::update`] has it by construction.
+    pub fn check_structure(&self, net: &PoreNetwork) -> Result<(), RestoredStateError> {
+        self.triangulation.check_structure()?;
+        super::consistency::check(net)?;
+        let cells = self.triangulation.triangulation().cells.len();
+        let (pores, throats) = (net.pores.len(), net.throats.len());
+        let st = &self.state;
+        let tables: [(&'static str, usize, usize); 8] = [
+            (
+                "triangulation points",
+                self.triangulation.points().len(),
+                self.layout.spheres.len() + 6,
+            ),
+            (
+                "layout spheres",
+                self.layout.spheres.len(),
+                net.spheres.len(),
+            ),
+            (
+                "packing centres",
+                self.initial.len(),
+                self.layout.main_count,
+            ),
+            ("pore of each cell", st.pore_of_cell.len(), cells),
+            ("cell of each pore", st.cell_of_pore.len(), pores),
+            ("degenerate flags", st.degenerate.len(), pores),
+            ("entry-radius sources", st.source.len(), throats),
+            ("floored lengths", st.floored.len(), throats),
+        ];
+        if let Some(&(what, got, expected)) =
+            tables.iter().find(|(_, got, expected)| got != expected)
+        {
+            return Err(RestoredStateError::Length {
+                what,
+                got,
+                expected,
+            });
+        }
+        for (pore, &cell) in st.cell_of_pore.iter().enumerate() {
+            if st.pore_of_cell.get(cell as usize) != Some(&(pore as u32)) {
+                return Err(RestoredStateError::CellOfPore {
+                    pore,
+                    cell: cell as usize,
+                });
+            }
+        }
+        for (cell, &pore) in st.pore_of_cell.iter().enumerate() {
+            if pore != NO_PORE && st.cell_of_pore.get(pore as usize) != Some(&(cell as u32)) {
+                return Err(RestoredStateError::CellOfPore {
+                    pore: pore as usize,
+                    cell,
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Starts following `net`, the network of its spheres under `cfg` (checked: its pores and
     /// throats must be what the builder gives for them), with `threshold` m as the displacement
     /// below which a sphere counts as unmoved.

@@ -168,3 +168,50 @@ fn a_network_of_another_configuration_is_refused() {
         .expect("refused");
     assert!(matches!(err, UpdateError::NotTheNetwork { .. }), "{err}");
 }
+
+/// The structure check of a restored updater passes what updates made and names the tables a
+/// corrupted checkpoint could break.
+#[test]
+fn the_restored_state_check_passes_updates_and_names_broken_tables() {
+    let (mut net, cfg) = network(40, 9);
+    let mut up = NetworkUpdater::new(&net, &cfg, 0.0).unwrap();
+    let mut rng = SplitMix64::new(2);
+    for _ in 0..4 {
+        let positions = moved(&net, &mut rng, 0.5, 2e-2);
+        up.update(&mut net, &positions).unwrap();
+        up.check_structure(&net).unwrap();
+    }
+    let broken = |f: &dyn Fn(&mut NetworkUpdater)| {
+        let mut copy = up.clone();
+        f(&mut copy);
+        copy.check_structure(&net).unwrap_err()
+    };
+    let err = broken(&|u| u.state.cell_of_pore.swap(0, 1));
+    assert!(
+        matches!(err, RestoredStateError::CellOfPore { .. }),
+        "{err}"
+    );
+    let err = broken(&|u| u.state.pore_of_cell[0] = 1 << 30);
+    assert!(
+        matches!(err, RestoredStateError::CellOfPore { .. }),
+        "{err}"
+    );
+    let err = broken(&|u| {
+        u.state.source.pop();
+    });
+    assert!(matches!(err, RestoredStateError::Length { .. }), "{err}");
+    let err = broken(&|u| {
+        u.initial.push([0.0; 3]);
+    });
+    assert!(matches!(err, RestoredStateError::Length { .. }), "{err}");
+    let mut other = net.clone();
+    other.pores.pop();
+    let err = up.check_structure(&other).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            RestoredStateError::Length { .. } | RestoredStateError::Network(_)
+        ),
+        "{err}"
+    );
+}
