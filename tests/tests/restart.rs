@@ -132,6 +132,41 @@ fn kill_seed() -> u64 {
         })
 }
 
+/// Kills each of `victims` once in its own run of `cfg` (SIGKILL at a step drawn from the seed
+/// of [`kill_seed`], after the first checkpoint, `every` steps, and before the last two of the
+/// `total` steps of `reference`), resumes, and asserts the results are `reference`'s byte for
+/// byte. `label` prefixes the output directories and the messages. Returns the resumed
+/// directories, in `victims` order.
+fn kill_and_resume_each(
+    cfg: &Path,
+    reference: &Path,
+    (dir, label): (&Path, &str),
+    victims: &[&str],
+    (every, total): (u64, u64),
+) -> Vec<PathBuf> {
+    let seed = kill_seed();
+    println!("{label}kill steps drawn with seed {seed} (DRYSIM_KILL_SEED={seed} repeats them)");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    victims
+        .iter()
+        .map(|victim| {
+            let step = rng.random_range(every + 1..total - 2);
+            println!("{label}{victim}: SIGKILL once {step} steps are written");
+            let out = dir.join(format!("{label}{victim}").replace(", ", "-"));
+            kill_during_run(cfg, &out, victim, step);
+            let (code, stderr) = resume(&out, None);
+            assert_eq!(code, Some(0), "{victim} killed after step {step}: {stderr}");
+            assert!(stderr.contains("resuming from the checkpoint"), "{stderr}");
+            assert_same_results(
+                reference,
+                &out,
+                &format!("{label}{victim} killed after {step} steps, resumed (seed {seed})"),
+            );
+            out
+        })
+        .collect()
+}
+
 #[test]
 fn a_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results_byte_for_byte() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -145,23 +180,13 @@ fn a_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results_byte_for_b
     );
     let total = completed_steps(&reference).len() as u64;
     let cfg = config(dir.path(), "every", EVERY);
-    let seed = kill_seed();
-    println!("kill steps drawn with seed {seed} (DRYSIM_KILL_SEED={seed} repeats them)");
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    for victim in ["orchestrator", "pnm-proc", "dem-proc"] {
-        let step = rng.random_range(EVERY + 1..total - 2);
-        println!("{victim}: SIGKILL once {step} steps are written");
-        let out = dir.path().join(victim);
-        kill_during_run(&cfg, &out, victim, step);
-        let (code, stderr) = resume(&out, None);
-        assert_eq!(code, Some(0), "{victim} killed after step {step}: {stderr}");
-        assert!(stderr.contains("resuming from the checkpoint"), "{stderr}");
-        assert_same_results(
-            &reference,
-            &out,
-            &format!("{victim} killed after {step} steps, resumed (seed {seed})"),
-        );
-    }
+    kill_and_resume_each(
+        &cfg,
+        &reference,
+        (dir.path(), ""),
+        &["orchestrator", "pnm-proc", "dem-proc"],
+        (EVERY, total),
+    );
 }
 
 /// Mono 37 two-way with `test-dem` (checkpoint-capable) moving the five highest particles by
@@ -210,23 +235,16 @@ fn a_two_way_run_killed_at_a_random_step_resumes_to_the_uninterrupted_results() 
     // drying steps since), some after it.
     let every = 3;
     let cfg = two_way_config(dir.path(), "every", every);
-    let seed = kill_seed();
-    println!("two-way kill steps drawn with seed {seed} (DRYSIM_KILL_SEED={seed} repeats them)");
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    for victim in ["orchestrator", "pnm-proc", "test-dem"] {
-        let step = rng.random_range(every + 1..total - 2);
-        println!("two-way, {victim}: SIGKILL once {step} steps are written");
-        let out = dir.path().join(format!("two-way-{victim}"));
-        kill_during_run(&cfg, &out, victim, step);
-        let (code, stderr) = resume(&out, None);
-        assert_eq!(code, Some(0), "{victim} killed after step {step}: {stderr}");
-        assert!(stderr.contains("resuming from the checkpoint"), "{stderr}");
-        assert_same_results(
-            &reference,
-            &out,
-            &format!("two-way, {victim} killed after {step} steps, resumed (seed {seed})"),
-        );
-        let log = peer_log(&out, "pnm-proc");
+    let victims = ["orchestrator", "pnm-proc", "test-dem"];
+    let resumed = kill_and_resume_each(
+        &cfg,
+        &reference,
+        (dir.path(), "two-way, "),
+        &victims,
+        (every, total),
+    );
+    for out in &resumed {
+        let log = peer_log(out, "pnm-proc");
         assert!(log.contains("resumed from a checkpoint"), "{log}");
     }
 }
@@ -259,19 +277,12 @@ fn a_two_way_run_of_the_real_dem_killed_at_a_random_step_resumes_to_the_uninterr
     );
     let total = completed_steps(&reference).len() as u64;
     let every = 3;
-    let seed = kill_seed();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let step = rng.random_range(every + 1..total - 2);
-    println!("two-way, dem-proc: SIGKILL once {step} steps are written (DRYSIM_KILL_SEED={seed})");
-    let out = dir.path().join("two-way-dem-proc");
-    kill_during_run(&two_way("every", every), &out, "dem-proc", step);
-    let (code, stderr) = resume(&out, None);
-    assert_eq!(code, Some(0), "dem-proc killed after step {step}: {stderr}");
-    assert!(stderr.contains("resuming from the checkpoint"), "{stderr}");
-    assert_same_results(
+    kill_and_resume_each(
+        &two_way("every", every),
         &reference,
-        &out,
-        &format!("two-way, dem-proc killed after {step} steps, resumed (seed {seed})"),
+        (dir.path(), "two-way, "),
+        &["dem-proc"],
+        (every, total),
     );
 }
 
