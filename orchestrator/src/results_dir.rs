@@ -157,10 +157,9 @@ pub struct Results {
     steps: CsvTable<StepRow>,
     forces: CsvTable<ForceRow>,
     bonds: CsvTable<BondRow>,
-    /// Running damage totals (`damage.json`).
+    /// Running damage totals (`damage.json`); they count the steps recorded too (nothing
+    /// else per step is kept: [`crate::history`]).
     pub damage: DamageTotals,
-    /// Coupling steps recorded (nothing else per step is kept: [`crate::history`]).
-    steps_recorded: u64,
 }
 
 impl Results {
@@ -173,17 +172,15 @@ impl Results {
             forces: CsvTable::create(&dir.join("forces.csv"))?,
             bonds: CsvTable::create(&dir.join("bonds.csv"))?,
             damage,
-            steps_recorded: 0,
         })
     }
 
-    /// Continues the tables of a checkpointed run after `steps` coupling steps: each cut back
-    /// to its length at the checkpoint, with the damage totals of the checkpoint.
+    /// Continues the tables of a checkpointed run: each cut back to its length at the
+    /// checkpoint, with the damage totals (and so the step count) of the checkpoint.
     pub fn reopen(
         dir: &Path,
         offsets: &TableOffsets,
         damage: DamageTotals,
-        steps: u64,
     ) -> Result<Self, RunError> {
         Ok(Self {
             dir: dir.to_path_buf(),
@@ -191,7 +188,6 @@ impl Results {
             forces: CsvTable::reopen(&dir.join("forces.csv"), offsets.forces)?,
             bonds: CsvTable::reopen(&dir.join("bonds.csv"), offsets.bonds)?,
             damage,
-            steps_recorded: steps,
         })
     }
 
@@ -214,7 +210,7 @@ impl Results {
 
     /// Coupling steps recorded so far.
     pub fn steps_completed(&self) -> u64 {
-        self.steps_recorded
+        self.damage.coupling_steps
     }
 
     /// Appends one completed step to the three tables (each row flushed to disk).
@@ -242,7 +238,6 @@ impl Results {
         self.steps.push(&StepRow::of(reports))?;
         self.forces.push(&ForceRow::of(pnm))?;
         self.damage.record(pnm, &reports.dem, &reports.broken);
-        self.steps_recorded += 1;
         Ok(())
     }
 

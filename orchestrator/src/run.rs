@@ -252,12 +252,7 @@ fn reopen_results(request: &RunRequest) -> Result<(Results, Run<'_>, PathBuf, Pa
     }
     let steps = accepted.state.steps;
     crate::checkpoint::rewind(dir, steps).map_err(|e| RunError::io(dir.display(), e))?;
-    let results = Results::reopen(
-        dir,
-        &accepted.state.tables,
-        accepted.state.damage.clone(),
-        steps,
-    )?;
+    let results = Results::reopen(dir, &accepted.state.tables, accepted.state.damage.clone())?;
     let packing_path = accepted.state.packing.clone();
     let packing = Packing::read(&packing_path)?;
     tracing::info!(
