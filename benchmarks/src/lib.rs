@@ -9,6 +9,19 @@ use pnm::drying::synthetic::{lattice, LatticeSpec};
 use pnm::drying::DryingNetwork;
 use std::path::Path;
 
+/// Mean and sample standard deviation (n - 1; 0 for one value) of `values` (NaN for none):
+/// the spread over seeds of the sweep tables.
+pub fn mean_and_sample_sd(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = if values.len() > 1 {
+        values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (mean, var.sqrt())
+}
+
 /// Seed of the synthetic lattices of the drying benchmarks (fixed so that runs compare).
 pub const LATTICE_SEED: u64 = 2024;
 

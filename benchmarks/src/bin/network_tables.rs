@@ -13,7 +13,7 @@
 //! numbers are [`benchmarks::thesis`]'s. Reports, asserts nothing.
 
 use anyhow::{Context, Result};
-use benchmarks::thesis;
+use benchmarks::{mean_and_sample_sd, thesis};
 use pnm::network::{NetworkStatistics, PoreNetwork};
 use protocol::packing::Packing;
 use run_config::RunConfig;
@@ -75,22 +75,10 @@ fn seed_network(seed_dir: &Path, config_path: &Path, packing_path: &Path) -> Res
     })
 }
 
-/// Mean and sample SD (n - 1; 0 for one value).
-fn mean_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = if values.len() > 1 {
-        values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    (mean, var.sqrt())
-}
-
 /// `mean ± SD` of `value` over `seeds`, with `digits` decimals.
 fn over(seeds: &[&SeedNetwork], value: impl Fn(&SeedNetwork) -> f64, digits: usize) -> String {
     let values: Vec<f64> = seeds.iter().map(|s| value(s)).collect();
-    let (m, s) = mean_sd(&values);
+    let (m, s) = mean_and_sample_sd(&values);
     format!("{m:.digits$} ± {s:.digits$}")
 }
 
@@ -178,19 +166,19 @@ fn main() -> Result<()> {
         let base = n.split(' ').next().unwrap_or(n);
         let thesis = thesis::table_4_9(base);
         let cell = |k: usize, of: fn(&NetworkStatistics) -> &pnm::network::Summary| {
-            let (m, sm) = mean_sd(
+            let (m, sm) = mean_and_sample_sd(
                 &seeds
                     .iter()
                     .map(|s| of(&s.stats).mean * 1e3)
                     .collect::<Vec<_>>(),
             );
-            let (sd, _) = mean_sd(
+            let (sd, _) = mean_and_sample_sd(
                 &seeds
                     .iter()
                     .map(|s| of(&s.stats).sd * 1e3)
                     .collect::<Vec<_>>(),
             );
-            let (cov, _) = mean_sd(
+            let (cov, _) = mean_and_sample_sd(
                 &seeds
                     .iter()
                     .map(|s| of(&s.stats).cov_percent)

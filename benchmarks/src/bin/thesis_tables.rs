@@ -132,13 +132,7 @@ fn mean_sd(values: impl Iterator<Item = Option<f64>>, digits: usize) -> String {
     if v.is_empty() {
         return "-".into();
     }
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 {
-        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
+    let (mean, sd) = benchmarks::mean_and_sample_sd(&v);
     format!("{mean:.digits$} ± {sd:.digits$}")
 }
 
