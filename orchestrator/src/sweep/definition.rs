@@ -573,4 +573,22 @@ mod tests {
             let _ = std::fs::remove_dir_all(&dir);
         }
     }
+
+    /// The sweep files shipped in configs/sweeps/ are what the docs tell researchers to run:
+    /// each must read, with every case's config checked as `orchestrator run` checks it.
+    #[test]
+    fn every_shipped_sweep_file_reads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/sweeps");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+            .collect();
+        files.sort();
+        assert!(files.len() >= 5, "{files:?}");
+        for file in &files {
+            let sweep = Sweep::read(file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+            assert!(!sweep.cases.is_empty(), "{}", file.display());
+        }
+    }
 }
