@@ -8,8 +8,11 @@
 //!   ~1 GB; a 1e6-sphere network has 6.8 M pores, whose exports would take most of the command's
 //!   time and memory), `all` always, `none` never.
 //!
-//! At the end the wall and CPU time and the peak memory of each stage (read, build, write,
-//! exports) are logged (`output::resources`).
+//! The network is built straight into network.bin (`pnm::network::stream`: never held whole,
+//! unless the exports need it). At the end the wall and CPU time and the peak memory of each
+//! stage (read; triangulate: layout and triangulation; network: pores, throats and MS-P entry
+//! radii written as they are computed, and network.json; exports) are logged
+//! (`output::resources`).
 //!
 //! Exit codes (`Error::exit_code`): 0 done; 3 config refused (also a missing boundary-layer
 //! packing); 4 packing or box refused (the message names the file and row); 1 the build failed
@@ -19,7 +22,9 @@ use super::inputs::boundary_layer_packing;
 use crate::error::Error;
 use output::resources::StageMeter;
 use output::{CsvTable, DataArray, PolyData};
-use pnm::network::{build::build_timed, NetworkStatistics, PoreNetwork, Region, StageTimings};
+use pnm::network::build::default_threads;
+use pnm::network::stream::{self, Written};
+use pnm::network::{NetworkError, PoreNetwork, Region};
 use protocol::packing::Packing;
 use run_config::{NetworkConfig, RunConfig};
 use serde::Serialize;
@@ -93,58 +98,68 @@ fn stages(args: &NetworkArgs, meter: &mut StageMeter) -> Result<(), Error> {
         "building pore network of {}",
         args.packing.display()
     );
-    let (net, timings) = meter.run("build", || {
-        build_timed(&packing, &cfg, bl_source.as_ref()).map_err(Error::Network)
+    let tri = meter.run("triangulate", || {
+        stream::triangulate(&packing, &cfg, bl_source.as_ref()).map_err(Error::Network)
     })?;
-    drop(packing);
+    drop((packing, bl_source));
+    // The network is built straight into network.bin (never held whole: 2.2 GB at 1e6
+    // spheres); it is kept in memory only for the exports.
+    let exports = |pores: usize| match args.exports {
+        Exports::All => true,
+        Exports::None => false,
+        Exports::Auto => pores <= args.exports_max_pores,
+    };
+    let written = meter.run("network", || -> Result<_, Error> {
+        std::fs::create_dir_all(&args.out).map_err(Error::write(&args.out))?;
+        let written = stream::write_network(
+            tri,
+            &cfg,
+            default_threads(),
+            &args.out.join(NETWORK_FILE),
+            &exports,
+        )
+        .map_err(|e| match e {
+            NetworkError::Io { .. } | NetworkError::Encode(_) => Error::WriteNetwork(e),
+            e => Error::Network(e),
+        })?;
+        let json = args.out.join("network.json");
+        output::write_atomic(&json, network_json(&written, &cfg, args)?.as_bytes())
+            .map_err(Error::write(json))?;
+        Ok(written)
+    })?;
+    let timings = &written.timings;
     tracing::info!(
         triangulate_s = timings.triangulate,
         pores_s = timings.pores,
         throats_s = timings.throats,
-        "built {} pores, {} throats",
-        net.pores.len(),
-        net.throats.len()
+        "built and wrote {} pores, {} throats",
+        written.pores,
+        written.throats
     );
-    if !net.hidden_spheres.is_empty() {
+    let hidden = &written.hidden_spheres;
+    if !hidden.is_empty() {
         tracing::warn!(
             "{} hidden spheres (no power cell): {:?}",
-            net.hidden_spheres.len(),
-            &net.hidden_spheres[..net.hidden_spheres.len().min(20)]
+            hidden.len(),
+            &hidden[..hidden.len().min(20)]
         );
     }
-    // Used by network.json and the last log line; a pass over every pore and throat.
-    let stats = net.statistics();
-    meter.run("write", || -> Result<(), Error> {
-        std::fs::create_dir_all(&args.out).map_err(Error::write(&args.out))?;
-        net.write_binary(&args.out.join(NETWORK_FILE))
-            .map_err(Error::WriteNetwork)?;
-        let json = args.out.join("network.json");
-        output::write_atomic(
-            &json,
-            network_json(&net, &stats, &timings, &cfg, args)?.as_bytes(),
-        )
-        .map_err(Error::write(json))
-    })?;
-    let exports = match args.exports {
-        Exports::All => true,
-        Exports::None => false,
-        Exports::Auto => net.pores.len() <= args.exports_max_pores,
-    };
-    if exports {
+    if let Some(net) = &written.network {
         meter.run("exports", || -> Result<(), Error> {
-            write_pores_csv(&args.out.join("pores.csv"), &net)?;
-            write_throats_csv(&args.out.join("throats.csv"), &net)?;
+            write_pores_csv(&args.out.join("pores.csv"), net)?;
+            write_throats_csv(&args.out.join("throats.csv"), net)?;
             let vtp = args.out.join("network.vtp");
-            network_vtp(&net).write(&vtp).map_err(Error::write(vtp))
+            network_vtp(net).write(&vtp).map_err(Error::write(vtp))
         })?;
     } else if args.exports == Exports::Auto {
         tracing::info!(
             "pores.csv, throats.csv and network.vtp not written ({} pores, more than \
              --exports-max-pores {}); `--exports all` writes them",
-            net.pores.len(),
+            written.pores,
             args.exports_max_pores
         );
     }
+    let stats = &written.statistics;
     tracing::info!(
         main_pores = stats.main_pores,
         main_throats = stats.main_throats,
@@ -219,13 +234,7 @@ fn write_throats_csv(path: &Path, net: &PoreNetwork) -> Result<(), Error> {
     Ok(table.finish()?)
 }
 
-fn network_json(
-    net: &PoreNetwork,
-    stats: &NetworkStatistics,
-    timings: &StageTimings,
-    cfg: &NetworkConfig,
-    args: &NetworkArgs,
-) -> Result<String, Error> {
+fn network_json(net: &Written, cfg: &NetworkConfig, args: &NetworkArgs) -> Result<String, Error> {
     let value = serde_json::json!({
         "packing": args.packing.display().to_string(),
         "config": cfg,
@@ -235,8 +244,8 @@ fn network_json(
         "boundary_layer_thickness": net.boundary_layer_thickness,
         "min_throat_length": net.min_throat_length,
         "hidden_spheres": net.hidden_spheres,
-        "statistics": stats,
-        "timings_s": timings,
+        "statistics": net.statistics,
+        "timings_s": net.timings,
         "units": "SI (m, m^2, m^3, s)",
         "sd_definition": "population standard deviation (divides by n)",
     });

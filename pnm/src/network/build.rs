@@ -148,7 +148,6 @@ pub(crate) struct Ctx<'a> {
     /// Whether each sphere is in the boundary layer (one byte each: stays in cache).
     boundary_layer: Vec<bool>,
     n_spheres: u32,
-    n_points: u32,
 }
 
 impl<'a> Ctx<'a> {
@@ -168,7 +167,6 @@ impl<'a> Ctx<'a> {
                 .map(|s| s.region == Region::BoundaryLayer)
                 .collect(),
             n_spheres,
-            n_points: n_spheres + 6,
         }
     }
 
@@ -189,10 +187,12 @@ impl<'a> Ctx<'a> {
     /// The pore of a cell, `None` for a cell with the infinite vertex or without a real sphere.
     /// The flag tells whether the power centre was degenerate (centroid used).
     pub(crate) fn pore(&self, ids: [u32; 4], balls: &[(Vec3, f64); 4]) -> Option<(Pore, bool)> {
-        let (n_spheres, n_points) = (self.n_spheres, self.n_points);
-        if ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres) {
-            return None;
-        }
+        is_pore_cell(ids, self.n_spheres).then(|| self.cell_pore(ids, balls))
+    }
+
+    /// The pore of a cell that [`is_pore_cell`], with the flag of [`Ctx::pore`].
+    fn cell_pore(&self, ids: [u32; 4], balls: &[(Vec3, f64); 4]) -> (Pore, bool) {
+        let n_spheres = self.n_spheres;
         let v = ids.map(|id| self.vertex(id));
         let (position, degenerate) = match power_centre(&v) {
             Some(p) => (p, false),
@@ -213,7 +213,7 @@ impl<'a> Ctx<'a> {
             Region::Main
         };
         let ambient = bl && ids.contains(&(n_spheres + Wall::TOP.index() as u32));
-        Some((
+        (
             Pore {
                 position: position.into(),
                 cell_volume,
@@ -225,7 +225,7 @@ impl<'a> Ctx<'a> {
                 throats: [None; 4],
             },
             degenerate,
-        ))
+        )
     }
 
     /// The cell's vertex balls (centre, radius; zero for walls).
@@ -356,17 +356,195 @@ pub(crate) fn is_throat_facet(facet_ids: [u32; 3], n_spheres: u32) -> bool {
 /// Cells or throats per gather block: the loads of a block are issued before its arithmetic.
 const BLOCK: usize = 32;
 
+/// Pores or throats per thread and round of the pore and throat passes: a round's pores or
+/// throats (and their encoded bytes when they go to a file) are all that is held besides the
+/// plan, ~16 MB per thread, instead of every throat (1.7 GB at 1e6 spheres).
+pub(crate) const CHUNK: usize = 1 << 16;
+
 /// `pore_of` a cell that is no pore (a cell with the infinite vertex or only walls). A named
 /// sentinel rather than an `Option`: the table has one entry per cell (6.5e6 at 1e6 spheres)
 /// and `Option<u32>` would double it; pore ids stay below it (`u32` throat and pore ids).
 pub(crate) const NO_PORE: u32 = u32::MAX;
 
-/// One throat to build: the cell it is seen from (its lower pore), the facet, the two pores.
+/// Whether a cell with these vertex ids (triangulation input indices; `n_spheres` spheres, then
+/// the six walls, then the infinite vertex) is a pore: no infinite vertex and at least one
+/// real sphere.
+pub(crate) fn is_pore_cell(ids: [u32; 4], n_spheres: u32) -> bool {
+    let n_points = n_spheres + 6;
+    !(ids.iter().any(|&v| v >= n_points) || ids.iter().all(|&v| v >= n_spheres))
+}
+
+/// One throat to build: the facet of its lower pore's cell (opposite vertex `facet`) and the
+/// two pores.
 #[derive(Clone, Copy)]
 struct PlannedThroat {
-    cell: u32,
-    facet: u8,
     pores: (u32, u32),
+    facet: u8,
+}
+
+/// What the pore and throat passes need from the triangulation, so that it can be dropped
+/// before them: which cells are pores (their vertex ids, in cell order), each pore's throat
+/// slots, and the throats to build in id order (ids as in a single loop over the cells, each
+/// throat seen from its lower pore).
+pub(crate) struct Plan {
+    /// Vertex ids of each pore's cell (triangulation input indices).
+    vertices: Vec<[u32; 4]>,
+    /// Throat across the facet opposite each vertex of each pore.
+    slots: Vec<[Option<ThroatId>; 4]>,
+    /// The throats, in id order.
+    throats: Vec<PlannedThroat>,
+}
+
+impl Plan {
+    /// The plan of the cells of a triangulation of `n_spheres` spheres followed by the six
+    /// walls: memory access only, with the neighbours' loads gathered per block so their cache
+    /// misses overlap.
+    pub(crate) fn new<C: CellLike>(cells: &[C], n_spheres: u32) -> Self {
+        let n_pores = cells
+            .iter()
+            .filter(|c| is_pore_cell(c.vertex_ids(), n_spheres))
+            .count();
+        let mut pore_of = vec![NO_PORE; cells.len()];
+        let mut vertices = Vec::with_capacity(n_pores);
+        for (c, cell) in cells.iter().enumerate() {
+            let ids = cell.vertex_ids();
+            if is_pore_cell(ids, n_spheres) {
+                pore_of[c] = vertices.len() as u32;
+                vertices.push(ids);
+            }
+        }
+        let mut slots = vec![[None; 4]; n_pores];
+        // Each throat fills two of the 4 slots per pore: at most 2 per pore.
+        let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * n_pores);
+        let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
+        for (b, block) in cells.chunks(BLOCK).enumerate() {
+            let first = b * BLOCK;
+            // Gather the neighbours' pores (independent loads: the misses overlap).
+            let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
+            for (k, cell) in block.iter().enumerate() {
+                for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
+                    if let Some(n) = n {
+                        neighbour_pore[k][j] = pore_of[n.index()];
+                    }
+                }
+            }
+            // The throats this block owns (seen from their lower pore), in cell order.
+            owned.clear();
+            for (k, cell) in block.iter().enumerate() {
+                let c = first + k;
+                let pa = pore_of[c];
+                if pa == NO_PORE {
+                    continue;
+                }
+                let ids = cell.vertex_ids();
+                let neighbours = cell.neighbour_ids();
+                for j in 0..4 {
+                    let pb = neighbour_pore[k][j];
+                    let Some(n) = neighbours[j] else {
+                        continue;
+                    };
+                    if pb == NO_PORE || pb <= pa {
+                        continue;
+                    }
+                    let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
+                    if !is_throat_facet(facet_ids, n_spheres) {
+                        continue;
+                    }
+                    let id = throats.len() as u32;
+                    slots[pa as usize][j] = ThroatId::new(id);
+                    owned.push((n, c as u32, id));
+                    throats.push(PlannedThroat {
+                        pores: (pa, pb),
+                        facet: j as u8,
+                    });
+                }
+            }
+            // The other pore's side: which of the neighbour's facets faces this cell.
+            let mut back = [[None; 4]; 4 * BLOCK];
+            for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
+                *slot = cells[n.index()].neighbour_ids();
+            }
+            for (nb, &(n, c, id)) in back.iter().zip(&owned) {
+                if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
+                    let pb = pore_of[n.index()];
+                    slots[pb as usize][k] = ThroatId::new(id);
+                }
+            }
+        }
+        Plan {
+            vertices,
+            slots,
+            throats,
+        }
+    }
+
+    /// Number of pores.
+    pub(crate) fn pores(&self) -> usize {
+        self.vertices.len()
+    }
+
+    /// Number of throats.
+    pub(crate) fn throats(&self) -> usize {
+        self.throats.len()
+    }
+}
+
+/// A run of consecutive pores or throats, with their bytes in the network file when the sink
+/// [`Sink::encodes`].
+pub(crate) struct Chunk<T> {
+    /// The items, in id order.
+    pub items: Vec<T>,
+    /// Their encoding (empty unless the sink encodes).
+    pub encoded: Vec<u8>,
+}
+
+/// Where the assembly puts the pores and then the throats, chunk by chunk in id order: a
+/// network in memory ([`Collect`]) or the network file (`network::stream`).
+pub(crate) trait Sink {
+    /// Whether the chunks are to be encoded for the network file (done on the worker
+    /// threads).
+    fn encodes(&self) -> bool;
+    /// The numbers of pores and throats, before the first chunk.
+    fn begin(&mut self, pores: usize, throats: usize) -> Result<(), NetworkError>;
+    /// The next pores (with their throat slots).
+    fn pores(&mut self, chunk: Chunk<Pore>) -> Result<(), NetworkError>;
+    /// The next throats.
+    fn throats(&mut self, chunk: Chunk<Throat>) -> Result<(), NetworkError>;
+}
+
+/// The sink of the network in memory: every pore and throat kept (reserved exactly, so the
+/// vectors never reallocate).
+#[derive(Default)]
+pub(crate) struct Collect {
+    pub pores: Vec<Pore>,
+    pub throats: Vec<Throat>,
+}
+
+impl Sink for Collect {
+    fn encodes(&self) -> bool {
+        false
+    }
+    fn begin(&mut self, pores: usize, throats: usize) -> Result<(), NetworkError> {
+        self.pores.reserve_exact(pores);
+        self.throats.reserve_exact(throats);
+        Ok(())
+    }
+    fn pores(&mut self, chunk: Chunk<Pore>) -> Result<(), NetworkError> {
+        self.pores.extend(chunk.items);
+        Ok(())
+    }
+    fn throats(&mut self, chunk: Chunk<Throat>) -> Result<(), NetworkError> {
+        self.throats.extend(chunk.items);
+        Ok(())
+    }
+}
+
+/// What the assembly counted besides its pores and throats.
+pub(crate) struct Tally {
+    pub min_length: f64,
+    pub floored_lengths: u64,
+    pub degenerate_cells: u64,
+    pub counts: EntryRadiusCounts,
 }
 
 /// Contiguous ranges splitting `0..n` into `parts` nearly equal pieces.
@@ -399,15 +577,49 @@ pub(crate) fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T +
     })
 }
 
+/// Runs `work` over `0..n` in rounds of `threads` contiguous ranges of at most `chunk` items
+/// (one thread each) and hands the results to `consume` in range order: the order, and so the
+/// result, does not depend on the thread count or the chunk size.
+fn in_rounds<T: Send>(
+    n: usize,
+    (threads, chunk): (usize, usize),
+    work: impl Fn(std::ops::Range<usize>) -> Result<T, NetworkError> + Sync,
+    mut consume: impl FnMut(T) -> Result<(), NetworkError>,
+) -> Result<(), NetworkError> {
+    let threads = threads.max(1);
+    let mut start = 0;
+    while start < n {
+        let end = (start + chunk.max(1) * threads).min(n);
+        let ranges = split_ranges(end - start, threads)
+            .into_iter()
+            .map(|r| (start + r.start)..(start + r.end))
+            .collect();
+        for part in map_parallel(ranges, &work) {
+            consume(part?)?;
+        }
+        start = end;
+    }
+    Ok(())
+}
+
+/// The items with their encoding when `encode` (see [`Chunk`]).
+fn chunk<T: Serialize>(items: Vec<T>, encode: bool) -> Result<Chunk<T>, NetworkError> {
+    let encoded = if encode {
+        super::binary::encode_items(&items).map_err(NetworkError::Encode)?
+    } else {
+        Vec::new()
+    };
+    Ok(Chunk { items, encoded })
+}
+
 /// [`assemble`] on up to `threads` threads. The pores and the throats are computed per
-/// contiguous range of cells / planned throats and concatenated in order, so the network is
+/// contiguous range of pores / planned throats and concatenated in order, so the network is
 /// bit-identical for every thread count.
 ///
-/// Stages: pores (power centre, volumes); throats: a plan pass in cell order (which facets are
-/// throats, their ids, the pores' throat lists: memory access only, so the random accesses to
-/// neighbour cells overlap), then one pass over the plan computing facet geometry, normal,
-/// length and entry radius together (the MS-P solve reuses the facet's edges and angles).
-/// `timings.throats` covers both passes.
+/// Stages: the [`Plan`] (which cells are pores, which facets throats, their ids, the pores'
+/// throat lists: memory access only); pores (power centre, volumes); throats: one pass over the
+/// plan computing facet geometry, normal, length and entry radius together (the MS-P solve
+/// reuses the facet's edges and angles). `timings.throats` covers the plan and the throat pass.
 pub fn assemble_with_threads<C: CellLike + Sync>(
     lay: &Layout,
     cells: &[C],
@@ -416,182 +628,136 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     timings: &mut StageTimings,
     threads: usize,
 ) -> Result<PoreNetwork, NetworkError> {
-    let n_spheres = lay.spheres.len() as u32;
-    let ctx = Ctx::new(lay);
-    let threads = threads.max(1);
-
-    // Pores, per range of cells; `pore_of` holds range-local ids until the offsets are known.
     let t = Instant::now();
-    let mut pore_of = vec![NO_PORE; cells.len()];
-    let cell_ranges = split_ranges(cells.len(), threads);
-    let mut items = Vec::with_capacity(threads);
-    let mut rest = pore_of.as_mut_slice();
-    for r in &cell_ranges {
-        let (head, tail) = rest.split_at_mut(r.len());
-        items.push((r.clone(), head));
-        rest = tail;
-    }
-    let parts = map_parallel(
-        items,
-        |(range, local): (std::ops::Range<usize>, &mut [u32])| {
-            let mut pores = Vec::with_capacity(range.len());
-            let mut degenerate = 0u64;
-            for (b, block) in cells[range].chunks(BLOCK).enumerate() {
-                // Gather first: independent loads, so the cache misses overlap.
-                let mut ids = [[0u32; 4]; BLOCK];
-                let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
-                for (k, cell) in block.iter().enumerate() {
-                    ids[k] = cell.vertex_ids();
-                }
-                for k in 0..block.len() {
-                    balls[k] = ctx.balls_of(ids[k]);
-                }
-                for k in 0..block.len() {
-                    if let Some((pore, flat)) = ctx.pore(ids[k], &balls[k]) {
-                        local[b * BLOCK + k] = pores.len() as u32;
-                        pores.push(pore);
-                        degenerate += u64::from(flat);
-                    }
-                }
-            }
-            (pores, degenerate)
-        },
-    );
-    let mut pores: Vec<Pore> = Vec::with_capacity(cells.len());
-    let mut degenerate_cells = 0u64;
-    for (r, (part, degenerate)) in cell_ranges.iter().zip(parts) {
-        let offset = pores.len() as u32;
-        if offset > 0 {
-            for p in &mut pore_of[r.clone()] {
-                if *p != NO_PORE {
-                    *p += offset;
-                }
-            }
-        }
-        pores.extend(part);
-        degenerate_cells += degenerate;
-    }
-    if pores.is_empty() {
-        return Err(NetworkError::Empty);
-    }
-    timings.pores = t.elapsed().as_secs_f64();
-
-    // Throats: the plan, in the order of the cells (ids as in a single loop over the cells).
-    let t = Instant::now();
-    let mut plan: Vec<PlannedThroat> = Vec::with_capacity(2 * pores.len());
-    let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
-    for (b, block) in cells.chunks(BLOCK).enumerate() {
-        let first = b * BLOCK;
-        // Gather the neighbours' pores (independent loads: the misses overlap).
-        let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
-        for (k, cell) in block.iter().enumerate() {
-            for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
-                if let Some(n) = n {
-                    neighbour_pore[k][j] = pore_of[n.index()];
-                }
-            }
-        }
-        // The throats this block owns (seen from their lower pore), in cell order.
-        owned.clear();
-        for (k, cell) in block.iter().enumerate() {
-            let c = first + k;
-            let pa = pore_of[c];
-            if pa == NO_PORE {
-                continue;
-            }
-            let ids = cell.vertex_ids();
-            let neighbours = cell.neighbour_ids();
-            for j in 0..4 {
-                let pb = neighbour_pore[k][j];
-                let Some(n) = neighbours[j] else {
-                    continue;
-                };
-                if pb == NO_PORE || pb <= pa {
-                    continue;
-                }
-                let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
-                if !is_throat_facet(facet_ids, n_spheres) {
-                    continue;
-                }
-                let id = plan.len() as u32;
-                pores[pa as usize].throats[j] = ThroatId::new(id);
-                owned.push((n, c as u32, id));
-                plan.push(PlannedThroat {
-                    cell: c as u32,
-                    facet: j as u8,
-                    pores: (pa, pb),
-                });
-            }
-        }
-        // The other pore's side: which of the neighbour's facets faces this cell.
-        let mut back = [[None; 4]; 4 * BLOCK];
-        for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
-            *slot = cells[n.index()].neighbour_ids();
-        }
-        for (nb, &(n, c, id)) in back.iter().zip(&owned) {
-            if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
-                let pb = pore_of[n.index()];
-                pores[pb as usize].throats[k] = ThroatId::new(id);
-            }
-        }
-    }
-    let positions: Vec<Vec3> = pores.iter().map(|p| Vec3::from(p.position)).collect();
-    let min_length = min_throat_length(lay, cfg);
-    let parts = map_parallel(split_ranges(plan.len(), threads), |range| {
-        let mut throats = Vec::with_capacity(range.len());
-        let mut counts = EntryRadiusCounts::default();
-        let mut floored = 0u64;
-        for block in plan[range].chunks(BLOCK) {
-            // Gather first: independent loads, so the cache misses overlap.
-            let mut ids = [[0u32; 4]; BLOCK];
-            let mut pos = [(Vec3::zeros(), Vec3::zeros()); BLOCK];
-            for (k, p) in block.iter().enumerate() {
-                ids[k] = cells[p.cell as usize].vertex_ids();
-                pos[k] = (positions[p.pores.0 as usize], positions[p.pores.1 as usize]);
-            }
-            let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
-            for k in 0..block.len() {
-                balls[k] = ctx.balls_of(ids[k]);
-            }
-            for (k, p) in block.iter().enumerate() {
-                let (mut throat, source) =
-                    ctx.throat(ids[k], &balls[k], p.facet as usize, p.pores, pos[k], cfg);
-                // Floor the length: cospherical cells share a power centre.
-                if throat.length < min_length {
-                    throat.length = min_length;
-                    floored += 1;
-                }
-                counts.count(source);
-                throats.push(throat);
-            }
-        }
-        (throats, counts, floored)
-    });
-    let mut throats: Vec<Throat> = Vec::new();
-    let mut counts = EntryRadiusCounts::default();
-    let mut floored_lengths = 0u64;
-    for (part, c, floored) in parts {
-        if throats.is_empty() {
-            throats = part;
-        } else {
-            throats.extend(part);
-        }
-        counts.add(&c);
-        floored_lengths += floored;
-    }
+    let plan = Plan::new(cells, lay.spheres.len() as u32);
     timings.throats = t.elapsed().as_secs_f64();
+    let mut sink = Collect::default();
+    let tally = emit(lay, plan, cfg, timings, (threads, CHUNK), &mut sink)?;
     Ok(finish(
         lay,
         Parts {
-            pores,
-            throats,
+            pores: sink.pores,
+            throats: sink.throats,
             hidden,
-            min_length,
-            floored_lengths,
-            degenerate_cells,
-            counts,
+            min_length: tally.min_length,
+            floored_lengths: tally.floored_lengths,
+            degenerate_cells: tally.degenerate_cells,
+            counts: tally.counts,
         },
     ))
+}
+
+/// The pore pass and the throat pass of `plan` on `rounds` = (up to `threads` threads, `chunk`
+/// items per thread and round) (the result does not depend on either), into `sink`; adds their wall
+/// times to `timings.pores` and `timings.throats` (the sink's work included).
+pub(crate) fn emit<S: Sink>(
+    lay: &Layout,
+    plan: Plan,
+    cfg: &NetworkConfig,
+    timings: &mut StageTimings,
+    rounds: (usize, usize),
+    sink: &mut S,
+) -> Result<Tally, NetworkError> {
+    if plan.pores() == 0 {
+        return Err(NetworkError::Empty);
+    }
+    let ctx = Ctx::new(lay);
+    let encode = sink.encodes();
+    sink.begin(plan.pores(), plan.throats())?;
+    let Plan {
+        vertices,
+        slots,
+        throats: planned,
+    } = plan;
+
+    // Pores, per range of pores; the positions are kept for the throat lengths.
+    let t = Instant::now();
+    let mut positions: Vec<Vec3> = Vec::with_capacity(vertices.len());
+    let mut degenerate_cells = 0u64;
+    in_rounds(
+        vertices.len(),
+        rounds,
+        |range| {
+            let mut pores = Vec::with_capacity(range.len());
+            let mut degenerate = 0u64;
+            for block in vertices[range.clone()]
+                .chunks(BLOCK)
+                .zip(slots[range].chunks(BLOCK))
+            {
+                // Gather first: independent loads, so the cache misses overlap.
+                let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
+                for (k, &ids) in block.0.iter().enumerate() {
+                    balls[k] = ctx.balls_of(ids);
+                }
+                for (k, (&ids, &throat_slots)) in block.0.iter().zip(block.1).enumerate() {
+                    let (mut pore, flat) = ctx.cell_pore(ids, &balls[k]);
+                    pore.throats = throat_slots;
+                    pores.push(pore);
+                    degenerate += u64::from(flat);
+                }
+            }
+            Ok((chunk(pores, encode)?, degenerate))
+        },
+        |(part, degenerate): (Chunk<Pore>, u64)| {
+            positions.extend(part.items.iter().map(|p| Vec3::from(p.position)));
+            degenerate_cells += degenerate;
+            sink.pores(part)
+        },
+    )?;
+    drop(slots);
+    timings.pores += t.elapsed().as_secs_f64();
+
+    // Throats, per range of the plan.
+    let t = Instant::now();
+    let min_length = min_throat_length(lay, cfg);
+    let mut counts = EntryRadiusCounts::default();
+    let mut floored_lengths = 0u64;
+    in_rounds(
+        planned.len(),
+        rounds,
+        |range| {
+            let mut throats = Vec::with_capacity(range.len());
+            let mut counts = EntryRadiusCounts::default();
+            let mut floored = 0u64;
+            for block in planned[range].chunks(BLOCK) {
+                // Gather first: independent loads, so the cache misses overlap.
+                let mut ids = [[0u32; 4]; BLOCK];
+                let mut pos = [(Vec3::zeros(), Vec3::zeros()); BLOCK];
+                for (k, p) in block.iter().enumerate() {
+                    ids[k] = vertices[p.pores.0 as usize];
+                    pos[k] = (positions[p.pores.0 as usize], positions[p.pores.1 as usize]);
+                }
+                let mut balls = [[(Vec3::zeros(), 0.0); 4]; BLOCK];
+                for k in 0..block.len() {
+                    balls[k] = ctx.balls_of(ids[k]);
+                }
+                for (k, p) in block.iter().enumerate() {
+                    let (mut throat, source) =
+                        ctx.throat(ids[k], &balls[k], p.facet as usize, p.pores, pos[k], cfg);
+                    // Floor the length: cospherical cells share a power centre.
+                    if throat.length < min_length {
+                        throat.length = min_length;
+                        floored += 1;
+                    }
+                    counts.count(source);
+                    throats.push(throat);
+                }
+            }
+            Ok((chunk(throats, encode)?, counts, floored))
+        },
+        |(part, c, floored): (Chunk<Throat>, EntryRadiusCounts, u64)| {
+            counts.add(&c);
+            floored_lengths += floored;
+            sink.throats(part)
+        },
+    )?;
+    timings.throats += t.elapsed().as_secs_f64();
+    Ok(Tally {
+        min_length,
+        floored_lengths,
+        degenerate_cells,
+        counts,
+    })
 }
 
 /// The throat-length floor: `min_throat_length_factor` x the mean radius of the main spheres.

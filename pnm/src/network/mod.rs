@@ -11,6 +11,8 @@
 //! - [`statistics`]: the numbers of thesis Tab. 4.5 and 4.9.
 //! - [`binary`]: the versioned binary network file, and [`consistency`]: the structure a
 //!   network read from it must have (ids in range, numbers finite).
+//! - [`stream`]: the build written straight into that file (what `pnm-proc network` runs: the
+//!   whole network is never held in memory).
 //! - [`update`]: the network following moved spheres (two-way coupling), and [`compare`]:
 //!   two networks cell by cell (the update against the from-scratch build).
 //!
@@ -30,6 +32,7 @@ pub mod layout;
 #[cfg(test)]
 mod reference;
 pub mod statistics;
+pub mod stream;
 pub mod update;
 
 pub use build::StageTimings;

@@ -1,7 +1,7 @@
 //! Statistics of a network in the form of thesis Tab. 4.5 (counts, porosity) and Tab. 4.9
 //! (mean, SD, COV of pore and throat radii), over the main network.
 
-use super::{EntryRadiusCounts, PoreNetwork, Region};
+use super::{EntryRadiusCounts, NetworkSphere, Pore, PoreNetwork, Region, Throat};
 use serde::Serialize;
 use std::f64::consts::PI;
 
@@ -25,10 +25,14 @@ pub struct Summary {
 impl Summary {
     /// Summary of the values (all zero for an empty sample).
     pub fn of(values: impl IntoIterator<Item = f64>) -> Self {
+        Self::of_slice(&values.into_iter().collect::<Vec<f64>>())
+    }
+
+    /// Summary of the values of a slice (all zero for an empty one).
+    pub fn of_slice(values: &[f64]) -> Self {
         let (mut n, mut sum, mut sum2) = (0u64, 0.0, 0.0);
         let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
-        let values: Vec<f64> = values.into_iter().collect();
-        for &v in &values {
+        for &v in values {
             n += 1;
             sum += v;
             min = min.min(v);
@@ -38,7 +42,7 @@ impl Summary {
             return Self::default();
         }
         let mean = sum / n as f64;
-        for &v in &values {
+        for &v in values {
             sum2 += (v - mean) * (v - mean);
         }
         let sd = (sum2 / n as f64).sqrt();
@@ -117,84 +121,169 @@ pub struct NetworkStatistics {
 
 /// Computes the statistics of `net`.
 pub fn compute(net: &PoreNetwork) -> NetworkStatistics {
-    let main_pores: Vec<_> = net
-        .pores
-        .iter()
-        .filter(|p| p.region == Region::Main)
-        .collect();
-    let main_throats: Vec<_> = net
-        .throats
-        .iter()
-        .filter(|t| net.is_main_throat(t))
-        .collect();
-    let interface = net
-        .throats
-        .iter()
-        .filter(|t| {
-            let r = t.pores.map(|p| net.pores[p as usize].region);
-            r[0] != r[1]
-        })
-        .count();
-    let particles = u64::from(net.main_sphere_count);
-    let cell: f64 = main_pores.iter().map(|p| p.cell_volume).sum();
-    let void: f64 = main_pores.iter().map(|p| p.void_volume).sum();
-    let aggregate_volume = (net.box_max[0] - net.box_min[0])
-        * (net.box_max[1] - net.box_min[1])
-        * net.aggregate_height;
-    let solid: f64 = net.spheres[..net.main_sphere_count as usize]
-        .iter()
-        .map(|s| 4.0 / 3.0 * PI * s.radius.powi(3))
-        .sum();
-    let fraction_of_aggregate = |v: f64| {
-        if aggregate_volume > 0.0 {
-            v / aggregate_volume
-        } else {
-            0.0
-        }
-    };
-    let per = |n: usize| {
-        if particles > 0 {
-            n as f64 / particles as f64
-        } else {
-            0.0
-        }
-    };
-    NetworkStatistics {
-        particles,
-        boundary_layer_spheres: (net.spheres.len() as u64).saturating_sub(particles),
-        hidden_spheres: net.hidden_spheres.len() as u64,
-        main_pores: main_pores.len() as u64,
-        main_throats: main_throats.len() as u64,
-        boundary_layer_pores: (net.pores.len() - main_pores.len()) as u64,
-        ambient_pores: net.pores.iter().filter(|p| p.ambient).count() as u64,
-        interface_throats: interface as u64,
-        total_pores: net.pores.len() as u64,
-        total_throats: net.throats.len() as u64,
-        pores_per_particle: per(main_pores.len()),
-        throats_per_particle: per(main_throats.len()),
-        main_cell_volume: cell,
-        main_void_volume: void,
-        network_porosity: if cell > 0.0 { void / cell } else { 0.0 },
-        aggregate_volume,
-        void_porosity: fraction_of_aggregate(void),
-        solid_porosity: 1.0 - fraction_of_aggregate(solid),
+    let mut acc = Accumulator::new();
+    acc.pores(&net.pores);
+    acc.throats(&net.throats);
+    acc.finish(&Totals {
+        spheres: &net.spheres,
+        main_sphere_count: net.main_sphere_count,
+        hidden_spheres: net.hidden_spheres.len(),
+        box_min: net.box_min,
+        box_max: net.box_max,
         aggregate_height: net.aggregate_height,
-        pore_radius: Summary::of(
-            main_pores
-                .iter()
-                .map(|p| (3.0 * p.void_volume.max(0.0) / (4.0 * PI)).cbrt()),
-        ),
-        entry_radius: Summary::of(main_throats.iter().map(|t| t.entry_radius)),
-        void_area_radius: Summary::of(main_throats.iter().map(|t| (t.void_area / PI).sqrt())),
-        mass_transfer_radius: Summary::of(main_throats.iter().map(|t| (t.facet_area / PI).sqrt())),
-        entry_radius_interior: Summary::of(
-            main_throats
-                .iter()
-                .filter(|t| t.walls == 0)
-                .map(|t| t.entry_radius),
-        ),
         entry_radius_counts: net.entry_radius_counts,
         floored_lengths: net.floored_lengths,
         degenerate_cells: net.degenerate_cells,
+    })
+}
+
+/// The fields of the network the statistics need besides its pores and throats.
+pub(crate) struct Totals<'a> {
+    pub spheres: &'a [NetworkSphere],
+    pub main_sphere_count: u32,
+    pub hidden_spheres: usize,
+    pub box_min: [f64; 3],
+    pub box_max: [f64; 3],
+    pub aggregate_height: f64,
+    pub entry_radius_counts: EntryRadiusCounts,
+    pub floored_lengths: u64,
+    pub degenerate_cells: u64,
+}
+
+/// The statistics gathered from the pores and then the throats, in id order and in any number
+/// of slices (the streamed build feeds them chunk by chunk): the sums run in id order and the
+/// summaries keep their samples, so the numbers are those of one pass over the whole network,
+/// bit for bit.
+pub(crate) struct Accumulator {
+    /// Each pore's region (the throats are classified by their pores').
+    regions: Vec<Region>,
+    ambient_pores: u64,
+    main_cell_volume: f64,
+    main_void_volume: f64,
+    /// Main pores' volume-equivalent radii.
+    pore_radius: Vec<f64>,
+    total_throats: u64,
+    interface_throats: u64,
+    /// Main throats' entry radii, whether they have no wall vertex, void-area and
+    /// mass-transfer radii.
+    entry_radius: Vec<f64>,
+    interior: Vec<bool>,
+    void_area_radius: Vec<f64>,
+    mass_transfer_radius: Vec<f64>,
+}
+
+impl Accumulator {
+    /// Nothing gathered yet.
+    pub(crate) fn new() -> Self {
+        // The starting value of `Iterator::sum` for f64, so the running sums are its sums.
+        let zero: f64 = std::iter::empty::<f64>().sum();
+        Accumulator {
+            regions: Vec::new(),
+            ambient_pores: 0,
+            main_cell_volume: zero,
+            main_void_volume: zero,
+            pore_radius: Vec::new(),
+            total_throats: 0,
+            interface_throats: 0,
+            entry_radius: Vec::new(),
+            interior: Vec::new(),
+            void_area_radius: Vec::new(),
+            mass_transfer_radius: Vec::new(),
+        }
+    }
+
+    /// The next pores (all pores before the first throat).
+    pub(crate) fn pores(&mut self, pores: &[Pore]) {
+        for p in pores {
+            self.regions.push(p.region);
+            self.ambient_pores += u64::from(p.ambient);
+            if p.region == Region::Main {
+                self.main_cell_volume += p.cell_volume;
+                self.main_void_volume += p.void_volume;
+                self.pore_radius
+                    .push((3.0 * p.void_volume.max(0.0) / (4.0 * PI)).cbrt());
+            }
+        }
+    }
+
+    /// The next throats.
+    pub(crate) fn throats(&mut self, throats: &[Throat]) {
+        for t in throats {
+            self.total_throats += 1;
+            let r = t.pores.map(|p| self.regions[p as usize]);
+            if r[0] != r[1] {
+                self.interface_throats += 1;
+            } else if r[0] == Region::Main {
+                self.entry_radius.push(t.entry_radius);
+                self.interior.push(t.walls == 0);
+                self.void_area_radius.push((t.void_area / PI).sqrt());
+                self.mass_transfer_radius.push((t.facet_area / PI).sqrt());
+            }
+        }
+    }
+
+    /// The statistics of the network with these other fields.
+    pub(crate) fn finish(self, net: &Totals) -> NetworkStatistics {
+        let particles = u64::from(net.main_sphere_count);
+        let main_pores = self.pore_radius.len();
+        let main_throats = self.entry_radius.len();
+        let (cell, void) = (self.main_cell_volume, self.main_void_volume);
+        let aggregate_volume = (net.box_max[0] - net.box_min[0])
+            * (net.box_max[1] - net.box_min[1])
+            * net.aggregate_height;
+        let solid: f64 = net.spheres[..net.main_sphere_count as usize]
+            .iter()
+            .map(|s| 4.0 / 3.0 * PI * s.radius.powi(3))
+            .sum();
+        let fraction_of_aggregate = |v: f64| {
+            if aggregate_volume > 0.0 {
+                v / aggregate_volume
+            } else {
+                0.0
+            }
+        };
+        let per = |n: usize| {
+            if particles > 0 {
+                n as f64 / particles as f64
+            } else {
+                0.0
+            }
+        };
+        let interior: Vec<f64> = self
+            .entry_radius
+            .iter()
+            .zip(&self.interior)
+            .filter(|(_, &i)| i)
+            .map(|(&r, _)| r)
+            .collect();
+        NetworkStatistics {
+            particles,
+            boundary_layer_spheres: (net.spheres.len() as u64).saturating_sub(particles),
+            hidden_spheres: net.hidden_spheres as u64,
+            main_pores: main_pores as u64,
+            main_throats: main_throats as u64,
+            boundary_layer_pores: (self.regions.len() - main_pores) as u64,
+            ambient_pores: self.ambient_pores,
+            interface_throats: self.interface_throats,
+            total_pores: self.regions.len() as u64,
+            total_throats: self.total_throats,
+            pores_per_particle: per(main_pores),
+            throats_per_particle: per(main_throats),
+            main_cell_volume: cell,
+            main_void_volume: void,
+            network_porosity: if cell > 0.0 { void / cell } else { 0.0 },
+            aggregate_volume,
+            void_porosity: fraction_of_aggregate(void),
+            solid_porosity: 1.0 - fraction_of_aggregate(solid),
+            aggregate_height: net.aggregate_height,
+            pore_radius: Summary::of_slice(&self.pore_radius),
+            entry_radius: Summary::of_slice(&self.entry_radius),
+            void_area_radius: Summary::of_slice(&self.void_area_radius),
+            mass_transfer_radius: Summary::of_slice(&self.mass_transfer_radius),
+            entry_radius_interior: Summary::of_slice(&interior),
+            entry_radius_counts: net.entry_radius_counts,
+            floored_lengths: net.floored_lengths,
+            degenerate_cells: net.degenerate_cells,
+        }
     }
 }
