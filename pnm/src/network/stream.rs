@@ -30,13 +30,6 @@ pub struct Triangulated {
     start: Instant,
 }
 
-impl Triangulated {
-    /// Number of cells of the triangulation.
-    pub fn cells(&self) -> usize {
-        self.triangulation.cells.len()
-    }
-}
-
 /// What [`write_network`] wrote: the sizes, statistics and box of the network, and the network
 /// itself if it was asked to keep it.
 #[derive(Debug)]
