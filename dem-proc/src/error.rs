@@ -47,6 +47,20 @@ pub enum Error {
         #[source]
         source: protocol::checkpoint::CheckpointError,
     },
+    /// A checkpoint state file of another dem-proc payload format (docs/restart.md).
+    #[error(
+        "checkpoint {}: dem-proc state format {}, this program reads {supported}",
+        path.display(),
+        found.map_or_else(|| "1 (no format header)".to_string(), |v| v.to_string())
+    )]
+    StateFormat {
+        /// The state file.
+        path: PathBuf,
+        /// The format found; `None` for format 1, which had no header.
+        found: Option<u32>,
+        /// The format this program reads.
+        supported: u32,
+    },
     /// A result file could not be written.
     #[error("cannot write {}", path.display())]
     Write {
@@ -73,7 +87,7 @@ impl Error {
                 ..
             }
             | Self::Write { .. } => exit_code::FAILURE,
-            Self::Checkpoint { .. } => exit_code::INPUT,
+            Self::Checkpoint { .. } | Self::StateFormat { .. } => exit_code::INPUT,
         }
     }
 }

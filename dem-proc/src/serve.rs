@@ -11,8 +11,10 @@
 //!
 //! Checkpoints (PROTOCOL.md section 12, docs/restart.md): on `Checkpoint(k)` the whole
 //! aggregate (positions, velocities, bonds with their shear histories, contacts, neighbour
-//! list, convergence scale) and the frame schedule go into `checkpoint_<k>.state` in the work
-//! directory; `serve --resume FILE` starts from such a file instead of bonding the packing.
+//! list, convergence scale; with the implicit relaxation its solver: the matrix of its factor
+//! and the low-rank corrections) and the frame schedule go into `checkpoint_<k>.state` in the
+//! work directory; `serve --resume FILE` starts from such a file instead of bonding the
+//! packing. The payload starts with [`STATE_MAGIC`] and [`STATE_FORMAT`].
 
 use crate::error::Error;
 use dem::{BondedAggregate, RelaxOutcome};
@@ -28,7 +30,15 @@ use std::path::{Path, PathBuf};
 /// includes setting them; `checkpoint` is writing state files.
 const STAGES: [&str; 5] = ["bonding", "relax", "exchange", "output", "checkpoint"];
 
-/// What a checkpoint of dem-proc holds (bincode, in the payload of a state file).
+/// The first bytes of dem-proc's payload, before its format version.
+const STATE_MAGIC: &[u8; 8] = b"DEMSTATE";
+
+/// Format of dem-proc's payload: 2 added the implicit relaxation's solver (format 1, the
+/// payload of the first checkpoints, had no magic and no version).
+const STATE_FORMAT: u32 = 2;
+
+/// What a checkpoint of dem-proc holds (bincode, in the payload of a state file, after
+/// [`STATE_MAGIC`] and [`STATE_FORMAT`]).
 #[derive(serde::Serialize, serde::Deserialize)]
 struct DemState {
     aggregate: BondedAggregate,
@@ -81,11 +91,9 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         &inputs.packing,
         aggregate.bonds_initiated() as u64,
     )?;
-    // The explicit relaxation's whole state is in the aggregate; the implicit one keeps a
-    // factor that is not checkpointed, so a resumed run would not continue bit for bit.
-    if inputs.config.dem.relaxation == run_config::Relaxation::Explicit {
-        setup.capabilities = CAPABILITY_CHECKPOINT;
-    }
+    // Either relaxation's whole state is in the aggregate (the implicit one's factor as the
+    // matrix it is made from again, to the bit).
+    setup.capabilities = CAPABILITY_CHECKPOINT;
     setup.first_step = first_step;
     let mut peer = DemPeer::connect(setup)?;
     if peer.two_way() && first_step == 0 {
@@ -154,7 +162,9 @@ fn write_state(path: &Path, step: u64, d: &RunDigests, state: &DemState) -> Resu
         path: path.to_path_buf(),
         source,
     };
-    let payload = checkpoint::encode_payload(state).map_err(err)?;
+    let mut payload = STATE_MAGIC.to_vec();
+    payload.extend_from_slice(&STATE_FORMAT.to_le_bytes());
+    payload.extend(checkpoint::encode_payload(state).map_err(err)?);
     let header = StateHeader::new(Role::Dem as u32, step, d.config, d.packing);
     checkpoint::write(path, &header, &payload).map_err(err)
 }
@@ -170,13 +180,44 @@ fn read_state(path: &Path, d: &RunDigests) -> Result<(u64, DemState), Error> {
         .check(Role::Dem as u32, header.coupling_step, d.config, d.packing)
         .and_then(|()| header.check_build())
         .map_err(err)?;
-    let state: DemState = checkpoint::decode_payload(&payload).map_err(err)?;
+    let state = decode_state(&payload).map_err(|e| match e {
+        StateError::Format(found) => Error::StateFormat {
+            path: path.to_path_buf(),
+            found,
+            supported: STATE_FORMAT,
+        },
+        StateError::Payload(source) => err(source),
+    })?;
     tracing::info!(
         steps = header.coupling_step,
         file = %path.display(),
         "resumed from a checkpoint"
     );
     Ok((header.coupling_step, state))
+}
+
+/// Why a payload is not a [`DemState`].
+#[derive(Debug)]
+enum StateError {
+    /// Another format: the version found (`None`: no [`STATE_MAGIC`], format 1).
+    Format(Option<u32>),
+    /// Of this format but not decodable.
+    Payload(checkpoint::CheckpointError),
+}
+
+/// The state in a payload of [`write_state`]: magic, format, bincode.
+fn decode_state(payload: &[u8]) -> Result<DemState, StateError> {
+    let Some(rest) = payload.strip_prefix(STATE_MAGIC.as_slice()) else {
+        return Err(StateError::Format(None));
+    };
+    let Some((version, body)) = rest.split_first_chunk::<4>() else {
+        return Err(StateError::Format(None));
+    };
+    let version = u32::from_le_bytes(*version);
+    if version != STATE_FORMAT {
+        return Err(StateError::Format(Some(version)));
+    }
+    checkpoint::decode_payload(body).map_err(StateError::Payload)
 }
 
 /// Relaxes under the forces of one coupling step, applied in `increments` from zero (1: set
@@ -277,5 +318,30 @@ impl BondFrames {
         if let Err(e) = frame.write(&path) {
             tracing::warn!("cannot write {}: {e}", path.display());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_payload_of_another_format_is_refused_by_its_version() {
+        // Format 1 (the first checkpoints): bincode of the state without magic or version.
+        assert!(matches!(
+            decode_state(&[7, 0, 3, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]),
+            Err(StateError::Format(None))
+        ));
+        let mut later = STATE_MAGIC.to_vec();
+        later.extend_from_slice(&(STATE_FORMAT + 1).to_le_bytes());
+        assert!(matches!(
+            decode_state(&later),
+            Err(StateError::Format(Some(v))) if v == STATE_FORMAT + 1
+        ));
+        // Of this format but cut: a payload error, not a format error.
+        let mut cut = STATE_MAGIC.to_vec();
+        cut.extend_from_slice(&STATE_FORMAT.to_le_bytes());
+        cut.push(1);
+        assert!(matches!(decode_state(&cut), Err(StateError::Payload(_))));
     }
 }

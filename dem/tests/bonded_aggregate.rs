@@ -652,56 +652,87 @@ fn one_and_two_threads_give_the_same_bytes() {
 #[test]
 fn an_aggregate_restored_from_its_serialised_state_continues_bit_for_bit() {
     // Checkpoints (docs/restart.md): the whole state (positions, velocities, bonds with their
-    // shear histories, contacts, neighbour list, convergence scale) goes through bincode; the
-    // copy and the original then relax the same growing loads, which break bonds,
-    // and must agree in every bit at every step.
+    // shear histories, contacts, neighbour list, convergence scale; with the implicit
+    // relaxation its solver, whose factor is made again from the saved matrix) goes through
+    // bincode; the copy and the original then relax the same growing loads, which break
+    // bonds, and must agree in every bit at every step. The implicit copy is taken at several
+    // steps: with a factor carrying low-rank corrections, and after breaks (factor invalid).
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
     let run = run_config::RunConfig::read(&path).unwrap();
     let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
-    let cfg = DemConfig {
-        max_iterations: 20_000,
-        strength_scale: 1e-3,
-        ..DemConfig::default()
-    };
-    let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
-    let n = agg.particle_count();
-    let load = |step: usize| -> Vec<f64> {
-        let f = 2e-4 * (1.0 + step as f64);
-        (0..n)
-            .flat_map(|i| {
-                let s = if i % 2 == 0 { 1.0 } else { -1.0 };
-                [s * 0.7 * f, -s * 0.3 * f, -f * (1.0 + (i % 5) as f64)]
-            })
-            .collect()
-    };
-    for step in 0..3 {
-        agg.set_external_forces(&load(step)).unwrap();
-        agg.relax();
-    }
-    let bytes = bincode::serde::encode_to_vec(&agg, bincode::config::standard()).unwrap();
-    let (mut copy, _): (BondedAggregate, _) =
-        bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
-    let mut broken = 0;
-    for step in 3..12 {
-        for a in [&mut agg, &mut copy] {
-            a.set_external_forces(&load(step)).unwrap();
-        }
-        let (x, y) = (agg.relax(), copy.relax());
-        assert_eq!(x, y, "step {step}");
-        broken += x.broken.len();
+    for (relaxation, copy_at) in [
+        (Relaxation::Explicit, vec![3]),
+        (Relaxation::Implicit, (1..11).collect()),
+    ] {
+        let cfg = DemConfig {
+            max_iterations: 20_000,
+            strength_scale: 1e-3,
+            relaxation,
+            ..DemConfig::default()
+        };
+        let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
+        let n = agg.particle_count();
+        let load = |step: usize| -> Vec<f64> {
+            let f = 2e-4 * (1.0 + step as f64);
+            (0..n)
+                .flat_map(|i| {
+                    let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+                    [s * 0.7 * f, -s * 0.3 * f, -f * (1.0 + (i % 5) as f64)]
+                })
+                .collect()
+        };
         let bits = |a: &BondedAggregate| -> Vec<u64> {
             a.positions()
                 .iter()
                 .flat_map(|p| p.iter().map(|v| v.to_bits()))
                 .collect()
         };
-        assert_eq!(bits(&agg), bits(&copy), "step {step}");
-        assert_eq!(agg.bonds(), copy.bonds());
+        let mut copies: Vec<BondedAggregate> = Vec::new();
+        let mut broken = 0;
+        let mut corrected = 0;
+        for step in 0..12 {
+            if copy_at.contains(&step) {
+                let bytes =
+                    bincode::serde::encode_to_vec(&agg, bincode::config::standard()).unwrap();
+                let (copy, _): (BondedAggregate, _) =
+                    bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
+                let work = |a: &BondedAggregate| a.implicit_work().map(|(stats, _)| stats);
+                assert_eq!(work(&copy), work(&agg), "step {step}");
+                copies.push(copy);
+            }
+            let terms_before = agg.implicit_work().map_or(0, |(s, _)| s.term_solves);
+            agg.set_external_forces(&load(step)).unwrap();
+            let x = agg.relax();
+            broken += x.broken.len();
+            corrected +=
+                usize::from(agg.implicit_work().map_or(0, |(s, _)| s.term_solves) > terms_before);
+            for (c, copy) in copies.iter_mut().enumerate() {
+                copy.set_external_forces(&load(step)).unwrap();
+                let y = copy.relax();
+                assert_eq!(x, y, "{relaxation:?}: copy {c}, step {step}");
+                assert_eq!(
+                    bits(&agg),
+                    bits(copy),
+                    "{relaxation:?}: copy {c}, step {step}"
+                );
+                assert_eq!(agg.bonds(), copy.bonds());
+                let work = |a: &BondedAggregate| a.implicit_work().map(|(stats, _)| stats);
+                assert_eq!(work(copy), work(&agg), "step {step}");
+            }
+        }
+        assert!(broken > 0, "{relaxation:?}: the loads must break bonds");
+        if relaxation == Relaxation::Implicit {
+            assert!(
+                corrected > 0,
+                "the implicit run must use low-rank corrections of a kept factor"
+            );
+        }
+        let now = bincode::serde::encode_to_vec(&agg, bincode::config::standard()).unwrap();
+        for copy in &copies {
+            let again = bincode::serde::encode_to_vec(copy, bincode::config::standard()).unwrap();
+            assert_eq!(again, now, "the states serialise to the same bytes");
+        }
     }
-    assert!(broken > 0, "the loads must break bonds");
-    let again = bincode::serde::encode_to_vec(&copy, bincode::config::standard()).unwrap();
-    let now = bincode::serde::encode_to_vec(&agg, bincode::config::standard()).unwrap();
-    assert_eq!(again, now, "the states serialise to the same bytes");
 }
 
 #[test]

@@ -286,6 +286,51 @@ fn a_two_way_run_of_the_real_dem_killed_at_a_random_step_resumes_to_the_uninterr
     );
 }
 
+#[test]
+fn a_run_of_the_implicit_relaxation_killed_at_a_random_step_resumes_to_the_uninterrupted_results() {
+    // `[dem] relaxation = "implicit"`: dem-proc's state then holds the Newton solver (the
+    // matrix of its factor, made again to the bit on resuming, and the low-rank corrections
+    // kept with it). One-way (dem-proc and the orchestrator killed) and two-way (dem-proc
+    // killed; positions followed at every step): the uninterrupted results byte for byte.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let implicit = |name: &str, extra: &str, every: u64| {
+        mono37_config(
+            dir.path(),
+            name,
+            &format!(
+                "{extra}[dem]\nrelaxation = \"implicit\"\n\
+                 [output]\ncheckpoint_every_steps = {every}\ncheckpoint_every_s = 0.0\n"
+            ),
+        )
+    };
+    let two_way = "[coupling]\nmode = \"two-way\"\nmax_steps = 30\n\
+                   [network]\ndisplacement_threshold_m = 0.0\n";
+    for (label, extra, victims, every) in [
+        ("implicit, ", "", &["dem-proc", "orchestrator"][..], EVERY),
+        ("implicit two-way, ", two_way, &["dem-proc"][..], 3),
+    ] {
+        let reference = dir
+            .path()
+            .join(format!("{label}reference").replace(", ", "-"));
+        let plain = implicit(&format!("{label}plain").replace(", ", "-"), extra, 0);
+        let finished = run_orchestrator(&plain, &reference, &unique_run_id("ref-implicit"));
+        assert_eq!(finished.code, Some(0), "{label}{}", finished.stderr);
+        let total = completed_steps(&reference).len() as u64;
+        let cfg = implicit(&format!("{label}every").replace(", ", "-"), extra, every);
+        let resumed = kill_and_resume_each(
+            &cfg,
+            &reference,
+            (dir.path(), label),
+            victims,
+            (every, total),
+        );
+        for out in &resumed {
+            let log = peer_log(out, "dem-proc");
+            assert!(log.contains("resumed from a checkpoint"), "{label}{log}");
+        }
+    }
+}
+
 /// A finished run with checkpoints, copied for each refusal case.
 fn finished_run(dir: &Path) -> PathBuf {
     let cfg = config(dir, "every", EVERY);

@@ -128,10 +128,9 @@ pub struct BondedAggregate {
     /// Force scale of the absolute convergence criterion: the mean interaction force at the
     /// end of the last converged relaxation (N), 0 before the first.
     force_scale_reached: f64,
-    /// The implicit relaxation's factor and load path, kept between calls. Not in a
-    /// checkpoint (a faer factor): dem-proc offers checkpoints only with the explicit
-    /// relaxation, whose state is all here.
-    #[serde(skip)]
+    /// The implicit relaxation's factor and its corrections, kept between calls; in a
+    /// checkpoint as the matrix it was made from (the factor is made again on reading, to
+    /// the bit: `ImplicitSolver`'s serde).
     implicit: Option<ImplicitSolver>,
 }
 

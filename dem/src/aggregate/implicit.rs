@@ -23,7 +23,8 @@
 use super::RelaxOutcome;
 use crate::contact::wall_stiffness;
 use crate::engine::{
-    Breaking, ContactKey, ContactSet, Simulation, StepStats, Stiffness, StiffnessError, DOF,
+    Breaking, ContactKey, ContactSet, Simulation, StepStats, Stiffness, StiffnessError,
+    StiffnessState, DOF,
 };
 use nalgebra::Vector3;
 use run_config::DemConfig;
@@ -110,13 +111,66 @@ pub(super) struct ImplicitSolver {
     saved_rebuild: u64,
 }
 
+/// What an [`ImplicitSolver`] carries from one relaxation to the next, as it goes into a
+/// checkpoint (docs/restart.md): the factor (as the matrix it was made from, with its low-rank
+/// corrections: [`StiffnessState`]), whether it is still valid, its damping and the contact
+/// sets it was made and corrected for. Everything else of the solver is set at the start of
+/// each relaxation (step limit, load path) or of each Newton step (residual, saved state,
+/// contacts treated as closed). Without a valid factor the matrix is left out: the next step
+/// assembles anew, from the aggregate's state alone.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct ImplicitState {
+    stiffness: StiffnessState,
+    valid: bool,
+    damping: f64,
+    assembled: ContactSet,
+    corrected: ContactSet,
+}
+
+impl serde::Serialize for ImplicitSolver {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        ImplicitState {
+            stiffness: self.stiffness.state(self.valid),
+            valid: self.valid,
+            damping: self.damping,
+            assembled: self.assembled.clone(),
+            corrected: self.corrected.clone(),
+        }
+        .serialize(serializer)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for ImplicitSolver {
+    /// The solver of a checkpoint, its factor made again from the saved matrix (the same bits).
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let state = ImplicitState::deserialize(deserializer)?;
+        let stiffness = Stiffness::from_state(state.stiffness).map_err(serde::de::Error::custom)?;
+        if state.valid && !stiffness.factored() {
+            return Err(serde::de::Error::custom(
+                "saved implicit solver is valid but has no factored matrix",
+            ));
+        }
+        let mut solver = Self::with_stiffness(stiffness);
+        solver.valid = state.valid;
+        solver.damping = state.damping;
+        solver.assembled = state.assembled;
+        solver.corrected = state.corrected;
+        Ok(solver)
+    }
+}
+
 impl ImplicitSolver {
     /// A solver for `sim` (rotations scaled by its mean radius).
     pub(super) fn new(sim: &Simulation) -> Self {
         let r = &sim.particles.radius;
         let mean = r.iter().sum::<f64>() / r.len().max(1) as f64;
+        Self::with_stiffness(Stiffness::new(mean, REGULARISATION))
+    }
+
+    /// A solver without a valid factor around `stiffness`.
+    fn with_stiffness(stiffness: Stiffness) -> Self {
         Self {
-            stiffness: Stiffness::new(mean, REGULARISATION),
+            stiffness,
             valid: false,
             damping: 0.0,
             assembled: ContactSet::default(),
@@ -148,6 +202,10 @@ impl ImplicitSolver {
     ) -> Result<(), StiffnessError> {
         let cap = cfg.implicit_step_limit * self.stiffness.scale();
         self.cap = cap;
+        if self.stiffness.unknowns() != DOF * sim.particles.len() {
+            // A solver of another aggregate (a state file not of this one): start afresh.
+            self.valid = false;
+        }
         let factorizations = self.stiffness.stats.factorizations;
         stop(sim);
         self.start_path(sim);

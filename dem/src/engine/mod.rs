@@ -12,5 +12,7 @@ pub use contact_loop::Breaking;
 pub use neighbours::NeighbourList;
 pub use particles::{Inertia, Particles};
 pub use simulation::{BrokenBond, Interaction, Material, Simulation, StepStats};
-pub use stiffness::{ContactKey, ContactSet, Stiffness, StiffnessError, StiffnessStats, DOF};
+pub use stiffness::{
+    ContactKey, ContactSet, Stiffness, StiffnessError, StiffnessState, StiffnessStats, DOF,
+};
 pub use walls::{Wall, Walls};

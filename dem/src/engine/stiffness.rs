@@ -52,10 +52,13 @@ pub enum StiffnessError {
     /// faer refused the symbolic analysis or the numeric factorisation.
     #[error("sparse Cholesky of the stiffness matrix failed: {0}")]
     Factorization(String),
+    /// A saved [`StiffnessState`] does not describe a matrix (a file made by hand).
+    #[error("saved stiffness state is inconsistent: {0}")]
+    State(String),
 }
 
 /// Counters of the work done by a [`Stiffness`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct StiffnessStats {
     /// Symbolic analyses (ordering and structure): when the set of interacting pairs changed.
     pub analyses: u64,
@@ -101,6 +104,8 @@ pub struct Stiffness {
     values: Vec<f64>,
     symbolic: Option<SymbolicCholesky<usize>>,
     factor: Vec<f64>,
+    /// `factor` holds the factor of `values` (false after an analysis, until factored).
+    factored: bool,
     factor_stack: MemBuffer,
     solve_stack: MemBuffer,
     /// Right-hand sides `solve_stack` is sized for.
@@ -128,16 +133,55 @@ impl std::fmt::Debug for Stiffness {
 }
 
 impl Clone for Stiffness {
-    /// A copy without the factor (the next solve needs an [`Stiffness::assemble`]).
+    /// An exact copy: the factor is made again from the saved matrix ([`Stiffness::state`]),
+    /// which gives the same bits. Should that fail (it cannot for a matrix this factored), a
+    /// copy without the factor, whose owner must then [`Stiffness::assemble`] anew.
     fn clone(&self) -> Self {
-        Self::new(self.scale, self.regularisation)
+        Self::from_state(self.state(true)).unwrap_or_else(|_| {
+            let mut s = Self::new(self.scale, self.regularisation);
+            s.stats = self.stats;
+            s
+        })
     }
+}
+
+/// What a [`Stiffness`] must keep to continue bit for bit (checkpoints, docs/restart.md): the
+/// assembled matrix rather than its factor. The symbolic analysis (AMD on the particle graph)
+/// and faer's sequential numeric factorisation are deterministic functions of the pattern and
+/// the values, so [`Stiffness::from_state`] recomputes the factor to the bit, and the saved
+/// matrix (~0.4 of the factor's entries on Mono 1000) is smaller than the factor. The low-rank
+/// terms are kept whole: each was made at the state of its contact change, which the
+/// aggregate no longer has.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct StiffnessState {
+    scale: f64,
+    regularisation: f64,
+    stats: StiffnessStats,
+    /// The analysed pattern, once there is one.
+    pattern: Option<PatternState>,
+}
+
+/// The analysed pattern of a [`StiffnessState`] (so that the continued run re-analyses when
+/// the original does, not earlier) and, when the owner still uses it, the factored matrix.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct PatternState {
+    particles: usize,
+    blocks: Vec<(u32, u32)>,
+    matrix: Option<MatrixState>,
+}
+
+/// The factored matrix of a [`PatternState`]: its values and low-rank corrections.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct MatrixState {
+    values: Vec<f64>,
+    terms: Vec<Term>,
+    spare: Vec<Term>,
 }
 
 /// The contacts without a bond that a matrix treats as closed (springs), chosen by the
 /// caller: per pair of the pair list, and per wall, per candidate of
 /// [`Simulation::wall_candidates`]. Intact bonds are always in the matrix.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ContactSet {
     /// Neighbour-list build the indices refer to ([`Simulation::neighbour_rebuilds`]).
     pub rebuild: u64,
@@ -171,7 +215,9 @@ impl ContactSet {
 }
 
 /// A contact without bond, named as in a [`ContactSet`]: pair index, or (wall, candidate).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 pub enum ContactKey {
     /// Pair `k` of the pair list.
     Pair(usize),
@@ -183,7 +229,7 @@ pub enum ContactKey {
 type SparseVector = Vec<(usize, f64)>;
 
 /// One term s u u^T of the low-rank correction of the factored matrix, with K_f^-1 u.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 struct Term {
     /// The contact and whether it is added (true) or removed.
     change: (ContactKey, bool),
@@ -221,6 +267,7 @@ impl Stiffness {
             values: Vec::new(),
             symbolic: None,
             factor: Vec::new(),
+            factored: false,
             factor_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             solve_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             solve_columns: 0,
@@ -240,6 +287,85 @@ impl Stiffness {
     /// Entries of the last factor (0 before the first).
     pub fn factor_entries(&self) -> usize {
         self.factor.len()
+    }
+
+    /// Unknowns of the analysed pattern (6 N; 0 before the first analysis).
+    pub fn unknowns(&self) -> usize {
+        self.col_ptr.len().saturating_sub(1)
+    }
+
+    /// Whether there is a factor to solve with (the last factorisation succeeded).
+    pub fn factored(&self) -> bool {
+        self.factored
+    }
+
+    /// The state to continue from ([`StiffnessState`]); with the factored matrix only when
+    /// `with_matrix` (an owner that will assemble anew before its next solve need not keep
+    /// it) and a factor exists.
+    pub fn state(&self, with_matrix: bool) -> StiffnessState {
+        let factored = self.factored;
+        StiffnessState {
+            scale: self.scale,
+            regularisation: self.regularisation,
+            stats: self.stats,
+            pattern: self.symbolic.is_some().then(|| PatternState {
+                particles: self.block_start.len().saturating_sub(1),
+                blocks: self.blocks.clone(),
+                matrix: (with_matrix && factored).then(|| MatrixState {
+                    values: self.values.clone(),
+                    terms: self.terms.clone(),
+                    spare: self.spare.clone(),
+                }),
+            }),
+        }
+    }
+
+    /// The stiffness of [`Stiffness::state`]: the same pattern analysed again, the saved
+    /// matrix factored again (the same bits as the factor it was saved with), the same
+    /// low-rank terms and capacitance. The work counters are the saved ones (the refactoring
+    /// is not counted: the run it continues did not do it). Refused, without panicking, when
+    /// the pattern, values or terms do not fit together.
+    pub fn from_state(state: StiffnessState) -> Result<Self, StiffnessError> {
+        let mut s = Self::new(state.scale, state.regularisation);
+        let bad = |what: String| Err(StiffnessError::State(what));
+        if let Some(p) = state.pattern {
+            let n = p.particles;
+            for (k, &(r, c)) in p.blocks.iter().enumerate() {
+                if (r as usize) >= n || c >= r {
+                    return bad(format!("block {k} ({r}, {c}) of {n} particles"));
+                }
+                if k > 0 && (c, r) <= (p.blocks[k - 1].1, p.blocks[k - 1].0) {
+                    return bad(format!("block {k} out of column order"));
+                }
+            }
+            s.analyse(n, p.blocks)?;
+            let Some(m) = p.matrix else {
+                s.stats = state.stats;
+                return Ok(s);
+            };
+            if m.values.len() != s.values.len() {
+                return bad(format!(
+                    "{} matrix values for a pattern of {}",
+                    m.values.len(),
+                    s.values.len()
+                ));
+            }
+            let dofs = DOF * n;
+            for (k, t) in m.terms.iter().chain(&m.spare).enumerate() {
+                if t.w.len() != dofs || t.u.iter().any(|&(i, _)| i >= dofs) || t.s == 0.0 {
+                    return bad(format!("low-rank term {k} does not fit {dofs} unknowns"));
+                }
+            }
+            s.values = m.values;
+            s.factorize()?;
+            s.terms = m.terms;
+            s.spare = m.spare;
+            if !s.terms.is_empty() && !s.factor_capacitance() {
+                return bad("singular capacitance matrix".into());
+            }
+        }
+        s.stats = state.stats;
+        Ok(s)
     }
 
     /// Assembles the tangent stiffness of `sim`'s current state, with the intact bonds and the
@@ -447,6 +573,7 @@ impl Stiffness {
         )
         .map_err(|e| fail(&e))?;
         self.factor = vec![0.0; symbolic.len_val()];
+        self.factored = false;
         self.factor_stack = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
@@ -465,6 +592,7 @@ impl Stiffness {
         let pattern =
             SymbolicSparseColMatRef::new_checked(dofs, dofs, &self.col_ptr, None, &self.row_idx);
         let mat = SparseColMatRef::new(pattern, &self.values);
+        self.factored = false;
         symbolic
             .factorize_numeric_llt(
                 &mut self.factor,
@@ -476,6 +604,7 @@ impl Stiffness {
                 Default::default(),
             )
             .map_err(|e| StiffnessError::Factorization(format!("{e:?}")))?;
+        self.factored = true;
         self.stats.factorizations += 1;
         Ok(())
     }
@@ -605,6 +734,17 @@ impl Stiffness {
             self.capacitance = None;
             return true;
         }
+        if self.factor_capacitance() {
+            true
+        } else {
+            self.terms.clear();
+            false
+        }
+    }
+
+    /// Factors the capacitance matrix C = diag(1 / s) + U^T K_f^-1 U of `self.terms`; false
+    /// (and no capacitance) when it is singular.
+    fn factor_capacitance(&mut self) -> bool {
         let m = self.terms.len();
         let mut c = nalgebra::DMatrix::zeros(m, m);
         for (a, ta) in self.terms.iter().enumerate() {
@@ -618,7 +758,6 @@ impl Stiffness {
             self.capacitance = Some(lu);
             true
         } else {
-            self.terms.clear();
             self.capacitance = None;
             false
         }
