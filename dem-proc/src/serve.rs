@@ -152,6 +152,19 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
         max_bond_utilisation = damage.max_bond_utilisation,
         "run finished (held particles: no intact bond, capillary force not applied)"
     );
+    if let Some((work, entries)) = aggregate.implicit_work() {
+        // Counted since the run began (a resumed run's counters come from its checkpoint).
+        tracing::info!(
+            evaluations = r.iterations,
+            explicit_fallbacks = r.explicit_fallbacks,
+            analyses = work.analyses,
+            factorizations = work.factorizations,
+            solves = work.solves,
+            term_solves = work.term_solves,
+            factor_entries = entries,
+            "implicit relaxation work"
+        );
+    }
     Ok(())
 }
 

@@ -21,8 +21,8 @@
 //! solvable (a zero force there gives a zero step), and the caller may add a damping term on
 //! the diagonal (Levenberg-Marquardt) that shortens the steps of the soft modes.
 //!
-//! Held particles keep their rows with a unit-stiffness diagonal and a zero residual, so the
-//! pattern does not depend on which particles are held.
+//! Held particles keep their rows with a unit-stiffness diagonal and a zero residual (their
+//! unknowns stay in the matrix, whichever particles are held).
 //!
 //! Free of I/O and logging.
 
@@ -382,8 +382,13 @@ impl Stiffness {
         let pos = &p.pos;
         let rad = &p.radius;
         let held = &p.held;
-        // Which pairs contribute. The pattern has a block for every pair of the pair list
-        // whose particles both move, so that it changes only when the list is rebuilt.
+        // Which pairs contribute. The pattern has a block for every spring (intact bond or
+        // contact closed in `closed`) whose particles both move, and no other: the pairs of
+        // the neighbour list within the skin but apart carry no stiffness, and their zero
+        // blocks only add fill (Mono 1000: 1.8 M factor entries with them). The pattern then
+        // changes with the contact set of a factorisation, and the analysis (AMD and
+        // symbolic, ~ a solve's cost) is repeated; factorisations are rare (the contacts
+        // that open or close in between enter as low-rank terms, which do not depend on it).
         self.couplings.clear();
         let mut blocks = Vec::with_capacity(sim.pairs.len());
         let mut kn_sum = 0.0;
@@ -392,7 +397,7 @@ impl Stiffness {
             let (i, j) = (pair.i as usize, pair.j as usize);
             let spring = pair.state.bond.is_some() || closed.pairs.get(k) == Some(&true);
             let both = !held[i] && !held[j];
-            let block = both.then(|| {
+            let block = (both && spring).then(|| {
                 blocks.push((pair.j, pair.i));
                 blocks.len() - 1
             });
