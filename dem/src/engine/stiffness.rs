@@ -149,9 +149,9 @@ impl Clone for Stiffness {
 /// assembled matrix rather than its factor. The symbolic analysis (AMD on the particle graph)
 /// and faer's sequential numeric factorisation are deterministic functions of the pattern and
 /// the values, so [`Stiffness::from_state`] recomputes the factor to the bit, and the saved
-/// matrix (~0.4 of the factor's entries on Mono 1000) is smaller than the factor. The low-rank
-/// terms are kept whole: each was made at the state of its contact change, which the
-/// aggregate no longer has.
+/// matrix (21 values per particle and 36 per spring: ~a tenth of the factor's entries on Mono
+/// 1000) is smaller than the factor. The low-rank terms are kept whole: each was made at the
+/// state of its contact change, which the aggregate no longer has.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct StiffnessState {
     scale: f64,
