@@ -106,6 +106,9 @@ pub struct Stiffness {
     factor: Vec<f64>,
     /// `factor` holds the factor of `values` (false after an analysis, until factored).
     factored: bool,
+    /// The analysed pattern (particles, blocks) of a restored state without matrix, not
+    /// analysed yet.
+    restored_pattern: Option<(usize, Vec<(u32, u32)>)>,
     factor_stack: MemBuffer,
     solve_stack: MemBuffer,
     /// Right-hand sides `solve_stack` is sized for.
@@ -268,6 +271,7 @@ impl Stiffness {
             symbolic: None,
             factor: Vec::new(),
             factored: false,
+            restored_pattern: None,
             factor_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             solve_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             solve_columns: 0,
@@ -308,15 +312,25 @@ impl Stiffness {
             scale: self.scale,
             regularisation: self.regularisation,
             stats: self.stats,
-            pattern: self.symbolic.is_some().then(|| PatternState {
-                particles: self.block_start.len().saturating_sub(1),
-                blocks: self.blocks.clone(),
-                matrix: (with_matrix && factored).then(|| MatrixState {
-                    values: self.values.clone(),
-                    terms: self.terms.clone(),
-                    spare: self.spare.clone(),
-                }),
-            }),
+            pattern: if self.symbolic.is_some() {
+                Some(PatternState {
+                    particles: self.block_start.len().saturating_sub(1),
+                    blocks: self.blocks.clone(),
+                    matrix: (with_matrix && factored).then(|| MatrixState {
+                        values: self.values.clone(),
+                        terms: self.terms.clone(),
+                        spare: self.spare.clone(),
+                    }),
+                })
+            } else {
+                self.restored_pattern
+                    .as_ref()
+                    .map(|(particles, blocks)| PatternState {
+                        particles: *particles,
+                        blocks: blocks.clone(),
+                        matrix: None,
+                    })
+            },
         }
     }
 
@@ -338,18 +352,26 @@ impl Stiffness {
                     return bad(format!("block {k} out of column order"));
                 }
             }
-            s.analyse(n, p.blocks)?;
             let Some(m) = p.matrix else {
+                // Analysed when the next assembly needs it (its size is then the aggregate's),
+                // without counting it if it is this pattern.
+                s.restored_pattern = Some((n, p.blocks));
                 s.stats = state.stats;
                 return Ok(s);
             };
-            if m.values.len() != s.values.len() {
+            // 21 values per particle (lower diagonal block) and 36 per block: checked before
+            // anything of size n is allocated (the values bound n by the file's size).
+            let expected = n
+                .checked_mul(21)
+                .and_then(|v| v.checked_add(p.blocks.len().checked_mul(36)?));
+            if expected != Some(m.values.len()) {
                 return bad(format!(
-                    "{} matrix values for a pattern of {}",
+                    "{} matrix values for {n} particles and {} blocks",
                     m.values.len(),
-                    s.values.len()
+                    p.blocks.len()
                 ));
             }
+            s.analyse(n, p.blocks)?;
             let dofs = DOF * n;
             for (k, t) in m.terms.iter().chain(&m.spare).enumerate() {
                 if t.w.len() != dofs || t.u.iter().any(|&(i, _)| i >= dofs) || t.s == 0.0 {
@@ -415,7 +437,16 @@ impl Stiffness {
         }
         // Pairs come sorted by (i, j) = (column, row): the blocks are in column order already.
         if blocks != self.blocks || self.symbolic.is_none() || self.block_start.len() != n + 1 {
+            // The pattern of a restored state (`from_state`) was analysed by the run it
+            // continues: analysing it again here is not counted.
+            let restored = self
+                .restored_pattern
+                .take()
+                .is_some_and(|(rn, rb)| rn == n && rb == blocks);
             self.analyse(n, blocks)?;
+            if restored {
+                self.stats.analyses -= 1;
+            }
         }
         let k_ref = if kn_count > 0 {
             kn_sum / kn_count as f64
@@ -835,5 +866,90 @@ impl Stiffness {
                 out
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(
+        particles: usize,
+        blocks: Vec<(u32, u32)>,
+        values: Option<Vec<f64>>,
+    ) -> StiffnessState {
+        StiffnessState {
+            scale: 1e-4,
+            regularisation: 1e-10,
+            stats: StiffnessStats::default(),
+            pattern: Some(PatternState {
+                particles,
+                blocks,
+                matrix: values.map(|values| MatrixState {
+                    values,
+                    terms: Vec::new(),
+                    spare: Vec::new(),
+                }),
+            }),
+        }
+    }
+
+    fn refused(s: StiffnessState, needle: &str) {
+        match Stiffness::from_state(s) {
+            Err(StiffnessError::State(what)) => assert!(what.contains(needle), "{what}"),
+            other => panic!("expected a refusal naming {needle:?}, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_saved_state_that_does_not_describe_a_matrix_is_refused_before_allocating() {
+        // A particle count of 2^40 with a handful of values: refused by the count of values,
+        // before the analysis would allocate 6 x 2^40 unknowns.
+        refused(state(1 << 40, vec![], Some(vec![0.0; 21])), "matrix values");
+        refused(
+            state(2, vec![(2, 0)], None),
+            "block 0 (2, 0) of 2 particles",
+        );
+        refused(state(3, vec![(1, 1)], None), "block 0 (1, 1)");
+        refused(state(3, vec![(2, 0), (1, 0)], None), "out of column order");
+        // Without a matrix the pattern waits for the next assembly: nothing of size n yet.
+        let s = Stiffness::from_state(state(1 << 40, vec![], None)).expect("pattern only");
+        assert_eq!(s.unknowns(), 0);
+        assert!(!s.factored());
+    }
+
+    #[test]
+    fn a_saved_matrix_is_factored_again_to_the_same_bits() {
+        // Two particles joined by one block: an SPD matrix (diagonally dominant), saved and
+        // restored; the restored factor solves to the same bits.
+        let n = 2;
+        let mut values = Vec::new();
+        for c in 0..n {
+            for a in 0..DOF {
+                for b in a..DOF {
+                    values.push(if a == b {
+                        10.0 + (c * DOF + a) as f64
+                    } else {
+                        0.1
+                    });
+                }
+                if c == 0 {
+                    for b in 0..DOF {
+                        values.push(-0.5 + 0.01 * (a * DOF + b) as f64);
+                    }
+                }
+            }
+        }
+        let original = Stiffness::from_state(state(n, vec![(1, 0)], Some(values))).expect("ok");
+        assert!(original.factored());
+        let mut copy = Stiffness::from_state(original.state(true)).expect("copy");
+        let mut original = original;
+        let rhs: Vec<f64> = (0..DOF * n).map(|k| (k as f64).sin()).collect();
+        let (mut x, mut y) = (rhs.clone(), rhs);
+        original.solve(&mut x);
+        copy.solve(&mut y);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&x), bits(&y));
+        assert_eq!(original.stats, copy.stats);
     }
 }
