@@ -21,8 +21,8 @@
 //! solvable (a zero force there gives a zero step), and the caller may add a damping term on
 //! the diagonal (Levenberg-Marquardt) that shortens the steps of the soft modes.
 //!
-//! Held particles keep their rows with a unit-stiffness diagonal and a zero residual, so the
-//! pattern does not depend on which particles are held.
+//! Held particles keep their rows with a unit-stiffness diagonal and a zero residual (their
+//! unknowns stay in the matrix, whichever particles are held).
 //!
 //! Free of I/O and logging.
 
@@ -52,10 +52,13 @@ pub enum StiffnessError {
     /// faer refused the symbolic analysis or the numeric factorisation.
     #[error("sparse Cholesky of the stiffness matrix failed: {0}")]
     Factorization(String),
+    /// A saved [`StiffnessState`] does not describe a matrix (a file made by hand).
+    #[error("saved stiffness state is inconsistent: {0}")]
+    State(String),
 }
 
 /// Counters of the work done by a [`Stiffness`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct StiffnessStats {
     /// Symbolic analyses (ordering and structure): when the set of interacting pairs changed.
     pub analyses: u64,
@@ -101,6 +104,11 @@ pub struct Stiffness {
     values: Vec<f64>,
     symbolic: Option<SymbolicCholesky<usize>>,
     factor: Vec<f64>,
+    /// `factor` holds the factor of `values` (false after an analysis, until factored).
+    factored: bool,
+    /// The analysed pattern (particles, blocks) of a restored state without matrix, not
+    /// analysed yet.
+    restored_pattern: Option<(usize, Vec<(u32, u32)>)>,
     factor_stack: MemBuffer,
     solve_stack: MemBuffer,
     /// Right-hand sides `solve_stack` is sized for.
@@ -128,16 +136,55 @@ impl std::fmt::Debug for Stiffness {
 }
 
 impl Clone for Stiffness {
-    /// A copy without the factor (the next solve needs an [`Stiffness::assemble`]).
+    /// An exact copy: the factor is made again from the saved matrix ([`Stiffness::state`]),
+    /// which gives the same bits. Should that fail (it cannot for a matrix this factored), a
+    /// copy without the factor, whose owner must then [`Stiffness::assemble`] anew.
     fn clone(&self) -> Self {
-        Self::new(self.scale, self.regularisation)
+        Self::from_state(self.state(true)).unwrap_or_else(|_| {
+            let mut s = Self::new(self.scale, self.regularisation);
+            s.stats = self.stats;
+            s
+        })
     }
+}
+
+/// What a [`Stiffness`] must keep to continue bit for bit (checkpoints, docs/restart.md): the
+/// assembled matrix rather than its factor. The symbolic analysis (AMD on the particle graph)
+/// and faer's sequential numeric factorisation are deterministic functions of the pattern and
+/// the values, so [`Stiffness::from_state`] recomputes the factor to the bit, and the saved
+/// matrix (21 values per particle and 36 per spring: ~a tenth of the factor's entries on Mono
+/// 1000) is smaller than the factor. The low-rank terms are kept whole: each was made at the
+/// state of its contact change, which the aggregate no longer has.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct StiffnessState {
+    scale: f64,
+    regularisation: f64,
+    stats: StiffnessStats,
+    /// The analysed pattern, once there is one.
+    pattern: Option<PatternState>,
+}
+
+/// The analysed pattern of a [`StiffnessState`] (so that the continued run re-analyses when
+/// the original does, not earlier) and, when the owner still uses it, the factored matrix.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct PatternState {
+    particles: usize,
+    blocks: Vec<(u32, u32)>,
+    matrix: Option<MatrixState>,
+}
+
+/// The factored matrix of a [`PatternState`]: its values and low-rank corrections.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+struct MatrixState {
+    values: Vec<f64>,
+    terms: Vec<Term>,
+    spare: Vec<Term>,
 }
 
 /// The contacts without a bond that a matrix treats as closed (springs), chosen by the
 /// caller: per pair of the pair list, and per wall, per candidate of
 /// [`Simulation::wall_candidates`]. Intact bonds are always in the matrix.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ContactSet {
     /// Neighbour-list build the indices refer to ([`Simulation::neighbour_rebuilds`]).
     pub rebuild: u64,
@@ -171,7 +218,9 @@ impl ContactSet {
 }
 
 /// A contact without bond, named as in a [`ContactSet`]: pair index, or (wall, candidate).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 pub enum ContactKey {
     /// Pair `k` of the pair list.
     Pair(usize),
@@ -183,7 +232,7 @@ pub enum ContactKey {
 type SparseVector = Vec<(usize, f64)>;
 
 /// One term s u u^T of the low-rank correction of the factored matrix, with K_f^-1 u.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 struct Term {
     /// The contact and whether it is added (true) or removed.
     change: (ContactKey, bool),
@@ -221,6 +270,8 @@ impl Stiffness {
             values: Vec::new(),
             symbolic: None,
             factor: Vec::new(),
+            factored: false,
+            restored_pattern: None,
             factor_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             solve_stack: MemBuffer::new(faer::dyn_stack::StackReq::EMPTY),
             solve_columns: 0,
@@ -242,6 +293,103 @@ impl Stiffness {
         self.factor.len()
     }
 
+    /// Unknowns of the analysed pattern (6 N; 0 before the first analysis).
+    pub fn unknowns(&self) -> usize {
+        self.col_ptr.len().saturating_sub(1)
+    }
+
+    /// Whether there is a factor to solve with (the last factorisation succeeded).
+    pub fn factored(&self) -> bool {
+        self.factored
+    }
+
+    /// The state to continue from ([`StiffnessState`]); with the factored matrix only when
+    /// `with_matrix` (an owner that will assemble anew before its next solve need not keep
+    /// it) and a factor exists.
+    pub fn state(&self, with_matrix: bool) -> StiffnessState {
+        let factored = self.factored;
+        StiffnessState {
+            scale: self.scale,
+            regularisation: self.regularisation,
+            stats: self.stats,
+            pattern: if self.symbolic.is_some() {
+                Some(PatternState {
+                    particles: self.block_start.len().saturating_sub(1),
+                    blocks: self.blocks.clone(),
+                    matrix: (with_matrix && factored).then(|| MatrixState {
+                        values: self.values.clone(),
+                        terms: self.terms.clone(),
+                        spare: self.spare.clone(),
+                    }),
+                })
+            } else {
+                self.restored_pattern
+                    .as_ref()
+                    .map(|(particles, blocks)| PatternState {
+                        particles: *particles,
+                        blocks: blocks.clone(),
+                        matrix: None,
+                    })
+            },
+        }
+    }
+
+    /// The stiffness of [`Stiffness::state`]: the same pattern analysed again, the saved
+    /// matrix factored again (the same bits as the factor it was saved with), the same
+    /// low-rank terms and capacitance. The work counters are the saved ones (the refactoring
+    /// is not counted: the run it continues did not do it). Refused, without panicking, when
+    /// the pattern, values or terms do not fit together.
+    pub fn from_state(state: StiffnessState) -> Result<Self, StiffnessError> {
+        let mut s = Self::new(state.scale, state.regularisation);
+        let bad = |what: String| Err(StiffnessError::State(what));
+        if let Some(p) = state.pattern {
+            let n = p.particles;
+            for (k, &(r, c)) in p.blocks.iter().enumerate() {
+                if (r as usize) >= n || c >= r {
+                    return bad(format!("block {k} ({r}, {c}) of {n} particles"));
+                }
+                if k > 0 && (c, r) <= (p.blocks[k - 1].1, p.blocks[k - 1].0) {
+                    return bad(format!("block {k} out of column order"));
+                }
+            }
+            let Some(m) = p.matrix else {
+                // Analysed when the next assembly needs it (its size is then the aggregate's),
+                // without counting it if it is this pattern.
+                s.restored_pattern = Some((n, p.blocks));
+                s.stats = state.stats;
+                return Ok(s);
+            };
+            // 21 values per particle (lower diagonal block) and 36 per block: checked before
+            // anything of size n is allocated (the values bound n by the file's size).
+            let expected = n
+                .checked_mul(21)
+                .and_then(|v| v.checked_add(p.blocks.len().checked_mul(36)?));
+            if expected != Some(m.values.len()) {
+                return bad(format!(
+                    "{} matrix values for {n} particles and {} blocks",
+                    m.values.len(),
+                    p.blocks.len()
+                ));
+            }
+            s.analyse(n, p.blocks)?;
+            let dofs = DOF * n;
+            for (k, t) in m.terms.iter().chain(&m.spare).enumerate() {
+                if t.w.len() != dofs || t.u.iter().any(|&(i, _)| i >= dofs) || t.s == 0.0 {
+                    return bad(format!("low-rank term {k} does not fit {dofs} unknowns"));
+                }
+            }
+            s.values = m.values;
+            s.factorize()?;
+            s.terms = m.terms;
+            s.spare = m.spare;
+            if !s.terms.is_empty() && !s.factor_capacitance() {
+                return bad("singular capacitance matrix".into());
+            }
+        }
+        s.stats = state.stats;
+        Ok(s)
+    }
+
     /// Assembles the tangent stiffness of `sim`'s current state, with the intact bonds and the
     /// contacts of `closed` as springs, plus `damping` (N/m) on every diagonal entry
     /// (Levenberg-Marquardt), and factors it.
@@ -256,8 +404,13 @@ impl Stiffness {
         let pos = &p.pos;
         let rad = &p.radius;
         let held = &p.held;
-        // Which pairs contribute. The pattern has a block for every pair of the pair list
-        // whose particles both move, so that it changes only when the list is rebuilt.
+        // Which pairs contribute. The pattern has a block for every spring (intact bond or
+        // contact closed in `closed`) whose particles both move, and no other: the pairs of
+        // the neighbour list within the skin but apart carry no stiffness, and their zero
+        // blocks only add fill (Mono 1000: 1.8 M factor entries with them). The pattern then
+        // changes with the contact set of a factorisation, and the analysis (AMD and
+        // symbolic, ~ a solve's cost) is repeated; factorisations are rare (the contacts
+        // that open or close in between enter as low-rank terms, which do not depend on it).
         self.couplings.clear();
         let mut blocks = Vec::with_capacity(sim.pairs.len());
         let mut kn_sum = 0.0;
@@ -266,7 +419,7 @@ impl Stiffness {
             let (i, j) = (pair.i as usize, pair.j as usize);
             let spring = pair.state.bond.is_some() || closed.pairs.get(k) == Some(&true);
             let both = !held[i] && !held[j];
-            let block = both.then(|| {
+            let block = (both && spring).then(|| {
                 blocks.push((pair.j, pair.i));
                 blocks.len() - 1
             });
@@ -284,7 +437,16 @@ impl Stiffness {
         }
         // Pairs come sorted by (i, j) = (column, row): the blocks are in column order already.
         if blocks != self.blocks || self.symbolic.is_none() || self.block_start.len() != n + 1 {
+            // The pattern of a restored state (`from_state`) was analysed by the run it
+            // continues: analysing it again here is not counted.
+            let restored = self
+                .restored_pattern
+                .take()
+                .is_some_and(|(rn, rb)| rn == n && rb == blocks);
             self.analyse(n, blocks)?;
+            if restored {
+                self.stats.analyses -= 1;
+            }
         }
         let k_ref = if kn_count > 0 {
             kn_sum / kn_count as f64
@@ -447,6 +609,7 @@ impl Stiffness {
         )
         .map_err(|e| fail(&e))?;
         self.factor = vec![0.0; symbolic.len_val()];
+        self.factored = false;
         self.factor_stack = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
@@ -465,6 +628,7 @@ impl Stiffness {
         let pattern =
             SymbolicSparseColMatRef::new_checked(dofs, dofs, &self.col_ptr, None, &self.row_idx);
         let mat = SparseColMatRef::new(pattern, &self.values);
+        self.factored = false;
         symbolic
             .factorize_numeric_llt(
                 &mut self.factor,
@@ -476,6 +640,7 @@ impl Stiffness {
                 Default::default(),
             )
             .map_err(|e| StiffnessError::Factorization(format!("{e:?}")))?;
+        self.factored = true;
         self.stats.factorizations += 1;
         Ok(())
     }
@@ -605,6 +770,17 @@ impl Stiffness {
             self.capacitance = None;
             return true;
         }
+        if self.factor_capacitance() {
+            true
+        } else {
+            self.terms.clear();
+            false
+        }
+    }
+
+    /// Factors the capacitance matrix C = diag(1 / s) + U^T K_f^-1 U of `self.terms`; false
+    /// (and no capacitance) when it is singular.
+    fn factor_capacitance(&mut self) -> bool {
         let m = self.terms.len();
         let mut c = nalgebra::DMatrix::zeros(m, m);
         for (a, ta) in self.terms.iter().enumerate() {
@@ -618,7 +794,6 @@ impl Stiffness {
             self.capacitance = Some(lu);
             true
         } else {
-            self.terms.clear();
             self.capacitance = None;
             false
         }
@@ -691,5 +866,90 @@ impl Stiffness {
                 out
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(
+        particles: usize,
+        blocks: Vec<(u32, u32)>,
+        values: Option<Vec<f64>>,
+    ) -> StiffnessState {
+        StiffnessState {
+            scale: 1e-4,
+            regularisation: 1e-10,
+            stats: StiffnessStats::default(),
+            pattern: Some(PatternState {
+                particles,
+                blocks,
+                matrix: values.map(|values| MatrixState {
+                    values,
+                    terms: Vec::new(),
+                    spare: Vec::new(),
+                }),
+            }),
+        }
+    }
+
+    fn refused(s: StiffnessState, needle: &str) {
+        match Stiffness::from_state(s) {
+            Err(StiffnessError::State(what)) => assert!(what.contains(needle), "{what}"),
+            other => panic!("expected a refusal naming {needle:?}, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_saved_state_that_does_not_describe_a_matrix_is_refused_before_allocating() {
+        // A particle count of 2^40 with a handful of values: refused by the count of values,
+        // before the analysis would allocate 6 x 2^40 unknowns.
+        refused(state(1 << 40, vec![], Some(vec![0.0; 21])), "matrix values");
+        refused(
+            state(2, vec![(2, 0)], None),
+            "block 0 (2, 0) of 2 particles",
+        );
+        refused(state(3, vec![(1, 1)], None), "block 0 (1, 1)");
+        refused(state(3, vec![(2, 0), (1, 0)], None), "out of column order");
+        // Without a matrix the pattern waits for the next assembly: nothing of size n yet.
+        let s = Stiffness::from_state(state(1 << 40, vec![], None)).expect("pattern only");
+        assert_eq!(s.unknowns(), 0);
+        assert!(!s.factored());
+    }
+
+    #[test]
+    fn a_saved_matrix_is_factored_again_to_the_same_bits() {
+        // Two particles joined by one block: an SPD matrix (diagonally dominant), saved and
+        // restored; the restored factor solves to the same bits.
+        let n = 2;
+        let mut values = Vec::new();
+        for c in 0..n {
+            for a in 0..DOF {
+                for b in a..DOF {
+                    values.push(if a == b {
+                        10.0 + (c * DOF + a) as f64
+                    } else {
+                        0.1
+                    });
+                }
+                if c == 0 {
+                    for b in 0..DOF {
+                        values.push(-0.5 + 0.01 * (a * DOF + b) as f64);
+                    }
+                }
+            }
+        }
+        let original = Stiffness::from_state(state(n, vec![(1, 0)], Some(values))).expect("ok");
+        assert!(original.factored());
+        let mut copy = Stiffness::from_state(original.state(true)).expect("copy");
+        let mut original = original;
+        let rhs: Vec<f64> = (0..DOF * n).map(|k| (k as f64).sin()).collect();
+        let (mut x, mut y) = (rhs.clone(), rhs);
+        original.solve(&mut x);
+        copy.solve(&mut y);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&x), bits(&y));
+        assert_eq!(original.stats, copy.stats);
     }
 }
