@@ -247,9 +247,25 @@ impl<'a> Ctx<'a> {
         ids: [u32; 4],
         balls: &[(Vec3, f64); 4],
         j: usize,
+        pores: (u32, u32),
+        positions: (Vec3, Vec3),
+        cfg: &NetworkConfig,
+    ) -> (Throat, EntryRadiusSource) {
+        self.throat_after(ids, balls, j, pores, positions, cfg, None)
+    }
+
+    /// [`Ctx::throat`] for the network update, given how the facet's MS-P solve ended before
+    /// the spheres moved ([`TriangleThroat::entry_radius_after`]; the same result).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn throat_after(
+        &self,
+        ids: [u32; 4],
+        balls: &[(Vec3, f64); 4],
+        j: usize,
         (pa, pb): (u32, u32),
         (pos_a, pos_b): (Vec3, Vec3),
         cfg: &NetworkConfig,
+        previous: Option<EntryRadiusSource>,
     ) -> (Throat, EntryRadiusSource) {
         let facet = [(j + 1) % 4, (j + 2) % 4, (j + 3) % 4];
         let facet_ids = facet.map(|v| ids[v]);
@@ -258,11 +274,12 @@ impl<'a> Ctx<'a> {
             let b = facet.map(|v| balls[v]);
             let (centres, radii) = (b.map(|x| x.0), b.map(|x| x.1));
             let (geom, edges) = interior_facet_geometry(&centres, radii);
-            let entry = TriangleThroat { radii, edges }.entry_radius_with_angles(
-                geom.angles,
-                geom.area,
-                cfg.entry_radius_tolerance,
-            );
+            let throat = TriangleThroat { radii, edges };
+            let tol = cfg.entry_radius_tolerance;
+            let entry = match previous {
+                None => throat.entry_radius_with_angles(geom.angles, geom.area, tol),
+                Some(p) => throat.entry_radius_after(geom.angles, geom.area, tol, p),
+            };
             (geom, centres[0], entry)
         } else {
             let fv = facet_ids.map(|id| self.vertex(id));

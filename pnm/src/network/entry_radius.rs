@@ -150,8 +150,34 @@ impl TriangleThroat {
         self.solve(&Msp::with_angles(self, angles, area), angles[0], tol)
     }
 
+    /// [`TriangleThroat::entry_radius_with_angles`] without the cheap screen of the lower
+    /// bound when `previous` (how this facet's solve ended before the spheres moved, in the
+    /// network update) was a root: the screen only ever decides as the exact test does
+    /// (tested), so the result is bit for bit the same; it only saves the screen where it would
+    /// most likely be undecided or negative (a facet that had a root).
+    pub fn entry_radius_after(
+        &self,
+        angles: [f64; 3],
+        area: f64,
+        tol: f64,
+        previous: EntryRadiusSource,
+    ) -> (f64, EntryRadiusSource) {
+        let screen = previous != EntryRadiusSource::Root;
+        self.solve_with(
+            &Msp::with_angles(self, angles, area),
+            angles[0],
+            tol,
+            screen,
+        )
+    }
+
     /// The MS-P solve of [`TriangleThroat::entry_radius`]; `t0` is the angle at vertex 0.
     fn solve(&self, msp: &Msp, t0: f64, tol: f64) -> (f64, EntryRadiusSource) {
+        self.solve_with(msp, t0, tol, true)
+    }
+
+    /// [`TriangleThroat::solve`], the screen of the lower bound tried first when `screen`.
+    fn solve_with(&self, msp: &Msp, t0: f64, tol: f64, screen: bool) -> (f64, EntryRadiusSource) {
         let mean_r = (self.radii[0] + self.radii[1] + self.radii[2]) / 3.0;
         // dF diverges at r -> 0 for touching spheres: start just above zero, relative to size.
         let lo0 = self.lower_bound().max(1e-9 * mean_r);
@@ -160,7 +186,7 @@ impl TriangleThroat {
         // bound is tested first: most facets end there and skip the upper bound.
         // Most facets end here: a cheap screen decides the sign of dF(lo) without the exact
         // arccosines when its error bound allows (the same decision as the exact test, tested).
-        if msp.d_f_sign_screen(lo0) == Some(true) {
+        if screen && msp.d_f_sign_screen(lo0) == Some(true) {
             return (lo0, EntryRadiusSource::LowerBound);
         }
         let f_lo = lo0 * msp.d_f(lo0);
@@ -648,6 +674,35 @@ mod tests {
     }
 
     proptest! {
+        /// The network update's solve, which skips the lower-bound screen for a facet that had
+        /// a root, ends where the builder's does, bit for bit, whatever the facet had before
+        /// (lower bound, root or upper bound now).
+        #[test]
+        fn the_update_solve_is_the_builder_solve_bit_for_bit(
+            radii in proptest::array::uniform3(0.3f64..1.0),
+            gaps in proptest::array::uniform3(0.0f64..0.6),
+        ) {
+            let edges = [
+                radii[1] + radii[2] + gaps[0],
+                radii[2] + radii[0] + gaps[1],
+                radii[0] + radii[1] + gaps[2],
+            ];
+            prop_assume!(edges[0] < edges[1] + edges[2] && edges[1] < edges[0] + edges[2] && edges[2] < edges[0] + edges[1]);
+            let t = TriangleThroat { radii, edges };
+            let theta = triangle_angles(edges);
+            let area = 0.5 * edges[1] * edges[2] * theta[0].sin();
+            let built = t.entry_radius_with_angles(theta, area, 1e-10);
+            for previous in [
+                EntryRadiusSource::Root,
+                EntryRadiusSource::LowerBound,
+                EntryRadiusSource::UpperBound,
+            ] {
+                let updated = t.entry_radius_after(theta, area, 1e-10, previous);
+                prop_assert_eq!(updated.0.to_bits(), built.0.to_bits());
+                prop_assert_eq!(updated.1, built.1);
+            }
+        }
+
         #[test]
         fn entry_radius_between_bounds_and_scales(
             radii in proptest::array::uniform3(0.3f64..1.0),

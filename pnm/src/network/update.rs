@@ -512,8 +512,15 @@ impl NetworkUpdater {
         }
         throats.sort_unstable();
         throats.dedup();
-        // (throat, its cell's vertices, facet, pores, power centres)
-        type ThroatJob = (u32, [u32; 4], usize, (u32, u32), (Vec3, Vec3));
+        // (throat, its cell's vertices, facet, pores, power centres, how its MS-P ended)
+        type ThroatJob = (
+            u32,
+            [u32; 4],
+            usize,
+            (u32, u32),
+            (Vec3, Vec3),
+            EntryRadiusSource,
+        );
         let jobs: Vec<ThroatJob> = throats
             .iter()
             .filter_map(|&t| {
@@ -527,15 +534,18 @@ impl NetworkUpdater {
                     Vec3::from(net.pores[pa as usize].position),
                     Vec3::from(net.pores[pb as usize].position),
                 );
-                Some((t, cells[c].vertices, j, (pa, pb), pos))
+                let previous = st.source[t as usize];
+                Some((t, cells[c].vertices, j, (pa, pb), pos, previous))
             })
             .collect();
         let cfg = &self.cfg;
         let made = map_parallel(split_ranges(jobs.len(), threads), |range| {
             jobs[range]
                 .iter()
-                .map(|&(_, ids, j, pores, pos)| {
-                    ctx.throat(ids, &ctx.balls_of(ids), j, pores, pos, cfg)
+                .map(|&(_, ids, j, pores, pos, previous)| {
+                    // The same facet as before the move (the topology stayed).
+                    let balls = ctx.balls_of(ids);
+                    ctx.throat_after(ids, &balls, j, pores, pos, cfg, Some(previous))
                 })
                 .collect::<Vec<_>>()
         });

@@ -474,8 +474,15 @@ impl Field {
         } else {
             (first, first_solver)
         };
-        b.factor.clear();
-        b.factor.resize(symbolic.len_val(), 0.0);
+        // The numeric factorisation sets every value (it zeroes them first): only the length
+        // matters, so a first factor takes zeroed pages from the allocator instead of
+        // writing zeros twice (no result depends on it).
+        let len = symbolic.len_val();
+        if b.factor.capacity() < len {
+            b.factor = vec![0.0; len];
+        } else {
+            b.factor.resize(len, 0.0);
+        }
         let mut stack = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
