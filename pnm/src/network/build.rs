@@ -80,6 +80,20 @@ pub fn build_timed_with_threads(
     threads: usize,
 ) -> Result<(PoreNetwork, StageTimings), NetworkError> {
     let start = Instant::now();
+    let (lay, tri, mut timings) = layout_and_triangulate(packing, cfg, bl_source)?;
+    let net = assemble_with_threads(&lay, &tri.cells, &tri.hidden, cfg, &mut timings, threads)?;
+    timings.total = start.elapsed().as_secs_f64();
+    Ok((net, timings))
+}
+
+/// The first stages of every build: the layout of `packing` (with its boundary layer) and its
+/// triangulation, with their times in a fresh [`StageTimings`].
+pub(super) fn layout_and_triangulate(
+    packing: &Packing,
+    cfg: &NetworkConfig,
+    bl_source: Option<&Packing>,
+) -> Result<(Layout, geometry::Triangulation, StageTimings), NetworkError> {
+    let start = Instant::now();
     let lay = layout(packing, bl_source, cfg)?;
     let mut timings = StageTimings {
         layout: start.elapsed().as_secs_f64(),
@@ -88,9 +102,7 @@ pub fn build_timed_with_threads(
     let t = Instant::now();
     let tri = triangulate_layout(&lay, cfg)?;
     timings.triangulate = t.elapsed().as_secs_f64();
-    let net = assemble_with_threads(&lay, &tri.cells, &tri.hidden, cfg, &mut timings, threads)?;
-    timings.total = start.elapsed().as_secs_f64();
-    Ok((net, timings))
+    Ok((lay, tri, timings))
 }
 
 /// The regular triangulation of the layout's spheres followed by its six wall spheres (the

@@ -14,7 +14,7 @@
 
 use super::binary::{PartWriter, Tail};
 use super::build::{emit, finish, Chunk, Collect, Parts, Plan, Sink, StageTimings, CHUNK};
-use super::layout::{layout, Layout};
+use super::layout::Layout;
 use super::statistics::{Accumulator, Totals};
 use super::{NetworkError, NetworkStatistics, Pore, PoreNetwork, Throat};
 use protocol::packing::Packing;
@@ -66,14 +66,8 @@ pub fn triangulate(
     bl_source: Option<&Packing>,
 ) -> Result<Triangulated, NetworkError> {
     let start = Instant::now();
-    let lay = layout(packing, bl_source, cfg)?;
-    let mut timings = StageTimings {
-        layout: start.elapsed().as_secs_f64(),
-        ..StageTimings::default()
-    };
-    let t = Instant::now();
-    let triangulation = super::build::triangulate_layout(&lay, cfg)?;
-    timings.triangulate = t.elapsed().as_secs_f64();
+    let (lay, triangulation, timings) =
+        super::build::layout_and_triangulate(packing, cfg, bl_source)?;
     Ok(Triangulated {
         layout: lay,
         triangulation,
