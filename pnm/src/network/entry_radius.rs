@@ -593,18 +593,10 @@ mod tests {
         for _ in 0..200_000 {
             let radii = [0, 1, 2].map(|_| rng.random_range(0.3..1.0));
             let gaps = [0, 1, 2].map(|_| rng.random_range(-0.2..0.8));
-            let edges = [
-                radii[1] + radii[2] + gaps[0],
-                radii[2] + radii[0] + gaps[1],
-                radii[0] + radii[1] + gaps[2],
-            ];
-            if !(edges[0] < edges[1] + edges[2]
-                && edges[1] < edges[0] + edges[2]
-                && edges[2] < edges[0] + edges[1])
-            {
+            let Some(t) = throat_with_gaps(radii, gaps) else {
                 continue;
-            }
-            match check(&TriangleThroat { radii, edges }) {
+            };
+            match check(&t) {
                 Some(_) => decided += 1,
                 None => undecided += 1,
             }
@@ -673,6 +665,21 @@ mod tests {
         assert!((r - (3.0 - 2.0 * 2f64.sqrt())).abs() < 1e-14, "{r}");
     }
 
+    /// The throat of three spheres of `radii` whose centres are apart by the sum of two radii
+    /// plus `gaps[k]` (k: the sphere opposite that edge), when the centres make a proper
+    /// triangle.
+    fn throat_with_gaps(radii: [f64; 3], gaps: [f64; 3]) -> Option<TriangleThroat> {
+        let edges = [
+            radii[1] + radii[2] + gaps[0],
+            radii[2] + radii[0] + gaps[1],
+            radii[0] + radii[1] + gaps[2],
+        ];
+        (edges[0] < edges[1] + edges[2]
+            && edges[1] < edges[0] + edges[2]
+            && edges[2] < edges[0] + edges[1])
+            .then_some(TriangleThroat { radii, edges })
+    }
+
     proptest! {
         /// The network update's solve, which skips the lower-bound screen for a facet that had
         /// a root, ends where the builder's does, bit for bit, whatever the facet had before
@@ -682,13 +689,10 @@ mod tests {
             radii in proptest::array::uniform3(0.3f64..1.0),
             gaps in proptest::array::uniform3(0.0f64..0.6),
         ) {
-            let edges = [
-                radii[1] + radii[2] + gaps[0],
-                radii[2] + radii[0] + gaps[1],
-                radii[0] + radii[1] + gaps[2],
-            ];
-            prop_assume!(edges[0] < edges[1] + edges[2] && edges[1] < edges[0] + edges[2] && edges[2] < edges[0] + edges[1]);
-            let t = TriangleThroat { radii, edges };
+            let t = throat_with_gaps(radii, gaps);
+            prop_assume!(t.is_some());
+            let t = t.expect("assumed");
+            let edges = t.edges;
             let theta = triangle_angles(edges);
             let area = 0.5 * edges[1] * edges[2] * theta[0].sin();
             let built = t.entry_radius_with_angles(theta, area, 1e-10);
@@ -709,14 +713,10 @@ mod tests {
             gaps in proptest::array::uniform3(0.0f64..0.6),
             s in 1e-4f64..1e3,
         ) {
-            let edges = [
-                radii[1] + radii[2] + gaps[0],
-                radii[2] + radii[0] + gaps[1],
-                radii[0] + radii[1] + gaps[2],
-            ];
-            // Keep proper triangles.
-            prop_assume!(edges[0] < edges[1] + edges[2] && edges[1] < edges[0] + edges[2] && edges[2] < edges[0] + edges[1]);
-            let t = TriangleThroat { radii, edges };
+            let t = throat_with_gaps(radii, gaps);
+            prop_assume!(t.is_some());
+            let t = t.expect("assumed");
+            let edges = t.edges;
             let (r, _) = t.entry_radius(1e-12);
             let lo = t.lower_bound();
             let hi = t.upper_bound().unwrap_or(lo);
