@@ -1,0 +1,143 @@
+#!/usr/bin/env python3
+"""Runs one case of the issue-18 damage sweep again with another DEM, like for like, and
+compares the broken bonds of two results directories (docs/yade-reference.md).
+
+    reference.py run CASE_DIR OUT_DIR [--engine yade|dem-proc] [--set dem.KEY=VALUE ...]
+                 [--orchestrator PATH] [-- ADAPTER_OPTIONS...]
+    reference.py compare DIR_A DIR_B       # one JSON line: broken A / B, Jaccard, modes, S
+
+CASE_DIR is a sweep case (`<sweep>/<config>/<variant>/seed-<s>/strength-<x>`): its config.toml
+is taken as it is (same packing, network, drying, [dem] parameters and coupling interval), with
+`[run] packing` made absolute and, for `--engine yade`, `[processes.dem]` pointed at
+run-yade.sh with ADAPTER_OPTIONS. pnm-proc computes the same forces for either DEM (one-way).
+Plain Python 3.11 (tomllib); writes the config TOML itself (flat tables of scalars and lists).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tomllib
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEFAULT_ORCHESTRATOR = os.path.join(HERE, "..", "..", "target", "release", "orchestrator")
+
+
+def toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def write_toml(path: str, cfg: dict) -> None:
+    lines = []
+
+    def table(name, body):
+        scalars = {k: v for k, v in body.items() if not isinstance(v, dict)}
+        lines.append(f"[{name}]")
+        lines.extend(f"{k} = {toml_value(v)}" for k, v in scalars.items())
+        lines.append("")
+        for k, v in body.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for name, body in cfg.items():
+        table(name, body)
+    with open(path, "w") as f:
+        f.write("\n".join(lines))
+
+
+def parse_set(items):
+    out = []
+    for item in items:
+        key, _, value = item.partition("=")
+        section, _, name = key.partition(".")
+        out.append((section, name, tomllib.loads(f"v = {value}")["v"]))
+    return out
+
+
+def run(args, adapter_options) -> int:
+    case = os.path.abspath(args.case)
+    with open(os.path.join(case, "config.toml"), "rb") as f:
+        cfg = tomllib.load(f)
+    packing = cfg["run"]["packing"]
+    cfg["run"]["packing"] = os.path.normpath(os.path.join(case, packing))
+    for section, name, value in parse_set(args.set or []):
+        cfg[section][name] = value
+    if args.engine == "yade":
+        cfg["processes"]["dem"] = {
+            "program": os.path.join(HERE, "run-yade.sh"),
+            "args": list(adapter_options),
+        }
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    config_path = os.path.abspath(args.out) + ".toml"
+    write_toml(config_path, cfg)
+    cmd = [args.orchestrator, "run", config_path, "--out", args.out]
+    print(" ".join(cmd), file=sys.stderr, flush=True)
+    return subprocess.call(cmd)
+
+
+def broken_pairs(results: str) -> dict:
+    """(a, b) -> (mode, coupling_step) of every broken bond in results/bonds.csv."""
+    with open(os.path.join(results, "bonds.csv")) as f:
+        return {
+            (int(r["particle_a"]), int(r["particle_b"])): (r["mode"], int(r["coupling_step"]))
+            for r in csv.DictReader(f)
+        }
+
+
+def compare(a: str, b: str) -> dict:
+    pa, pb = broken_pairs(a), broken_pairs(b)
+    da = json.load(open(os.path.join(a, "damage.json")))
+    db = json.load(open(os.path.join(b, "damage.json")))
+    union = set(pa) | set(pb)
+    shared = set(pa) & set(pb)
+    return {
+        "a": a,
+        "b": b,
+        "bonds_initiated": [da["bonds_initiated"], db["bonds_initiated"]],
+        "broken": [len(pa), len(pb)],
+        "tension": [sum(m == "tension" for m, _ in d.values()) for d in (pa, pb)],
+        "shear": [sum(m == "shear" for m, _ in d.values()) for d in (pa, pb)],
+        "shared": len(shared),
+        "jaccard": len(shared) / len(union) if union else None,  # undefined: nothing broke
+        "first_break_saturation": [da.get("first_break_saturation"), db.get("first_break_saturation")],
+        "max_bond_utilisation": [da.get("max_bond_utilisation"), db.get("max_bond_utilisation")],
+    }
+
+
+def main(argv) -> int:
+    adapter_options = []
+    if "--" in argv:
+        k = argv.index("--")
+        argv, adapter_options = argv[:k], argv[k + 1 :]
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("case")
+    r.add_argument("out")
+    r.add_argument("--engine", choices=["yade", "dem-proc"], default="yade")
+    r.add_argument("--set", action="append", help="SECTION.KEY=TOML_VALUE, e.g. dem.check_interval=20")
+    r.add_argument("--orchestrator", default=os.environ.get("DRYSIM_ORCHESTRATOR", DEFAULT_ORCHESTRATOR))
+    c = sub.add_parser("compare")
+    c.add_argument("a")
+    c.add_argument("b")
+    args = parser.parse_args(argv)
+    if args.command == "run":
+        return run(args, adapter_options)
+    print(json.dumps(compare(args.a, args.b)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
