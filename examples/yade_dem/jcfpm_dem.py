@@ -22,7 +22,9 @@ counters) and the coupling step. Options for the cause studies of issue 18 (defa
 own behaviour): `--keep-broken-contacts` (JCFpm's neverErase: a broken bond keeps its bonding
 distance as the contact's zero-force point, as dem-proc does); `--max-force-tolerance X` also
 requires unbalancedForce(useMaxForce=True) < X; `--xi-denominator loaded` counts only
-force-carrying interactions in xi and leaves held particles out, as dem-proc does.
+force-carrying interactions in xi and leaves held particles out, as dem-proc does;
+`--absolute-fallback` adds dem-proc's second stopping rule (mean residual below tolerance x the
+previous equilibrium's mean interaction force).
 
 Run by the orchestrator through run-yade.sh: `run-yade.sh [options] serve --run-id ... --config
 ... --packing ... --work-dir ...`. Yade must be installed (examples/yade_dem/setup.sh).
@@ -228,6 +230,8 @@ class YadeAggregate:
         self.external = np.zeros((n, 3))
         self.broken_now: list[tuple[int, int, tuple]] = []
         self.iterations_total = 0
+        # dem-proc's F_ref: xi's denominator at the end of the previous converged relaxation.
+        self.force_scale_reached = 0.0
         self._hold(np.nonzero(self.bond_count == 0)[0])
         self._watching = True
 
@@ -344,6 +348,21 @@ class YadeAggregate:
             return math.inf if res > 0 else 0.0
         return res / (total / count)
 
+    def _mean_resultant(self) -> float:
+        """Mean |resultant| over the particles not held (xi's numerator, Yade's and dem-proc's)."""
+        f = self.O.forces.f
+        moving = np.nonzero(~self.held)[0]
+        return sum(f(int(p)).norm() for p in moving) / len(moving) if len(moving) else 0.0
+
+    def _mean_interaction_force(self, xi: float) -> float:
+        """Mean |F| over the interactions (xi's denominator), from xi where it is finite."""
+        if 0.0 < xi < math.inf:
+            return self._mean_resultant() / xi
+        forces = [
+            (i.phys.normalForce + i.phys.shearForce).norm() for i in self.O.interactions if i.isReal
+        ]
+        return sum(forces) / len(forces) if forces else 0.0
+
     def max_utilisation(self) -> float:
         """Largest |F_n| / F_n,max over the intact bonds (a tensile stretch; JCFpm's FnMax)."""
         O = self.O
@@ -374,6 +393,11 @@ class YadeAggregate:
             xi, big = self._xi()
             if xi < tol and (not tol_max or big < tol_max):
                 converged = True
+            elif self.options.absolute_fallback and self.force_scale_reached > 0.0:
+                converged = self._mean_resultant() < tol * self.force_scale_reached
+            if converged:
+                if self.options.absolute_fallback:
+                    self.force_scale_reached = self._mean_interaction_force(xi)
                 break
         self.iterations_total += done
         util = self.max_utilisation()
@@ -397,6 +421,13 @@ def add_options(parser) -> None:
         "interactions only, held particles excluded) (issue 18, cause 3)",
     )
     parser.add_argument(
+        "--absolute-fallback",
+        action="store_true",
+        help="dem-proc's second stopping rule (docs/dem.md \"Convergence\"): also converged "
+        "when the mean unbalanced force is below tolerance x the mean interaction force at the "
+        "end of the previous converged relaxation",
+    )
+    parser.add_argument(
         "--keep-broken-contacts",
         action="store_true",
         help="JCFpm's neverErase: a broken bond stays a contact from its bonding distance, as "
@@ -417,7 +448,8 @@ def serve(args) -> int:
         f"bonds, {int(aggregate.held.sum())} held, dt = {aggregate.dt:.3e} s, stop: xi "
         f"({args.xi_denominator}) < {cfg['dem']['unbalanced_force_tolerance']}"
         + (f", max ratio < {args.max_force_tolerance}" if args.max_force_tolerance else "")
-        + (", broken bonds kept as contacts (neverErase)" if args.keep_broken_contacts else ""),
+        + (", broken bonds kept as contacts (neverErase)" if args.keep_broken_contacts else "")
+        + (", dem-proc's absolute fallback" if args.absolute_fallback else ""),
         file=sys.stderr,
         flush=True,
     )

@@ -6,7 +6,8 @@
 # SWEEP_DIR is `orchestrator sweep configs/sweeps/damage.toml --out SWEEP_DIR`'s directory;
 # GROUP is one of: yade, check20 (both engines at [dem] check_interval = 20), keep (Yade with
 # --keep-broken-contacts), maxforce (--max-force-tolerance 0.1), loaded (--xi-denominator
-# loaded); add m100 or m1000 to restrict the aggregate. Each run lands in
+# loaded), absolute (--absolute-fallback: dem-proc's stopping rule); add m100 or m1000 to
+# restrict the aggregate. Each run lands in
 # OUT_DIR/<group>/<aggregate>-<seed>-<strength>; a run whose damage.json exists is skipped.
 # Runs at nice 19, one at a time; DRYSIM_ORCHESTRATOR names the orchestrator binary.
 set -euo pipefail
@@ -42,6 +43,7 @@ for group in "${groups[@]}"; do
                     keep) one keep yade "$agg" "$seed" "$strength" -- --keep-broken-contacts ;;
                     maxforce) one maxforce yade "$agg" "$seed" "$strength" -- --max-force-tolerance 0.1 ;;
                     loaded) one loaded yade "$agg" "$seed" "$strength" -- --xi-denominator loaded ;;
+                    absolute) one absolute yade "$agg" "$seed" "$strength" -- --absolute-fallback ;;
                     *) echo "unknown group $group" >&2; exit 2 ;;
                 esac
             done

@@ -5,6 +5,7 @@ compares the broken bonds of two results directories (docs/yade-reference.md).
     reference.py run CASE_DIR OUT_DIR [--engine yade|dem-proc] [--set dem.KEY=VALUE ...]
                  [--orchestrator PATH] [-- ADAPTER_OPTIONS...]
     reference.py compare DIR_A DIR_B       # one JSON line: broken A / B, Jaccard, modes, S
+    reference.py table SWEEP_DIR OUT_DIR   # the Markdown tables of docs/yade-reference.md
 
 CASE_DIR is a sweep case (`<sweep>/<config>/<variant>/seed-<s>/strength-<x>`): its config.toml
 is taken as it is (same packing, network, drying, [dem] parameters and coupling interval), with
@@ -116,6 +117,92 @@ def compare(a: str, b: str) -> dict:
     }
 
 
+CASES = [("mono100", s) for s in (100, 101, 102)] + [("mono1000", s) for s in (1000, 1001, 1002)]
+STRENGTHS = ["2e-3", "1e-3"]
+# (group directory, label) of the Yade variants of the cause studies, compared with dem-proc.
+VARIANTS = [
+    ("keep", "Yade, broken bonds kept as contacts (cause 1)"),
+    ("maxforce", "Yade, also max ratio < 0.1 (cause 2)"),
+    ("loaded", "Yade, xi over force-carrying interactions (cause 3)"),
+    ("absolute", "Yade, with dem-proc's absolute stopping rule"),
+]
+
+
+def mean_sd(values):
+    values = [v for v in values if v is not None]
+    if not values:
+        return "-"
+    m = sum(values) / len(values)
+    if len(values) < 2:
+        return f"{m:.3g}"
+    sd = (sum((v - m) ** 2 for v in values) / (len(values) - 1)) ** 0.5
+    return f"{m:.3g} ± {sd:.2g}"
+
+
+def fmt(v, digits=3):
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def table(sweep: str, out: str) -> None:
+    def case(agg, seed, strength):
+        return os.path.join(sweep, agg, "default", f"seed-{seed}", f"strength-{strength}")
+
+    def mine(group, agg, seed, strength):
+        d = os.path.join(out, group, f"{agg}-{seed}-{strength}")
+        return d if os.path.exists(os.path.join(d, "damage.json")) else None
+
+    print("| aggregate | strength | seed | bonds dem-proc / Yade | broken dem-proc / Yade | "
+          "shared | Jaccard | tension / shear dem-proc | tension / shear Yade | "
+          "first break S dem-proc / Yade |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    summary = {}
+    for strength in STRENGTHS:
+        for agg, seed in CASES:
+            y = mine("yade", agg, seed, strength)
+            if y is None:
+                continue
+            c = compare(case(agg, seed, strength), y)
+            summary.setdefault((agg, strength), []).append(c)
+            s = c["first_break_saturation"]
+            print(f"| {agg} | {strength} | {seed} | {c['bonds_initiated'][0]} / "
+                  f"{c['bonds_initiated'][1]} | {c['broken'][0]} / {c['broken'][1]} | "
+                  f"{c['shared']} | {fmt(c['jaccard'], 2)} | {c['tension'][0]} / {c['shear'][0]} | "
+                  f"{c['tension'][1]} / {c['shear'][1]} | {fmt(s[0])} / {fmt(s[1])} |")
+    print()
+    print("| aggregate | strength | seeds | broken dem-proc | broken Yade | Jaccard | "
+          "first break S dem-proc | first break S Yade |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for (agg, strength), rows in summary.items():
+        print(f"| {agg} | {strength} | {len(rows)} | {mean_sd([r['broken'][0] for r in rows])} | "
+              f"{mean_sd([r['broken'][1] for r in rows])} | {mean_sd([r['jaccard'] for r in rows])} | "
+              f"{mean_sd([r['first_break_saturation'][0] for r in rows])} | "
+              f"{mean_sd([r['first_break_saturation'][1] for r in rows])} |")
+    print()
+    # Each code against itself with check_interval 20, and the variants against both.
+    print("| comparison | aggregate | strength | seed | broken A / B | Jaccard |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    pairs = [
+        ("dem-proc: check_interval 10 / 20", lambda a, s, x: case(a, s, x),
+         lambda a, s, x: mine("check20-dem-proc", a, s, x)),
+        ("Yade: check_interval 10 / 20", lambda a, s, x: mine("yade", a, s, x),
+         lambda a, s, x: mine("check20-yade", a, s, x)),
+    ]
+    for group, label in VARIANTS:
+        pairs.append((f"dem-proc / {label}", lambda a, s, x: case(a, s, x),
+                      lambda a, s, x, g=group: mine(g, a, s, x)))
+        pairs.append((f"Yade / {label}", lambda a, s, x: mine("yade", a, s, x),
+                      lambda a, s, x, g=group: mine(g, a, s, x)))
+    for label, first, second in pairs:
+        for strength in STRENGTHS:
+            for agg, seed in CASES:
+                a, b = first(agg, seed, strength), second(agg, seed, strength)
+                if a is None or b is None:
+                    continue
+                c = compare(a, b)
+                print(f"| {label} | {agg} | {strength} | {seed} | {c['broken'][0]} / "
+                      f"{c['broken'][1]} | {fmt(c['jaccard'], 2)} |")
+
+
 def main(argv) -> int:
     adapter_options = []
     if "--" in argv:
@@ -132,9 +219,15 @@ def main(argv) -> int:
     c = sub.add_parser("compare")
     c.add_argument("a")
     c.add_argument("b")
+    t = sub.add_parser("table")
+    t.add_argument("sweep")
+    t.add_argument("out")
     args = parser.parse_args(argv)
     if args.command == "run":
         return run(args, adapter_options)
+    if args.command == "table":
+        table(args.sweep, args.out)
+        return 0
     print(json.dumps(compare(args.a, args.b)))
     return 0
 

@@ -28,7 +28,8 @@ BOND_OVERLAP = 1e-8  # m, the two-sphere packing's overlap at bonding
 
 
 def options(**kw):
-    base = dict(xi_denominator="all", max_force_tolerance=0.0, keep_broken_contacts=False)
+    base = dict(xi_denominator="all", max_force_tolerance=0.0, keep_broken_contacts=False,
+                absolute_fallback=False)
     base.update(kw)
     return types.SimpleNamespace(**base)
 
