@@ -232,6 +232,8 @@ class YadeAggregate:
         self.iterations_total = 0
         # dem-proc's F_ref: xi's denominator at the end of the previous converged relaxation.
         self.force_scale_reached = 0.0
+        # The most real interactions without force seen by --xi-denominator loaded.
+        self.zero_force_seen = 0
         self._hold(np.nonzero(self.bond_count == 0)[0])
         self._watching = True
 
@@ -331,22 +333,29 @@ class YadeAggregate:
         return xi, big
 
     def _xi_loaded(self) -> float:
-        """dem-proc's xi: mean |resultant| over the particles not held, over the mean |F| of the
-        interactions that carry force (pairs and walls)."""
-        O = self.O
-        total, count = 0.0, 0
-        for i in O.interactions:
-            if not i.isReal:
-                continue
-            f = (i.phys.normalForce + i.phys.shearForce).norm()
-            if f > 0.0:
-                total += f
-                count += 1
-        moving = np.nonzero(~self.held)[0]
-        res = sum(O.forces.f(int(p)).norm() for p in moving) / len(moving) if len(moving) else 0.0
-        if count == 0:
-            return math.inf if res > 0 else 0.0
-        return res / (total / count)
+        """dem-proc's xi: mean |resultant| over the particles not held (Yade's numerator too:
+        held spheres are not dynamic) over the mean |F| of the interactions that carry force.
+        Yade's denominator averages over every real interaction, so this is unbalancedForce()
+        x (force-carrying / real). Counting them is a Python loop over the interactions, done
+        only when it can decide: with at least half of them carrying force (checked), xi at
+        or above twice the tolerance stays above it."""
+        from yade import utils
+
+        xi = utils.unbalancedForce()
+        if xi >= 2.0 * self.cfg["unbalanced_force_tolerance"]:
+            return xi
+        real = carrying = 0
+        for i in self.O.interactions:
+            if i.isReal:
+                real += 1
+                if (i.phys.normalForce + i.phys.shearForce).norm() > 0.0:
+                    carrying += 1
+        if real == 0 or carrying == 0:
+            return xi
+        if 2 * carrying < real:
+            self.error = f"only {carrying} of {real} interactions carry force: xi screen invalid"
+        self.zero_force_seen = max(self.zero_force_seen, real - carrying)
+        return xi * carrying / real
 
     def _mean_resultant(self) -> float:
         """Mean |resultant| over the particles not held (xi's numerator, Yade's and dem-proc's)."""
@@ -391,6 +400,8 @@ class YadeAggregate:
             if self.error:
                 raise PeerError(self.error, EXIT_FAILURE)
             xi, big = self._xi()
+            if self.error:
+                raise PeerError(self.error, EXIT_FAILURE)
             if xi < tol and (not tol_max or big < tol_max):
                 converged = True
             elif self.options.absolute_fallback and self.force_scale_reached > 0.0:
@@ -498,6 +509,7 @@ def serve(args) -> int:
     # Not timings: the orchestrator reads timings.json as seconds.
     with open(os.path.join(args.work_dir, "yade-run.json"), "w") as f:
         run = {"yade": aggregate.version, "iterations": aggregate.iterations_total,
+               "zero_force_interactions_seen": aggregate.zero_force_seen,
                "options": {k: v for k, v in vars(args).items() if k not in ("command",)}}
         json.dump(run, f, indent=2)
     print(f"INFO run finished: {steps} steps", file=sys.stderr, flush=True)

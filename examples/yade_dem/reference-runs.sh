@@ -8,7 +8,7 @@
 # --keep-broken-contacts), maxforce (--max-force-tolerance 0.1), loaded (--xi-denominator
 # loaded), absolute (--absolute-fallback: dem-proc's stopping rule); add m100 or m1000 to
 # restrict the aggregate. Each run lands in
-# OUT_DIR/<group>/<aggregate>-<seed>-<strength>; a run whose damage.json exists is skipped.
+# OUT_DIR/<group>/<aggregate>-<seed>-<strength>; a run whose run.json says completed is skipped.
 # Runs at nice 19, one at a time; DRYSIM_ORCHESTRATOR names the orchestrator binary.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -25,7 +25,7 @@ done
 one() {  # group engine aggregate seed strength [set...] [-- adapter options]
     local group=$1 engine=$2 agg=$3 seed=$4 strength=$5; shift 5
     local dir="$out/$group/$agg-$seed-$strength"
-    [[ -f "$dir/damage.json" ]] && return 0
+    grep -qs '"status": "completed"' "$dir/run.json" && return 0
     rm -rf "$dir"; mkdir -p "$out/$group"
     nice -n 19 python3 "$here/reference.py" run "$sweep/$agg/default/seed-$seed/strength-$strength" \
         "$dir" --engine "$engine" "$@" > "$dir.log" 2>&1 || echo "FAILED $dir (see $dir.log)" >&2

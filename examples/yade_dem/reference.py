@@ -26,6 +26,8 @@ import tomllib
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_ORCHESTRATOR = os.path.join(HERE, "..", "..", "target", "release", "orchestrator")
+# [coupling] step_timeout_s of the re-runs (s); see run().
+STEP_TIMEOUT_S = 600.0
 
 
 def toml_value(v) -> str:
@@ -73,6 +75,9 @@ def run(args, adapter_options) -> int:
         cfg = tomllib.load(f)
     packing = cfg["run"]["packing"]
     cfg["run"]["packing"] = os.path.normpath(os.path.join(case, packing))
+    # Not physics: Yade's ramped first step takes minutes of wall time on a loaded machine, and
+    # pnm-proc gives up after 4 x step_timeout_s without a command.
+    cfg["coupling"]["step_timeout_s"] = max(cfg["coupling"].get("step_timeout_s", 60.0), STEP_TIMEOUT_S)
     for section, name, value in parse_set(args.set or []):
         cfg[section][name] = value
     if args.engine == "yade":
@@ -149,7 +154,11 @@ def table(sweep: str, out: str) -> None:
 
     def mine(group, agg, seed, strength):
         d = os.path.join(out, group, f"{agg}-{seed}-{strength}")
-        return d if os.path.exists(os.path.join(d, "damage.json")) else None
+        try:
+            with open(os.path.join(d, "run.json")) as f:
+                return d if json.load(f)["status"] == "completed" else None
+        except (OSError, ValueError, KeyError):
+            return None
 
     print("| aggregate | strength | seed | bonds dem-proc / Yade | broken dem-proc / Yade | "
           "shared | Jaccard | tension / shear dem-proc | tension / shear Yade | "

@@ -40,6 +40,10 @@ def dem(**kw):
     return cfg
 
 
+def cfg_tolerance(agg):
+    return agg.cfg["unbalanced_force_tolerance"]
+
+
 def pair():
     """Two equal spheres, one on the other, touching with BOND_OVERLAP. Vertical, so that only
     the bottom wall bounds the pair along the load (self-balanced loads leave it unloaded)."""
@@ -112,6 +116,17 @@ class Loading(unittest.TestCase):
         stretch = phys.initD - agg.O.interactions[0, 1].geom.penetrationDepth
         self.assertAlmostEqual(stretch / (0.8 * fmax / phys.kn), 1.0, delta=1e-3)
         self.assertAlmostEqual(util, 0.8, delta=1e-3)
+        # dem-proc's xi averages the force-carrying interactions only, Yade's every real one
+        # (issue 18, cause 3): here the side walls touch both spheres at zero overlap, real
+        # interactions without force, so the two differ by exactly that count.
+        from yade import utils
+
+        real = [i for i in agg.O.interactions if i.isReal]
+        carrying = [i for i in real if (i.phys.normalForce + i.phys.shearForce).norm() > 0]
+        self.assertLess(len(carrying), len(real))
+        xi = utils.unbalancedForce()
+        self.assertLess(xi, cfg_tolerance(agg))
+        self.assertAlmostEqual(agg._xi_loaded() / (xi * len(carrying) / len(real)), 1.0, places=12)
 
     def test_a_load_above_the_strength_breaks_in_tension_and_holds_both_spheres(self):
         agg, (its, converged, xi, util, broken), _ = self.pull(1.2)
