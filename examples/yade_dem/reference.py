@@ -188,8 +188,6 @@ def table(sweep: str, out: str) -> None:
               f"{mean_sd([r['first_break_saturation'][1] for r in rows])} |")
     print()
     # Each code against itself with check_interval 20, and the variants against both.
-    print("| comparison | aggregate | strength | seed | broken A / B | Jaccard |")
-    print("| --- | --- | --- | --- | --- | --- |")
     pairs = [
         ("dem-proc: check_interval 10 / 20", lambda a, s, x: case(a, s, x),
          lambda a, s, x: mine("check20-dem-proc", a, s, x)),
@@ -201,6 +199,36 @@ def table(sweep: str, out: str) -> None:
                       lambda a, s, x, g=group: mine(g, a, s, x)))
         pairs.append((f"Yade / {label}", lambda a, s, x: mine("yade", a, s, x),
                       lambda a, s, x, g=group: mine(g, a, s, x)))
+    # Compact: per variant and case set, the mean over seeds, against dem-proc and against Yade.
+    print("| run | aggregate | strength | seeds | broken | Jaccard with dem-proc | "
+          "Jaccard with Yade (as shipped) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    runs = [("dem-proc", None), ("dem-proc, check_interval 20", "check20-dem-proc"),
+            ("Yade", "yade"), ("Yade, check_interval 20", "check20-yade")]
+    runs += [(label, group) for group, label in VARIANTS]
+    for label, group in runs:
+        for strength in STRENGTHS:
+            for agg in ("mono100", "mono1000"):
+                got = []
+                for a, seed in CASES:
+                    if a != agg:
+                        continue
+                    d = case(a, seed, strength) if group is None else mine(group, a, seed, strength)
+                    y = mine("yade", a, seed, strength)
+                    if d is None:
+                        continue
+                    vs_dem = compare(case(a, seed, strength), d)
+                    vs_yade = compare(y, d) if y is not None else None
+                    got.append((vs_dem["broken"][1], vs_dem["jaccard"],
+                                vs_yade["jaccard"] if vs_yade else None))
+                if not got:
+                    continue
+                print(f"| {label} | {agg} | {strength} | {len(got)} | "
+                      f"{mean_sd([g[0] for g in got])} | {mean_sd([g[1] for g in got])} | "
+                      f"{mean_sd([g[2] for g in got])} |")
+    print()
+    print("| comparison | aggregate | strength | seed | broken A / B | Jaccard |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for label, first, second in pairs:
         for strength in STRENGTHS:
             for agg, seed in CASES:
