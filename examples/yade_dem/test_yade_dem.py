@@ -128,6 +128,22 @@ class Loading(unittest.TestCase):
         self.assertLess(xi, cfg_tolerance(agg))
         self.assertAlmostEqual(agg._xi_loaded() / (xi * len(carrying) / len(real)), 1.0, places=12)
 
+    def test_the_absolute_fallback_compares_the_residual_with_the_previous_equilibrium(self):
+        # dem-proc's second rule (docs/dem.md "Convergence"): F_ref is xi's denominator at the
+        # end of the previous converged relaxation; a later relaxation may end when the mean
+        # residual is below tolerance x F_ref.
+        agg, (_, converged, *_), fmax = self.pull(0.8, absolute_fallback=True)
+        self.assertTrue(converged)
+        real = [i for i in agg.O.interactions if i.isReal]
+        mean_force = sum((i.phys.normalForce + i.phys.shearForce).norm() for i in real) / len(real)
+        self.assertAlmostEqual(agg.force_scale_reached / mean_force, 1.0, places=9)
+        f_ref = agg.force_scale_reached
+        agg.apply(np.zeros((2, 3)))  # unload: the forces vanish with the residuals
+        its, converged, xi, _, _ = agg.relax()
+        self.assertTrue(converged)
+        tol = cfg_tolerance(agg)
+        self.assertTrue(xi < tol or agg._mean_resultant() < tol * f_ref, (xi, its))
+
     def test_a_load_above_the_strength_breaks_in_tension_and_holds_both_spheres(self):
         agg, (its, converged, xi, util, broken), _ = self.pull(1.2)
         self.assertEqual([(k, mode) for k, mode, _ in broken], [(0, BREAK_TENSION)])
