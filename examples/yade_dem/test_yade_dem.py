@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -54,6 +55,7 @@ def pair():
 class BondedPacking(unittest.TestCase):
     def setUp(self):
         self.work = tempfile.mkdtemp(prefix="yade-test-")
+        self.addCleanup(shutil.rmtree, self.work, True)
 
     def test_bonds_are_the_touching_pairs_of_the_packing(self):
         centres, radii = read_packing(os.path.join(ROOT, "configs", "packings", "mono100.csv"))
@@ -97,6 +99,7 @@ class BondedPacking(unittest.TestCase):
 class Loading(unittest.TestCase):
     def setUp(self):
         self.work = tempfile.mkdtemp(prefix="yade-test-")
+        self.addCleanup(shutil.rmtree, self.work, True)
 
     def pull(self, fraction, **opts):
         """Pulls the pair apart with +-fraction x F_n,max, ramped over 30 increments."""
@@ -185,6 +188,7 @@ class Loading(unittest.TestCase):
 class Refusals(unittest.TestCase):
     def serve(self, config_text, env=None):
         work = tempfile.mkdtemp(prefix="yade-test-")
+        self.addCleanup(shutil.rmtree, work, True)
         config = os.path.join(work, "config.toml")
         with open(config, "w") as f:
             f.write(config_text)
