@@ -2,7 +2,7 @@
 //! [`PoreNetwork`] encoded by bincode 2 (standard configuration). Only this module knows the
 //! encoding, so it can be swapped without touching callers.
 //!
-//! [`PartWriter`] writes the same bytes part by part (the pores, the throats, then the other
+//! `PartWriter` writes the same bytes part by part (the pores, the throats, then the other
 //! fields), for a build that never holds the whole network (`network::stream`); a test checks
 //! that its file equals [`to_bytes`] of the network.
 

@@ -645,7 +645,7 @@ fn chunk<T: Serialize>(items: Vec<T>, encode: bool) -> Result<Chunk<T>, NetworkE
 /// contiguous range of pores / planned throats and concatenated in order, so the network is
 /// bit-identical for every thread count.
 ///
-/// Stages: the [`Plan`] (which cells are pores, which facets throats, their ids, the pores'
+/// Stages: the `Plan` (which cells are pores, which facets throats, their ids, the pores'
 /// throat lists: memory access only); pores (power centre, volumes); throats: one pass over the
 /// plan computing facet geometry, normal, length and entry radius together (the MS-P solve
 /// reuses the facet's edges and angles). `timings.throats` covers the plan and the throat pass.
