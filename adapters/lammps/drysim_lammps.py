@@ -41,10 +41,8 @@ sys.path.insert(0, os.path.join(HERE, "..", "..", "examples", "python_dem"))
 from drysim_peer import (  # noqa: E402
     EXIT_CONFIG,
     EXIT_FAILURE,
-    Broken,
     DemPeer,
     PeerError,
-    Report,
     Setup,
     read_config,
     read_packing,
@@ -581,7 +579,7 @@ def relax_loop(comm, engine, peer, dem, centres, weakest, timings) -> int:
             *outcome, force_scale_reached = relax(engine, dem, force_scale_reached)
             return outcome
 
-        iterations, converged, xi, util, broken = relax_ramped(
+        outcome = relax_ramped(
             forces, increments, lambda f: engine.set_forces(f * dem["force_scale"]), relax_once
         )
         timings["relax"] += time.perf_counter() - t
@@ -590,19 +588,7 @@ def relax_loop(comm, engine, peer, dem, centres, weakest, timings) -> int:
         if rank == 0:
             if peer.two_way:
                 peer.send_positions(x)
-            events = [Broken(k, tuple(int(v) for v in engine.bonds[k]), mode, at)
-                      for k, mode, at in broken]
-            peer.send_report(
-                Report(
-                    iterations=iterations,
-                    converged=converged,
-                    unbalanced_force_ratio=xi,
-                    max_bond_utilisation=util,
-                    intact_bonds=int(engine.intact.sum()),
-                    weakest_bond_strength_n=weakest,
-                ),
-                events,
-            )
+            peer.send_relaxation(outcome, engine.bonds, int(engine.intact.sum()), weakest)
         timings["exchange"] += time.perf_counter() - t
         steps += 1
 

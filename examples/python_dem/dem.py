@@ -33,10 +33,8 @@ from drysim_peer import (
     BREAK_SHEAR,
     BREAK_TENSION,
     EXIT_FAILURE,
-    Broken,
     DemPeer,
     PeerError,
-    Report,
     Setup,
     fail,
     read_config,
@@ -337,27 +335,16 @@ def serve(args) -> int:
             def apply(f):
                 aggregate.external = f * force_scale  # set, not accumulated
 
-            iterations, converged, xi, util, broken = relax_ramped(
-                forces.values, increments, apply, aggregate.relax
-            )
+            outcome = relax_ramped(forces.values, increments, apply, aggregate.relax)
             timings["relax"] += time.perf_counter() - t
             t = time.perf_counter()
             if peer.two_way:
                 peer.send_positions(aggregate.pos)
-            events = [
-                Broken(k, tuple(int(p) for p in aggregate.bond_pairs[k]), mode, at)
-                for k, mode, at in broken
-            ]
-            peer.send_report(
-                Report(
-                    iterations=iterations,
-                    converged=converged,
-                    unbalanced_force_ratio=xi,
-                    max_bond_utilisation=util,
-                    intact_bonds=int(aggregate.intact_bonds.sum()),
-                    weakest_bond_strength_n=aggregate.weakest,
-                ),
-                events,
+            peer.send_relaxation(
+                outcome,
+                aggregate.bond_pairs,
+                int(aggregate.intact_bonds.sum()),
+                aggregate.weakest,
             )
             timings["exchange"] += time.perf_counter() - t
             steps += 1

@@ -601,6 +601,26 @@ class DemPeer:
         self._notifier("orchestrator").notify()
         self.next_step += 1
 
+    def send_relaxation(self, outcome, bond_pairs, intact_bonds: int, weakest: float) -> None:
+        """send_report for the outcome of relax_ramped (iterations, converged, xi, largest bond
+        utilisation, broken (bond, mode, position) triples), each broken bond named with its
+        two particles from `bond_pairs` (bond id -> pair)."""
+        iterations, converged, xi, util, broken = outcome
+        events = [
+            Broken(k, tuple(int(p) for p in bond_pairs[k]), mode, at) for k, mode, at in broken
+        ]
+        self.send_report(
+            Report(
+                iterations=iterations,
+                converged=converged,
+                unbalanced_force_ratio=xi,
+                max_bond_utilisation=util,
+                intact_bonds=intact_bonds,
+                weakest_bond_strength_n=weakest,
+            ),
+            events,
+        )
+
     def close(self) -> None:
         """Deletes every port and service, then the node (Python would do it late or never)."""
         for obj in reversed(self._ports):

@@ -51,10 +51,8 @@ from drysim_peer import (  # noqa: E402
     BREAK_UNKNOWN,
     EXIT_CONFIG,
     EXIT_FAILURE,
-    Broken,
     DemPeer,
     PeerError,
-    Report,
     Setup,
     fail,
     read_config,
@@ -477,7 +475,7 @@ def serve(args) -> int:
             t = time.perf_counter()
             # The first load is ramped from zero, as dem-proc does ([dem] first_load_increments).
             increments = cfg["dem"]["first_load_increments"] if steps == 0 else 1
-            iterations, converged, xi, util, broken = relax_ramped(
+            outcome = relax_ramped(
                 forces.values,
                 increments,
                 lambda f: aggregate.apply(f * force_scale),
@@ -485,20 +483,8 @@ def serve(args) -> int:
             )
             timings["relax"] += time.perf_counter() - t
             t = time.perf_counter()
-            events = [
-                Broken(k, tuple(int(p) for p in aggregate.bond_pairs[k]), mode, at)
-                for k, mode, at in broken
-            ]
-            peer.send_report(
-                Report(
-                    iterations=iterations,
-                    converged=converged,
-                    unbalanced_force_ratio=xi,
-                    max_bond_utilisation=util,
-                    intact_bonds=int(aggregate.intact.sum()),
-                    weakest_bond_strength_n=aggregate.weakest,
-                ),
-                events,
+            peer.send_relaxation(
+                outcome, aggregate.bond_pairs, int(aggregate.intact.sum()), aggregate.weakest
             )
             timings["exchange"] += time.perf_counter() - t
             steps += 1
