@@ -3,6 +3,7 @@
 
 #![deny(missing_docs)]
 
+pub mod runs;
 pub mod thesis;
 
 use pnm::drying::synthetic::{lattice, LatticeSpec};

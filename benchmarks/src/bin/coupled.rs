@@ -7,53 +7,24 @@
 //! own stage timings and the exchange share = time in the coupling loop that neither peer spent
 //! working (`run.json` `timings.exchange`) / wall time.
 
-use anyhow::{bail, Context, Result};
+use anyhow::Result;
+use benchmarks::runs;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
-
-fn release_binary(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../target/release")
-        .join(name)
-}
 
 fn seconds(v: &serde_json::Value, key: &str) -> f64 {
     v.get(key).and_then(|x| x.as_f64()).unwrap_or(f64::NAN)
 }
 
 fn run(config: &Path) -> Result<()> {
-    let orchestrator = release_binary("orchestrator");
-    if !orchestrator.exists() {
-        bail!(
-            "{} missing: run `cargo build --release --workspace` first",
-            orchestrator.display()
-        );
-    }
+    runs::require_release_build()?;
     let out = std::env::temp_dir().join(format!(
         "drysim-bench-{}-{}",
         std::process::id(),
         config.file_stem().and_then(|s| s.to_str()).unwrap_or("run")
     ));
     let _ = std::fs::remove_dir_all(&out);
-    let started = Instant::now();
-    let status = std::process::Command::new(&orchestrator)
-        .arg("run")
-        .arg(config)
-        .arg("--out")
-        .arg(&out)
-        .env("DRYSIM_LOG", "warn")
-        .status()
-        .context("start orchestrator")?;
-    let wall = started.elapsed().as_secs_f64();
-    if !status.success() {
-        bail!(
-            "{} failed ({status}); see {}",
-            config.display(),
-            out.display()
-        );
-    }
-    let text = std::fs::read_to_string(out.join("run.json")).context("run.json")?;
-    let run: serde_json::Value = serde_json::from_str(&text)?;
+    let timed = runs::run_config(config, &out)?;
+    let (wall, run) = (timed.wall, timed.run);
     let t = &run["timings"];
     let steps = run["steps_completed"].as_u64().unwrap_or(0);
     let exchange = seconds(t, "exchange");
