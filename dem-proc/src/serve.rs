@@ -33,9 +33,10 @@ const STAGES: [&str; 5] = ["bonding", "relax", "exchange", "output", "checkpoint
 /// The first bytes of dem-proc's payload, before its format version.
 const STATE_MAGIC: &[u8; 8] = b"DEMSTATE";
 
-/// Format of dem-proc's payload: 2 added the implicit relaxation's solver (format 1, the
-/// payload of the first checkpoints, had no magic and no version).
-const STATE_FORMAT: u32 = 2;
+/// Format of dem-proc's payload: 2 added the implicit relaxation's solver, 3 the
+/// aggregate's `dem.follow_cascades` (format 1, the payload of the first checkpoints, had no
+/// magic and no version).
+const STATE_FORMAT: u32 = 3;
 
 /// What a checkpoint of dem-proc holds (bincode, in the payload of a state file, after
 /// [`STATE_MAGIC`] and [`STATE_FORMAT`]).

@@ -305,14 +305,19 @@ fn force_free_step_after_a_loaded_one_converges_and_returns_to_the_reference() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
     let run = run_config::RunConfig::read(&path).unwrap();
     let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
+    // `follow_cascades` refuses the absolute criterion only after a break: nothing breaks
+    // here, so it must change nothing.
     for relaxation in RELAXATIONS {
-        unload(&g.packing, relaxation);
+        for follow_cascades in [false, true] {
+            unload(&g.packing, relaxation, follow_cascades);
+        }
     }
 }
 
-fn unload(packing: &Packing, relaxation: Relaxation) {
+fn unload(packing: &Packing, relaxation: Relaxation, follow_cascades: bool) {
     let cfg = DemConfig {
         relaxation,
+        follow_cascades,
         ..DemConfig::default()
     };
     let mut agg = BondedAggregate::new(packing, &cfg).unwrap();
@@ -805,4 +810,115 @@ fn a_ramp_of_one_increment_is_one_relaxation_bit_for_bit() {
     // A bad vector is refused before anything is applied.
     assert!(ramped.relax_ramped(&[0.0; 3], 10).is_err());
     assert_eq!(ramped.relaxations().relaxations, 1);
+}
+
+/// Five touching spheres of radius `r` in the x-z plane, all but P on the bottom wall: Q (0)
+/// against the x-min wall and U (1) beside it, P (2) on top of both (an equilateral triangle;
+/// bonds Q-U, Q-P, U-P), and apart from them a bonded pair S (3, 4) against the x-max wall.
+fn triangle_and_pair(r: f64) -> Packing {
+    let d = 2.0 * r * (1.0 - 1e-9);
+    let spheres = [
+        [0.0, 0.0, r],
+        [d, 0.0, r],
+        [0.5 * d, 0.0, r + 0.5 * 3f64.sqrt() * d],
+        [3.0 * d, 0.0, r],
+        [4.0 * d, 0.0, r],
+    ]
+    .into_iter()
+    .map(|centre| Sphere { centre, radius: r })
+    .collect();
+    Packing::new(spheres).unwrap()
+}
+
+#[test]
+fn a_cascade_started_by_a_break_is_followed_to_its_end_with_follow_cascades() {
+    // `triangle_and_pair`, all bonds of strength T (= F_n,max). P is pulled by F at 150 deg
+    // from +x (up and towards the x-min wall), so U-P carries 1.15 F in tension and Q-P 0.58 F
+    // in compression; Q and U are held on the bottom wall by 3 T each, and the pair S, apart,
+    // is pressed onto it by A per sphere. Load 1 (ramped, as a run's first load): F = 0.75 T,
+    // A = 1500 T: an equilibrium whose mean interaction force, the scale of the absolute
+    // criterion, is ~400 T. Load 2, as a drying step in which the forces drop while a bond
+    // fails: A = 30 T, F = 2.5 T. U-P breaks; P, held by Q-P alone (bonds carry no moment: a
+    // mechanism), rolls about Q, from Q-P at 60 deg (perpendicular to F: no tension) to 90
+    // deg, where P meets the x-min wall and Q-P carries 0.5 F = 1.25 T statically: Q-P breaks
+    // at the end of that swing, thousands of iterations later, and P is held. During the
+    // swing xi is 0.04-0.12 (P's residual ~2 T over five particles against contact forces of
+    // ~10 T), while the mean residual is far below 0.01 x 400 T: the absolute criterion stops
+    // the relaxation before the second break unless it is refused after the first. Both
+    // relaxations must follow the cascade with `follow_cascades` and stop after the first
+    // break without it (the implicit one's Newton steps cannot follow a rolling sphere: its
+    // explicit finish does).
+    let r = 0.18e-3;
+    let packing = triangle_and_pair(r);
+    let (q_p, u_p) = ([0, 2], [1, 2]);
+    for relaxation in RELAXATIONS {
+        let run = |follow_cascades: bool| {
+            let cfg = DemConfig {
+                relaxation,
+                strength_scale: 1e-3,
+                follow_cascades,
+                ..DemConfig::default()
+            };
+            let mut agg = BondedAggregate::new(&packing, &cfg).unwrap();
+            assert_eq!(agg.bond_count(), 4);
+            let t = agg.min_tensile_strength().expect("four bonds");
+            let load = |f: f64, a: f64| -> Vec<f64> {
+                let (c, s) = (150f64.to_radians().cos(), 150f64.to_radians().sin());
+                let anchor = 3.0 * t;
+                // Q, U, P, then the pair.
+                [
+                    [0.0, 0.0, -anchor],
+                    [0.0, 0.0, -anchor],
+                    [c * f, 0.0, s * f],
+                    [0.0, 0.0, -a],
+                    [0.0, 0.0, -a],
+                ]
+                .concat()
+            };
+            let first = agg.relax_ramped(&load(0.75 * t, 1500.0 * t), 300).unwrap();
+            assert!(first.converged && first.broken.is_empty(), "{first:?}");
+            let scale = agg.convergence_force_scale();
+            assert!(scale > 200.0 * t, "scale {scale:e} N, T {t:e} N");
+            agg.set_external_forces(&load(2.5 * t, 30.0 * t)).unwrap();
+            let second = agg.relax();
+            (agg, second)
+        };
+        let (old, cut) = run(false);
+        let cut_pairs: Vec<_> = cut.broken.iter().map(|b| b.particles).collect();
+        assert_eq!(cut_pairs, vec![u_p], "{relaxation:?}: {cut:?}");
+        assert!(
+            cut.converged && cut.converged_absolute && cut.unbalanced_force_ratio >= 0.01,
+            "{relaxation:?}: the absolute criterion, not xi, ended it: {cut:?}"
+        );
+        // P still hangs on Q-P.
+        assert_eq!(old.held(), &[false; 5], "{relaxation:?}");
+        let (new, followed) = run(true);
+        let followed_pairs: Vec<_> = followed.broken.iter().map(|b| b.particles).collect();
+        assert_eq!(
+            followed_pairs,
+            vec![u_p, q_p],
+            "{relaxation:?}: {followed:?}"
+        );
+        assert!(
+            followed.converged && !followed.converged_absolute,
+            "{relaxation:?}: {followed:?}"
+        );
+        assert_eq!(
+            new.held(),
+            &[false, false, true, false, false],
+            "{relaxation:?}"
+        );
+        assert!(new.bonds_over_strength().is_empty(), "{relaxation:?}");
+        assert_eq!(followed.broken[1].failure.mode, BreakMode::Tension);
+        // Q-P broke after a swing of P about Q (dynamic: its tension is also the centripetal
+        // force), from 60 deg, thousands of steps after U-P (P is held where it was then).
+        let (p, q) = (new.positions()[2], new.positions()[0]);
+        let angle = (p[2] - q[2]).atan2(p[0] - q[0]).to_degrees();
+        assert!(angle > 65.0, "{relaxation:?}: Q-P at {angle} deg");
+        let swing = followed.broken[1].step - followed.broken[0].step;
+        assert!(
+            swing > 1000,
+            "{relaxation:?}: Q-P broke {swing} steps after U-P"
+        );
+    }
 }

@@ -50,6 +50,13 @@ pub struct DemConfig {
     pub max_iterations: u64,
     /// Iterations between two evaluations of xi during a relaxation. Default 10.
     pub check_interval: u64,
+    /// Whether a relaxation in which a bond broke must end by xi < tol (or at
+    /// `max_iterations`) only. Every relaxation can also end by the absolute criterion (mean
+    /// unbalanced force below tol times the mean interaction force of the last equilibrium,
+    /// there for loads that vanish); with `true` it is refused once a bond broke in the
+    /// relaxation, so that the load the break sheds is followed until the aggregate carries
+    /// it (a cascade is not cut off). Default false (docs/dem.md, "Convergence").
+    pub follow_cascades: bool,
     /// Pairs with centre distance <= factor * (R1 + R2) are bonded (-). Default 1.0 (touching).
     pub bond_detection_factor: f64,
     /// Multiplies sigma_t and c (-). Default 1 (Tab. 4.1 as published); model.md sec. 8 explains
@@ -110,6 +117,7 @@ impl Default for DemConfig {
             unbalanced_force_tolerance: 0.01,
             max_iterations: 200_000,
             check_interval: 10,
+            follow_cascades: false,
             bond_detection_factor: 1.0,
             strength_scale: 1.0,
             force_scale: 1.0,

@@ -13,8 +13,8 @@ use run_config::{DemConfig, Relaxation};
 #[derive(Clone, Debug, PartialEq)]
 pub struct RelaxOutcome {
     /// True when the relaxation reached equilibrium: xi < `dem.unbalanced_force_tolerance`, or
-    /// the mean unbalanced force below that tolerance times the aggregate's force scale (see
-    /// [`BondedAggregate::relax`]).
+    /// the mean unbalanced force below that tolerance times the aggregate's force scale (not
+    /// after a break with `dem.follow_cascades`; see [`BondedAggregate::relax`]).
     pub converged: bool,
     /// True when it was the absolute criterion (mean unbalanced force against the force scale)
     /// that was met while xi was not.
@@ -277,6 +277,12 @@ impl BondedAggregate {
     /// running maximum over all equilibria would loosen every later step in which the
     /// aggregate carries less than at its peak.) A second force-free call in a row starts
     /// with a scale that is itself ~0 and relies on xi alone.
+    ///
+    /// With `dem.follow_cascades` the absolute criterion is refused for the rest of a call once
+    /// a bond broke in it: the interaction forces drop with the broken bond's while the load it
+    /// carried is still on its way through the aggregate, so the scale of the last
+    /// equilibrium would stop the call before that load reaches (and possibly breaks) the next
+    /// bond. Such a call ends by xi, or at `max_iterations`.
     pub fn relax(&mut self) -> RelaxOutcome {
         // Placeholders until the first iteration, which is always a check
         // (`max_iterations` >= 1).
@@ -300,6 +306,7 @@ impl BondedAggregate {
         let criterion = Criterion {
             tolerance: self.cfg.unbalanced_force_tolerance,
             force_scale: self.force_scale_reached,
+            follow_cascades: self.cfg.follow_cascades,
         };
         match self.cfg.relaxation {
             Relaxation::Explicit => self.relax_explicit(criterion, &mut outcome),
@@ -346,7 +353,7 @@ impl BondedAggregate {
                 outcome.max_shear_utilisation = outcome
                     .max_shear_utilisation
                     .max(stats.max_shear_utilisation);
-                if let Some(absolute) = criterion.met(&stats) {
+                if let Some(absolute) = criterion.met(&stats, !self.sim.breakages.is_empty()) {
                     outcome.converged = true;
                     outcome.converged_absolute = absolute;
                     break;

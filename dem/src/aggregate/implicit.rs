@@ -56,22 +56,27 @@ const CORRECTION_VALUES: usize = 8_000_000;
 /// Bisection steps of the load fraction at which a bond reaches its shear strength (2^-60).
 const FAILURE_BISECTIONS: usize = 60;
 
-/// When a relaxation has converged (the same two tests as the explicit relaxation).
+/// When a relaxation has converged (the same tests as the explicit relaxation).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct Criterion {
     /// `unbalanced_force_tolerance`.
     pub tolerance: f64,
     /// Mean interaction force at the end of the last converged relaxation (N).
     pub force_scale: f64,
+    /// `follow_cascades`: the absolute test is refused once a bond broke in the relaxation.
+    pub follow_cascades: bool,
 }
 
 impl Criterion {
     /// `Some(absolute)` when `stats` meet xi < tol (`absolute` false) or mean unbalanced force
-    /// < tol x force scale (`absolute` true).
-    pub(super) fn met(&self, stats: &StepStats) -> Option<bool> {
+    /// < tol x force scale (`absolute` true; not with `follow_cascades` once `bond_broke`, a
+    /// bond having broken since the relaxation began).
+    pub(super) fn met(&self, stats: &StepStats, bond_broke: bool) -> Option<bool> {
         if stats.unbalanced_force_ratio < self.tolerance {
             Some(false)
-        } else if stats.mean_resultant < self.tolerance * self.force_scale {
+        } else if !(self.follow_cascades && bond_broke)
+            && stats.mean_resultant < self.tolerance * self.force_scale
+        {
             Some(true)
         } else {
             None
@@ -217,7 +222,7 @@ impl ImplicitSolver {
         let mut progress = true;
         loop {
             let capped = out.iterations >= cfg.max_iterations || newton >= cfg.implicit_iterations;
-            if let Some(absolute) = criterion.met(&stats) {
+            if let Some(absolute) = criterion.met(&stats, !sim.breakages.is_empty()) {
                 // The absolute criterion is looser than xi by the factor the interaction forces
                 // fell below the scale (vanishing loads). A Newton iterate can meet it while it
                 // still carries a self-balanced part of the old forces (a damped step leaves
@@ -267,7 +272,7 @@ impl ImplicitSolver {
                     record(out, &after, true);
                     stats = after;
                 }
-                if criterion.met(&stats).is_some() {
+                if criterion.met(&stats, !sim.breakages.is_empty()).is_some() {
                     continue;
                 }
                 // Explicit steps take over.
