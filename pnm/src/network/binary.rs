@@ -7,7 +7,8 @@
 //! that its file equals [`to_bytes`] of the network.
 
 use super::consistency::{self, Inconsistency};
-use super::{EntryRadiusCounts, NetworkError, NetworkSphere, PoreNetwork};
+use super::direct_file::SequentialFile;
+use super::{EntryRadiusCounts, NetworkError, NetworkSphere, Pore, PoreNetwork, Region, Throat};
 use serde::Serialize;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -91,16 +92,109 @@ pub fn write(net: &PoreNetwork, path: &Path) -> Result<(), NetworkError> {
     f.flush().map_err(io)
 }
 
-/// The items encoded one after another: the body of a bincode sequence of them (its length is
-/// written by [`PartWriter::length`]).
-pub(crate) fn encode_items<T: Serialize>(
-    items: &[T],
-) -> Result<Vec<u8>, bincode::error::EncodeError> {
-    let mut out = Vec::with_capacity(std::mem::size_of_val(items));
-    for item in items {
-        bincode::serde::encode_into_std_write(item, &mut out, bincode::config::standard())?;
+/// An item of the network's sequences with a hand-written encoder: the bytes bincode's serde
+/// encoding gives it (standard configuration: integers as varints, `u8` and `bool` as one byte,
+/// `f64` as 8 little-endian bytes, a unit enum variant as the varint of its index; tested
+/// against bincode), without serde's per-field calls, which took ~10 % of the streamed build's
+/// CPU at 1e6 spheres.
+pub(crate) trait Item {
+    /// Bytes the encoding of one item takes at most.
+    const MAX_BYTES: usize;
+    /// Appends the encoding to `out`.
+    fn encode(&self, out: &mut Put);
+}
+
+/// Appends the standard configuration's primitives to a byte vector.
+pub(crate) struct Put<'a>(&'a mut Vec<u8>);
+
+impl Put<'_> {
+    #[inline(always)]
+    fn byte(&mut self, b: u8) {
+        self.0.push(b);
     }
-    Ok(out)
+    #[inline(always)]
+    fn bytes(&mut self, b: &[u8]) {
+        self.0.extend_from_slice(b);
+    }
+    /// bincode's varint: one byte up to 250, else a marker (251: u16, 252: u32) and the
+    /// little-endian value.
+    #[inline(always)]
+    fn u32(&mut self, v: u32) {
+        if v <= 250 {
+            self.byte(v as u8);
+        } else if v <= u32::from(u16::MAX) {
+            self.byte(251);
+            self.bytes(&(v as u16).to_le_bytes());
+        } else {
+            self.byte(252);
+            self.bytes(&v.to_le_bytes());
+        }
+    }
+    #[inline(always)]
+    fn f64(&mut self, v: f64) {
+        self.bytes(&v.to_le_bytes());
+    }
+    #[inline(always)]
+    fn f64s(&mut self, v: &[f64]) {
+        for &x in v {
+            self.f64(x);
+        }
+    }
+}
+
+impl Item for Pore {
+    // 5 f64, 3 single bytes (walls, region, ambient), 8 varints of at most 5 bytes.
+    const MAX_BYTES: usize = 5 * 8 + 3 + 8 * 5;
+    #[inline]
+    fn encode(&self, p: &mut Put) {
+        p.f64s(&self.position);
+        p.f64(self.cell_volume);
+        p.f64(self.void_volume);
+        p.byte(self.walls);
+        // Region is a unit enum: the varint of its variant index (0 or 1: one byte).
+        p.byte(match self.region {
+            Region::Main => 0,
+            Region::BoundaryLayer => 1,
+        });
+        p.byte(u8::from(self.ambient));
+        for v in self.vertices {
+            p.u32(v.raw());
+        }
+        for t in self.throats {
+            p.u32(t.map_or(u32::MAX, |t| t.index() as u32));
+        }
+    }
+}
+
+impl Item for Throat {
+    // 13 f64, walls, 5 varints of at most 5 bytes.
+    const MAX_BYTES: usize = 13 * 8 + 1 + 5 * 5;
+    #[inline]
+    fn encode(&self, p: &mut Put) {
+        p.u32(self.pores[0]);
+        p.u32(self.pores[1]);
+        p.byte(self.walls);
+        p.f64(self.entry_radius);
+        p.f64(self.facet_area);
+        p.f64(self.void_area);
+        p.f64(self.length);
+        p.f64s(&self.normal);
+        for v in self.spheres {
+            p.u32(v.raw());
+        }
+        p.f64s(&self.cross_sections);
+        p.f64s(&self.contact_lines);
+    }
+}
+
+/// Appends the items encoded one after another to `out`: the body of a bincode sequence of
+/// them (its length is written by [`PartWriter::length`]).
+pub(crate) fn encode_items<T: Item>(items: &[T], out: &mut Vec<u8>) {
+    out.reserve(items.len() * T::MAX_BYTES);
+    let mut put = Put(out);
+    for item in items {
+        item.encode(&mut put);
+    }
 }
 
 /// The fields of [`PoreNetwork`] after `pores` and `throats`, in its order (bincode encodes a
@@ -121,20 +215,14 @@ pub(crate) struct Tail<'a> {
     pub entry_radius_counts: EntryRadiusCounts,
 }
 
-/// Bytes of [`PartWriter`]'s buffer: what one `write` system call takes. Small, near the 8 KiB
-/// of `std::io::BufWriter`'s default: at 1e6 spheres, handing each round's encoded chunk (8 MB)
-/// to one `write` put 40 % of the command's perf samples into the kernel's copy into the page
-/// cache (2.4 % with small writes) and 12.0 s of system time against 8.1 s with these sizes.
-const WRITE_BUFFER: usize = 64 << 10;
-/// Largest piece handed to the buffer at once (smaller than it, so every piece is buffered).
-const WRITE_PIECE: usize = 16 << 10;
-
 /// A network file written part by part: [`PartWriter::create`] (magic and version), the pores'
 /// [`PartWriter::length`] and encoded items, the throats' likewise, then [`PartWriter::finish`]
 /// with the [`Tail`]. The bytes go to `<path>.part`, renamed to `path` at the end, so a build
-/// that fails leaves an earlier file in place.
+/// that fails leaves an earlier file in place; they go past the page cache where the file
+/// system allows it (`direct_file`: the kernel's copy into the page cache was the largest
+/// and least steady cost of the streamed build at 1e6 spheres).
 pub(crate) struct PartWriter {
-    file: std::io::BufWriter<std::fs::File>,
+    file: SequentialFile,
     part: PathBuf,
     path: PathBuf,
 }
@@ -145,12 +233,12 @@ impl PartWriter {
         let mut part = path.as_os_str().to_owned();
         part.push(".part");
         let part = PathBuf::from(part);
-        let file = std::fs::File::create(&part).map_err(|source| NetworkError::Io {
+        let file = SequentialFile::create(&part, true).map_err(|source| NetworkError::Io {
             path: part.clone(),
             source,
         })?;
         let mut w = PartWriter {
-            file: std::io::BufWriter::with_capacity(WRITE_BUFFER, file),
+            file,
             part,
             path: path.to_path_buf(),
         };
@@ -161,36 +249,29 @@ impl PartWriter {
 
     /// The length of the sequence whose items follow.
     pub(crate) fn length(&mut self, n: usize) -> Result<(), NetworkError> {
-        let mut bytes = Vec::with_capacity(9);
-        bincode::serde::encode_into_std_write(n as u64, &mut bytes, bincode::config::standard())
+        let bytes = bincode::serde::encode_to_vec(n as u64, bincode::config::standard())
             .map_err(NetworkError::Encode)?;
         self.bytes(&bytes)
     }
 
-    /// Bytes already encoded (by [`encode_items`]), through the buffer in pieces of at most
-    /// [`WRITE_PIECE`] bytes.
+    /// Bytes already encoded (by [`encode_items`]).
     pub(crate) fn bytes(&mut self, bytes: &[u8]) -> Result<(), NetworkError> {
-        for piece in bytes.chunks(WRITE_PIECE) {
-            self.file
-                .write_all(piece)
-                .map_err(|source| NetworkError::Io {
-                    path: self.part.clone(),
-                    source,
-                })?;
-        }
-        Ok(())
+        self.file.write(bytes).map_err(|source| NetworkError::Io {
+            path: self.part.clone(),
+            source,
+        })
     }
 
     /// Writes the remaining fields and puts the file in place.
     pub(crate) fn finish(mut self, tail: &Tail) -> Result<(), NetworkError> {
-        bincode::serde::encode_into_std_write(tail, &mut self.file, bincode::config::standard())
+        let bytes = bincode::serde::encode_to_vec(tail, bincode::config::standard())
             .map_err(NetworkError::Encode)?;
+        self.bytes(&bytes)?;
         let io = |path: &Path| {
             let path = path.to_path_buf();
             move |source| NetworkError::Io { path, source }
         };
-        self.file.flush().map_err(io(&self.part))?;
-        drop(self.file);
+        self.file.finish().map_err(io(&self.part))?;
         std::fs::rename(&self.part, &self.path).map_err(io(&self.path))
     }
 }
@@ -208,4 +289,105 @@ pub fn read(path: &Path) -> Result<PoreNetwork, NetworkError> {
         path: path.to_path_buf(),
         source,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::{ThroatId, VertexId, Wall};
+    use proptest::prelude::*;
+
+    fn bincode_serde<T: Serialize>(x: &T) -> Vec<u8> {
+        bincode::serde::encode_to_vec(x, bincode::config::standard()).unwrap()
+    }
+
+    /// Ids around every varint boundary (250/251, u16::MAX, u32) and anywhere.
+    fn id() -> impl Strategy<Value = u32> {
+        prop_oneof![
+            0u32..300,
+            65_000u32..66_000,
+            prop::sample::select(vec![250, 251, 65_535, 65_536, u32::MAX - 7]),
+            any::<u32>(),
+        ]
+    }
+
+    fn vertex() -> impl Strategy<Value = VertexId> {
+        prop_oneof![
+            id().prop_map(|i| VertexId::sphere(i.min(VertexId::FIRST_WALL - 1))),
+            (0usize..6).prop_map(|w| VertexId::wall(Wall::ALL[w])),
+        ]
+    }
+
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![any::<f64>(), -1.0f64..1.0, Just(0.0), Just(-0.0)]
+    }
+
+    fn pore() -> impl Strategy<Value = Pore> {
+        (
+            prop::array::uniform5(number()),
+            any::<u8>(),
+            any::<bool>(),
+            any::<bool>(),
+            prop::array::uniform4(vertex()),
+            prop::array::uniform4(prop_oneof![id(), Just(u32::MAX)]),
+        )
+            .prop_map(|(x, walls, bl, ambient, vertices, throats)| Pore {
+                position: [x[0], x[1], x[2]],
+                cell_volume: x[3],
+                void_volume: x[4],
+                walls,
+                region: if bl {
+                    Region::BoundaryLayer
+                } else {
+                    Region::Main
+                },
+                ambient,
+                vertices,
+                throats: throats.map(ThroatId::new),
+            })
+    }
+
+    fn throat() -> impl Strategy<Value = Throat> {
+        (
+            prop::array::uniform2(id()),
+            any::<u8>(),
+            prop::array::uniform13(number()),
+            prop::array::uniform3(vertex()),
+        )
+            .prop_map(|(pores, walls, x, spheres)| Throat {
+                pores,
+                walls,
+                entry_radius: x[0],
+                facet_area: x[1],
+                void_area: x[2],
+                length: x[3],
+                normal: [x[4], x[5], x[6]],
+                spheres,
+                cross_sections: [x[7], x[8], x[9]],
+                contact_lines: [x[10], x[11], x[12]],
+            })
+    }
+
+    proptest! {
+        /// The hand-written encoders give bincode's serde bytes, item by item and as a run
+        /// appended to earlier bytes (the file `to_bytes` writes is also checked whole, in
+        /// `stream`'s tests).
+        #[test]
+        fn item_encoding_is_bincode_serde(
+            pores in prop::collection::vec(pore(), 0..8),
+            throats in prop::collection::vec(throat(), 0..8),
+        ) {
+            let mut expected = vec![7u8];
+            let mut out = vec![7u8];
+            for p in &pores {
+                expected.extend(bincode_serde(p));
+            }
+            encode_items(&pores, &mut out);
+            for t in &throats {
+                expected.extend(bincode_serde(t));
+            }
+            encode_items(&throats, &mut out);
+            prop_assert_eq!(out, expected);
+        }
+    }
 }

@@ -241,14 +241,17 @@ impl<'a> Ctx<'a> {
     }
 
     /// The cell's vertex balls (centre, radius; zero for walls).
+    #[inline]
     pub(crate) fn balls_of(&self, ids: [u32; 4]) -> [(Vec3, f64); 4] {
-        ids.map(|id| {
+        // A plain loop: `[T; 4]::map` was not inlined here (8 % of the streamed build's
+        // samples at 1e6 spheres, in a call per vertex).
+        let mut balls = [(Vec3::zeros(), 0.0); 4];
+        for (ball, &id) in balls.iter_mut().zip(&ids) {
             if id < self.n_spheres {
-                self.balls[id as usize]
-            } else {
-                (Vec3::zeros(), 0.0)
+                *ball = self.balls[id as usize];
             }
-        })
+        }
+        balls
     }
 
     /// The throat across facet `j` of a cell with vertices `ids` (and their `balls`), between
@@ -519,12 +522,22 @@ impl Plan {
 }
 
 /// A run of consecutive pores or throats, with their bytes in the network file when the sink
-/// [`Sink::encodes`].
+/// [`Sink::encodes`]. The passes reuse their chunks from round to round (`in_rounds`), so the
+/// vectors keep their capacity and their pages.
 pub(crate) struct Chunk<T> {
     /// The items, in id order.
     pub items: Vec<T>,
     /// Their encoding (empty unless the sink encodes).
     pub encoded: Vec<u8>,
+}
+
+impl<T> Default for Chunk<T> {
+    fn default() -> Self {
+        Chunk {
+            items: Vec::new(),
+            encoded: Vec::new(),
+        }
+    }
 }
 
 /// Where the assembly puts the pores and then the throats, chunk by chunk in id order: a
@@ -536,9 +549,9 @@ pub(crate) trait Sink {
     /// The numbers of pores and throats, before the first chunk.
     fn begin(&mut self, pores: usize, throats: usize) -> Result<(), NetworkError>;
     /// The next pores (with their throat slots).
-    fn pores(&mut self, chunk: Chunk<Pore>) -> Result<(), NetworkError>;
+    fn pores(&mut self, chunk: &Chunk<Pore>) -> Result<(), NetworkError>;
     /// The next throats.
-    fn throats(&mut self, chunk: Chunk<Throat>) -> Result<(), NetworkError>;
+    fn throats(&mut self, chunk: &Chunk<Throat>) -> Result<(), NetworkError>;
 }
 
 /// The sink of the network in memory: every pore and throat kept (reserved exactly, so the
@@ -558,12 +571,12 @@ impl Sink for Collect {
         self.throats.reserve_exact(throats);
         Ok(())
     }
-    fn pores(&mut self, chunk: Chunk<Pore>) -> Result<(), NetworkError> {
-        self.pores.extend(chunk.items);
+    fn pores(&mut self, chunk: &Chunk<Pore>) -> Result<(), NetworkError> {
+        self.pores.extend_from_slice(&chunk.items);
         Ok(())
     }
-    fn throats(&mut self, chunk: Chunk<Throat>) -> Result<(), NetworkError> {
-        self.throats.extend(chunk.items);
+    fn throats(&mut self, chunk: &Chunk<Throat>) -> Result<(), NetworkError> {
+        self.throats.extend_from_slice(&chunk.items);
         Ok(())
     }
 }
@@ -607,38 +620,70 @@ pub(crate) fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T +
 }
 
 /// Runs `work` over `0..n` in rounds of `threads` contiguous ranges of at most `chunk` items
-/// (one thread each) and hands the results to `consume` in range order: the order, and so the
-/// result, does not depend on the thread count or the chunk size.
-fn in_rounds<T: Send>(
+/// (one thread each), each filling a [`Chunk`], and hands the chunks with `work`'s other
+/// results to `consume` in range order: the order, and so the result, does not depend on the
+/// thread count or the chunk size. A round's chunks are consumed on the calling thread while
+/// the next round is computed (so the sink's writing overlaps the work), then go back to the
+/// round after next: the passes allocate their chunks once, not every round (fresh pages cost
+/// a page fault each).
+fn in_rounds<T: Send, E: Send>(
     n: usize,
     (threads, chunk): (usize, usize),
-    work: impl Fn(std::ops::Range<usize>) -> Result<T, NetworkError> + Sync,
-    mut consume: impl FnMut(T) -> Result<(), NetworkError>,
+    work: impl Fn(std::ops::Range<usize>, &mut Chunk<T>) -> Result<E, NetworkError> + Sync,
+    mut consume: impl FnMut(&Chunk<T>, E) -> Result<(), NetworkError>,
 ) -> Result<(), NetworkError> {
     let threads = threads.max(1);
+    let step = chunk.max(1) * threads;
+    let mut spare: Vec<Chunk<T>> = Vec::new();
+    // The round computed last, not yet consumed.
+    let mut pending: Vec<(Chunk<T>, Result<E, NetworkError>)> = Vec::new();
     let mut start = 0;
-    while start < n {
-        let end = (start + chunk.max(1) * threads).min(n);
-        let ranges = split_ranges(end - start, threads)
+    while start < n || !pending.is_empty() {
+        let end = (start + step).min(n);
+        let jobs: Vec<_> = split_ranges(end - start, threads)
             .into_iter()
-            .map(|r| (start + r.start)..(start + r.end))
+            .filter(|r| !r.is_empty())
+            .map(|r| {
+                (
+                    (start + r.start)..(start + r.end),
+                    spare.pop().unwrap_or_default(),
+                )
+            })
             .collect();
-        for part in map_parallel(ranges, &work) {
-            consume(part?)?;
-        }
         start = end;
+        let work = &work;
+        let (done, consumed) = std::thread::scope(|scope| {
+            let handles: Vec<_> = jobs
+                .into_iter()
+                .map(|(range, mut part)| {
+                    scope.spawn(move || {
+                        part.items.clear();
+                        part.encoded.clear();
+                        let extra = work(range, &mut part);
+                        (part, extra)
+                    })
+                })
+                .collect();
+            let mut consumed = Ok(());
+            for (part, extra) in pending.drain(..) {
+                if consumed.is_ok() {
+                    consumed = extra.and_then(|extra| consume(&part, extra));
+                }
+                spare.push(part);
+            }
+            let done: Vec<_> = handles
+                .into_iter()
+                .map(|h| match h.join() {
+                    Ok(v) => v,
+                    Err(panic) => std::panic::resume_unwind(panic),
+                })
+                .collect();
+            (done, consumed)
+        });
+        consumed?;
+        pending = done;
     }
     Ok(())
-}
-
-/// The items with their encoding when `encode` (see [`Chunk`]).
-fn chunk<T: Serialize>(items: Vec<T>, encode: bool) -> Result<Chunk<T>, NetworkError> {
-    let encoded = if encode {
-        super::binary::encode_items(&items).map_err(NetworkError::Encode)?
-    } else {
-        Vec::new()
-    };
-    Ok(Chunk { items, encoded })
 }
 
 /// [`assemble`] on up to `threads` threads. The pores and the throats are computed per
@@ -706,8 +751,9 @@ pub(crate) fn emit<S: Sink>(
     in_rounds(
         vertices.len(),
         rounds,
-        |range| {
-            let mut pores = Vec::with_capacity(range.len());
+        |range, part: &mut Chunk<Pore>| {
+            let pores = &mut part.items;
+            pores.reserve(range.len());
             let mut degenerate = 0u64;
             for block in vertices[range.clone()]
                 .chunks(BLOCK)
@@ -725,9 +771,12 @@ pub(crate) fn emit<S: Sink>(
                     degenerate += u64::from(flat);
                 }
             }
-            Ok((chunk(pores, encode)?, degenerate))
+            if encode {
+                super::binary::encode_items(&part.items, &mut part.encoded);
+            }
+            Ok(degenerate)
         },
-        |(part, degenerate): (Chunk<Pore>, u64)| {
+        |part, degenerate| {
             positions.extend(part.items.iter().map(|p| Vec3::from(p.position)));
             degenerate_cells += degenerate;
             sink.pores(part)
@@ -744,8 +793,9 @@ pub(crate) fn emit<S: Sink>(
     in_rounds(
         planned.len(),
         rounds,
-        |range| {
-            let mut throats = Vec::with_capacity(range.len());
+        |range, part: &mut Chunk<Throat>| {
+            let throats = &mut part.items;
+            throats.reserve(range.len());
             let mut counts = EntryRadiusCounts::default();
             let mut floored = 0u64;
             for block in planned[range].chunks(BLOCK) {
@@ -772,9 +822,12 @@ pub(crate) fn emit<S: Sink>(
                     throats.push(throat);
                 }
             }
-            Ok((chunk(throats, encode)?, counts, floored))
+            if encode {
+                super::binary::encode_items(&part.items, &mut part.encoded);
+            }
+            Ok((counts, floored))
         },
-        |(part, c, floored): (Chunk<Throat>, EntryRadiusCounts, u64)| {
+        |part, (c, floored): (EntryRadiusCounts, u64)| {
             counts.add(&c);
             floored_lengths += floored;
             sink.throats(part)

@@ -118,6 +118,12 @@ impl VertexId {
     pub const fn is_wall(self) -> bool {
         self.0 >= Self::FIRST_WALL
     }
+
+    /// The encoding in `network.bin` (sphere id, or [`VertexId::FIRST_WALL`] plus the wall).
+    #[inline]
+    pub(crate) const fn raw(self) -> u32 {
+        self.0
+    }
 }
 
 /// The index of a throat in [`super::PoreNetwork::throats`]. The complement of the index is

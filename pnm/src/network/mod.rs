@@ -23,6 +23,7 @@ pub mod binary;
 pub mod build;
 pub mod compare;
 pub mod consistency;
+mod direct_file;
 pub mod entry_radius;
 #[cfg(test)]
 pub(crate) mod fixtures;

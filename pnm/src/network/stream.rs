@@ -203,7 +203,7 @@ impl Sink for FileSink {
         }
         self.out.length(pores)
     }
-    fn pores(&mut self, chunk: Chunk<Pore>) -> Result<(), NetworkError> {
+    fn pores(&mut self, chunk: &Chunk<Pore>) -> Result<(), NetworkError> {
         self.out.bytes(&chunk.encoded)?;
         self.statistics.pores(&chunk.items);
         self.pores_left -= chunk.items.len();
@@ -215,7 +215,7 @@ impl Sink for FileSink {
             None => Ok(()),
         }
     }
-    fn throats(&mut self, chunk: Chunk<Throat>) -> Result<(), NetworkError> {
+    fn throats(&mut self, chunk: &Chunk<Throat>) -> Result<(), NetworkError> {
         self.out.bytes(&chunk.encoded)?;
         self.statistics.throats(&chunk.items);
         match &mut self.kept {
