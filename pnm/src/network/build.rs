@@ -160,6 +160,9 @@ pub(crate) struct Ctx<'a> {
     /// Whether each sphere is in the boundary layer (one byte each: stays in cache).
     boundary_layer: Vec<bool>,
     n_spheres: u32,
+    /// When the kernels are given sphere ranks rather than input ids ([`Ctx::ranked`]): the
+    /// input id of each rank (`balls` and `boundary_layer` are then in rank order).
+    input_ids: Option<&'a [u32]>,
 }
 
 impl<'a> Ctx<'a> {
@@ -179,6 +182,28 @@ impl<'a> Ctx<'a> {
                 .map(|s| s.region == Region::BoundaryLayer)
                 .collect(),
             n_spheres,
+            input_ids: None,
+        }
+    }
+
+    /// The inputs for kernels given sphere `k` of the triangulation input as its rank `r`,
+    /// `input_ids[r] = k` (walls keep their ids): the plan's order, in which the passes meet
+    /// the spheres, so that their loads hit the cache (the input order of a packing can be
+    /// random). The kernels see the same values, so every pore and throat is the same.
+    pub(crate) fn ranked(lay: &'a Layout, input_ids: &'a [u32]) -> Self {
+        let sphere = |r: &u32| &lay.spheres[*r as usize];
+        Ctx {
+            lay,
+            balls: input_ids
+                .iter()
+                .map(|r| (Vec3::from(sphere(r).centre), sphere(r).radius))
+                .collect(),
+            boundary_layer: input_ids
+                .iter()
+                .map(|r| sphere(r).region == Region::BoundaryLayer)
+                .collect(),
+            n_spheres: lay.spheres.len() as u32,
+            input_ids: Some(input_ids),
         }
     }
 
@@ -193,6 +218,10 @@ impl<'a> Ctx<'a> {
 
     /// The network's id of point `id` of the triangulation input (spheres, then the walls).
     fn network_id(&self, id: u32) -> VertexId {
+        let id = match self.input_ids {
+            Some(input) if id < self.n_spheres => input[id as usize],
+            _ => id,
+        };
         network_vertex(id, self.n_spheres)
     }
 
@@ -419,8 +448,12 @@ struct PlannedThroat {
 /// slots, and the throats to build in id order (ids as in a single loop over the cells, each
 /// throat seen from its lower pore).
 pub(crate) struct Plan {
-    /// Vertex ids of each pore's cell (triangulation input indices).
+    /// Vertex ids of each pore's cell: spheres by their rank in `spheres`, walls by their
+    /// triangulation input index.
     vertices: Vec<[u32; 4]>,
+    /// The triangulation input index of each sphere rank: spheres ranked as the pores meet
+    /// them first (see [`Ctx::ranked`]).
+    spheres: Vec<u32>,
     /// Throat across the facet opposite each vertex of each pore.
     slots: Vec<[Option<ThroatId>; 4]>,
     /// The throats, in id order.
@@ -438,13 +471,27 @@ impl Plan {
             .count();
         let mut pore_of = vec![NO_PORE; cells.len()];
         let mut vertices = Vec::with_capacity(n_pores);
+        // Sphere ranks in order of first use (`NO_PORE`: not met yet).
+        let mut rank = vec![NO_PORE; n_spheres as usize];
+        let mut spheres = Vec::with_capacity(n_spheres as usize);
         for (c, cell) in cells.iter().enumerate() {
-            let ids = cell.vertex_ids();
+            let mut ids = cell.vertex_ids();
             if is_pore_cell(ids, n_spheres) {
                 pore_of[c] = vertices.len() as u32;
+                for id in &mut ids {
+                    if *id < n_spheres {
+                        let r = &mut rank[*id as usize];
+                        if *r == NO_PORE {
+                            *r = spheres.len() as u32;
+                            spheres.push(*id);
+                        }
+                        *id = *r;
+                    }
+                }
                 vertices.push(ids);
             }
         }
+        drop(rank);
         let mut slots = vec![[None; 4]; n_pores];
         // Each throat fills two of the 4 slots per pore: at most 2 per pore.
         let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * n_pores);
@@ -505,6 +552,7 @@ impl Plan {
         }
         Plan {
             vertices,
+            spheres,
             slots,
             throats,
         }
@@ -735,14 +783,15 @@ pub(crate) fn emit<S: Sink>(
     if plan.pores() == 0 {
         return Err(NetworkError::Empty);
     }
-    let ctx = Ctx::new(lay);
     let encode = sink.encodes();
     sink.begin(plan.pores(), plan.throats())?;
     let Plan {
         vertices,
+        spheres,
         slots,
         throats: planned,
     } = plan;
+    let ctx = Ctx::ranked(lay, &spheres);
 
     // Pores, per range of pores; the positions are kept for the throat lengths.
     let t = Instant::now();
