@@ -104,17 +104,26 @@ pub(crate) trait Item {
     fn encode(&self, out: &mut Put);
 }
 
-/// Appends the standard configuration's primitives to a byte vector.
-pub(crate) struct Put<'a>(&'a mut Vec<u8>);
+/// Bytes of [`Put`]'s buffer: the largest [`Item::MAX_BYTES`].
+const ITEM_BUFFER: usize = 136;
 
-impl Put<'_> {
+/// Writes the standard configuration's primitives into one item's buffer (a local array and
+/// cursor, appended to the output once per item: cheaper than a vector push per field).
+pub(crate) struct Put {
+    buf: [u8; ITEM_BUFFER],
+    at: usize,
+}
+
+impl Put {
     #[inline(always)]
     fn byte(&mut self, b: u8) {
-        self.0.push(b);
+        self.buf[self.at] = b;
+        self.at += 1;
     }
     #[inline(always)]
     fn bytes(&mut self, b: &[u8]) {
-        self.0.extend_from_slice(b);
+        self.buf[self.at..self.at + b.len()].copy_from_slice(b);
+        self.at += b.len();
     }
     /// bincode's varint: one byte up to 250, else a marker (251: u16, 252: u32) and the
     /// little-endian value.
@@ -190,10 +199,16 @@ impl Item for Throat {
 /// Appends the items encoded one after another to `out`: the body of a bincode sequence of
 /// them (its length is written by [`PartWriter::length`]).
 pub(crate) fn encode_items<T: Item>(items: &[T], out: &mut Vec<u8>) {
+    const { assert!(T::MAX_BYTES <= ITEM_BUFFER) };
     out.reserve(items.len() * T::MAX_BYTES);
-    let mut put = Put(out);
+    let mut put = Put {
+        buf: [0; ITEM_BUFFER],
+        at: 0,
+    };
     for item in items {
+        put.at = 0;
         item.encode(&mut put);
+        out.extend_from_slice(&put.buf[..put.at]);
     }
 }
 

@@ -206,6 +206,17 @@ impl Accumulator {
         }
     }
 
+    /// Room for `pores` pores' and `throats` throats' samples (virtual memory only until
+    /// written; saves the vectors' regrowth copies).
+    pub(crate) fn reserve(&mut self, pores: usize, throats: usize) {
+        self.regions.reserve_exact(pores);
+        self.pore_radius.reserve_exact(pores);
+        self.entry_radius.reserve_exact(throats);
+        self.interior.reserve_exact(throats);
+        self.void_area_radius.reserve_exact(throats);
+        self.mass_transfer_radius.reserve_exact(throats);
+    }
+
     /// The next throats.
     pub(crate) fn throats(&mut self, throats: &[Throat]) {
         for t in throats {

@@ -198,6 +198,7 @@ impl Sink for FileSink {
         true
     }
     fn begin(&mut self, pores: usize, throats: usize) -> Result<(), NetworkError> {
+        self.statistics.reserve(pores, throats);
         if let Some(kept) = &mut self.kept {
             kept.begin(pores, throats)?;
         }
