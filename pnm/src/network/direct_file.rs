@@ -2,12 +2,13 @@
 //! 2.3 GB at 1e6 spheres, of which nothing is read back by the command that writes it. On this
 //! project's machine class a buffered write of 2.3 GB cost 1-13 s of system time (the kernel's
 //! copy into page-cache folios, which varies with the machine's memory pressure) against 0.3 s
-//! written directly (`dd`, 2026-12-17). Where the file system refuses direct I/O the file is
-//! written through a plain buffer instead: the bytes are the same either way.
+//! written directly (`dd`, 2026-12-17). Where the file system refuses direct I/O (at the open,
+//! or with `EINVAL` at the first write) the file is written through a plain buffer instead: the
+//! bytes are the same either way.
 
 use std::fs::File;
 use std::io::{IoSlice, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Alignment and granularity of a direct write: file offset, length and memory must be
 /// multiples of the device's logical block size (512 B or 4 KiB).
@@ -39,6 +40,12 @@ pub(crate) struct SequentialFile {
     mode: Mode,
     /// Bytes handed over so far (the file's length at the end).
     length: u64,
+    /// Whether a direct write has succeeded (before that, `EINVAL` means: write buffered).
+    direct_written: bool,
+    path: PathBuf,
+    /// Tests: the first direct write fails as on a file system without direct I/O.
+    #[cfg(test)]
+    refuse_direct_write: bool,
 }
 
 impl SequentialFile {
@@ -56,7 +63,14 @@ impl SequentialFile {
                 File::create(path)?,
             )),
         };
-        Ok(SequentialFile { mode, length: 0 })
+        Ok(SequentialFile {
+            mode,
+            length: 0,
+            direct_written: false,
+            path: path.to_path_buf(),
+            #[cfg(test)]
+            refuse_direct_write: false,
+        })
     }
 
     /// Whether the bytes go past the page cache.
@@ -68,46 +82,74 @@ impl SequentialFile {
     /// Appends `bytes`.
     pub(crate) fn write(&mut self, mut bytes: &[u8]) -> std::io::Result<()> {
         self.length += bytes.len() as u64;
-        match &mut self.mode {
-            Mode::Buffered(file) => file.write_all(bytes),
-            Mode::Direct {
-                file,
-                blocks,
-                filled,
-            } => {
-                while !bytes.is_empty() {
+        while !bytes.is_empty() {
+            match &mut self.mode {
+                Mode::Buffered(file) => return file.write_all(bytes),
+                Mode::Direct { blocks, filled, .. } => {
                     let (b, at) = (*filled / BLOCK, *filled % BLOCK);
                     let n = (BLOCK - at).min(bytes.len());
                     blocks[b].0[at..at + n].copy_from_slice(&bytes[..n]);
                     *filled += n;
                     bytes = &bytes[n..];
                     if *filled == BLOCK * BLOCKS_PER_WRITE {
-                        write_blocks(file, &blocks[..])?;
                         *filled = 0;
+                        self.write_direct(BLOCKS_PER_WRITE, BLOCK * BLOCKS_PER_WRITE)?;
                     }
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the first `used` blocks directly. If the file system refuses the first direct
+    /// write, the file is rewritten buffered: its `pending` bytes so far, all in the blocks.
+    fn write_direct(&mut self, used: usize, pending: usize) -> std::io::Result<()> {
+        let Mode::Direct { file, blocks, .. } = &self.mode else {
+            return Ok(());
+        };
+        #[cfg(test)]
+        let refused = std::mem::take(&mut self.refuse_direct_write);
+        #[cfg(not(test))]
+        let refused = false;
+        let result = if refused {
+            Err(std::io::ErrorKind::InvalidInput.into())
+        } else {
+            write_blocks(file, &blocks[..used])
+        };
+        match result {
+            Ok(()) => {
+                self.direct_written = true;
                 Ok(())
             }
+            Err(e) if e.kind() == std::io::ErrorKind::InvalidInput && !self.direct_written => {
+                let mut buffered =
+                    std::io::BufWriter::with_capacity(BUFFER, File::create(&self.path)?);
+                let mut left = pending;
+                for b in blocks.iter() {
+                    let n = left.min(BLOCK);
+                    buffered.write_all(&b.0[..n])?;
+                    left -= n;
+                }
+                self.mode = Mode::Buffered(buffered);
+                Ok(())
+            }
+            Err(e) => Err(e),
         }
     }
 
     /// Writes what is left and closes the file, `length` bytes long.
-    pub(crate) fn finish(self) -> std::io::Result<()> {
+    pub(crate) fn finish(mut self) -> std::io::Result<()> {
+        if let Mode::Direct { blocks, filled, .. } = &mut self.mode {
+            // The last block is written whole (zero-padded) and the file cut back.
+            let pending = *filled;
+            if pending % BLOCK != 0 {
+                blocks[pending / BLOCK].0[pending % BLOCK..].fill(0);
+            }
+            self.write_direct(pending.div_ceil(BLOCK), pending)?;
+        }
         match self.mode {
             Mode::Buffered(mut file) => file.flush(),
-            Mode::Direct {
-                file,
-                mut blocks,
-                filled,
-            } => {
-                // The last block is written whole (zero-padded) and the file cut back.
-                let used = filled.div_ceil(BLOCK);
-                if filled % BLOCK != 0 {
-                    blocks[filled / BLOCK].0[filled % BLOCK..].fill(0);
-                }
-                write_blocks(&file, &blocks[..used])?;
-                file.set_len(self.length)
-            }
+            Mode::Direct { file, .. } => file.set_len(self.length),
         }
     }
 }
@@ -155,8 +197,9 @@ fn write_blocks(mut file: &File, blocks: &[Block]) -> std::io::Result<()> {
 mod tests {
     use super::*;
 
-    /// Pieces of lengths around the block and buffer sizes give the concatenated bytes, direct
-    /// and buffered, and a file of exactly their length (also empty, and exactly one buffer).
+    /// Pieces of lengths around the block and buffer sizes give the concatenated bytes and a
+    /// file of exactly their length (also empty, and exactly one buffer): written directly,
+    /// with the first direct write refused (the buffered fallback), and buffered.
     #[test]
     fn direct_and_buffered_files_hold_the_bytes_written() {
         let dir = std::env::temp_dir().join(format!("drysim-direct-file-{}", std::process::id()));
@@ -173,30 +216,26 @@ mod tests {
         ];
         let mut direct_seen = false;
         for (c, lengths) in cases.iter().enumerate() {
-            let mut expected = Vec::new();
-            for direct in [true, false] {
-                let path = dir.join(format!("{c}-{direct}.bin"));
+            for (direct, refused) in [(true, false), (true, true), (false, false)] {
+                let path = dir.join(format!("{c}-{direct}-{refused}.bin"));
                 let mut f = SequentialFile::create(&path, direct).unwrap();
+                f.refuse_direct_write = refused;
                 direct_seen |= f.is_direct();
                 assert!(!f.is_direct() || direct);
-                expected.clear();
+                let mut expected = Vec::new();
                 for (k, &n) in lengths.iter().enumerate() {
                     let piece: Vec<u8> = (0..n).map(|i| (i * 31 + k * 7) as u8).collect();
                     f.write(&piece).unwrap();
                     expected.extend(piece);
                 }
                 f.finish().unwrap();
-                assert!(
-                    std::fs::read(&path).unwrap() == expected,
-                    "{lengths:?} {direct}"
-                );
+                let written = std::fs::read(&path).unwrap();
+                assert!(written == expected, "{lengths:?} {direct} {refused}");
             }
         }
-        // The temporary directory of this machine class allows direct I/O: the direct path
-        // is the one tested (elsewhere the fallback is, twice).
-        if cfg!(target_os = "linux") {
-            eprintln!("direct writes tested: {direct_seen}");
-        }
+        // Where the temporary directory refuses direct I/O at the open, only the buffered
+        // path ran.
+        eprintln!("direct writes tested: {direct_seen}");
         let _ = std::fs::remove_dir_all(dir);
     }
 }
