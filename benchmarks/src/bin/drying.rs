@@ -94,7 +94,7 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6}",
         "n",
         "pores",
         "main",
@@ -114,7 +114,8 @@ fn main() -> Result<()> {
         "prefetch%",
         "clust/st",
         "refresh",
-        "dry_h"
+        "dry_h",
+        "balls"
     );
     let cases = benchmarks::drying_cases(&args.sizes, &args.networks)?;
     for (n, net) in &cases {
@@ -165,7 +166,7 @@ fn main() -> Result<()> {
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9} {:>9}",
+                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9} {:>9} {:>6}",
                 n,
                 pores,
                 main,
@@ -193,7 +194,8 @@ fn main() -> Result<()> {
                     format!("{:.2}", dryer.time() / 3600.0)
                 } else {
                     format!("(S={:.2})", dryer.saturation())
-                }
+                },
+                stats.ball_solves
             );
         }
     }

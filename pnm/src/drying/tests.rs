@@ -239,6 +239,15 @@ impl Setting {
         self
     }
 
+    /// The approximate mode solves balls from 200 pores up, whatever their share of the gas
+    /// pores (production: 8 000 pores up, at most a quarter of them), so small networks take
+    /// that path too.
+    fn small_balls(mut self) -> Self {
+        self.options.balls.first = 200;
+        self.options.balls.share = 1.0;
+        self
+    }
+
     fn dryer(&self, net: DryingNetwork) -> Dryer {
         Dryer::with_options(net, &self.cfg, self.options).unwrap()
     }

@@ -75,6 +75,11 @@ pub struct SolverStats {
     pub relaxations: u64,
     /// Approximate mode: conjugate-gradient iterations of those neighbourhood solves.
     pub local_iterations: u64,
+    /// Approximate mode: solves on balls of gas pores around an emptied pore, larger than its
+    /// neighbourhood, that spared a refresh or preceded one.
+    pub ball_solves: u64,
+    /// Approximate mode: conjugate-gradient iterations of those ball solves.
+    pub ball_iterations: u64,
     /// Approximate mode: exact refreshes of the whole field (conjugate gradients).
     pub refreshes: u64,
     /// Approximate mode: conjugate-gradient iterations of all refreshes.
@@ -100,6 +105,9 @@ pub(crate) struct SolverOptions {
     pub(crate) dissection_min_rows: usize,
     /// `Some(tolerance)`: the approximate strategy instead of `kind` (`[drying] mode`).
     pub(crate) approximate: Option<f64>,
+    /// Approximate: the balls solved before a refresh (production: `Balls::PRODUCTION`; tests
+    /// make them small).
+    pub(crate) balls: approximate::Balls,
 }
 
 impl SolverOptions {
@@ -110,6 +118,7 @@ impl SolverOptions {
             border_size: cfg.border_size,
             dissection_min_rows: bordered::DISSECTION_MIN_ROWS,
             approximate: (cfg.mode == DryingMode::Approximate).then_some(cfg.tolerance),
+            balls: approximate::Balls::PRODUCTION,
         }
     }
 }
@@ -323,7 +332,11 @@ pub(crate) fn new_solver(
     options: SolverOptions,
 ) -> Result<Box<dyn VapourSolver>, DiffusionError> {
     if let Some(tolerance) = options.approximate {
-        return Ok(Box::new(approximate::Approximate::new(net, tolerance)));
+        return Ok(Box::new(approximate::Approximate::new(
+            net,
+            tolerance,
+            options.balls,
+        )));
     }
     let system = pattern.system.clone();
     Ok(match options.kind {

@@ -3,7 +3,7 @@
 
 use super::{compare_with_brute, rel, Setting};
 use crate::drying::synthetic::{lattice, random_graph, LatticeSpec};
-use crate::drying::{Dryer, DryingNetwork, StepRecord};
+use crate::drying::{DryingNetwork, SolverStats, StepRecord};
 use run_config::{DryingConfig, DryingMode};
 
 fn approximate(tolerance: f64) -> DryingConfig {
@@ -15,13 +15,18 @@ fn approximate(tolerance: f64) -> DryingConfig {
 }
 
 fn dry(net: &DryingNetwork, cfg: &DryingConfig) -> Vec<StepRecord> {
-    let mut d = Dryer::new(net.clone(), cfg).unwrap();
+    dry_with(net, &Setting::new(cfg.clone())).0
+}
+
+/// A whole drying with `setting`: the records and the solver's counters.
+fn dry_with(net: &DryingNetwork, setting: &Setting) -> (Vec<StepRecord>, SolverStats) {
+    let mut d = setting.dryer(net.clone());
     let mut out = Vec::new();
     while let Some(r) = d.step() {
         out.push(r.unwrap());
     }
     assert!(d.is_dry());
-    out
+    (out, d.solver_stats())
 }
 
 /// With tolerance 0 every step refreshes the field: the brute-force re-implementation's steps,
@@ -60,7 +65,8 @@ fn approximate_with_tolerance_zero_equals_exact_step_for_step() {
 }
 
 /// Liquid left in the pores (a fresh sum) plus the evaporated mass equals the initial liquid to
-/// 1e-9 at every step, for loose and tight tolerances and on a network that splits often.
+/// 1e-9 at every step, for loose and tight tolerances, with and without ball solves, and on a
+/// network that splits often.
 #[test]
 fn approximate_conserves_liquid_mass_every_step() {
     let nets = [
@@ -68,10 +74,14 @@ fn approximate_conserves_liquid_mass_every_step() {
         random_graph(150, 2, 0, 4, 3),
     ];
     for net in nets {
-        for tolerance in [0.3, 1e-2, 1e-4] {
-            let cfg = approximate(tolerance);
+        let settings = [0.3, 1e-2, 1e-4].into_iter().flat_map(|tolerance| {
+            let setting = Setting::new(approximate(tolerance));
+            [setting.clone(), setting.small_balls()]
+        });
+        for setting in settings {
+            let (cfg, tolerance) = (&setting.cfg, setting.cfg.tolerance);
             let rho = cfg.liquid_density_kg_m3;
-            let mut d = Dryer::new(net.clone(), &cfg).unwrap();
+            let mut d = setting.dryer(net.clone());
             let v0 = d.main_volume();
             let mut integral = 0.0;
             let mut steps = 0;
@@ -116,10 +126,14 @@ fn approximate_is_bit_identical_between_runs() {
             r.mlc_ratio.to_bits(),
         )
     };
-    let cfg = approximate(1e-2);
-    let a: Vec<_> = dry(&net, &cfg).iter().map(key).collect();
-    let b: Vec<_> = dry(&net, &cfg).iter().map(key).collect();
-    assert_eq!(a, b);
+    for setting in [
+        Setting::new(approximate(1e-2)),
+        Setting::new(approximate(1e-2)).small_balls(),
+    ] {
+        let a: Vec<_> = dry_with(&net, &setting).0.iter().map(key).collect();
+        let b: Vec<_> = dry_with(&net, &setting).0.iter().map(key).collect();
+        assert_eq!(a, b);
+    }
 }
 
 /// S at time `t` (linear within a step).
@@ -160,6 +174,49 @@ fn approximate_error_shrinks_with_the_tolerance() {
     let middle = errors(&exact, &dry(&net, &approximate(2e-2)));
     let tight = errors(&exact, &dry(&net, &approximate(1e-4)));
     eprintln!("dtime, max|dS|: loose {loose:?} middle {middle:?} tight {tight:?}");
+    assert!(loose.0 > 0.0 && loose.1 > 0.0, "{loose:?}");
+    assert!(tight.0 < middle.0 && middle.0 < loose.0, "drying time");
+    assert!(tight.1 < middle.1 && middle.1 < loose.1, "max |dS|");
+    assert!(tight.0 < 1e-3 && tight.1 < 1e-2, "{tight:?}");
+}
+
+/// Ball solves (here from 200 pores up) spare refreshes without loosening the bound: the same
+/// network and tolerances as above, never more refreshes than with the neighbourhood alone
+/// (fewer at the tight one, where nearly every step would refresh), the error still shrinking
+/// with the tolerance and as small at the tight one.
+#[test]
+fn ball_solves_spare_refreshes_and_the_error_still_shrinks() {
+    let net = lattice(&LatticeSpec::cube(14, 14, 7, 5));
+    let exact = dry(&net, &DryingConfig::default());
+    let mut errs = Vec::new();
+    for tolerance in [0.2, 2e-2, 1e-4] {
+        let plain = Setting::new(approximate(tolerance));
+        let (_, without) = dry_with(&net, &plain);
+        let (records, with) = dry_with(&net, &plain.small_balls());
+        eprintln!(
+            "tol {tolerance}: without {} {} with {} {}",
+            without.refreshes, without.ball_solves, with.refreshes, with.ball_solves
+        );
+        assert_eq!(
+            without.ball_solves, 0,
+            "production balls on a small network"
+        );
+        assert!(
+            with.refreshes <= without.refreshes,
+            "tol {tolerance}: refreshes {} with balls, {} without",
+            with.refreshes,
+            without.refreshes
+        );
+        if tolerance < 0.1 {
+            assert!(with.ball_solves > 0, "tol {tolerance}: no ball solved");
+        }
+        if tolerance < 1e-3 {
+            assert!(with.refreshes < without.refreshes, "tol {tolerance}");
+        }
+        errs.push(errors(&exact, &records));
+    }
+    eprintln!("dtime, max|dS| with balls: {errs:?}");
+    let [loose, middle, tight] = [errs[0], errs[1], errs[2]];
     assert!(loose.0 > 0.0 && loose.1 > 0.0, "{loose:?}");
     assert!(tight.0 < middle.0 && middle.0 < loose.0, "drying time");
     assert!(tight.1 < middle.1 && middle.1 < loose.1, "max |dS|");

@@ -7,7 +7,7 @@
 //!
 //! - **Local correction around the change.** When pore k empties its row enters the system
 //!   with psi_k = 0; the only new residual is then at k, r_k = the flux its menisci carried
-//!   (F_k). The solve removes the residual on the gas pores within `LOCAL_HOPS` throats of k
+//!   (F_k). The solve removes the residual on the gas pores within `hops` throats of k
 //!   (`local`: conjugate gradients on that neighbourhood, the field outside held fixed); what
 //!   crosses the neighbourhood's border is moved onto the pores beside it and kept in r, not
 //!   dropped: it counts in the refresh criterion below. (Most of F_k does cross: in the first
@@ -18,6 +18,13 @@
 //!   that moved by more than tau of the rate it has, or of a cluster whose menisci changed
 //!   (the emptied pore's cluster and the parts of a split). So each rate the dryer uses is
 //!   within tau of the one the field gives.
+//! - **Balls before a refresh.** When the residual left would trigger the refresh below and
+//!   most of it lies near the pores emptied since the last refresh, it is first solved away on
+//!   balls of gas pores grown from them, larger and larger (`Balls`: 8 000 pores, then 8x, up to a quarter of
+//!   the gas region), by the refresh's solver on the ball's rows with the field outside held
+//!   fixed; what crosses a ball's border stays in r like the neighbourhood's. Late in the
+//!   drying one emptied pore is a large share of the total rate and its flux travels far, so
+//!   without them nearly every step refreshed the whole field.
 //! - **Exact refresh.** The residual flux left behind, sum |r_i|, bounds the error of the total
 //!   rate (the field's error A^-1 r reaches the menisci with probabilities at most 1). When it
 //!   exceeds tau times the total rate, conjugate gradients preconditioned by an aggregation
@@ -48,19 +55,71 @@ const REFRESH_RELATIVE_RESIDUAL: f64 = 1e-13;
 /// solve).
 const REFRESH_TARGET: f64 = 0.1;
 
-/// Radius, in throats, of the neighbourhood solved around an emptied pore. Measured on Mono
-/// 1000 (tolerance 1e-3): the share of the emptied pore's flux that crosses the border is 0.70
-/// at 1 throat, 0.56 at 3, 0.40 at 6, 0.20 at 12, 0.07 at 24; 6 was the fastest on Mono 1000
-/// and Mono 1600 (a wider one costs more per step than its fewer refreshes save).
+/// Radius, in throats, of the neighbourhood solved around an emptied pore, on networks of up
+/// to `NEIGHBOURHOOD_ROWS` rows. Measured on Mono 1000 (tolerance 1e-3): the share of the
+/// emptied pore's flux that crosses the border is 0.70 at 1 throat, 0.56 at 3, 0.40 at 6, 0.20
+/// at 12, 0.07 at 24; 6 was the fastest on Mono 1000 and Mono 1600 (a wider one costs more
+/// per step than its fewer refreshes save), 12 on mono6400 and mono10000.
 const LOCAL_HOPS: usize = 6;
 
-/// Pores of that neighbourhood at most: the local work per step stays bounded whatever the
-/// network (a 6-throat neighbourhood had 66-68 gas pores on average on Mono 1000 and 1600).
+/// Pores of that neighbourhood at most on networks of up to `NEIGHBOURHOOD_ROWS` rows: the
+/// local work per step stays bounded (a 6-throat neighbourhood had 66-68 gas pores on average
+/// on Mono 1000 and 1600).
 const LOCAL_PORES: usize = 1000;
+
+/// Above this many rows the neighbourhood's radius and pore cap grow like the cube root of the
+/// rows (the network's width in throats): 6 throats and 1 000 pores up to Mono 1600 (14 527
+/// pores), 10 and ~1 600 on mono6400, 11 and ~1 850 on mono10000, 24 and ~4 000 at 1e6 rows.
+const NEIGHBOURHOOD_ROWS: f64 = 15_000.0;
+
+/// The radius in throats and the pore cap of the neighbourhood on a network of `rows` rows.
+fn neighbourhood_size(rows: usize) -> (usize, usize) {
+    let scale = (rows as f64 / NEIGHBOURHOOD_ROWS).cbrt().max(1.0);
+    (
+        (LOCAL_HOPS as f64 * scale).round() as usize,
+        (LOCAL_PORES as f64 * scale).round() as usize,
+    )
+}
+
+/// Each ball holds this many times the pores of the one before (`Balls`).
+const BALL_GROWTH: usize = 8;
+
+/// A ball is solved only if the residual flux outside it is below this share of what triggers
+/// a refresh: otherwise the refresh would follow anyway (the residual of earlier steps lies
+/// elsewhere along the front) and the ball solve would be wasted.
+const BALL_OUTSIDE_SHARE: f64 = 0.5;
+
+/// When the residual left by the neighbourhood solve would trigger a refresh, it is first
+/// solved away on balls of gas pores around the emptied pore (breadth-first): the first of
+/// `first` pores, each next one `BALL_GROWTH` times larger, as long as a ball holds at most
+/// `share` of the gas pores; past that the whole field is refreshed. A ball solve is the
+/// refresh's solve on the ball's rows, the field outside held fixed; what crosses its border
+/// stays in r, so the refresh criterion (and the error bound) is the same with or without
+/// balls; they only make the refreshes rarer.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Balls {
+    /// Pores of the first ball.
+    pub(crate) first: usize,
+    /// Largest share of the gas pores in a ball.
+    pub(crate) share: f64,
+}
+
+impl Balls {
+    /// Production: 8 000 pores first (8x the neighbourhood), at most a quarter of the gas
+    /// pores (the balls tried before a refresh then cost at most about a sixth of it).
+    pub(crate) const PRODUCTION: Self = Self {
+        first: BALL_GROWTH * LOCAL_PORES,
+        share: 0.25,
+    };
+}
 
 /// The approximate strategy (module docs).
 pub(super) struct Approximate {
     tolerance: f64,
+    balls: Balls,
+    /// Radius in throats and pore cap of the neighbourhood (`neighbourhood_size`).
+    hops: usize,
+    local_cap: usize,
     /// Non-ambient gas pore (an unknown of the system).
     gas: Vec<bool>,
     /// psi per pore: the field on gas pores, psi_inf on ambient ones, 0 on liquid ones (and on
@@ -74,8 +133,15 @@ pub(super) struct Approximate {
     diagonal: Vec<f64>,
     /// The neighbourhood of the last emptied pore and its solve.
     local: Neighbourhood,
+    /// Gas pores (rows of the field).
+    gas_count: usize,
+    /// Per pore, `u32::MAX`: scratch of the ball solves' systems.
+    scratch: Vec<u32>,
     /// The pore emptied since the last solve, whose neighbourhood the next solve corrects.
     emptied: Option<usize>,
+    /// The pores emptied since the last refresh: the residual lies around them, so the balls
+    /// are grown from all of them.
+    centres: Vec<u32>,
     /// psi changes not yet folded into the cluster rates, per pore, and the pores that have one.
     psi_change: Vec<f64>,
     changed_pores: Vec<u32>,
@@ -98,15 +164,20 @@ pub(super) struct Approximate {
 
 impl Approximate {
     /// Every pore liquid; `tolerance` = tau in [0, 1).
-    pub(super) fn new(net: &VapourNetwork, tolerance: f64) -> Self {
+    pub(super) fn new(net: &VapourNetwork, tolerance: f64, balls: Balls) -> Self {
         let n = net.ambient.len();
         let mut diagonal = vec![0.0; n];
         for (t, &[a, b]) in net.throats.iter().enumerate() {
             diagonal[a as usize] += net.conductance[t];
             diagonal[b as usize] += net.conductance[t];
         }
+        let rows = net.ambient.iter().filter(|&&a| !a).count();
+        let (hops, local_cap) = neighbourhood_size(rows);
         Self {
             tolerance,
+            balls,
+            hops,
+            local_cap,
             gas: vec![false; n],
             psi: net
                 .ambient
@@ -117,7 +188,10 @@ impl Approximate {
             residual_mass: 0.0,
             diagonal,
             local: Neighbourhood::new(n),
+            gas_count: 0,
+            scratch: vec![u32::MAX; n],
             emptied: None,
+            centres: Vec::new(),
             psi_change: vec![0.0; n],
             changed_pores: Vec::new(),
             field_rate: Vec::new(),
@@ -129,7 +203,7 @@ impl Approximate {
             refresh_next: true,
             refreshed: false,
             stats: SolverStats {
-                rows: net.ambient.iter().filter(|&&a| !a).count(),
+                rows,
                 ..SolverStats::default()
             },
         }
@@ -166,7 +240,7 @@ impl Approximate {
     }
 
     /// Solves the residual away on the neighbourhood of `pore` (module docs): the gas pores
-    /// within `LOCAL_HOPS` throats of it (at most `LOCAL_PORES`), the field outside held fixed;
+    /// within `hops` throats of it (at most `local_cap`), the field outside held fixed;
     /// what crosses the neighbourhood's border stays in r.
     fn solve_locally(&mut self, net: &VapourNetwork, pore: usize) {
         let ball = &mut self.local.pores;
@@ -174,12 +248,12 @@ impl Approximate {
         ball.push(pore as u32);
         self.local.index[pore] = Some(0);
         let mut layer = 0..1;
-        for _ in 0..LOCAL_HOPS {
+        for _ in 0..self.hops {
             for i in layer.clone() {
                 let p = ball[i] as usize;
                 for &(_, q) in net.adjacency.neighbours(p) {
                     let q = q as usize;
-                    if self.gas[q] && self.local.index[q].is_none() && ball.len() < LOCAL_PORES {
+                    if self.gas[q] && self.local.index[q].is_none() && ball.len() < self.local_cap {
                         self.local.index[q] = Some(ball.len() as u32);
                         ball.push(q as u32);
                     }
@@ -193,10 +267,70 @@ impl Approximate {
         let iterations = self.local.solve(net, &self.diagonal, &self.residual);
         self.stats.relaxations += self.local.pores.len() as u64;
         self.stats.local_iterations += iterations as u64;
-        // psi += e on the neighbourhood; r recomputed there, moved onto the pores beside it.
-        for i in 0..self.local.pores.len() {
-            let p = self.local.pores[i] as usize;
-            let e = self.local.correction[i];
+        let pores = std::mem::take(&mut self.local.pores);
+        let correction = std::mem::take(&mut self.local.correction);
+        self.apply_correction(net, &pores, &correction);
+        self.local.pores = pores;
+        self.local.correction = correction;
+    }
+
+    /// Solves the residual away on the ball of the `cap` gas pores nearest to the pores emptied
+    /// since the last refresh (`centres`, breadth-first from all of them), the field outside
+    /// held fixed, by the refresh's multigrid-preconditioned
+    /// conjugate gradients; what crosses the ball's border stays in r. False, and nothing
+    /// solved, when the residual outside the ball is too large (`BALL_OUTSIDE_SHARE`); false
+    /// too when the ball is the whole gas region reachable from them (a larger one would be
+    /// the same).
+    fn solve_ball(&mut self, net: &VapourNetwork, cap: usize) -> bool {
+        let mut ball = std::mem::take(&mut self.local.pores);
+        ball.clear();
+        for &c in &self.centres {
+            if self.local.index[c as usize].is_none() {
+                self.local.index[c as usize] = Some(ball.len() as u32);
+                ball.push(c);
+            }
+        }
+        let mut head = 0;
+        while head < ball.len() && ball.len() < cap {
+            let p = ball[head] as usize;
+            head += 1;
+            for &(_, q) in net.adjacency.neighbours(p) {
+                let q = q as usize;
+                if self.gas[q] && self.local.index[q].is_none() && ball.len() < cap {
+                    self.local.index[q] = Some(ball.len() as u32);
+                    ball.push(q as u32);
+                }
+            }
+        }
+        let larger_possible = ball.len() >= cap;
+        let trigger = self.tolerance * self.used_total;
+        let inside: f64 = ball.iter().map(|&p| self.residual[p as usize].abs()).sum();
+        if self.residual_mass - inside > BALL_OUTSIDE_SHARE * trigger {
+            for &p in &ball {
+                self.local.index[p as usize] = None;
+            }
+            self.local.pores = ball;
+            return false;
+        }
+        let rows = ball.iter().map(|&p| p as usize).collect();
+        let mut system = GasSystem::on_rows(net, rows, &mut self.scratch, &self.diagonal);
+        let (correction, iterations) = system.solve(
+            &self.residual,
+            REFRESH_RELATIVE_RESIDUAL,
+            REFRESH_TARGET * trigger,
+        );
+        self.stats.ball_solves += 1;
+        self.stats.ball_iterations += iterations as u64;
+        self.apply_correction(net, &ball, &correction);
+        self.local.pores = ball;
+        larger_possible
+    }
+
+    /// psi += e on `pores` (marked in `local.index`, unmarked here); r recomputed on them and
+    /// the border's share moved onto the gas pores beside them.
+    fn apply_correction(&mut self, net: &VapourNetwork, pores: &[u32], correction: &[f64]) {
+        for (&p, &e) in pores.iter().zip(correction) {
+            let p = p as usize;
             if e == 0.0 {
                 continue;
             }
@@ -213,12 +347,12 @@ impl Approximate {
                 }
             }
         }
-        for i in 0..self.local.pores.len() {
-            let p = self.local.pores[i] as usize;
+        for &p in pores {
+            let p = p as usize;
             let r = self.exact_residual(net, p);
             self.set_residual(p, r);
         }
-        for &p in &self.local.pores {
+        for &p in pores {
             self.local.index[p as usize] = None;
         }
     }
@@ -242,6 +376,7 @@ impl Approximate {
             REFRESH_TARGET * self.tolerance * self.used_total,
         );
         self.stats.refreshes += 1;
+        self.centres.clear();
         self.stats.refresh_iterations += iterations as u64;
         self.residual_mass = 0.0;
         for p in 0..self.gas.len() {
@@ -280,6 +415,7 @@ impl VapourSolver for Approximate {
     fn set_gas(&mut self, pore: usize, net: &VapourNetwork) {
         debug_assert!(!self.gas[pore] && !net.ambient[pore]);
         self.gas[pore] = true;
+        self.gas_count += 1;
         self.psi[pore] = 0.0;
         // r_k = b_k - A_k psi with psi_k = 0: the flux the pore's menisci carried.
         let r = self.meniscus_flux(net, pore);
@@ -296,7 +432,18 @@ impl VapourSolver for Approximate {
             return Ok(());
         }
         if let Some(pore) = self.emptied.take() {
+            self.centres.push(pore as u32);
             self.solve_locally(net, pore);
+            // Larger balls before the whole field (`Balls`).
+            let mut cap = self.balls.first;
+            while self.residual_mass > self.tolerance * self.used_total {
+                if cap as f64 > self.balls.share * self.gas_count as f64
+                    || !self.solve_ball(net, cap)
+                {
+                    break;
+                }
+                cap *= BALL_GROWTH;
+            }
         }
         if self.residual_mass > self.tolerance * self.used_total {
             self.refresh(net);

@@ -23,10 +23,22 @@ impl GasSystem {
     pub(super) fn new(net: &VapourNetwork, gas: &[bool], diagonal: &[f64]) -> Self {
         let rows: Vec<usize> = (0..gas.len()).filter(|&p| gas[p]).collect();
         let mut index = vec![u32::MAX; gas.len()];
+        Self::on_rows(net, rows, &mut index, diagonal)
+    }
+
+    /// The system on the gas pores `rows` only, the field outside them held fixed (Dirichlet):
+    /// A_ii = `diagonal`, A_ij = -g_ij between two of `rows`. `index` is scratch per pore, all
+    /// `u32::MAX` on entry and on return.
+    pub(super) fn on_rows(
+        net: &VapourNetwork,
+        rows: Vec<usize>,
+        index: &mut [u32],
+        diagonal: &[f64],
+    ) -> Self {
         for (i, &p) in rows.iter().enumerate() {
             index[p] = i as u32;
         }
-        // The off-diagonal entries of the gas rows, row by row.
+        // The off-diagonal entries of the rows, row by row.
         let mut start = Vec::with_capacity(rows.len() + 1);
         let mut column: Vec<u32> = Vec::new();
         let mut value: Vec<f64> = Vec::new();
@@ -41,6 +53,9 @@ impl GasSystem {
             }
             start.push(column.len());
         }
+        for &p in &rows {
+            index[p] = u32::MAX;
+        }
         let d: Vec<f64> = rows.iter().map(|&p| diagonal[p]).collect();
         let hierarchy = Hierarchy::new(Matrix {
             start,
@@ -52,9 +67,7 @@ impl GasSystem {
     }
 
     /// Adds to `x` (per pore) the correction e with A e = `residual` (per pore, read on the
-    /// gas rows); stops when the residual of the correction is below `relative` of `residual`
-    /// (2-norm), or its sum of |r| below `flux_target`, or at the iteration cap. Returns the
-    /// iterations.
+    /// rows); stops as [`GasSystem::solve`] does. Returns the iterations.
     pub(super) fn correct(
         &mut self,
         residual: &[f64],
@@ -62,9 +75,26 @@ impl GasSystem {
         relative: f64,
         flux_target: f64,
     ) -> usize {
+        let (e, iterations) = self.solve(residual, relative, flux_target);
+        for (&p, &ei) in self.rows.iter().zip(&e) {
+            x[p] += ei;
+        }
+        iterations
+    }
+
+    /// The correction e per row with A e = `residual` (per pore, read on the rows): conjugate
+    /// gradients preconditioned by the V-cycle, stopped when the residual of the correction is
+    /// below `relative` of `residual` (2-norm), or its sum of |r| below `flux_target`, or at
+    /// the iteration cap. Returns e and the iterations.
+    pub(super) fn solve(
+        &mut self,
+        residual: &[f64],
+        relative: f64,
+        flux_target: f64,
+    ) -> (Vec<f64>, usize) {
         let n = self.rows.len();
         if n == 0 {
-            return 0;
+            return (Vec::new(), 0);
         }
         let mut r: Vec<f64> = self.rows.iter().map(|&p| residual[p]).collect();
         let target = relative * dot(&r, &r).sqrt();
@@ -99,10 +129,7 @@ impl GasSystem {
             }
             iterations += 1;
         }
-        for (&p, &ei) in self.rows.iter().zip(&e) {
-            x[p] += ei;
-        }
-        iterations
+        (e, iterations)
     }
 }
 
