@@ -20,11 +20,12 @@
 //!   within tau of the one the field gives.
 //! - **Balls before a refresh.** When the residual left would trigger the refresh below and
 //!   most of it lies near the pores emptied since the last refresh, it is first solved away on
-//!   balls of gas pores grown from them, larger and larger (`Balls`: 8 000 pores, then 8x, up to a quarter of
-//!   the gas region), by the refresh's solver on the ball's rows with the field outside held
-//!   fixed; what crosses a ball's border stays in r like the neighbourhood's. Late in the
-//!   drying one emptied pore is a large share of the total rate and its flux travels far, so
-//!   without them nearly every step refreshed the whole field.
+//!   balls of gas pores grown from them, larger and larger (`Balls`: 8 000 pores, then 8x, up
+//!   to a quarter of the gas region), by the refresh's solver on the ball's rows with the
+//!   field outside held fixed; what crosses a ball's border stays in r like the
+//!   neighbourhood's, so the refresh criterion is unchanged. Late in the drying one emptied
+//!   pore is a large share of the total rate and its flux travels far, so without them nearly
+//!   every step refreshed the whole field.
 //! - **Exact refresh.** The residual flux left behind, sum |r_i|, bounds the error of the total
 //!   rate (the field's error A^-1 r reaches the menisci with probabilities at most 1). When it
 //!   exceeds tau times the total rate, conjugate gradients preconditioned by an aggregation
@@ -90,9 +91,10 @@ const BALL_GROWTH: usize = 8;
 const BALL_OUTSIDE_SHARE: f64 = 0.5;
 
 /// When the residual left by the neighbourhood solve would trigger a refresh, it is first
-/// solved away on balls of gas pores around the emptied pore (breadth-first): the first of
-/// `first` pores, each next one `BALL_GROWTH` times larger, as long as a ball holds at most
-/// `share` of the gas pores; past that the whole field is refreshed. A ball solve is the
+/// solved away on balls of gas pores grown breadth-first from the pores emptied since the last
+/// refresh, if little of it lies outside (`BALL_OUTSIDE_SHARE`): the first of `first` pores,
+/// each next one `BALL_GROWTH` times larger, as long as a ball holds at most `share` of the
+/// gas pores; past that the whole field is refreshed. A ball solve is the
 /// refresh's solve on the ball's rows, the field outside held fixed; what crosses its border
 /// stays in r, so the refresh criterion (and the error bound) is the same with or without
 /// balls; they only make the refreshes rarer.
@@ -106,7 +108,8 @@ pub(crate) struct Balls {
 
 impl Balls {
     /// Production: 8 000 pores first (8x the neighbourhood), at most a quarter of the gas
-    /// pores (the balls tried before a refresh then cost at most about a sixth of it).
+    /// pores (the balls tried before a refresh then cost at most ~0.29 of it; measured:
+    /// refreshes -44 % on mono6400 and mono10000, docs/drying.md, session 6).
     pub(crate) const PRODUCTION: Self = Self {
         first: BALL_GROWTH * LOCAL_PORES,
         share: 0.25,
@@ -276,11 +279,10 @@ impl Approximate {
 
     /// Solves the residual away on the ball of the `cap` gas pores nearest to the pores emptied
     /// since the last refresh (`centres`, breadth-first from all of them), the field outside
-    /// held fixed, by the refresh's multigrid-preconditioned
-    /// conjugate gradients; what crosses the ball's border stays in r. False, and nothing
-    /// solved, when the residual outside the ball is too large (`BALL_OUTSIDE_SHARE`); false
-    /// too when the ball is the whole gas region reachable from them (a larger one would be
-    /// the same).
+    /// held fixed, by the refresh's multigrid-preconditioned conjugate gradients; what crosses
+    /// the ball's border stays in r. False, and nothing solved, when the residual outside the
+    /// ball is too large (`BALL_OUTSIDE_SHARE`); false too when the ball is the whole gas
+    /// region reachable from them (a larger one would be the same).
     fn solve_ball(&mut self, net: &VapourNetwork, cap: usize) -> bool {
         let mut ball = std::mem::take(&mut self.local.pores);
         ball.clear();
