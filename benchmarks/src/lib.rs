@@ -23,6 +23,26 @@ pub fn mean_and_sample_sd(values: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// Saturation at time `t` of a drying given step by step as `records`, each `point(record)` =
+/// (time after the step, saturation after it): S(t) is linear within a step (the liquid
+/// evaporates at the step's constant rate), 1 at t = 0 before the first record, 0 after the last.
+pub fn saturation_at<R>(records: &[R], t: f64, point: impl Fn(&R) -> (f64, f64)) -> f64 {
+    let k = records.partition_point(|r| point(r).0 < t);
+    let Some(r) = records.get(k) else {
+        return 0.0;
+    };
+    let (t1, s1) = point(r);
+    let (t0, s0) = if k == 0 {
+        (0.0, 1.0)
+    } else {
+        point(&records[k - 1])
+    };
+    if t1 <= t0 {
+        return s1;
+    }
+    s0 + (s1 - s0) * (t - t0) / (t1 - t0)
+}
+
 /// Seed of the synthetic lattices of the drying benchmarks (fixed so that runs compare).
 pub const LATTICE_SEED: u64 = 2024;
 

@@ -110,20 +110,7 @@ fn dry(net: &DryingNetwork, cfg: &DryingConfig, mass_every: usize) -> Result<Run
 
 /// S at time `t` of a run (linear within a step).
 fn saturation_at(records: &[StepRecord], t: f64) -> f64 {
-    let k = records.partition_point(|r| r.time < t);
-    if k >= records.len() {
-        return 0.0;
-    }
-    let (t0, s0) = if k == 0 {
-        (0.0, 1.0)
-    } else {
-        (records[k - 1].time, records[k - 1].saturation)
-    };
-    let r = &records[k];
-    if r.time <= t0 {
-        return r.saturation;
-    }
-    s0 + (r.saturation - s0) * (t - t0) / (r.time - t0)
+    benchmarks::saturation_at(records, t, |r| (r.time, r.saturation))
 }
 
 /// The record of the step whose saturation interval holds `s` (S falls step by step).

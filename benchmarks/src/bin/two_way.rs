@@ -66,18 +66,9 @@ fn outcome(dir: &Path) -> Result<Outcome> {
     })
 }
 
-/// Saturation of `drying` at time `t`, linear within a step (the liquid evaporates at the
-/// step's constant rate, as `drying_error` compares runs).
+/// Saturation of `drying` at time `t`, linear within a step, as `drying_error` compares runs.
 fn saturation_at(drying: &[(f64, f64)], t: f64) -> f64 {
-    let k = drying.partition_point(|&(ti, _)| ti < t);
-    let Some(&(t1, s1)) = drying.get(k) else {
-        return drying.last().map_or(f64::NAN, |d| d.1);
-    };
-    let (t0, s0) = if k == 0 { (t1, s1) } else { drying[k - 1] };
-    if t1 <= t0 {
-        return s1;
-    }
-    s0 + (s1 - s0) * (t - t0) / (t1 - t0)
+    benchmarks::saturation_at(drying, t, |&p| p)
 }
 
 /// One line comparing run `a` with the reference run `r`.
