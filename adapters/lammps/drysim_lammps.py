@@ -47,8 +47,9 @@ from drysim_peer import (  # noqa: E402
     read_config,
     read_packing,
     relax_ramped,
+    relaxation_converged,
     serve_arguments,
-    write_positions,
+    write_run_files,
 )
 
 # Commands rank 0 broadcasts to the other ranks (with the step and an exit code).
@@ -478,12 +479,7 @@ def serve(args, comm) -> int:
             peer.close()
     final = engine.positions()  # collective
     if rank == 0:
-        import json
-
-        # Final centres, for comparing engines and rank counts (not part of the protocol).
-        write_positions(os.path.join(args.work_dir, "positions.csv"), final)
-        with open(os.path.join(args.work_dir, "timings.json"), "w") as f:
-            json.dump(timings, f, indent=2)
+        write_run_files(args.work_dir, final, timings)
         log(f"run finished: {steps} steps, {engine.steps} LAMMPS steps, "
             f"{int((~engine.intact).sum())} bonds broken")
     return 0
@@ -528,8 +524,9 @@ def bond_strengths(radii, bonds, dem):
 
 def relax(engine, dem, force_scale_reached: float):
     """dem-proc's relaxation: iterations until, at a check (after the first iteration and every
-    check_interval), xi < tol or the mean unbalanced force < tol x the force scale of the last
-    equilibrium, or max_iterations. Collective. Returns (iterations, converged, xi, max
+    check_interval), dem-proc's stopping rule holds (drysim_peer.relaxation_converged: xi < tol,
+    or the mean unbalanced force < tol x the force scale of the last equilibrium unless
+    `follow_cascades` and a bond broke), or max_iterations. Collective. Returns (iterations, converged, xi, max
     utilisation, broken [(bond id, mode, contact point)], force scale).
 
     An iteration of dem-proc evaluates the forces of the current positions, then moves; a LAMMPS
@@ -537,7 +534,6 @@ def relax(engine, dem, force_scale_reached: float):
     (start + m - 1), the first one that of the last step before this call (with the new load
     put in by set_forces), and the relaxation ends with one more step: the last move, whose
     evaluation (and the breaks in it) belongs to the next call, as in dem-proc."""
-    tol = dem["unbalanced_force_tolerance"]
     interval = dem["check_interval"]
     limit = dem["max_iterations"]
     iterations, converged, xi, util, broken = 0, False, math.inf, 0.0, []
@@ -551,7 +547,7 @@ def relax(engine, dem, force_scale_reached: float):
         xi, mean_resultant, mean_contact, max_util, failed = engine.check()
         util = max(util, max_util)
         broken += failed
-        if xi < tol or mean_resultant < tol * force_scale_reached:
+        if relaxation_converged(xi, mean_resultant, dem, force_scale_reached, bool(broken)):
             converged = True
             force_scale_reached = mean_contact
             break

@@ -20,9 +20,7 @@ the orchestrator as `dem.py serve --run-id ... --config ... --packing ... --work
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import signal
 import sys
 import time
@@ -39,9 +37,10 @@ from drysim_peer import (
     fail,
     read_config,
     read_packing,
-    relax_ramped,
+    relaxation_converged,
+    run_coupling,
     serve_arguments,
-    write_positions,
+    write_run_files,
 )
 
 
@@ -284,10 +283,10 @@ class BondedAggregate:
         return result, broken
 
     def relax(self):
-        """Steps until xi < tolerance (checked every check_interval iterations and after the
-        first), or the mean unbalanced force is below tolerance x the mean interaction force of
-        the last equilibrium (dem-proc's absolute criterion), or max_iterations."""
-        tol = self.cfg["unbalanced_force_tolerance"]
+        """Steps until dem-proc's stopping rule holds at a check (drysim_peer's
+        relaxation_converged: xi < tolerance, or the mean unbalanced force below tolerance x the
+        mean interaction force of the last equilibrium, unless `follow_cascades` and a bond
+        broke), checked after the first iteration and every check_interval, or max_iterations."""
         interval = self.cfg["check_interval"]
         iterations, converged, xi, util = 0, False, math.inf, 0.0
         broken = []
@@ -299,11 +298,24 @@ class BondedAggregate:
             if stats is not None:
                 xi, mean_resultant, mean_contact, max_util = stats
                 util = max(util, max_util)
-                if xi < tol or mean_resultant < tol * self.force_scale_reached:
+                if relaxation_converged(
+                    xi, mean_resultant, self.cfg, self.force_scale_reached, bool(broken)
+                ):
                     converged = True
                     self.force_scale_reached = mean_contact
                     break
         return iterations, converged, xi, util, broken
+
+    # The engine side of drysim_peer.run_coupling.
+    def apply_load(self, forces: np.ndarray) -> None:
+        """The external forces (N, 3), N: set, not accumulated."""
+        self.external = forces
+
+    def positions(self) -> np.ndarray:
+        return self.pos
+
+    def intact_count(self) -> int:
+        return int(self.intact_bonds.sum())
 
 
 def serve(args) -> int:
@@ -319,39 +331,9 @@ def serve(args) -> int:
         flush=True,
     )
     setup = Setup.from_config(cfg, centres, radii, aggregate.n_bonds)
-    force_scale = cfg["dem"]["force_scale"]
     with DemPeer.connect(args.run_id, setup) as peer:
-        steps = 0
-        while True:
-            t = time.perf_counter()
-            forces = peer.next_forces()
-            timings["exchange"] += time.perf_counter() - t
-            if forces is None:
-                break
-            t = time.perf_counter()
-            # The first load is ramped from zero, as dem-proc does ([dem] first_load_increments).
-            increments = cfg["dem"]["first_load_increments"] if steps == 0 else 1
-
-            def apply(f):
-                aggregate.external = f * force_scale  # set, not accumulated
-
-            outcome = relax_ramped(forces.values, increments, apply, aggregate.relax)
-            timings["relax"] += time.perf_counter() - t
-            t = time.perf_counter()
-            if peer.two_way:
-                peer.send_positions(aggregate.pos)
-            peer.send_relaxation(
-                outcome,
-                aggregate.bond_pairs,
-                int(aggregate.intact_bonds.sum()),
-                aggregate.weakest,
-            )
-            timings["exchange"] += time.perf_counter() - t
-            steps += 1
-    # Final centres, for comparing engines (not part of the protocol).
-    write_positions(os.path.join(args.work_dir, "positions.csv"), aggregate.pos)
-    with open(os.path.join(args.work_dir, "timings.json"), "w") as f:
-        json.dump(timings, f, indent=2)
+        steps = run_coupling(peer, aggregate, cfg["dem"], timings)
+    write_run_files(args.work_dir, aggregate.pos, timings)
     print(f"INFO run finished: {steps} steps", file=sys.stderr, flush=True)
     return 0
 

@@ -6,9 +6,15 @@ message layouts as ctypes structures, the iceoryx2 services with their exact set
 wake-up events, the handshake and one call per message. `dem.py` (a bonded-sphere DEM) and
 `adapters/lammps/drysim_lammps.py` (LAMMPS over MPI) are both built on it.
 
-Use:
+Use, with an engine that has the methods `run_coupling` names (dem.py's BondedAggregate, the
+Yade peer's YadeAggregate):
 
-    peer = DemPeer.connect(args, setup)        # hello, wait for Start, open ports, ready
+    with DemPeer.connect(run_id, setup) as peer:   # hello, wait for Start, open ports, ready
+        steps = run_coupling(peer, engine, cfg["dem"], timings)
+
+or, message by message (the LAMMPS adapter, whose ranks share each message over MPI):
+
+    peer = DemPeer.connect(run_id, setup)
     while (forces := peer.next_forces()) is not None:
         ...                                    # forces.values: numpy (N, 3) copy, N
         peer.send_positions(xyz)               # two-way only, before the report
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import json
 import os
 import sys
 import time
@@ -206,7 +213,8 @@ def serve_arguments(argv: list[str], description: str, extra=None) -> argparse.N
 
 # Defaults of the [coupling] keys a peer reads (protocol/src/config/coupling.rs).
 COUPLING_DEFAULTS = {"mode": "one-way", "startup_timeout_s": 30.0, "step_timeout_s": 60.0}
-# Defaults of the [dem] keys (protocol/src/config/dem.rs); a DEM reads the ones it uses.
+# Defaults of the [dem] keys (run-config/src/dem.rs); a DEM reads the ones it uses. The
+# orchestrator's config file holds every key; these fill in for a config written by hand.
 DEM_DEFAULTS = {
     "young_modulus": 30e9,
     "stiffness_ratio": 0.2,
@@ -217,6 +225,7 @@ DEM_DEFAULTS = {
     "unbalanced_force_tolerance": 0.01,
     "max_iterations": 200_000,
     "check_interval": 10,
+    "follow_cascades": False,
     "bond_detection_factor": 1.0,
     "strength_scale": 1.0,
     "force_scale": 1.0,
@@ -637,6 +646,72 @@ class DemPeer:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def relaxation_converged(
+    xi: float,
+    mean_resultant: float,
+    dem: dict,
+    force_scale_reached: float,
+    bond_broke: bool,
+) -> bool:
+    """dem-proc's stopping rule at a check (docs/dem.md "Convergence", "Cascades"): xi below
+    `unbalanced_force_tolerance`, or the mean unbalanced force below that tolerance x the mean
+    interaction force at the end of the last converged relaxation — the second not with
+    `follow_cascades` once a bond broke in this relaxation (the load it shed is still on its
+    way, so the last equilibrium's force scale says nothing then)."""
+    tol = dem["unbalanced_force_tolerance"]
+    if xi < tol:
+        return True
+    if dem.get("follow_cascades", False) and bond_broke:
+        return False
+    return mean_resultant < tol * force_scale_reached
+
+
+def run_coupling(peer: DemPeer, engine, dem: dict, timings: dict) -> int:
+    """The DEM's side of every coupling step (PROTOCOL.md section 5) until the orchestrator
+    stops the run; returns the number of steps served.
+
+    Per step: the capillary forces (times `[dem] force_scale`) become the engine's external
+    load, the first one of the run ramped from zero as dem-proc does (`first_load_increments`),
+    the engine relaxes, then the positions (two-way) and the report go back. `engine` provides
+    `apply_load(forces (N, 3), N)` (sets, does not accumulate), `relax()` (relax_ramped's
+    tuple), `positions()` ((N, 3), m), `bond_pairs` (bond id -> particle pair),
+    `intact_count()` and `weakest` (smallest F_n,max, N). Seconds spent waiting for and sending
+    messages add to `timings["exchange"]`, in the relaxations to `timings["relax"]`."""
+    steps = 0
+    while True:
+        t = time.perf_counter()
+        forces = peer.next_forces()
+        timings["exchange"] += time.perf_counter() - t
+        if forces is None:
+            return steps
+        t = time.perf_counter()
+        increments = dem["first_load_increments"] if steps == 0 else 1
+        outcome = relax_ramped(
+            forces.values,
+            increments,
+            lambda f: engine.apply_load(f * dem["force_scale"]),
+            engine.relax,
+        )
+        timings["relax"] += time.perf_counter() - t
+        t = time.perf_counter()
+        if peer.two_way:
+            peer.send_positions(engine.positions())
+        peer.send_relaxation(outcome, engine.bond_pairs, engine.intact_count(), engine.weakest)
+        timings["exchange"] += time.perf_counter() - t
+        steps += 1
+
+
+def write_run_files(work_dir: str, positions: np.ndarray, timings: dict) -> None:
+    """What every peer leaves in its work directory after the run (not part of the protocol):
+    `positions.csv`, the final centres for comparing engines, and `timings.json`, seconds per
+    phase (the orchestrator reads it for the run's timing breakdown)."""
+    write_positions(os.path.join(work_dir, "positions.csv"), positions)
+    tmp = os.path.join(work_dir, "timings.json.tmp")
+    with open(tmp, "w") as f:
+        json.dump(timings, f, indent=2)
+    os.replace(tmp, os.path.join(work_dir, "timings.json"))
 
 
 def relax_ramped(forces, increments: int, apply, relax):

@@ -14,7 +14,8 @@ dem-proc does around the relaxation:
 - masses and time step as dem-proc's (density, density_scaling, time_step_safety);
 - frictionless, non-cohesive walls at the packing extents (bottom and four sides, top open),
   stiffness 2 E R as dem-proc's rigid walls;
-- the first load raised over first_load_increments, each increment relaxed (relax_ramped);
+- the first load raised over first_load_increments, each increment relaxed (drysim_peer's
+  run_coupling and relax_ramped);
 - a particle without an intact bond is held from that iteration on (no force, does not move).
 
 Broken bonds are reported with their particle ids, JCFpm's mode (its tensile / shear crack
@@ -57,9 +58,9 @@ from drysim_peer import (  # noqa: E402
     fail,
     read_config,
     read_packing,
-    relax_ramped,
+    run_coupling,
     serve_arguments,
-    write_positions,
+    write_run_files,
 )
 
 # Where Debian's yade (the double-precision build the `yade` command runs) keeps its modules.
@@ -312,7 +313,7 @@ class YadeAggregate:
 
     # -- load and relaxation ---------------------------------------------------------------------
 
-    def apply(self, forces) -> None:
+    def apply_load(self, forces) -> None:
         """Sets (does not accumulate) each particle's external force; held particles get none."""
         self.external = np.where(self.held[:, None], 0.0, forces)
         setp = self.O.forces.setPermF
@@ -381,6 +382,14 @@ class YadeAggregate:
                 best = max(best, phys.normalForce.norm() / phys.FnMax)
         return best
 
+    # The engine side of drysim_peer.run_coupling (apply_load above).
+    def positions(self) -> np.ndarray:
+        """The centres (N, 3), m."""
+        return np.array([self.O.bodies[p].state.pos for p in range(self.n)])
+
+    def intact_count(self) -> int:
+        return int(self.intact.sum())
+
     def relax(self):
         """Runs until xi < tolerance (checked after the first iteration and every
         check_interval), or max_iterations; returns dem.py's tuple."""
@@ -402,7 +411,13 @@ class YadeAggregate:
                 raise PeerError(self.error, EXIT_FAILURE)
             if xi < tol and (not tol_max or big < tol_max):
                 converged = True
-            elif self.options.absolute_fallback and self.force_scale_reached > 0.0:
+            elif (
+                self.options.absolute_fallback
+                and self.force_scale_reached > 0.0
+                # dem-proc's follow_cascades: no absolute stop once a bond broke in this
+                # relaxation (drysim_peer.relaxation_converged).
+                and not (self.cfg.get("follow_cascades", False) and self.broken_now)
+            ):
                 converged = self._mean_resultant() < tol * self.force_scale_reached
             if converged:
                 if self.options.absolute_fallback:
@@ -463,35 +478,9 @@ def serve(args) -> int:
         flush=True,
     )
     setup = Setup.from_config(cfg, centres, radii, aggregate.n_bonds)
-    force_scale = cfg["dem"]["force_scale"]
     with DemPeer.connect(args.run_id, setup) as peer:
-        steps = 0
-        while True:
-            t = time.perf_counter()
-            forces = peer.next_forces()
-            timings["exchange"] += time.perf_counter() - t
-            if forces is None:
-                break
-            t = time.perf_counter()
-            # The first load is ramped from zero, as dem-proc does ([dem] first_load_increments).
-            increments = cfg["dem"]["first_load_increments"] if steps == 0 else 1
-            outcome = relax_ramped(
-                forces.values,
-                increments,
-                lambda f: aggregate.apply(f * force_scale),
-                aggregate.relax,
-            )
-            timings["relax"] += time.perf_counter() - t
-            t = time.perf_counter()
-            peer.send_relaxation(
-                outcome, aggregate.bond_pairs, int(aggregate.intact.sum()), aggregate.weakest
-            )
-            timings["exchange"] += time.perf_counter() - t
-            steps += 1
-    positions = np.array([aggregate.O.bodies[p].state.pos for p in range(aggregate.n)])
-    write_positions(os.path.join(args.work_dir, "positions.csv"), positions)
-    with open(os.path.join(args.work_dir, "timings.json"), "w") as f:
-        json.dump(timings, f, indent=2)
+        steps = run_coupling(peer, aggregate, cfg["dem"], timings)
+    write_run_files(args.work_dir, aggregate.positions(), timings)
     # Not timings: the orchestrator reads timings.json as seconds.
     with open(os.path.join(args.work_dir, "yade-run.json"), "w") as f:
         run = {"yade": aggregate.version, "iterations": aggregate.iterations_total,

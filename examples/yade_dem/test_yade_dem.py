@@ -22,7 +22,7 @@ ROOT = os.path.join(HERE, "..", "..")
 sys.path.insert(0, HERE)
 
 import jcfpm_dem  # noqa: E402
-from drysim_peer import BREAK_TENSION, DEM_DEFAULTS, read_packing  # noqa: E402
+from drysim_peer import BREAK_TENSION, DEM_DEFAULTS, read_packing, relax_ramped  # noqa: E402
 
 R = 1e-4  # m
 BOND_OVERLAP = 1e-8  # m, the two-sphere packing's overlap at bonding
@@ -108,7 +108,7 @@ class Loading(unittest.TestCase):
         agg = jcfpm_dem.YadeAggregate(centres, radii, cfg, options(**opts), self.work)
         fmax = agg.O.interactions[0, 1].phys.FnMax
         forces = np.array([[0, 0, -fraction * fmax], [0, 0, fraction * fmax]])
-        out = jcfpm_dem.relax_ramped(forces, 30, agg.apply, agg.relax)
+        out = relax_ramped(forces, 30, agg.apply_load, agg.relax)
         return agg, out, fmax
 
     def test_a_ramped_load_below_the_strength_reaches_the_static_stretch(self):
@@ -141,7 +141,7 @@ class Loading(unittest.TestCase):
         mean_force = sum((i.phys.normalForce + i.phys.shearForce).norm() for i in real) / len(real)
         self.assertAlmostEqual(agg.force_scale_reached / mean_force, 1.0, places=9)
         f_ref = agg.force_scale_reached
-        agg.apply(np.zeros((2, 3)))  # unload: the forces vanish with the residuals
+        agg.apply_load(np.zeros((2, 3)))  # unload: the forces vanish with the residuals
         its, converged, xi, _, _ = agg.relax()
         self.assertTrue(converged)
         tol = cfg_tolerance(agg)
@@ -152,7 +152,7 @@ class Loading(unittest.TestCase):
         self.assertEqual([(k, mode) for k, mode, _ in broken], [(0, BREAK_TENSION)])
         self.assertTrue(agg.held.all())
         before = [tuple(agg.O.bodies[p].state.pos) for p in (0, 1)]
-        agg.apply(np.full((2, 3), 1.0))  # held: no force applied, nothing moves
+        agg.apply_load(np.full((2, 3), 1.0))  # held: no force applied, nothing moves
         agg.relax()
         self.assertEqual([tuple(agg.O.bodies[p].state.pos) for p in (0, 1)], before)
 

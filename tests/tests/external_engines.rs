@@ -178,6 +178,83 @@ fn python_peer_runs_one_way_and_two_way_and_leaves_the_forces_untouched() {
     );
 }
 
+/// The interpreter of the Python peer's virtual environment (set up by `python_peer`).
+fn python_interpreter() -> PathBuf {
+    python_peer();
+    repo().join("target/python-dem-venv/bin/python")
+}
+
+#[test]
+fn python_peer_relaxation_rules_equal_dem_procs() {
+    // dem.py's own unit tests (examples/python_dem/test_dem.py): dem-proc's cascade case, where
+    // the absolute criterion ends the relaxation after the first break and `follow_cascades`
+    // follows it to the second.
+    let out = Command::new(python_interpreter())
+        .arg(repo().join("examples/python_dem/test_dem.py"))
+        .output()
+        .expect("run test_dem.py");
+    assert!(
+        out.status.success(),
+        "test_dem.py failed:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// `[dem]` keys only dem-proc reads: its relaxation numerics and threads. The Python peers,
+/// the Yade peer and the LAMMPS adapter explicitly relax and have no such setting.
+const DEM_PROC_ONLY_KEYS: [&str; 6] = [
+    "relaxation",
+    "implicit_step_limit",
+    "implicit_iterations",
+    "implicit_refresh_ratio",
+    "threads",
+    "parallel_min_particles",
+];
+
+#[test]
+fn the_python_peers_dem_defaults_are_run_configs() {
+    // drysim_peer.DEM_DEFAULTS fills in the keys a hand-written config leaves out; a key the
+    // peers do not know (as `follow_cascades` once was) would be silently ignored there. Every
+    // key of run-config's DemConfig is in it with the same default, except dem-proc's own.
+    let script = "import json, sys; sys.path.insert(0, sys.argv[1]); \
+                  from drysim_peer import DEM_DEFAULTS; print(json.dumps(DEM_DEFAULTS))";
+    let out = Command::new(python_interpreter())
+        .args(["-c", script])
+        .arg(repo().join("examples/python_dem"))
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let python: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&out.stdout).expect("DEM_DEFAULTS as JSON");
+    let rust = serde_json::to_value(run_config::DemConfig::default()).expect("DemConfig");
+    let rust = rust.as_object().expect("DemConfig is a table");
+    for (key, value) in rust {
+        if DEM_PROC_ONLY_KEYS.contains(&key.as_str()) {
+            assert!(!python.contains_key(key), "{key} is dem-proc's own");
+            continue;
+        }
+        let got = python
+            .get(key)
+            .unwrap_or_else(|| panic!("[dem] {key} missing from DEM_DEFAULTS"));
+        let same = match (got.as_f64(), value.as_f64()) {
+            (Some(a), Some(b)) => a == b,
+            _ => got == value,
+        };
+        assert!(same, "[dem] {key}: DEM_DEFAULTS {got}, run-config {value}");
+    }
+    for key in python.keys() {
+        assert!(
+            rust.contains_key(key),
+            "DEM_DEFAULTS has {key}, run-config does not"
+        );
+    }
+}
+
 #[test]
 fn the_first_load_ramped_breaks_none_of_the_bonds_its_jump_breaks_on_every_engine() {
     // Mono 100 at 1.5e-3 of Tab. 4.1's strengths, one coupling step (the saturated aggregate's
