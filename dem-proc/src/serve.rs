@@ -34,9 +34,10 @@ const STAGES: [&str; 5] = ["bonding", "relax", "exchange", "output", "checkpoint
 const STATE_MAGIC: &[u8; 8] = b"DEMSTATE";
 
 /// Format of dem-proc's payload: 2 added the implicit relaxation's solver, 3 the
-/// aggregate's `dem.follow_cascades` (format 1, the payload of the first checkpoints, had no
-/// magic and no version).
-const STATE_FORMAT: u32 = 3;
+/// aggregate's `dem.follow_cascades`, 4 `dem.contact_after_break` (in the aggregate's config
+/// and its simulation) (format 1, the payload of the first checkpoints, had no magic and no
+/// version).
+const STATE_FORMAT: u32 = 4;
 
 /// What a checkpoint of dem-proc holds (bincode, in the payload of a state file, after
 /// [`STATE_MAGIC`] and [`STATE_FORMAT`]).

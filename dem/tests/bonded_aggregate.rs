@@ -5,7 +5,7 @@ use dem::nalgebra::Vector3;
 use dem::BondedAggregate;
 use protocol::messages::BreakMode;
 use protocol::packing::{Packing, Sphere};
-use run_config::{DemConfig, Relaxation};
+use run_config::{ContactAfterBreak, DemConfig, Relaxation};
 use std::f64::consts::PI;
 
 /// Both ways of reaching an equilibrium: every statics test runs on each.
@@ -921,4 +921,128 @@ fn a_cascade_started_by_a_break_is_followed_to_its_end_with_follow_cascades() {
             "{relaxation:?}: Q-P broke {swing} steps after U-P"
         );
     }
+}
+
+#[test]
+fn a_contact_broken_in_tension_is_re_formed_where_the_pair_opened_to() {
+    // Column 0-1-2 on the bottom wall, radii r, r, 0.8 r; 2 is bonded to 1 at an overlap of
+    // twice the stretch s_b = F / k_12 at which 1-2 breaks (F = its F_n,max; 0-1, on the larger
+    // radius, holds 1 / 0.64 F). Load 1, ramped slowly (0 pushed down by P, 2 pulled up by P):
+    // 1-2 breaks in tension at P = F, 2 has no bond left and is held where it broke, and 1
+    // falls back by P (1/k_01 + 1/k_wall) = 1.5 F / k_01 > s_b: the pair opens past touching.
+    // Load 2 (0 still pushed down by P, 1 pushed up by Q = 0.8 F): with the re-formed contact
+    // (`reformed`, JCFpm) 1 meets 2 as soon as it is back at touching, and the contact carries
+    // C = k_12 (u_1 - g) with g the gap at the end of load 1 and u_1 = (Q + k_12 g) /
+    // (k_01 k_w / (k_01 + k_w) + k_12); the bottom wall then carries P - Q + C. With the
+    // bonding overlap kept (`bonding-overlap`), 1 would have to rise by g + 2 s_b first, more
+    // than Q lifts it: no contact, the wall carries P - Q. Both relaxations must give that.
+    let r = 0.18e-3;
+    let small = 0.8 * r;
+    let cfg = |relaxation, contact_after_break| DemConfig {
+        relaxation,
+        contact_after_break,
+        strength_scale: 1e-3,
+        max_iterations: 50_000,
+        ..tight()
+    };
+    let e = DemConfig::default().young_modulus;
+    let (k01, k12, kw) = (
+        normal_stiffness(e, r, r),
+        normal_stiffness(e, r, small),
+        wall_stiffness(e, r),
+    );
+    let f = DemConfig::default().tensile_strength * 1e-3 * PI * small * small;
+    let overlap0 = 2.0 * f / k12;
+    let z0 = r * (1.0 - 1e-9);
+    let z1 = z0 + 2.0 * r * (1.0 - 1e-9);
+    let z2 = z1 + r + small - overlap0;
+    let packing = Packing::new(vec![
+        Sphere {
+            centre: [0.0, 0.0, z0],
+            radius: r,
+        },
+        Sphere {
+            centre: [0.0, 0.0, z1],
+            radius: r,
+        },
+        Sphere {
+            centre: [0.0, 0.0, z2],
+            radius: small,
+        },
+    ])
+    .unwrap();
+    let mut contact_force = Vec::new();
+    for relaxation in RELAXATIONS {
+        for rule in [
+            ContactAfterBreak::Reformed,
+            ContactAfterBreak::BondingOverlap,
+        ] {
+            let mut agg = BondedAggregate::new(&packing, &cfg(relaxation, rule)).unwrap();
+            assert_eq!(agg.bond_count(), 2);
+            let coarse = (1..=18).map(|k| 0.05 * k as f64);
+            let medium = (1..=9).map(|k| 0.9 + 0.01 * k as f64);
+            let fine = (1..=200).map(|k| 0.99 + 1e-4 * k as f64);
+            let mut broke_at = None;
+            for fraction in coarse.chain(medium).chain(fine) {
+                let p = fraction * f;
+                agg.set_external_forces(&[0.0, 0.0, -p, 0.0, 0.0, 0.0, 0.0, 0.0, p])
+                    .unwrap();
+                let out = agg.relax();
+                assert!(out.converged, "{relaxation:?} {rule:?} at {p}: {out:?}");
+                if !out.broken.is_empty() {
+                    let pairs: Vec<_> = out.broken.iter().map(|b| b.particles).collect();
+                    assert_eq!(pairs, vec![[1, 2]], "{relaxation:?} {rule:?}");
+                    assert_eq!(out.broken[0].failure.mode, BreakMode::Tension);
+                    broke_at = Some(p);
+                    break;
+                }
+            }
+            let p = broke_at.expect("1-2 breaks");
+            assert!(
+                (p - f).abs() < 2e-3 * f,
+                "{relaxation:?} {rule:?}: {p} vs {f}"
+            );
+            assert_eq!(agg.held(), &[false, false, true]);
+            let gap = agg.positions()[2][2] - agg.positions()[1][2] - r - small;
+            // 1 fell back by P (1/k_01 + 1/k_w) from the stretch of the break, s_b.
+            let want_gap = p * (1.0 / k01 + 1.0 / kw) - p / k12;
+            assert!(
+                (gap - want_gap).abs() < 0.02 * want_gap,
+                "{relaxation:?} {rule:?}: gap {gap:e} m, analytic {want_gap:e} m"
+            );
+            let q = 0.8 * f;
+            agg.set_external_forces(&[0.0, 0.0, -p, 0.0, 0.0, q, 0.0, 0.0, 0.0])
+                .unwrap();
+            let out = agg.relax();
+            assert!(out.converged, "{relaxation:?} {rule:?}: {out:?}");
+            assert!(out.broken.is_empty());
+            let wall = agg
+                .walls()
+                .iter()
+                .find(|w| w.axis == 2 && !w.upper)
+                .unwrap()
+                .force;
+            let c = wall - (p - q);
+            match rule {
+                ContactAfterBreak::Reformed => {
+                    let u1 = (q + k12 * gap) / (k01 * kw / (k01 + kw) + k12);
+                    let want = k12 * (u1 - gap);
+                    assert!(
+                        (c - want).abs() < 0.01 * want,
+                        "{relaxation:?}: contact {c:e} N, analytic {want:e} N"
+                    );
+                    contact_force.push(c);
+                }
+                ContactAfterBreak::BondingOverlap => {
+                    assert!(c.abs() < 1e-3 * f, "{relaxation:?}: contact {c:e} N");
+                }
+            }
+        }
+    }
+    // The two relaxations agree on the re-formed contact's force.
+    let (explicit, implicit) = (contact_force[0], contact_force[1]);
+    assert!(
+        (explicit - implicit).abs() < 5e-3 * explicit,
+        "explicit {explicit:e} N, implicit {implicit:e} N"
+    );
 }

@@ -26,6 +26,25 @@ pub enum Relaxation {
     Explicit,
 }
 
+/// Where the normal force of a pair without bond is zero once the pair has opened: what the
+/// "frictional contact without cohesion" a broken bond becomes (model.md sec. 7) does when it
+/// is pulled apart and pushed back (docs/dem.md, "Bonds").
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContactAfterBreak {
+    /// Default. A broken bond's contact keeps the overlap at bonding as its zero-force point
+    /// for good: after a tensile break the pair pushes back only once it is as close again as
+    /// when it was bonded.
+    #[default]
+    BondingOverlap,
+    /// As Yade's JCFpm with its default `neverErase = false`: a pair without bond that opens
+    /// below its zero-force overlap has it re-formed at the overlap of that moment, never below
+    /// touching (reference = max(overlap, 0)); a tensile break thus leaves a contact that
+    /// pushes back as soon as the pair closes again from the overlap of the break. Pairs never
+    /// bonded have zero there already and are unchanged.
+    Reformed,
+}
+
 /// `[dem]` settings. SI units; defaults are thesis Tab. 4.1 and model.md sec. 8.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -57,6 +76,9 @@ pub struct DemConfig {
     /// relaxation, so that the load the break sheds is followed until the aggregate carries
     /// it (a cascade is not cut off). Default false (docs/dem.md, "Convergence").
     pub follow_cascades: bool,
+    /// Zero-force overlap of a broken bond's contact once the pair opens (`"bonding-overlap"`
+    /// or `"reformed"`, [`ContactAfterBreak`]). Default `"bonding-overlap"`.
+    pub contact_after_break: ContactAfterBreak,
     /// Pairs with centre distance <= factor * (R1 + R2) are bonded (-). Default 1.0 (touching).
     pub bond_detection_factor: f64,
     /// Multiplies sigma_t and c (-). Default 1 (Tab. 4.1 as published); model.md sec. 8 explains
@@ -118,6 +140,7 @@ impl Default for DemConfig {
             max_iterations: 200_000,
             check_interval: 10,
             follow_cascades: false,
+            contact_after_break: ContactAfterBreak::BondingOverlap,
             bond_detection_factor: 1.0,
             strength_scale: 1.0,
             force_scale: 1.0,

@@ -23,7 +23,7 @@ mod drying;
 mod network;
 mod packing;
 
-pub use dem::{DemConfig, Relaxation};
+pub use dem::{ContactAfterBreak, DemConfig, Relaxation};
 pub use drying::{
     DryingConfig, DryingMode, LinearSolver, MassExchangeArea, CELSIUS_TO_KELVIN, DEFAULT_TOLERANCE,
     MAX_PROFILE_SLICES,

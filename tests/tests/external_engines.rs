@@ -545,6 +545,7 @@ impl LawCase {
         use dem::contact::{Bond, BondId, BondStrength, PairInput, PairState};
         use dem::nalgebra::Vector3;
         use protocol::messages::BreakMode;
+        use run_config::ContactAfterBreak;
         let (xi, xj, vi, vj, wi, wj) = (
             self.v(0),
             self.v(3),
@@ -584,7 +585,13 @@ impl LawCase {
                 overlap: (ri + rj) - dist,
                 shear_increment: vt * dt,
             };
-            let res = state.update(&input, kn, ks, friction_tan);
+            let res = state.update(
+                &input,
+                kn,
+                ks,
+                friction_tan,
+                ContactAfterBreak::BondingOverlap,
+            );
             if res.active {
                 let f = n * res.normal_force + res.shear_force;
                 let arm = n.cross(&res.shear_force);

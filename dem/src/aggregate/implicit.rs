@@ -109,9 +109,11 @@ pub(super) struct ImplicitSolver {
     path_shear: Vec<Vector3<f64>>,
     /// Neighbour-list build the path's pair indices refer to.
     path_rebuild: u64,
-    /// Positions and shear forces before the current Newton step, to undo it.
+    /// Positions, shear forces and zero-force overlaps (which a pair without bond that opens
+    /// may re-form, `dem.contact_after_break`) before the current Newton step, to undo it.
     saved_pos: Vec<Vector3<f64>>,
     saved_shear: Vec<Vector3<f64>>,
+    saved_reference: Vec<f64>,
     /// Neighbour-list build the saved shear forces refer to.
     saved_rebuild: u64,
 }
@@ -188,6 +190,7 @@ impl ImplicitSolver {
             path_rebuild: u64::MAX,
             saved_pos: Vec::new(),
             saved_shear: Vec::new(),
+            saved_reference: Vec::new(),
             saved_rebuild: u64::MAX,
         }
     }
@@ -299,12 +302,15 @@ impl ImplicitSolver {
         (self.stiffness.stats, self.stiffness.factor_entries())
     }
 
-    /// Remembers positions and shear forces before a Newton step.
+    /// Remembers positions, shear forces and zero-force overlaps before a Newton step.
     fn save(&mut self, sim: &Simulation) {
         self.saved_pos.clone_from(&sim.particles.pos);
         self.saved_shear.clear();
         self.saved_shear
             .extend(sim.pairs.iter().map(|p| p.state.shear));
+        self.saved_reference.clear();
+        self.saved_reference
+            .extend(sim.pairs.iter().map(|p| p.state.reference_overlap));
         self.saved_rebuild = sim.neighbour_rebuilds();
     }
 
@@ -317,8 +323,14 @@ impl ImplicitSolver {
             return false;
         }
         sim.particles.pos.clone_from(&self.saved_pos);
-        for (pair, &shear) in sim.pairs.iter_mut().zip(&self.saved_shear) {
+        for ((pair, &shear), &reference) in sim
+            .pairs
+            .iter_mut()
+            .zip(&self.saved_shear)
+            .zip(&self.saved_reference)
+        {
             pair.state.shear = shear;
+            pair.state.reference_overlap = reference;
         }
         true
     }

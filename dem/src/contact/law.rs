@@ -7,6 +7,7 @@
 
 use nalgebra::Vector3;
 use protocol::messages::BreakMode;
+use run_config::ContactAfterBreak;
 
 /// Normal stiffness k_n = 2 E R1 R2 / (R1 + R2) (N/m), thesis Eq. 6.4.
 #[inline]
@@ -77,8 +78,8 @@ pub struct PairState {
     /// Shear force on j (N), kept in the current tangent plane.
     pub shear: Vector3<f64>,
     /// Overlap at which the normal force is zero (m): the overlap at bonding for pairs that were
-    /// bonded (so bonds start force-free and keep that reference after breaking, as JCFpm), zero
-    /// for contacts that were never bonded.
+    /// bonded (so bonds start force-free), zero for contacts that were never bonded. Once the
+    /// bond is gone, [`PairState::follow_opening`] decides whether it follows an opening pair.
     pub reference_overlap: f64,
     /// The bond, while intact.
     pub bond: Option<Bond>,
@@ -181,8 +182,25 @@ impl Bond {
 }
 
 impl PairState {
-    /// Advances the interaction by one step with normal stiffness `kn`, shear stiffness `ks`
-    /// and friction coefficient `friction_tan` = tan(phi).
+    /// The one rule for the zero-force overlap of a pair without bond (never bonded, or broken
+    /// in tension or shear) at overlap `overlap`, where it carries no force: with
+    /// [`ContactAfterBreak::Reformed`], a pair opened below its reference has the reference
+    /// re-formed at max(overlap, 0), as JCFpm erases such an interaction and its collider makes
+    /// a fresh one, zero-force at the overlap of that moment, when the spheres touch; with
+    /// [`ContactAfterBreak::BondingOverlap`] nothing changes. Never-bonded pairs have reference
+    /// 0, which the rule keeps.
+    #[inline]
+    pub fn follow_opening(&mut self, overlap: f64, rule: ContactAfterBreak) {
+        if rule == ContactAfterBreak::Reformed
+            && self.bond.is_none()
+            && overlap < self.reference_overlap
+        {
+            self.reference_overlap = overlap.max(0.0);
+        }
+    }
+
+    /// Advances the interaction by one step with normal stiffness `kn`, shear stiffness `ks`,
+    /// friction coefficient `friction_tan` = tan(phi) and the reference rule `after_break`.
     ///
     /// Bonded: F_n = k_n (overlap - reference), tension allowed; mode 1 when -F_n >= F_n,max,
     /// mode 2 when |F_s| >= c A + F_n tan(phi). Unbonded: unilateral F_n = k_n max(0, overlap -
@@ -194,15 +212,24 @@ impl PairState {
         kn: f64,
         ks: f64,
         friction_tan: f64,
+        after_break: ContactAfterBreak,
     ) -> PairResponse {
         let stretch = input.overlap - self.reference_overlap;
         if self.bond.is_none() && stretch <= 0.0 {
             self.shear = Vector3::zeros();
+            self.follow_opening(input.overlap, after_break);
             return INACTIVE;
         }
         self.advance_shear(input.normal, input.shear_increment, ks);
         let shear_norm = self.shear.norm();
-        self.resolve(input.overlap, shear_norm, kn, friction_tan, true)
+        self.resolve(
+            input.overlap,
+            shear_norm,
+            kn,
+            friction_tan,
+            true,
+            after_break,
+        )
     }
 
     /// The kinematic half of [`PairState::update`]: turns the old shear force into the tangent
@@ -236,7 +263,8 @@ impl PairState {
     /// `shear_norm` is |shear| after it. A pair that neither touches nor is bonded drops its
     /// shear force and is inactive. A bond whose forces reach its strength ([`Bond::failure`])
     /// breaks when `may_break`; otherwise it stays intact and the response reports it as
-    /// `overloaded` (the implicit solve breaks bonds only at equilibrium states).
+    /// `overloaded` (the implicit solve breaks bonds only at equilibrium states). A pair left
+    /// without bond and without force applies [`PairState::follow_opening`] with `after_break`.
     #[inline]
     pub fn resolve(
         &mut self,
@@ -245,10 +273,12 @@ impl PairState {
         kn: f64,
         friction_tan: f64,
         may_break: bool,
+        after_break: ContactAfterBreak,
     ) -> PairResponse {
         let stretch = overlap - self.reference_overlap;
         if self.bond.is_none() && stretch <= 0.0 {
             self.shear = Vector3::zeros();
+            self.follow_opening(overlap, after_break);
             return INACTIVE;
         }
         let normal_force = kn * stretch;
@@ -274,6 +304,7 @@ impl PairState {
         // Frictional contact without cohesion (never bonded, or just broken).
         if stretch <= 0.0 {
             self.shear = Vector3::zeros();
+            self.follow_opening(overlap, after_break);
             return PairResponse { broken, ..INACTIVE };
         }
         let limit = normal_force * friction_tan;
@@ -303,6 +334,7 @@ mod tests {
     const PSI: f64 = 0.2;
     const SIGMA_T: f64 = 4e6;
     const C: f64 = 40e6;
+    const KEEP: ContactAfterBreak = ContactAfterBreak::BondingOverlap;
 
     fn tan30() -> f64 {
         30f64.to_radians().tan()
@@ -327,7 +359,7 @@ mod tests {
         let mut state = PairState::contact();
         let delta = 1e-9;
         let slip = 1e-10;
-        let out = state.update(&input(delta, [slip, 0.0, 0.0]), kn, ks, tan30());
+        let out = state.update(&input(delta, [slip, 0.0, 0.0]), kn, ks, tan30(), KEEP);
         assert!(((out.normal_force / delta) - expected).abs() / expected < 1e-12);
         let measured_ks = -out.shear_force[0] / slip;
         assert!((measured_ks - PSI * expected).abs() / (PSI * expected) < 1e-12);
@@ -352,14 +384,20 @@ mod tests {
             overlap0,
         );
         // At the bonding distance the bond carries no force.
-        let out = state.update(&input(overlap0, [0.0; 3]), kn, PSI * kn, tan30());
+        let out = state.update(&input(overlap0, [0.0; 3]), kn, PSI * kn, tan30(), KEEP);
         assert_eq!(out.normal_force, 0.0);
         let steps = 100_000;
         let max_stretch = 2.0 * fn_max / kn;
         let mut at_break = None;
         for s in 1..=steps {
             let stretch = max_stretch * s as f64 / steps as f64;
-            let out = state.update(&input(overlap0 - stretch, [0.0; 3]), kn, PSI * kn, tan30());
+            let out = state.update(
+                &input(overlap0 - stretch, [0.0; 3]),
+                kn,
+                PSI * kn,
+                tan30(),
+                KEEP,
+            );
             if let Some(b) = out.broken {
                 at_break = Some(b);
                 assert!(
@@ -401,7 +439,7 @@ mod tests {
         let mut s = 0;
         while s < steps {
             s += 1;
-            let out = state.update(&input(overlap, [dslip, 0.0, 0.0]), kn, ks, tan30());
+            let out = state.update(&input(overlap, [dslip, 0.0, 0.0]), kn, ks, tan30(), KEEP);
             if let Some(b) = out.broken {
                 at_break = Some(b);
                 break;
@@ -416,13 +454,13 @@ mod tests {
         assert!((b.normal_force - preload).abs() / preload < 1e-12);
         // Keep sliding: the broken bond is a frictional contact with |F_s| / F_n = tan(phi).
         for _ in 0..1000 {
-            let out = state.update(&input(overlap, [dslip, 0.0, 0.0]), kn, ks, tan30());
+            let out = state.update(&input(overlap, [dslip, 0.0, 0.0]), kn, ks, tan30(), KEEP);
             assert!(out.active && out.broken.is_none());
             let ratio = out.shear_force.norm() / out.normal_force;
             assert!((ratio - tan30()).abs() / tan30() < 1e-9, "{ratio}");
         }
         // Without compression there is no cohesion left: separating removes every force.
-        let out = state.update(&input(-1e-9, [dslip, 0.0, 0.0]), kn, ks, tan30());
+        let out = state.update(&input(-1e-9, [dslip, 0.0, 0.0]), kn, ks, tan30(), KEEP);
         assert!(!out.active);
         assert_eq!(out.shear_force, Vector3::zeros());
     }
@@ -431,7 +469,7 @@ mod tests {
     fn shear_force_follows_a_rotating_tangent_plane() {
         let kn = 1e6;
         let mut state = PairState::contact();
-        let _ = state.update(&input(1e-6, [1e-7, 0.0, 0.0]), kn, 0.2 * kn, 1.0);
+        let _ = state.update(&input(1e-6, [1e-7, 0.0, 0.0]), kn, 0.2 * kn, 1.0, KEEP);
         let before = state.shear.norm();
         // Rotate the normal by 10 degrees about y: the shear stays tangent with its magnitude.
         let a = 10f64.to_radians();
@@ -440,8 +478,147 @@ mod tests {
             overlap: 1e-6,
             shear_increment: Vector3::zeros(),
         };
-        let out = state.update(&rotated, kn, 0.2 * kn, 1.0);
+        let out = state.update(&rotated, kn, 0.2 * kn, 1.0, KEEP);
         assert!(out.shear_force.dot(&rotated.normal).abs() < 1e-12 * before);
         assert!((out.shear_force.norm() - before).abs() < 1e-12 * before);
+    }
+
+    const REFORMED: ContactAfterBreak = ContactAfterBreak::Reformed;
+
+    /// Normal force of `state` at overlap `overlap`, no slip (0 when inactive).
+    fn force_at(
+        state: &mut PairState,
+        overlap: f64,
+        kn: f64,
+        rule: ContactAfterBreak,
+    ) -> PairResponse {
+        state.update(&input(overlap, [0.0; 3]), kn, PSI * kn, tan30(), rule)
+    }
+
+    /// Two bonded spheres pulled apart past F_n,max and pushed back: with the bonding overlap
+    /// kept, the broken pair pushes back only from the bonding overlap on; re-formed (JCFpm),
+    /// from the smallest overlap it reached after the break (here the overlap of the break
+    /// minus a further opening), with the stiffness k_n.
+    #[test]
+    fn a_contact_broken_in_tension_pushes_back_from_the_overlap_it_opened_to() {
+        let r = 0.18e-3;
+        let kn = normal_stiffness(E, r, r);
+        let strength = BondStrength::new(r, r, SIGMA_T, C);
+        let at_break = strength.tensile / kn;
+        let overlap0 = 4.0 * at_break;
+        let run = |rule: ContactAfterBreak| {
+            let mut state = PairState::bonded(
+                Bond {
+                    id: BondId(0),
+                    strength,
+                },
+                overlap0,
+            );
+            let steps = 1000;
+            let mut broke_at = None;
+            for s in 1..=steps {
+                let overlap = overlap0 - 2.0 * at_break * s as f64 / steps as f64;
+                if force_at(&mut state, overlap, kn, rule).broken.is_some() {
+                    broke_at = Some(overlap);
+                    break;
+                }
+            }
+            let broke_at = broke_at.expect("the bond breaks in tension");
+            assert!((overlap0 - broke_at - at_break).abs() < 2e-3 * at_break);
+            // Opens a little further, then closes again past the bonding overlap.
+            let opened = broke_at - 0.5 * at_break;
+            assert!(!force_at(&mut state, opened, kn, rule).active);
+            let closing: Vec<f64> = (1..=10)
+                .map(|k| {
+                    let overlap = opened + (overlap0 + at_break - opened) * k as f64 / 10.0;
+                    force_at(&mut state, overlap, kn, rule).normal_force
+                })
+                .collect();
+            (opened, closing)
+        };
+        let (opened, reformed) = run(REFORMED);
+        let (_, kept) = run(KEEP);
+        for (k, (fr, fk)) in reformed.iter().zip(&kept).enumerate() {
+            let overlap = opened + (overlap0 + at_break - opened) * (k + 1) as f64 / 10.0;
+            let want = kn * (overlap - opened);
+            assert!((fr - want).abs() <= 1e-9 * want, "{k}: {fr} vs {want}");
+            let want_kept = kn * (overlap - overlap0).max(0.0);
+            assert!((fk - want_kept).abs() <= 1e-9 * kn * at_break, "{k}: {fk}");
+        }
+        // Where the rules differ, the re-formed contact pushes and the kept one does not.
+        assert!(reformed[0] > 0.0 && kept[0] == 0.0);
+    }
+
+    /// A bond broken in shear under compression keeps its contact and its reference while it
+    /// stays closed (both rules, as JCFpm keeps the interaction); once it opens the rules part:
+    /// re-formed follows the opening, down to touching (never tensile, never negative).
+    #[test]
+    fn a_shear_broken_contact_that_opens_and_closes_again() {
+        let (r1, r2) = (0.2e-3, 0.25e-3);
+        let kn = normal_stiffness(E, r1, r2);
+        let ks = PSI * kn;
+        let strength = BondStrength::new(r1, r2, SIGMA_T, C);
+        let overlap0 = 1e-8;
+        let preload = 0.3;
+        let loaded = overlap0 + preload / kn;
+        let run = |rule: ContactAfterBreak| {
+            let mut state = PairState::bonded(
+                Bond {
+                    id: BondId(1),
+                    strength,
+                },
+                overlap0,
+            );
+            let fs_max = strength.shear_limit(preload, tan30());
+            let dslip = 2.0 * fs_max / ks / 10_000.0;
+            let mut broke = false;
+            for _ in 0..10_000 {
+                let out = state.update(&input(loaded, [dslip, 0.0, 0.0]), kn, ks, tan30(), rule);
+                if let Some(b) = out.broken {
+                    assert_eq!(b.mode, BreakMode::Shear);
+                    broke = true;
+                    break;
+                }
+            }
+            assert!(broke);
+            // Still closed: the reference is the bonding overlap under both rules.
+            let closed = force_at(&mut state, loaded, kn, rule);
+            assert!((closed.normal_force - preload).abs() < 1e-9 * preload);
+            assert_eq!(state.reference_overlap, overlap0);
+            // Opens to half the bonding overlap, closes to 1.5 of it.
+            let half = force_at(&mut state, 0.5 * overlap0, kn, rule);
+            assert!(!half.active);
+            let reclosed = force_at(&mut state, 1.5 * overlap0, kn, rule).normal_force;
+            // Opens past touching, then closes to 0.25 of the bonding overlap.
+            assert!(!force_at(&mut state, -overlap0, kn, rule).active);
+            let after_gap = force_at(&mut state, 0.25 * overlap0, kn, rule).normal_force;
+            (reclosed, after_gap, state.reference_overlap)
+        };
+        let (reclosed, after_gap, reference) = run(REFORMED);
+        assert!((reclosed - kn * overlap0).abs() < 1e-9 * kn * overlap0);
+        assert!((after_gap - 0.25 * kn * overlap0).abs() < 1e-9 * kn * overlap0);
+        assert_eq!(reference, 0.0);
+        let (reclosed, after_gap, reference) = run(KEEP);
+        assert!((reclosed - 0.5 * kn * overlap0).abs() < 1e-9 * kn * overlap0);
+        assert_eq!(after_gap, 0.0);
+        assert_eq!(reference, overlap0);
+    }
+
+    /// A contact that was never bonded has reference 0 and keeps it: both rules give the same
+    /// bits over an opening and closing sequence with slip.
+    #[test]
+    fn a_never_bonded_contact_is_the_same_under_both_rules() {
+        let kn = 1e6;
+        let mut a = PairState::contact();
+        let mut b = PairState::contact();
+        for k in 0..200 {
+            let overlap = 1e-6 * ((k as f64) * 0.37).sin();
+            let slip = [1e-8 * ((k as f64) * 0.11).cos(), 2e-9, 0.0];
+            let ra = a.update(&input(overlap, slip), kn, 0.2 * kn, tan30(), KEEP);
+            let rb = b.update(&input(overlap, slip), kn, 0.2 * kn, tan30(), REFORMED);
+            assert_eq!(ra, rb, "step {k}");
+            assert_eq!(a, b, "step {k}");
+            assert_eq!(a.reference_overlap, 0.0);
+        }
     }
 }

@@ -15,6 +15,7 @@
 use super::simulation::{BrokenBond, Interaction};
 use crate::contact::Breakage;
 use nalgebra::Vector3;
+use run_config::ContactAfterBreak;
 
 /// Pairs per chunk of the pair kernel: long enough for the passes to overlap the latency of
 /// the square roots and divisions of many pairs, short enough to stay in the L1 cache.
@@ -67,6 +68,8 @@ pub(crate) struct PairInputs<'a> {
     pub dt: f64,
     pub stiffness_ratio: f64,
     pub friction_tan: f64,
+    /// Zero-force overlap of a pair without bond once it opens ([`crate::contact::PairState::follow_opening`]).
+    pub after_break: ContactAfterBreak,
     pub step: u64,
     pub breaking: Breaking,
     /// Compute the bond utilisations of the statistics.
@@ -124,6 +127,11 @@ pub(crate) fn pair_chunk(
             let reach = rad[i] + rad[j] - pair.state.reference_overlap;
             if dist2 >= reach * reach {
                 pair.state.shear = Vector3::zeros();
+                // A zero reference is kept by the rule: only others need the overlap.
+                if pair.state.reference_overlap != 0.0 {
+                    let overlap = rad[i] + rad[j] - dist2.sqrt();
+                    pair.state.follow_opening(overlap, input.after_break);
+                }
                 w.touching = false;
                 continue;
             }
@@ -185,6 +193,7 @@ pub(crate) fn pair_chunk(
             pair.kn,
             input.friction_tan,
             may_break,
+            input.after_break,
         );
         if let (Some(b), Some(failure)) = (bond, out.broken) {
             report.broken.push((

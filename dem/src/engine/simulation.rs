@@ -12,7 +12,7 @@ use super::{Inertia, NeighbourList, Particles, Walls};
 use crate::contact::{normal_stiffness, wall_stiffness, BondId, Breakage, PairState};
 use nalgebra::Vector3;
 use rayon::prelude::*;
-use run_config::DemConfig;
+use run_config::{ContactAfterBreak, DemConfig};
 
 /// One chunk of the pair kernel: its index, pairs, per-pair work and report.
 type PairChunk<'a> = (
@@ -118,6 +118,9 @@ pub struct Simulation {
     pub pairs: Vec<Interaction>,
     /// Contact constants.
     pub material: Material,
+    /// Zero-force overlap of a pair without bond once it opens (`dem.contact_after_break`;
+    /// [`crate::contact::PairState::follow_opening`]). [`Simulation::new`]: the bonding overlap.
+    pub contact_after_break: ContactAfterBreak,
     /// How masses and the time step follow from the radii.
     pub inertia: Inertia,
     /// Cundall local damping coefficient (-).
@@ -227,6 +230,7 @@ impl Simulation {
             walls,
             pairs: Vec::new(),
             material,
+            contact_after_break: ContactAfterBreak::BondingOverlap,
             inertia,
             damping,
             dt,
@@ -262,6 +266,7 @@ impl Simulation {
         let material = Material::from_config(dem, friction_tan);
         let inertia = Inertia::from_config(dem);
         let mut sim = Self::new(particles, walls, material, inertia, dem.local_damping, skin);
+        sim.contact_after_break = dem.contact_after_break;
         sim.set_threads(dem.threads, dem.parallel_min_particles);
         sim
     }
@@ -527,6 +532,7 @@ impl Simulation {
             dt: self.dt,
             stiffness_ratio: self.material.stiffness_ratio,
             friction_tan: self.material.friction_tan,
+            after_break: self.contact_after_break,
             step: self.steps,
             breaking,
             stats,
