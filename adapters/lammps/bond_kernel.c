@@ -7,8 +7,9 @@
  * What the callback does each step, for every atom this rank owns:
  * - every bond of the atom, in bond-id order (one slot per bond in LAMMPS's per-atom array
  *   d2_bond, which LAMMPS carries with the atom between ranks: shear force x, y, z, intact
- *   flag): the pair law with breaking, evaluated for the pair (lower id, higher id) whichever
- *   end this rank owns, so both ends' ranks compute the same bits and keep the same state;
+ *   flag, zero-force overlap): the pair law with breaking, evaluated for the pair (lower id,
+ *   higher id) whichever end this rank owns, so both ends' ranks compute the same bits and
+ *   keep the same state;
  * - its resultant summed as dem-proc sums it: the capillary force, its bond forces in bond-id
  *   order, then what LAMMPS has put into f (contacts of pairs never bonded), then the
  *   frictionless walls (dem-proc's: k = 2 E R times the overlap, at the packing's extents,
@@ -38,7 +39,7 @@ typedef int64_t bigint;
 typedef int32_t tagint;
 typedef void *(*extract_fn)(void *lammps, const char *name);
 
-enum { STATE = 4, INTACT = 3 };
+enum { STATE = 5, INTACT = 3, REFERENCE = 4 };
 enum { BREAK_NONE = 0, BREAK_TENSION = 1, BREAK_SHEAR = 2 };
 
 /* Shared with Python (adapters/lammps/drysim_lammps.py, class Kernel): same order and types. */
@@ -47,8 +48,9 @@ struct kernel {
     extract_fn extract_atom;
     extract_fn extract_global;
     int64_t particles, bonds, slots;
+    int64_t reformed;                   /* [dem] contact_after_break = "reformed" */
     const int64_t *bond_i, *bond_j;     /* per bond: its particles, lower id first */
-    const double *kn, *ks, *reference;  /* per bond: stiffnesses (N/m), overlap at bonding (m) */
+    const double *kn, *ks;              /* per bond: stiffnesses (N/m) */
     const double *tensile, *cohesion;   /* per bond: F_n,max and c A (N) */
     const double *radius;               /* per particle */
     const double *inv_mass, *inv_inertia;  /* per particle, dem-proc's (density scaling) */
@@ -95,10 +97,18 @@ static void cross3(const double *a, const double *b, double *out)
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
-/* One step of one interaction, seen from j (law.rs): `shear` and `intact` are updated. */
+/* dem-proc's PairState::follow_opening for a pair without bond and without force: with the
+ * "reformed" rule, an overlap below the reference re-forms it at max(overlap, 0). */
+static void follow_opening(double overlap, double *reference, int reformed)
+{
+    if (reformed && overlap < *reference) *reference = overlap > 0.0 ? overlap : 0.0;
+}
+
+/* One step of one interaction, seen from j (law.rs): `shear`, `intact` and `reference` (the
+ * zero-force overlap, m) are updated. */
 static void pair_law(const double *xi, const double *xj, const double *vi, const double *vj,
                      const double *wi, const double *wj, double ri, double rj, double kn, double ks,
-                     double reference, double *shear, int *intact, double tensile,
+                     double *reference, int reformed, double *shear, int *intact, double tensile,
                      double cohesion, double friction_tan, double dt, struct pair_out *o)
 {
     double d[3], n[3], a[3], b[3], ci[3], cj[3], vt[3];
@@ -111,9 +121,10 @@ static void pair_law(const double *xi, const double *xj, const double *vi, const
     o->overlap = 0.0;
     for (k = 0; k < 3; k++) o->normal[k] = o->force[k] = o->arm[k] = 0.0;
     if (!*intact) {
-        double reach = ri + rj - reference;
+        double reach = ri + rj - *reference;
         if (dist2 >= reach * reach) {
             for (k = 0; k < 3; k++) shear[k] = 0.0;
+            follow_opening((ri + rj) - sqrt(dist2), reference, reformed);
             return;
         }
     }
@@ -143,7 +154,7 @@ static void pair_law(const double *xi, const double *xj, const double *vi, const
     for (k = 0; k < 3; k++) shear[k] -= (vt[k] * dt) * ks;
     double shear_norm = sqrt(dot3(shear, shear));
     double overlap = (ri + rj) - dist;
-    double stretch = overlap - reference;
+    double stretch = overlap - *reference;
     double fn = kn * stretch;
     o->overlap = overlap;
     for (k = 0; k < 3; k++) o->normal[k] = n[k];
@@ -160,6 +171,7 @@ static void pair_law(const double *xi, const double *xj, const double *vi, const
         /* A frictional contact without cohesion (broken before or in this step). */
         if (stretch <= 0.0) {
             for (k = 0; k < 3; k++) shear[k] = 0.0;
+            follow_opening(overlap, reference, reformed);
             return;
         }
         double limit = fn * friction_tan;
@@ -174,11 +186,12 @@ static void pair_law(const double *xi, const double *xj, const double *vi, const
 }
 
 /* The law over k independent pairs given as (k, 3) and (k,) arrays: for the test against
- * pair_law.py. `broke` receives BREAK_NONE, BREAK_TENSION or BREAK_SHEAR per pair. */
+ * pair_law.py. `broke` receives BREAK_NONE, BREAK_TENSION or BREAK_SHEAR per pair; `shear`,
+ * `intact` and `reference` are updated as the law updates them. */
 void drysim_pair_law_many(int64_t count, const double *xi, const double *xj, const double *vi,
                           const double *vj, const double *wi, const double *wj, const double *ri,
                           const double *rj, const double *kn, const double *ks,
-                          const double *reference, double *shear, int64_t *intact,
+                          double *reference, int64_t reformed, double *shear, int64_t *intact,
                           const double *tensile, const double *cohesion, double friction_tan,
                           double dt, double *force, double *arm, double *normal_force,
                           int64_t *active, int64_t *broke)
@@ -187,8 +200,8 @@ void drysim_pair_law_many(int64_t count, const double *xi, const double *xj, con
         struct pair_out o;
         int flag = (int)intact[p];
         pair_law(xi + 3 * p, xj + 3 * p, vi + 3 * p, vj + 3 * p, wi + 3 * p, wj + 3 * p, ri[p],
-                 rj[p], kn[p], ks[p], reference[p], shear + 3 * p, &flag, tensile[p], cohesion[p],
-                 friction_tan, dt, &o);
+                 rj[p], kn[p], ks[p], reference + p, (int)reformed, shear + 3 * p, &flag,
+                 tensile[p], cohesion[p], friction_tan, dt, &o);
         intact[p] = flag;
         for (int k = 0; k < 3; k++) {
             force[3 * p + k] = o.force[k];
@@ -301,8 +314,8 @@ void drysim_on_force(void *ptr, bigint step, int nlocal, tagint *id, double **x_
             struct pair_out o;
             pair_law(x + 3 * i, x + 3 * j, v + 3 * i, v + 3 * j, w + 3 * i, w + 3 * j,
                      K->radius[K->bond_i[b]], K->radius[K->bond_j[b]], K->kn[b], K->ks[b],
-                     K->reference[b], st, &intact, K->tensile[b], K->cohesion[b],
-                     K->friction_tan, K->dt, &o);
+                     st + REFERENCE, (int)K->reformed, st, &intact, K->tensile[b],
+                     K->cohesion[b], K->friction_tan, K->dt, &o);
             st[INTACT] = intact ? 1.0 : 0.0;
             bonded += intact;
             double sign = own_is_i ? -1.0 : 1.0, r_own = K->radius[p];

@@ -65,9 +65,12 @@ MAX_TIME_STEP_SAFETY = 0.5
 IDLE_POLL_S = 0.001
 # The bond kernel compiled by setup.sh into the venv's lib directory.
 KERNEL_LIBRARY = "drysim_bond_kernel.so"
-# Per atom and bond slot in LAMMPS's d2_bond array: shear force x, y, z, then 1.0 if intact.
-BOND_STATE = 4
+# Per atom and bond slot in LAMMPS's d2_bond array: shear force x, y, z, 1.0 if intact, and
+# the overlap at which the pair's normal force is zero (the bonding overlap, until the
+# "reformed" contact_after_break rule re-forms it).
+BOND_STATE = 5
 INTACT = 3
+REFERENCE = 4
 
 
 class Lammps:
@@ -160,8 +163,8 @@ class Lammps:
                 )
         cmds += ["bond_style zero", "bond_coeff *"]
         cmds += [
-            # Per atom and slot: the bond's shear force (3) and whether it is intact (1).
-            # LAMMPS carries these with the atom when it moves to another rank.
+            # Per atom and slot: the bond's shear force (3), whether it is intact (1) and its
+            # zero-force overlap (1). LAMMPS carries these with the atom to another rank.
             f"fix bondstate all property/atom d2_bond {BOND_STATE * self.slots}",
             # Its callback sees the forces of the pairs never bonded, adds bonds, capillary
             # forces and walls, damps and kicks (bond_kernel.c); no fix may follow it that
@@ -180,13 +183,16 @@ class Lammps:
         self.kernel.raise_if_missing()
 
     def _init_state(self) -> None:
-        """Every bond intact, no shear force, on the atoms of this rank."""
+        """Every bond intact, no shear force, its overlap at bonding, on the atoms of this
+        rank."""
         L = self.lmp
         nlocal = L.extract_setting("nlocal")
         ids = L.numpy.extract_atom("id")[:nlocal] - 1
         state = L.numpy.extract_atom("d2_bond").reshape(nlocal, self.slots, BOND_STATE)
         state[:] = 0.0
-        state[:, :, INTACT] = (self.slot_bond[ids] >= 0).astype(np.float64)
+        slots = self.slot_bond[ids]
+        state[:, :, INTACT] = (slots >= 0).astype(np.float64)
+        state[:, :, REFERENCE] = np.where(slots >= 0, self.reference[np.maximum(slots, 0)], 0.0)
 
     def set_forces(self, forces: np.ndarray) -> None:
         """Sets (replaces) the external force of every particle, forces (N, 3) by id, from the
@@ -257,8 +263,9 @@ class KernelStruct(ctypes.Structure):
         ("particles", ctypes.c_int64),
         ("bonds", ctypes.c_int64),
         ("slots", ctypes.c_int64),
+        ("reformed", ctypes.c_int64),
     ] + [(name, ctypes.c_void_p) for name in (
-        "bond_i", "bond_j", "kn", "ks", "reference", "tensile", "cohesion", "radius",
+        "bond_i", "bond_j", "kn", "ks", "tensile", "cohesion", "radius",
         "inv_mass", "inv_inertia", "slot_bond", "slot_other")] + [
         ("friction_tan", ctypes.c_double),
         ("dt", ctypes.c_double),
@@ -309,7 +316,6 @@ class Kernel:
         self.arrays = {
             "bond_i": keep(bonds[:, 0], np.int64), "bond_j": keep(bonds[:, 1], np.int64),
             "kn": keep(engine.kn, np.float64), "ks": keep(engine.ks, np.float64),
-            "reference": keep(engine.reference, np.float64),
             "tensile": keep(engine.tensile, np.float64),
             "cohesion": keep(engine.cohesion, np.float64),
             "radius": keep(engine.radii, np.float64),
@@ -336,6 +342,7 @@ class Kernel:
         s.extract_atom = ctypes.cast(L.lib.lammps_extract_atom, ctypes.c_void_p).value
         s.extract_global = ctypes.cast(L.lib.lammps_extract_global, ctypes.c_void_p).value
         s.particles, s.bonds, s.slots = n, b, engine.slots
+        s.reformed = int(dem["contact_after_break"] == "reformed")
         for name, array in self.arrays.items():
             setattr(s, name, array.ctypes.data)
         s.friction_tan = engine.friction

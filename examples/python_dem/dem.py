@@ -8,7 +8,9 @@ it reads like the equations:
   at bonding; k_n = 2 E R1 R2 / (R1 + R2), k_s = psi k_n;
 - normal force k_n (overlap - overlap at bonding), tension allowed while bonded; mode 1 when the
   tension reaches F_n,max = sigma_t pi min(R)^2, mode 2 when the incremental shear force reaches
-  c pi min(R)^2 + F_n tan(phi); a broken bond is a frictional contact without cohesion;
+  c pi min(R)^2 + F_n tan(phi); a broken bond is a frictional contact without cohesion, from
+  its bonding overlap or, with `contact_after_break = "reformed"`, re-formed at the overlap of
+  the moment when it opens (JCFpm);
 - frictionless walls (stiffness 2 E R) at the packing's extents, bottom and four sides;
 - Cundall local damping, explicit integration, equilibrium when the unbalanced force ratio xi
   (thesis Eq. 6.10) drops below the tolerance;
@@ -211,6 +213,13 @@ class BondedAggregate:
             # Unbonded (broken) bonds: unilateral, friction-limited.
             loose = ~intact
             active = intact | (loose & (fn > 0.0))
+            if self.cfg["contact_after_break"] == "reformed":
+                # dem-proc's PairState::follow_opening: a broken bond's contact without force
+                # whose overlap fell below its zero-force overlap has it re-formed at
+                # max(overlap, 0) (JCFpm re-creates such a contact at the overlap of the moment).
+                overlap = self.r[bi] + self.r[bj] - _norm(self.pos[bj] - self.pos[bi])
+                follow = loose & ~active & (overlap < self.ref_bonds)
+                self.ref_bonds[follow] = np.maximum(overlap[follow], 0.0)
             limit = np.where(loose, np.maximum(fn, 0.0) * self.friction, np.inf)
             over = loose & (fs > limit)
             shear[over] *= np.divide(limit[over], fs[over])[:, None]

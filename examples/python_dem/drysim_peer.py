@@ -226,6 +226,7 @@ DEM_DEFAULTS = {
     "max_iterations": 200_000,
     "check_interval": 10,
     "follow_cascades": False,
+    "contact_after_break": "bonding-overlap",
     "bond_detection_factor": 1.0,
     "strength_scale": 1.0,
     "force_scale": 1.0,

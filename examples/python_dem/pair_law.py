@@ -8,12 +8,15 @@ positive in compression and pushes j along +n, the shear force is the tangential
   when -F_n >= F_n,max, else mode 2 (shear) when |F_s| >= c A + F_n tan(phi).
 - Not bonded (never bonded: reference 0; broken: the overlap at bonding): unilateral, F_n =
   k_n max(0, overlap - reference), |F_s| <= F_n tan(phi); a pair that does not touch drops its
-  shear force.
+  shear force. With `[dem] contact_after_break = "reformed"` (JCFpm's contact re-formed at the
+  overlap of the moment), a pair without bond and without force whose overlap is below its
+  reference has the reference re-formed at max(overlap, 0) (dem-proc's
+  `PairState::follow_opening`).
 - Shear is incremental: the old shear force is turned into the new tangent plane keeping its
   magnitude, then - k_s times the relative tangential displacement of the contact points in
   this step (velocities times dt) is added.
 
-No I/O, no state: the caller keeps the shear forces and the intact flags. Dot products and
+No I/O, no state: the caller keeps the shear forces, the intact flags and the references. Dot products and
 norms are written out component by component, so every pair's result is the same bits whatever
 the number of pairs in the call (the LAMMPS adapter relies on this for rank-independent results).
 """
@@ -55,14 +58,15 @@ class PairStep:
 
 def pair_step(
     xi, xj, vi, vj, wi, wj, ri, rj, kn, ks, reference, shear, intact, tensile, cohesion,
-    friction_tan: float, dt: float,
+    friction_tan: float, dt: float, reformed: bool = False,
 ) -> PairStep:
     """Advances k interactions by one step of length dt.
 
     Positions x, velocities v, angular velocities w (k, 3) of both spheres, radii r (k,),
     stiffnesses k_n, k_s (k,), reference overlaps (k,), strengths F_n,max and c A (k,; read
     where intact). `shear` (k, 3) and `intact` (k,) bool are updated in place: bonds that fail
-    are no longer intact, and their pair goes on as a frictional contact in the same step."""
+    are no longer intact, and their pair goes on as a frictional contact in the same step.
+    With `reformed`, `reference` (k,) is updated in place too (the module's rule)."""
     k = len(ri)
     d = xj - xi
     dist2 = dot(d, d)
@@ -105,6 +109,12 @@ def pair_step(
     scale = np.divide(limit, shear_norm, out=np.zeros(k), where=over & (shear_norm > 0.0))
     shear[over] *= scale[over][:, None]
     active = intact | sliding
+    if reformed:
+        # Pairs without bond and without force: out of reach, or apart (stretch <= 0).
+        gone = ~intact & ~sliding
+        opened = (ri + rj) - np.sqrt(dist2)
+        follow = gone & (opened < reference)
+        reference[follow] = np.maximum(opened[follow], 0.0)
     fn = np.where(active, fn, 0.0)
     shear[~active] = 0.0
     force = nrm * fn[:, None] + shear

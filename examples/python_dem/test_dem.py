@@ -82,5 +82,49 @@ class FollowCascades(unittest.TestCase):
         self.assertLess(xi, DEM_DEFAULTS["unbalanced_force_tolerance"], "ended by xi")
 
 
+class ContactAfterBreak(unittest.TestCase):
+    """dem-proc's `PairState::follow_opening` on dem.py: a broken bond's contact between two
+    spheres bonded at overlap d0, opened to d0 - 2e-10 m, then closed to d0 - 1e-10 m, then
+    opened past touching. With "reformed" the zero-force overlap follows the opening (so the
+    pair pushes back from there); with "bonding-overlap" it stays d0 (no force until then)."""
+
+    D0 = 1e-9
+
+    def opened_and_closed(self, rule: str):
+        d = 2.0 * R - self.D0
+        centres = np.array([[0.0, 0.0, R], [d, 0.0, R]])
+        cfg = dict(DEM_DEFAULTS, contact_after_break=rule)
+        agg = BondedAggregate(centres, np.full(2, R), cfg)
+        self.assertEqual(agg.n_bonds, 1)
+        self.assertAlmostEqual(agg.ref_bonds[0] / self.D0, 1.0, delta=1e-6)
+        agg.intact_bonds[:] = False  # broken (in tension: the pair was pulled apart)
+        seen = []
+        for overlap in (self.D0 - 2e-10, self.D0 - 1e-10, -1e-9):
+            agg.pos[:] = [[0.0, 0.0, R], [2.0 * R - overlap, 0.0, R]]
+            agg.vel[:] = 0.0
+            agg.step(False)
+            normal_force = agg._pair_forces(
+                np.array([0]), np.array([1]), agg.kn_bonds, agg.ref_bonds, agg.shear_bonds,
+                agg.intact_bonds,
+            )[2][0]
+            seen.append((float(agg.ref_bonds[0]), float(normal_force)))
+        return agg, seen
+
+    def test_reformed_follows_the_opening_and_pushes_back_from_there(self):
+        agg, seen = self.opened_and_closed("reformed")
+        (opened, _), (kept, pushed), (apart, _) = seen
+        self.assertAlmostEqual(opened / (self.D0 - 2e-10), 1.0, delta=1e-6)
+        self.assertEqual(kept, opened, "closing does not move the reference")
+        self.assertAlmostEqual(pushed / (agg.kn_bonds[0] * 1e-10), 1.0, delta=1e-5)
+        self.assertEqual(apart, 0.0, "never below touching")
+
+    def test_bonding_overlap_keeps_the_reference(self):
+        agg, seen = self.opened_and_closed("bonding-overlap")
+        for reference, normal_force in seen:
+            self.assertEqual(reference, agg.ref_bonds[0])
+            self.assertAlmostEqual(reference / self.D0, 1.0, delta=1e-6)
+            self.assertLess(normal_force, 0.0, "no compression before the bonding overlap")
+
+
 if __name__ == "__main__":
     unittest.main()

@@ -19,9 +19,11 @@ dem-proc does around the relaxation:
 - a particle without an intact bond is held from that iteration on (no force, does not move).
 
 Broken bonds are reported with their particle ids, JCFpm's mode (its tensile / shear crack
-counters) and the coupling step. Options for the cause studies of issue 18 (defaults = Yade's
-own behaviour): `--keep-broken-contacts` (JCFpm's neverErase: a broken bond keeps its bonding
-distance as the contact's zero-force point, as dem-proc does); `--max-force-tolerance X` also
+counters) and the coupling step. `[dem] contact_after_break` chooses JCFpm's neverErase:
+"reformed" is Yade's own behaviour (a broken bond's contact erased when the spheres separate and
+re-formed at the overlap of that moment), "bonding-overlap" (dem-proc's default) keeps the
+bonding distance as its zero-force point (neverErase = True). Options for the cause studies of
+issue 18 (defaults = Yade's own behaviour): `--max-force-tolerance X` also
 requires unbalancedForce(useMaxForce=True) < X; `--xi-denominator loaded` counts only
 force-carrying interactions in xi and leaves held particles out, as dem-proc does;
 `--absolute-fallback` adds dem-proc's second stopping rule (mean residual below tolerance x the
@@ -184,10 +186,12 @@ class YadeAggregate:
                 ],
                 [w.Ip2_JCFpmMat_JCFpmMat_JCFpmPhys(cohesiveTresholdIteration=1), w.Ip2_FrictMat_FrictMat_FrictPhys()],
                 [
-                    # neverErase keeps a broken bond's interaction, and with it the bonding
-                    # initD, when the spheres separate (dem-proc's rule; issue 18 cause 1).
+                    # [dem] contact_after_break: JCFpm's own behaviour (neverErase = False) is
+                    # "reformed", a broken bond's interaction erased when the spheres separate
+                    # and re-formed at the overlap of that moment; neverErase keeps it and its
+                    # bonding initD, dem-proc's "bonding-overlap" (issue 18 cause 1).
                     w.Law2_ScGeom_JCFpmPhys_JointedCohesiveFrictionalPM(
-                        neverErase=options.keep_broken_contacts, label="law"
+                        neverErase=dem["contact_after_break"] == "bonding-overlap", label="law"
                     ),
                     w.Law2_ScGeom_FrictPhys_CundallStrack(),
                 ],
@@ -451,13 +455,6 @@ def add_options(parser) -> None:
         "when the mean unbalanced force is below tolerance x the mean interaction force at the "
         "end of the previous converged relaxation",
     )
-    parser.add_argument(
-        "--keep-broken-contacts",
-        action="store_true",
-        help="JCFpm's neverErase: a broken bond stays a contact from its bonding distance, as "
-        "in dem-proc, instead of being erased and re-formed at the overlap of the moment it "
-        "touches again (issue 18, cause 1)",
-    )
 
 
 def serve(args) -> int:
@@ -472,7 +469,8 @@ def serve(args) -> int:
         f"bonds, {int(aggregate.held.sum())} held, dt = {aggregate.dt:.3e} s, stop: xi "
         f"({args.xi_denominator}) < {cfg['dem']['unbalanced_force_tolerance']}"
         + (f", max ratio < {args.max_force_tolerance}" if args.max_force_tolerance else "")
-        + (", broken bonds kept as contacts (neverErase)" if args.keep_broken_contacts else "")
+        + f", contact after break: {cfg['dem']['contact_after_break']}"
+        + (" (neverErase)" if cfg["dem"]["contact_after_break"] == "bonding-overlap" else "")
         + (", dem-proc's absolute fallback" if args.absolute_fallback else ""),
         file=sys.stderr,
         flush=True,

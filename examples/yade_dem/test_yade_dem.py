@@ -29,8 +29,7 @@ BOND_OVERLAP = 1e-8  # m, the two-sphere packing's overlap at bonding
 
 
 def options(**kw):
-    base = dict(xi_denominator="all", max_force_tolerance=0.0, keep_broken_contacts=False,
-                absolute_fallback=False)
+    base = dict(xi_denominator="all", max_force_tolerance=0.0, absolute_fallback=False)
     base.update(kw)
     return types.SimpleNamespace(**base)
 
@@ -158,12 +157,14 @@ class Loading(unittest.TestCase):
 
     def test_yade_re_forms_a_broken_contact_and_never_erase_keeps_the_bonding_distance(self):
         # JCFpm's documented initD: the distance at first contact detection. After a tensile
-        # break the interaction is erased and re-formed at the overlap of that moment, unless
-        # neverErase keeps it (and its bonding initD), which is dem-proc's rule.
-        for keep, same in ((False, False), (True, True)):
+        # break the interaction is erased and re-formed at the overlap of that moment
+        # (contact_after_break = "reformed"), unless neverErase keeps it (and its bonding
+        # initD): "bonding-overlap", dem-proc's default.
+        for rule in ("reformed", "bonding-overlap"):
+            keep = same = rule == "bonding-overlap"
             centres, radii = pair()
-            cfg = dem(strength_scale=1e-3)
-            agg = jcfpm_dem.YadeAggregate(centres, radii, cfg, options(keep_broken_contacts=keep), self.work)
+            cfg = dem(strength_scale=1e-3, contact_after_break=rule)
+            agg = jcfpm_dem.YadeAggregate(centres, radii, cfg, options(), self.work)
             O = agg.O
             agg._watching = False  # keep both spheres free after the break
             fmax = O.interactions[0, 1].phys.FnMax

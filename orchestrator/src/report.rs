@@ -102,14 +102,22 @@ pub fn summarise(dir: &Path) -> Result<String, SummaryError> {
 const SECONDS_PER_HOUR: f64 = 3600.0;
 
 /// The stages of a `{"stage": seconds}` map, largest first, with their share of `total`.
+/// A stage without a number (`null`: not measured, e.g. the exchange of a run whose peer
+/// stopped before writing its timings) is named as such at the end.
 fn shares(stages: &Value, total: f64, skip: &[&str]) -> String {
     let Some(map) = stages.as_object() else {
         return String::from("(none)");
     };
-    let mut stages: Vec<(&String, f64)> = map
+    let named = map
         .iter()
-        .filter(|(name, _)| !skip.contains(&name.as_str()))
-        .map(|(name, seconds)| (name, float(seconds)))
+        .filter(|(name, _)| !skip.contains(&name.as_str()));
+    let unmeasured: Vec<&String> = named
+        .clone()
+        .filter(|(_, seconds)| seconds.as_f64().is_none())
+        .map(|(name, _)| name)
+        .collect();
+    let mut stages: Vec<(&String, f64)> = named
+        .filter_map(|(name, seconds)| Some((name, seconds.as_f64()?)))
         .collect();
     stages.sort_by(|a, b| b.1.total_cmp(&a.1).then_with(|| a.0.cmp(b.0)));
     let parts: Vec<String> = stages
@@ -122,7 +130,11 @@ fn shares(stages: &Value, total: f64, skip: &[&str]) -> String {
             }
         })
         .collect();
-    parts.join(", ")
+    let mut text = parts.join(", ");
+    for name in unmeasured {
+        text.push_str(&format!(", {name} not measured"));
+    }
+    text
 }
 
 /// The last row of `drying.csv`: the end of the drying as far as it went.
@@ -244,17 +256,24 @@ mod tests {
 
     #[test]
     fn a_run_that_stopped_before_damage_and_drying_is_summarised() {
+        // A peer that stopped wrote no timings.json: the exchange was not measured (null).
         let dir = dir_with(
             "stopped",
             &[(
                 "run.json",
-                r#"{"status":"failed","exit_code":5,"steps_completed":0,"timings":{"total":0.5}}"#,
+                r#"{"status":"failed","exit_code":5,"steps_completed":0,
+                   "timings":{"total":0.5,"startup":0.25,"exchange":null}}"#,
             )],
         );
         let s = summarise(&dir).unwrap();
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(s.contains("(failed, 0 coupling steps, exit code 5)"), "{s}");
         assert!(!s.contains("damage"), "{s}");
+        assert!(
+            s.contains("startup 0.25 s (50.0 %), exchange not measured"),
+            "{s}"
+        );
+        assert!(!s.contains("NaN"), "{s}");
     }
 
     #[test]

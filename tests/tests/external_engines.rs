@@ -615,14 +615,18 @@ impl LawCase {
         dem::nalgebra::Vector3::new(self.row[at], self.row[at + 1], self.row[at + 2])
     }
 
-    /// dem-proc's result for this pair: the kinematics of its contact loop
-    /// (dem/src/engine/simulation.rs), then its pair law (dem::contact::PairState::update), as
-    /// check_kernel.py's output columns.
-    fn dem_proc(&self, friction_tan: f64, dt: f64) -> Vec<f64> {
+    /// dem-proc's result for this pair under `rule`: the kinematics of its contact loop
+    /// (dem/src/engine/contact_loop.rs), then its pair law (dem::contact::PairState::update),
+    /// as check_kernel.py's output columns.
+    fn dem_proc(
+        &self,
+        friction_tan: f64,
+        dt: f64,
+        rule: run_config::ContactAfterBreak,
+    ) -> Vec<f64> {
         use dem::contact::{Bond, BondId, BondStrength, PairInput, PairState};
         use dem::nalgebra::Vector3;
         use protocol::messages::BreakMode;
-        use run_config::ContactAfterBreak;
         let (xi, xj, vi, vj, wi, wj) = (
             self.v(0),
             self.v(3),
@@ -662,13 +666,7 @@ impl LawCase {
                 overlap: (ri + rj) - dist,
                 shear_increment: vt * dt,
             };
-            let res = state.update(
-                &input,
-                kn,
-                ks,
-                friction_tan,
-                ContactAfterBreak::BondingOverlap,
-            );
+            let res = state.update(&input, kn, ks, friction_tan, rule);
             if res.active {
                 let f = n * res.normal_force + res.shear_force;
                 let arm = n.cross(&res.shear_force);
@@ -681,10 +679,12 @@ impl LawCase {
             };
         } else {
             state.shear = Vector3::zeros();
+            state.follow_opening(ri + rj - dist2.sqrt(), rule);
         }
         out.push(mode);
         out.extend([state.shear.x, state.shear.y, state.shear.z]);
         out.push(if state.bond.is_some() { 1.0 } else { 0.0 });
+        out.push(state.reference_overlap);
         out
     }
 }
@@ -726,6 +726,7 @@ fn random_law_cases(n: usize, seed: u64) -> Vec<LawCase> {
 
 #[test]
 fn the_lammps_bond_kernel_and_pair_law_py_equal_dem_procs_pair_law_bit_for_bit() {
+    use run_config::ContactAfterBreak;
     lammps();
     let python = repo().join("target/lammps-venv/bin/python");
     let check = repo().join("adapters/lammps/check_kernel.py");
@@ -740,11 +741,12 @@ fn the_lammps_bond_kernel_and_pair_law_py_equal_dem_procs_pair_law_bit_for_bit()
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    // pair_law.py (and the kernel again) against dem-proc's law on pairs drawn here.
+    // pair_law.py (and the kernel again) against dem-proc's law on pairs drawn here, under
+    // both rules for a broken bond's contact.
     let cases = random_law_cases(2000, 7);
     let (friction_tan, dt) = (30f64.to_radians().tan(), 7.6e-8);
     let dir = tempfile::tempdir().expect("tempdir");
-    let (input, output) = (dir.path().join("pairs.csv"), dir.path().join("out.csv"));
+    let input = dir.path().join("pairs.csv");
     let text: Vec<String> = cases
         .iter()
         .map(|c| {
@@ -753,34 +755,49 @@ fn the_lammps_bond_kernel_and_pair_law_py_equal_dem_procs_pair_law_bit_for_bit()
         })
         .collect();
     std::fs::write(&input, text.join("\n") + "\n").expect("write pairs");
-    let out = Command::new(&python)
-        .arg(&check)
-        .arg("pairs")
-        .args([&input, &output])
-        .args([format!("{friction_tan:?}"), format!("{dt:?}")])
-        .output()
-        .expect("check_kernel.py");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let rows: Vec<Vec<f64>> = read(&output)
-        .lines()
-        .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
-        .collect();
-    assert_eq!(rows.len(), cases.len());
-    let mut modes = [0usize; 3];
-    for (k, (case, python)) in cases.iter().zip(&rows).enumerate() {
-        let rust = case.dem_proc(friction_tan, dt);
-        modes[rust[8] as usize] += 1;
-        for (c, (a, b)) in rust.iter().zip(python).enumerate() {
-            // Bits, except the sign of a zero (-0.0 == 0.0 adds the same to any sum).
-            assert!(
-                a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0),
-                "pair {k}, column {c}: dem-proc {a:?}, pair_law.py {b:?}"
-            );
+    for (rule, name) in [
+        (ContactAfterBreak::BondingOverlap, "bonding-overlap"),
+        (ContactAfterBreak::Reformed, "reformed"),
+    ] {
+        let output = dir.path().join(format!("out-{name}.csv"));
+        let out = Command::new(&python)
+            .arg(&check)
+            .arg("pairs")
+            .args([&input, &output])
+            .args([format!("{friction_tan:?}"), format!("{dt:?}"), name.into()])
+            .output()
+            .expect("check_kernel.py");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let rows: Vec<Vec<f64>> = read(&output)
+            .lines()
+            .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
+            .collect();
+        assert_eq!(rows.len(), cases.len());
+        let (mut modes, mut re_formed) = ([0usize; 3], 0);
+        for (k, (case, python)) in cases.iter().zip(&rows).enumerate() {
+            let rust = case.dem_proc(friction_tan, dt, rule);
+            assert_eq!(rust.len(), python.len(), "pair {k}: columns");
+            modes[rust[8] as usize] += 1;
+            re_formed += usize::from(rust[13] != case.row[22]);
+            for (c, (a, b)) in rust.iter().zip(python).enumerate() {
+                // Bits, except the sign of a zero (-0.0 == 0.0 adds the same to any sum).
+                assert!(
+                    a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0),
+                    "{name}: pair {k}, column {c}: dem-proc {a:?}, pair_law.py {b:?}"
+                );
+            }
+        }
+        assert!(
+            modes.iter().all(|&m| m > 0),
+            "{name}: modes taken: {modes:?}"
+        );
+        match rule {
+            ContactAfterBreak::BondingOverlap => assert_eq!(re_formed, 0),
+            ContactAfterBreak::Reformed => assert!(re_formed > 0, "no reference re-formed"),
         }
     }
-    assert!(modes.iter().all(|&m| m > 0), "modes taken: {modes:?}");
 }
