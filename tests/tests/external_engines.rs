@@ -178,6 +178,20 @@ fn python_peer_runs_one_way_and_two_way_and_leaves_the_forces_untouched() {
     );
 }
 
+/// Runs `command`; its standard output, or a panic with its output if it fails.
+fn succeeded(command: &mut Command) -> Vec<u8> {
+    let out = command
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {command:?}: {e}"));
+    assert!(
+        out.status.success(),
+        "{command:?} failed:\n{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
+}
+
 /// The interpreter of the Python peer's virtual environment (set up by `python_peer`).
 fn python_interpreter() -> PathBuf {
     python_peer();
@@ -189,15 +203,8 @@ fn python_peer_relaxation_rules_equal_dem_procs() {
     // dem.py's own unit tests (examples/python_dem/test_dem.py): dem-proc's cascade case, where
     // the absolute criterion ends the relaxation after the first break and `follow_cascades`
     // follows it to the second.
-    let out = Command::new(python_interpreter())
-        .arg(repo().join("examples/python_dem/test_dem.py"))
-        .output()
-        .expect("run test_dem.py");
-    assert!(
-        out.status.success(),
-        "test_dem.py failed:\n{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
+    succeeded(
+        Command::new(python_interpreter()).arg(repo().join("examples/python_dem/test_dem.py")),
     );
 }
 
@@ -219,18 +226,13 @@ fn the_python_peers_dem_defaults_are_run_configs() {
     // key of run-config's DemConfig is in it with the same default, except dem-proc's own.
     let script = "import json, sys; sys.path.insert(0, sys.argv[1]); \
                   from drysim_peer import DEM_DEFAULTS; print(json.dumps(DEM_DEFAULTS))";
-    let out = Command::new(python_interpreter())
-        .args(["-c", script])
-        .arg(repo().join("examples/python_dem"))
-        .output()
-        .expect("run python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = succeeded(
+        Command::new(python_interpreter())
+            .args(["-c", script])
+            .arg(repo().join("examples/python_dem")),
     );
     let python: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_slice(&out.stdout).expect("DEM_DEFAULTS as JSON");
+        serde_json::from_slice(&out).expect("DEM_DEFAULTS as JSON");
     let rust = serde_json::to_value(run_config::DemConfig::default()).expect("DemConfig");
     let rust = rust.as_object().expect("DemConfig is a table");
     for (key, value) in rust {
@@ -731,15 +733,10 @@ fn the_lammps_bond_kernel_and_pair_law_py_equal_dem_procs_pair_law_bit_for_bit()
     let python = repo().join("target/lammps-venv/bin/python");
     let check = repo().join("adapters/lammps/check_kernel.py");
     // The C kernel against pair_law.py on many random pairs (all branches, or it fails).
-    let out = Command::new(&python)
-        .arg(&check)
-        .args(["random", "20000", "14"])
-        .output()
-        .expect("check_kernel.py");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    succeeded(
+        Command::new(&python)
+            .arg(&check)
+            .args(["random", "20000", "14"]),
     );
     // pair_law.py (and the kernel again) against dem-proc's law on pairs drawn here, under
     // both rules for a broken bond's contact.
@@ -760,17 +757,12 @@ fn the_lammps_bond_kernel_and_pair_law_py_equal_dem_procs_pair_law_bit_for_bit()
         (ContactAfterBreak::Reformed, "reformed"),
     ] {
         let output = dir.path().join(format!("out-{name}.csv"));
-        let out = Command::new(&python)
-            .arg(&check)
-            .arg("pairs")
-            .args([&input, &output])
-            .args([format!("{friction_tan:?}"), format!("{dt:?}"), name.into()])
-            .output()
-            .expect("check_kernel.py");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
+        succeeded(
+            Command::new(&python)
+                .arg(&check)
+                .arg("pairs")
+                .args([&input, &output])
+                .args([format!("{friction_tan:?}"), format!("{dt:?}"), name.into()]),
         );
         let rows: Vec<Vec<f64>> = read(&output)
             .lines()
