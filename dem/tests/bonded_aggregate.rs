@@ -665,14 +665,31 @@ fn an_aggregate_restored_from_its_serialised_state_continues_bit_for_bit() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/mono37.toml");
     let run = run_config::RunConfig::read(&path).unwrap();
     let g = dem::generate(&run.packing, &run.dem, run.run.seed).unwrap();
-    for (relaxation, copy_at) in [
-        (Relaxation::Explicit, vec![3]),
-        (Relaxation::Implicit, (1..11).collect()),
+    // Both contact rules after a break: with `reformed` the broken pairs' references move too.
+    let mut final_positions = Vec::new();
+    for (relaxation, copy_at, contact_after_break) in [
+        (
+            Relaxation::Explicit,
+            vec![3],
+            ContactAfterBreak::BondingOverlap,
+        ),
+        (Relaxation::Explicit, vec![3], ContactAfterBreak::Reformed),
+        (
+            Relaxation::Implicit,
+            (1..11).collect(),
+            ContactAfterBreak::BondingOverlap,
+        ),
+        (
+            Relaxation::Implicit,
+            (1..11).collect(),
+            ContactAfterBreak::Reformed,
+        ),
     ] {
         let cfg = DemConfig {
             max_iterations: 20_000,
             strength_scale: 1e-3,
             relaxation,
+            contact_after_break,
             ..DemConfig::default()
         };
         let mut agg = BondedAggregate::new(&g.packing, &cfg).unwrap();
@@ -737,7 +754,11 @@ fn an_aggregate_restored_from_its_serialised_state_continues_bit_for_bit() {
             let again = bincode::serde::encode_to_vec(copy, bincode::config::standard()).unwrap();
             assert_eq!(again, now, "the states serialise to the same bytes");
         }
+        final_positions.push(bits(&agg));
     }
+    // The rule acted on these runs: each relaxation ends elsewhere under the other rule.
+    assert_ne!(final_positions[0], final_positions[1], "explicit");
+    assert_ne!(final_positions[2], final_positions[3], "implicit");
 }
 
 #[test]
