@@ -94,7 +94,7 @@ fn parse_args() -> Result<Args> {
 fn main() -> Result<()> {
     let args = parse_args()?;
     println!(
-        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6}",
+        "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9} {:>10} {:>10} {:>10} {:>10} {:>10} {:>8} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>6} {:>6}",
         "n",
         "pores",
         "main",
@@ -115,7 +115,8 @@ fn main() -> Result<()> {
         "clust/st",
         "refresh",
         "dry_h",
-        "balls"
+        "balls",
+        "builds"
     );
     let cases = benchmarks::drying_cases(&args.sizes, &args.networks)?;
     for (n, net) in &cases {
@@ -166,7 +167,7 @@ fn main() -> Result<()> {
             let mean = |s: &[f64]| 1e6 * s.iter().sum::<f64>() / s.len().max(1) as f64;
             let stats = dryer.solver_stats();
             println!(
-                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9} {:>9} {:>6}",
+                "{:>10} {:>7} {:>7} {:>9} {:>7} {:>6} {:>9.3} {:>10.3} {:>10.3} {:>10.1} {:>10.1} {:>10.1} {:>8} {:>6} {:>9.3} {:>9.3} {:>9.1} {:>9.1} {:>9} {:>9} {:>6} {:>6}",
                 n,
                 pores,
                 main,
@@ -195,7 +196,8 @@ fn main() -> Result<()> {
                 } else {
                     format!("(S={:.2})", dryer.saturation())
                 },
-                stats.ball_solves
+                stats.ball_solves,
+                stats.hierarchy_builds
             );
         }
     }

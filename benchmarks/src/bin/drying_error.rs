@@ -128,9 +128,9 @@ fn main() -> Result<()> {
     let args = parse_args()?;
     let cases = benchmarks::drying_cases(&args.sizes, &args.networks)?;
     println!(
-        "{:>10} {:>7} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>8} {:>8} {:>8} {:>9} {:>8} {:>9} {:>8} {:>8} {:>6} {:>6}",
+        "{:>10} {:>7} {:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>8} {:>8} {:>8} {:>9} {:>8} {:>9} {:>8} {:>8} {:>6} {:>6} {:>6}",
         "network", "pores", "tol", "dtime%", "max|dS|", "rate%max", "rate%avg", "mlc max", "mlc avg",
-        "prof", "differ%", "mass", "cpu_s", "us/step", "x exact", "refresh", "relax/st", "upd/st", "dry_h", "cg_it", "balls"
+        "prof", "differ%", "mass", "cpu_s", "us/step", "x exact", "refresh", "relax/st", "upd/st", "dry_h", "cg_it", "balls", "builds"
     );
     for (name, net) in &cases {
         let pores = net.pores.len();
@@ -207,7 +207,7 @@ fn main() -> Result<()> {
             let steps = approx.records.len().max(1) as f64;
             let st = approx.stats;
             println!(
-                "{:>10} {:>7} {:>9.0e} {:>8.3} {:>8.4} {:>8.3} {:>8.3} {:>8.4} {:>7.4} {:>7.4} {:>7.2} {:>8.1e} {:>8.2} {:>8.1} {:>9.2} {:>8} {:>9.1} {:>8.2} {:>8.3} {:>6} {:>6}",
+                "{:>10} {:>7} {:>9.0e} {:>8.3} {:>8.4} {:>8.3} {:>8.3} {:>8.4} {:>7.4} {:>7.4} {:>7.2} {:>8.1e} {:>8.2} {:>8.1} {:>9.2} {:>8} {:>9.1} {:>8.2} {:>8.3} {:>6} {:>6} {:>6}",
                 name,
                 pores,
                 tol,
@@ -228,7 +228,8 @@ fn main() -> Result<()> {
                 st.rate_updates as f64 / steps,
                 ta / 3600.0,
                 st.refresh_iterations / st.refreshes.max(1),
-                st.ball_solves
+                st.ball_solves,
+                st.hierarchy_builds
             );
         }
     }

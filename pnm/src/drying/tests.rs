@@ -248,6 +248,13 @@ impl Setting {
         self
     }
 
+    /// The approximate mode builds a new multigrid hierarchy at (nearly) every refresh, as
+    /// before session 7 (production: reused until the gas region grew by `REUSE_SHARE`).
+    fn hierarchy_per_refresh(mut self) -> Self {
+        self.options.hierarchy_reuse = 0.0;
+        self
+    }
+
     fn dryer(&self, net: DryingNetwork) -> Dryer {
         Dryer::with_options(net, &self.cfg, self.options).unwrap()
     }

@@ -25,6 +25,8 @@
 //! Free of I/O and logging.
 
 mod approximate;
+#[cfg(test)]
+pub(crate) use approximate::REUSE_SHARE;
 mod bordered;
 mod direct;
 
@@ -84,6 +86,9 @@ pub struct SolverStats {
     pub refreshes: u64,
     /// Approximate mode: conjugate-gradient iterations of all refreshes.
     pub refresh_iterations: u64,
+    /// Approximate mode: multigrid hierarchies built for refreshes (the others reused the last
+    /// one).
+    pub hierarchy_builds: u64,
     /// Approximate mode: cluster rates handed to the dryer (a rate that moved by more than the
     /// tolerance, or a cluster whose menisci changed).
     pub rate_updates: u64,
@@ -108,6 +113,10 @@ pub(crate) struct SolverOptions {
     /// Approximate: the balls solved before a refresh (production: `Balls::PRODUCTION`; tests
     /// make them small).
     pub(crate) balls: approximate::Balls,
+    /// Approximate: a refresh reuses the last hierarchy while the gas rows added since it was
+    /// built are at most this share of its rows (production: `approximate::REUSE_SHARE`; 0
+    /// rebuilds it at nearly every refresh, as before session 7).
+    pub(crate) hierarchy_reuse: f64,
 }
 
 impl SolverOptions {
@@ -119,6 +128,7 @@ impl SolverOptions {
             dissection_min_rows: bordered::DISSECTION_MIN_ROWS,
             approximate: (cfg.mode == DryingMode::Approximate).then_some(cfg.tolerance),
             balls: approximate::Balls::PRODUCTION,
+            hierarchy_reuse: approximate::REUSE_SHARE,
         }
     }
 }
@@ -336,6 +346,7 @@ pub(crate) fn new_solver(
             net,
             tolerance,
             options.balls,
+            options.hierarchy_reuse,
         )));
     }
     let system = pattern.system.clone();

@@ -222,3 +222,53 @@ fn ball_solves_spare_refreshes_and_the_error_still_shrinks() {
     assert!(tight.1 < middle.1 && middle.1 < loose.1, "max |dS|");
     assert!(tight.0 < 1e-3 && tight.1 < 1e-2, "{tight:?}");
 }
+
+/// The refreshes reuse the multigrid hierarchy until the gas region grew by `REUSE_SHARE`: far
+/// fewer hierarchies than refreshes (each build multiplies the rows it was built on by more than
+/// 1 + share, so at most 2 + ln(rows) / ln(1 + share) builds), where building one per refresh
+/// gives as many as refreshes; and since the hierarchy only preconditions, the same drying to
+/// within the tolerance: the error against exact still shrinks with the tolerance, as small at
+/// the tight one, with balls too.
+#[test]
+fn refreshes_reuse_the_hierarchy_and_the_error_still_shrinks() {
+    let net = lattice(&LatticeSpec::cube(14, 14, 7, 5));
+    let exact = dry(&net, &DryingConfig::default());
+    let share = crate::drying::diffusion::REUSE_SHARE;
+    for balls in [false, true] {
+        let mut errs = Vec::new();
+        for tolerance in [0.2, 2e-2, 1e-4] {
+            let mut setting = Setting::new(approximate(tolerance));
+            if balls {
+                setting = setting.small_balls();
+            }
+            let (_, before) = dry_with(&net, &setting.clone().hierarchy_per_refresh());
+            let (records, reused) = dry_with(&net, &setting);
+            eprintln!(
+                "balls {balls} tol {tolerance}: per refresh {} builds / {} refreshes, reused {} / {}",
+                before.hierarchy_builds, before.refreshes, reused.hierarchy_builds, reused.refreshes
+            );
+            assert_eq!(before.hierarchy_builds, before.refreshes, "without reuse");
+            let bound = 2.0 + (reused.rows as f64).ln() / share.ln_1p();
+            assert!(
+                (reused.hierarchy_builds as f64) <= bound,
+                "tol {tolerance}: {} builds, bound {bound}",
+                reused.hierarchy_builds
+            );
+            if tolerance < 1e-3 {
+                assert!(
+                    reused.hierarchy_builds * 4 < reused.refreshes,
+                    "tol {tolerance}: {} builds for {} refreshes",
+                    reused.hierarchy_builds,
+                    reused.refreshes
+                );
+            }
+            errs.push(errors(&exact, &records));
+        }
+        eprintln!("dtime, max|dS| reusing the hierarchy, balls {balls}: {errs:?}");
+        let [loose, middle, tight] = [errs[0], errs[1], errs[2]];
+        assert!(loose.0 > 0.0 && loose.1 > 0.0, "{loose:?}");
+        assert!(tight.0 < middle.0 && middle.0 < loose.0, "drying time");
+        assert!(tight.1 < middle.1 && middle.1 < loose.1, "max |dS|");
+        assert!(tight.0 < 1e-3 && tight.1 < 1e-2, "{tight:?}");
+    }
+}

@@ -7,8 +7,8 @@
 //!
 //! - **Local correction around the change.** When pore k empties its row enters the system
 //!   with psi_k = 0; the only new residual is then at k, r_k = the flux its menisci carried
-//!   (F_k). The solve removes the residual on the gas pores within `hops` throats of k
-//!   (`local`: conjugate gradients on that neighbourhood, the field outside held fixed); what
+//!   (F_k). The solve removes the residual on the gas pores within `LOCAL_HOPS` (6) throats of
+//!   k (`local`: conjugate gradients on that neighbourhood, the field outside held fixed); what
 //!   crosses the neighbourhood's border is moved onto the pores beside it and kept in r, not
 //!   dropped: it counts in the refresh criterion below. (Most of F_k does cross: in the first
 //!   drying period the boundary layer limits the total rate, so an emptied pore's flux is
@@ -32,8 +32,10 @@
 //!   multigrid V-cycle (`refresh`, `multigrid`: 5-15 iterations where diagonal scaling took
 //!   150-200) solve A e = r on the whole gas region until sum |r| is a tenth of that trigger,
 //!   psi += e, r is recomputed from scratch and every rate is recomputed by a pass over the
-//!   throats. With tau = 0 the field is refreshed after every emptied pore: the exact result,
-//!   at the cost of a global solve per step.
+//!   throats. The multigrid hierarchy is kept between refreshes and rebuilt only once the gas
+//!   region has grown by `refresh::REUSE_SHARE` (a preconditioner: it changes the iterations,
+//!   not what the refresh must reach). With tau = 0 the field is refreshed after every emptied
+//!   pore: the exact result, at the cost of a global solve per step.
 //!
 //! Free of I/O and logging; deterministic (breadth-first neighbourhoods, sequential sums).
 
@@ -45,6 +47,7 @@ use super::{rates_by_throat_pass, DiffusionError, SolverStats, VapourNetwork, Va
 use crate::drying::clusters::{ClusterId, Clusters};
 use local::Neighbourhood;
 use refresh::GasSystem;
+pub(crate) use refresh::REUSE_SHARE;
 
 /// Relative residual (2-norm) at which a refresh stops in any case, of the residual it starts
 /// from (the exact limit, tolerance 0); what it leaves is kept in r either way.
@@ -56,31 +59,18 @@ const REFRESH_RELATIVE_RESIDUAL: f64 = 1e-13;
 /// solve).
 const REFRESH_TARGET: f64 = 0.1;
 
-/// Radius, in throats, of the neighbourhood solved around an emptied pore, on networks of up
-/// to `NEIGHBOURHOOD_ROWS` rows. Measured on Mono 1000 (tolerance 1e-3): the share of the
-/// emptied pore's flux that crosses the border is 0.70 at 1 throat, 0.56 at 3, 0.40 at 6, 0.20
-/// at 12, 0.07 at 24; 6 was the fastest on Mono 1000 and Mono 1600 (a wider one costs more
-/// per step than its fewer refreshes save), 12 on mono6400 and mono10000.
+/// Radius, in throats, of the neighbourhood solved around an emptied pore. Measured on Mono
+/// 1000 (tolerance 1e-3): the share of the emptied pore's flux that crosses the border is 0.70
+/// at 1 throat, 0.56 at 3, 0.40 at 6, 0.20 at 12, 0.07 at 24; 6 was the fastest on Mono 1000
+/// and Mono 1600 (a wider one costs more per step than its fewer refreshes save). On the large
+/// networks, where balls catch what crosses it, a neighbourhood growing with the network
+/// (cube root of the rows: 11 throats on mono10000) was 9 % slower than this fixed one
+/// (docs/performance.md, "Approximate drying", session 6).
 const LOCAL_HOPS: usize = 6;
 
-/// Pores of that neighbourhood at most on networks of up to `NEIGHBOURHOOD_ROWS` rows: the
-/// local work per step stays bounded (a 6-throat neighbourhood had 66-68 gas pores on average
-/// on Mono 1000 and 1600).
+/// Pores of that neighbourhood at most: the local work per step stays bounded (a 6-throat
+/// neighbourhood had 66-68 gas pores on average on Mono 1000 and 1600).
 const LOCAL_PORES: usize = 1000;
-
-/// Above this many rows the neighbourhood's radius and pore cap grow like the cube root of the
-/// rows (the network's width in throats): 6 throats and 1 000 pores up to Mono 1600 (14 527
-/// pores), 10 and ~1 600 on mono6400, 11 and ~1 850 on mono10000, 24 and ~4 000 at 1e6 rows.
-const NEIGHBOURHOOD_ROWS: f64 = 15_000.0;
-
-/// The radius in throats and the pore cap of the neighbourhood on a network of `rows` rows.
-fn neighbourhood_size(rows: usize) -> (usize, usize) {
-    let scale = (rows as f64 / NEIGHBOURHOOD_ROWS).cbrt().max(1.0);
-    (
-        (LOCAL_HOPS as f64 * scale).round() as usize,
-        (LOCAL_PORES as f64 * scale).round() as usize,
-    )
-}
 
 /// Each ball holds this many times the pores of the one before (`Balls`).
 const BALL_GROWTH: usize = 8;
@@ -120,9 +110,9 @@ impl Balls {
 pub(super) struct Approximate {
     tolerance: f64,
     balls: Balls,
-    /// Radius in throats and pore cap of the neighbourhood (`neighbourhood_size`).
-    hops: usize,
-    local_cap: usize,
+    /// A refresh reuses the last hierarchy while the rows added since are at most this share
+    /// of its rows (`REUSE_SHARE` in production).
+    hierarchy_reuse: f64,
     /// Non-ambient gas pore (an unknown of the system).
     gas: Vec<bool>,
     /// psi per pore: the field on gas pores, psi_inf on ambient ones, 0 on liquid ones (and on
@@ -145,6 +135,10 @@ pub(super) struct Approximate {
     /// The pores emptied since the last refresh: the residual lies around them, so the balls
     /// are grown from all of them.
     centres: Vec<u32>,
+    /// The system of the last refresh, whose hierarchy the next one reuses (`refresh`).
+    kept: Option<GasSystem>,
+    /// Pores turned gas since the last refresh, in that order (the rows its system lacks).
+    added: Vec<usize>,
     /// psi changes not yet folded into the cluster rates, per pore, and the pores that have one.
     psi_change: Vec<f64>,
     changed_pores: Vec<u32>,
@@ -167,7 +161,12 @@ pub(super) struct Approximate {
 
 impl Approximate {
     /// Every pore liquid; `tolerance` = tau in [0, 1).
-    pub(super) fn new(net: &VapourNetwork, tolerance: f64, balls: Balls) -> Self {
+    pub(super) fn new(
+        net: &VapourNetwork,
+        tolerance: f64,
+        balls: Balls,
+        hierarchy_reuse: f64,
+    ) -> Self {
         let n = net.ambient.len();
         let mut diagonal = vec![0.0; n];
         for (t, &[a, b]) in net.throats.iter().enumerate() {
@@ -175,12 +174,10 @@ impl Approximate {
             diagonal[b as usize] += net.conductance[t];
         }
         let rows = net.ambient.iter().filter(|&&a| !a).count();
-        let (hops, local_cap) = neighbourhood_size(rows);
         Self {
             tolerance,
             balls,
-            hops,
-            local_cap,
+            hierarchy_reuse,
             gas: vec![false; n],
             psi: net
                 .ambient
@@ -195,6 +192,8 @@ impl Approximate {
             scratch: vec![u32::MAX; n],
             emptied: None,
             centres: Vec::new(),
+            kept: None,
+            added: Vec::new(),
             psi_change: vec![0.0; n],
             changed_pores: Vec::new(),
             field_rate: Vec::new(),
@@ -243,7 +242,7 @@ impl Approximate {
     }
 
     /// Solves the residual away on the neighbourhood of `pore` (module docs): the gas pores
-    /// within `hops` throats of it (at most `local_cap`), the field outside held fixed;
+    /// within `LOCAL_HOPS` throats of it (at most `LOCAL_PORES`), the field outside held fixed;
     /// what crosses the neighbourhood's border stays in r.
     fn solve_locally(&mut self, net: &VapourNetwork, pore: usize) {
         let ball = &mut self.local.pores;
@@ -251,12 +250,12 @@ impl Approximate {
         ball.push(pore as u32);
         self.local.index[pore] = Some(0);
         let mut layer = 0..1;
-        for _ in 0..self.hops {
+        for _ in 0..LOCAL_HOPS {
             for i in layer.clone() {
                 let p = ball[i] as usize;
                 for &(_, q) in net.adjacency.neighbours(p) {
                     let q = q as usize;
-                    if self.gas[q] && self.local.index[q].is_none() && ball.len() < self.local_cap {
+                    if self.gas[q] && self.local.index[q].is_none() && ball.len() < LOCAL_PORES {
                         self.local.index[q] = Some(ball.len() as u32);
                         ball.push(q as u32);
                     }
@@ -369,14 +368,29 @@ impl Approximate {
     }
 
     /// Solves A e = r on the whole gas region, psi += e, and recomputes r and its mass from
-    /// scratch (module docs).
+    /// scratch (module docs). The last refresh's hierarchy is reused while the rows added since
+    /// it was built are at most `hierarchy_reuse` of its rows.
     fn refresh(&mut self, net: &VapourNetwork) {
-        let iterations = GasSystem::new(net, &self.gas, &self.diagonal).correct(
+        let mut system = match self.kept.take() {
+            Some(kept)
+                if (kept.rows() + self.added.len() - kept.hierarchy_rows()) as f64
+                    <= self.hierarchy_reuse * kept.hierarchy_rows() as f64 =>
+            {
+                kept.extended(net, &self.added, &mut self.scratch, &self.diagonal)
+            }
+            _ => {
+                self.stats.hierarchy_builds += 1;
+                GasSystem::new(net, &self.gas, &self.diagonal)
+            }
+        };
+        self.added.clear();
+        let iterations = system.correct(
             &self.residual,
             &mut self.psi,
             REFRESH_RELATIVE_RESIDUAL,
             REFRESH_TARGET * self.tolerance * self.used_total,
         );
+        self.kept = Some(system);
         self.stats.refreshes += 1;
         self.centres.clear();
         self.stats.refresh_iterations += iterations as u64;
@@ -419,6 +433,7 @@ impl VapourSolver for Approximate {
         self.gas[pore] = true;
         self.gas_count += 1;
         self.psi[pore] = 0.0;
+        self.added.push(pore);
         // r_k = b_k - A_k psi with psi_k = 0: the flux the pore's menisci carried.
         let r = self.meniscus_flux(net, pore);
         self.set_residual(pore, r);
