@@ -32,16 +32,16 @@ pub enum Relaxation {
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum ContactAfterBreak {
-    /// Default. A broken bond's contact keeps the overlap at bonding as its zero-force point
-    /// for good: after a tensile break the pair pushes back only once it is as close again as
-    /// when it was bonded.
-    #[default]
+    /// A broken bond's contact keeps the overlap at bonding as its zero-force point for good:
+    /// after a tensile break the pair pushes back only once it is as close again as when it
+    /// was bonded (the default until the damage study of docs/results.md 2.4).
     BondingOverlap,
-    /// As Yade's JCFpm with its default `neverErase = false`: a pair without bond that opens
-    /// below its zero-force overlap has it re-formed at the overlap of that moment, never below
-    /// touching (reference = max(overlap, 0)); a tensile break thus leaves a contact that
-    /// pushes back as soon as the pair closes again from the overlap of the break. Pairs never
-    /// bonded have zero there already and are unchanged.
+    /// Default. As Yade's JCFpm (the thesis' DEM) with its default `neverErase = false`: a
+    /// pair without bond that opens below its zero-force overlap has it re-formed at the
+    /// overlap of that moment, never below touching (reference = max(overlap, 0)); a tensile
+    /// break thus leaves a contact that pushes back as soon as the pair closes again from the
+    /// overlap of the break. Pairs never bonded have zero there already and are unchanged.
+    #[default]
     Reformed,
 }
 
@@ -74,10 +74,12 @@ pub struct DemConfig {
     /// unbalanced force below tol times the mean interaction force of the last equilibrium,
     /// there for loads that vanish); with `true` it is refused once a bond broke in the
     /// relaxation, so that the load the break sheds is followed until the aggregate carries
-    /// it (a cascade is not cut off). Default false (docs/dem.md, "Convergence").
+    /// it (a cascade is not cut off). Default true: with it and the re-formed contact the
+    /// damage at the calibration strengths moves by less than 5 points when the tolerance,
+    /// the check interval or the coupling interval is halved (docs/results.md 2.4).
     pub follow_cascades: bool,
     /// Zero-force overlap of a broken bond's contact once the pair opens (`"bonding-overlap"`
-    /// or `"reformed"`, [`ContactAfterBreak`]). Default `"bonding-overlap"`.
+    /// or `"reformed"`, [`ContactAfterBreak`]). Default `"reformed"` (JCFpm's).
     pub contact_after_break: ContactAfterBreak,
     /// Pairs with centre distance <= factor * (R1 + R2) are bonded (-). Default 1.0 (touching).
     pub bond_detection_factor: f64,
@@ -139,8 +141,8 @@ impl Default for DemConfig {
             unbalanced_force_tolerance: 0.01,
             max_iterations: 200_000,
             check_interval: 10,
-            follow_cascades: false,
-            contact_after_break: ContactAfterBreak::BondingOverlap,
+            follow_cascades: true,
+            contact_after_break: ContactAfterBreak::default(),
             bond_detection_factor: 1.0,
             strength_scale: 1.0,
             force_scale: 1.0,

@@ -119,7 +119,7 @@ pub struct Simulation {
     /// Contact constants.
     pub material: Material,
     /// Zero-force overlap of a pair without bond once it opens (`dem.contact_after_break`;
-    /// [`crate::contact::PairState::follow_opening`]). [`Simulation::new`]: the bonding overlap.
+    /// [`crate::contact::PairState::follow_opening`]). [`Simulation::new`]: the default, re-formed.
     pub contact_after_break: ContactAfterBreak,
     /// How masses and the time step follow from the radii.
     pub inertia: Inertia,
@@ -230,7 +230,7 @@ impl Simulation {
             walls,
             pairs: Vec::new(),
             material,
-            contact_after_break: ContactAfterBreak::BondingOverlap,
+            contact_after_break: ContactAfterBreak::default(),
             inertia,
             damping,
             dt,
