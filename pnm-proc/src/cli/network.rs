@@ -130,8 +130,10 @@ fn stages(args: &NetworkArgs, meter: &mut StageMeter) -> Result<(), Error> {
     let timings = &written.timings;
     tracing::info!(
         triangulate_s = timings.triangulate,
+        plan_s = timings.plan,
         pores_s = timings.pores,
         throats_s = timings.throats,
+        statistics_s = timings.statistics,
         "built and wrote {} pores, {} throats",
         written.pores,
         written.throats

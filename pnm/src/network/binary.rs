@@ -101,20 +101,21 @@ pub(crate) trait Item {
     /// Bytes the encoding of one item takes at most.
     const MAX_BYTES: usize;
     /// Appends the encoding to `out`.
-    fn encode(&self, out: &mut Put);
+    fn encode(&self, out: &mut Put<'_>);
 }
 
 /// Bytes of [`Put`]'s buffer: the largest [`Item::MAX_BYTES`].
 const ITEM_BUFFER: usize = 136;
 
-/// Writes the standard configuration's primitives into one item's buffer (a local array and
-/// cursor, appended to the output once per item: cheaper than a vector push per field).
-pub(crate) struct Put {
-    buf: [u8; ITEM_BUFFER],
+/// Writes the standard configuration's primitives into one item's window of the output (a
+/// fixed-size window and a cursor: cheaper than a vector push per field, and than a stack
+/// buffer copied out per item, whose small copies took ~0.5 s of CPU at 1e6 spheres).
+pub(crate) struct Put<'a> {
+    buf: &'a mut [u8; ITEM_BUFFER],
     at: usize,
 }
 
-impl Put {
+impl Put<'_> {
     #[inline(always)]
     fn byte(&mut self, b: u8) {
         self.buf[self.at] = b;
@@ -155,7 +156,7 @@ impl Item for Pore {
     // 5 f64, 3 single bytes (walls, region, ambient), 8 varints of at most 5 bytes.
     const MAX_BYTES: usize = 5 * 8 + 3 + 8 * 5;
     #[inline]
-    fn encode(&self, p: &mut Put) {
+    fn encode(&self, p: &mut Put<'_>) {
         p.f64s(&self.position);
         p.f64(self.cell_volume);
         p.f64(self.void_volume);
@@ -179,7 +180,7 @@ impl Item for Throat {
     // 13 f64, walls, 5 varints of at most 5 bytes.
     const MAX_BYTES: usize = 13 * 8 + 1 + 5 * 5;
     #[inline]
-    fn encode(&self, p: &mut Put) {
+    fn encode(&self, p: &mut Put<'_>) {
         p.u32(self.pores[0]);
         p.u32(self.pores[1]);
         p.byte(self.walls);
@@ -200,16 +201,19 @@ impl Item for Throat {
 /// them (its length is written by [`PartWriter::length`]).
 pub(crate) fn encode_items<T: Item>(items: &[T], out: &mut Vec<u8>) {
     const { assert!(T::MAX_BYTES <= ITEM_BUFFER) };
-    out.reserve(items.len() * T::MAX_BYTES);
-    let mut put = Put {
-        buf: [0; ITEM_BUFFER],
-        at: 0,
-    };
+    let start = out.len();
+    // Room for every item at its longest, and for the whole window of the last one.
+    out.resize(start + items.len() * T::MAX_BYTES + ITEM_BUFFER, 0);
+    let mut end = start;
     for item in items {
-        put.at = 0;
+        let Some((buf, _)) = out[end..].split_first_chunk_mut::<ITEM_BUFFER>() else {
+            unreachable!("the room resized above holds every window");
+        };
+        let mut put = Put { buf, at: 0 };
         item.encode(&mut put);
-        out.extend_from_slice(&put.buf[..put.at]);
+        end += put.at;
     }
+    out.truncate(end);
 }
 
 /// The fields of [`PoreNetwork`] after `pores` and `throats`, in its order (bincode encodes a

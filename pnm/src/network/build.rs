@@ -30,6 +30,11 @@ pub struct StageTimings {
     /// Throats: facet geometry, cross-sections, lengths and entry radii (one pass over the
     /// facets: the MS-P solve reuses the facet's edges and angles).
     pub throats: f64,
+    /// The plan (which cells are pores, which facets throats; memory access only), part of
+    /// `throats`.
+    pub plan: f64,
+    /// The file's tail and the statistics' summaries after the throats (streamed build only).
+    pub statistics: f64,
     /// Everything.
     pub total: f64,
 }
@@ -216,7 +221,19 @@ impl<'a> Ctx<'a> {
         }
     }
 
+    /// The network's ids of points `ids` of the triangulation input: a plain loop, as
+    /// `[T; N]::map` was not inlined here (~0.3 s of CPU at 1e6 spheres).
+    #[inline]
+    fn network_ids<const N: usize>(&self, ids: [u32; N]) -> [VertexId; N] {
+        let mut out = [VertexId::sphere(0); N];
+        for (v, &id) in out.iter_mut().zip(&ids) {
+            *v = self.network_id(id);
+        }
+        out
+    }
+
     /// The network's id of point `id` of the triangulation input (spheres, then the walls).
+    #[inline]
     fn network_id(&self, id: u32) -> VertexId {
         let id = match self.input_ids {
             Some(input) if id < self.n_spheres => input[id as usize],
@@ -262,7 +279,7 @@ impl<'a> Ctx<'a> {
                 walls,
                 region,
                 ambient,
-                vertices: ids.map(|id| self.network_id(id)),
+                vertices: self.network_ids(ids),
                 throats: [None; 4],
             },
             degenerate,
@@ -374,7 +391,7 @@ impl<'a> Ctx<'a> {
                 void_area: geom.void_area,
                 length,
                 normal: normal.into(),
-                spheres: facet_ids.map(|id| self.network_id(id)),
+                spheres: self.network_ids(facet_ids),
                 cross_sections: geom.cross_sections,
                 contact_lines: geom.contact_lines,
             },
@@ -463,93 +480,33 @@ pub(crate) struct Plan {
 impl Plan {
     /// The plan of the cells of a triangulation of `n_spheres` spheres followed by the six
     /// walls: memory access only, with the neighbours' loads gathered per block so their cache
-    /// misses overlap.
-    pub(crate) fn new<C: CellLike>(cells: &[C], n_spheres: u32) -> Self {
-        let n_pores = cells
-            .iter()
-            .filter(|c| is_pore_cell(c.vertex_ids(), n_spheres))
-            .count();
+    /// misses overlap. After the pore of each cell, the pores' vertex ids and sphere ranks and
+    /// the throats and slots are two independent sequential passes, run side by side when
+    /// `threads > 1` (the same result: each pass is the same loop either way).
+    pub(crate) fn new<C: CellLike + Sync>(cells: &[C], n_spheres: u32, threads: usize) -> Self {
         let mut pore_of = vec![NO_PORE; cells.len()];
-        let mut vertices = Vec::with_capacity(n_pores);
-        // Sphere ranks in order of first use (`NO_PORE`: not met yet).
-        let mut rank = vec![NO_PORE; n_spheres as usize];
-        let mut spheres = Vec::with_capacity(n_spheres as usize);
+        let mut n_pores = 0u32;
         for (c, cell) in cells.iter().enumerate() {
-            let mut ids = cell.vertex_ids();
-            if is_pore_cell(ids, n_spheres) {
-                pore_of[c] = vertices.len() as u32;
-                for id in &mut ids {
-                    if *id < n_spheres {
-                        let r = &mut rank[*id as usize];
-                        if *r == NO_PORE {
-                            *r = spheres.len() as u32;
-                            spheres.push(*id);
-                        }
-                        *id = *r;
-                    }
-                }
-                vertices.push(ids);
+            if is_pore_cell(cell.vertex_ids(), n_spheres) {
+                pore_of[c] = n_pores;
+                n_pores += 1;
             }
         }
-        drop(rank);
-        let mut slots = vec![[None; 4]; n_pores];
-        // Each throat fills two of the 4 slots per pore: at most 2 per pore.
-        let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * n_pores);
-        let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
-        for (b, block) in cells.chunks(BLOCK).enumerate() {
-            let first = b * BLOCK;
-            // Gather the neighbours' pores (independent loads: the misses overlap).
-            let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
-            for (k, cell) in block.iter().enumerate() {
-                for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
-                    if let Some(n) = n {
-                        neighbour_pore[k][j] = pore_of[n.index()];
-                    }
+        let pore_of = &pore_of;
+        let ranks = || ranked_vertices(cells, pore_of, n_spheres, n_pores as usize);
+        let throats = || planned_throats(cells, pore_of, n_spheres, n_pores as usize);
+        let ((vertices, spheres), (slots, throats)) = if threads > 1 {
+            std::thread::scope(|scope| {
+                let ranked = scope.spawn(ranks);
+                let planned = throats();
+                match ranked.join() {
+                    Ok(ranked) => (ranked, planned),
+                    Err(panic) => std::panic::resume_unwind(panic),
                 }
-            }
-            // The throats this block owns (seen from their lower pore), in cell order.
-            owned.clear();
-            for (k, cell) in block.iter().enumerate() {
-                let c = first + k;
-                let pa = pore_of[c];
-                if pa == NO_PORE {
-                    continue;
-                }
-                let ids = cell.vertex_ids();
-                let neighbours = cell.neighbour_ids();
-                for j in 0..4 {
-                    let pb = neighbour_pore[k][j];
-                    let Some(n) = neighbours[j] else {
-                        continue;
-                    };
-                    if pb == NO_PORE || pb <= pa {
-                        continue;
-                    }
-                    let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
-                    if !is_throat_facet(facet_ids, n_spheres) {
-                        continue;
-                    }
-                    let id = throats.len() as u32;
-                    slots[pa as usize][j] = ThroatId::new(id);
-                    owned.push((n, c as u32, id));
-                    throats.push(PlannedThroat {
-                        pores: (pa, pb),
-                        facet: j as u8,
-                    });
-                }
-            }
-            // The other pore's side: which of the neighbour's facets faces this cell.
-            let mut back = [[None; 4]; 4 * BLOCK];
-            for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
-                *slot = cells[n.index()].neighbour_ids();
-            }
-            for (nb, &(n, c, id)) in back.iter().zip(&owned) {
-                if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
-                    let pb = pore_of[n.index()];
-                    slots[pb as usize][k] = ThroatId::new(id);
-                }
-            }
-        }
+            })
+        } else {
+            (ranks(), throats())
+        };
         Plan {
             vertices,
             spheres,
@@ -567,6 +524,108 @@ impl Plan {
     pub(crate) fn throats(&self) -> usize {
         self.throats.len()
     }
+}
+
+/// The vertex ids of each pore's cell (`pore_of`: the pore of each cell, `n_pores` of them),
+/// spheres by their rank, and the triangulation input index of each rank: spheres ranked in
+/// the order the pores meet them first.
+fn ranked_vertices<C: CellLike>(
+    cells: &[C],
+    pore_of: &[u32],
+    n_spheres: u32,
+    n_pores: usize,
+) -> (Vec<[u32; 4]>, Vec<u32>) {
+    let mut vertices = Vec::with_capacity(n_pores);
+    // Sphere ranks in order of first use (`NO_PORE`: not met yet).
+    let mut rank = vec![NO_PORE; n_spheres as usize];
+    let mut spheres = Vec::with_capacity(n_spheres as usize);
+    for (cell, &pore) in cells.iter().zip(pore_of) {
+        if pore == NO_PORE {
+            continue;
+        }
+        let mut ids = cell.vertex_ids();
+        for id in &mut ids {
+            if *id < n_spheres {
+                let r = &mut rank[*id as usize];
+                if *r == NO_PORE {
+                    *r = spheres.len() as u32;
+                    spheres.push(*id);
+                }
+                *id = *r;
+            }
+        }
+        vertices.push(ids);
+    }
+    (vertices, spheres)
+}
+
+/// Each pore's throat slots and the throats in id order (ids as in a single loop over the
+/// cells, each throat seen from its lower pore; `pore_of` as in [`ranked_vertices`]).
+fn planned_throats<C: CellLike>(
+    cells: &[C],
+    pore_of: &[u32],
+    n_spheres: u32,
+    n_pores: usize,
+) -> (Vec<[Option<ThroatId>; 4]>, Vec<PlannedThroat>) {
+    let mut slots = vec![[None; 4]; n_pores];
+    // Each throat fills two of the 4 slots per pore: at most 2 per pore.
+    let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * n_pores);
+    let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
+    for (b, block) in cells.chunks(BLOCK).enumerate() {
+        let first = b * BLOCK;
+        // Gather the neighbours' pores (independent loads: the misses overlap).
+        let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
+        for (k, cell) in block.iter().enumerate() {
+            for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
+                if let Some(n) = n {
+                    neighbour_pore[k][j] = pore_of[n.index()];
+                }
+            }
+        }
+        // The throats this block owns (seen from their lower pore), in cell order.
+        owned.clear();
+        for (k, cell) in block.iter().enumerate() {
+            let c = first + k;
+            let pa = pore_of[c];
+            if pa == NO_PORE {
+                continue;
+            }
+            let ids = cell.vertex_ids();
+            let neighbours = cell.neighbour_ids();
+            for j in 0..4 {
+                let pb = neighbour_pore[k][j];
+                let Some(n) = neighbours[j] else {
+                    continue;
+                };
+                if pb == NO_PORE || pb <= pa {
+                    continue;
+                }
+                let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
+                if !is_throat_facet(facet_ids, n_spheres) {
+                    continue;
+                }
+                let id = throats.len() as u32;
+                slots[pa as usize][j] = ThroatId::new(id);
+                owned.push((n, c as u32, id));
+                throats.push(PlannedThroat {
+                    pores: (pa, pb),
+                    facet: j as u8,
+                });
+            }
+        }
+        // The other pore's side: which of the neighbour's facets faces this cell.
+        let mut back = [[None; 4]; 4 * BLOCK];
+        for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
+            *slot = cells[n.index()].neighbour_ids();
+        }
+        for (nb, &(n, c, id)) in back.iter().zip(&owned) {
+            if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
+                let pb = pore_of[n.index()];
+                slots[pb as usize][k] = ThroatId::new(id);
+            }
+        }
+    }
+    (slots, throats)
 }
 
 /// A run of consecutive pores or throats, with their bytes in the network file when the sink
@@ -667,13 +726,23 @@ pub(crate) fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T +
     })
 }
 
-/// Runs `work` over `0..n` in rounds of `threads` contiguous ranges of at most `chunk` items
-/// (one thread each), each filling a [`Chunk`], and hands the chunks with `work`'s other
-/// results to `consume` in range order: the order, and so the result, does not depend on the
-/// thread count or the chunk size. A round's chunks are consumed on the calling thread while
-/// the next round is computed (so the sink's writing overlaps the work), then go back to the
-/// round after next: the passes allocate their chunks once, not every round (fresh pages cost
-/// a page fault each).
+/// Items per piece of the passes' work queue (`in_rounds`): a few milliseconds of work, so that
+/// a thread that finishes early takes the next piece instead of waiting at a barrier.
+const PIECE: usize = 1 << 12;
+
+/// Runs `work` over `0..n` in contiguous pieces of at most `chunk.min(PIECE)` items, each
+/// filling a [`Chunk`], on `threads` scoped workers (on the calling thread alone when
+/// `threads` is 1), and hands the chunks with `work`'s other results to `consume`, on the
+/// calling thread, in piece order: the order, and so the result, does not depend on the
+/// thread count or the piece size. The workers take the next piece from a shared queue as
+/// they become free (no barrier per round: a round waited for its slowest thread, and on a
+/// shared machine one thread is often slowed), and the calling thread consumes finished
+/// pieces as they come (it sleeps in between and while the file write blocks, so the workers
+/// keep the cores busy). At most
+/// `2 threads chunk` items are computed and not yet consumed (the memory of two rounds of the
+/// earlier round-by-round passes); a consumed chunk goes back to the queue for reuse (fresh
+/// pages cost a page fault each). An error from `work` or `consume` stops the queue and is
+/// returned, the first in piece order; a panic of any thread is resumed on the caller.
 fn in_rounds<T: Send, E: Send>(
     n: usize,
     (threads, chunk): (usize, usize),
@@ -681,57 +750,160 @@ fn in_rounds<T: Send, E: Send>(
     mut consume: impl FnMut(&Chunk<T>, E) -> Result<(), NetworkError>,
 ) -> Result<(), NetworkError> {
     let threads = threads.max(1);
-    let step = chunk.max(1) * threads;
-    let mut spare: Vec<Chunk<T>> = Vec::new();
-    // The round computed last, not yet consumed.
-    let mut pending: Vec<(Chunk<T>, Result<E, NetworkError>)> = Vec::new();
-    let mut start = 0;
-    while start < n || !pending.is_empty() {
-        let end = (start + step).min(n);
-        let jobs: Vec<_> = split_ranges(end - start, threads)
-            .into_iter()
-            .filter(|r| !r.is_empty())
-            .map(|r| {
-                (
-                    (start + r.start)..(start + r.end),
-                    spare.pop().unwrap_or_default(),
-                )
-            })
-            .collect();
-        start = end;
-        let work = &work;
-        let (done, consumed) = std::thread::scope(|scope| {
-            let handles: Vec<_> = jobs
-                .into_iter()
-                .map(|(range, mut part)| {
-                    scope.spawn(move || {
-                        part.items.clear();
-                        part.encoded.clear();
-                        let extra = work(range, &mut part);
-                        (part, extra)
-                    })
-                })
-                .collect();
-            let mut consumed = Ok(());
-            for (part, extra) in pending.drain(..) {
-                if consumed.is_ok() {
-                    consumed = extra.and_then(|extra| consume(&part, extra));
-                }
-                spare.push(part);
-            }
-            let done: Vec<_> = handles
-                .into_iter()
-                .map(|h| match h.join() {
-                    Ok(v) => v,
-                    Err(panic) => std::panic::resume_unwind(panic),
-                })
-                .collect();
-            (done, consumed)
-        });
-        consumed?;
-        pending = done;
+    let chunk = chunk.max(1);
+    let piece = chunk.min(PIECE);
+    let pieces = n.div_ceil(piece);
+    let range = |k: usize| (k * piece)..((k + 1) * piece).min(n);
+    let run = |k: usize, part: &mut Chunk<T>| {
+        part.items.clear();
+        part.encoded.clear();
+        work(range(k), part)
+    };
+    if threads == 1 || pieces <= 1 {
+        let mut part = Chunk::default();
+        for k in 0..pieces {
+            let extra = run(k, &mut part)?;
+            consume(&part, extra)?;
+        }
+        return Ok(());
     }
-    Ok(())
+    let window = (2 * threads * chunk / piece).max(threads + 1);
+    let queue = Queue {
+        state: std::sync::Mutex::new(QueueState {
+            next: 0,
+            consumed: 0,
+            done: (0..window).map(|_| None).collect(),
+            spare: Vec::new(),
+            stop: false,
+            panic: None,
+        }),
+        changed: std::sync::Condvar::new(),
+    };
+    let claim = |st: &mut QueueState<T, E>| -> Option<(usize, Chunk<T>)> {
+        (!st.stop && st.next < pieces && st.next < st.consumed + window).then(|| {
+            st.next += 1;
+            (st.next - 1, st.spare.pop().unwrap_or_default())
+        })
+    };
+    // Computes piece `k` outside the lock and files it (or the panic) for the consumer.
+    let compute = |k: usize, mut part: Chunk<T>| {
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(k, &mut part)));
+        let mut st = queue.lock();
+        match result {
+            Ok(extra) => st.done[k % window] = Some((part, extra)),
+            Err(panic) => {
+                st.stop = true;
+                st.panic.get_or_insert(panic);
+            }
+        }
+        drop(st);
+        queue.changed.notify_all();
+    };
+    let outcome = std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                let mut st = queue.lock();
+                while !st.stop && st.next < pieces {
+                    match claim(&mut st) {
+                        Some((k, part)) => {
+                            drop(st);
+                            compute(k, part);
+                            st = queue.lock();
+                        }
+                        None => st = queue.wait(st),
+                    }
+                }
+            });
+        }
+        // Stops the workers if the consumer unwinds (they would wait for it forever).
+        let _stop = StopOnDrop(&queue);
+        let mut st = queue.lock();
+        let mut outcome = Ok(());
+        while st.consumed < pieces && st.panic.is_none() {
+            let slot = st.consumed % window;
+            if let Some((part, extra)) = st.done[slot].take() {
+                drop(st);
+                let result = extra.and_then(|extra| consume(&part, extra));
+                st = queue.lock();
+                st.spare.push(part);
+                st.consumed += 1;
+                if result.is_err() {
+                    st.stop = true;
+                    outcome = result;
+                }
+                queue.changed.notify_all();
+                if outcome.is_err() {
+                    break;
+                }
+            } else {
+                st = queue.wait(st);
+            }
+        }
+        st.stop = true;
+        let panic = st.panic.take();
+        drop(st);
+        queue.changed.notify_all();
+        (outcome, panic)
+    });
+    match outcome {
+        (_, Some(panic)) => std::panic::resume_unwind(panic),
+        (outcome, None) => outcome,
+    }
+}
+
+/// The work queue of [`in_rounds`]: its state behind a lock, and the condition its threads
+/// wait on (a piece done, consumed, or the queue stopped).
+struct Queue<T, E> {
+    state: std::sync::Mutex<QueueState<T, E>>,
+    changed: std::sync::Condvar,
+}
+
+/// A computed piece: its chunk and the rest of `work`'s result.
+type Computed<T, E> = (Chunk<T>, Result<E, NetworkError>);
+
+/// What [`Queue`] guards.
+struct QueueState<T, E> {
+    /// Next piece to compute.
+    next: usize,
+    /// Pieces consumed (all before `consumed`, in order).
+    consumed: usize,
+    /// Computed pieces not yet consumed, piece `k` at `k % window`.
+    done: Vec<Option<Computed<T, E>>>,
+    /// Consumed chunks, for reuse.
+    spare: Vec<Chunk<T>>,
+    /// No further pieces are to be claimed (an error, a panic, or the end).
+    stop: bool,
+    /// The first panic of a thread's work.
+    panic: Option<Box<dyn std::any::Any + Send>>,
+}
+
+impl<T, E> Queue<T, E> {
+    /// The state (a panic while it was held is already filed: the state stays usable).
+    fn lock(&self) -> std::sync::MutexGuard<'_, QueueState<T, E>> {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Waits for a change of the state.
+    fn wait<'a>(
+        &self,
+        st: std::sync::MutexGuard<'a, QueueState<T, E>>,
+    ) -> std::sync::MutexGuard<'a, QueueState<T, E>> {
+        self.changed
+            .wait(st)
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+/// Stops a [`Queue`] when dropped.
+struct StopOnDrop<'a, T, E>(&'a Queue<T, E>);
+
+impl<T, E> Drop for StopOnDrop<'_, T, E> {
+    fn drop(&mut self) {
+        self.0.lock().stop = true;
+        self.0.changed.notify_all();
+    }
 }
 
 /// [`assemble`] on up to `threads` threads. The pores and the throats are computed per
@@ -751,8 +923,9 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     threads: usize,
 ) -> Result<PoreNetwork, NetworkError> {
     let t = Instant::now();
-    let plan = Plan::new(cells, lay.spheres.len() as u32);
-    timings.throats = t.elapsed().as_secs_f64();
+    let plan = Plan::new(cells, lay.spheres.len() as u32, threads);
+    timings.plan = t.elapsed().as_secs_f64();
+    timings.throats = timings.plan;
     let mut sink = Collect::default();
     let tally = emit(lay, plan, cfg, timings, (threads, CHUNK), &mut sink)?;
     Ok(finish(
@@ -1016,5 +1189,106 @@ pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSou
             let r = inscribed_radius_two_walls(a.1, [dist(a.0, walls[0]), dist(a.0, walls[1])]);
             (r, EntryRadiusSource::Inscribed)
         }
+    }
+}
+
+#[cfg(test)]
+mod queue_tests {
+    use super::*;
+
+    /// Squares of `range` into the chunk; `Err` for the piece holding `fail`.
+    fn squares(
+        range: std::ops::Range<usize>,
+        part: &mut Chunk<u64>,
+        fail: Option<usize>,
+    ) -> Result<usize, NetworkError> {
+        if fail.is_some_and(|f| range.contains(&f)) {
+            return Err(NetworkError::Empty);
+        }
+        part.items.extend(range.clone().map(|i| (i * i) as u64));
+        Ok(range.start)
+    }
+
+    /// Every item reaches `consume` once, in id order, with its piece's other result, for any
+    /// thread count and piece size (pieces that do not divide `n`, more threads than pieces,
+    /// no items at all).
+    #[test]
+    fn queue_consumes_every_piece_in_order() {
+        for n in [0, 1, 5, 1000, 20_001] {
+            for (threads, chunk) in [(1, 7), (2, 1), (2, 7), (2, 1 << 16), (3, 13), (8, 5)] {
+                let mut seen = Vec::new();
+                in_rounds(
+                    n,
+                    (threads, chunk),
+                    |range, part| squares(range, part, None),
+                    |part, start| {
+                        assert_eq!(start, seen.len(), "{n} {threads} {chunk}");
+                        seen.extend_from_slice(&part.items);
+                        Ok(())
+                    },
+                )
+                .unwrap();
+                let expected: Vec<u64> = (0..n).map(|i| (i * i) as u64).collect();
+                assert!(seen == expected, "{n} {threads} {chunk}");
+            }
+        }
+    }
+
+    /// An error of `work` or of `consume` is returned, after every piece before it was
+    /// consumed and none after it.
+    #[test]
+    fn queue_stops_at_the_first_error_in_order() {
+        for (threads, chunk) in [(1, 7), (2, 7), (3, 100)] {
+            let mut consumed = 0;
+            let r = in_rounds(
+                5000,
+                (threads, chunk),
+                |range, part| squares(range, part, Some(3000)),
+                |part, _| {
+                    consumed += part.items.len();
+                    Ok(())
+                },
+            );
+            assert!(matches!(r, Err(NetworkError::Empty)));
+            // The pieces before the one holding item 3000, no more.
+            let piece = chunk.min(PIECE);
+            assert_eq!(consumed, 3000 / piece * piece, "{threads} {chunk}");
+            let mut consumed = 0;
+            let r = in_rounds(
+                5000,
+                (threads, chunk),
+                |range, part| squares(range, part, None),
+                |part, _| {
+                    consumed += part.items.len();
+                    if consumed > 2000 {
+                        Err(NetworkError::Empty)
+                    } else {
+                        Ok(())
+                    }
+                },
+            );
+            assert!(matches!(r, Err(NetworkError::Empty)));
+            assert!(consumed > 2000 && consumed <= 2000 + chunk, "{consumed}");
+        }
+    }
+
+    /// A panic of a worker reaches the caller (the queue does not wait for it forever).
+    #[test]
+    fn queue_resumes_a_workers_panic() {
+        let r = std::panic::catch_unwind(|| {
+            in_rounds(
+                10_000,
+                (2, 10),
+                |range, part| {
+                    if range.contains(&5_000) {
+                        panic!("piece 500");
+                    }
+                    squares(range, part, None)
+                },
+                |_, _| Ok(()),
+            )
+        });
+        let panic = r.unwrap_err();
+        assert_eq!(panic.downcast_ref::<&str>(), Some(&"piece 500"));
     }
 }

@@ -124,17 +124,20 @@ pub fn compute(net: &PoreNetwork) -> NetworkStatistics {
     let mut acc = Accumulator::new();
     acc.pores(&net.pores);
     acc.throats(&net.throats);
-    acc.finish(&Totals {
-        spheres: &net.spheres,
-        main_sphere_count: net.main_sphere_count,
-        hidden_spheres: net.hidden_spheres.len(),
-        box_min: net.box_min,
-        box_max: net.box_max,
-        aggregate_height: net.aggregate_height,
-        entry_radius_counts: net.entry_radius_counts,
-        floored_lengths: net.floored_lengths,
-        degenerate_cells: net.degenerate_cells,
-    })
+    acc.finish(
+        &Totals {
+            spheres: &net.spheres,
+            main_sphere_count: net.main_sphere_count,
+            hidden_spheres: net.hidden_spheres.len(),
+            box_min: net.box_min,
+            box_max: net.box_max,
+            aggregate_height: net.aggregate_height,
+            entry_radius_counts: net.entry_radius_counts,
+            floored_lengths: net.floored_lengths,
+            degenerate_cells: net.degenerate_cells,
+        },
+        1,
+    )
 }
 
 /// The fields of the network the statistics need besides its pores and throats.
@@ -233,8 +236,10 @@ impl Accumulator {
         }
     }
 
-    /// The statistics of the network with these other fields.
-    pub(crate) fn finish(self, net: &Totals) -> NetworkStatistics {
+    /// The statistics of the network with these other fields; the summaries on up to
+    /// `threads` threads (each summary is one sequential pass whichever thread runs it, so the
+    /// numbers do not depend on the count).
+    pub(crate) fn finish(self, net: &Totals, threads: usize) -> NetworkStatistics {
         let particles = u64::from(net.main_sphere_count);
         let main_pores = self.pore_radius.len();
         let main_throats = self.entry_radius.len();
@@ -260,13 +265,43 @@ impl Accumulator {
                 0.0
             }
         };
-        let interior: Vec<f64> = self
-            .entry_radius
-            .iter()
-            .zip(&self.interior)
-            .filter(|(_, &i)| i)
-            .map(|(&r, _)| r)
-            .collect();
+        // Two groups of about the same number of samples: the pores' and the entry radii
+        // (with the interior ones), and the two throat area radii.
+        let entry = || {
+            let interior: Vec<f64> = self
+                .entry_radius
+                .iter()
+                .zip(&self.interior)
+                .filter(|(_, &i)| i)
+                .map(|(&r, _)| r)
+                .collect();
+            [
+                Summary::of_slice(&self.pore_radius),
+                Summary::of_slice(&self.entry_radius),
+                Summary::of_slice(&interior),
+            ]
+        };
+        let areas = || {
+            [
+                Summary::of_slice(&self.void_area_radius),
+                Summary::of_slice(&self.mass_transfer_radius),
+            ]
+        };
+        let (
+            [pore_radius, entry_radius, entry_radius_interior],
+            [void_area_radius, mass_transfer_radius],
+        ) = if threads > 1 {
+            std::thread::scope(|scope| {
+                let areas = scope.spawn(areas);
+                let entry = entry();
+                match areas.join() {
+                    Ok(areas) => (entry, areas),
+                    Err(panic) => std::panic::resume_unwind(panic),
+                }
+            })
+        } else {
+            (entry(), areas())
+        };
         NetworkStatistics {
             particles,
             boundary_layer_spheres: (net.spheres.len() as u64).saturating_sub(particles),
@@ -287,11 +322,11 @@ impl Accumulator {
             void_porosity: fraction_of_aggregate(void),
             solid_porosity: 1.0 - fraction_of_aggregate(solid),
             aggregate_height: net.aggregate_height,
-            pore_radius: Summary::of_slice(&self.pore_radius),
-            entry_radius: Summary::of_slice(&self.entry_radius),
-            void_area_radius: Summary::of_slice(&self.void_area_radius),
-            mass_transfer_radius: Summary::of_slice(&self.mass_transfer_radius),
-            entry_radius_interior: Summary::of_slice(&interior),
+            pore_radius,
+            entry_radius,
+            void_area_radius,
+            mass_transfer_radius,
+            entry_radius_interior,
             entry_radius_counts: net.entry_radius_counts,
             floored_lengths: net.floored_lengths,
             degenerate_cells: net.degenerate_cells,

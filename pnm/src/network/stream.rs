@@ -98,6 +98,7 @@ pub(crate) fn write_in_chunks(
     path: &Path,
     keep: &dyn Fn(usize) -> bool,
 ) -> Result<Written, NetworkError> {
+    let threads = rounds.0;
     let Triangulated {
         layout: lay,
         triangulation,
@@ -105,11 +106,12 @@ pub(crate) fn write_in_chunks(
         start,
     } = tri;
     let t = Instant::now();
-    let plan = Plan::new(&triangulation.cells, lay.spheres.len() as u32);
+    let plan = Plan::new(&triangulation.cells, lay.spheres.len() as u32, threads);
     let hidden = triangulation.hidden;
     // The cells are not needed past the plan (32 B each: 0.2 GB at 1e6 spheres).
     drop(triangulation.cells);
-    timings.throats = t.elapsed().as_secs_f64();
+    timings.plan = t.elapsed().as_secs_f64();
+    timings.throats = timings.plan;
     let (pores, throats) = (plan.pores(), plan.throats());
     let mut sink = FileSink {
         out: PartWriter::create(path)?,
@@ -119,6 +121,7 @@ pub(crate) fn write_in_chunks(
         throats,
     };
     let tally = emit(&lay, plan, cfg, &mut timings, rounds, &mut sink)?;
+    let t = Instant::now();
     let mut hidden_spheres = hidden.clone();
     hidden_spheres.sort_unstable();
     let FileSink {
@@ -127,31 +130,53 @@ pub(crate) fn write_in_chunks(
         kept,
         ..
     } = sink;
-    out.finish(&Tail {
-        spheres: &lay.spheres,
-        main_sphere_count: lay.main_count as u32,
-        box_min: lay.box_min,
-        box_max: lay.box_max,
-        aggregate_bottom: lay.aggregate_bottom,
-        aggregate_height: lay.aggregate_height,
-        boundary_layer_thickness: lay.bl_thickness,
-        hidden_spheres: &hidden_spheres,
-        min_throat_length: tally.min_length,
-        floored_lengths: tally.floored_lengths,
-        degenerate_cells: tally.degenerate_cells,
-        entry_radius_counts: tally.counts,
-    })?;
-    let statistics = statistics.finish(&Totals {
-        spheres: &lay.spheres,
-        main_sphere_count: lay.main_count as u32,
-        hidden_spheres: hidden_spheres.len(),
-        box_min: lay.box_min,
-        box_max: lay.box_max,
-        aggregate_height: lay.aggregate_height,
-        entry_radius_counts: tally.counts,
-        floored_lengths: tally.floored_lengths,
-        degenerate_cells: tally.degenerate_cells,
-    });
+    // The file's tail (its write blocks on the disk) beside the statistics' summaries.
+    let tail = || {
+        out.finish(&Tail {
+            spheres: &lay.spheres,
+            main_sphere_count: lay.main_count as u32,
+            box_min: lay.box_min,
+            box_max: lay.box_max,
+            aggregate_bottom: lay.aggregate_bottom,
+            aggregate_height: lay.aggregate_height,
+            boundary_layer_thickness: lay.bl_thickness,
+            hidden_spheres: &hidden_spheres,
+            min_throat_length: tally.min_length,
+            floored_lengths: tally.floored_lengths,
+            degenerate_cells: tally.degenerate_cells,
+            entry_radius_counts: tally.counts,
+        })
+    };
+    let summarize = || {
+        statistics.finish(
+            &Totals {
+                spheres: &lay.spheres,
+                main_sphere_count: lay.main_count as u32,
+                hidden_spheres: hidden_spheres.len(),
+                box_min: lay.box_min,
+                box_max: lay.box_max,
+                aggregate_height: lay.aggregate_height,
+                entry_radius_counts: tally.counts,
+                floored_lengths: tally.floored_lengths,
+                degenerate_cells: tally.degenerate_cells,
+            },
+            threads,
+        )
+    };
+    let (written, statistics) = if threads > 1 {
+        std::thread::scope(|scope| {
+            let written = scope.spawn(tail);
+            let statistics = summarize();
+            match written.join() {
+                Ok(written) => (written, statistics),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
+        })
+    } else {
+        (tail(), summarize())
+    };
+    written?;
+    timings.statistics = t.elapsed().as_secs_f64();
     let network = kept.map(|c| {
         finish(
             &lay,
