@@ -454,7 +454,7 @@ pub(crate) fn is_pore_cell(ids: [u32; 4], n_spheres: u32) -> bool {
 
 /// One throat to build: the facet of its lower pore's cell (opposite vertex `facet`) and the
 /// two pores.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct PlannedThroat {
     pores: (u32, u32),
     facet: u8,
@@ -464,6 +464,7 @@ struct PlannedThroat {
 /// before them: which cells are pores (their vertex ids, in cell order), each pore's throat
 /// slots, and the throats to build in id order (ids as in a single loop over the cells, each
 /// throat seen from its lower pore).
+#[cfg_attr(test, derive(Debug, PartialEq))]
 pub(crate) struct Plan {
     /// Vertex ids of each pore's cell: spheres by their rank in `spheres`, walls by their
     /// triangulation input index.
@@ -484,28 +485,38 @@ impl Plan {
     /// the throats and slots are two independent sequential passes, run side by side when
     /// `threads > 1` (the same result: each pass is the same loop either way).
     pub(crate) fn new<C: CellLike + Sync>(cells: &[C], n_spheres: u32, threads: usize) -> Self {
+        let threads = threads.max(1);
+        // Cells split into `threads` parts (whole gather blocks), and the first pore of each.
+        let parts: Vec<std::ops::Range<usize>> = split_ranges(cells.len().div_ceil(BLOCK), threads)
+            .into_iter()
+            .map(|r| (r.start * BLOCK)..(r.end * BLOCK).min(cells.len()))
+            .collect();
+        let mut first_pores = Vec::with_capacity(parts.len());
         let mut pore_of = vec![NO_PORE; cells.len()];
         let mut n_pores = 0u32;
-        for (c, cell) in cells.iter().enumerate() {
-            if is_pore_cell(cell.vertex_ids(), n_spheres) {
-                pore_of[c] = n_pores;
-                n_pores += 1;
+        for part in &parts {
+            first_pores.push(n_pores);
+            for c in part.clone() {
+                if is_pore_cell(cells[c].vertex_ids(), n_spheres) {
+                    pore_of[c] = n_pores;
+                    n_pores += 1;
+                }
             }
         }
         let pore_of = &pore_of;
         let ranks = || ranked_vertices(cells, pore_of, n_spheres, n_pores as usize);
-        let throats = || planned_throats(cells, pore_of, n_spheres, n_pores as usize);
         let ((vertices, spheres), (slots, throats)) = if threads > 1 {
             std::thread::scope(|scope| {
                 let ranked = scope.spawn(ranks);
-                let planned = throats();
+                let planned = planned_throats(cells, pore_of, n_spheres, &parts, &first_pores);
                 match ranked.join() {
                     Ok(ranked) => (ranked, planned),
                     Err(panic) => std::panic::resume_unwind(panic),
                 }
             })
         } else {
-            (ranks(), throats())
+            let planned = planned_throats(cells, pore_of, n_spheres, &parts, &first_pores);
+            (ranks(), planned)
         };
         Plan {
             vertices,
@@ -560,19 +571,85 @@ fn ranked_vertices<C: CellLike>(
 }
 
 /// Each pore's throat slots and the throats in id order (ids as in a single loop over the
-/// cells, each throat seen from its lower pore; `pore_of` as in [`ranked_vertices`]).
-fn planned_throats<C: CellLike>(
+/// cells, each throat seen from its lower pore; `pore_of` as in [`ranked_vertices`]), planned
+/// per part of the cells (`parts`, whose first pores are `first_pores`), each part on its own
+/// thread when there are several. A part numbers its throats from 0 and writes the slots of its
+/// own pores; the slots of later pores that its throats fill (their other side) are written
+/// after the parts are joined, when each part's first throat id is known: the same slots and
+/// throats as one loop over all cells.
+fn planned_throats<C: CellLike + Sync>(
     cells: &[C],
     pore_of: &[u32],
     n_spheres: u32,
-    n_pores: usize,
+    parts: &[std::ops::Range<usize>],
+    first_pores: &[u32],
 ) -> (Vec<[Option<ThroatId>; 4]>, Vec<PlannedThroat>) {
+    let n_pores = pore_of.iter().filter(|&&p| p != NO_PORE).count();
     let mut slots = vec![[None; 4]; n_pores];
+    // The slots of each part's pores.
+    let mut own = Vec::with_capacity(parts.len());
+    let mut rest = slots.as_mut_slice();
+    for (k, _) in parts.iter().enumerate() {
+        let end = first_pores.get(k + 1).map_or(n_pores, |&p| p as usize);
+        let start = first_pores[k] as usize;
+        let (mine, later) = rest.split_at_mut(end - start);
+        own.push(mine);
+        rest = later;
+    }
+    let jobs: Vec<_> = parts
+        .iter()
+        .zip(first_pores)
+        .zip(own)
+        .map(|((range, &first), own)| (range.clone(), first, own))
+        .collect();
+    let planned = map_parallel(jobs, |(range, first, own)| {
+        plan_part(cells, pore_of, n_spheres, range, first, own)
+    });
+    let mut throats: Vec<PlannedThroat> =
+        Vec::with_capacity(planned.iter().map(|p| p.0.len()).sum());
+    let mut later_slots = Vec::new();
+    for (k, (part_throats, later)) in planned.into_iter().enumerate() {
+        let offset = throats.len() as u32;
+        if offset > 0 {
+            let start = first_pores[k] as usize;
+            let end = first_pores.get(k + 1).map_or(n_pores, |&p| p as usize);
+            for slot in slots[start..end].iter_mut().flatten().flatten() {
+                *slot = ThroatId::new(slot.index() as u32 + offset).unwrap_or(*slot);
+            }
+        }
+        later_slots.extend(
+            later
+                .into_iter()
+                .map(|(pore, k, id)| (pore, k, id + offset)),
+        );
+        throats.extend_from_slice(&part_throats);
+    }
+    for (pore, k, id) in later_slots {
+        slots[pore as usize][k as usize] = ThroatId::new(id);
+    }
+    (slots, throats)
+}
+
+/// The throats of the cells in `range` (ids from 0) and the slots of their pores, the pores
+/// from `first` on whose slots are `own`; the slots of later pores they fill come back as
+/// (pore, slot, throat id).
+#[allow(clippy::type_complexity)]
+fn plan_part<C: CellLike>(
+    cells: &[C],
+    pore_of: &[u32],
+    n_spheres: u32,
+    range: std::ops::Range<usize>,
+    first: u32,
+    own: &mut [[Option<ThroatId>; 4]],
+) -> (Vec<PlannedThroat>, Vec<(u32, u8, u32)>) {
+    let end = first as usize + own.len();
     // Each throat fills two of the 4 slots per pore: at most 2 per pore.
-    let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * n_pores);
+    let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * own.len());
+    let mut later = Vec::new();
     let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
-    for (b, block) in cells.chunks(BLOCK).enumerate() {
-        let first = b * BLOCK;
+    let cells_of_part = &cells[range.clone()];
+    for (b, block) in cells_of_part.chunks(BLOCK).enumerate() {
+        let first_cell = range.start + b * BLOCK;
         // Gather the neighbours' pores (independent loads: the misses overlap).
         let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
         for (k, cell) in block.iter().enumerate() {
@@ -585,7 +662,7 @@ fn planned_throats<C: CellLike>(
         // The throats this block owns (seen from their lower pore), in cell order.
         owned.clear();
         for (k, cell) in block.iter().enumerate() {
-            let c = first + k;
+            let c = first_cell + k;
             let pa = pore_of[c];
             if pa == NO_PORE {
                 continue;
@@ -605,7 +682,7 @@ fn planned_throats<C: CellLike>(
                     continue;
                 }
                 let id = throats.len() as u32;
-                slots[pa as usize][j] = ThroatId::new(id);
+                own[(pa - first) as usize][j] = ThroatId::new(id);
                 owned.push((n, c as u32, id));
                 throats.push(PlannedThroat {
                     pores: (pa, pb),
@@ -621,11 +698,15 @@ fn planned_throats<C: CellLike>(
         for (nb, &(n, c, id)) in back.iter().zip(&owned) {
             if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
                 let pb = pore_of[n.index()];
-                slots[pb as usize][k] = ThroatId::new(id);
+                if (pb as usize) < end {
+                    own[(pb - first) as usize][k] = ThroatId::new(id);
+                } else {
+                    later.push((pb, k as u8, id));
+                }
             }
         }
     }
-    (slots, throats)
+    (throats, later)
 }
 
 /// A run of consecutive pores or throats, with their bytes in the network file when the sink
@@ -1195,6 +1276,30 @@ pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSou
 #[cfg(test)]
 mod queue_tests {
     use super::*;
+    use crate::network::fixtures::relaxed_random_packing;
+
+    /// The plan is the same for any number of parts (threads), with and without a boundary
+    /// layer (wall vertices, throats whose other side is in a later part).
+    #[test]
+    fn plan_is_the_same_for_any_thread_count() {
+        let packing = relaxed_random_packing(400, [3e-3, 3e-3, 4.5e-3], 0.45, 300, 300);
+        for boundary_layer in [true, false] {
+            let cfg = NetworkConfig {
+                boundary_layer,
+                ..NetworkConfig::default()
+            };
+            let (lay, tri, _) = layout_and_triangulate(&packing, &cfg, None).unwrap();
+            let n = lay.spheres.len() as u32;
+            let one = Plan::new(&tri.cells, n, 1);
+            assert!(one.throats() > 1000);
+            for threads in [2, 3, 7, 1000] {
+                assert!(
+                    Plan::new(&tri.cells, n, threads) == one,
+                    "{boundary_layer} {threads}"
+                );
+            }
+        }
+    }
 
     /// Squares of `range` into the chunk; `Err` for the piece holding `fail`.
     fn squares(
