@@ -30,29 +30,64 @@ impl Summary {
 
     /// Summary of the values of a slice (all zero for an empty one).
     pub fn of_slice(values: &[f64]) -> Self {
-        let (mut n, mut sum, mut sum2) = (0u64, 0.0, 0.0);
-        let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut first = FirstPass::new();
         for &v in values {
-            n += 1;
-            sum += v;
-            min = min.min(v);
-            max = max.max(v);
+            first.push(v);
         }
+        first.summary(values)
+    }
+}
+
+/// The first pass of [`Summary::of_slice`] (count, sum, smallest and largest value), value by
+/// value, so that a sample gathered in pieces needs only the second pass (the deviations from
+/// the mean) once it is whole: the same operations in the same order, so the same bits.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct FirstPass {
+    n: u64,
+    sum: f64,
+    min: f64,
+    max: f64,
+}
+
+impl FirstPass {
+    /// No values yet.
+    pub(crate) fn new() -> Self {
+        FirstPass {
+            n: 0,
+            sum: 0.0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+        }
+    }
+
+    /// The next value.
+    #[inline]
+    pub(crate) fn push(&mut self, v: f64) {
+        self.n += 1;
+        self.sum += v;
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
+    }
+
+    /// The summary of `values`, the values pushed, in order (the second pass).
+    pub(crate) fn summary(&self, values: &[f64]) -> Summary {
+        let n = self.n;
         if n == 0 {
-            return Self::default();
+            return Summary::default();
         }
-        let mean = sum / n as f64;
+        let mean = self.sum / n as f64;
+        let mut sum2 = 0.0;
         for &v in values {
             sum2 += (v - mean) * (v - mean);
         }
         let sd = (sum2 / n as f64).sqrt();
-        Self {
+        Summary {
             count: n,
             mean,
             sd,
             cov_percent: if mean != 0.0 { 100.0 * sd / mean } else { 0.0 },
-            min,
-            max,
+            min: self.min,
+            max: self.max,
         }
     }
 }
@@ -167,13 +202,22 @@ pub(crate) struct Accumulator {
     pore_radius: Vec<f64>,
     total_throats: u64,
     interface_throats: u64,
-    /// Main throats' entry radii, whether they have no wall vertex, void-area and
-    /// mass-transfer radii.
+    /// Main throats' entry radii, those of the main throats without a wall vertex, void-area
+    /// and mass-transfer radii.
     entry_radius: Vec<f64>,
-    interior: Vec<bool>,
+    interior_entry_radius: Vec<f64>,
     void_area_radius: Vec<f64>,
     mass_transfer_radius: Vec<f64>,
+    /// The first passes of the summaries of the samples above, in their order.
+    first: [FirstPass; 5],
 }
+
+/// The samples' indices in [`Accumulator::first`].
+const PORE: usize = 0;
+const ENTRY: usize = 1;
+const INTERIOR: usize = 2;
+const VOID_AREA: usize = 3;
+const MASS_TRANSFER: usize = 4;
 
 impl Accumulator {
     /// Nothing gathered yet.
@@ -189,9 +233,10 @@ impl Accumulator {
             total_throats: 0,
             interface_throats: 0,
             entry_radius: Vec::new(),
-            interior: Vec::new(),
+            interior_entry_radius: Vec::new(),
             void_area_radius: Vec::new(),
             mass_transfer_radius: Vec::new(),
+            first: [FirstPass::new(); 5],
         }
     }
 
@@ -203,8 +248,9 @@ impl Accumulator {
             if p.region == Region::Main {
                 self.main_cell_volume += p.cell_volume;
                 self.main_void_volume += p.void_volume;
-                self.pore_radius
-                    .push((3.0 * p.void_volume.max(0.0) / (4.0 * PI)).cbrt());
+                let r = (3.0 * p.void_volume.max(0.0) / (4.0 * PI)).cbrt();
+                self.pore_radius.push(r);
+                self.first[PORE].push(r);
             }
         }
     }
@@ -215,7 +261,7 @@ impl Accumulator {
         self.regions.reserve_exact(pores);
         self.pore_radius.reserve_exact(pores);
         self.entry_radius.reserve_exact(throats);
-        self.interior.reserve_exact(throats);
+        self.interior_entry_radius.reserve_exact(throats);
         self.void_area_radius.reserve_exact(throats);
         self.mass_transfer_radius.reserve_exact(throats);
     }
@@ -228,10 +274,17 @@ impl Accumulator {
             if r[0] != r[1] {
                 self.interface_throats += 1;
             } else if r[0] == Region::Main {
+                let (void, mass) = ((t.void_area / PI).sqrt(), (t.facet_area / PI).sqrt());
                 self.entry_radius.push(t.entry_radius);
-                self.interior.push(t.walls == 0);
-                self.void_area_radius.push((t.void_area / PI).sqrt());
-                self.mass_transfer_radius.push((t.facet_area / PI).sqrt());
+                self.first[ENTRY].push(t.entry_radius);
+                if t.walls == 0 {
+                    self.interior_entry_radius.push(t.entry_radius);
+                    self.first[INTERIOR].push(t.entry_radius);
+                }
+                self.void_area_radius.push(void);
+                self.first[VOID_AREA].push(void);
+                self.mass_transfer_radius.push(mass);
+                self.first[MASS_TRANSFER].push(mass);
             }
         }
     }
@@ -265,26 +318,19 @@ impl Accumulator {
                 0.0
             }
         };
-        // Two groups of about the same number of samples: the pores' and the entry radii
-        // (with the interior ones), and the two throat area radii.
+        // The second passes in two groups of about the same number of samples.
+        let first = &self.first;
         let entry = || {
-            let interior: Vec<f64> = self
-                .entry_radius
-                .iter()
-                .zip(&self.interior)
-                .filter(|(_, &i)| i)
-                .map(|(&r, _)| r)
-                .collect();
             [
-                Summary::of_slice(&self.pore_radius),
-                Summary::of_slice(&self.entry_radius),
-                Summary::of_slice(&interior),
+                first[PORE].summary(&self.pore_radius),
+                first[ENTRY].summary(&self.entry_radius),
+                first[INTERIOR].summary(&self.interior_entry_radius),
             ]
         };
         let areas = || {
             [
-                Summary::of_slice(&self.void_area_radius),
-                Summary::of_slice(&self.mass_transfer_radius),
+                first[VOID_AREA].summary(&self.void_area_radius),
+                first[MASS_TRANSFER].summary(&self.mass_transfer_radius),
             ]
         };
         let (
