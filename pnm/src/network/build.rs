@@ -485,24 +485,26 @@ impl Plan {
     /// the throats and slots are two independent sequential passes, run side by side when
     /// `threads > 1` (the same result: each pass is the same loop either way).
     pub(crate) fn new<C: CellLike + Sync>(cells: &[C], n_spheres: u32, threads: usize) -> Self {
-        let threads = threads.max(1);
-        // Cells split into `threads` parts (whole gather blocks), and the first pore of each.
-        let parts: Vec<std::ops::Range<usize>> = split_ranges(cells.len().div_ceil(BLOCK), threads)
-            .into_iter()
-            .map(|r| (r.start * BLOCK)..(r.end * BLOCK).min(cells.len()))
-            .collect();
-        let mut first_pores = Vec::with_capacity(parts.len());
         let mut pore_of = vec![NO_PORE; cells.len()];
         let mut n_pores = 0u32;
-        for part in &parts {
-            first_pores.push(n_pores);
-            for c in part.clone() {
-                if is_pore_cell(cells[c].vertex_ids(), n_spheres) {
-                    pore_of[c] = n_pores;
-                    n_pores += 1;
-                }
+        for (c, cell) in cells.iter().enumerate() {
+            if is_pore_cell(cell.vertex_ids(), n_spheres) {
+                pore_of[c] = n_pores;
+                n_pores += 1;
             }
         }
+        let parts = balanced_parts(cells, &pore_of, threads.max(1));
+        // The first pore of each part, or after it if it has none (pores are numbered in
+        // cell order).
+        let first_pores: Vec<u32> = parts
+            .iter()
+            .map(|r| {
+                pore_of[r.start..]
+                    .iter()
+                    .find(|&&p| p != NO_PORE)
+                    .map_or(n_pores, |&p| p)
+            })
+            .collect();
         let pore_of = &pore_of;
         let ranks = || ranked_vertices(cells, pore_of, n_spheres, n_pores as usize);
         let ((vertices, spheres), (slots, throats)) = if threads > 1 {
@@ -535,6 +537,63 @@ impl Plan {
     pub(crate) fn throats(&self) -> usize {
         self.throats.len()
     }
+}
+
+/// Cells of the plan's parts sampled to balance them: every `PLAN_SAMPLE`-th.
+const PLAN_SAMPLE: usize = 16;
+/// Planning work of a pore and of each throat it owns, in the same (arbitrary) unit: measured
+/// at 1e6 spheres, ~0.095 us per pore (its gathers) and ~0.06 us per owned throat.
+const PORE_WORK: u64 = 3;
+const OWNED_THROAT_WORK: u64 = 2;
+
+/// The cells split into `parts` contiguous ranges of whole gather blocks with about the same
+/// planning work. A throat belongs to its lower pore, and a cell's neighbours can be anywhere
+/// in the cell order, so the first cells own most throats (70 % in the first half at 1e6
+/// spheres): the work is estimated from a sample of the cells. Only the speed depends on the
+/// split (the plan is the same for any split, tested).
+fn balanced_parts<C: CellLike>(
+    cells: &[C],
+    pore_of: &[u32],
+    parts: usize,
+) -> Vec<std::ops::Range<usize>> {
+    let blocks = cells.len().div_ceil(BLOCK);
+    if parts <= 1 || blocks < parts {
+        return split_ranges(blocks, parts)
+            .into_iter()
+            .map(|r| (r.start * BLOCK)..(r.end * BLOCK).min(cells.len()))
+            .collect();
+    }
+    // Estimated work before each sampled cell.
+    let mut before = Vec::with_capacity(cells.len() / PLAN_SAMPLE + 1);
+    let mut work = 0u64;
+    for c in (0..cells.len()).step_by(PLAN_SAMPLE) {
+        before.push(work);
+        let pa = pore_of[c];
+        if pa != NO_PORE {
+            let owned = cells[c]
+                .neighbour_ids()
+                .iter()
+                .flatten()
+                .filter(|n| {
+                    let pb = pore_of[n.index()];
+                    pb != NO_PORE && pb > pa
+                })
+                .count() as u64;
+            work += PORE_WORK + OWNED_THROAT_WORK * owned;
+        }
+    }
+    let mut bounds = vec![0];
+    for k in 1..parts {
+        let target = work * k as u64 / parts as u64;
+        let sample = before.partition_point(|&w| w < target);
+        let block = (sample * PLAN_SAMPLE).div_ceil(BLOCK).min(blocks);
+        bounds.push(block.max(bounds[k - 1]));
+    }
+    bounds.push(blocks);
+    bounds
+        .windows(2)
+        .map(|w| (w[0] * BLOCK)..(w[1] * BLOCK).min(cells.len()))
+        .collect()
 }
 
 /// The vertex ids of each pore's cell (`pore_of`: the pore of each cell, `n_pores` of them),
