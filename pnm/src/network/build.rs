@@ -30,6 +30,11 @@ pub struct StageTimings {
     /// Throats: facet geometry, cross-sections, lengths and entry radii (one pass over the
     /// facets: the MS-P solve reuses the facet's edges and angles).
     pub throats: f64,
+    /// The plan (which cells are pores, which facets throats; memory access only), part of
+    /// `throats`.
+    pub plan: f64,
+    /// The file's tail and the statistics' summaries after the throats (streamed build only).
+    pub statistics: f64,
     /// Everything.
     pub total: f64,
 }
@@ -216,7 +221,19 @@ impl<'a> Ctx<'a> {
         }
     }
 
+    /// The network's ids of points `ids` of the triangulation input: a plain loop, as
+    /// `[T; N]::map` was not inlined here (~0.3 s of CPU at 1e6 spheres).
+    #[inline]
+    fn network_ids<const N: usize>(&self, ids: [u32; N]) -> [VertexId; N] {
+        let mut out = [VertexId::sphere(0); N];
+        for (v, &id) in out.iter_mut().zip(&ids) {
+            *v = self.network_id(id);
+        }
+        out
+    }
+
     /// The network's id of point `id` of the triangulation input (spheres, then the walls).
+    #[inline]
     fn network_id(&self, id: u32) -> VertexId {
         let id = match self.input_ids {
             Some(input) if id < self.n_spheres => input[id as usize],
@@ -262,7 +279,7 @@ impl<'a> Ctx<'a> {
                 walls,
                 region,
                 ambient,
-                vertices: ids.map(|id| self.network_id(id)),
+                vertices: self.network_ids(ids),
                 throats: [None; 4],
             },
             degenerate,
@@ -374,7 +391,7 @@ impl<'a> Ctx<'a> {
                 void_area: geom.void_area,
                 length,
                 normal: normal.into(),
-                spheres: facet_ids.map(|id| self.network_id(id)),
+                spheres: self.network_ids(facet_ids),
                 cross_sections: geom.cross_sections,
                 contact_lines: geom.contact_lines,
             },
@@ -437,7 +454,7 @@ pub(crate) fn is_pore_cell(ids: [u32; 4], n_spheres: u32) -> bool {
 
 /// One throat to build: the facet of its lower pore's cell (opposite vertex `facet`) and the
 /// two pores.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct PlannedThroat {
     pores: (u32, u32),
     facet: u8,
@@ -447,6 +464,7 @@ struct PlannedThroat {
 /// before them: which cells are pores (their vertex ids, in cell order), each pore's throat
 /// slots, and the throats to build in id order (ids as in a single loop over the cells, each
 /// throat seen from its lower pore).
+#[cfg_attr(test, derive(Debug, PartialEq))]
 pub(crate) struct Plan {
     /// Vertex ids of each pore's cell: spheres by their rank in `spheres`, walls by their
     /// triangulation input index.
@@ -463,93 +481,45 @@ pub(crate) struct Plan {
 impl Plan {
     /// The plan of the cells of a triangulation of `n_spheres` spheres followed by the six
     /// walls: memory access only, with the neighbours' loads gathered per block so their cache
-    /// misses overlap.
-    pub(crate) fn new<C: CellLike>(cells: &[C], n_spheres: u32) -> Self {
-        let n_pores = cells
-            .iter()
-            .filter(|c| is_pore_cell(c.vertex_ids(), n_spheres))
-            .count();
+    /// misses overlap. After the pore of each cell, the pores' vertex ids and sphere ranks and
+    /// the throats and slots are two independent sequential passes, run side by side when
+    /// `threads > 1` (the same result: each pass is the same loop either way).
+    pub(crate) fn new<C: CellLike + Sync>(cells: &[C], n_spheres: u32, threads: usize) -> Self {
         let mut pore_of = vec![NO_PORE; cells.len()];
-        let mut vertices = Vec::with_capacity(n_pores);
-        // Sphere ranks in order of first use (`NO_PORE`: not met yet).
-        let mut rank = vec![NO_PORE; n_spheres as usize];
-        let mut spheres = Vec::with_capacity(n_spheres as usize);
+        let mut n_pores = 0u32;
         for (c, cell) in cells.iter().enumerate() {
-            let mut ids = cell.vertex_ids();
-            if is_pore_cell(ids, n_spheres) {
-                pore_of[c] = vertices.len() as u32;
-                for id in &mut ids {
-                    if *id < n_spheres {
-                        let r = &mut rank[*id as usize];
-                        if *r == NO_PORE {
-                            *r = spheres.len() as u32;
-                            spheres.push(*id);
-                        }
-                        *id = *r;
-                    }
-                }
-                vertices.push(ids);
+            if is_pore_cell(cell.vertex_ids(), n_spheres) {
+                pore_of[c] = n_pores;
+                n_pores += 1;
             }
         }
-        drop(rank);
-        let mut slots = vec![[None; 4]; n_pores];
-        // Each throat fills two of the 4 slots per pore: at most 2 per pore.
-        let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * n_pores);
-        let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
-        for (b, block) in cells.chunks(BLOCK).enumerate() {
-            let first = b * BLOCK;
-            // Gather the neighbours' pores (independent loads: the misses overlap).
-            let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
-            for (k, cell) in block.iter().enumerate() {
-                for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
-                    if let Some(n) = n {
-                        neighbour_pore[k][j] = pore_of[n.index()];
-                    }
+        let parts = balanced_parts(cells, &pore_of, threads.max(1));
+        // The first pore of each part, or after it if it has none (pores are numbered in
+        // cell order).
+        let first_pores: Vec<u32> = parts
+            .iter()
+            .map(|r| {
+                pore_of[r.start..]
+                    .iter()
+                    .find(|&&p| p != NO_PORE)
+                    .map_or(n_pores, |&p| p)
+            })
+            .collect();
+        let pore_of = &pore_of;
+        let ranks = || ranked_vertices(cells, pore_of, n_spheres, n_pores as usize);
+        let ((vertices, spheres), (slots, throats)) = if threads > 1 {
+            std::thread::scope(|scope| {
+                let ranked = scope.spawn(ranks);
+                let planned = planned_throats(cells, pore_of, n_spheres, &parts, &first_pores);
+                match ranked.join() {
+                    Ok(ranked) => (ranked, planned),
+                    Err(panic) => std::panic::resume_unwind(panic),
                 }
-            }
-            // The throats this block owns (seen from their lower pore), in cell order.
-            owned.clear();
-            for (k, cell) in block.iter().enumerate() {
-                let c = first + k;
-                let pa = pore_of[c];
-                if pa == NO_PORE {
-                    continue;
-                }
-                let ids = cell.vertex_ids();
-                let neighbours = cell.neighbour_ids();
-                for j in 0..4 {
-                    let pb = neighbour_pore[k][j];
-                    let Some(n) = neighbours[j] else {
-                        continue;
-                    };
-                    if pb == NO_PORE || pb <= pa {
-                        continue;
-                    }
-                    let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
-                    if !is_throat_facet(facet_ids, n_spheres) {
-                        continue;
-                    }
-                    let id = throats.len() as u32;
-                    slots[pa as usize][j] = ThroatId::new(id);
-                    owned.push((n, c as u32, id));
-                    throats.push(PlannedThroat {
-                        pores: (pa, pb),
-                        facet: j as u8,
-                    });
-                }
-            }
-            // The other pore's side: which of the neighbour's facets faces this cell.
-            let mut back = [[None; 4]; 4 * BLOCK];
-            for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
-                *slot = cells[n.index()].neighbour_ids();
-            }
-            for (nb, &(n, c, id)) in back.iter().zip(&owned) {
-                if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
-                    let pb = pore_of[n.index()];
-                    slots[pb as usize][k] = ThroatId::new(id);
-                }
-            }
-        }
+            })
+        } else {
+            let planned = planned_throats(cells, pore_of, n_spheres, &parts, &first_pores);
+            (ranks(), planned)
+        };
         Plan {
             vertices,
             spheres,
@@ -567,6 +537,235 @@ impl Plan {
     pub(crate) fn throats(&self) -> usize {
         self.throats.len()
     }
+}
+
+/// Cells of the plan's parts sampled to balance them: every `PLAN_SAMPLE`-th.
+const PLAN_SAMPLE: usize = 16;
+/// Planning work of a pore and of each throat it owns, in the same (arbitrary) unit: measured
+/// at 1e6 spheres, ~0.095 us per pore (its gathers) and ~0.06 us per owned throat.
+const PORE_WORK: u64 = 3;
+const OWNED_THROAT_WORK: u64 = 2;
+
+/// The cells split into `parts` contiguous ranges of whole gather blocks with about the same
+/// planning work. A throat belongs to its lower pore, and a cell's neighbours can be anywhere
+/// in the cell order, so the first cells own most throats (70 % in the first half at 1e6
+/// spheres): the work is estimated from a sample of the cells. Only the speed depends on the
+/// split (the plan is the same for any split, tested).
+fn balanced_parts<C: CellLike>(
+    cells: &[C],
+    pore_of: &[u32],
+    parts: usize,
+) -> Vec<std::ops::Range<usize>> {
+    let blocks = cells.len().div_ceil(BLOCK);
+    if parts <= 1 || blocks < parts {
+        return split_ranges(blocks, parts)
+            .into_iter()
+            .map(|r| (r.start * BLOCK)..(r.end * BLOCK).min(cells.len()))
+            .collect();
+    }
+    // Estimated work before each sampled cell.
+    let mut before = Vec::with_capacity(cells.len() / PLAN_SAMPLE + 1);
+    let mut work = 0u64;
+    for c in (0..cells.len()).step_by(PLAN_SAMPLE) {
+        before.push(work);
+        let pa = pore_of[c];
+        if pa != NO_PORE {
+            let owned = cells[c]
+                .neighbour_ids()
+                .iter()
+                .flatten()
+                .filter(|n| {
+                    let pb = pore_of[n.index()];
+                    pb != NO_PORE && pb > pa
+                })
+                .count() as u64;
+            work += PORE_WORK + OWNED_THROAT_WORK * owned;
+        }
+    }
+    let mut bounds = vec![0];
+    for k in 1..parts {
+        let target = work * k as u64 / parts as u64;
+        let sample = before.partition_point(|&w| w < target);
+        let block = (sample * PLAN_SAMPLE).div_ceil(BLOCK).min(blocks);
+        bounds.push(block.max(bounds[k - 1]));
+    }
+    bounds.push(blocks);
+    bounds
+        .windows(2)
+        .map(|w| (w[0] * BLOCK)..(w[1] * BLOCK).min(cells.len()))
+        .collect()
+}
+
+/// The vertex ids of each pore's cell (`pore_of`: the pore of each cell, `n_pores` of them),
+/// spheres by their rank, and the triangulation input index of each rank: spheres ranked in
+/// the order the pores meet them first.
+fn ranked_vertices<C: CellLike>(
+    cells: &[C],
+    pore_of: &[u32],
+    n_spheres: u32,
+    n_pores: usize,
+) -> (Vec<[u32; 4]>, Vec<u32>) {
+    let mut vertices = Vec::with_capacity(n_pores);
+    // Sphere ranks in order of first use (`NO_PORE`: not met yet).
+    let mut rank = vec![NO_PORE; n_spheres as usize];
+    let mut spheres = Vec::with_capacity(n_spheres as usize);
+    for (cell, &pore) in cells.iter().zip(pore_of) {
+        if pore == NO_PORE {
+            continue;
+        }
+        let mut ids = cell.vertex_ids();
+        for id in &mut ids {
+            if *id < n_spheres {
+                let r = &mut rank[*id as usize];
+                if *r == NO_PORE {
+                    *r = spheres.len() as u32;
+                    spheres.push(*id);
+                }
+                *id = *r;
+            }
+        }
+        vertices.push(ids);
+    }
+    (vertices, spheres)
+}
+
+/// Each pore's throat slots and the throats in id order (ids as in a single loop over the
+/// cells, each throat seen from its lower pore; `pore_of` as in [`ranked_vertices`]), planned
+/// per part of the cells (`parts`, whose first pores are `first_pores`), each part on its own
+/// thread when there are several. A part numbers its throats from 0 and writes the slots of its
+/// own pores; the slots of later pores that its throats fill (their other side) are written
+/// after the parts are joined, when each part's first throat id is known: the same slots and
+/// throats as one loop over all cells.
+fn planned_throats<C: CellLike + Sync>(
+    cells: &[C],
+    pore_of: &[u32],
+    n_spheres: u32,
+    parts: &[std::ops::Range<usize>],
+    first_pores: &[u32],
+) -> (Vec<[Option<ThroatId>; 4]>, Vec<PlannedThroat>) {
+    let n_pores = pore_of.iter().filter(|&&p| p != NO_PORE).count();
+    let mut slots = vec![[None; 4]; n_pores];
+    // The slots of each part's pores.
+    let mut own = Vec::with_capacity(parts.len());
+    let mut rest = slots.as_mut_slice();
+    for (k, _) in parts.iter().enumerate() {
+        let end = first_pores.get(k + 1).map_or(n_pores, |&p| p as usize);
+        let start = first_pores[k] as usize;
+        let (mine, later) = rest.split_at_mut(end - start);
+        own.push(mine);
+        rest = later;
+    }
+    let jobs: Vec<_> = parts
+        .iter()
+        .zip(first_pores)
+        .zip(own)
+        .map(|((range, &first), own)| (range.clone(), first, own))
+        .collect();
+    let planned = map_parallel(jobs, |(range, first, own)| {
+        plan_part(cells, pore_of, n_spheres, range, first, own)
+    });
+    let mut throats: Vec<PlannedThroat> =
+        Vec::with_capacity(planned.iter().map(|p| p.0.len()).sum());
+    let mut later_slots = Vec::new();
+    for (k, (part_throats, later)) in planned.into_iter().enumerate() {
+        let offset = throats.len() as u32;
+        if offset > 0 {
+            let start = first_pores[k] as usize;
+            let end = first_pores.get(k + 1).map_or(n_pores, |&p| p as usize);
+            for slot in slots[start..end].iter_mut().flatten().flatten() {
+                *slot = ThroatId::new(slot.index() as u32 + offset).unwrap_or(*slot);
+            }
+        }
+        later_slots.extend(
+            later
+                .into_iter()
+                .map(|(pore, k, id)| (pore, k, id + offset)),
+        );
+        throats.extend_from_slice(&part_throats);
+    }
+    for (pore, k, id) in later_slots {
+        slots[pore as usize][k as usize] = ThroatId::new(id);
+    }
+    (slots, throats)
+}
+
+/// The throats of the cells in `range` (ids from 0) and the slots of their pores, the pores
+/// from `first` on whose slots are `own`; the slots of later pores they fill come back as
+/// (pore, slot, throat id).
+#[allow(clippy::type_complexity)]
+fn plan_part<C: CellLike>(
+    cells: &[C],
+    pore_of: &[u32],
+    n_spheres: u32,
+    range: std::ops::Range<usize>,
+    first: u32,
+    own: &mut [[Option<ThroatId>; 4]],
+) -> (Vec<PlannedThroat>, Vec<(u32, u8, u32)>) {
+    let end = first as usize + own.len();
+    // Each throat fills two of the 4 slots per pore: at most 2 per pore.
+    let mut throats: Vec<PlannedThroat> = Vec::with_capacity(2 * own.len());
+    let mut later = Vec::new();
+    let mut owned: Vec<(CellId, u32, u32)> = Vec::with_capacity(4 * BLOCK);
+    let cells_of_part = &cells[range.clone()];
+    for (b, block) in cells_of_part.chunks(BLOCK).enumerate() {
+        let first_cell = range.start + b * BLOCK;
+        // Gather the neighbours' pores (independent loads: the misses overlap).
+        let mut neighbour_pore = [[NO_PORE; 4]; BLOCK];
+        for (k, cell) in block.iter().enumerate() {
+            for (j, n) in cell.neighbour_ids().into_iter().enumerate() {
+                if let Some(n) = n {
+                    neighbour_pore[k][j] = pore_of[n.index()];
+                }
+            }
+        }
+        // The throats this block owns (seen from their lower pore), in cell order.
+        owned.clear();
+        for (k, cell) in block.iter().enumerate() {
+            let c = first_cell + k;
+            let pa = pore_of[c];
+            if pa == NO_PORE {
+                continue;
+            }
+            let ids = cell.vertex_ids();
+            let neighbours = cell.neighbour_ids();
+            for j in 0..4 {
+                let pb = neighbour_pore[k][j];
+                let Some(n) = neighbours[j] else {
+                    continue;
+                };
+                if pb == NO_PORE || pb <= pa {
+                    continue;
+                }
+                let facet_ids = [ids[(j + 1) % 4], ids[(j + 2) % 4], ids[(j + 3) % 4]];
+                if !is_throat_facet(facet_ids, n_spheres) {
+                    continue;
+                }
+                let id = throats.len() as u32;
+                own[(pa - first) as usize][j] = ThroatId::new(id);
+                owned.push((n, c as u32, id));
+                throats.push(PlannedThroat {
+                    pores: (pa, pb),
+                    facet: j as u8,
+                });
+            }
+        }
+        // The other pore's side: which of the neighbour's facets faces this cell.
+        let mut back = [[None; 4]; 4 * BLOCK];
+        for (slot, &(n, _, _)) in back.iter_mut().zip(&owned) {
+            *slot = cells[n.index()].neighbour_ids();
+        }
+        for (nb, &(n, c, id)) in back.iter().zip(&owned) {
+            if let Some(k) = nb.iter().position(|&x| x == CellId::new(c)) {
+                let pb = pore_of[n.index()];
+                if (pb as usize) < end {
+                    own[(pb - first) as usize][k] = ThroatId::new(id);
+                } else {
+                    later.push((pb, k as u8, id));
+                }
+            }
+        }
+    }
+    (throats, later)
 }
 
 /// A run of consecutive pores or throats, with their bytes in the network file when the sink
@@ -667,13 +866,23 @@ pub(crate) fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T +
     })
 }
 
-/// Runs `work` over `0..n` in rounds of `threads` contiguous ranges of at most `chunk` items
-/// (one thread each), each filling a [`Chunk`], and hands the chunks with `work`'s other
-/// results to `consume` in range order: the order, and so the result, does not depend on the
-/// thread count or the chunk size. A round's chunks are consumed on the calling thread while
-/// the next round is computed (so the sink's writing overlaps the work), then go back to the
-/// round after next: the passes allocate their chunks once, not every round (fresh pages cost
-/// a page fault each).
+/// Items per piece of the passes' work queue (`in_rounds`): a few milliseconds of work, so that
+/// a thread that finishes early takes the next piece instead of waiting at a barrier.
+const PIECE: usize = 1 << 12;
+
+/// Runs `work` over `0..n` in contiguous pieces of at most `chunk.min(PIECE)` items, each
+/// filling a [`Chunk`], on `threads` scoped workers (on the calling thread alone when
+/// `threads` is 1), and hands the chunks with `work`'s other results to `consume`, on the
+/// calling thread, in piece order: the order, and so the result, does not depend on the
+/// thread count or the piece size. The workers take the next piece from a shared queue as
+/// they become free (no barrier per round: a round waited for its slowest thread, and on a
+/// shared machine one thread is often slowed), and the calling thread consumes finished
+/// pieces as they come (it sleeps in between and while the file write blocks, so the workers
+/// keep the cores busy). At most
+/// `2 threads chunk` items are computed and not yet consumed (the memory of two rounds of the
+/// earlier round-by-round passes); a consumed chunk goes back to the queue for reuse (fresh
+/// pages cost a page fault each). An error from `work` or `consume` stops the queue and is
+/// returned, the first in piece order; a panic of any thread is resumed on the caller.
 fn in_rounds<T: Send, E: Send>(
     n: usize,
     (threads, chunk): (usize, usize),
@@ -681,57 +890,160 @@ fn in_rounds<T: Send, E: Send>(
     mut consume: impl FnMut(&Chunk<T>, E) -> Result<(), NetworkError>,
 ) -> Result<(), NetworkError> {
     let threads = threads.max(1);
-    let step = chunk.max(1) * threads;
-    let mut spare: Vec<Chunk<T>> = Vec::new();
-    // The round computed last, not yet consumed.
-    let mut pending: Vec<(Chunk<T>, Result<E, NetworkError>)> = Vec::new();
-    let mut start = 0;
-    while start < n || !pending.is_empty() {
-        let end = (start + step).min(n);
-        let jobs: Vec<_> = split_ranges(end - start, threads)
-            .into_iter()
-            .filter(|r| !r.is_empty())
-            .map(|r| {
-                (
-                    (start + r.start)..(start + r.end),
-                    spare.pop().unwrap_or_default(),
-                )
-            })
-            .collect();
-        start = end;
-        let work = &work;
-        let (done, consumed) = std::thread::scope(|scope| {
-            let handles: Vec<_> = jobs
-                .into_iter()
-                .map(|(range, mut part)| {
-                    scope.spawn(move || {
-                        part.items.clear();
-                        part.encoded.clear();
-                        let extra = work(range, &mut part);
-                        (part, extra)
-                    })
-                })
-                .collect();
-            let mut consumed = Ok(());
-            for (part, extra) in pending.drain(..) {
-                if consumed.is_ok() {
-                    consumed = extra.and_then(|extra| consume(&part, extra));
-                }
-                spare.push(part);
-            }
-            let done: Vec<_> = handles
-                .into_iter()
-                .map(|h| match h.join() {
-                    Ok(v) => v,
-                    Err(panic) => std::panic::resume_unwind(panic),
-                })
-                .collect();
-            (done, consumed)
-        });
-        consumed?;
-        pending = done;
+    let chunk = chunk.max(1);
+    let piece = chunk.min(PIECE);
+    let pieces = n.div_ceil(piece);
+    let range = |k: usize| (k * piece)..((k + 1) * piece).min(n);
+    let run = |k: usize, part: &mut Chunk<T>| {
+        part.items.clear();
+        part.encoded.clear();
+        work(range(k), part)
+    };
+    if threads == 1 || pieces <= 1 {
+        let mut part = Chunk::default();
+        for k in 0..pieces {
+            let extra = run(k, &mut part)?;
+            consume(&part, extra)?;
+        }
+        return Ok(());
     }
-    Ok(())
+    let window = (2 * threads * chunk / piece).max(threads + 1);
+    let queue = Queue {
+        state: std::sync::Mutex::new(QueueState {
+            next: 0,
+            consumed: 0,
+            done: (0..window).map(|_| None).collect(),
+            spare: Vec::new(),
+            stop: false,
+            panic: None,
+        }),
+        changed: std::sync::Condvar::new(),
+    };
+    let claim = |st: &mut QueueState<T, E>| -> Option<(usize, Chunk<T>)> {
+        (!st.stop && st.next < pieces && st.next < st.consumed + window).then(|| {
+            st.next += 1;
+            (st.next - 1, st.spare.pop().unwrap_or_default())
+        })
+    };
+    // Computes piece `k` outside the lock and files it (or the panic) for the consumer.
+    let compute = |k: usize, mut part: Chunk<T>| {
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(k, &mut part)));
+        let mut st = queue.lock();
+        match result {
+            Ok(extra) => st.done[k % window] = Some((part, extra)),
+            Err(panic) => {
+                st.stop = true;
+                st.panic.get_or_insert(panic);
+            }
+        }
+        drop(st);
+        queue.changed.notify_all();
+    };
+    let outcome = std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                let mut st = queue.lock();
+                while !st.stop && st.next < pieces {
+                    match claim(&mut st) {
+                        Some((k, part)) => {
+                            drop(st);
+                            compute(k, part);
+                            st = queue.lock();
+                        }
+                        None => st = queue.wait(st),
+                    }
+                }
+            });
+        }
+        // Stops the workers if the consumer unwinds (they would wait for it forever).
+        let _stop = StopOnDrop(&queue);
+        let mut st = queue.lock();
+        let mut outcome = Ok(());
+        while st.consumed < pieces && st.panic.is_none() {
+            let slot = st.consumed % window;
+            if let Some((part, extra)) = st.done[slot].take() {
+                drop(st);
+                let result = extra.and_then(|extra| consume(&part, extra));
+                st = queue.lock();
+                st.spare.push(part);
+                st.consumed += 1;
+                if result.is_err() {
+                    st.stop = true;
+                    outcome = result;
+                }
+                queue.changed.notify_all();
+                if outcome.is_err() {
+                    break;
+                }
+            } else {
+                st = queue.wait(st);
+            }
+        }
+        st.stop = true;
+        let panic = st.panic.take();
+        drop(st);
+        queue.changed.notify_all();
+        (outcome, panic)
+    });
+    match outcome {
+        (_, Some(panic)) => std::panic::resume_unwind(panic),
+        (outcome, None) => outcome,
+    }
+}
+
+/// The work queue of [`in_rounds`]: its state behind a lock, and the condition its threads
+/// wait on (a piece done, consumed, or the queue stopped).
+struct Queue<T, E> {
+    state: std::sync::Mutex<QueueState<T, E>>,
+    changed: std::sync::Condvar,
+}
+
+/// A computed piece: its chunk and the rest of `work`'s result.
+type Computed<T, E> = (Chunk<T>, Result<E, NetworkError>);
+
+/// What [`Queue`] guards.
+struct QueueState<T, E> {
+    /// Next piece to compute.
+    next: usize,
+    /// Pieces consumed (all before `consumed`, in order).
+    consumed: usize,
+    /// Computed pieces not yet consumed, piece `k` at `k % window`.
+    done: Vec<Option<Computed<T, E>>>,
+    /// Consumed chunks, for reuse.
+    spare: Vec<Chunk<T>>,
+    /// No further pieces are to be claimed (an error, a panic, or the end).
+    stop: bool,
+    /// The first panic of a thread's work.
+    panic: Option<Box<dyn std::any::Any + Send>>,
+}
+
+impl<T, E> Queue<T, E> {
+    /// The state (a panic while it was held is already filed: the state stays usable).
+    fn lock(&self) -> std::sync::MutexGuard<'_, QueueState<T, E>> {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Waits for a change of the state.
+    fn wait<'a>(
+        &self,
+        st: std::sync::MutexGuard<'a, QueueState<T, E>>,
+    ) -> std::sync::MutexGuard<'a, QueueState<T, E>> {
+        self.changed
+            .wait(st)
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+}
+
+/// Stops a [`Queue`] when dropped.
+struct StopOnDrop<'a, T, E>(&'a Queue<T, E>);
+
+impl<T, E> Drop for StopOnDrop<'_, T, E> {
+    fn drop(&mut self) {
+        self.0.lock().stop = true;
+        self.0.changed.notify_all();
+    }
 }
 
 /// [`assemble`] on up to `threads` threads. The pores and the throats are computed per
@@ -751,8 +1063,9 @@ pub fn assemble_with_threads<C: CellLike + Sync>(
     threads: usize,
 ) -> Result<PoreNetwork, NetworkError> {
     let t = Instant::now();
-    let plan = Plan::new(cells, lay.spheres.len() as u32);
-    timings.throats = t.elapsed().as_secs_f64();
+    let plan = Plan::new(cells, lay.spheres.len() as u32, threads);
+    timings.plan = t.elapsed().as_secs_f64();
+    timings.throats = timings.plan;
     let mut sink = Collect::default();
     let tally = emit(lay, plan, cfg, timings, (threads, CHUNK), &mut sink)?;
     Ok(finish(
@@ -1016,5 +1329,130 @@ pub fn entry_radius_of_facet(fv: &[Vertex; 3], tol: f64) -> (f64, EntryRadiusSou
             let r = inscribed_radius_two_walls(a.1, [dist(a.0, walls[0]), dist(a.0, walls[1])]);
             (r, EntryRadiusSource::Inscribed)
         }
+    }
+}
+
+#[cfg(test)]
+mod queue_tests {
+    use super::*;
+    use crate::network::fixtures::relaxed_random_packing;
+
+    /// The plan is the same for any number of parts (threads), with and without a boundary
+    /// layer (wall vertices, throats whose other side is in a later part).
+    #[test]
+    fn plan_is_the_same_for_any_thread_count() {
+        let packing = relaxed_random_packing(400, [3e-3, 3e-3, 4.5e-3], 0.45, 300, 300);
+        for boundary_layer in [true, false] {
+            let cfg = NetworkConfig {
+                boundary_layer,
+                ..NetworkConfig::default()
+            };
+            let (lay, tri, _) = layout_and_triangulate(&packing, &cfg, None).unwrap();
+            let n = lay.spheres.len() as u32;
+            let one = Plan::new(&tri.cells, n, 1);
+            assert!(one.throats() > 1000);
+            for threads in [2, 3, 7, 1000] {
+                assert!(
+                    Plan::new(&tri.cells, n, threads) == one,
+                    "{boundary_layer} {threads}"
+                );
+            }
+        }
+    }
+
+    /// Squares of `range` into the chunk; `Err` for the piece holding `fail`.
+    fn squares(
+        range: std::ops::Range<usize>,
+        part: &mut Chunk<u64>,
+        fail: Option<usize>,
+    ) -> Result<usize, NetworkError> {
+        if fail.is_some_and(|f| range.contains(&f)) {
+            return Err(NetworkError::Empty);
+        }
+        part.items.extend(range.clone().map(|i| (i * i) as u64));
+        Ok(range.start)
+    }
+
+    /// Every item reaches `consume` once, in id order, with its piece's other result, for any
+    /// thread count and piece size (pieces that do not divide `n`, more threads than pieces,
+    /// no items at all).
+    #[test]
+    fn queue_consumes_every_piece_in_order() {
+        for n in [0, 1, 5, 1000, 20_001] {
+            for (threads, chunk) in [(1, 7), (2, 1), (2, 7), (2, 1 << 16), (3, 13), (8, 5)] {
+                let mut seen = Vec::new();
+                in_rounds(
+                    n,
+                    (threads, chunk),
+                    |range, part| squares(range, part, None),
+                    |part, start| {
+                        assert_eq!(start, seen.len(), "{n} {threads} {chunk}");
+                        seen.extend_from_slice(&part.items);
+                        Ok(())
+                    },
+                )
+                .unwrap();
+                let expected: Vec<u64> = (0..n).map(|i| (i * i) as u64).collect();
+                assert!(seen == expected, "{n} {threads} {chunk}");
+            }
+        }
+    }
+
+    /// An error of `work` or of `consume` is returned, after every piece before it was
+    /// consumed and none after it.
+    #[test]
+    fn queue_stops_at_the_first_error_in_order() {
+        for (threads, chunk) in [(1, 7), (2, 7), (3, 100)] {
+            let mut consumed = 0;
+            let r = in_rounds(
+                5000,
+                (threads, chunk),
+                |range, part| squares(range, part, Some(3000)),
+                |part, _| {
+                    consumed += part.items.len();
+                    Ok(())
+                },
+            );
+            assert!(matches!(r, Err(NetworkError::Empty)));
+            // The pieces before the one holding item 3000, no more.
+            let piece = chunk.min(PIECE);
+            assert_eq!(consumed, 3000 / piece * piece, "{threads} {chunk}");
+            let mut consumed = 0;
+            let r = in_rounds(
+                5000,
+                (threads, chunk),
+                |range, part| squares(range, part, None),
+                |part, _| {
+                    consumed += part.items.len();
+                    if consumed > 2000 {
+                        Err(NetworkError::Empty)
+                    } else {
+                        Ok(())
+                    }
+                },
+            );
+            assert!(matches!(r, Err(NetworkError::Empty)));
+            assert!(consumed > 2000 && consumed <= 2000 + chunk, "{consumed}");
+        }
+    }
+
+    /// A panic of a worker reaches the caller (the queue does not wait for it forever).
+    #[test]
+    fn queue_resumes_a_workers_panic() {
+        let r = std::panic::catch_unwind(|| {
+            in_rounds(
+                10_000,
+                (2, 10),
+                |range, part| {
+                    if range.contains(&5_000) {
+                        panic!("piece 500");
+                    }
+                    squares(range, part, None)
+                },
+                |_, _| Ok(()),
+            )
+        });
+        let panic = r.unwrap_err();
+        assert_eq!(panic.downcast_ref::<&str>(), Some(&"piece 500"));
     }
 }
