@@ -201,7 +201,9 @@ pub fn run(args: &ServeArgs) -> Result<(), Error> {
     let interval = cfg.coupling.saturation_interval;
 
     // 4. Connect.
-    let mut setup = args.peer_setup(&cfg.coupling, &inputs.packing, 0)?;
+    let mut setup = args
+        .peer_setup(&cfg.coupling, &inputs.packing, 0)?
+        .with_first_step_timeouts(cfg.dem.first_load_increments);
     if PnmSide::can_checkpoint(&cfg.drying) {
         setup.capabilities = CAPABILITY_CHECKPOINT;
     }

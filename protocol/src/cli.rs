@@ -70,6 +70,7 @@ impl ServeArgs {
             // The orchestrator enforces the step timeout; a peer only gives up when the whole
             // run has clearly stalled.
             idle_timeout: Duration::from_secs_f64(coupling.step_timeout_s * IDLE_FACTOR),
+            first_step_idle_timeout: Duration::from_secs_f64(coupling.step_timeout_s * IDLE_FACTOR),
             capabilities: 0,
             first_step: 0,
         })

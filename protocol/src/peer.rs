@@ -47,6 +47,11 @@ pub struct PeerSetup {
     pub startup_timeout: Duration,
     /// How long to wait for any single message once running.
     pub idle_timeout: Duration,
+    /// How long the PNM waits for a message while the DEM computes coupling step 0, which the
+    /// orchestrator allows `[dem] first_load_increments` step timeouts (the first load is
+    /// raised in that many relaxed increments, docs/dem.md "The first load"); set by
+    /// [`PeerSetup::with_first_step_timeouts`], [`PeerSetup::idle_timeout`] otherwise.
+    pub first_step_idle_timeout: Duration,
     /// [`Hello::capabilities`]: [`CAPABILITY_CHECKPOINT`] for a peer that writes its state on
     /// [`Command::Checkpoint`].
     pub capabilities: u32,
@@ -56,6 +61,15 @@ pub struct PeerSetup {
 }
 
 impl PeerSetup {
+    /// This setup with the wait of [`PeerSetup::first_step_idle_timeout`] set to `timeouts`
+    /// times [`PeerSetup::idle_timeout`] (at least one), as the orchestrator gives step 0
+    /// `[dem] first_load_increments` step timeouts: a PNM that waited only the idle timeout
+    /// gave up while the DEM was still relaxing a slow first load.
+    pub fn with_first_step_timeouts(mut self, timeouts: u32) -> Self {
+        self.first_step_idle_timeout = self.idle_timeout * timeouts.max(1);
+        self
+    }
+
     /// The [`Hello`] a peer of `role` with this setup announces (this process's pid,
     /// [`PROTOCOL_VERSION`], SI units).
     pub fn hello(&self, role: Role) -> Hello {
@@ -232,12 +246,25 @@ impl PnmPeer {
         self.positions.is_some()
     }
 
+    /// How long to wait while the DEM computes coupling step `dem_step`.
+    fn timeout_during(&self, dem_step: u64) -> Duration {
+        if dem_step == 0 {
+            self.link.setup.first_step_idle_timeout
+        } else {
+            self.link.setup.idle_timeout
+        }
+    }
+
     /// Waits for the next command; Step numbers are checked to run 0, 1, 2, ...
     pub fn next_command(&mut self) -> Result<PnmCommand, ProtocolError> {
-        let control = self.link.next_control(
-            self.link.setup.idle_timeout,
-            "the orchestrator's next command",
-        )?;
+        // The command of step k comes once the DEM has answered step k - 1.
+        let timeout = match self.next_step.checked_sub(1) {
+            Some(dem_step) => self.timeout_during(dem_step),
+            None => self.link.setup.idle_timeout,
+        };
+        let control = self
+            .link
+            .next_control(timeout, "the orchestrator's next command")?;
         validate::pnm_command(&control, self.next_step)
     }
 
@@ -263,7 +290,7 @@ impl PnmPeer {
         let n = self.link.particles();
         let sample = self.link.transport.wait_for(
             &|| format!("dem-proc positions of coupling step {expected}"),
-            self.link.setup.idle_timeout,
+            self.timeout_during(expected),
             || receiver.try_receive(),
             || self.link.alive(),
         )?;

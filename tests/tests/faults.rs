@@ -135,6 +135,27 @@ fn a_hanging_pnm_is_a_timeout() {
 }
 
 #[test]
+fn a_first_step_longer_than_the_idle_timeout_is_waited_for() {
+    // The orchestrator gives step 0 `[dem] first_load_increments` step timeouts (the DEM
+    // relaxes the first load in that many increments); pnm-proc used to give up after 4 step
+    // timeouts while a slow DEM was still on that step. Here: step timeout 0.5 s, so 2 s of
+    // idle wait, and a DEM that takes 3 s over step 0 (the default 300 increments allow 150 s).
+    let dir = tempfile::tempdir().expect("temporary directory");
+    let dem = workspace_binary("test-dem").display().to_string();
+    let overrides = format!(
+        "[coupling]\nmode = \"one-way\"\nmax_steps = 2\nstep_timeout_s = 0.5\n\
+         [processes.dem]\nprogram = {dem:?}\nargs = [\"--echo-packing\", \"--pause-at-steps=0\", \"--pause-s=3\"]\n\
+         [output]\nvtk = false\n"
+    );
+    let config = mono37_config(dir.path(), "slow-first-step", &overrides);
+    let run_id = unique_run_id("first-step");
+    let finished = run_orchestrator(&config, &dir.path().join("out"), &run_id);
+    assert_eq!(finished.code, Some(0), "{}", finished.stderr);
+    assert_eq!(completed_steps(&dir.path().join("out")), vec![0, 1]);
+    no_leftovers(&run_id);
+}
+
+#[test]
 fn protocol_version_mismatch_is_named() {
     let setup = Setup {
         dem_args: vec!["--protocol-version".into(), "99".into()],
