@@ -664,7 +664,7 @@ def relaxation_converged(
     tol = dem["unbalanced_force_tolerance"]
     if xi < tol:
         return True
-    if dem.get("follow_cascades", False) and bond_broke:
+    if dem["follow_cascades"] and bond_broke:
         return False
     return mean_resultant < tol * force_scale_reached
 

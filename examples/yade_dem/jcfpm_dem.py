@@ -420,7 +420,7 @@ class YadeAggregate:
                 and self.force_scale_reached > 0.0
                 # dem-proc's follow_cascades: no absolute stop once a bond broke in this
                 # relaxation (drysim_peer.relaxation_converged).
-                and not (self.cfg.get("follow_cascades", False) and self.broken_now)
+                and not (self.cfg["follow_cascades"] and self.broken_now)
             ):
                 converged = self._mean_resultant() < tol * self.force_scale_reached
             if converged:
