@@ -506,20 +506,11 @@ impl Plan {
             })
             .collect();
         let pore_of = &pore_of;
-        let ranks = || ranked_vertices(cells, pore_of, n_spheres, n_pores as usize);
-        let ((vertices, spheres), (slots, throats)) = if threads > 1 {
-            std::thread::scope(|scope| {
-                let ranked = scope.spawn(ranks);
-                let planned = planned_throats(cells, pore_of, n_spheres, &parts, &first_pores);
-                match ranked.join() {
-                    Ok(ranked) => (ranked, planned),
-                    Err(panic) => std::panic::resume_unwind(panic),
-                }
-            })
-        } else {
-            let planned = planned_throats(cells, pore_of, n_spheres, &parts, &first_pores);
-            (ranks(), planned)
-        };
+        let ((vertices, spheres), (slots, throats)) = side_by_side(
+            threads > 1,
+            || ranked_vertices(cells, pore_of, n_spheres, n_pores as usize),
+            || planned_throats(cells, pore_of, n_spheres, &parts, &first_pores),
+        );
         Plan {
             vertices,
             spheres,
@@ -863,6 +854,27 @@ pub(crate) fn map_parallel<I: Send, T: Send>(items: Vec<I>, f: impl Fn(I) -> T +
                 Err(panic) => std::panic::resume_unwind(panic),
             })
             .collect()
+    })
+}
+
+/// Runs `a` and `b`, `a` on a scoped thread of its own when `parallel`, one after the other
+/// otherwise, and returns both results (the two must be independent, so the results are the
+/// same either way).
+pub(crate) fn side_by_side<A: Send, B>(
+    parallel: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B,
+) -> (A, B) {
+    if !parallel {
+        return (a(), b());
+    }
+    std::thread::scope(|scope| {
+        let a = scope.spawn(a);
+        let b = b();
+        match a.join() {
+            Ok(a) => (a, b),
+            Err(panic) => std::panic::resume_unwind(panic),
+        }
     })
 }
 

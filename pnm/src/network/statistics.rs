@@ -1,6 +1,7 @@
 //! Statistics of a network in the form of thesis Tab. 4.5 (counts, porosity) and Tab. 4.9
 //! (mean, SD, COV of pore and throat radii), over the main network.
 
+use super::build::side_by_side;
 use super::{EntryRadiusCounts, NetworkSphere, Pore, PoreNetwork, Region, Throat};
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -334,20 +335,9 @@ impl Accumulator {
             ]
         };
         let (
-            [pore_radius, entry_radius, entry_radius_interior],
             [void_area_radius, mass_transfer_radius],
-        ) = if threads > 1 {
-            std::thread::scope(|scope| {
-                let areas = scope.spawn(areas);
-                let entry = entry();
-                match areas.join() {
-                    Ok(areas) => (entry, areas),
-                    Err(panic) => std::panic::resume_unwind(panic),
-                }
-            })
-        } else {
-            (entry(), areas())
-        };
+            [pore_radius, entry_radius, entry_radius_interior],
+        ) = side_by_side(threads > 1, areas, entry);
         NetworkStatistics {
             particles,
             boundary_layer_spheres: (net.spheres.len() as u64).saturating_sub(particles),

@@ -13,7 +13,9 @@
 //! samples (25 B per main throat, 9 B per pore) and one round of chunks.
 
 use super::binary::{PartWriter, Tail};
-use super::build::{emit, finish, Chunk, Collect, Parts, Plan, Sink, StageTimings, CHUNK};
+use super::build::{
+    emit, finish, side_by_side, Chunk, Collect, Parts, Plan, Sink, StageTimings, CHUNK,
+};
 use super::layout::Layout;
 use super::statistics::{Accumulator, Totals};
 use super::{NetworkError, NetworkStatistics, Pore, PoreNetwork, Throat};
@@ -163,18 +165,7 @@ pub(crate) fn write_in_chunks(
             threads,
         )
     };
-    let (written, statistics) = if threads > 1 {
-        std::thread::scope(|scope| {
-            let written = scope.spawn(tail);
-            let statistics = summarize();
-            match written.join() {
-                Ok(written) => (written, statistics),
-                Err(panic) => std::panic::resume_unwind(panic),
-            }
-        })
-    } else {
-        (tail(), summarize())
-    };
+    let (written, statistics) = side_by_side(threads > 1, tail, summarize);
     written?;
     timings.statistics = t.elapsed().as_secs_f64();
     let network = kept.map(|c| {
