@@ -157,8 +157,8 @@ class BondedAggregate:
     def _pair_forces(self, i, j, kn, ref, shear, bonded_intact):
         """Forces of pairs (i, j): the contact law of model.md section 7, vectorised.
 
-        Returns force on j (k, 3), torque arm results, active mask, normal force, |shear|,
-        and the masks of bonds breaking in tension and in shear."""
+        Returns the unit normals (k, 3), the mask of pairs in contact, normal force, |shear|,
+        the shear force (k, 3) and the overlaps."""
         d = self.pos[j] - self.pos[i]
         dist = _norm(d)
         nrm = d / dist[:, None]
@@ -181,7 +181,7 @@ class BondedAggregate:
         shear[~touching] = 0.0
         fn = kn * stretch
         fs = _norm(shear)
-        return nrm, touching, fn, fs, shear
+        return nrm, touching, fn, fs, shear, overlap
 
     def step(self, stats: bool):
         """One explicit step; returns (xi, mean resultant, mean interaction force, max
@@ -196,16 +196,15 @@ class BondedAggregate:
         # Bonds (intact and broken: a broken bond is a contact from its bonding distance).
         bi, bj = self.bond_pairs[:, 0], self.bond_pairs[:, 1]
         if len(bi):
-            nrm, active, fn, fs, shear = self._pair_forces(
+            nrm, active, fn, fs, shear, overlap = self._pair_forces(
                 bi, bj, self.kn_bonds, self.ref_bonds, self.shear_bonds, self.intact_bonds
             )
             intact = self.intact_bonds
             tension = intact & (-fn >= self.tensile)
             shearing = intact & ~tension & (fs >= self.cohesion + fn * self.friction)
             for k in np.nonzero(tension | shearing)[0]:
-                a, b = int(bi[k]), int(bj[k])
-                overlap = self.r[a] + self.r[b] - float(_norm((self.pos[b] - self.pos[a])[None])[0])
-                at = self.pos[a] + nrm[k] * (self.r[a] - 0.5 * overlap)
+                a = int(bi[k])
+                at = self.pos[a] + nrm[k] * (self.r[a] - 0.5 * overlap[k])
                 mode = BREAK_TENSION if tension[k] else BREAK_SHEAR
                 broken.append((int(k), mode, tuple(float(v) for v in at)))
             intact = intact & ~(tension | shearing)
@@ -217,7 +216,6 @@ class BondedAggregate:
                 # dem-proc's PairState::follow_opening: a broken bond's contact without force
                 # whose overlap fell below its zero-force overlap has it re-formed at
                 # max(overlap, 0) (JCFpm re-creates such a contact at the overlap of the moment).
-                overlap = self.r[bi] + self.r[bj] - _norm(self.pos[bj] - self.pos[bi])
                 follow = loose & ~active & (overlap < self.ref_bonds)
                 self.ref_bonds[follow] = np.maximum(overlap[follow], 0.0)
             limit = np.where(loose, np.maximum(fn, 0.0) * self.friction, np.inf)
@@ -239,7 +237,7 @@ class BondedAggregate:
         # Contacts that were never bonded.
         ci, cj = self.contacts
         if len(ci):
-            nrm, active, fn, fs, shear = self._pair_forces(
+            nrm, active, fn, fs, shear, _ = self._pair_forces(
                 ci, cj, self.kn_contacts, np.zeros(len(ci)), self.shear_contacts,
                 np.zeros(len(ci), dtype=bool),
             )
