@@ -21,7 +21,7 @@ dem-proc does around the relaxation:
 Broken bonds are reported with their particle ids, JCFpm's mode (its tensile / shear crack
 counters) and the coupling step. `[dem] contact_after_break` chooses JCFpm's neverErase:
 "reformed" is Yade's own behaviour (a broken bond's contact erased when the spheres separate and
-re-formed at the overlap of that moment), "bonding-overlap" (dem-proc's default) keeps the
+re-formed at the overlap of that moment), "bonding-overlap" (dem-proc's earlier default) keeps the
 bonding distance as its zero-force point (neverErase = True). Options for the cause studies of
 issue 18 (defaults = Yade's own behaviour): `--max-force-tolerance X` also
 requires unbalancedForce(useMaxForce=True) < X; `--xi-denominator loaded` counts only

@@ -159,7 +159,7 @@ class Loading(unittest.TestCase):
         # JCFpm's documented initD: the distance at first contact detection. After a tensile
         # break the interaction is erased and re-formed at the overlap of that moment
         # (contact_after_break = "reformed"), unless neverErase keeps it (and its bonding
-        # initD): "bonding-overlap", dem-proc's default.
+        # initD): "bonding-overlap", dem-proc's earlier default.
         for rule in ("reformed", "bonding-overlap"):
             keep = same = rule == "bonding-overlap"
             centres, radii = pair()
