@@ -30,9 +30,9 @@
 //!   rate (the field's error A^-1 r reaches the menisci with probabilities at most 1). When it
 //!   exceeds tau times the total rate, conjugate gradients preconditioned by an aggregation
 //!   multigrid V-cycle (`refresh`, `multigrid`: 5-15 iterations where diagonal scaling took
-//!   150-200) solve A e = r on the whole gas region until sum |r| is a tenth of that trigger,
-//!   psi += e, r is recomputed from scratch and every rate is recomputed by a pass over the
-//!   throats. The multigrid hierarchy is kept between refreshes and rebuilt only once the gas
+//!   150-200) solve A e = r on the whole gas region until sum |r| is 0.7 of that trigger
+//!   (`REFRESH_TARGET`), psi += e, r is recomputed from scratch and every rate is recomputed
+//!   by a pass over the throats. The multigrid hierarchy is kept between refreshes and rebuilt only once the gas
 //!   region has grown by `refresh::REUSE_SHARE` (a preconditioner: it changes the iterations,
 //!   not what the refresh must reach). With tau = 0 the field is refreshed after every emptied
 //!   pore: the exact result, at the cost of a global solve per step.
@@ -54,10 +54,19 @@ pub(crate) use refresh::REUSE_SHARE;
 const REFRESH_RELATIVE_RESIDUAL: f64 = 1e-13;
 
 /// A refresh also stops once the residual flux it leaves, sum |r|, is this fraction of what
-/// triggers the next one (tau times the total rate): solving further buys nothing the tolerance
-/// asks for (measured on Mono 1000: a tenth of the conjugate-gradient iterations of a full
-/// solve).
-const REFRESH_TARGET: f64 = 0.1;
+/// triggers the next one (tau times the total rate). The bound holds whatever the fraction
+/// (every solve ends with sum |r| below the trigger); it only sets how far each refresh solves
+/// against how soon the next one comes. The first conjugate-gradient iterations remove the
+/// residual's spikes along the front and the later ones converge slowly (on the 1e6-pore
+/// network 26-28 iterations per refresh to a tenth, 5-6 to 0.7), so stopping early and
+/// refreshing more often costs less: against 0.1 (until session 9), whole dryings take 16-31 %
+/// less CPU on Mono 1000 to mono10000 with `BALL_OUTSIDE_SHARE` raised to match
+/// (docs/performance.md, "Approximate drying", session 9).
+const REFRESH_TARGET: f64 = 0.7;
+
+/// A ball solve stops once the residual flux it leaves is this fraction of the refresh
+/// trigger (as the refresh did before session 9; not re-tuned).
+const BALL_TARGET: f64 = 0.1;
 
 /// Radius, in throats, of the neighbourhood solved around an emptied pore. Measured on Mono
 /// 1000 (tolerance 1e-3): the share of the emptied pore's flux that crosses the border is 0.70
@@ -77,8 +86,12 @@ const BALL_GROWTH: usize = 8;
 
 /// A ball is solved only if the residual flux outside it is below this share of what triggers
 /// a refresh: otherwise the refresh would follow anyway (the residual of earlier steps lies
-/// elsewhere along the front) and the ball solve would be wasted.
-const BALL_OUTSIDE_SHARE: f64 = 0.5;
+/// elsewhere along the front) and the ball solve would be wasted. A ball leaves at most
+/// `BALL_TARGET` inside, so below 1 - `BALL_TARGET` outside it can spare the refresh; it must
+/// exceed `REFRESH_TARGET`, or no ball qualifies after a refresh (at 0.5 with a refresh target
+/// of 0.7 none did; 0.5 until session 9).
+const BALL_OUTSIDE_SHARE: f64 = 1.0 - BALL_TARGET;
+const _: () = assert!(REFRESH_TARGET < BALL_OUTSIDE_SHARE);
 
 /// When the residual left by the neighbourhood solve would trigger a refresh, it is first
 /// solved away on balls of gas pores grown breadth-first from the pores emptied since the last
@@ -318,7 +331,7 @@ impl Approximate {
         let (correction, iterations) = system.solve(
             &self.residual,
             REFRESH_RELATIVE_RESIDUAL,
-            REFRESH_TARGET * trigger,
+            BALL_TARGET * trigger,
         );
         self.stats.ball_solves += 1;
         self.stats.ball_iterations += iterations as u64;
