@@ -31,6 +31,7 @@ fn every_config_file_parses() {
         "poly1449",
         "poly1164",
         "mono102400",
+        "mono147000",
     ] {
         assert!(
             names.iter().any(|n| n == want),
