@@ -88,8 +88,8 @@ const BALL_GROWTH: usize = 8;
 /// a refresh: otherwise the refresh would follow anyway (the residual of earlier steps lies
 /// elsewhere along the front) and the ball solve would be wasted. A ball leaves at most
 /// `BALL_TARGET` inside, so below 1 - `BALL_TARGET` outside it can spare the refresh; it must
-/// exceed `REFRESH_TARGET`, or no ball qualifies after a refresh (at 0.5 with a refresh target
-/// of 0.7 none did; 0.5 until session 9).
+/// exceed `REFRESH_TARGET`, or balls rarely qualify after a refresh (at 0.5 with a refresh
+/// target of 0.7, none of the 64 000-pore balls on the 1e6-pore network; 0.5 until session 9).
 const BALL_OUTSIDE_SHARE: f64 = 1.0 - BALL_TARGET;
 const _: () = assert!(REFRESH_TARGET < BALL_OUTSIDE_SHARE);
 
