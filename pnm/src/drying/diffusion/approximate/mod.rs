@@ -34,8 +34,9 @@
 //!   (`REFRESH_TARGET`), psi += e, r is recomputed from scratch and every rate is recomputed
 //!   by a pass over the throats. The multigrid hierarchy is kept between refreshes and rebuilt
 //!   only once the gas region has grown by `refresh::REUSE_SHARE` (a preconditioner: it
-//!   changes the iterations, not what the refresh must reach). With tau = 0 the field is refreshed after every emptied
-//!   pore: the exact result, at the cost of a global solve per step.
+//!   changes the iterations, not what the refresh must reach). With tau = 0 the field is
+//!   refreshed after every emptied pore: the exact result, at the cost of a global solve per
+//!   step.
 //!
 //! Free of I/O and logging; deterministic (breadth-first neighbourhoods, sequential sums).
 
