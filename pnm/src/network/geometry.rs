@@ -213,10 +213,9 @@ pub fn circular_segment(r: f64, d: f64) -> f64 {
     if d >= r {
         return 0.0;
     }
-    let x = (d.max(-r) / r).clamp(-1.0, 1.0);
-    // sin(acos x) cos(acos x) = x sqrt(1 - x^2): one transcendental call instead of two
-    // (acos and sincos were ~3 % of the 1e6-sphere build).
-    r * r * (x.acos() - x * (1.0 - x * x).max(0.0).sqrt())
+    let d = d.max(-r);
+    let half = (d / r).clamp(-1.0, 1.0).acos();
+    r * r * (half - (half).sin() * (half).cos())
 }
 
 /// Area of the lens in which two circles (radii `r1`, `r2`, centre distance `e`) overlap.
@@ -398,35 +397,26 @@ fn sphere_sections(
 
 /// [`facet_geometry`] of an interior facet (three real spheres), with the three centre
 /// distances (`edges[k]` opposite vertex k) for the MS-P solve. Faster than the general form:
-/// every cross product of two sides has the length 2 |S|, so two angles are atan2(2 |S|, p . q)
-/// (the third is pi minus their sum) and the distances to the opposite edges 2 |S| / e_k, and
-/// each edge length is computed once (4 square roots instead of 10). Equal to
-/// [`facet_geometry`] up to rounding.
+/// every cross product of two sides has the length 2 |S|, so the angles are
+/// atan2(2 |S|, p . q) and the distances to the opposite edges 2 |S| / e_k, and each edge length
+/// is computed once (4 square roots instead of 10). Equal to [`facet_geometry`] up to rounding.
 pub fn interior_facet_geometry(centres: &[Vec3; 3], radii: [f64; 3]) -> (FacetGeometry, [f64; 3]) {
     let (a, b, c) = (centres[0], centres[1], centres[2]);
     let area_vector = (b - a).cross(&(c - a)) * 0.5;
     let area = area_vector.norm();
     let twice_area = 2.0 * area;
+    let mut angles = [0.0; 3];
     let mut edges = [0.0; 3];
     let mut opposite_edge = [f64::INFINITY; 3];
     for k in 0..3 {
         let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+        let (p, q) = (centres[i] - centres[k], centres[j] - centres[k]);
+        angles[k] = twice_area.atan2(p.dot(&q));
         edges[k] = (centres[j] - centres[i]).norm();
         if edges[k] > 0.0 {
             opposite_edge[k] = twice_area / edges[k];
         }
     }
-    // The largest angle (opposite the longest edge, >= pi/3) is pi minus the other two: one
-    // atan2 less per facet, and the subtraction's absolute rounding (~1e-16) is relative to an
-    // angle of at least pi/3, where the small angles keep atan2's relative accuracy.
-    let largest = (0..3).fold(0, |m, k| if edges[k] > edges[m] { k } else { m });
-    let mut angles = [0.0; 3];
-    for k in [(largest + 1) % 3, (largest + 2) % 3] {
-        let (i, j) = ((k + 1) % 3, (k + 2) % 3);
-        let (p, q) = (centres[i] - centres[k], centres[j] - centres[k]);
-        angles[k] = twice_area.atan2(p.dot(&q));
-    }
-    angles[largest] = (PI - angles[(largest + 1) % 3] - angles[(largest + 2) % 3]).max(0.0);
     let (cross_sections, contact_lines) = sphere_sections(radii, angles, opposite_edge, [true; 3]);
     let mut overlap = 0.0;
     for (k, &e) in edges.iter().enumerate() {
