@@ -64,10 +64,21 @@ pub fn lattice_packing(n: usize) -> Packing {
     Packing::new(spheres).expect("valid lattice")
 }
 
-/// Path of a workspace binary, built on first use.
+/// The packages whose binaries the tests run: the three processes, the test peers and the
+/// example DEM peer (`configs/mono100-rust-dem.toml`). Not the benchmark binaries, which no
+/// test runs (built here, they were compiled inside the first integration test).
+const BINARY_PACKAGES: [&str; 5] = [
+    "orchestrator",
+    "pnm-proc",
+    "dem-proc",
+    "integration-tests",
+    "rust-dem",
+];
+
+/// Path of a binary of the `BINARY_PACKAGES`, built on first use.
 ///
 /// `cargo test` does not build other packages' binaries (and would not rebuild a stale one),
-/// so the first call runs `cargo build --bins` for the whole workspace in the profile of the
+/// so the first call runs `cargo build --bins` for those packages in the profile of the
 /// running tests; later calls only return the path.
 pub fn workspace_binary(name: &str) -> PathBuf {
     static BUILT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
@@ -81,14 +92,17 @@ pub fn workspace_binary(name: &str) -> PathBuf {
     let built = BUILT.get_or_init(|| {
         let cargo = option_env!("CARGO").unwrap_or("cargo");
         let mut cmd = std::process::Command::new(cargo);
-        cmd.args(["build", "--workspace", "--bins", "--quiet"])
+        cmd.args(["build", "--bins", "--quiet"])
+            .args(BINARY_PACKAGES.iter().flat_map(|p| ["-p", p]))
             .current_dir(env!("CARGO_MANIFEST_DIR"));
         if dir.file_name().is_some_and(|p| p == "release") {
             cmd.arg("--release");
         }
         match cmd.status() {
             Ok(status) if status.success() => Ok(()),
-            Ok(status) => Err(format!("cargo build --workspace --bins failed: {status}")),
+            Ok(status) => Err(format!(
+                "cargo build --bins {BINARY_PACKAGES:?} failed: {status}"
+            )),
             Err(e) => Err(format!("cannot run cargo: {e}")),
         }
     });
